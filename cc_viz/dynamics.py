@@ -1,0 +1,129 @@
+"""Operational-space dynamics of the Panda from Pinocchio: J, Jdot, M, C, g -> Lambda, Gamma, eta.
+
+One ``update(q, qd)`` per control step computes every term the controller needs. The arm is
+redundant (J is 6x7), so the task-space terms use the dynamically consistent inverse
+Jbar = M^-1 J^T Lambda (paper Eq. 3 with J^-1 -> Jbar):
+
+    Lambda = (J M^-1 J^T)^-1,   Gamma = Jbar^T C Jbar - Lambda Jdot Jbar,   eta = Jbar^T g.
+
+Near singularities J M^-1 J^T loses rank and Lambda would blow up; its eigenvalues are cut off
+from below (``min_eig``) so Lambda stays bounded and finite.
+
+Jacobians are LOCAL_WORLD_ALIGNED at the end-effector frame: rows [v; omega] in world axes, the
+same convention as MuJoCo's [jacp; jacr] at the ``ee`` site.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from cc_viz import robot
+
+
+@dataclass
+class Terms:
+    """Dynamics terms at one state (arrays are overwritten by the next ``update``).
+
+    Attributes:
+        p: (3,) end-effector position [m], world.
+        R: (3, 3) end-effector orientation, world <- ee.
+        J, Jdot: (6, 7) end-effector Jacobian and its time derivative, rows [v; omega].
+        M, Minv: (7, 7) joint-space inertia [kg m^2] and its inverse.
+        C: (7, 7) Coriolis matrix; g: (7,) gravity torque [Nm]; h: (7,) C qd + g [Nm].
+        Lambda: (6, 6) task-space inertia; Jbar: (7, 6) dynamically consistent inverse.
+        Gamma: (6, 6) task-space Coriolis/centrifugal matrix; eta: (6,) gravity wrench.
+        xd: (6,) end-effector twist [m/s; rad/s] = J qd.
+    """
+
+    p: np.ndarray
+    R: np.ndarray
+    J: np.ndarray
+    Jdot: np.ndarray
+    M: np.ndarray
+    Minv: np.ndarray
+    C: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    Lambda: np.ndarray
+    Jbar: np.ndarray
+    Gamma: np.ndarray
+    eta: np.ndarray
+    xd: np.ndarray
+
+
+class ArmDynamics:
+    """Pinocchio model of the arm and the task-space terms at its end-effector.
+
+    Args:
+        min_eig: lower cut-off for the eigenvalues of J M^-1 J^T [1/kg], bounding Lambda near
+            singular poses (Lambda's eigenvalues never exceed 1/min_eig).
+    """
+
+    def __init__(self, min_eig: float = 1e-3):
+        self.model = robot.pinocchio_model()
+        self.data = self.model.createData()
+        self.frame_id = self.model.getFrameId(robot.EE_FRAME)
+        self.min_eig = float(min_eig)
+        self._J = np.zeros((6, 7))
+        self._Jdot = np.zeros((6, 7))
+
+    def update(self, q: np.ndarray, qd: np.ndarray) -> Terms:
+        """All terms at joint angles q [rad] and velocities qd [rad/s], both (7,)."""
+        model, data, fid = self.model, self.data, self.frame_id
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        pin.computeJointJacobiansTimeVariation(model, data, q, qd)  # also does forward kinematics
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, fid, rf)
+        Jdot = pin.getFrameJacobianTimeVariation(model, data, fid, rf)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T  # crba fills only the upper triangle
+        C = pin.computeCoriolisMatrix(model, data, q, qd).copy()
+        g = pin.computeGeneralizedGravity(model, data, q).copy()
+        Minv = np.linalg.inv(M)
+        Lambda_inv = J @ Minv @ J.T
+        w, V = np.linalg.eigh(0.5 * (Lambda_inv + Lambda_inv.T))
+        Lambda = (V / np.maximum(w, self.min_eig)) @ V.T
+        Jbar = Minv @ J.T @ Lambda
+        Gamma = Jbar.T @ C @ Jbar - Lambda @ Jdot @ Jbar
+        eta = Jbar.T @ g
+        placement = data.oMf[fid]
+        return Terms(
+            p=placement.translation.copy(), R=placement.rotation.copy(), J=J, Jdot=Jdot, M=M, Minv=Minv,
+            C=C, g=g, h=C @ qd + g, Lambda=Lambda, Jbar=Jbar, Gamma=Gamma, eta=eta, xd=J @ qd,
+        )
+
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector position (3,) [m] and rotation (3, 3) at joint angles q [rad]."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        placement = self.data.oMf[self.frame_id]
+        return placement.translation.copy(), placement.rotation.copy()
+
+    def solve_ik(self, p_target: np.ndarray, R_target: np.ndarray, q0: np.ndarray = robot.Q_READY,
+                 iters: int = 200, tol: float = 1e-6) -> tuple[np.ndarray, float]:
+        """Joint angles reaching a pose by damped least squares, staying near q0 in the null space.
+
+        Returns:
+            (q, err): the joint angles (7,) within the joint limits and the remaining pose error
+            (position [m] + orientation [rad] norm); err > tol means the pose is out of reach.
+        """
+        model, data, fid = self.model, self.data, self.frame_id
+        q = np.array(q0, dtype=float)
+        lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+        err = np.inf
+        for _ in range(iters):
+            pin.framesForwardKinematics(model, data, q)
+            placement = data.oMf[fid]
+            e = np.concatenate([p_target - placement.translation,
+                                pin.log3(R_target @ placement.rotation.T)])
+            err = float(np.linalg.norm(e))
+            if err < tol:
+                break
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            JJt = J @ J.T + 1e-6 * np.eye(6)
+            dq = J.T @ np.linalg.solve(JJt, e)
+            N = np.eye(7) - J.T @ np.linalg.solve(JJt, J)
+            q = np.clip(q + dq + 0.1 * N @ (q0 - q), lo, hi)
+        return q, err

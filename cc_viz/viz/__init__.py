@@ -1,0 +1,1 @@
+"""The browser viewer: the only package that imports viser."""
