@@ -34,9 +34,12 @@ FT_TORQUE_SENSOR = "ft_torque"
 TOOL_BODY = "tool"
 TIP_GEOM = "tool_tip"
 TIP_RADIUS_M = 0.015
-# Tool-tip contact softness (MuJoCo solref: time constant [s], damping ratio). Chosen so impact
-# force vs approach speed lands near the real Panda's (paper: ~10 N at 0.047 m/s, ~18 N at 0.11 m/s).
-TIP_SOLREF = (0.2, 1.0)
+# Tool-tip contact softness, chosen so impact force vs approach speed lands near the real Panda's
+# (paper: ~10 N at 0.047 m/s, ~18 N at 0.11 m/s). The softness comes from the impedance ramp
+# (solimp: soft at first touch, stiff after 10 mm) and a 30 ms time constant, not a long one:
+# with solref 0.2 s MuJoCo lets a sliding tip creep up out of its contact and lose it.
+TIP_SOLREF = (0.03, 1.0)
+TIP_SOLIMP = (0.3, 0.99, 0.01, 0.5, 1.0)
 TIP_FRICTION = (0.3, 0.005, 0.0001)
 _TCP_OFFSET_M = 0.1034  # panda_hand -> panda_hand_tcp along the hand's z axis
 _PACKAGE_PREFIX = "package://example-robot-data/robots/panda_description/"
@@ -137,7 +140,8 @@ def arm_spec() -> mujoco.MjSpec:
     )
     tool.add_geom(
         name=TIP_GEOM, type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, _TCP_OFFSET_M], size=[TIP_RADIUS_M, 0, 0],
-        contype=1, conaffinity=0, priority=1, solref=list(TIP_SOLREF), friction=list(TIP_FRICTION),
+        # Collides only through the scene's explicit tip/environment pairs (scene._add_tip_pairs).
+        contype=0, conaffinity=0, solref=list(TIP_SOLREF), friction=list(TIP_FRICTION),
         condim=3, mass=0.0, rgba=[0.8, 0.6, 0.3, 1],
     )
     tool.add_site(name=EE_SITE, pos=[0, 0, _TCP_OFFSET_M], size=[0.005, 0.005, 0.005], rgba=[1, 0, 0, 1])

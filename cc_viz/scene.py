@@ -52,6 +52,11 @@ class Scene:
     tool_body: int
     env_geoms: dict[str, int]
 
+    @property
+    def env_geom_names(self) -> dict[int, str]:
+        """Environment geom id -> name."""
+        return {i: n for n, i in self.env_geoms.items()}
+
     def make_data(self, q: np.ndarray = robot.Q_READY) -> mujoco.MjData:
         """Fresh MjData with the arm at joint angles q [rad], at rest, kinematics computed."""
         data = mujoco.MjData(self.model)
@@ -82,6 +87,25 @@ def resolve_env_path(env: str | pathlib.Path, relative_to: pathlib.Path | None =
     raise SceneError(f"{env}: environment file not found (looked in {', '.join(str(c) for c in candidates)})")
 
 
+def _add_tip_pairs(spec: mujoco.MjSpec, env_geoms: list, path: pathlib.Path) -> None:
+    """Explicit contact pairs between the tool tip and every colliding environment geom.
+
+    The pair carries the tip's contact softness (robot.TIP_SOLREF / TIP_SOLIMP) whatever the
+    environment file says, and the surface's own sliding friction, so surfaces of different
+    materials slide differently.
+    """
+    tip = ROBOT_PREFIX + robot.TIP_GEOM
+    for geom in env_geoms:
+        if not (geom.contype or geom.conaffinity):
+            continue
+        if not geom.name:
+            raise SceneError(f"{path}: every colliding geom needs a name (one has none)")
+        mu = float(geom.friction[0])
+        spec.add_pair(name=f"tip_{geom.name}", geomname1=tip, geomname2=geom.name, condim=3,
+                      friction=[mu, mu, robot.TIP_FRICTION[1], robot.TIP_FRICTION[2], robot.TIP_FRICTION[2]],
+                      solref=list(robot.TIP_SOLREF), solreffriction=list(robot.TIP_SOLREF), solimp=list(robot.TIP_SOLIMP))
+
+
 def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) -> Scene:
     """Compose an environment file and the Panda into a compiled scene.
 
@@ -110,9 +134,11 @@ def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) ->
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.compiler.fusestatic = False
+    env_geoms = list(spec.geoms)
     arm = robot.arm_spec()
     base = spec.frame("robot_base") if "robot_base" in {f.name for f in spec.frames} else spec.worldbody.add_frame()
     spec.attach(arm, frame=base, prefix=ROBOT_PREFIX)
+    _add_tip_pairs(spec, env_geoms, path)
     try:
         model = spec.compile()
     except ValueError as e:

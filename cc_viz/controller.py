@@ -1,0 +1,185 @@
+"""Task-space hybrid force-motion impedance control (paper Eqs. 2, 3) and controller blending (Eq. 6).
+
+    h_c = Lambda xdd_d + Gamma xd_d + eta + Kp dx + Kd dxd + h_ff      (motion axes)
+    u   = J^T h_c + (I - J^T Jbar^T) tau_posture,   clipped to the Panda's torque limits
+
+Gains are true stiffness (Kp in N/m and Nm/rad, as in the paper); damping comes from a damping
+ratio and the task-space inertia, Kd_i = 2 zeta sqrt(Kp_i Lambda_ii). Translational axes selected
+for force control (world frame, or a given frame) track a target force instead of a position:
+feed-forward force + proportional and small integral correction on the measured force + damping.
+
+The default controller and the transition-phase controller are the same law with different
+gains (``Impedance``); ``blend`` mixes their outputs, u = (1 - alpha) u1 + alpha u2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+
+from cc_viz import robot
+from cc_viz.dynamics import Terms
+
+
+@dataclass(frozen=True)
+class Impedance:
+    """Diagonal task-space impedance.
+
+    Attributes:
+        stiffness: (6,) [N/m, N/m, N/m, Nm/rad, Nm/rad, Nm/rad], world axes.
+        damping_ratio: zeta; Kd_i = 2 zeta sqrt(Kp_i Lambda_ii).
+    """
+
+    stiffness: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 150.0, 150.0, 150.0)
+    damping_ratio: float = 1.0
+
+    def __post_init__(self):
+        k = np.asarray(self.stiffness, dtype=float)
+        if k.shape != (6,) or not np.all(np.isfinite(k)) or np.any(k <= 0):
+            raise ValueError(f"stiffness must be 6 positive finite numbers [N/m x3, Nm/rad x3], got {self.stiffness}")
+        if not (np.isfinite(self.damping_ratio) and self.damping_ratio > 0):
+            raise ValueError(f"damping_ratio must be positive, got {self.damping_ratio}")
+
+    def scaled(self, translation_scale: float) -> "Impedance":
+        """The same impedance with the translational stiffness multiplied by a factor."""
+        k = np.asarray(self.stiffness, dtype=float).copy()
+        k[:3] *= translation_scale
+        return replace(self, stiffness=tuple(k))
+
+
+#: The transition-phase controller's fixed low gains Kp*, Kd* (paper Sec. 5.2).
+TRANSITION_IMPEDANCE = Impedance(stiffness=(300.0, 300.0, 300.0, 60.0, 60.0, 60.0), damping_ratio=1.0)
+
+
+@dataclass(frozen=True)
+class ForceGains:
+    """Force-control gains along the force-controlled axes.
+
+    Attributes:
+        kp: proportional gain on the force error [N/N].
+        ki: integral gain [1/s] (small: removes the steady-state error).
+        damping_ns_per_m: velocity damping along force axes [N s/m] (no motion target there).
+        integral_limit_n: anti-windup bound on the integral term [N].
+    """
+
+    kp: float = 0.3
+    ki: float = 8.0
+    damping_ns_per_m: float = 40.0
+    integral_limit_n: float = 15.0
+
+
+@dataclass
+class Reference:
+    """What the end-effector should do at one instant (world frame).
+
+    Attributes:
+        position: (3,) [m]; rotation: (3, 3) world <- ee.
+        velocity: (6,) [m/s; rad/s]; acceleration: (6,) [m/s^2; rad/s^2].
+        force_axes: (3,) bool, translational axes under force control.
+        force_n: (3,) force the tool should apply on the environment along those axes [N].
+        frame: (3, 3) rotation whose columns are the axes force_axes refers to (default world).
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    force_axes: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
+    force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+
+def pose_error(p_d: np.ndarray, R_d: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(6,) pose error [m; rad]: position difference and the rotation vector of R_d R^T (world)."""
+    return np.concatenate([p_d - p, pin.log3(R_d @ R.T)])
+
+
+class TaskSpaceController:
+    """One instance of the law with its own force-integral state.
+
+    Args:
+        impedance: the stiffness and damping ratio used when none is passed to ``compute``.
+        force_gains: gains on force-controlled axes.
+        posture: (7,) joint angles [rad] the null-space term pulls towards.
+        posture_stiffness: [Nm/rad]; posture_damping: [Nm s/rad].
+    """
+
+    def __init__(self, impedance: Impedance = Impedance(), force_gains: ForceGains = ForceGains(),
+                 posture: np.ndarray = robot.Q_READY, posture_stiffness: float = 10.0,
+                 posture_damping: float = 2.0):
+        self.impedance = impedance
+        self.force_gains = force_gains
+        self.posture = np.asarray(posture, dtype=float)
+        self.posture_stiffness = posture_stiffness
+        self.posture_damping = posture_damping
+        self.force_integral = np.zeros(3)
+
+    def reset(self) -> None:
+        self.force_integral[:] = 0.0
+
+    def compute(self, terms: Terms, q: np.ndarray, qd: np.ndarray, ref: Reference, f_ext_world: np.ndarray,
+                dt: float, impedance: Impedance | None = None, h_ff: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques (7,) [Nm] for the reference at the current state.
+
+        Args:
+            terms: dynamics at (q, qd) from ``ArmDynamics.update``.
+            f_ext_world: (3,) measured external force on the tool [N] (world); the tool applies
+                -f_ext_world on the environment.
+            dt: control period [s] (for the force integral).
+            impedance: gains for this step (variable impedance); default ``self.impedance``.
+            h_ff: (6,) feed-forward wrench [N; Nm] (e.g. cancelling predicted friction).
+        """
+        imp = impedance or self.impedance
+        k = np.asarray(imp.stiffness)
+        lam_diag = np.clip(np.diag(terms.Lambda), 1e-6, None)
+        kd = 2.0 * imp.damping_ratio * np.sqrt(k * lam_diag)
+
+        # Selection in the force frame: S projects translations onto force-controlled axes.
+        F = ref.frame
+        S = F @ np.diag(ref.force_axes.astype(float)) @ F.T
+        P = np.eye(6)
+        P[:3, :3] -= S  # motion subspace
+
+        dx = pose_error(ref.position, ref.rotation, terms.p, terms.R)
+        dxd = ref.velocity - terms.xd
+        # Inertial terms act on the motion subspace's targets but are not projected afterwards:
+        # Lambda's off-diagonal part is what keeps a force axis still while others accelerate.
+        h = terms.Lambda @ (P @ ref.acceleration) + terms.Gamma @ (P @ ref.velocity) + terms.eta
+        h += P @ (k * dx + kd * dxd)
+        if ref.force_axes.any():
+            g = self.force_gains
+            f_applied = -np.asarray(f_ext_world)
+            err = S @ (ref.force_n - f_applied)
+            self.force_integral = np.clip(self.force_integral + g.ki * err * dt,
+                                          -g.integral_limit_n, g.integral_limit_n)
+            self.force_integral = S @ self.force_integral
+            h[:3] += S @ ref.force_n + g.kp * err + self.force_integral - g.damping_ns_per_m * (S @ terms.xd[:3])
+        else:
+            self.force_integral[:] = 0.0
+        if h_ff is not None:
+            h += P @ h_ff
+        u = terms.J.T @ h
+        # Null-space posture torque: (I - J^T Jbar^T) keeps it from disturbing the task.
+        tau0 = self.posture_stiffness * (self.posture - q) - self.posture_damping * qd
+        u += tau0 - terms.J.T @ (terms.Jbar.T @ tau0)
+        return clip_torque(u)
+
+
+def clip_torque(u: np.ndarray) -> np.ndarray:
+    """Torques clipped to the Panda's limits [Nm]; non-finite values become zero (fail safe)."""
+    u = np.where(np.isfinite(u), u, 0.0)
+    return np.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM)
+
+
+def blend(u1: np.ndarray, u2: np.ndarray, alpha: float) -> np.ndarray:
+    """Eq. 6: u = (1 - alpha) u1 + alpha u2, alpha clipped to [0, 1]."""
+    a = min(max(float(alpha), 0.0), 1.0)
+    return (1.0 - a) * u1 + a * u2
+
+
+def blend_alpha(t_since_start: float, duration: float, towards_transition: bool) -> float:
+    """Activation of the transition controller: alpha = t/T into it, 1 - t/T back out."""
+    a = min(max(t_since_start / duration, 0.0), 1.0) if duration > 0 else 1.0
+    return a if towards_transition else 1.0 - a

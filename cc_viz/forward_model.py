@@ -1,0 +1,119 @@
+"""Online forward model of the end-effector force per contact mode -> stiffness and feed-forward.
+
+While no contact change is expected, the default controller predicts the external force on the
+tool from the motion (paper Sec. 5, after Sidhik et al.'s variable impedance controller):
+
+    f_hat = W phi,   phi = [|f_n| v_hat (3), v (3), 1]
+
+with v the end-effector velocity [m/s], v_hat its direction and |f_n| the magnitude of the force
+along the force-controlled axes [N] (Coulomb friction is |f_n| mu along -v_hat; the v terms
+capture viscous drag). W (3 x 7) is fitted by recursive least squares with forgetting, one model
+per contact mode (free space, on the table, on table and wall, ...).
+
+* Its prediction error drives variable impedance: a large error (unexpected forces) stiffens the
+  motion axes within bounds, a small one relaxes them again, smoothly (first-order filter).
+* Its prediction along the motion axes is the resistive force to cancel: h_ff = -f_hat there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+N_FEATURES = 7
+
+
+def features(velocity: np.ndarray, normal_force_n: float) -> np.ndarray:
+    """phi (7,) from the end-effector linear velocity (3,) [m/s] and normal force magnitude [N]."""
+    speed = float(np.linalg.norm(velocity))
+    direction = velocity / speed if speed > 1e-3 else velocity / 1e-3  # smooth through zero speed
+    return np.concatenate([abs(normal_force_n) * direction, velocity, [1.0]])
+
+
+class WrenchModel:
+    """Recursive least squares from features to the external force (3,) in one contact mode.
+
+    Args:
+        forgetting: RLS forgetting factor per update (0 < forgetting <= 1).
+        prior_variance: initial parameter covariance scale.
+    """
+
+    def __init__(self, forgetting: float = 0.999, prior_variance: float = 10.0):
+        if not 0.0 < forgetting <= 1.0:
+            raise ValueError(f"forgetting must be in (0, 1], got {forgetting}")
+        self.forgetting = forgetting
+        self.W = np.zeros((3, N_FEATURES))
+        self.P = np.eye(N_FEATURES) * prior_variance
+        self.n_updates = 0
+
+    def predict(self, phi: np.ndarray) -> np.ndarray:
+        return self.W @ phi
+
+    def update(self, phi: np.ndarray, f_measured: np.ndarray) -> np.ndarray:
+        """One RLS step; returns the prediction error before the update (3,) [N]."""
+        err = f_measured - self.W @ phi
+        Pphi = self.P @ phi
+        gain = Pphi / (self.forgetting + phi @ Pphi)
+        self.W += np.outer(err, gain)
+        self.P = (self.P - np.outer(gain, Pphi)) / self.forgetting
+        self.P = 0.5 * (self.P + self.P.T)
+        self.n_updates += 1
+        return err
+
+
+@dataclass(frozen=True)
+class AdaptationConfig:
+    """How prediction error maps to stiffness.
+
+    Attributes:
+        error_low_n / error_high_n: filtered error [N] below which stiffness is nominal and above
+            which it is at its maximum (linear in between).
+        max_scale: the largest stiffness multiplier on the motion axes.
+        time_constant_s: smoothing of the error and the scale [s].
+        min_updates: updates before a mode's predictions are trusted for h_ff.
+    """
+
+    error_low_n: float = 1.0
+    error_high_n: float = 5.0
+    max_scale: float = 2.0
+    time_constant_s: float = 0.2
+    min_updates: int = 200
+
+
+class ForwardModel:
+    """Per-contact-mode wrench models, the filtered prediction error and the stiffness scale."""
+
+    def __init__(self, config: AdaptationConfig = AdaptationConfig()):
+        self.config = config
+        self.models: dict[str, WrenchModel] = {}
+        self.filtered_error_n = 0.0
+        self.stiffness_scale = 1.0
+
+    def model(self, mode: str) -> WrenchModel:
+        if mode not in self.models:
+            self.models[mode] = WrenchModel()
+        return self.models[mode]
+
+    def step(self, mode: str, velocity: np.ndarray, normal_force_n: float, f_measured: np.ndarray,
+             dt: float, learn: bool = True) -> np.ndarray:
+        """Predict, learn (if allowed), adapt the stiffness scale; returns the prediction (3,) [N]."""
+        m = self.model(mode)
+        phi = features(velocity, normal_force_n)
+        f_hat = m.predict(phi)
+        err = np.linalg.norm(f_measured - f_hat)
+        if learn:
+            m.update(phi, f_measured)
+        c = self.config
+        a = min(dt / c.time_constant_s, 1.0)
+        self.filtered_error_n += a * (err - self.filtered_error_n)
+        ramp = np.clip((self.filtered_error_n - c.error_low_n) / (c.error_high_n - c.error_low_n), 0.0, 1.0)
+        target = 1.0 + (c.max_scale - 1.0) * ramp
+        self.stiffness_scale += a * (target - self.stiffness_scale)
+        return f_hat if m.n_updates >= c.min_updates else np.zeros(3)
+
+    def feed_forward(self, f_hat: np.ndarray, motion_axes: np.ndarray) -> np.ndarray:
+        """h_ff (6,): cancel the predicted external force along the motion axes (bool (3,))."""
+        h = np.zeros(6)
+        h[:3] = -np.where(motion_axes, f_hat, 0.0)
+        return h

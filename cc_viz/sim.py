@@ -1,0 +1,93 @@
+"""The one place physics is stepped: a MuJoCo scene with seeded sensor noise.
+
+The controller sees what a real robot would: joint encoders (optionally noisy) and the wrist F/T
+sensor (optionally noisy, world frame). Ground truth (true end-effector position, the tool's
+contacts) is available separately for metrics, never to the controller.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from cc_viz import robot
+from cc_viz.scene import Scene
+
+
+class Simulator:
+    """Steps a scene at its timestep (1 ms) with torque control.
+
+    Args:
+        scene: the compiled scene.
+        q0: (7,) start joint angles [rad].
+        ft_noise_n: standard deviation of the F/T force noise per axis [N].
+        encoder_noise_rad: standard deviation of the joint encoder noise [rad].
+        seed: seeds the noise; the same seed reproduces a run exactly.
+    """
+
+    def __init__(self, scene: Scene, q0: np.ndarray = robot.Q_READY, ft_noise_n: float = 0.0,
+                 encoder_noise_rad: float = 0.0, seed: int = 0):
+        self.scene = scene
+        self.model = scene.model
+        self.data = mujoco.MjData(self.model)
+        self.ft_noise_n = float(ft_noise_n)
+        self.encoder_noise_rad = float(encoder_noise_rad)
+        self.rng = np.random.default_rng(seed)
+        self._qa, self._va = scene.qpos_adr, scene.dof_adr
+        self.reset(q0)
+
+    def reset(self, q0: np.ndarray = robot.Q_READY) -> None:
+        """Arm at rest at q0, time zero (the noise stream continues)."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._qa] = q0
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def dt(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def step(self, torque: np.ndarray) -> None:
+        """Apply joint torques [Nm] (the motors clip them to the Panda's limits) for one step."""
+        self.data.ctrl[:] = torque
+        mujoco.mj_step(self.model, self.data)
+
+    # What the controller sees.
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True joint angles [rad] and velocities [rad/s] (7,) each (copies)."""
+        return self.data.qpos[self._qa].copy(), self.data.qvel[self._va].copy()
+
+    def measured_joint_angles(self) -> np.ndarray:
+        """Encoder reading: true angles plus seeded Gaussian noise [rad]."""
+        q = self.data.qpos[self._qa].copy()
+        if self.encoder_noise_rad > 0:
+            q += self.rng.normal(0.0, self.encoder_noise_rad, 7)
+        return q
+
+    def measured_force(self) -> np.ndarray:
+        """External force on the tool in world frame [N], from the F/T sensor, with seeded noise."""
+        f = self.scene.external_force_world(self.data)
+        if self.ft_noise_n > 0:
+            f = f + self.rng.normal(0.0, self.ft_noise_n, 3)
+        return f
+
+    # Ground truth, for metrics only.
+    def ee_position(self) -> np.ndarray:
+        return self.data.site_xpos[self.scene.ee_site].copy()
+
+    def tool_contacts(self) -> list[tuple[str, np.ndarray]]:
+        """(environment geom name, contact point [m]) for every contact of the tool tip."""
+        out = []
+        tip, names = self.scene.tip_geom, self.scene.env_geom_names
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            if c.geom1 == tip or c.geom2 == tip:
+                other = c.geom2 if c.geom1 == tip else c.geom1
+                out.append((names.get(int(other), f"geom{other}"), c.pos.copy()))
+        return out
+
+    def is_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel)))
