@@ -1,0 +1,308 @@
+"""Drawing helpers over the 3D scene, fed with plain numpy arrays.
+
+- :class:`BeliefOverlay`: one contact belief: the anticipated-contact region as a translucent
+  ellipsoid, its mean, and the true contact points met so far.
+- :class:`PathOverlay`: the target path (grey), the parts inside each contact's region in that
+  contact's colour, and each boundary point p_c.
+- :class:`TraceOverlay`: the actual end-effector trace, coloured by phase (:data:`PHASE_COLORS`),
+  buffered and bounded.
+
+Colours are viser colours: a 3-tuple of ints 0-255 or floats 0-1. Positions are world frame [m],
+quaternions wxyz.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+
+# End-effector trace colours by phase [RGB 0-255], indexed by the phase int.
+PHASE_DEFAULT, PHASE_BLENDING, PHASE_TRANSITION, PHASE_CONTACT = 0, 1, 2, 3
+PHASE_COLORS = np.array([
+    (40, 110, 220),   # 0 default controller: blue
+    (240, 160, 20),   # 1 blending between default and transition controller: amber
+    (150, 60, 200),   # 2 transition (low-gain) phase, approaching contact: purple
+    (220, 40, 40),    # 3 in contact: red
+], dtype=np.uint8)
+_UNKNOWN_PHASE_RGB = np.array((128, 128, 128), dtype=np.uint8)
+PATH_RGB = (150, 150, 150)
+
+
+def rgb_uint8(color) -> np.ndarray:
+    """A viser colour (ints 0-255 or floats 0-1) -> (3,) uint8, the way viser reads it."""
+    c = np.asarray(color)
+    if c.dtype == np.uint8:
+        return c.reshape(3)
+    if np.issubdtype(c.dtype, np.floating):
+        return np.clip(c * 255.0, 0, 255).astype(np.uint8).reshape(3)
+    return np.clip(c, 0, 255).astype(np.uint8).reshape(3)
+
+
+def ellipsoid_from_covariance(cov: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """Semi-axes and orientation of {p : (p - mu)^T cov^-1 (p - mu) <= lam}.
+
+    Args:
+        cov: (3, 3) symmetric positive definite covariance [m^2].
+        lam: the region's chi-square threshold (dimensionless).
+
+    Returns:
+        semi_axes (3,) [m] and wxyz (4,): the rotation whose columns are the axes (det +1).
+    """
+    w, V = np.linalg.eigh(np.asarray(cov, dtype=float))
+    if np.linalg.det(V) < 0:
+        V[:, 0] = -V[:, 0]
+    return np.sqrt(lam * np.clip(w, 0.0, None)), vtf.SO3.from_matrix(V).wxyz
+
+
+def _segments(points: np.ndarray) -> np.ndarray:
+    """(N, 3) polyline -> (N-1, 2, 3) segments."""
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+class BeliefOverlay:
+    """One contact's belief: region ellipsoid (opacity ~0.3), mean marker, true contact points.
+
+    Nodes: ``<name>/region`` (unit icosphere scaled by the semi-axes), ``<name>/mean``,
+    ``<name>/true_points`` (point cloud, world frame). ``name`` itself is a frame holding them.
+
+    Args:
+        server: the viser server.
+        name: scene node path, e.g. "/beliefs/table".
+        color: the contact's colour.
+        opacity: the ellipsoid's opacity.
+        mean_radius_m, point_size_m: marker sizes [m].
+    """
+
+    def __init__(self, server: viser.ViserServer, name: str, color, *, opacity: float = 0.3,
+                 mean_radius_m: float = 0.007, point_size_m: float = 0.012) -> None:
+        self.server = server
+        self.name = name
+        self.color = tuple(int(c) for c in rgb_uint8(color))
+        api = server.scene
+        self.root = api.add_frame(name, show_axes=False)
+        self.ellipsoid = api.add_icosphere(f"{name}/region", radius=1.0, color=self.color, subdivisions=3,
+                                           opacity=opacity, scale=(0.01, 0.01, 0.01), cast_shadow=False,
+                                           receive_shadow=False)
+        self.mean = api.add_icosphere(f"{name}/mean", radius=mean_radius_m, color=self.color, subdivisions=2)
+        dark = tuple(int(0.6 * c) for c in self.color)
+        self._points = np.zeros((0, 3), dtype=np.float32)
+        self._true = api.add_point_cloud(f"{name}/true_points", self._points, dark, point_size=point_size_m,
+                                         point_shape="circle", visible=False)
+
+    def set(self, center: np.ndarray, semi_axes: np.ndarray, wxyz: np.ndarray) -> None:
+        """Place the region: centre (3,) [m], semi-axes (3,) [m] along the columns of wxyz's rotation."""
+        with self.server.atomic():
+            self.ellipsoid.position = center
+            self.ellipsoid.wxyz = wxyz
+            self.ellipsoid.scale = tuple(float(a) for a in np.maximum(semi_axes, 1e-6))
+            self.mean.position = center
+
+    def set_from_covariance(self, mean: np.ndarray, cov: np.ndarray, lam: float) -> None:
+        """Place the region from a Gaussian belief: mean (3,) [m], cov (3, 3) [m^2], threshold lam."""
+        semi_axes, wxyz = ellipsoid_from_covariance(cov, lam)
+        self.set(mean, semi_axes, wxyz)
+
+    def add_true_point(self, p: np.ndarray) -> None:
+        """Add a true (ground-truth) contact point (3,) [m]."""
+        self._points = np.vstack([self._points, np.asarray(p, dtype=np.float32).reshape(1, 3)])
+        self._true.points = self._points
+        self._true.visible = True
+
+    def clear_true_points(self) -> None:
+        self._points = np.zeros((0, 3), dtype=np.float32)
+        self._true.visible = False
+        self._true.points = self._points
+
+    @property
+    def true_points(self) -> np.ndarray:
+        """(K, 3) the true contact points added so far [m]."""
+        return self._points.copy()
+
+    @property
+    def visible(self) -> bool:
+        return self.root.visible
+
+    @visible.setter
+    def visible(self, visible: bool) -> None:
+        self.root.visible = visible
+
+    def remove(self) -> None:
+        self.root.remove()
+
+
+class PathOverlay:
+    """The target path, the parts inside each anticipated region, and the boundary points p_c.
+
+    Nodes under ``name``: ``path`` (grey segments), ``inside_<k>`` (contact k's colour, thicker),
+    ``p_c_<k>`` (a sphere). Thicknesses are in screen pixels.
+    """
+
+    def __init__(self, server: viser.ViserServer, name: str = "/path", *, color=PATH_RGB,
+                 thickness_px: float = 2.0, highlight_px: float = 5.0, marker_radius_m: float = 0.009) -> None:
+        self.server = server
+        self.name = name
+        self.color = rgb_uint8(color)
+        self.thickness_px = thickness_px
+        self.highlight_px = highlight_px
+        self.marker_radius_m = marker_radius_m
+        self.root = server.scene.add_frame(name, show_axes=False)
+        self.path: viser.SceneNodeHandle | None = None
+        self.inside: list[viser.SceneNodeHandle] = []
+        self.markers: list[viser.SceneNodeHandle | None] = []
+
+    def clear(self) -> None:
+        """Remove the drawn path (the overlay stays usable)."""
+        for h in [self.path, *self.inside, *self.markers]:
+            if h is not None:
+                h.remove()
+        self.path, self.inside, self.markers = None, [], []
+
+    def set_path(self, points: np.ndarray, inside_masks: Sequence[np.ndarray] = (), colors: Sequence = (),
+                 p_c: Sequence[np.ndarray | None] = ()) -> None:
+        """Draw a path.
+
+        Args:
+            points: (N, 3) path positions [m], in order.
+            inside_masks: per contact, (N,) bool: point i lies inside that contact's region. A
+                segment is highlighted when either end is inside.
+            colors: per contact, its colour.
+            p_c: per contact, the boundary point (3,) [m] where the path enters the region, or
+                None if it never does.
+        """
+        pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        if len(inside_masks) != len(colors) or (len(p_c) and len(p_c) != len(colors)):
+            raise ValueError(f"{len(inside_masks)} masks, {len(colors)} colours and {len(p_c)} p_c points: "
+                             "give one of each per contact")
+        api = self.server.scene
+        with self.server.atomic():
+            self.clear()
+            segs = _segments(pts) if len(pts) >= 2 else np.zeros((0, 2, 3), np.float32)
+            self.path = api.add_line_segments(
+                f"{self.name}/path", segs, np.broadcast_to(self.color, segs.shape).copy(),
+                thickness=self.thickness_px, thickness_units="screen", visible=len(segs) > 0)
+            for k, (mask, color) in enumerate(zip(inside_masks, colors)):
+                mask = np.asarray(mask, dtype=bool).reshape(-1)
+                if mask.shape != (len(pts),):
+                    raise ValueError(f"inside_masks[{k}] has shape {mask.shape}, expected ({len(pts)},)")
+                sel = mask[:-1] | mask[1:] if len(segs) else np.zeros(0, bool)
+                hs = segs[sel]
+                self.inside.append(api.add_line_segments(
+                    f"{self.name}/inside_{k}", hs, np.broadcast_to(rgb_uint8(color), hs.shape).copy(),
+                    thickness=self.highlight_px, thickness_units="screen", visible=len(hs) > 0))
+            for k, p in enumerate(p_c):
+                if p is None:
+                    self.markers.append(None)
+                    continue
+                self.markers.append(api.add_icosphere(
+                    f"{self.name}/p_c_{k}", radius=self.marker_radius_m,
+                    color=tuple(int(c) for c in rgb_uint8(colors[k])), subdivisions=2,
+                    position=np.asarray(p, dtype=float).reshape(3)))
+
+    @property
+    def visible(self) -> bool:
+        return self.root.visible
+
+    @visible.setter
+    def visible(self, visible: bool) -> None:
+        self.root.visible = visible
+
+    def remove(self) -> None:
+        self.root.remove()
+
+
+class TraceOverlay:
+    """The end-effector's actual trace, one line segment per step, coloured by phase.
+
+    ``append`` only buffers; the drawing is pushed to the browser every ``flush_every`` appends
+    (or on :meth:`flush`). At most ``max_points`` points are kept: when full, the oldest tenth is
+    dropped. A segment takes the colour of the phase at its end point; phases outside
+    :data:`PHASE_COLORS` are drawn grey.
+
+    Args:
+        server: the viser server.
+        name: scene node path.
+        max_points: bound on the kept points.
+        flush_every: push after this many appends.
+        thickness_px: line width in screen pixels.
+        palette: (P, 3) uint8 colours indexed by phase.
+    """
+
+    def __init__(self, server: viser.ViserServer, name: str = "/trace", *, max_points: int = 5000,
+                 flush_every: int = 10, thickness_px: float = 3.0, palette: np.ndarray = PHASE_COLORS) -> None:
+        if max_points < 2 or flush_every < 1:
+            raise ValueError(f"need max_points >= 2 and flush_every >= 1, got {max_points}, {flush_every}")
+        self.server = server
+        self.name = name
+        self.max_points = max_points
+        self.flush_every = flush_every
+        self.palette = np.vstack([np.asarray(palette, dtype=np.uint8), _UNKNOWN_PHASE_RGB])
+        self._pts = np.zeros((max_points, 3), dtype=np.float32)
+        self._phase = np.zeros(max_points, dtype=np.int64)
+        self._n = 0
+        self._pending = 0
+        self.handle = server.scene.add_line_segments(
+            name, np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8), thickness=thickness_px,
+            thickness_units="screen", visible=False)
+        self._visible = True
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def points(self) -> np.ndarray:
+        """(n, 3) the kept points [m], oldest first."""
+        return self._pts[:self._n].copy()
+
+    @property
+    def phases(self) -> np.ndarray:
+        return self._phase[:self._n].copy()
+
+    def append(self, point: np.ndarray, phase: int) -> None:
+        """Buffer one end-effector position (3,) [m] in the given phase; push every flush_every."""
+        if self._n == self.max_points:
+            drop = max(1, self.max_points // 10)
+            self._pts[:-drop] = self._pts[drop:]
+            self._phase[:-drop] = self._phase[drop:]
+            self._n -= drop
+        self._pts[self._n] = point
+        self._phase[self._n] = phase
+        self._n += 1
+        self._pending += 1
+        if self._pending >= self.flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Push the buffered trace to the browser now."""
+        self._pending = 0
+        n = self._n
+        if n < 2:
+            self.handle.visible = False
+            return
+        ph = self._phase[1:n]
+        idx = np.where((ph >= 0) & (ph < len(self.palette) - 1), ph, len(self.palette) - 1)
+        rgb = self.palette[idx]
+        with self.server.atomic():
+            self.handle.points = _segments(self._pts[:n])
+            self.handle.colors = np.repeat(rgb[:, None, :], 2, axis=1)
+            self.handle.visible = self._visible
+
+    def clear(self) -> None:
+        """Forget the trace (e.g. at the start of a trial)."""
+        self._n = 0
+        self._pending = 0
+        self.handle.visible = False
+
+    @property
+    def visible(self) -> bool:
+        return self._visible
+
+    @visible.setter
+    def visible(self, visible: bool) -> None:
+        self._visible = visible
+        self.handle.visible = visible and self._n >= 2
+
+    def remove(self) -> None:
+        self.handle.remove()

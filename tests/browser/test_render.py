@@ -1,0 +1,54 @@
+"""The scene really renders in a real browser: Chromium shows the table, robot and a belief region."""
+
+import io
+import pathlib
+import time
+
+import numpy as np
+import viser
+from PIL import Image
+
+from cc_viz.viz.overlays import BeliefOverlay
+from cc_viz.viz.scene_view import SceneView
+
+ARTIFACTS = pathlib.Path(__file__).resolve().parents[2] / "test-artifacts"
+BACKGROUND_RGB = np.array([255, 255, 255])  # viser's default canvas background
+TIMEOUT_S = 60.0
+
+
+def table_mask(img: np.ndarray) -> np.ndarray:
+    """Pixels in the lit table's colour range (a warm tan: R > G > B by 12-45 each, not dark)."""
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    return (r - g >= 12) & (r - g <= 45) & (g - b >= 12) & (g - b <= 45) & (r >= 120)
+
+
+def non_background(img: np.ndarray) -> np.ndarray:
+    return np.abs(img.astype(int) - BACKGROUND_RGB).sum(-1) > 30
+
+
+def test_scene_renders_in_chromium(browser, three_scene):
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    page = None
+    try:
+        SceneView(server, three_scene, low_poly=True)
+        belief = BeliefOverlay(server, "/beliefs/table", (40, 90, 230))
+        belief.set(np.array([0.55, 0.0, 0.05]), np.array([0.08, 0.05, 0.03]), np.array([1.0, 0.0, 0.0, 0.0]))
+        page = browser.new_page(viewport={"width": 800, "height": 600})
+        page.goto(f"http://127.0.0.1:{server.get_port()}")
+        canvas = page.locator("canvas").first
+        t0 = time.monotonic()
+        while True:  # the first frame takes 5-10 s (shader compile in software WebGL)
+            png = canvas.screenshot()
+            img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+            table, content = table_mask(img).mean(), non_background(img).mean()
+            if (table > 0.03 and content > 0.2) or time.monotonic() - t0 > TIMEOUT_S:
+                break
+            time.sleep(0.25)
+        ARTIFACTS.mkdir(exist_ok=True)
+        (ARTIFACTS / "render.png").write_bytes(png)
+        assert content > 0.2, f"only {content:.1%} of the canvas differs from the background"
+        assert table > 0.03, f"only {table:.1%} of the canvas has the table's colour"
+    finally:
+        if page is not None:
+            page.close()
+        server.stop()
