@@ -1,0 +1,474 @@
+"""One trial of a changing-contact task at 1 kHz: plan, phase machine, contact detection, record.
+
+Per segment of the target trajectory P the trial plans, from the current beliefs, where the path
+enters each pending contact's anticipated region (p_c, Eq. 5) and retimes the segment (Eq. 7) so
+the path speed reaches the approach velocity exactly at p_c while the controller output blends
+into the low-gain transition controller over the same window (Eq. 6). Then, per contact:
+
+    default -> blending in -> transition (approach velocity) -> contact detected (F/T, debounced)
+    -> impact force measured -> stable contact -> blending out, force control on the contact normal
+
+An early contact cuts its segment short (the next segment starts where the tool stopped); a late
+one extends the segment along its direction at the approach velocity until contact; leaving the
+region without contact blends back out. A trial that exceeds its timeout (simulated time) ends
+with a status saying which contact never came.
+
+Learning is not done here: the trial returns a ``TrialRecord`` (measurements, impact forces,
+metrics, time series) and ``experiment`` updates the beliefs and approach velocities from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cc_viz import prediction, retiming
+from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
+from cc_viz.dynamics import ArmDynamics
+from cc_viz.forward_model import ForwardModel
+from cc_viz.sim import Simulator
+from cc_viz.trajectory import Waypoint, build_trajectory
+
+# Phases, as recorded in the time series (and colored by the viewer).
+DEFAULT, BLENDING, TRANSITION, CONTACT = 0, 1, 2, 3
+PHASE_NAMES = ("default", "blending", "transition", "contact")
+CONTROLLERS = ("framework", "reactive", "cautious")
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment of P and the contact it is expected to end in (None: free motion)."""
+
+    waypoint: Waypoint
+    contact: str | None = None
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Trial parameters (from the task's [controller] table).
+
+    Attributes:
+        impedance / transition_impedance: default gains and the transition phase's Kp*, Kd*.
+        transition_time_s: T of Eqs. 6 and 7 [s].
+        lam: region scale lambda (chi-square ppf of the confidence, 3 dof).
+        contact_threshold_n: bias-corrected force along the motion that means contact [N].
+        debounce_s: the force must stay above the threshold this long [s].
+        stable_contact_s: time in contact before blending back out [s].
+        impact_window_s: the impact force is the peak within this window after detection [s].
+        timeout_s: simulated time after which the trial gives up [s].
+        hold_force_n: force along a new contact's normal while the next segment does not say [N].
+    """
+
+    impedance: Impedance = Impedance()
+    transition_impedance: Impedance = Impedance(stiffness=(300.0, 300.0, 300.0, 60.0, 60.0, 60.0))
+    transition_time_s: float = 0.4
+    lam: float = 7.814727903251178
+    contact_threshold_n: float = 3.0
+    debounce_s: float = 0.004
+    stable_contact_s: float = 0.15
+    impact_window_s: float = 0.08
+    timeout_s: float = 30.0
+    hold_force_n: float = 5.0
+
+
+@dataclass
+class ContactResult:
+    """What one trial learned about one expected contact (positions world frame [m])."""
+
+    name: str
+    detected: bool = False
+    time_s: float = float("nan")
+    measured_position_m: np.ndarray | None = None  # FK of the noisy encoders: the Kalman measurement
+    true_position_m: np.ndarray | None = None      # true end-effector position at first contact
+    contact_point_m: np.ndarray | None = None      # MuJoCo's contact point on the surface
+    surface: str | None = None                     # which environment geom was hit
+    impact_force_n: float = float("nan")           # along the motion, existing contact subtracted
+    approach_velocity_mps: float = float("nan")
+    belief_mean_m: np.ndarray | None = None        # the belief the trial planned with
+    belief_std_m: np.ndarray | None = None
+    entered_region: bool = False
+
+
+@dataclass
+class TrialRecord:
+    """Everything a trial measured. Time series are trimmed to the steps actually run."""
+
+    status: str
+    controller: str
+    completion_time_s: float
+    transition_time_s: float
+    tracking_error_m: float            # mean |p_target - p| per step (the retimed target)
+    timeline_error_m: float            # mean |P(t) - p| per step (P's original timeline)
+    peak_acceleration_mps2: float
+    peak_jerk_mps3: float
+    peak_force_n: float
+    contacts: list[ContactResult]
+    series: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    region_entries: list[tuple[str, float]] = field(default_factory=list)  # (contact, time) entered
+
+
+class _Recorder:
+    """Preallocated per-step arrays (bounded by the timeout), trimmed at the end."""
+
+    FIELDS = {"t": 1, "p_cmd": 3, "p": 3, "p_nominal": 3, "v_cmd": 1, "v_plan": 1, "v_nominal": 1, "v": 1,
+              "a": 1, "force": 3, "alpha": 1, "phase": 1}
+
+    def __init__(self, n: int):
+        self.n, self.k = n, 0
+        self.data = {k: np.zeros((n, d)) if d > 1 else np.zeros(n) for k, d in self.FIELDS.items()}
+
+    def add(self, **values) -> None:
+        if self.k < self.n:
+            for key, val in values.items():
+                self.data[key][self.k] = val
+            self.k += 1
+
+    def trimmed(self) -> dict[str, np.ndarray]:
+        return {key: arr[: self.k].copy() for key, arr in self.data.items()}
+
+
+class _Alpha:
+    """Controller activation alpha in [0, 1] as a linear ramp between two levels (Eq. 6)."""
+
+    def __init__(self) -> None:
+        self.a0, self.a1, self.t0, self.T = 0.0, 0.0, 0.0, 1.0
+
+    def value(self, t: float) -> float:
+        u = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 1.0
+        return self.a0 + (self.a1 - self.a0) * u
+
+    def ramp(self, t: float, target: float, duration: float) -> None:
+        self.a0, self.a1, self.t0, self.T = self.value(t), target, t, max(duration, 0.0)
+
+    def set(self, target: float, t: float = 0.0) -> None:
+        self.a0 = self.a1 = target
+        self.t0, self.T = t, 0.0
+
+
+def _axis_of(direction: np.ndarray) -> int:
+    return int(np.argmax(np.abs(direction)))
+
+
+class Trial:
+    """Runs one trial on a simulator. Construct, then ``run()`` (or ``step()`` repeatedly).
+
+    Args:
+        sim: the simulator, reset to the start configuration by the caller.
+        dyn: Pinocchio dynamics of the arm.
+        segments: the target trajectory P as segments.
+        start_position, start_quat_wxyz: the pose P starts from.
+        beliefs: contact name -> Belief the trial plans with.
+        approach_velocity: contact name -> approach velocity [m/s] for this trial.
+        settings: trial parameters.
+        controller: "framework" | "reactive" | "cautious".
+        posture: null-space posture [rad] (the start configuration).
+        forward_model: carried across trials (it is learned online, per contact mode).
+    """
+
+    def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
+                 beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
+                 settings: Settings, controller: str = "framework", posture=None,
+                 forward_model: ForwardModel | None = None):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        self.sim, self.dyn, self.segments, self.settings, self.kind = sim, dyn, segments, settings, controller
+        self.beliefs, self.v_approach = beliefs, approach_velocity
+        posture = sim.joint_state()[0] if posture is None else posture
+        self.ctl_default = TaskSpaceController(settings.impedance, posture=posture)
+        self.ctl_transition = TaskSpaceController(settings.transition_impedance, posture=posture)
+        self.fm = forward_model if forward_model is not None else ForwardModel()
+        self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
+        self.order = [s.contact for s in segments if s.contact]
+        self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
+                                            belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
+                        for name in self.order}
+        self.rec = _Recorder(int(settings.timeout_s / sim.dt) + 2)
+        self.alpha = _Alpha()
+        if controller == "cautious":
+            self.alpha.set(1.0)
+        self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
+        self.contact_force = np.zeros(3)              # force applied along them [N]
+        self.region_entries: list[tuple[str, float]] = []
+        self.status: str | None = None
+        self.t = 0.0
+        self.seg_index = -1
+        self.p_target = np.asarray(start_position, float).copy()
+        self.R_target = quat_to_matrix(np.asarray(start_quat_wxyz, float))
+        self._above_since: float | None = None
+        self._prev_v = None
+        self._prev_a = None
+        self._time_in_transition = 0.0
+        self._start_segment(0)
+
+    # ------------------------------------------------------------------ planning
+    def _pending(self) -> str | None:
+        for name in self.order:
+            if not self.results[name].detected:
+                return name
+        return None
+
+    def _start_segment(self, i: int) -> None:
+        self.seg_index = i
+        if i >= len(self.segments):
+            return
+        seg = self.segments[i]
+        self.seg_start_t = self.t
+        self.seg_start_p = self.p_target.copy()
+        self.seg_R = quat_to_matrix(seg.waypoint.quat_wxyz)
+        delta = seg.waypoint.position - self.seg_start_p
+        self.seg_length = float(np.linalg.norm(delta))
+        self.seg_dir = delta / self.seg_length if self.seg_length > 1e-9 else np.zeros(3)
+        self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
+        self.seg_contact_t: float | None = None
+        self.seg_timing = None
+        if self.seg_length <= 1e-9:
+            return  # a hold: stay put for the segment's duration
+        one = build_trajectory(self.seg_start_p, seg.waypoint.quat_wxyz, [seg.waypoint], dt=self.sim.dt)
+        events, self.seg_regions = self._events(one)
+        end = "clip" if self.seg_expects else "stop"
+        self.seg_timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=self.sim.dt, end=end)
+        self._windows = list(self.seg_timing.windows)
+        if self.kind == "cautious":
+            self._windows = []
+
+    def _events(self, one) -> tuple[list, list]:
+        """Approach/Release events for this segment from the pending contact's region."""
+        pending = self._pending()
+        T = self.settings.transition_time_s
+        if pending is None or self.kind == "reactive":
+            return [], []
+        v2 = self.v_approach[pending]
+        if self.kind == "cautious":
+            return [retiming.Approach(s_c=float(one.s[1]), v2=v2, T=T)], []
+        belief = self.beliefs[pending]
+        events, regions, start = [], [], 0
+        inside_now = self.alpha.a1 >= 1.0  # already in the transition phase
+        while start < len(one.s):
+            cross = prediction.region_crossing(one.position, belief, self.settings.lam, start)
+            if cross.enter is None:
+                break
+            regions.append((pending, cross.enter, cross.exit))
+            if not (cross.enter == 0 and inside_now):
+                events.append(retiming.Approach(s_c=float(one.s[cross.enter]), v2=v2, T=T))
+            if cross.exit is None:
+                break
+            events.append(retiming.Release(s_e=float(one.s[cross.exit]), T=T))
+            start = cross.exit + 1
+        if not events and inside_now and self.seg_expects is None:
+            pass  # the whole segment is inside the region: stay in transition
+        return events, regions
+
+    # ------------------------------------------------------------------ one control step
+    def _reference(self) -> tuple[np.ndarray, float, float, int]:
+        """Target position, path speed, path acceleration, and the phase from the plan."""
+        tau = self.t - self.seg_start_t
+        seg = self.segments[self.seg_index]
+        if self.seg_contact_t is not None or self.seg_length <= 1e-9:
+            return self.p_target, 0.0, 0.0, -1
+        timing = self.seg_timing
+        if tau <= timing.t_end:
+            s = float(timing.s_at(tau))
+            v = float(timing.v_at(tau))
+            a = float(np.interp(tau, timing.t, timing.a))
+        elif self.seg_expects is not None:  # late contact: extend along the segment at v2
+            v = float(timing.v[-1])
+            s = timing.s_total + v * (tau - timing.t_end)
+            a = 0.0
+        else:
+            s, v, a = timing.s_total, 0.0, 0.0
+        del seg
+        return self.seg_start_p + self.seg_dir * s, v, a, -1
+
+    def _update_alpha_from_plan(self) -> None:
+        """Start the ramps of the plan's windows when their time comes (framework only)."""
+        if self.kind != "framework" or self.seg_timing is None or self.seg_contact_t is not None:
+            return
+        tau = self.t - self.seg_start_t
+        while self._windows and self._windows[0].t_start <= tau + 1e-12:
+            w = self._windows.pop(0)
+            if w.kind == "approach":
+                self.alpha.ramp(self.t, 1.0, w.t_end - w.t_start)
+                self.region_entries.append((self._pending() or "", self.t + (w.t_end - w.t_start)))
+                if self._pending():
+                    self.results[self._pending()].entered_region = True
+            elif w.kind == "release":
+                self.alpha.ramp(self.t, 0.0, w.t_end - w.t_start)
+
+    def step(self) -> bool:
+        """One 1 ms control step; returns False when the trial is over."""
+        if self.status is not None:
+            return False
+        sim, st = self.sim, self.settings
+        if self.seg_index >= len(self.segments):
+            self.status = "ok"
+            return False
+        if self.t > st.timeout_s:
+            missing = [n for n in self.order if not self.results[n].detected]
+            self.status = (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
+                           else f"timeout after {st.timeout_s:.1f} s")
+            return False
+        if not sim.is_finite():
+            self.status = "diverged: non-finite simulation state"
+            return False
+
+        self._update_alpha_from_plan()
+        p_ref, v_path, a_path, _ = self._reference()
+        seg = self.segments[self.seg_index]
+        axes = seg.waypoint.force_axes | self.contact_axes
+        force = np.where(seg.waypoint.force_axes, seg.waypoint.target_force_n, self.contact_force)
+        vel = np.zeros(6)
+        acc = np.zeros(6)
+        vel[:3] = self.seg_dir * v_path
+        acc[:3] = self.seg_dir * a_path
+        ref = Reference(position=p_ref, rotation=self.seg_R, velocity=vel, acceleration=acc,
+                        force_axes=axes, force_n=force)
+
+        q, qd = sim.joint_state()
+        terms = self.dyn.update(q, qd)
+        f_meas = sim.measured_force()
+        mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
+        in_stable = self.seg_contact_t is None and self.alpha.value(self.t) in (0.0, 1.0)
+        f_hat = self.fm.step(mode, terms.xd[:3], float(np.abs(f_meas[axes]).sum()) if axes.any() else 0.0,
+                             f_meas, sim.dt, learn=in_stable)
+        h_ff = self.fm.feed_forward(f_hat, ~axes) if self.contact_axes.any() else None
+        alpha = self.alpha.value(self.t)
+        imp = st.impedance.scaled(self.fm.stiffness_scale) if self.fm.stiffness_scale != 1.0 else st.impedance
+        if alpha < 1.0:
+            u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, sim.dt, impedance=imp, h_ff=h_ff)
+        if alpha > 0.0:
+            u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff)
+        u = u1 if alpha == 0.0 else u2 if alpha == 1.0 else blend(u1, u2, alpha)
+        sim.step(clip_torque(u))
+        self.t += sim.dt
+
+        # Contact detection along the motion, with the force predicted for existing contacts removed.
+        self._f_corrected = f_meas - (f_hat if self.contact_axes.any() else 0.0)
+        self._detect(self._f_corrected, v_path, float(terms.xd[:3] @ self.seg_dir))
+        self._advance_segment()
+
+        phase = (CONTACT if self.seg_contact_t is not None else
+                 TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
+        if alpha > 0.0:
+            self._time_in_transition += sim.dt
+        p = terms.p
+        v_act = float(np.linalg.norm(terms.xd[:3]))
+        nominal = self.nominal.sample(min(self.t, self.nominal.duration))
+        self.rec.add(t=self.t, p_cmd=p_ref, p=p, p_nominal=nominal.position, v_cmd=v_path,
+                     v_plan=v_path, v_nominal=float(nominal.speed), v=v_act,
+                     a=float(np.linalg.norm(terms.xd[:3] - self._prev_v) / sim.dt) if self._prev_v is not None else 0.0,
+                     force=-sim.scene.external_force_world(sim.data), alpha=alpha, phase=phase)
+        self._prev_v = terms.xd[:3].copy()
+        return True
+
+    def _surfaces_in_contact(self) -> list[str]:
+        return [r.surface for r in self.results.values() if r.detected and r.surface]
+
+    def _detect(self, f_corrected: np.ndarray, v_path: float, v_along: float) -> None:
+        st, name = self.settings, self.seg_expects
+        if name is None or self.seg_contact_t is not None:
+            return
+        # The tool pushes along the motion: the environment's reaction opposes it. While already
+        # in contact, friction also opposes the motion; an obstacle, unlike friction, stops the
+        # tool, so there the tool must also lag the commanded path speed by half.
+        along = -float(f_corrected @ self.seg_dir)
+        stopped = not self.contact_axes.any() or (v_path > 0.01 and v_along < 0.5 * v_path)
+        if along > st.contact_threshold_n and stopped:
+            if self._above_since is None:
+                self._above_since = self.t
+            if self.t - self._above_since >= st.debounce_s:
+                self._on_contact(name)
+        else:
+            self._above_since = None
+
+    def _on_contact(self, name: str) -> None:
+        sim, r = self.sim, self.results[name]
+        r.detected, r.time_s = True, self.t
+        q_meas = sim.measured_joint_angles()
+        r.measured_position_m = self.dyn.forward(q_meas)[0]
+        r.true_position_m = sim.ee_position()
+        known = set(self._surfaces_in_contact())
+        for surface, point in sim.tool_contacts():  # the surface just hit: one not touched before
+            if surface not in known:
+                r.surface, r.contact_point_m = surface, point
+                break
+        self.seg_contact_t = self.t
+        self.p_target = sim.ee_position()  # hold where the tool stopped (cuts the segment short)
+        ax = _axis_of(self.seg_dir)
+        self.contact_axes[ax] = True
+        nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
+        push = np.sign(self.seg_dir[ax]) * self.settings.hold_force_n
+        self.contact_force[ax] = nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push
+        if self.kind == "reactive":
+            self.alpha.set(1.0, self.t)  # hard switch to the low gains on detection
+
+    def _advance_segment(self) -> None:
+        st = self.settings
+        tau = self.t - self.seg_start_t
+        if self.seg_contact_t is not None:
+            dt_c = self.t - self.seg_contact_t
+            name = self.seg_expects
+            if dt_c <= st.impact_window_s:
+                along = -float(self._f_corrected @ self.seg_dir)
+                r = self.results[name]
+                r.impact_force_n = max(along, 0.0 if np.isnan(r.impact_force_n) else r.impact_force_n)
+            if dt_c >= st.stable_contact_s:
+                if self.kind == "reactive":
+                    self.alpha.set(0.0, self.t)
+                elif self.kind == "framework":
+                    self.alpha.ramp(self.t, 0.0, st.transition_time_s)
+                self._start_segment(self.seg_index + 1)
+            return
+        if self.seg_length <= 1e-9:
+            if tau >= self.segments[self.seg_index].waypoint.duration_s:
+                self._start_segment(self.seg_index + 1)
+            return
+        if self.seg_expects is None and tau >= self.seg_timing.t_end:
+            self.p_target = self.segments[self.seg_index].waypoint.position.copy()
+            self._start_segment(self.seg_index + 1)
+
+    def run(self) -> TrialRecord:
+        while self.step():
+            pass
+        return self.record()
+
+    def record(self) -> TrialRecord:
+        s = self.rec.trimmed()
+        dt = self.sim.dt
+        speed = s["v"]
+        acc = np.gradient(speed, dt) if len(speed) > 2 else np.zeros_like(speed)
+        # Acceleration and jerk of the end-effector, smoothed over 5 ms to keep sensor-free numbers.
+        k = 5
+        kernel = np.ones(k) / k
+        vel = np.gradient(s["p"], dt, axis=0) if len(speed) > 2 else np.zeros_like(s["p"])
+        vel = np.stack([np.convolve(vel[:, i], kernel, "same") for i in range(3)], 1)
+        a3 = np.gradient(vel, dt, axis=0) if len(speed) > 2 else np.zeros_like(vel)
+        a3 = np.stack([np.convolve(a3[:, i], kernel, "same") for i in range(3)], 1)
+        j3 = np.gradient(a3, dt, axis=0) if len(speed) > 2 else np.zeros_like(a3)
+        s["a"] = np.linalg.norm(a3, axis=1)
+        del acc
+        edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)
+        return TrialRecord(
+            status=self.status or "running",
+            controller=self.kind,
+            completion_time_s=self.t,
+            transition_time_s=self._time_in_transition,
+            tracking_error_m=float(np.mean(np.linalg.norm(s["p_cmd"] - s["p"], axis=1))) if len(speed) else 0.0,
+            timeline_error_m=float(np.mean(np.linalg.norm(s["p_nominal"] - s["p"], axis=1))) if len(speed) else 0.0,
+            peak_acceleration_mps2=float(np.max(np.linalg.norm(a3[edge], axis=1), initial=0.0)),
+            peak_jerk_mps3=float(np.max(np.linalg.norm(j3[edge], axis=1), initial=0.0)),
+            peak_force_n=float(np.max(np.linalg.norm(s["force"], axis=1), initial=0.0)),
+            contacts=[self.results[n] for n in self.order],
+            series=s,
+            region_entries=list(self.region_entries),
+        )
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit wxyz quaternion."""
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])

@@ -1,0 +1,94 @@
+"""Closed-loop trials with learning on the zigzag of the paper's H1 and a free-space approach.
+
+The segments are built here directly (the task-file loader is a separate module); the geometry is
+the built-in zigzag's: table top at z = 0, the tool tip's centre stops at z = 0.015.
+"""
+
+import numpy as np
+import pytest
+
+from cc_viz.experiment import ContactSetup, Experiment, Setup
+from cc_viz.trajectory import Waypoint
+from cc_viz.trial import Segment, Settings
+
+Q_DOWN = np.array([0.0, 1.0, 0.0, 0.0])
+Z = (False, False, True)
+
+
+def zigzag_setup(seed=0, std=0.05):
+    segments = (
+        Segment(Waypoint([0.45, 0, 0.10], Q_DOWN, 1.5)),   # the first valley: no contact
+        Segment(Waypoint([0.45, 0, 0.20], Q_DOWN, 1.0)),
+        Segment(Waypoint([0.45, 0, -0.005], Q_DOWN, 2.0), "table"),
+        Segment(Waypoint([0.45, 0, -0.005], Q_DOWN, 1.0, Z, [0, 0, -5])),
+    )
+    table = ContactSetup("table", "table", np.array([0.45, 0.0, 0.06]), np.eye(3) * std**2, 8.0, 0.05, 0.003)
+    return Setup("zigzag", "table.xml", np.array([0.45, 0.0, 0.30]), Q_DOWN, segments, (table,), Settings(), seed=seed)
+
+
+@pytest.fixture(scope="module")
+def zigzag_runs():
+    ex = Experiment(zigzag_setup())
+    ex.run(3)
+    return ex
+
+
+def test_zigzag_learns_to_skip_the_first_valley(zigzag_runs):
+    s = zigzag_runs.summary()["trials"]
+    for t in s:
+        print(t["index"], t["status"], f"T={t['completion_time_s']:.2f} s trans={t['transition_time_s']:.2f} s "
+              f"err={t['tracking_error_m'] * 100:.2f} cm timeline={t['timeline_error_m'] * 100:.2f} cm",
+              "entries", [round(e["time_s"], 2) for e in t["region_entries"]],
+              "std", round(max(t["contacts"][0]["belief_std_m"]), 4))
+    assert all(t["status"] == "ok" and t["contacts"][0]["detected"] for t in s)
+    # Trial 1 enters the region in the first valley (before t = 1.5 s) and again on the way down;
+    # by trial 3 the belief is tight and only the real approach enters it.
+    assert any(e["time_s"] < 1.6 for e in s[0]["region_entries"])
+    assert not any(e["time_s"] < 1.6 for e in s[2]["region_entries"])
+    stds = [max(t["contacts"][0]["belief_std_m"]) for t in s]
+    assert stds[0] > stds[1] > stds[2]
+    assert s[2]["completion_time_s"] < s[0]["completion_time_s"]
+    assert s[2]["timeline_error_m"] < s[0]["timeline_error_m"]
+    assert s[2]["transition_time_s"] < 0.5 * s[0]["transition_time_s"]
+
+
+def test_contact_positions_are_measured_where_the_table_is(zigzag_runs):
+    for r in zigzag_runs.records:
+        c = r.contacts[0]
+        assert c.surface == "table"
+        assert abs(c.true_position_m[2] - 0.015) < 0.003          # tip centre one radius above z = 0
+        assert np.linalg.norm(c.measured_position_m - c.true_position_m) < 0.005  # encoder noise only
+    mean = zigzag_runs.learned.filters["table"].belief.mean
+    assert abs(mean[2] - 0.015) < 0.003
+
+
+def test_framework_beats_reactive_impact_and_cautious_time(zigzag_runs):
+    fw = zigzag_runs.records[-1]
+    reactive = Experiment(zigzag_setup(), "reactive").run(1)[0]
+    cautious = Experiment(zigzag_setup(), "cautious").run(1)[0]
+    print(f"impact force framework {fw.contacts[0].impact_force_n:.1f} N, reactive {reactive.contacts[0].impact_force_n:.1f} N; "
+          f"jerk {fw.peak_jerk_mps3:.0f} vs {reactive.peak_jerk_mps3:.0f} m/s^3; "
+          f"time {fw.completion_time_s:.2f} s vs cautious {cautious.completion_time_s:.2f} s")
+    assert fw.contacts[0].impact_force_n < reactive.contacts[0].impact_force_n
+    assert fw.peak_jerk_mps3 < reactive.peak_jerk_mps3
+    assert fw.completion_time_s < cautious.completion_time_s
+
+
+def test_same_seed_same_numbers_other_seed_other_noise():
+    a = Experiment(zigzag_setup(seed=4))
+    b = Experiment(zigzag_setup(seed=4))
+    c = Experiment(zigzag_setup(seed=5))
+    ra, rb, rc = a.run(1)[0], b.run(1)[0], c.run(1)[0]
+    assert a.summary_json() == b.summary_json()
+    assert not np.array_equal(ra.contacts[0].measured_position_m, rc.contacts[0].measured_position_m)
+    np.testing.assert_array_equal(ra.series["force"], rb.series["force"])
+
+
+def test_a_trial_that_never_meets_its_contact_times_out():
+    setup = zigzag_setup()
+    high = (Segment(Waypoint([0.45, 0, 0.25], Q_DOWN, 1.0), "table"),)  # never reaches the table
+    setup = Setup("never", "table.xml", setup.start_position_m, Q_DOWN, high, setup.contacts,
+                  Settings(timeout_s=2.0))
+    rec = Experiment(setup).run(1)[0]
+    assert rec.status.startswith("timeout after 2.0 s: contact 'table' never detected"), rec.status
+    assert not rec.contacts[0].detected
