@@ -255,17 +255,14 @@ class Trial:
                 break
             events.append(retiming.Release(s_e=float(one.s[cross.exit]), T=T))
             start = cross.exit + 1
-        if not events and inside_now and self.seg_expects is None:
-            pass  # the whole segment is inside the region: stay in transition
-        return events, regions
+        return events, regions  # no events while inside the region: the transition phase continues
 
     # ------------------------------------------------------------------ one control step
-    def _reference(self) -> tuple[np.ndarray, float, float, int]:
-        """Target position, path speed, path acceleration, and the phase from the plan."""
+    def _reference(self) -> tuple[np.ndarray, float, float]:
+        """Target position [m], path speed [m/s] and path acceleration [m/s^2] from the plan."""
         tau = self.t - self.seg_start_t
-        seg = self.segments[self.seg_index]
         if self.seg_contact_t is not None or self.seg_length <= 1e-9:
-            return self.p_target, 0.0, 0.0, -1
+            return self.p_target, 0.0, 0.0
         timing = self.seg_timing
         if tau <= timing.t_end:
             s = float(timing.s_at(tau))
@@ -277,8 +274,7 @@ class Trial:
             a = 0.0
         else:
             s, v, a = timing.s_total, 0.0, 0.0
-        del seg
-        return self.seg_start_p + self.seg_dir * s, v, a, -1
+        return self.seg_start_p + self.seg_dir * s, v, a
 
     def _update_alpha_from_plan(self) -> None:
         """Start the ramps of the plan's windows when their time comes (framework only)."""
@@ -313,7 +309,7 @@ class Trial:
             return False
 
         self._update_alpha_from_plan()
-        p_ref, v_path, a_path, _ = self._reference()
+        p_ref, v_path, a_path = self._reference()
         seg = self.segments[self.seg_index]
         axes = seg.waypoint.force_axes | self.contact_axes
         force = np.where(seg.waypoint.force_axes, seg.waypoint.target_force_n, self.contact_force)
@@ -436,7 +432,6 @@ class Trial:
         s = self.rec.trimmed()
         dt = self.sim.dt
         speed = s["v"]
-        acc = np.gradient(speed, dt) if len(speed) > 2 else np.zeros_like(speed)
         # Acceleration and jerk of the end-effector, smoothed over 5 ms to keep sensor-free numbers.
         k = 5
         kernel = np.ones(k) / k
@@ -446,7 +441,6 @@ class Trial:
         a3 = np.stack([np.convolve(a3[:, i], kernel, "same") for i in range(3)], 1)
         j3 = np.gradient(a3, dt, axis=0) if len(speed) > 2 else np.zeros_like(a3)
         s["a"] = np.linalg.norm(a3, axis=1)
-        del acc
         edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)
         return TrialRecord(
             status=self.status or "running",
