@@ -128,10 +128,10 @@ class ControllerSettings:
         stable_contact_s: time in contact before blending back to the default controller [s].
     """
 
-    stiffness: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 150.0, 150.0, 150.0)
-    damping_ratio: float = 1.0
-    transition_stiffness: tuple[float, ...] = (300.0, 300.0, 300.0, 60.0, 60.0, 60.0)
-    transition_damping_ratio: float = 1.0
+    stiffness: tuple[float, ...] = controller.Impedance().stiffness
+    damping_ratio: float = controller.Impedance().damping_ratio
+    transition_stiffness: tuple[float, ...] = controller.TRANSITION_IMPEDANCE.stiffness
+    transition_damping_ratio: float = controller.TRANSITION_IMPEDANCE.damping_ratio
     transition_time_s: float = 0.4
     confidence: float = 0.95
     contact_threshold_n: float = 3.0

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cc_viz import prediction, retiming
-from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
+from cc_viz.controller import TRANSITION_IMPEDANCE, Impedance, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.sim import Simulator
@@ -61,9 +61,9 @@ class Settings:
     """
 
     impedance: Impedance = Impedance()
-    transition_impedance: Impedance = Impedance(stiffness=(300.0, 300.0, 300.0, 60.0, 60.0, 60.0))
+    transition_impedance: Impedance = TRANSITION_IMPEDANCE
     transition_time_s: float = 0.4
-    lam: float = 7.814727903251178
+    lam: float = prediction.confidence_to_lambda(0.95)
     contact_threshold_n: float = 3.0
     debounce_s: float = 0.004
     stable_contact_s: float = 0.15
@@ -349,13 +349,29 @@ class Trial:
             self._time_in_transition += sim.dt
         p = terms.p
         v_act = float(np.linalg.norm(terms.xd[:3]))
-        nominal = self.nominal.sample(min(self.t, self.nominal.duration))
-        self.rec.add(t=self.t, p_cmd=p_ref, p=p, p_nominal=nominal.position, v_cmd=v_path,
-                     v_plan=v_path, v_nominal=float(nominal.speed), v=v_act,
+        p_nominal, v_nominal = self._nominal_at(self.t)
+        self.rec.add(t=self.t, p_cmd=p_ref, p=p, p_nominal=p_nominal, v_cmd=v_path,
+                     v_plan=v_path, v_nominal=v_nominal, v=v_act,
                      a=float(np.linalg.norm(terms.xd[:3] - self._prev_v) / sim.dt) if self._prev_v is not None else 0.0,
                      force=-sim.scene.external_force_world(sim.data), alpha=alpha, phase=phase)
         self._prev_v = terms.xd[:3].copy()
         return True
+
+    def _nominal_at(self, t: float) -> tuple[np.ndarray, float]:
+        """P's position [m] and speed [m/s] on its original timeline at t [s].
+
+        Interpolates P's own 1 ms samples: its closed-form ``sample`` costs more than a
+        control step, and this runs every step.
+        """
+        nom = self.nominal
+        i = int(np.searchsorted(nom.t, t))
+        if i <= 0:
+            return nom.position[0], float(nom.speed[0])
+        if i >= len(nom.t):
+            return nom.position[-1], float(nom.speed[-1])
+        w = (t - nom.t[i - 1]) / (nom.t[i] - nom.t[i - 1])
+        return ((1 - w) * nom.position[i - 1] + w * nom.position[i],
+                float((1 - w) * nom.speed[i - 1] + w * nom.speed[i]))
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
