@@ -16,29 +16,16 @@ Pure numpy; no simulator imports.
 
 from __future__ import annotations
 
-import math
 from typing import Any, NamedTuple
 
 import numpy as np
+
+from cc_viz.checks import finite_float as _num
 
 __all__ = ["DISTINCT_VELOCITY_TOL", "ImpactFit", "ImpactModel", "update_velocity"]
 
 DISTINCT_VELOCITY_TOL = 1e-6
 """Two approach velocities closer than this [m/s] count as the same velocity for the fit."""
-
-
-def _num(x: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a finite number, got {x!r}") from exc
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {x!r}")
-    if positive and v <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {x!r}")
-    if nonneg and v < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {x!r}")
-    return v
 
 
 def _range(v_min: Any, v_max: Any) -> tuple[float, float]:

@@ -30,6 +30,8 @@ from typing import Any, Literal, NamedTuple, Sequence
 import numpy as np
 from scipy import interpolate, optimize, special
 
+from cc_viz.checks import finite_float as _float
+
 __all__ = [
     "Approach",
     "Release",
@@ -46,20 +48,6 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- small helpers
-def _float(x: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a finite number, got {x!r}") from exc
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {x!r}")
-    if positive and v <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {x!r}")
-    if nonneg and v < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {x!r}")
-    return v
-
-
 def _tau(tau: Any) -> np.ndarray:
     try:
         t = np.asarray(tau, dtype=float)
