@@ -62,7 +62,24 @@ def _segments(points: np.ndarray) -> np.ndarray:
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
-class BeliefOverlay:
+class _Group:
+    """An overlay whose nodes all hang under one frame, ``self.root``: shown, hidden, removed together."""
+
+    root: object
+
+    @property
+    def visible(self) -> bool:
+        return self.root.visible
+
+    @visible.setter
+    def visible(self, visible: bool) -> None:
+        self.root.visible = visible
+
+    def remove(self) -> None:
+        self.root.remove()
+
+
+class BeliefOverlay(_Group):
     """One contact's belief: region ellipsoid (opacity ~0.3), mean marker, true contact points.
 
     Nodes: ``<name>/region`` (unit icosphere scaled by the semi-axes), ``<name>/mean``,
@@ -121,19 +138,8 @@ class BeliefOverlay:
         """(K, 3) the true contact points added so far [m]."""
         return self._points.copy()
 
-    @property
-    def visible(self) -> bool:
-        return self.root.visible
 
-    @visible.setter
-    def visible(self, visible: bool) -> None:
-        self.root.visible = visible
-
-    def remove(self) -> None:
-        self.root.remove()
-
-
-class PathOverlay:
+class PathOverlay(_Group):
     """The target path, the parts inside each anticipated region, and the boundary points p_c.
 
     Nodes under ``name``: ``path`` (grey segments), ``inside_<k>`` (contact k's colour, thicker),
@@ -200,17 +206,6 @@ class PathOverlay:
                     f"{self.name}/p_c_{k}", radius=self.marker_radius_m,
                     color=tuple(int(c) for c in rgb_uint8(colors[k])), subdivisions=2,
                     position=np.asarray(p, dtype=float).reshape(3)))
-
-    @property
-    def visible(self) -> bool:
-        return self.root.visible
-
-    @visible.setter
-    def visible(self, visible: bool) -> None:
-        self.root.visible = visible
-
-    def remove(self) -> None:
-        self.root.remove()
 
 
 class TraceOverlay:
