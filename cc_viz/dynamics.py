@@ -127,3 +127,30 @@ class ArmDynamics:
             N = np.eye(7) - J.T @ np.linalg.solve(JJt, J)
             q = np.clip(q + dq + 0.1 * N @ (q0 - q), lo, hi)
         return q, err
+
+    def solve_ik_seeded(self, p_target: np.ndarray, R_target: np.ndarray,
+                        tol: float = 1e-6) -> tuple[np.ndarray, float]:
+        """``solve_ik`` from several seeds (see ``ik_seeds``); the first that converges, else the best."""
+        best_q, best = None, np.inf
+        for q0 in ik_seeds(p_target):
+            q, err = self.solve_ik(p_target, R_target, q0=q0, tol=tol)
+            if err < best:
+                best_q, best = q, err
+            if best < tol:
+                break
+        return best_q, best
+
+
+def ik_seeds(p: np.ndarray) -> list[np.ndarray]:
+    """Initial guesses for the IK: the ready pose, then turned towards p, then elbow variants.
+
+    ``solve_ik`` (damped least squares, no step limit) can stall at joint limits from one seed
+    for poses that are easily reached from another, so one seed is not enough.
+    """
+    yaw = float(np.arctan2(p[1], p[0]))
+    seeds = [robot.Q_READY.copy()]
+    for d2, d4 in ((0.0, 0.0), (0.3, 0.3), (-0.3, -0.3), (0.5, 0.8)):
+        q = robot.Q_READY.copy()
+        q[0], q[1], q[3] = yaw, q[1] + d2, q[3] + d4
+        seeds.append(q)
+    return seeds

@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,41 +20,8 @@ from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel
 from cc_viz.sim import Simulator
-from cc_viz.trial import Segment, Settings, Trial, TrialRecord, quat_to_matrix
-
-
-@dataclass(frozen=True)
-class ContactSetup:
-    """An expected contact's initial guess and learning parameters (positions world [m])."""
-
-    name: str
-    surface: str
-    guess_m: np.ndarray
-    cov_m2: np.ndarray
-    target_force_n: float
-    approach_velocity_mps: float
-    beta: float
-    measurement_std_m: float = 0.002
-    process_std_m: float = 0.0
-
-
-@dataclass(frozen=True)
-class Setup:
-    """Everything needed to run trials of one task."""
-
-    name: str
-    environment: str
-    start_position_m: np.ndarray
-    orientation_wxyz: np.ndarray
-    segments: tuple[Segment, ...]
-    contacts: tuple[ContactSetup, ...]
-    settings: Settings
-    ft_noise_n: float = 0.3
-    encoder_noise_rad: float = 2e-5
-    seed: int = 0
-    v_min_mps: float = 0.005
-    v_max_mps: float = 0.25
-    config: dict = field(default_factory=dict)  # the task as plain data, for summary.json
+from cc_viz.task import Task
+from cc_viz.trial import CONTROLLERS, Segment, Settings, Trial, TrialRecord
 
 
 @dataclass
@@ -66,11 +33,11 @@ class Learned:
     impact: dict[str, ImpactModel]
 
     @classmethod
-    def initial(cls, setup: Setup) -> "Learned":
-        filters = {c.name: prediction.ContactFilter(c.guess_m, cov=c.cov_m2, R=np.eye(3) * c.measurement_std_m**2,
-                                                    Q=np.eye(3) * c.process_std_m**2) for c in setup.contacts}
-        return cls(filters=filters, approach_velocity={c.name: c.approach_velocity_mps for c in setup.contacts},
-                   impact={c.name: ImpactModel() for c in setup.contacts})
+    def initial(cls, task: Task) -> "Learned":
+        """The task's initial guesses and approach velocities, no impact data."""
+        return cls(filters={c.name: c.make_filter() for c in task.contacts},
+                   approach_velocity={c.name: c.approach_velocity_mps for c in task.contacts},
+                   impact={c.name: ImpactModel() for c in task.contacts})
 
     def to_dict(self) -> dict:
         return {"filters": {k: f.to_dict() for k, f in self.filters.items()},
@@ -78,52 +45,69 @@ class Learned:
                 "impact": {k: m.to_dict() for k, m in self.impact.items()}}
 
 
+def trial_settings(task: Task) -> Settings:
+    """The trial parameters of a task's [controller] table."""
+    c = task.controller
+    return Settings(impedance=task.impedance(), transition_impedance=task.transition_impedance(),
+                    transition_time_s=c.transition_time_s, lam=task.lam, contact_threshold_n=c.contact_threshold_n,
+                    debounce_s=c.debounce_s, stable_contact_s=c.stable_contact_s, timeout_s=c.timeout_s)
+
+
+def trial_segments(task: Task) -> list[Segment]:
+    """The task's segments of P, each with the contact it ends in."""
+    return [Segment(w, s.contact) for w, s in zip(task.waypoints(), task.segments)]
+
+
 class Experiment:
-    """Runs trials of a setup on one scene, learning between them.
+    """Runs trials of a task on one scene, learning between them.
 
     Args:
-        setup: the task.
+        task: a validated task (``task.load_task``).
         controller: "framework" | "reactive" | "cautious" (baselines learn nothing).
     """
 
-    def __init__(self, setup: Setup, controller: str = "framework"):
-        self.setup = setup
+    def __init__(self, task: Task, controller: str = "framework"):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        self.task = task
         self.controller = controller
-        required = tuple(dict.fromkeys(c.surface for c in setup.contacts))
-        self.scene = scene_mod.load_scene(setup.environment, required)
+        self.settings = trial_settings(task)
+        self.segments = trial_segments(task)
+        self.scene = scene_mod.load_scene(task.environment_path, task.required_geoms)
         self.dyn = ArmDynamics()
-        R = quat_to_matrix(setup.orientation_wxyz)
-        self.q_start, err = self.dyn.solve_ik(setup.start_position_m, R)
+        self.q_start, err = self.dyn.solve_ik_seeded(np.array(task.start_position_m), task.rotation)
         if err > 1e-4:
-            raise ValueError(f"{setup.name}: start_position_m {setup.start_position_m.tolist()} is out of reach")
-        self.sim = Simulator(self.scene, self.q_start, ft_noise_n=setup.ft_noise_n,
-                             encoder_noise_rad=setup.encoder_noise_rad, seed=setup.seed)
-        self.learned = Learned.initial(setup)
+            raise ValueError(f"{task.source}: start_position_m {list(task.start_position_m)} is out of reach")
+        self.sim = Simulator(self.scene, self.q_start, ft_noise_n=task.noise.ft_force_n,
+                             encoder_noise_rad=task.noise.encoder_rad, seed=task.seed)
+        self.learned = Learned.initial(task)
         self.forward_model = ForwardModel()
         self.records: list[TrialRecord] = []
 
     def new_trial(self) -> Trial:
         """Reset the robot and plan the next trial from the current beliefs (run it with .run())."""
-        s = self.setup
+        t = self.task
         self.sim.reset(self.q_start)
         beliefs = {k: f.belief for k, f in self.learned.filters.items()}
-        return Trial(self.sim, self.dyn, list(s.segments), s.start_position_m, s.orientation_wxyz, beliefs,
-                     dict(self.learned.approach_velocity), s.settings, self.controller, posture=self.q_start,
-                     forward_model=self.forward_model)
+        return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
+                     beliefs, dict(self.learned.approach_velocity), self.settings, self.controller,
+                     posture=self.q_start, forward_model=self.forward_model)
 
     def learn(self, record: TrialRecord) -> None:
         """Update beliefs and approach velocities from a finished trial (framework only)."""
         self.records.append(record)
         if self.controller != "framework":
             return
-        for c, res in zip(self.setup.contacts, record.contacts):
+        ctrl = self.task.controller
+        for res in record.contacts:
             if not res.detected:
                 continue
+            c = self.task.contact(res.name)
             self.learned.filters[c.name].update(res.measured_position_m)
             model = self.learned.impact[c.name]
             model.add(res.approach_velocity_mps, res.impact_force_n)
             self.learned.approach_velocity[c.name] = model.velocity_for(
-                c.target_force_n, res.approach_velocity_mps, c.beta, self.setup.v_min_mps, self.setup.v_max_mps)
+                c.target_force_n, res.approach_velocity_mps, c.beta, ctrl.v_min_mps, ctrl.v_max_mps)
 
     def run(self, n_trials: int, progress=None) -> list[TrialRecord]:
         for i in range(n_trials):
@@ -138,7 +122,8 @@ class Experiment:
         trials = []
         for i, r in enumerate(self.records):
             contacts = []
-            for c, res in zip(self.setup.contacts, r.contacts):
+            for res in r.contacts:
+                c = self.task.contact(res.name)
                 err = (float(np.linalg.norm(res.belief_mean_m - res.true_position_m)) if res.detected else None)
                 contacts.append({
                     "name": c.name, "detected": res.detected, "surface": res.surface,
@@ -162,8 +147,8 @@ class Experiment:
         for name, m in self.learned.impact.items():
             fit = m.fit()
             fits[name] = None if fit is None else {"slope": fit.slope, "intercept": fit.intercept, "r2": fit.r2, "n": fit.n}
-        return {"task": self.setup.name, "controller": self.controller, "seed": self.setup.seed,
-                "config": self.setup.config, "learned": self.learned.to_dict(), "fits": fits, "trials": trials}
+        return {"task": self.task.name, "controller": self.controller, "seed": self.task.seed,
+                "config": self.task.to_dict(), "learned": self.learned.to_dict(), "fits": fits, "trials": trials}
 
     def trials_csv(self) -> str:
         """One row per trial and contact."""

@@ -889,23 +889,6 @@ def _arm():
     return _ARM
 
 
-def _ik_seeds(p: np.ndarray) -> list[np.ndarray]:
-    """Initial guesses for the IK: the ready pose, then turned towards p, then elbow variants.
-
-    ``ArmDynamics.solve_ik`` (damped least squares, no step limit) can stall at joint limits from
-    one seed for poses that are easily reached from another, so one seed is not enough.
-    """
-    from cc_viz import robot
-
-    yaw = math.atan2(p[1], p[0])
-    seeds = [robot.Q_READY.copy()]
-    for d2, d4 in ((0.0, 0.0), (0.3, 0.3), (-0.3, -0.3), (0.5, 0.8)):
-        q = robot.Q_READY.copy()
-        q[0], q[1], q[3] = yaw, q[1] + d2, q[3] + d4
-        seeds.append(q)
-    return seeds
-
-
 def reach_error(p: Any, quat_wxyz: Any) -> float:
     """Smallest IK pose error (position [m] + rotation [rad]) for the tool at p with quat_wxyz.
 
@@ -920,13 +903,7 @@ def reach_error(p: Any, quat_wxyz: Any) -> float:
 def _reach_error_locked(key: tuple[tuple[float, ...], tuple[float, ...]]) -> float:
     if key not in _REACH_CACHE:
         arm, pt, R = _arm(), np.array(key[0]), _quat_to_matrix(key[1])
-        best = math.inf
-        for q0 in _ik_seeds(pt):
-            _, err = arm.solve_ik(pt, R, q0=q0)
-            best = min(best, float(err))
-            if best < REACH_TOL:
-                break
-        _REACH_CACHE[key] = best
+        _REACH_CACHE[key] = float(arm.solve_ik_seeded(pt, R, tol=REACH_TOL)[1])
     return _REACH_CACHE[key]
 
 

@@ -1,29 +1,20 @@
-"""Closed-loop trials with learning on the zigzag of the paper's H1 and a free-space approach.
+"""Closed-loop trials with learning on the built-in zigzag (the paper's H1) and a contact that never comes.
 
-The segments are built here directly (the task-file loader is a separate module); the geometry is
-the built-in zigzag's: table top at z = 0, the tool tip's centre stops at z = 0.015.
+Geometry of scenes/zigzag.toml: table top at z = 0, the tool tip's centre stops at z = 0.015; the
+first valley (z = 0.10) ends at t = 2.0 s, the real approach starts at t = 3.5 s.
 """
 
 import numpy as np
 import pytest
 
-from cc_viz.experiment import ContactSetup, Experiment, Setup
-from cc_viz.trajectory import Waypoint
-from cc_viz.trial import Segment, Settings
-
-Q_DOWN = np.array([0.0, 1.0, 0.0, 0.0])
-Z = (False, False, True)
+from cc_viz.experiment import Experiment
+from cc_viz.task import load_task, task_from_dict
 
 
-def zigzag_setup(seed=0, std=0.05):
-    segments = (
-        Segment(Waypoint([0.45, 0, 0.10], Q_DOWN, 1.5)),   # the first valley: no contact
-        Segment(Waypoint([0.45, 0, 0.20], Q_DOWN, 1.0)),
-        Segment(Waypoint([0.45, 0, -0.005], Q_DOWN, 2.0), "table"),
-        Segment(Waypoint([0.45, 0, -0.005], Q_DOWN, 1.0, Z, [0, 0, -5])),
-    )
-    table = ContactSetup("table", "table", np.array([0.45, 0.0, 0.06]), np.eye(3) * std**2, 8.0, 0.05, 0.003)
-    return Setup("zigzag", "table.xml", np.array([0.45, 0.0, 0.30]), Q_DOWN, segments, (table,), Settings(), seed=seed)
+def zigzag_setup(seed=0):
+    d = load_task("zigzag").to_dict()
+    d["seed"] = seed
+    return task_from_dict(d, "zigzag(seed)")
 
 
 @pytest.fixture(scope="module")
@@ -41,10 +32,10 @@ def test_zigzag_learns_to_skip_the_first_valley(zigzag_runs):
               "entries", [round(e["time_s"], 2) for e in t["region_entries"]],
               "std", round(max(t["contacts"][0]["belief_std_m"]), 4))
     assert all(t["status"] == "ok" and t["contacts"][0]["detected"] for t in s)
-    # Trial 1 enters the region in the first valley (before t = 1.5 s) and again on the way down;
+    # Trial 1 enters the region in the first valley (before t = 2.0 s) and again on the way down;
     # by trial 3 the belief is tight and only the real approach enters it.
-    assert any(e["time_s"] < 1.6 for e in s[0]["region_entries"])
-    assert not any(e["time_s"] < 1.6 for e in s[2]["region_entries"])
+    assert any(e["time_s"] < 2.1 for e in s[0]["region_entries"])
+    assert not any(e["time_s"] < 2.1 for e in s[2]["region_entries"])
     stds = [max(t["contacts"][0]["belief_std_m"]) for t in s]
     assert stds[0] > stds[1] > stds[2]
     assert s[2]["completion_time_s"] < s[0]["completion_time_s"]
@@ -85,10 +76,9 @@ def test_same_seed_same_numbers_other_seed_other_noise():
 
 
 def test_a_trial_that_never_meets_its_contact_times_out():
-    setup = zigzag_setup()
-    high = (Segment(Waypoint([0.45, 0, 0.25], Q_DOWN, 1.0), "table"),)  # never reaches the table
-    setup = Setup("never", "table.xml", setup.start_position_m, Q_DOWN, high, setup.contacts,
-                  Settings(timeout_s=2.0))
-    rec = Experiment(setup).run(1)[0]
+    d = load_task("zigzag").to_dict()
+    d["segment"] = [{"position_m": [0.45, 0, 0.25], "duration_s": 1.0, "contact": "table"}]  # never reaches it
+    d["controller"]["timeout_s"] = 2.0
+    rec = Experiment(task_from_dict(d, "never")).run(1)[0]
     assert rec.status.startswith("timeout after 2.0 s: contact 'table' never detected"), rec.status
     assert not rec.contacts[0].detected
