@@ -1,13 +1,21 @@
-"""cc-viz command line: the browser app by default, --headless for batch runs."""
+"""cc-viz command line: the browser app by default, --headless for batch runs (``--help``)."""
 
 from __future__ import annotations
 
 import sys
 
+from cc_viz import cli
 
-def main() -> int:
-    print("cc-viz: the browser app is not built yet (see the open issues); the library is importable as cc_viz.")
-    return 0
+
+def main(argv: list[str] | None = None) -> int:
+    args = cli.parse(argv)
+    if args.headless or args.experiment:
+        from cc_viz import headless
+
+        return headless.main(args)
+    from cc_viz.viz import app
+
+    return app.main(args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,44 @@
+"""The command line of ``python app.py``: one flat set of options for the app and headless runs."""
+
+from __future__ import annotations
+
+import pathlib
+from dataclasses import dataclass
+from typing import Literal, Optional
+
+import tyro
+
+
+@dataclass(frozen=True)
+class Args:
+    """cc-viz: changing-contact manipulation on a simulated Franka Panda.
+
+    Without --headless, starts the browser app and prints its URL. With --headless, runs trials
+    (or one of the paper's experiments) and writes summary.json, trials.csv and figures to --out.
+    """
+
+    headless: bool = False
+    """Run trials without the browser app."""
+    task: str = "three_contacts"
+    """A built-in task name (zigzag, approach, three_contacts) or the path of a task file (.toml)."""
+    trials: int = 5
+    """Number of trials (headless)."""
+    seed: Optional[int] = None
+    """Random seed of the sensor noise (default: the task file's)."""
+    out: Optional[pathlib.Path] = None
+    """Output directory of a headless run (default: runs/<task>-<controller>)."""
+    controller: Literal["framework", "reactive", "cautious"] = "framework"
+    """The framework, or a baseline: reactive (no prediction) or cautious (whole path slow)."""
+    experiment: Optional[Literal["h1", "h2", "h3"]] = None
+    """Run one of the paper's experiments headless: h1 zigzag, h2 approach/impact, h3 three contacts."""
+    host: str = "127.0.0.1"
+    """App: interface to bind (loopback by default)."""
+    port: int = 8080
+    """App: port (0 picks a free one)."""
+    low_poly: bool = False
+    """App: draw the Panda with its low-poly collision meshes."""
+
+
+def parse(argv: list[str] | None = None) -> Args:
+    """Parse the command line (exits with status 2 and a message naming the option on bad input)."""
+    return tyro.cli(Args, args=argv)
