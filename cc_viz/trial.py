@@ -324,7 +324,9 @@ class Trial:
         terms = self.dyn.update(q, qd)
         f_meas = sim.measured_force()
         mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
-        in_stable = self.seg_contact_t is None and self.alpha.value(self.t) in (0.0, 1.0)
+        # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
+        # tool may be pushing on the very surface it is looking for, and the model would absorb it.
+        in_stable = self.seg_contact_t is None and self.alpha.value(self.t) == 0.0
         f_hat = self.fm.step(mode, terms.xd[:3], float(np.abs(f_meas[axes]).sum()) if axes.any() else 0.0,
                              f_meas, sim.dt, learn=in_stable)
         h_ff = self.fm.feed_forward(f_hat, ~axes) if self.contact_axes.any() else None
@@ -384,7 +386,7 @@ class Trial:
         # in contact, friction also opposes the motion; an obstacle, unlike friction, stops the
         # tool, so there the tool must also lag the commanded path speed by half.
         along = -float(f_corrected @ self.seg_dir)
-        stopped = not self.contact_axes.any() or (v_path > 0.01 and v_along < 0.5 * v_path)
+        stopped = not self.contact_axes.any() or (v_path > 1e-3 and v_along < 0.5 * v_path)
         if along > st.contact_threshold_n and stopped:
             if self._above_since is None:
                 self._above_since = self.t
