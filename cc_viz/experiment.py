@@ -18,7 +18,7 @@ import numpy as np
 from cc_viz import prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
-from cc_viz.impact import ImpactModel
+from cc_viz.impact import ImpactModel, update_velocity
 from cc_viz.sim import Simulator
 from cc_viz.task import Task
 from cc_viz.trial import CONTROLLERS, Segment, Settings, Trial, TrialRecord
@@ -58,17 +58,25 @@ def trial_segments(task: Task) -> list[Segment]:
     return [Segment(w, s.contact) for w, s in zip(task.waypoints(), task.segments)]
 
 
+VELOCITY_RULES = ("auto", "update")  # auto: the force-velocity fit once it exists; update: Eq. 4 only
+
+
 class Experiment:
     """Runs trials of a task on one scene, learning between them.
 
     Args:
         task: a validated task (``task.load_task``).
         controller: "framework" | "reactive" | "cautious" (baselines learn nothing).
+        velocity_rule: "auto" (the force-velocity line once two velocities were tried, else
+            Eq. 4) or "update" (Eq. 4 only: H2's convergence experiment).
     """
 
-    def __init__(self, task: Task, controller: str = "framework"):
+    def __init__(self, task: Task, controller: str = "framework", velocity_rule: str = "auto"):
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        if velocity_rule not in VELOCITY_RULES:
+            raise ValueError(f"velocity_rule must be one of {VELOCITY_RULES}, got {velocity_rule!r}")
+        self.velocity_rule = velocity_rule
         self.task = task
         self.controller = controller
         self.settings = trial_settings(task)
@@ -84,14 +92,26 @@ class Experiment:
         self.forward_model = ForwardModel()
         self.records: list[TrialRecord] = []
 
-    def new_trial(self) -> Trial:
-        """Reset the robot and plan the next trial from the current beliefs (run it with .run())."""
+    def new_trial(self, approach_velocity: dict[str, float] | None = None) -> Trial:
+        """Reset the robot and plan the next trial from the current beliefs (run it with .run()).
+
+        Args:
+            approach_velocity: contact name -> approach velocity [m/s] for this trial only,
+                instead of the learned one (the velocity sweep of H2).
+        """
         t = self.task
         self.sim.reset(self.q_start)
         beliefs = {k: f.belief for k, f in self.learned.filters.items()}
+        velocity = {**self.learned.approach_velocity, **(approach_velocity or {})}
         return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
-                     beliefs, dict(self.learned.approach_velocity), self.settings, self.controller,
+                     beliefs, velocity, self.settings, self.controller,
                      posture=self.q_start, forward_model=self.forward_model)
+
+    def run_trial(self, approach_velocity: dict[str, float] | None = None) -> TrialRecord:
+        """Run one trial and learn from it; returns its record."""
+        record = self.new_trial(approach_velocity).run()
+        self.learn(record)
+        return record
 
     def learn(self, record: TrialRecord) -> None:
         """Update beliefs and approach velocities from a finished trial (framework only)."""
@@ -106,13 +126,18 @@ class Experiment:
             self.learned.filters[c.name].update(res.measured_position_m)
             model = self.learned.impact[c.name]
             model.add(res.approach_velocity_mps, res.impact_force_n)
-            self.learned.approach_velocity[c.name] = model.velocity_for(
-                c.target_force_n, res.approach_velocity_mps, c.beta, ctrl.v_min_mps, ctrl.v_max_mps)
+            if self.velocity_rule == "update":
+                v = update_velocity(res.approach_velocity_mps, c.target_force_n, res.impact_force_n, c.beta,
+                                    ctrl.v_min_mps, ctrl.v_max_mps)
+            else:
+                v = model.velocity_for(c.target_force_n, res.approach_velocity_mps, c.beta,
+                                       ctrl.v_min_mps, ctrl.v_max_mps)
+            self.learned.approach_velocity[c.name] = v
 
     def run(self, n_trials: int, progress=None) -> list[TrialRecord]:
+        """Run n trials, learning after each; progress(i, n, record) after each if given."""
         for i in range(n_trials):
-            record = self.new_trial().run()
-            self.learn(record)
+            record = self.run_trial()
             if progress is not None:
                 progress(i + 1, n_trials, record)
         return self.records

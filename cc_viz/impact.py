@@ -2,8 +2,8 @@
 
 After each detected contact the approach velocity is revised by
 delta v_a = beta (F_d - F_m) [m/s], F_d the target and F_m the measured impact force along the
-motion [N]. Every (approach velocity, impact force) pair is kept per contact; once at least two
-distinct velocities have been seen and the least-squares line F = a v + b has a positive slope,
+motion [N]. Every (approach velocity, impact force) pair is kept per contact; once the velocities
+tried span MIN_FIT_SPAN_MPS and the least-squares line F = a v + b has a positive slope,
 the approach velocity for a target force comes from inverting it (the paper's Table 1).
 
 With a linear plant F = a v + b the update rule gives the velocity error
@@ -23,6 +23,9 @@ import numpy as np
 from cc_viz.checks import finite_float as _num
 
 __all__ = ["DISTINCT_VELOCITY_TOL", "ImpactFit", "ImpactModel", "update_velocity"]
+
+MIN_FIT_SPAN_MPS = 0.01
+"""The fit sets the approach velocity only once the tried velocities span this much [m/s]."""
 
 DISTINCT_VELOCITY_TOL = 1e-6
 """Two approach velocities closer than this [m/s] count as the same velocity for the fit."""
@@ -129,7 +132,7 @@ class ImpactModel:
     ) -> float:
         """Approach velocity [m/s] to use for a target impact force [N].
 
-        With a usable fit (>= 2 distinct velocities and slope > 0): the inverse
+        With a usable fit (velocities spanning >= ``MIN_FIT_SPAN_MPS``, slope > 0): the inverse
         (force_target - intercept) / slope, clipped to [v_min, v_max]. Otherwise the update rule
         :func:`update_velocity` from ``current_v`` with the last measured force; with no
         measurement at all, ``current_v`` clipped to the range.
@@ -139,7 +142,8 @@ class ImpactModel:
         beta = _num(beta, "beta", nonneg=True)
         lo, hi = _range(v_min, v_max)
         fit = self.fit()
-        if fit is not None and fit.slope > 0.0:
+        # A line through velocities a hair apart extrapolates noise: use it only over a real span.
+        if fit is not None and fit.slope > 0.0 and np.ptp(self._v) >= MIN_FIT_SPAN_MPS:
             return float(min(max((force_target - fit.intercept) / fit.slope, lo), hi))
         if self._f:
             return update_velocity(current_v, force_target, self._f[-1], beta, lo, hi)

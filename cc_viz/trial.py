@@ -228,9 +228,20 @@ class Trial:
         events, self.seg_regions = self._events(one)
         end = "clip" if self.seg_expects else "stop"
         self.seg_timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=self.sim.dt, end=end)
-        self._windows = list(self.seg_timing.windows)
+        self._windows = [self._release_on_time(w, events) for w in self.seg_timing.windows]
         if self.kind == "cautious":
             self._windows = []
+
+    def _release_on_time(self, w: retiming.Window, events: list) -> retiming.Window:
+        """A release the retiming skipped (no speed change needed) still blends the controller
+        back out: over T from when the path leaves the region."""
+        if w.kind != "release" or w.status != "skipped":
+            return w
+        timing = self.seg_timing
+        s_e = events[w.event_index].s_e
+        t0 = float(timing.t[min(int(np.searchsorted(timing.s, s_e)), len(timing.t) - 1)])
+        T = self.settings.transition_time_s
+        return w._replace(t_start=t0, t_end=t0 + T, duration=T)
 
     def _events(self, one) -> tuple[list, list]:
         """Approach/Release events for this segment from the pending contact's region."""

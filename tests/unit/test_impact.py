@@ -153,3 +153,14 @@ def test_serialisation_and_validation():
     with pytest.raises(ValueError, match="'velocities' and 'forces'"):
         ImpactModel.from_dict({"v": []})
     assert len(model) == 3  # rejected adds changed nothing
+
+
+def test_velocities_a_hair_apart_do_not_steer_by_the_fit():
+    # Two noisy impacts at 0.050 and 0.049 m/s: the line through them is noise, so the update
+    # rule decides (from the last measurement), not the fit's extrapolation.
+    model = ImpactModel()
+    model.add(0.050, 8.3)
+    model.add(0.049, 4.7)
+    assert model.fit() is not None  # the fit exists (reported) ...
+    v = model.velocity_for(8.0, 0.049, 0.003, 0.005, 0.25)
+    assert v == pytest.approx(0.049 + 0.003 * (8.0 - 4.7))  # ... but Eq. 4 sets the velocity

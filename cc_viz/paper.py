@@ -1,0 +1,210 @@
+"""The paper's three experiments (Sec. 6), run in simulation and reported beside the paper's numbers.
+
+* H1 (zigzag, 3 trials): the belief shrinks, trial 1 enters the transition phase in the first
+  valley and trial 3 does not; tracking error and completion time drop.
+* H2 (approach): a velocity sweep 0.02-0.16 m/s (4 repeats each) and its line fit; Table 1 (the
+  fit's velocity for targets 10-20 N and the force it gives); the update rule alone from
+  0.1 m/s at F_d = 10 N, beta = 0.003 over 10 trials.
+* H3 (three_contacts, 5 trials): prediction errors first vs last trial (Table 2), completion
+  time, impact force per contact, and the framework against the reactive and cautious baselines.
+
+Each returns a ``Report``: the text printed, a JSON-ready dict, and the figure paths. Our robot is
+a simulated Panda with a 15 mm spherical tip, not the paper's wooden block, so numbers are
+expected to differ in detail; the report states both.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cc_viz import figures
+from cc_viz.experiment import Experiment
+from cc_viz.impact import ImpactModel
+from cc_viz.task import Task, load_task, task_from_dict
+
+# The paper's reported numbers (Sec. 6.1-6.3).
+PAPER_H1 = {"tracking_error_cm": (1.3, 0.16), "completion_time_s": (7.9, 7.2), "nominal_time_s": 7.0}
+PAPER_TABLE1 = {10: (0.047, 7.4), 12: (0.063, 15.1), 15: (0.086, 15.3), 18: (0.11, 16.7)}  # F_d: (v, F_m)
+PAPER_H2_CONVERGENCE = {"velocity_mps": 0.045, "force_error_n": (8.5, 0.2)}
+PAPER_TABLE2 = {"table": (0.12, 0.016), "wall": (0.09, 0.011), "obstacle": (0.1, 0.018)}  # initial, final [m]
+PAPER_H3_TIME_S = (14.4, 9.2)
+H2_SWEEP_MPS = tuple(round(0.02 * k, 2) for k in range(1, 9))
+H2_TARGETS_N = tuple(range(10, 21))
+
+
+@dataclass
+class Report:
+    """What one experiment printed, its numbers (JSON-ready) and the figures it wrote."""
+
+    name: str
+    lines: list[str] = field(default_factory=list)
+    data: dict = field(default_factory=dict)
+    figures: list[pathlib.Path] = field(default_factory=list)
+
+    def add(self, line: str = "") -> None:
+        self.lines.append(line)
+
+    @property
+    def text(self) -> str:
+        return "\n".join(self.lines) + "\n"
+
+
+def with_seed(task: Task, seed: int | None) -> Task:
+    """The task with another noise seed (validated again)."""
+    if seed is None or seed == task.seed:
+        return task
+    d = task.to_dict()
+    d["seed"] = seed
+    return task_from_dict(d, f"{task.source} (seed {seed})")
+
+
+def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:
+    """H1 on zigzag: contact prediction over 3 trials."""
+    task = with_seed(load_task("zigzag"), seed)
+    ex = Experiment(task)
+    ex.run(3, progress)
+    s = ex.summary()
+    t1, t3 = s["trials"][0], s["trials"][-1]
+    valley_end = task.segments[0].duration_s
+    in_valley = [any(e["time_s"] <= valley_end + task.controller.transition_time_s for e in t["region_entries"])
+                 for t in s["trials"]]
+    std = [max(t["contacts"][0]["belief_std_m"]) for t in s["trials"]]
+    r = Report("h1", data={"summary": s, "entered_region_in_first_valley": in_valley})
+    r.add(f"H1 contact prediction on zigzag (seed {task.seed}), 3 trials    ours        paper")
+    r.add(f"  belief std (largest axis) trial 1 -> 3 [m]  {std[0]:.4f} -> {std[-1]:.4f}   (covariance 0.175 -> 0.07)")
+    r.add(f"  transition phase in the first valley          {'yes' if in_valley[0] else 'no'} -> "
+          f"{'yes' if in_valley[-1] else 'no'}    yes -> no")
+    r.add(f"  tracking error vs P's timeline [cm]           {t1['timeline_error_m'] * 100:.2f} -> "
+          f"{t3['timeline_error_m'] * 100:.2f}   {PAPER_H1['tracking_error_cm'][0]} -> {PAPER_H1['tracking_error_cm'][1]}")
+    r.add(f"  completion time [s] (nominal {task.duration_s:.1f} / {PAPER_H1['nominal_time_s']:.1f})       "
+          f"{t1['completion_time_s']:.2f} -> {t3['completion_time_s']:.2f}   "
+          f"{PAPER_H1['completion_time_s'][0]} -> {PAPER_H1['completion_time_s'][1]}")
+    r.add(f"  time in transition phase [s]                  {t1['transition_time_s']:.2f} -> {t3['transition_time_s']:.2f}")
+    r.figures = figures.run_figures(s, ex.records, out)
+    return r
+
+
+def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repeats: int = 4,
+       targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None) -> Report:
+    """H2 on approach: velocity sweep and fit, Table 1, and the update rule's convergence."""
+    task = with_seed(load_task("approach"), seed)
+    name = task.contacts[0].name
+    r = Report("h2")
+    total = len(sweep_mps) * repeats + len(targets_n) + convergence_trials
+    done = 0
+
+    def tick(rec):
+        nonlocal done
+        done += 1
+        if progress:
+            progress(done, total, rec)
+
+    # 1. The sweep: fixed approach velocities, the impact force of each.
+    sweep = Experiment(task)
+    pairs = []
+    for v in sweep_mps:
+        for _ in range(repeats):
+            rec = sweep.run_trial({name: v})
+            c = rec.contacts[0]
+            if c.detected:
+                pairs.append((v, c.impact_force_n))
+            tick(rec)
+    model = ImpactModel()
+    for v, f in pairs:
+        model.add(v, f)
+    fit = model.fit()
+    vs, fs = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    r.add(f"H2 approach velocity vs impact force on approach (seed {task.seed})")
+    r.add(f"  sweep {sweep_mps[0]}-{sweep_mps[-1]} m/s x {repeats}: {len(pairs)} impacts; "
+          f"fit F = {fit.slope:.1f} v {fit.intercept:+.2f} N (R^2 {fit.r2:.3f})")
+    r.figures.append(figures.impact_fit_figure(vs, fs, fit.slope, fit.intercept, out / "impact_fit.png"))
+
+    # 2. Table 1: the fit's velocity for each target force, and the force it gives.
+    table = []
+    ctrl = task.controller
+    for f_d in targets_n:
+        v = float(np.clip((f_d - fit.intercept) / fit.slope, ctrl.v_min_mps, ctrl.v_max_mps))
+        rec = sweep.run_trial({name: v})
+        f_m = rec.contacts[0].impact_force_n if rec.contacts[0].detected else float("nan")
+        table.append({"target_force_n": f_d, "velocity_mps": v, "measured_force_n": f_m,
+                      "error_n": abs(f_m - f_d)})
+        tick(rec)
+    r.add("  Table 1   target [N]  velocity [m/s]  measured [N]  error [N]   paper: velocity  measured  error")
+    for row in table:
+        p = PAPER_TABLE1.get(row["target_force_n"])
+        ref = f"{p[0]:>12.3f} {p[1]:>9.1f} {abs(p[1] - row['target_force_n']):>6.1f}" if p else ""
+        r.add(f"            {row['target_force_n']:>8d} {row['velocity_mps']:>14.3f} {row['measured_force_n']:>13.1f} "
+              f"{row['error_n']:>10.1f}   {ref}")
+    errs = [row["error_n"] for row in table]
+    r.add(f"  mean |error| over {len(table)} targets: {np.nanmean(errs):.2f} N (paper: ~3 N)")
+
+    # 3. The update rule alone from 0.1 m/s, F_d = 10 N, beta = 0.003.
+    d = task.to_dict()
+    d["contact"][0].update(approach_velocity_mps=0.1, target_force_n=10.0, beta=0.003)
+    conv = Experiment(task_from_dict(d, f"{task.source} (H2 convergence)"), velocity_rule="update")
+    cv, cf = [], []
+    for _ in range(convergence_trials):
+        rec = conv.run_trial()
+        cv.append(rec.contacts[0].approach_velocity_mps)
+        cf.append(rec.contacts[0].impact_force_n)
+        tick(rec)
+    r.add(f"  update rule from 0.1 m/s to F_d = 10 N, {convergence_trials} trials:")
+    r.add("    velocity [m/s] " + " ".join(f"{v:.3f}" for v in cv))
+    r.add("    force [N]      " + " ".join(f"{f:.1f}" for f in cf))
+    r.add(f"    force error first -> last: {abs(cf[0] - 10):.1f} -> {abs(cf[-1] - 10):.1f} N; "
+          f"final velocity {cv[-1]:.3f} m/s   (paper: {PAPER_H2_CONVERGENCE['force_error_n'][0]} -> "
+          f"{PAPER_H2_CONVERGENCE['force_error_n'][1]} N, ~{PAPER_H2_CONVERGENCE['velocity_mps']} m/s)")
+    r.figures.append(figures.convergence_figure(cv, cf, 10.0, out / "velocity_convergence.png"))
+    r.data = {"task": task.name, "seed": task.seed, "sweep": [{"velocity_mps": v, "impact_force_n": f} for v, f in pairs],
+              "fit": fit._asdict(),
+              "table1": table, "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0}}
+    return r
+
+
+def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=None) -> Report:
+    """H3 on three_contacts: the whole framework over 5 trials, and both baselines."""
+    task = with_seed(load_task("three_contacts"), seed)
+    ex = Experiment(task)
+    ex.run(trials, progress)
+    s = ex.summary()
+    base = {}
+    for kind in ("reactive", "cautious"):  # they learn nothing: every trial is like the first
+        b = Experiment(task, kind)
+        b.run(1)
+        base[kind] = b.summary()["trials"][0]
+    first, last = s["trials"][0], s["trials"][-1]
+    r = Report("h3", data={"framework": s, "baselines": base})
+    r.add(f"H3 the whole framework on three_contacts (seed {task.seed}), {trials} trials")
+    r.add("  prediction error of the belief mean [m]   trial 1          trial %d          paper: initial  final" % trials)
+    for c1, cl in zip(first["contacts"], last["contacts"]):
+        p = PAPER_TABLE2.get(c1["name"], ("", ""))
+        r.add(f"    {c1['name']:<10s} {_m(c1['prediction_error_m'])} +- {max(c1['belief_std_m']):.3f}   "
+              f"{_m(cl['prediction_error_m'])} +- {max(cl['belief_std_m']):.3f}   {p[0]:>10} {p[1]:>8}")
+    r.add(f"  completion time [s]   trial 1 {first['completion_time_s']:.2f} -> trial {trials} "
+          f"{last['completion_time_s']:.2f} ({100 * (1 - last['completion_time_s'] / first['completion_time_s']):.0f} % "
+          f"faster; nominal {task.duration_s:.1f})   paper {PAPER_H3_TIME_S[0]} -> {PAPER_H3_TIME_S[1]}")
+    r.add("  impact force per trial [N] (target %s)" % ", ".join(f"{c.name} {c.target_force_n:g}" for c in task.contacts))
+    for j, c in enumerate(task.contacts):
+        r.add(f"    {c.name:<10s} " + " ".join(f"{_f(t['contacts'][j]['impact_force_n'])}" for t in s["trials"])
+              + "   velocity " + " ".join(f"{t['contacts'][j]['approach_velocity_mps']:.3f}" for t in s["trials"]))
+    r.add("  controller     time [s]  transition [s]  peak impact [N]  peak jerk [m/s^3]  tracking [cm]")
+    for label, t in (("framework", last), ("reactive", base["reactive"]), ("cautious", base["cautious"])):
+        peak = max((c["impact_force_n"] or 0.0) for c in t["contacts"])
+        r.add(f"    {label:<12s} {t['completion_time_s']:>8.2f} {t['transition_time_s']:>15.2f} {peak:>16.1f} "
+              f"{t['peak_jerk_mps3']:>18.0f} {t['timeline_error_m'] * 100:>14.2f}   {t['status']}")
+    r.figures = figures.run_figures(s, ex.records, out)
+    return r
+
+
+EXPERIMENTS = {"h1": h1, "h2": h2, "h3": h3}
+
+
+def _m(x) -> str:
+    return "   n/a" if x is None else f"{x:.4f}"
+
+
+def _f(x) -> str:
+    return " n/a" if x is None else f"{x:4.1f}"
