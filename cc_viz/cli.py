@@ -9,6 +9,10 @@ from typing import Literal, Optional
 import tyro
 
 
+DEFAULT_TASK = "three_contacts"
+DEFAULT_TRIALS = 5
+
+
 @dataclass(frozen=True)
 class Args:
     """cc-viz: changing-contact manipulation on a simulated Franka Panda.
@@ -19,14 +23,17 @@ class Args:
 
     headless: bool = False
     """Run trials without the browser app."""
-    task: str = "three_contacts"
-    """A built-in task name (zigzag, approach, three_contacts) or the path of a task file (.toml)."""
-    trials: int = 5
-    """Number of trials (headless)."""
+    task: Optional[str] = None
+    """A built-in task name (zigzag, approach, three_contacts) or the path of a task file (.toml).
+    Default three_contacts (or, with --resume, the resumed run's task)."""
+    trials: Optional[int] = None
+    """Number of trials (headless; default 5, or with --resume the rest of the resumed run)."""
     seed: Optional[int] = None
     """Random seed of the sensor noise (default: the task file's)."""
     out: Optional[pathlib.Path] = None
     """Output directory of a headless run (default: runs/<task>-<controller>)."""
+    resume: Optional[pathlib.Path] = None
+    """Continue the run saved in this directory (its state.json) after its last completed trial."""
     controller: Literal["framework", "reactive", "cautious"] = "framework"
     """The framework, or a baseline: reactive (no prediction) or cautious (whole path slow)."""
     experiment: Optional[Literal["h1", "h2", "h3"]] = None

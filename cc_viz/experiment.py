@@ -20,7 +20,7 @@ from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
 from cc_viz.sim import Simulator
-from cc_viz.task import Task
+from cc_viz.task import Task, task_from_dict
 from cc_viz.trial import CONTROLLERS, Segment, Settings, Trial, TrialRecord
 
 
@@ -38,6 +38,20 @@ class Learned:
         return cls(filters={c.name: c.make_filter() for c in task.contacts},
                    approach_velocity={c.name: c.approach_velocity_mps for c in task.contacts},
                    impact={c.name: ImpactModel() for c in task.contacts})
+
+    @classmethod
+    def from_dict(cls, data: dict, task: Task) -> "Learned":
+        """Inverse of :meth:`to_dict`; the contacts must be the task's."""
+        names = set(task.contact_names)
+        for key in ("filters", "approach_velocity_mps", "impact"):
+            if set(data[key]) != names:
+                raise ValueError(f"learned.{key}: contacts {sorted(data[key])} are not the task's {sorted(names)}")
+        velocity = {k: float(v) for k, v in data["approach_velocity_mps"].items()}
+        if not all(np.isfinite(v) and v > 0 for v in velocity.values()):
+            raise ValueError(f"learned.approach_velocity_mps: must be finite and > 0, got {velocity}")
+        return cls(filters={k: prediction.ContactFilter.from_dict(v) for k, v in data["filters"].items()},
+                   approach_velocity=velocity,
+                   impact={k: ImpactModel.from_dict(v) for k, v in data["impact"].items()})
 
     def to_dict(self) -> dict:
         return {"filters": {k: f.to_dict() for k, f in self.filters.items()},
@@ -57,6 +71,10 @@ def trial_segments(task: Task) -> list[Segment]:
     """The task's segments of P, each with the contact it ends in."""
     return [Segment(w, s.contact) for w, s in zip(task.waypoints(), task.segments)]
 
+
+KEEP_FULL_SERIES = 2   # trials whose 1 kHz time series stay in memory (besides the first)
+THIN_OLD_SERIES = 20   # older trials keep every 20th sample (50 Hz): bounded memory over 100s of trials
+STATE_VERSION = 1
 
 VELOCITY_RULES = ("auto", "update")  # auto: the force-velocity fit once it exists; update: Eq. 4 only
 
@@ -90,7 +108,8 @@ class Experiment:
                              encoder_noise_rad=task.noise.encoder_rad, seed=task.seed)
         self.learned = Learned.initial(task)
         self.forward_model = ForwardModel()
-        self.records: list[TrialRecord] = []
+        self.records: list[TrialRecord] = []  # this process's trials (resumed ones have no record)
+        self.trials: list[dict] = []          # every trial's summary entry, resumed ones too
 
     def new_trial(self, approach_velocity: dict[str, float] | None = None) -> Trial:
         """Reset the robot and plan the next trial from the current beliefs (run it with .run()).
@@ -100,7 +119,7 @@ class Experiment:
                 instead of the learned one (the velocity sweep of H2).
         """
         t = self.task
-        self.sim.reset(self.q_start)
+        self.sim.reset(self.q_start, seed=(t.seed, len(self.trials)))
         beliefs = {k: f.belief for k, f in self.learned.filters.items()}
         velocity = {**self.learned.approach_velocity, **(approach_velocity or {})}
         return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
@@ -115,7 +134,11 @@ class Experiment:
 
     def learn(self, record: TrialRecord) -> None:
         """Update beliefs and approach velocities from a finished trial (framework only)."""
+        self.trials.append(trial_dict(len(self.trials) + 1, record, self.task))
         self.records.append(record)
+        if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
+            old = self.records[-KEEP_FULL_SERIES - 1]
+            old.series = {k: v[::THIN_OLD_SERIES] for k, v in old.series.items()}
         if self.controller != "framework":
             return
         ctrl = self.task.controller
@@ -142,38 +165,45 @@ class Experiment:
                 progress(i + 1, n_trials, record)
         return self.records
 
+    # ------------------------------------------------------------------ saved state
+    def state(self) -> dict:
+        """Everything needed to continue exactly where this left off (JSON-ready)."""
+        return {"version": STATE_VERSION, "task": self.task.to_dict(), "controller": self.controller,
+                "velocity_rule": self.velocity_rule, "learned": self.learned.to_dict(),
+                "forward_model": self.forward_model.to_dict(), "trials": list(self.trials)}
+
+    @classmethod
+    def from_state(cls, state: dict, source: str = "state") -> "Experiment":
+        """An experiment continuing from :meth:`state` (ValueError naming the problem if malformed)."""
+        try:
+            if state.get("version") != STATE_VERSION:
+                raise ValueError(f"version {state.get('version')!r} is not {STATE_VERSION}")
+            task = task_from_dict(state["task"], f"{source} [task]")
+            ex = cls(task, state["controller"], state.get("velocity_rule", "auto"))
+            ex.learned = Learned.from_dict(state["learned"], task)
+            ex.forward_model = ForwardModel.from_dict(state["forward_model"])
+            trials = state["trials"]
+            if not isinstance(trials, list) or [t.get("index") for t in trials] != list(range(1, len(trials) + 1)):
+                raise ValueError("trials: must be the list of trials 1..n")
+            ex.trials = list(trials)
+        except KeyError as exc:
+            raise ValueError(f"{source}: missing key {exc}") from exc
+        except (TypeError, AttributeError) as exc:
+            raise ValueError(f"{source}: malformed ({exc})") from exc
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from exc
+        return ex
+
     # ------------------------------------------------------------------ reports
     def summary(self) -> dict:
-        trials = []
-        for i, r in enumerate(self.records):
-            contacts = []
-            for res in r.contacts:
-                c = self.task.contact(res.name)
-                err = (float(np.linalg.norm(res.belief_mean_m - res.true_position_m)) if res.detected else None)
-                contacts.append({
-                    "name": c.name, "detected": res.detected, "surface": res.surface,
-                    "true_position_m": _list(res.true_position_m), "measured_position_m": _list(res.measured_position_m),
-                    "contact_point_m": _list(res.contact_point_m), "prediction_error_m": err,
-                    "belief_mean_m": _list(res.belief_mean_m), "belief_std_m": _list(res.belief_std_m),
-                    "impact_force_n": _num(res.impact_force_n), "target_force_n": c.target_force_n,
-                    "force_error_n": _num(res.impact_force_n - c.target_force_n),
-                    "approach_velocity_mps": res.approach_velocity_mps, "entered_region": res.entered_region,
-                    "detected_at_s": _num(res.time_s),
-                })
-            trials.append({
-                "index": i + 1, "status": r.status, "completion_time_s": r.completion_time_s,
-                "transition_time_s": r.transition_time_s, "tracking_error_m": r.tracking_error_m,
-                "timeline_error_m": r.timeline_error_m, "peak_acceleration_mps2": r.peak_acceleration_mps2,
-                "peak_jerk_mps3": r.peak_jerk_mps3, "peak_force_n": r.peak_force_n,
-                "region_entries": [{"contact": n, "time_s": t} for n, t in r.region_entries],
-                "contacts": contacts,
-            })
+        """Every trial's scalar metrics and contacts, the configuration and what was learned."""
         fits = {}
         for name, m in self.learned.impact.items():
             fit = m.fit()
             fits[name] = None if fit is None else {"slope": fit.slope, "intercept": fit.intercept, "r2": fit.r2, "n": fit.n}
         return {"task": self.task.name, "controller": self.controller, "seed": self.task.seed,
-                "config": self.task.to_dict(), "learned": self.learned.to_dict(), "fits": fits, "trials": trials}
+                "config": self.task.to_dict(), "learned": self.learned.to_dict(), "fits": fits,
+                "trials": list(self.trials)}
 
     def trials_csv(self) -> str:
         """One row per trial and contact."""
@@ -194,6 +224,32 @@ class Experiment:
 
     def summary_json(self) -> str:
         return json.dumps(self.summary(), indent=1)
+
+
+def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
+    """summary.json's entry for one trial (scalars only; JSON-ready)."""
+    contacts = []
+    for res in r.contacts:
+        c = task.contact(res.name)
+        err = (float(np.linalg.norm(res.belief_mean_m - res.true_position_m)) if res.detected else None)
+        contacts.append({
+            "name": c.name, "detected": res.detected, "surface": res.surface,
+            "true_position_m": _list(res.true_position_m), "measured_position_m": _list(res.measured_position_m),
+            "contact_point_m": _list(res.contact_point_m), "prediction_error_m": err,
+            "belief_mean_m": _list(res.belief_mean_m), "belief_std_m": _list(res.belief_std_m),
+            "impact_force_n": _num(res.impact_force_n), "target_force_n": c.target_force_n,
+            "force_error_n": _num(res.impact_force_n - c.target_force_n),
+            "approach_velocity_mps": res.approach_velocity_mps, "entered_region": res.entered_region,
+            "detected_at_s": _num(res.time_s),
+        })
+    return {
+        "index": index, "status": r.status, "completion_time_s": r.completion_time_s,
+        "transition_time_s": r.transition_time_s, "tracking_error_m": r.tracking_error_m,
+        "timeline_error_m": r.timeline_error_m, "peak_acceleration_mps2": r.peak_acceleration_mps2,
+        "peak_jerk_mps3": r.peak_jerk_mps3, "peak_force_n": r.peak_force_n,
+        "region_entries": [{"contact": n, "time_s": t} for n, t in r.region_entries],
+        "contacts": contacts,
+    }
 
 
 def _list(a) -> list | None:

@@ -90,6 +90,31 @@ class ForwardModel:
         self.filtered_error_n = 0.0
         self.stiffness_scale = 1.0
 
+    def to_dict(self) -> dict:
+        """Full state as plain lists (JSON; floats round-trip exactly)."""
+        return {"filtered_error_n": self.filtered_error_n, "stiffness_scale": self.stiffness_scale,
+                "models": {k: {"W": m.W.tolist(), "P": m.P.tolist(), "n_updates": m.n_updates,
+                               "forgetting": m.forgetting} for k, m in self.models.items()}}
+
+    @classmethod
+    def from_dict(cls, data: dict, config: AdaptationConfig = AdaptationConfig()) -> "ForwardModel":
+        """Inverse of :meth:`to_dict` (ValueError naming the key on bad data)."""
+        fm = cls(config)
+        try:
+            fm.filtered_error_n = float(data["filtered_error_n"])
+            fm.stiffness_scale = float(data["stiffness_scale"])
+            for mode, d in data["models"].items():
+                m = WrenchModel(forgetting=float(d["forgetting"]))
+                m.W = np.array(d["W"], dtype=float).reshape(3, N_FEATURES)
+                m.P = np.array(d["P"], dtype=float).reshape(N_FEATURES, N_FEATURES)
+                m.n_updates = int(d["n_updates"])
+                if not (np.all(np.isfinite(m.W)) and np.all(np.isfinite(m.P))):
+                    raise ValueError(f"models.{mode}: non-finite numbers")
+                fm.models[str(mode)] = m
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"forward model state: missing or malformed {exc}") from exc
+        return fm
+
     def model(self, mode: str) -> WrenchModel:
         if mode not in self.models:
             self.models[mode] = WrenchModel()

@@ -1,9 +1,12 @@
 """Headless runs: ``python app.py --headless`` (trials of a task) and ``--experiment h1|h2|h3``.
 
-A run writes into its output directory, after every trial and atomically (temporary file, then
-rename), ``summary.json`` and ``trials.csv``; at the end the figures (PNG) and, for experiments,
-``report.txt``. Bad input (task file, arguments) is one message per problem on stderr and exit
-status 2, and nothing is written.
+After every trial a run rewrites, each atomically (temporary file, then rename), ``state.json``
+(everything learned: beliefs, approach velocities, force-velocity data, forward model, trial
+metrics), ``summary.json`` and ``trials.csv``; at the end the figures (PNG). ``--resume DIR``
+continues from DIR/state.json exactly as if the run had not stopped (a trial's sensor noise
+depends only on the seed and the trial's index). Ctrl-C or SIGTERM keeps the last completed
+trial's state and marks the run as partial. Bad input (task file, arguments, resume directory) is
+one message per problem on stderr and exit status 2, and nothing is written.
 """
 
 from __future__ import annotations
@@ -11,52 +14,103 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import signal
 import sys
 
 from cc_viz import paper
-from cc_viz.cli import Args
+from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
 
 BAR_WIDTH = 30
+STATE_FILE = "state.json"
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
 
 
 def main(args: Args) -> int:
     """Run what the arguments say; returns the process exit status."""
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         return _fail("--trials must be at least 1, got %d" % args.trials)
     if args.seed is not None and args.seed < 0:
         return _fail("--seed must be >= 0, got %d" % args.seed)
     if args.experiment:
+        if args.resume:
+            return _fail("--resume continues a run of trials; it does not apply to --experiment")
         out = args.out or pathlib.Path("runs") / args.experiment
         return run_experiment(args.experiment, out, args.seed)
     try:
-        task = paper.with_seed(load_task(args.task), args.seed)
-        ex = Experiment(task, args.controller)
+        if args.resume:
+            ex, requested = resume(args)
+            out = args.out or args.resume
+        else:
+            task = paper.with_seed(load_task(args.task or DEFAULT_TASK), args.seed)
+            ex = Experiment(task, args.controller)
+            requested = args.trials or DEFAULT_TRIALS
+            out = args.out or pathlib.Path("runs") / f"{task.name}-{args.controller}"
     except (TaskError, SceneError, ValueError) as exc:
         return _fail(str(exc))
-    out = args.out or pathlib.Path("runs") / f"{task.name}-{args.controller}"
-    return run_trials(ex, args.trials, out)
+    return run_trials(ex, requested, out)
 
 
-def run_trials(ex: Experiment, n: int, out: pathlib.Path) -> int:
-    """n trials with learning; outputs rewritten after each trial. Returns 0."""
+def resume(args: Args) -> tuple[Experiment, int]:
+    """The experiment saved in args.resume and how many trials the run should have in total."""
+    path = args.resume / STATE_FILE
+    if not args.resume.is_dir():
+        raise ValueError(f"--resume {args.resume}: no such directory")
+    if not path.is_file():
+        raise ValueError(f"--resume {args.resume}: no {STATE_FILE} in it (not a cc-viz run directory)")
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot be read as JSON ({exc}); the file is corrupted") from exc
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: not a cc-viz state (expected a JSON object)")
+    ex = Experiment.from_state(state, str(path))
+    if args.task is not None:
+        wanted = load_task(args.task)
+        if wanted.name != ex.task.name:
+            raise ValueError(f"--resume {args.resume}: the run is of task {ex.task.name!r}, not {wanted.name!r} "
+                             f"(--task {args.task})")
+    if args.controller != "framework" and args.controller != ex.controller:
+        raise ValueError(f"--resume {args.resume}: the run used the {ex.controller} controller, not {args.controller}")
+    if args.seed is not None and args.seed != ex.task.seed:
+        raise ValueError(f"--resume {args.resume}: the run used seed {ex.task.seed}, not {args.seed}")
+    run = state.get("run", {})
+    done = len(ex.trials)
+    requested = done + args.trials if args.trials else max(int(run.get("trials_requested", done)), done)
+    return ex, requested
+
+
+def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
+    """Trials with learning until ``requested`` are done; outputs rewritten after each trial."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
-    print(f"cc-viz: {n} trial(s) of {ex.task.name!r} ({ex.task.source}) with the {ex.controller} controller, "
-          f"seed {ex.task.seed} -> {out}", file=sys.stderr)
-    for i in range(n):
-        rec = ex.run_trial()
-        write_run(ex, out, complete=i + 1 == n, requested=n)
-        _progress(i + 1, n, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
+    start = len(ex.trials)
+    print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
+          f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        for i in range(start, requested):
+            rec = ex.run_trial()
+            write_run(ex, out, requested)
+            _progress(i + 1 - start, requested - start, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
+    except KeyboardInterrupt:
+        write_run(ex, out, requested, interrupted=True)
+        print(f"\ncc-viz: interrupted; {len(ex.trials)} of {requested} trials saved in {out} "
+              f"(continue with --resume {out})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    write_run(ex, out, requested)  # nothing ran (already complete): still mark it so
     print(trial_table(ex.summary()))
     for path in run_figures(ex.summary(), ex.records, out):
         print(f"wrote {path}")
-    print(f"wrote {out / 'summary.json'} and {out / 'trials.csv'}")
+    print(f"wrote {out / 'summary.json'}, {out / 'trials.csv'} and {out / STATE_FILE}")
     return 0
 
 
@@ -77,18 +131,27 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
     return 0
 
 
-def write_run(ex: Experiment, out: pathlib.Path, complete: bool, requested: int) -> None:
-    """summary.json (with run status) and trials.csv, each replaced atomically."""
+def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bool = False) -> None:
+    """state.json, summary.json (with the run's status) and trials.csv, each replaced atomically."""
+    done = len(ex.trials)
+    run = {"complete": done >= requested, "partial": done < requested, "interrupted": interrupted,
+           "trials_requested": requested, "trials_done": done}
+    state = ex.state()
+    state["run"] = run
+    write_atomic(out / STATE_FILE, json.dumps(state))
     summary = ex.summary()
-    summary["run"] = {"complete": complete, "trials_requested": requested, "trials_done": len(ex.records)}
+    summary["run"] = run
     write_atomic(out / "summary.json", json.dumps(summary, indent=1))
     write_atomic(out / "trials.csv", ex.trials_csv())
 
 
 def write_atomic(path: pathlib.Path, text: str) -> None:
-    """Write via a temporary file and rename, so a reader never sees half a file."""
+    """Write via a temporary file and rename, so a reader (or a crash) never leaves half a file."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
@@ -113,8 +176,12 @@ def trial_table(summary: dict) -> str:
     return "\n".join(rows)
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _progress(i: int, n: int, text: str) -> None:
-    filled = round(BAR_WIDTH * i / n)
+    filled = round(BAR_WIDTH * i / n) if n else BAR_WIDTH
     line = f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {i}/{n} {text}"
     if sys.stderr.isatty():
         print("\r" + line.ljust(100), end="" if i < n else "\n", file=sys.stderr, flush=True)
@@ -124,4 +191,4 @@ def _progress(i: int, n: int, text: str) -> None:
 
 def _fail(message: str) -> int:
     print(f"cc-viz: error: {message}", file=sys.stderr)
-    return 2
+    return EXIT_BAD_INPUT

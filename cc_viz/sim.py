@@ -36,11 +36,19 @@ class Simulator:
         self._qa, self._va = scene.qpos_adr, scene.dof_adr
         self.reset(q0)
 
-    def reset(self, q0: np.ndarray = robot.Q_READY) -> None:
-        """Arm at rest at q0, time zero (the noise stream continues)."""
+    def reset(self, q0: np.ndarray = robot.Q_READY, seed=None) -> None:
+        """Arm at rest at q0, time zero; a new noise stream from ``seed`` if given, else it continues.
+
+        Args:
+            seed: anything ``numpy.random.default_rng`` takes, e.g. (task seed, trial index):
+                then a trial's noise depends on nothing but those two, so a resumed run draws
+                exactly the noise an uninterrupted one would.
+        """
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self._qa] = q0
         mujoco.mj_forward(self.model, self.data)
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
 
     @property
     def time(self) -> float:

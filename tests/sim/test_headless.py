@@ -24,7 +24,8 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert (s["task"], s["controller"], s["seed"]) == ("approach", "framework", 3)
     assert s["config"]["seed"] == 3 and s["config"]["contact"][0]["name"] == "table"
-    assert s["run"] == {"complete": True, "trials_requested": 2, "trials_done": 2}
+    assert s["run"] == {"complete": True, "partial": False, "interrupted": False, "trials_requested": 2,
+                        "trials_done": 2}
     assert [t["index"] for t in s["trials"]] == [1, 2]
     for t in s["trials"]:
         assert SUMMARY_TRIAL_KEYS <= set(t)
@@ -38,6 +39,8 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
     rows = list(csv.DictReader((out / "trials.csv").open()))
     assert [r["trial"] for r in rows] == ["1", "2"]
     assert float(rows[0]["completion_time_s"]) == pytest.approx(s["trials"][0]["completion_time_s"], abs=1e-3)
+    state = json.loads((out / "state.json").read_text())
+    assert state["trials"] == s["trials"] and state["learned"] == s["learned"]
     for name in ("trial_first.png", "trial_last.png", "belief_std.png", "approach_velocity.png", "impact_force.png"):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
