@@ -82,3 +82,24 @@ def test_a_trial_that_never_meets_its_contact_times_out():
     rec = Experiment(task_from_dict(d, "never")).run(1)[0]
     assert rec.status.startswith("timeout after 2.0 s: contact 'table' never detected"), rec.status
     assert not rec.contacts[0].detected
+
+
+@pytest.mark.parametrize("guess_z, entered", [(-0.04, False), (0.07, True)])
+def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_them(guess_z, entered):
+    # A confident but wrong guess: 5.5 cm below the table (the table comes early, before the
+    # region) or 5.5 cm above it (the path leaves the region without contact and blends back
+    # out; the table comes late). Either way the contact is found at default speed, the trial
+    # finishes, and the belief moves to where the table really is.
+    d = load_task("approach").to_dict()
+    d["contact"][0].update(guess_m=[0.45, 0.0, guess_z], std_m=[0.004] * 3)
+    ex = Experiment(task_from_dict(d, "wrong guess"))
+    rec = ex.run_trial()
+    c = rec.contacts[0]
+    k = int(round(c.time_s / 0.001)) - 10
+    assert rec.status == "ok" and c.detected and c.surface == "table"
+    assert c.entered_region == entered
+    assert rec.series["alpha"][k] < 1e-9            # hit with the default controller
+    assert c.impact_force_n > 10.0                   # harder than the planned 0.1 m/s approach would
+    before = abs(guess_z - 0.015)
+    after = abs(ex.learned.filters["table"].belief.mean[2] - 0.015)
+    assert after < 0.5 * before
