@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,8 @@ def trial_segments(task: Task) -> list[Segment]:
     return [Segment(w, s.contact) for w, s in zip(task.waypoints(), task.segments)]
 
 
+log = logging.getLogger(__name__)
+
 KEEP_FULL_SERIES = 2   # trials whose 1 kHz time series stay in memory (besides the first)
 THIN_OLD_SERIES = 20   # older trials keep every 20th sample (50 Hz): bounded memory over 100s of trials
 STATE_VERSION = 1
@@ -108,6 +111,7 @@ class Experiment:
                              encoder_noise_rad=task.noise.encoder_rad, seed=task.seed)
         self.learned = Learned.initial(task)
         self.forward_model = ForwardModel()
+        self._forward_model_before: dict | None = None
         self.records: list[TrialRecord] = []  # this process's trials (resumed ones have no record)
         self.trials: list[dict] = []          # every trial's summary entry, resumed ones too
 
@@ -122,13 +126,24 @@ class Experiment:
         self.sim.reset(self.q_start, seed=(t.seed, len(self.trials)))
         beliefs = {k: f.belief for k, f in self.learned.filters.items()}
         velocity = {**self.learned.approach_velocity, **(approach_velocity or {})}
+        self._forward_model_before = self.forward_model.to_dict()  # restored if the trial fails
         return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
                      beliefs, velocity, self.settings, self.controller,
                      posture=self.q_start, forward_model=self.forward_model)
 
     def run_trial(self, approach_velocity: dict[str, float] | None = None) -> TrialRecord:
-        """Run one trial and learn from it; returns its record."""
-        record = self.new_trial(approach_velocity).run()
+        """Run one trial and learn from it; returns its record.
+
+        An exception inside the trial (a bug, a fault) does not escape: it is logged with its
+        traceback and the trial ends with status "error: ...", learning nothing from it.
+        """
+        trial = self.new_trial(approach_velocity)
+        try:
+            record = trial.run()
+        except Exception as exc:  # noqa: BLE001 - reported in the record and the log
+            log.exception("trial %d of %s failed", len(self.trials) + 1, self.task.name)
+            trial.status = f"error: {type(exc).__name__}: {exc}"
+            record = trial.record()
         self.learn(record)
         return record
 
@@ -139,6 +154,10 @@ class Experiment:
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
             old = self.records[-KEEP_FULL_SERIES - 1]
             old.series = {k: v[::THIN_OLD_SERIES] for k, v in old.series.items()}
+        if not learns_from(record):
+            if self._forward_model_before is not None:  # undo what the failed trial taught online
+                self.forward_model = ForwardModel.from_dict(self._forward_model_before)
+            return
         if self.controller != "framework":
             return
         ctrl = self.task.controller
@@ -224,6 +243,11 @@ class Experiment:
 
     def summary_json(self) -> str:
         return json.dumps(self.summary(), indent=1)
+
+
+def learns_from(record: TrialRecord) -> bool:
+    """A trial that was aborted or failed teaches nothing: what came before it is kept as it was."""
+    return not record.status.startswith(("aborted", "error"))
 
 
 def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:

@@ -11,7 +11,8 @@ into the low-gain transition controller over the same window (Eq. 6). Then, per 
 An early contact cuts its segment short (the next segment starts where the tool stopped); a late
 one extends the segment along its direction at the approach velocity until contact; leaving the
 region without contact blends back out. A trial that exceeds its timeout (simulated time) ends
-with a status saying which contact never came.
+with a status saying which contact never came; one whose simulation diverges (non-finite or
+exploding joint state) or whose torques stay saturated ends at once with status "aborted: why".
 
 Learning is not done here: the trial returns a ``TrialRecord`` (measurements, impact forces,
 metrics, time series) and ``experiment`` updates the beliefs and approach velocities from it.
@@ -23,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cc_viz import prediction, retiming
+from cc_viz import prediction, retiming, robot
 from cc_viz.controller import TRANSITION_IMPEDANCE, Impedance, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
@@ -34,6 +35,11 @@ from cc_viz.trajectory import Waypoint, build_trajectory
 DEFAULT, BLENDING, TRANSITION, CONTACT = 0, 1, 2, 3
 PHASE_NAMES = ("default", "blending", "transition", "contact")
 CONTROLLERS = ("framework", "reactive", "cautious")
+# Faults that abort a trial: far beyond the Panda's joint speed limits (2.6 rad/s), or every step
+# at a torque limit for this long (the controller has lost the arm).
+MAX_JOINT_SPEED_RADPS = 10.0
+MAX_SATURATION_S = 0.05
+SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 
 
 @dataclass(frozen=True)
@@ -199,6 +205,7 @@ class Trial:
         self._prev_v = None
         self._prev_a = None
         self._time_in_transition = 0.0
+        self._saturated_steps = 0
         self._start_segment(0)
 
     # ------------------------------------------------------------------ planning
@@ -315,8 +322,9 @@ class Trial:
             self.status = (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
                            else f"timeout after {st.timeout_s:.1f} s")
             return False
-        if not sim.is_finite():
-            self.status = "diverged: non-finite simulation state"
+        fault = self._fault()
+        if fault:
+            self.status = f"aborted: {fault}"
             return False
 
         self._update_alpha_from_plan()
@@ -347,8 +355,9 @@ class Trial:
             u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, sim.dt, impedance=imp, h_ff=h_ff)
         if alpha > 0.0:
             u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff)
-        u = u1 if alpha == 0.0 else u2 if alpha == 1.0 else blend(u1, u2, alpha)
-        sim.step(clip_torque(u))
+        u = clip_torque(u1 if alpha == 0.0 else u2 if alpha == 1.0 else blend(u1, u2, alpha))
+        self._saturated_steps = self._saturated_steps + 1 if np.any(np.abs(u) >= SATURATED) else 0
+        sim.step(u)
         self.t += sim.dt
 
         # Contact detection along the motion, with the force predicted for existing contacts removed.
@@ -369,6 +378,18 @@ class Trial:
                      force=-sim.scene.external_force_world(sim.data), alpha=alpha, phase=phase)
         self._prev_v = terms.xd[:3].copy()
         return True
+
+    def _fault(self) -> str | None:
+        """Why the simulation cannot go on (checked every step), or None."""
+        q, qd = self.sim.joint_state()
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            return "simulation diverged (non-finite joint state)"
+        if np.max(np.abs(qd)) > MAX_JOINT_SPEED_RADPS:
+            return (f"simulation diverged (joint speed {np.max(np.abs(qd)):.1f} rad/s > "
+                    f"{MAX_JOINT_SPEED_RADPS:g})")
+        if self._saturated_steps * self.sim.dt >= MAX_SATURATION_S:
+            return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
+        return None
 
     def _nominal_at(self, t: float) -> tuple[np.ndarray, float]:
         """P's position [m] and speed [m/s] on its original timeline at t [s].
