@@ -131,6 +131,12 @@ class Experiment:
                      beliefs, velocity, self.settings, self.controller,
                      posture=self.q_start, forward_model=self.forward_model)
 
+    def discard_trial(self) -> None:
+        """Undo what the trial begun by ``new_trial`` taught online (a failed or abandoned trial)."""
+        if self._forward_model_before is not None:
+            self.forward_model = ForwardModel.from_dict(self._forward_model_before)
+            self._forward_model_before = None
+
     def run_trial(self, approach_velocity: dict[str, float] | None = None) -> TrialRecord:
         """Run one trial and learn from it; returns its record.
 
@@ -155,9 +161,9 @@ class Experiment:
             old = self.records[-KEEP_FULL_SERIES - 1]
             old.series = {k: v[::THIN_OLD_SERIES] for k, v in old.series.items()}
         if not learns_from(record):
-            if self._forward_model_before is not None:  # undo what the failed trial taught online
-                self.forward_model = ForwardModel.from_dict(self._forward_model_before)
+            self.discard_trial()
             return
+        self._forward_model_before = None  # the trial's online learning stands
         if self.controller != "framework":
             return
         ctrl = self.task.controller

@@ -100,6 +100,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
             write_run(ex, out, requested)
             _progress(i + 1 - start, requested - start, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
     except KeyboardInterrupt:
+        ex.discard_trial()  # the state saved is the last completed trial's, not half of the next
         write_run(ex, out, requested, interrupted=True)
         print(f"\ncc-viz: interrupted; {len(ex.trials)} of {requested} trials saved in {out} "
               f"(continue with --resume {out})", file=sys.stderr)

@@ -450,6 +450,30 @@ def region_crossing(points: Any, belief: Belief, lam: float, start: int = 0) -> 
     return Crossing(start + enter, exit_)
 
 
+def along_motion_axes(points: Any, belief: Belief, force_axes: Any) -> np.ndarray:
+    """The path as the region test should see it: force-controlled coordinates set to the mean.
+
+    Along a force-controlled axis the tool's position is set by the surface it presses on, not
+    by P (pressing 5 N into the table puts the tip 2 mm below P). A belief learned from measured
+    contacts sits there too; once it is tighter than that offset, P itself would miss the
+    region. Only the motion axes can tell where along the path the contact is.
+
+    Args:
+        points: (N, 3) path samples [m].
+        belief: the contact belief.
+        force_axes: (3,) bool, world axes under force control.
+
+    Returns:
+        (N, 3) copy of the points with the force-controlled columns replaced by belief.mean.
+    """
+    p = np.array(_array(points, "points"), dtype=float)
+    axes = np.asarray(force_axes, dtype=bool)
+    if axes.shape != (DIM,):
+        raise ValueError(f"force_axes must have shape (3,), got {axes.shape}")
+    p[:, axes] = belief.mean[axes]
+    return p
+
+
 class Ellipsoid(NamedTuple):
     """The region's ellipsoid for drawing.
 

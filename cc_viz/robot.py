@@ -39,6 +39,9 @@ TIP_RADIUS_M = 0.015
 # (solimp: soft at first touch, stiff after 10 mm) and a 30 ms time constant, not a long one:
 # with solref 0.2 s MuJoCo lets a sliding tip creep up out of its contact and lose it.
 TIP_SOLREF = (0.03, 1.0)
+# Friction is softer (100 ms): with the normal's 30 ms the sliding tip chatters, losing contact
+# for a few ms at a time above ~0.1 m/s; this leaves the impact force per m/s unchanged.
+TIP_SOLREF_FRICTION = (0.1, 1.0)
 TIP_SOLIMP = (0.3, 0.99, 0.01, 0.5, 1.0)
 TIP_FRICTION = (0.3, 0.005, 0.0001)
 _TCP_OFFSET_M = 0.1034  # panda_hand -> panda_hand_tcp along the hand's z axis

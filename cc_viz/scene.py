@@ -103,7 +103,7 @@ def _add_tip_pairs(spec: mujoco.MjSpec, env_geoms: list, path: pathlib.Path) -> 
         mu = float(geom.friction[0])
         spec.add_pair(name=f"tip_{geom.name}", geomname1=tip, geomname2=geom.name, condim=3,
                       friction=[mu, mu, robot.TIP_FRICTION[1], robot.TIP_FRICTION[2], robot.TIP_FRICTION[2]],
-                      solref=list(robot.TIP_SOLREF), solreffriction=list(robot.TIP_SOLREF), solimp=list(robot.TIP_SOLIMP))
+                      solref=list(robot.TIP_SOLREF), solreffriction=list(robot.TIP_SOLREF_FRICTION), solimp=list(robot.TIP_SOLIMP))
 
 
 def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) -> Scene:

@@ -262,8 +262,10 @@ class Trial:
         belief = self.beliefs[pending]
         events, regions, start = [], [], 0
         inside_now = self.alpha.a1 >= 1.0  # already in the transition phase
+        path = prediction.along_motion_axes(one.position, belief,
+                                            self.segments[self.seg_index].waypoint.force_axes | self.contact_axes)
         while start < len(one.s):
-            cross = prediction.region_crossing(one.position, belief, self.settings.lam, start)
+            cross = prediction.region_crossing(path, belief, self.settings.lam, start)
             if cross.enter is None:
                 break
             regions.append((pending, cross.enter, cross.exit))
