@@ -74,6 +74,7 @@ WORKSPACE_BOX_M = ((-0.2, 1.0), (-0.8, 0.8), (-0.1, 1.0))
 #: A pose is reachable when inverse kinematics gets its error (position [m] + rotation [rad])
 #: below this.
 REACH_TOL = 1e-4
+MAX_TIMEOUT_S = 600.0  # simulated seconds per trial: bounds the trajectory and every trial's memory
 #: A quaternion is accepted (and normalised) when its norm is within this of 1.
 QUAT_NORM_TOL = 0.01
 #: Default tool orientation: pointing straight down, R = diag(1, -1, -1) (wxyz).
@@ -629,7 +630,8 @@ def _controller(c: _Checker, top: dict) -> ControllerSettings | None:
         "contact_threshold_n": c.number(tbl, "contact_threshold_n", p + "contact_threshold_n",
                                         d["contact_threshold_n"], _pos, "> 0 [N]"),
         "debounce_s": c.number(tbl, "debounce_s", p + "debounce_s", d["debounce_s"], _nonneg, ">= 0 [s]"),
-        "timeout_s": c.number(tbl, "timeout_s", p + "timeout_s", d["timeout_s"], _pos, "> 0 [s]"),
+        "timeout_s": c.number(tbl, "timeout_s", p + "timeout_s", d["timeout_s"], lambda x: 0 < x <= MAX_TIMEOUT_S,
+                              f"> 0 and at most {MAX_TIMEOUT_S:g} [s]"),
         "v_min_mps": c.number(tbl, "v_min_mps", p + "v_min_mps", d["v_min_mps"], _pos, "> 0 [m/s]"),
         "v_max_mps": c.number(tbl, "v_max_mps", p + "v_max_mps", d["v_max_mps"], _pos, "> 0 [m/s]"),
         "stable_contact_s": c.number(tbl, "stable_contact_s", p + "stable_contact_s", d["stable_contact_s"],

@@ -115,20 +115,27 @@ class TrialRecord:
 
 
 class _Recorder:
-    """Preallocated per-step arrays (bounded by the timeout), trimmed at the end."""
+    """Per-step arrays, preallocated and doubled when full (up to the timeout), trimmed at the end."""
 
     FIELDS = {"t": 1, "p_cmd": 3, "p": 3, "p_nominal": 3, "v_cmd": 1, "v_plan": 1, "v_nominal": 1, "v": 1,
               "a": 1, "force": 3, "alpha": 1, "phase": 1}
+    INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
 
     def __init__(self, n: int):
         self.n, self.k = n, 0
-        self.data = {k: np.zeros((n, d)) if d > 1 else np.zeros(n) for k, d in self.FIELDS.items()}
+        size = min(n, self.INITIAL_STEPS)
+        self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, d in self.FIELDS.items()}
 
     def add(self, **values) -> None:
-        if self.k < self.n:
-            for key, val in values.items():
-                self.data[key][self.k] = val
-            self.k += 1
+        if self.k >= self.n:
+            return
+        if self.k == len(self.data["t"]):
+            size = min(2 * self.k, self.n)
+            self.data = {key: np.concatenate([arr, np.zeros((size - self.k,) + arr.shape[1:])])
+                         for key, arr in self.data.items()}
+        for key, val in values.items():
+            self.data[key][self.k] = val
+        self.k += 1
 
     def trimmed(self) -> dict[str, np.ndarray]:
         return {key: arr[: self.k].copy() for key, arr in self.data.items()}
