@@ -1,0 +1,449 @@
+"""The browser app behind ``python app.py``: a viser server showing and steering one Session.
+
+The session (``cc_viz.session``) owns the experiment and its simulation thread. This module only
+reads its snapshots and draws them: one view thread pushes the scene ~30 times a second in one
+``server.atomic()`` block, and the charts at most :data:`PLOT_HZ` times a second. Every browser
+sees the same scene and GUI (viser's shared ``server.scene``/``server.gui``), so several people
+can watch and steer one session; a browser closing changes nothing for the others.
+
+In-process use (tests)::
+
+    app = start(cli.Args(port=0, low_poly=True), speed=math.inf)
+    app.controls.run_one ...  # or app.session.run(1)
+    app.stop()
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import math
+import threading
+import time
+import types
+
+import numpy as np
+import viser
+
+from cc_viz import prediction
+from cc_viz.session import Notice, Refused, Session, Snapshot
+from cc_viz.task import WORKSPACE_BOX_M
+from cc_viz.viz import gui as gui_mod
+from cc_viz.viz.overlays import BeliefOverlay, PathOverlay, TraceOverlay
+from cc_viz.viz.plots import LearningPlots, TrialPlots
+from cc_viz.viz.scene_view import SceneView
+
+log = logging.getLogger(__name__)
+
+SCENE_HZ = 30.0
+PLOT_HZ = 10.0
+STATUS_HZ = 5.0
+#: Every TRACE_STRIDE-th control step goes into the 3-D end-effector trace (10 ms).
+TRACE_STRIDE = 10
+#: P is sampled this finely for the path line and the regions on it [s].
+PATH_DT_S = 0.01
+#: One colour per expected contact (ellipsoid, mean, highlighted path, p_c) [RGB 0-255]; kept
+#: apart from the phase colours of the trace (blue, amber, purple, red).
+CONTACT_COLORS = ((0, 160, 160), (214, 60, 150), (110, 160, 30), (150, 100, 60), (90, 90, 200))
+GUESS_GIZMO_SCALE = 0.08
+
+
+def contact_colors(n: int) -> list[tuple[int, int, int]]:
+    return [CONTACT_COLORS[i % len(CONTACT_COLORS)] for i in range(n)]
+
+
+class PathModel:
+    """P sampled for drawing, and for each contact the stretch of P during which it is pending.
+
+    A trial plans for the first undetected contact only, so contact k's region matters from the
+    end of the segment ending in contact k-1 to the end of the segment ending in contact k; p_c is
+    the first point of that stretch inside the region (as the trial's planner finds it).
+    """
+
+    def __init__(self, task):
+        traj = task.trajectory(PATH_DT_S)
+        self.points = np.asarray(traj.position)
+        ends = np.cumsum([s.duration_s for s in task.segments])
+        end_idx = np.minimum(np.round(ends / PATH_DT_S).astype(int), len(self.points) - 1)
+        self.spans: dict[str, tuple[int, int]] = {}
+        start = 0
+        for seg, end in zip(task.segments, end_idx):
+            if seg.contact is not None:
+                self.spans[seg.contact] = (start, int(end) + 1)
+                start = int(end)
+
+    def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names):
+        """Per contact: (inside mask over all points, p_c or None)."""
+        masks, p_c = [], []
+        for name in names:
+            b = beliefs[name]
+            masks.append(prediction.in_region(self.points, b, lam))
+            lo, hi = self.spans.get(name, (0, len(self.points)))
+            cross = prediction.region_crossing(self.points[lo:hi], b, lam)
+            p_c.append(None if cross.enter is None else self.points[lo + cross.enter])
+        return masks, p_c
+
+
+class App:
+    """The viser front end of a session. Construct, then :meth:`start`; :meth:`stop` frees the port.
+
+    Attributes:
+        server, session, controls (:class:`gui.Controls`), trial_plots, learning_plots, beliefs
+        (contact -> BeliefOverlay), path (PathOverlay), trace (TraceOverlay), gizmos (contact ->
+        transform controls of its initial guess), notices_shown (every Notice pushed to clients).
+    """
+
+    def __init__(self, server: viser.ViserServer, session: Session, low_poly: bool = False):
+        self.server = server
+        self.session = session
+        self.low_poly = low_poly
+        self.controls = gui_mod.build(server, session)
+        self.view: SceneView | None = None
+        self.beliefs: dict[str, BeliefOverlay] = {}
+        self.gizmos: dict[str, viser.TransformControlsHandle] = {}
+        self.path: PathOverlay | None = None
+        self.trace: TraceOverlay | None = None
+        self.trial_plots: TrialPlots | None = None
+        self.learning_plots: LearningPlots | None = None
+        self.notices_shown: list[Notice] = []
+        self.frames = 0
+        self._path_model: PathModel | None = None
+        self._dragging: dict[str, np.ndarray] = {}   # contact -> guess being dragged [m]
+        self._drag_lock = threading.Lock()
+        self._draw_lock = threading.Lock()
+        self._shown: dict[str, object] = {}
+        self._last_plot = self._last_status = self._last_trace_flush = 0.0
+        self._trace_trial = None
+        self._trace_k = 0
+        self._notice_seq = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._frame_error_logged = False
+        server.on_client_connect(self._on_connect)
+        self.frame()  # draw the first state before anyone connects
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def start(self) -> "App":
+        self._thread = threading.Thread(target=self._loop, name="cc-viz-view", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop drawing, the simulation thread and the server (frees the port)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        self.session.stop()
+        self.server.stop()
+
+    def _loop(self) -> None:
+        period = 1.0 / SCENE_HZ
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            try:
+                self.frame()
+                self._frame_error_logged = False
+            except Exception:  # noqa: BLE001 - a drawing bug must not stop the app
+                if not self._frame_error_logged:
+                    log.exception("drawing a frame failed")
+                    self._frame_error_logged = True
+            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        client.gui  # noqa: B018 - nothing per client: everything is shared
+
+    # ------------------------------------------------------------------ one frame
+    def frame(self) -> None:
+        """Draw the session's latest snapshot (called ~30 times a second by the view thread)."""
+        snap = self.session.snapshot()
+        now = time.monotonic()
+        if self._shown.get("task_gen") != snap.task_gen:
+            self._rebuild(snap)
+        params_key = (snap.params_gen, snap.lam, id(snap.task))
+        with self.server.atomic():
+            self.view.update(types.SimpleNamespace(xpos=snap.xpos, xquat=snap.xquat))
+            if self._shown.get("params") != params_key:
+                self._draw_params(snap)
+                self._shown["params"] = params_key
+            self._draw_trace(snap, now)
+            self._draw_true_points(snap)
+        if now - self._last_plot >= 1.0 / PLOT_HZ:
+            self._draw_trial_plots(snap)
+            self._last_plot = now
+        if self._shown.get("rows") is not snap.rows:
+            self._draw_rows(snap)
+            self._shown["rows"] = snap.rows
+        if now - self._last_status >= 1.0 / STATUS_HZ:
+            self._draw_status(snap)
+            self._last_status = now
+        sync_key = (snap.speed, snap.controller, snap.task_label, snap.paused, snap.params_gen, snap.lam)
+        if self._shown.get("sync") != sync_key:
+            gui_mod.sync(self.controls, snap)
+            self._shown["sync"] = sync_key
+        self._push_notices()
+        self.frames += 1
+
+    def _rebuild(self, snap: Snapshot) -> None:
+        """A new task: new scene nodes, overlays, guess gizmos, contact controls and charts."""
+        for h in [self.view, self.path, self.trace, *self.beliefs.values(), *self.gizmos.values(),
+                  self.trial_plots, self.learning_plots]:
+            if h is not None:
+                h.remove()
+        names = snap.task.contact_names
+        colors = contact_colors(len(names))
+        self.view = SceneView(self.server, snap.scene, low_poly=self.low_poly)
+        self.beliefs = {n: BeliefOverlay(self.server, f"/beliefs/{n}", c) for n, c in zip(names, colors)}
+        self.path = PathOverlay(self.server, "/path")
+        self.trace = TraceOverlay(self.server, "/trace", max_points=int(snap.task.controller.timeout_s * 1000
+                                                                          / TRACE_STRIDE) + 10,
+                                  flush_every=10**9)
+        self._path_model = PathModel(snap.task)
+        self.gizmos = {}
+        for contact in snap.task.contacts:
+            g = self.server.scene.add_transform_controls(
+                f"/guess/{contact.name}", scale=GUESS_GIZMO_SCALE, disable_rotations=True,
+                translation_limits=WORKSPACE_BOX_M, position=contact.guess_m, depth_test=False, opacity=0.9)
+            self.gizmos[contact.name] = g
+            self._wire_gizmo(contact.name, g)
+        gui_mod.build_contacts(self.server, self.session, self.controls, snap, colors)
+        with self.controls.plots_trial:
+            self.trial_plots = TrialPlots(self.server.gui, {c.name: c.target_force_n for c in snap.task.contacts})
+        with self.controls.plots_learning:
+            self.learning_plots = LearningPlots(self.server.gui, names, colors)
+        self._trace_trial, self._trace_k = None, 0
+        self._shown = {"task_gen": snap.task_gen}
+
+    def _beliefs_for_display(self, snap: Snapshot) -> dict[str, prediction.Belief]:
+        beliefs = dict(snap.beliefs)
+        with self._drag_lock:
+            dragging = dict(self._dragging)
+        for name, guess in dragging.items():
+            try:
+                beliefs[name] = self.session.preview_belief(name, guess)
+            except (Refused, KeyError):
+                pass
+        return beliefs
+
+    def _draw_params(self, snap: Snapshot, beliefs=None) -> None:
+        """Ellipsoids, regions on P, p_c, guess gizmos and the per-contact info lines."""
+        with self._draw_lock:  # the view thread and drag callbacks both redraw these
+            self._draw_params_locked(snap, beliefs)
+
+    def _draw_params_locked(self, snap: Snapshot, beliefs=None) -> None:
+        beliefs = beliefs if beliefs is not None else self._beliefs_for_display(snap)
+        names = snap.task.contact_names
+        for name in names:
+            b = beliefs[name]
+            self.beliefs[name].set_from_covariance(b.mean, b.cov, snap.lam)
+        masks, p_c = self._path_model.regions(beliefs, snap.lam, names)
+        self.path.set_path(self._path_model.points, masks, contact_colors(len(names)), p_c)
+        with self._drag_lock:
+            dragging = set(self._dragging)
+        for contact in snap.task.contacts:
+            if contact.name not in dragging:
+                self.gizmos[contact.name].position = contact.guess_m
+        vel = snap.approach_velocity
+        for contact in snap.task.contacts:
+            b = beliefs[contact.name]
+            cc = self.controls.contacts.get(contact.name)
+            if cc is not None:
+                mean = ", ".join(f"{x:.3f}" for x in b.mean)
+                std = ", ".join(f"{1e3 * x:.1f}" for x in b.std)
+                v = vel.get(contact.name, float("nan"))
+                cc.info.content = f"belief mean ({mean}) m, std ({std}) mm; next approach {v:.3f} m/s"
+
+    def _draw_trace(self, snap: Snapshot, now: float) -> None:
+        view = snap.trial
+        if view is None:
+            return
+        if self._trace_trial != view.index:
+            self.trace.clear()
+            self._trace_trial, self._trace_k = view.index, 0
+        k = view.k
+        if k > self._trace_k:
+            idx = np.arange(self._trace_k, k, TRACE_STRIDE)
+            for i in idx:
+                self.trace.append(view.series["p"][i], int(view.series["phase"][i]))
+            self._trace_k = int(idx[-1]) + TRACE_STRIDE if len(idx) else self._trace_k
+        if now - self._last_trace_flush >= 1.0 / PLOT_HZ:
+            self.trace.flush()
+            self._last_trace_flush = now
+
+    def _draw_true_points(self, snap: Snapshot) -> None:
+        counts = {n: len(p) for n, p in snap.true_points.items()}
+        if self._shown.get("true_points") == counts:
+            return
+        for name, pts in snap.true_points.items():
+            overlay = self.beliefs[name]
+            overlay.clear_true_points()
+            for p in pts:
+                overlay.add_true_point(p)
+        self._shown["true_points"] = counts
+
+    def _draw_trial_plots(self, snap: Snapshot) -> None:
+        view = snap.trial if snap.trial is not None else snap.last_trial
+        if view is None:
+            return
+        key = (view.index, view.k, view is snap.last_trial)
+        if self._shown.get("trial_plot") == key:
+            return
+        self.trial_plots.update(view.series, view.k)
+        self._shown["trial_plot"] = key
+
+    def _draw_rows(self, snap: Snapshot) -> None:
+        self.learning_plots.update(snap.rows)
+        self.controls.results.content = results_markdown(snap)
+
+    def _draw_status(self, snap: Snapshot) -> None:
+        c = self.controls
+        text = status_markdown(snap)
+        if self._shown.get("status") != text:
+            c.status.content = text
+            self._shown["status"] = text
+        running = snap.run_total > 0 and snap.run_done < snap.run_total
+        if running:
+            frac = 0.0
+            if snap.trial is not None:
+                frac = min(snap.trial.t / max(snap.task.duration_s, 1e-3), 0.99)
+            c.progress.value = float(100.0 * (snap.run_done + frac) / snap.run_total)
+        c.progress.visible = running
+
+    def _push_notices(self) -> None:
+        notices = self.session.notices_since(self._notice_seq)
+        if not notices:
+            return
+        clients = list(self.server.get_clients().values())
+        for n in notices:
+            for client in clients:
+                try:
+                    gui_mod.notify(client, n.title, n.body, n.level)
+                except Exception:  # noqa: BLE001 - a client that just left
+                    log.debug("notification to a closing client failed", exc_info=True)
+            self.notices_shown.append(n)
+            self._notice_seq = n.seq
+
+    # ------------------------------------------------------------------ dragging a guess
+    def _wire_gizmo(self, name: str, g: viser.TransformControlsHandle) -> None:
+        @g.on_update
+        async def _(event) -> None:
+            pos = np.asarray(g.position, dtype=float)
+            if event.phase != "end":
+                with self._drag_lock:
+                    self._dragging[name] = pos
+                self._preview()
+                return
+            with self._drag_lock:
+                self._dragging.pop(name, None)
+            if event.client is None:
+                return
+            msg = gui_mod.act(event, self.session.set_contact, name, guess_m=pos)
+            if msg is None:  # refused: back to the accepted guess
+                g.position = self.session.accepted_task.contact(name).guess_m
+            self._shown.pop("params", None)  # redraw from the session's state
+
+    def _preview(self) -> None:
+        """While dragging: the ellipsoid, regions and p_c as releasing here would make them."""
+        snap = self.session.snapshot()
+        try:
+            with self.server.atomic():
+                self._draw_params(snap)
+        except Refused:
+            pass
+
+
+def results_markdown(snap: Snapshot, last: int = 25) -> str:
+    """The results table: one row per trial (the last ``last``)."""
+    if not snap.rows:
+        return "No trials yet."
+    names = snap.task.contact_names
+    head = "| # | status | ctrl | time [s] | low-gain [s] | " + " | ".join(
+        f"{n}: F / F_d [N], v [m/s], σ [mm], err [mm]" for n in names) + " |"
+    sep = "|" + "---|" * (5 + len(names))
+    lines = [head, sep]
+    for r in snap.rows[-last:]:
+        cells = []
+        for c in r.contacts:
+            if c["detected"]:
+                cells.append(f"{c['impact_force_n']:.1f} / {c['target_force_n']:g}, {c['approach_velocity_mps']:.3f}, "
+                             f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
+            else:
+                cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
+        status = r.status if len(r.status) < 40 else r.status[:37] + "..."
+        lines.append(f"| {r.index} | {status} | {r.controller} | {r.completion_time_s:.2f} | "
+                     f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
+    if len(snap.rows) > last:
+        lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
+    return "\n".join(lines)
+
+
+def status_markdown(snap: Snapshot) -> str:
+    speed = "max" if math.isinf(snap.speed) else f"{snap.speed:g}x"
+    parts = [f"**{snap.task_label}** · {snap.controller} · {speed}"]
+    if snap.trial is not None:
+        t = snap.trial
+        parts.append(f"trial **{t.index}** · t = {t.t:.2f} s · {t.phase} · α = {t.alpha:.2f}")
+        if snap.run_total > 1:
+            parts.append(f"run {snap.run_done + 1}/{snap.run_total}")
+    else:
+        parts.append(f"idle · {len(snap.rows)} trial{'s' * (len(snap.rows) != 1)} done")
+    if snap.paused:
+        parts.append("**paused**")
+    if snap.pending:
+        parts.append("after this trial: " + ", ".join(dict.fromkeys(snap.pending)))
+    return "  \n".join(parts)
+
+
+# ---------------------------------------------------------------------- entry points
+def start(args, *, speed: float = 1.0) -> App:
+    """Start a session and its app on ``args.host``/``args.port`` (0: a free port); returns at once.
+
+    Raises:
+        session.Refused: the task cannot be loaded (message says why).
+    """
+    session = Session(task=args.task, controller=args.controller, seed=args.seed, speed=speed)
+    server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+    try:
+        app = App(server, session, low_poly=args.low_poly)
+    except Exception:
+        server.stop()
+        raise
+    session.start()
+    return app.start()
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def main(args) -> int:
+    """``python app.py``: serve until Ctrl-C. Returns the process exit status."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        app = start(args)
+    except Refused as e:
+        print(f"error: {e}")
+        return 2
+    shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
+    print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)
+    if app.port != args.port and args.port != 0:
+        print(f"(port {args.port} was busy; using {app.port})", flush=True)
+    if not _is_loopback(args.host):
+        print(f"warning: listening on {args.host}: anyone who can reach this machine can steer the "
+              "simulation (there is no authentication)", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0

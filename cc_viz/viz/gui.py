@@ -1,0 +1,296 @@
+"""The app's controls: viser GUI elements whose callbacks only post commands to the session.
+
+Every callback is ``async def`` so viser runs them in arrival order on its event loop (plain
+callbacks run on a thread pool in no fixed order), and commands from several browsers reach the
+session's queue in the order the server received them. A refused value (``session.Refused``)
+is reported to the client that sent it and the control is set back to the session's value.
+Assigning ``.value`` from the server also fires callbacks, with ``event.client is None``: those
+are the server's own syncs and are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+
+from cc_viz.session import (BETA_RANGE, CONFIDENCE_RANGE, FORCE_RANGE_N, MAX_TRIALS, SPEEDS, STD_RANGE_M, Refused,
+                            Session, Snapshot)
+from cc_viz.trial import CONTROLLERS
+
+SPEED_LABELS = {("max" if math.isinf(s) else f"{s:g}x"): s for s in SPEEDS}
+CONTROLLER_HELP = {"framework": "framework (predict, slow down, learn)",
+                   "reactive": "reactive (no prediction, switch on contact)",
+                   "cautious": "cautious (whole path at approach speed)"}
+
+
+def notify(client, title: str, body: str, level: str = "info") -> None:
+    """One notification on one client; errors stay until closed."""
+    color = {"error": "red", "warning": "yellow", "info": "blue"}[level]
+    client.add_notification(title, body, color=color, with_close_button=True,
+                            auto_close_seconds=None if level == "error" else 8.0)
+
+
+def act(event, fn, *args, revert=None, **kwargs) -> str | None:
+    """Run a session command for a person's GUI event; report a refusal to that person.
+
+    Returns the command's message, or None when it was refused or was a server-side sync.
+    """
+    if event.client is None:
+        return None
+    try:
+        msg = fn(*args, **kwargs)
+    except Refused as e:
+        notify(event.client, "Refused", str(e), "warning")
+        if revert is not None:
+            revert()
+        return None
+    if "applies when" in msg:
+        notify(event.client, "Applies at the next trial", msg)
+    return msg
+
+
+@dataclass
+class ContactControls:
+    """One expected contact's inputs (in its own folder)."""
+
+    folder: object
+    info: viser.GuiMarkdownHandle
+    guess: viser.GuiVector3Handle
+    std: viser.GuiVector3Handle
+    force: viser.GuiNumberHandle
+    beta: viser.GuiNumberHandle
+
+
+@dataclass
+class Controls:
+    """Every control of the app (tests look them up here)."""
+
+    status: viser.GuiMarkdownHandle
+    progress: viser.GuiProgressBarHandle
+    trials: viser.GuiNumberHandle
+    run_n: viser.GuiButtonHandle
+    run_one: viser.GuiButtonHandle
+    pause: viser.GuiButtonHandle
+    step: viser.GuiButtonHandle
+    reset_robot: viser.GuiButtonHandle
+    reset_learning: viser.GuiButtonHandle
+    speed: viser.GuiDropdownHandle
+    controller: viser.GuiDropdownHandle
+    export_json: viser.GuiButtonHandle
+    export_csv: viser.GuiButtonHandle
+    task: viser.GuiDropdownHandle
+    confidence: viser.GuiSliderHandle
+    lam: viser.GuiMarkdownHandle
+    results: viser.GuiMarkdownHandle
+    contacts_folder: object
+    contacts: dict[str, ContactControls] = field(default_factory=dict)
+    plots_trial: object = None     # tab containers for the charts
+    plots_learning: object = None
+
+
+def _speed_label(speed: float) -> str:
+    return next(k for k, v in SPEED_LABELS.items() if v == speed)
+
+
+def build(server: viser.ViserServer, session: Session) -> Controls:
+    """Create the controls (main panel) and the plot panel; wire callbacks to ``session``."""
+    gui = server.gui
+    snap = session.snapshot()
+    status = gui.add_markdown("**cc-viz** starting")
+    progress = gui.add_progress_bar(0.0, visible=False)
+    tabs = gui.add_tab_group()
+    with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
+        trials = gui.add_number("Trials", 5, min=1, max=MAX_TRIALS, step=1, hint="Trials in a run (1-200)")
+        run_n = gui.add_button("Run trials", icon=viser.Icon.PLAYER_TRACK_NEXT, hint="Run that many trials")
+        run_one = gui.add_button("Run one trial", icon=viser.Icon.PLAYER_PLAY)
+        pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, hint="Pause / resume the simulation")
+        step = gui.add_button("Step", icon=viser.Icon.PLAYER_SKIP_FORWARD,
+                              hint="Advance a paused trial by 25 ms (starts one, paused, when idle)")
+        speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value=_speed_label(snap.speed),
+                                 hint="Simulation speed; 1x is real time. Results do not depend on it.")
+        controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=snap.controller,
+                                      hint=" / ".join(CONTROLLER_HELP.values()))
+        reset_robot = gui.add_button("Reset robot", icon=viser.Icon.ROBOT,
+                                     hint="Abort the running trial (not learned from); robot to its start")
+        reset_learning = gui.add_button("Reset learning", icon=viser.Icon.REFRESH,
+                                        hint="Beliefs and approach velocities back to the initial guesses")
+        export_json = gui.add_button("Download summary.json", icon=viser.Icon.DOWNLOAD)
+        export_csv = gui.add_button("Download trials.csv", icon=viser.Icon.DOWNLOAD)
+    with tabs.add_tab("Task", viser.Icon.SETTINGS):
+        task = gui.add_dropdown("Task", tuple(session.choices), initial_value=snap.task_label)
+        confidence = gui.add_slider("Confidence", min=CONFIDENCE_RANGE[0], max=0.999, step=0.001,
+                                    initial_value=snap.task.controller.confidence,
+                                    hint="Probability mass of each anticipated-contact region")
+        lam = gui.add_markdown(_lam_text(snap.lam))
+        contacts_folder = gui.add_folder("Expected contacts")
+    with tabs.add_tab("Results", viser.Icon.TABLE):
+        results = gui.add_markdown("No trials yet.")
+
+    panel = gui.add_panel()
+    plots_trial = panel.add_tab("This trial", viser.Icon.CHART_LINE)
+    plots_learning = panel.add_tab("Across trials", viser.Icon.CHART_DOTS)
+    panel.dock_left()
+    panel.set_width(380)
+
+    c = Controls(status=status, progress=progress, trials=trials, run_n=run_n, run_one=run_one, pause=pause,
+                 step=step, reset_robot=reset_robot, reset_learning=reset_learning, speed=speed,
+                 controller=controller, export_json=export_json, export_csv=export_csv, task=task,
+                 confidence=confidence, lam=lam, results=results, contacts_folder=contacts_folder,
+                 plots_trial=plots_trial, plots_learning=plots_learning)
+    _wire(server, session, c)
+    return c
+
+
+def _lam_text(lam: float) -> str:
+    return f"λ = **{lam:.3f}** (χ², 3 dof)"
+
+
+def _wire(server: viser.ViserServer, session: Session, c: Controls) -> None:
+    last_trials = {"value": int(c.trials.value)}
+
+    @c.trials.on_update
+    async def _(event) -> None:
+        v = c.trials.value
+        ok = isinstance(v, (int, float)) and math.isfinite(v) and float(v).is_integer() and 1 <= v <= MAX_TRIALS
+        if event.client is None:
+            return
+        if not ok:
+            notify(event.client, "Refused", f"number of trials must be a whole number in [1, {MAX_TRIALS}], "
+                                            f"got {v!r}", "warning")
+            c.trials.value = last_trials["value"]
+        else:
+            last_trials["value"] = int(v)
+
+    @c.run_n.on_click
+    async def _(event) -> None:
+        act(event, session.run, c.trials.value)
+
+    @c.run_one.on_click
+    async def _(event) -> None:
+        act(event, session.run, 1)
+
+    @c.pause.on_click
+    async def _(event) -> None:
+        act(event, session.pause, not session.snapshot().paused)
+
+    @c.step.on_click
+    async def _(event) -> None:
+        act(event, session.step)
+
+    @c.reset_robot.on_click
+    async def _(event) -> None:
+        act(event, session.reset_robot)
+
+    @c.reset_learning.on_click
+    async def _(event) -> None:
+        msg = act(event, session.reset_learning)
+        if msg and "applies" not in msg:
+            notify(event.client, "Learning reset", "Beliefs and approach velocities are back to the initial guesses.")
+
+    @c.speed.on_update
+    async def _(event) -> None:
+        def revert():
+            c.speed.value = _speed_label(session.snapshot().speed)
+        act(event, session.set_speed, SPEED_LABELS.get(c.speed.value, c.speed.value), revert=revert)
+
+    @c.controller.on_update
+    async def _(event) -> None:
+        def revert():
+            c.controller.value = session.snapshot().controller
+        act(event, session.set_controller, c.controller.value, revert=revert)
+
+    @c.task.on_update
+    async def _(event) -> None:
+        def revert():
+            c.task.value = session.snapshot().task_label
+        act(event, session.select_task, c.task.value, revert=revert)
+
+    @c.confidence.on_update
+    async def _(event) -> None:
+        def revert():
+            c.confidence.value = session.accepted_task.controller.confidence
+        if act(event, session.set_confidence, c.confidence.value, revert=revert):
+            c.lam.content = _lam_text(session.accepted_task.lam)
+
+    @c.export_json.on_click
+    async def _(event) -> None:
+        if event.client is not None:
+            summary, _csv = session.export()
+            event.client.send_file_download("summary.json", summary.encode(), save_immediately=True)
+
+    @c.export_csv.on_click
+    async def _(event) -> None:
+        if event.client is not None:
+            _summary, table = session.export()
+            event.client.send_file_download("trials.csv", table.encode(), save_immediately=True)
+
+
+def build_contacts(server: viser.ViserServer, session: Session, c: Controls, snap: Snapshot, colors) -> None:
+    """(Re)build the per-contact folders for the snapshot's task."""
+    for cc in c.contacts.values():
+        cc.folder.remove()
+    c.contacts.clear()
+    gui = server.gui
+    with c.contacts_folder:
+        for contact, rgb in zip(snap.task.contacts, colors):
+            with gui.add_folder(contact.name) as folder:
+                info = gui.add_markdown("")
+                guess = gui.add_vector3("Guess [m]", contact.guess_m, step=0.001,
+                                        hint="Initial belief mean (also draggable in the 3D view)")
+                std0 = contact.std_m if contact.std_m is not None else tuple(np.sqrt(np.diag(contact.cov_m2)))
+                std = gui.add_vector3("Initial std [m]", tuple(std0), min=(STD_RANGE_M[0],) * 3,
+                                      max=(STD_RANGE_M[1],) * 3, step=0.001)
+                force = gui.add_number("Target force [N]", contact.target_force_n, min=FORCE_RANGE_N[0],
+                                       max=FORCE_RANGE_N[1], step=0.5)
+                beta = gui.add_number("Beta [m/s/N]", contact.beta, min=BETA_RANGE[0], max=BETA_RANGE[1],
+                                      step=1e-4)
+            cc = ContactControls(folder, info, guess, std, force, beta)
+            c.contacts[contact.name] = cc
+            _wire_contact(session, contact.name, cc)
+
+
+def _wire_contact(session: Session, name: str, cc: ContactControls) -> None:
+    def revert():
+        sync_contact(cc, session.accepted_task.contact(name))
+
+    @cc.guess.on_update
+    async def _(event) -> None:
+        act(event, session.set_contact, name, guess_m=cc.guess.value, revert=revert)
+
+    @cc.std.on_update
+    async def _(event) -> None:
+        act(event, session.set_contact, name, std_m=cc.std.value, revert=revert)
+
+    @cc.force.on_update
+    async def _(event) -> None:
+        act(event, session.set_contact, name, target_force_n=cc.force.value, revert=revert)
+
+    @cc.beta.on_update
+    async def _(event) -> None:
+        act(event, session.set_contact, name, beta=cc.beta.value, revert=revert)
+
+
+def sync_contact(cc: ContactControls, contact) -> None:
+    """Show the accepted values (fires callbacks with client None: ignored)."""
+    cc.guess.value = tuple(float(x) for x in contact.guess_m)
+    std = contact.std_m if contact.std_m is not None else tuple(np.sqrt(np.diag(contact.cov_m2)))
+    cc.std.value = tuple(float(x) for x in std)
+    cc.force.value = float(contact.target_force_n)
+    cc.beta.value = float(contact.beta)
+
+
+def sync(c: Controls, snap: Snapshot) -> None:
+    """Make every control show the session's accepted state (another client may have changed it)."""
+    c.speed.value = _speed_label(snap.speed)
+    c.controller.value = snap.controller
+    c.task.value = snap.task_label
+    c.confidence.value = float(snap.task.controller.confidence)
+    c.lam.content = _lam_text(snap.lam)
+    c.pause.label = "Resume" if snap.paused else "Pause"
+    c.pause.icon = viser.Icon.PLAYER_PLAY if snap.paused else viser.Icon.PLAYER_PAUSE
+    for contact in snap.task.contacts:
+        if contact.name in c.contacts:
+            sync_contact(c.contacts[contact.name], contact)
