@@ -280,6 +280,15 @@ class Session:
             time.sleep(0.01)
         return False
 
+    def wait_until(self, predicate: Callable[[Snapshot], bool], timeout_s: float) -> bool:
+        """Poll snapshots until ``predicate(snapshot)`` holds (True) or the timeout passes (False)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate(self.snapshot()):
+                return True
+            time.sleep(0.01)
+        return False
+
     def export(self) -> tuple[str, str]:
         """(summary.json, trials.csv) of the experiment so far, as text."""
         with self._state_lock:
@@ -464,7 +473,8 @@ class Session:
                     self._begin_trial()
                 if self._trial is not None and (not self._paused or self._step_budget > 0):
                     self._advance()
-                else:  # idle or paused: sleep until a command comes
+                else:  # idle or paused: show the latest state, then sleep until a command comes
+                    self._publish(force=True)
                     self._apply(*self._queue.get())
             except Exception as e:  # noqa: BLE001 - the thread must survive anything
                 self._fail(e)

@@ -1,0 +1,198 @@
+"""The app's session without any browser: ordered commands, deferred edits, validation, failures.
+
+Trials run on the built-in ``approach`` task (one contact, ~0.7 s of CPU per trial) at full
+speed; waits are on conditions (``wait_idle``), never on fixed sleeps.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from cc_viz import prediction, sim as sim_mod, trial as trial_mod
+from cc_viz.experiment import Experiment
+from cc_viz.session import STEP_STEPS, Refused, Session, task_choices
+from cc_viz.task import load_task
+
+WAIT_S = 120.0
+
+
+@pytest.fixture
+def session():
+    s = Session("approach", speed=math.inf).start()
+    yield s
+    s.stop()
+
+
+def _metrics(records):
+    return [(r.status, r.completion_time_s, r.contacts[0].impact_force_n, tuple(r.contacts[0].measured_position_m))
+            for r in records]
+
+
+def test_trials_reproduce_the_headless_experiment_even_when_paused_and_stepped(session):
+    """Commands are applied between steps and pacing only sleeps: the numbers equal Experiment.run."""
+    expected = _metrics(Experiment(load_task("approach")).run(2))
+    session.pause(True)
+    session.run(2)              # a run unpauses
+    session.pause(True)
+    for _ in range(3):
+        session.step()
+    assert session.wait_until(lambda s: s.trial is not None and s.trial.k == 3 * STEP_STEPS, WAIT_S)
+    session.set_speed(1.0)
+    session.set_speed(math.inf)
+    session.pause(False)
+    assert session.wait_idle(WAIT_S)
+    assert _metrics(session.experiment.records) == expected
+    rows = session.snapshot().rows
+    assert [r.index for r in rows] == [1, 2] and all(r.status == "ok" for r in rows)
+    assert rows[1].contacts[0]["belief_std_m"] < rows[0].contacts[0]["belief_std_m"]
+
+
+def test_invalid_values_are_refused_and_change_nothing(session):
+    before = session.accepted_task
+    bad = [
+        lambda: session.set_confidence(float("nan")),
+        lambda: session.set_confidence(1.0),
+        lambda: session.set_confidence("0.9"[::-1] + "x"),
+        lambda: session.set_contact("table", guess_m=[float("nan"), 0.0, 0.1]),
+        lambda: session.set_contact("table", guess_m=[5.0, 0.0, 0.1]),        # outside the workspace box
+        lambda: session.set_contact("table", guess_m=[0.5, 0.0]),
+        lambda: session.set_contact("table", std_m=[0.01, -0.01, 0.01]),
+        lambda: session.set_contact("table", std_m=[0.01, 0.01, float("inf")]),
+        lambda: session.set_contact("table", target_force_n=0.0),
+        lambda: session.set_contact("table", beta=float("nan")),
+        lambda: session.set_contact("nope", beta=0.001),
+        lambda: session.run(0), lambda: session.run(2.5), lambda: session.run(float("nan")), lambda: session.run(True),
+        lambda: session.set_speed(3.0), lambda: session.set_speed(float("nan")),
+        lambda: session.set_controller("magic"),
+        lambda: session.select_task("../../etc/passwd"),   # only labels of the known list
+        lambda: session.select_task(str(task_choices()["zigzag"])),
+    ]
+    for call in bad:
+        with pytest.raises(Refused):
+            call()
+    assert session.wait_idle(WAIT_S)
+    assert session.accepted_task == before and session.experiment.task == before
+    assert session.snapshot().lam == pytest.approx(before.lam)
+    assert session.posted == 0  # nothing reached the queue
+
+
+def test_edits_during_a_trial_apply_when_it_ends(session):
+    session.pause(True)
+    session.run(1)
+    session.pause(True)
+    session.step()
+    assert session.wait_until(lambda s: s.trial is not None and s.trial.k >= STEP_STEPS, WAIT_S)
+    lam0 = session.experiment.settings.lam
+    msg = session.set_confidence(0.8)
+    assert "applies when trial 1 ends" in msg
+    assert "applies when trial 1 ends" in session.set_controller("reactive")
+    assert session.wait_until(lambda s: s.pending == ("edit", "controller"), WAIT_S)
+    assert session.experiment.settings.lam == lam0 and session.experiment.controller == "framework"
+    lam08 = prediction.confidence_to_lambda(0.8)
+    assert session.snapshot().lam == pytest.approx(lam08)  # shown at once, used from the next trial
+    session.pause(False)
+    assert session.wait_idle(WAIT_S)
+    assert session.experiment.records[0].controller == "framework"
+    assert session.experiment.settings.lam == pytest.approx(lam08)
+    assert session.experiment.controller == "reactive" and session.snapshot().pending == ()
+
+
+def test_commands_apply_in_the_order_posted(session):
+    values = [0.9, 0.7, 0.85, 0.6, 0.95, 0.75]
+    for v in values:
+        session.set_confidence(v)
+    assert session.wait_idle(WAIT_S)
+    assert session.experiment.task.controller.confidence == values[-1]
+    assert session.snapshot().applied == len(values)
+
+
+def test_moving_a_guess_moves_the_belief_and_reset_learning_restores_it(session):
+    session.set_contact("table", guess_m=[0.5, 0.02, 0.08], std_m=[0.03, 0.03, 0.04])
+    assert session.wait_idle(WAIT_S)
+    b = session.snapshot().beliefs["table"]
+    np.testing.assert_allclose(b.mean, [0.5, 0.02, 0.08])
+    np.testing.assert_allclose(b.std, [0.03, 0.03, 0.04])
+    session.run(1)
+    assert session.wait_idle(WAIT_S)
+    learned = session.snapshot().beliefs["table"]
+    assert learned.std.max() < 0.005  # one measurement with R = (2 mm)^2
+    # A new guess after learning: the new prior updated again with that measurement.
+    preview = session.preview_belief("table", [0.3, 0.0, 0.3])
+    session.set_contact("table", guess_m=[0.3, 0.0, 0.3])
+    assert session.wait_idle(WAIT_S)
+    after = session.snapshot().beliefs["table"]
+    np.testing.assert_allclose(after.mean, preview.mean)
+    assert np.linalg.norm(after.mean - learned.mean) < 0.01  # the measurement dominates a 3-4 cm prior
+    session.reset_learning()
+    assert session.wait_idle(WAIT_S)
+    reset = session.snapshot().beliefs["table"]
+    np.testing.assert_allclose(reset.mean, [0.3, 0.0, 0.3])
+    np.testing.assert_allclose(reset.std, [0.03, 0.03, 0.04])
+    assert len(session.experiment.records) == 1  # history kept; learning starts over
+
+
+def test_a_diverging_trial_is_reported_the_robot_reset_and_learning_kept(session, monkeypatch):
+    session.run(1)
+    assert session.wait_idle(WAIT_S)
+    belief1 = session.snapshot().beliefs["table"]
+    real = sim_mod.Simulator.is_finite
+    monkeypatch.setattr(sim_mod.Simulator, "is_finite", lambda self: real(self) and self.time < 0.3)
+    session.run(3)
+    assert session.wait_idle(WAIT_S)
+    s = session.snapshot()
+    assert s.rows[-1].status.startswith("diverged") and len(s.rows) == 2   # the run stopped there
+    assert any(n.level == "error" and "diverged" in n.title for n in session.notices_since(0))
+    np.testing.assert_array_equal(s.beliefs["table"].mean, belief1.mean)  # not learned from
+    assert session.experiment.sim.time == 0.0                               # robot reset
+    monkeypatch.setattr(sim_mod.Simulator, "is_finite", real)
+    session.run(1)                                                          # still serving
+    assert session.wait_idle(WAIT_S)
+    assert session.snapshot().rows[-1].status == "ok"
+
+
+def test_an_exception_in_a_trial_is_reported_and_the_session_keeps_serving(session, monkeypatch):
+    real = trial_mod.Trial.step
+
+    def broken(self):
+        if self.t > 0.2:
+            raise RuntimeError("forced failure")
+        return real(self)
+
+    monkeypatch.setattr(trial_mod.Trial, "step", broken)
+    session.run(2)
+    assert session.wait_idle(WAIT_S)
+    s = session.snapshot()
+    assert len(s.rows) == 1 and s.rows[0].status == "error: RuntimeError: forced failure"
+    errors = [n for n in session.notices_since(0) if n.level == "error"]
+    assert errors and "forced failure" in errors[-1].body and "trial 1" in errors[-1].title
+    np.testing.assert_array_equal(s.beliefs["table"].mean, load_task("approach").contact("table").guess_m)
+    monkeypatch.setattr(trial_mod.Trial, "step", real)
+    session.run(1)
+    assert session.wait_idle(WAIT_S)
+    assert session.snapshot().rows[-1].status == "ok" and session.snapshot().rows[-1].index == 2
+
+
+def test_reset_robot_aborts_the_running_trial(session):
+    session.pause(True)
+    session.run(3)
+    session.pause(True)
+    session.step()
+    assert session.wait_until(lambda s: s.trial is not None and s.trial.k >= STEP_STEPS, WAIT_S)
+    session.reset_robot()
+    assert session.wait_idle(WAIT_S)
+    s = session.snapshot()
+    assert s.trial is None and s.rows == () and session.experiment.records == []
+    assert session.experiment.sim.time == 0.0 and s.run_total == 0
+
+
+def test_selecting_another_task_builds_a_new_experiment(session):
+    session.run(1)
+    assert session.wait_idle(WAIT_S)
+    gen = session.snapshot().task_gen
+    session.select_task("three_contacts")
+    assert session.wait_idle(WAIT_S)
+    s = session.snapshot()
+    assert s.task_gen == gen + 1 and s.task_label == "three_contacts" and s.rows == ()
+    assert s.task.contact_names == ("table", "wall", "obstacle") and set(s.beliefs) == set(s.task.contact_names)
+    assert s.scene is session.experiment.scene and "wall" in s.scene.env_geoms
