@@ -119,13 +119,18 @@ class App:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._frame_error_logged = False
-        server.on_client_connect(self._on_connect)
+        self._drawn_task_gen: int | None = None
         self.frame()  # draw the first state before anyone connects
 
     # ------------------------------------------------------------------ lifecycle
     @property
     def port(self) -> int:
         return self.server.get_port()
+
+    @property
+    def shown_task_gen(self) -> int | None:
+        """The session's task generation whose scene, overlays and controls are completely drawn."""
+        return self._drawn_task_gen
 
     def start(self) -> "App":
         self._thread = threading.Thread(target=self._loop, name="cc-viz-view", daemon=True)
@@ -152,9 +157,6 @@ class App:
                     log.exception("drawing a frame failed")
                     self._frame_error_logged = True
             self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
-
-    def _on_connect(self, client: viser.ClientHandle) -> None:
-        client.gui  # noqa: B018 - nothing per client: everything is shared
 
     # ------------------------------------------------------------------ one frame
     def frame(self) -> None:
@@ -185,6 +187,7 @@ class App:
             gui_mod.sync(self.controls, snap)
             self._shown["sync"] = sync_key
         self._push_notices()
+        self._drawn_task_gen = snap.task_gen
         self.frames += 1
 
     def _rebuild(self, snap: Snapshot) -> None:

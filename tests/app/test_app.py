@@ -1,0 +1,170 @@
+"""The browser app in-process, without a browser: controls exist, GUI callbacks drive the session.
+
+A person's input is simulated the way viser delivers it: the handle's value is set (as viser does
+on a client's update message) and the registered callbacks run with an event from a client.
+"""
+
+import asyncio
+import json
+import math
+import socket
+import urllib.request
+
+import numpy as np
+import pytest
+import viser
+
+from cc_viz import cli, prediction, trial as trial_mod
+from cc_viz.viz import app as app_mod
+
+WAIT_S = 120.0
+
+
+class FakeClient:
+    """Stands in for a browser: records what the app sends to it."""
+
+    client_id = 1
+
+    def __init__(self):
+        self.notifications: list[tuple[str, str]] = []
+        self.downloads: dict[str, bytes] = {}
+
+    def add_notification(self, title, body, **kwargs):
+        self.notifications.append((title, body))
+
+    def send_file_download(self, filename, content, chunk_size=0, save_immediately=False):
+        self.downloads[filename] = content
+
+
+def person_sets(handle, value, client):
+    handle._impl.value = value  # what viser does with a client's GuiUpdateMessage
+    for cb in handle._impl.update_cb:
+        asyncio.run(cb(viser.GuiEvent(client, client.client_id, handle)))
+
+
+def person_clicks(button, client):
+    for cb in button._impl.click_cb if hasattr(button._impl, "click_cb") else button._impl.update_cb:
+        asyncio.run(cb(viser.GuiEvent(client, client.client_id, button)))
+
+
+@pytest.fixture
+def app():
+    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    yield a
+    a.stop()
+
+
+def _wait_frame(app, predicate):
+    """Wait until the view thread has drawn a state for which predicate() holds."""
+    return app.session.wait_until(lambda s: predicate(), WAIT_S)
+
+
+def test_every_control_exists(app):
+    c = app.controls
+    for name in ("status", "progress", "trials", "run_n", "run_one", "pause", "step", "reset_robot",
+                 "reset_learning", "speed", "controller", "export_json", "export_csv", "task", "confidence",
+                 "lam", "results"):
+        assert getattr(c, name) is not None, name
+    assert set(c.task.options) >= {"approach", "zigzag", "three_contacts"}
+    assert c.task.value == "approach"
+    assert set(c.controller.options) == set(trial_mod.CONTROLLERS)
+    assert "1x" in c.speed.options and "max" in c.speed.options
+    assert list(c.contacts) == ["table"] and list(app.gizmos) == ["table"] and list(app.beliefs) == ["table"]
+    guess = app.session.accepted_task.contact("table").guess_m
+    np.testing.assert_allclose(app.gizmos["table"].position, guess)
+    np.testing.assert_allclose(c.contacts["table"].guess.value, guess)
+    assert c.lam.content.startswith(f"λ = **{prediction.confidence_to_lambda(0.95):.3f}**")
+    # The region ellipsoid is drawn from the belief: semi-axes^2 = lambda * eigenvalues of Sigma.
+    b = app.session.snapshot().beliefs["table"]
+    lam = app.session.snapshot().lam
+    np.testing.assert_allclose(sorted(np.square(app.beliefs["table"].ellipsoid.scale)),
+                               sorted(lam * np.linalg.eigvalsh(b.cov)), rtol=1e-6)
+    assert app.path.path.points.shape[0] > 100 and app.path.markers[0] is not None
+
+
+def test_a_trial_run_from_the_gui_fills_the_table_and_the_plots(app):
+    client = FakeClient()
+    person_clicks(app.controls.run_one, client)
+    assert app.session.wait_idle(WAIT_S)
+    assert _wait_frame(app, lambda: app.learning_plots.n == 1 and "| 1 | ok |" in app.controls.results.content)
+    row = app.session.snapshot().rows[0]
+    assert row.status == "ok" and row.contacts[0]["detected"]
+    assert f"{row.completion_time_s:.2f}" in app.controls.results.content
+    # Current-trial charts show the whole finished trial (downsampled), across-trial charts one trial.
+    assert _wait_frame(app, lambda: abs(app.trial_plots.speed.data[0][-1] - row.completion_time_s) < 2e-3)
+    t, v_nominal, v_plan, v = app.trial_plots.speed.data
+    assert 1000 < len(t) <= 1500
+    assert v.max() > 0.05 and app.trial_plots.alpha.data[1].max() == 1.0
+    assert app.learning_plots.impact.data[1][0] == pytest.approx(row.contacts[0]["impact_force_n"])
+    assert app.learning_plots.time.data[1][0] == pytest.approx(row.completion_time_s)
+    assert len(app.beliefs["table"].true_points) == 1
+    assert not client.notifications
+
+    person_clicks(app.controls.export_json, client)
+    person_clicks(app.controls.export_csv, client)
+    summary = json.loads(client.downloads["summary.json"])
+    assert summary["task"] == "approach" and len(summary["trials"]) == 1
+    assert summary["trials"][0]["completion_time_s"] == pytest.approx(row.completion_time_s)
+    assert client.downloads["trials.csv"].decode().count("\n") == 2
+
+
+def test_invalid_gui_values_are_refused_with_a_notification(app):
+    client = FakeClient()
+    lam0 = app.session.snapshot().lam
+    for bad in (float("nan"), 1.5, 0.1):
+        person_sets(app.controls.confidence, bad, client)
+    assert len(client.notifications) == 3 and all(t == "Refused" for t, _ in client.notifications)
+    assert "confidence" in client.notifications[0][1]
+    assert app.controls.confidence.value == pytest.approx(0.95)   # set back
+    person_sets(app.controls.contacts["table"].std, (0.01, float("nan"), 0.01), client)
+    person_sets(app.controls.contacts["table"].force, -3.0, client)
+    person_sets(app.controls.trials, 0, client)
+    person_sets(app.controls.task, "../../../etc/passwd", client)
+    assert len(client.notifications) == 7
+    assert app.controls.task.value == "approach" and app.controls.trials.value == 5
+    assert app.controls.contacts["table"].force.value == app.session.accepted_task.contact("table").target_force_n
+    assert app.session.posted == 0 and app.session.snapshot().lam == lam0
+
+    person_sets(app.controls.confidence, 0.8, client)              # a valid one goes through
+    assert app.session.wait_idle(WAIT_S)
+    assert app.session.experiment.settings.lam == pytest.approx(prediction.confidence_to_lambda(0.8))
+    assert _wait_frame(app, lambda: f"{prediction.confidence_to_lambda(0.8):.3f}" in app.controls.lam.content)
+
+
+def test_an_exception_in_a_trial_is_shown_and_the_server_keeps_serving(app, monkeypatch):
+    real = trial_mod.Trial.step
+
+    def broken(self):
+        if self.t > 0.1:
+            raise RuntimeError("forced failure")
+        return real(self)
+
+    monkeypatch.setattr(trial_mod.Trial, "step", broken)
+    person_clicks(app.controls.run_one, FakeClient())
+    assert app.session.wait_idle(WAIT_S)
+    assert _wait_frame(app, lambda: any("forced failure" in n.body for n in app.notices_shown))
+    assert app.notices_shown[-1].level == "error"
+    assert urllib.request.urlopen(f"http://127.0.0.1:{app.port}", timeout=10).status == 200
+    monkeypatch.setattr(trial_mod.Trial, "step", real)
+    person_clicks(app.controls.run_one, FakeClient())
+    assert app.session.wait_idle(WAIT_S)
+    assert [r.status for r in app.session.snapshot().rows] == ["error: RuntimeError: forced failure", "ok"]
+
+
+def test_switching_the_task_rebuilds_the_scene_and_controls(app):
+    person_sets(app.controls.task, "three_contacts", FakeClient())
+    assert app.session.wait_idle(WAIT_S)
+    gen = app.session.snapshot().task_gen
+    assert _wait_frame(app, lambda: app.shown_task_gen == gen)
+    assert list(app.gizmos) == ["table", "wall", "obstacle"]
+    assert list(app.controls.contacts) == ["table", "wall", "obstacle"]
+    assert {"wall", "obstacle"} <= set(app.view.env_nodes)
+    assert len(app.path.markers) == 3
+
+
+def test_stopping_frees_the_port():
+    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    port = a.port
+    a.stop()
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", port))
