@@ -246,9 +246,10 @@ class App:
         self.path.set_path(self._path_model.points, masks, contact_colors(len(names)), p_c)
         with self._drag_lock:
             dragging = set(self._dragging)
+        accepted = self.session.accepted_task  # newer than the snapshot right after a drag ends
         for contact in snap.task.contacts:
-            if contact.name not in dragging:
-                self.gizmos[contact.name].position = contact.guess_m
+            if contact.name not in dragging and contact.name in accepted.contact_names:
+                self.gizmos[contact.name].position = accepted.contact(contact.name).guess_m
         vel = snap.approach_velocity
         for contact in snap.task.contacts:
             b = beliefs[contact.name]
@@ -344,9 +345,9 @@ class App:
             if event.client is None:
                 return
             msg = gui_mod.act(event, self.session.set_contact, name, guess_m=pos)
-            if msg is None:  # refused: back to the accepted guess
+            if msg is None:  # refused: back to the accepted guess and its belief
                 g.position = self.session.accepted_task.contact(name).guess_m
-            self._shown.pop("params", None)  # redraw from the session's state
+                self._shown.pop("params", None)
 
     def _preview(self) -> None:
         """While dragging: the ellipsoid, regions and p_c as releasing here would make them."""

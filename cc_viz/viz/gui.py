@@ -133,7 +133,8 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
     plots_trial = panel.add_tab("This trial", viser.Icon.CHART_LINE)
     plots_learning = panel.add_tab("Across trials", viser.Icon.CHART_DOTS)
     panel.dock_left()
-    panel.set_width(380)
+    panel.set_width(340)
+    gui.main_panel.dock_right()  # docked, not floating: it never covers the robot or a gizmo
 
     c = Controls(status=status, progress=progress, trials=trials, run_n=run_n, run_one=run_one, pause=pause,
                  step=step, reset_robot=reset_robot, reset_learning=reset_learning, speed=speed,

@@ -66,6 +66,7 @@ class TrialPlots:
         self.force = _chart(gui, "End-effector force", "t [s]", (
             up.Series(label="|F|", stroke=RED, width=1.2),
             *(up.Series(label=f"F_d {n}", stroke=GREY, width=1, dash=(4, 4)) for n in self.target_forces)), "N")
+        self.hint = gui.add_markdown("Run a trial to see its path speed, acceleration, force and α.")
         self.alpha = _chart(gui, "Controller activation α", "t [s]", (
             up.Series(label="α", stroke=GREEN, width=1.5),), "", y_range=(0.0, 1.05))
         self.charts = (self.speed, self.accel, self.force, self.alpha)
@@ -87,10 +88,12 @@ class TrialPlots:
         self.force.data = (t, f, *(np.full(len(t), v) for v in self.target_forces.values()))
         self.alpha.data = (t, series["alpha"][idx])
         self.points = len(t)
+        self.hint.visible = False
         for c in self.charts:
             c.visible = True
 
     def remove(self) -> None:
+        self.hint.remove()
         for c in self.charts:
             c.remove()
 
@@ -104,6 +107,8 @@ class LearningPlots:
         cs = [css(c) for c in colors]
         per = lambda fmt, **kw: tuple(up.Series(label=fmt.format(n), stroke=c, width=2, **kw)  # noqa: E731
                                       for n, c in zip(self.contacts, cs))
+        self.hint = gui.add_markdown("Finished trials show up here: belief std, approach velocity, impact "
+                                     "force and completion time per trial.")
         self.time = _chart(gui, "Completion time", "trial", (up.Series(label="time", stroke=BLUE, width=2),), "s")
         self.std = self.velocity = self.impact = None
         if self.contacts:  # a task without expected contacts has only the completion time
@@ -116,6 +121,7 @@ class LearningPlots:
     def update(self, rows) -> None:
         rows = list(rows)
         self.n = len(rows)
+        self.hint.visible = not rows
         if not rows:
             for c in self.charts:
                 c.visible = False
@@ -137,5 +143,6 @@ class LearningPlots:
             c.visible = True
 
     def remove(self) -> None:
+        self.hint.remove()
         for c in self.charts:
             c.remove()
