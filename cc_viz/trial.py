@@ -228,9 +228,20 @@ class Trial:
         events, self.seg_regions = self._events(one)
         end = "clip" if self.seg_expects else "stop"
         self.seg_timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=self.sim.dt, end=end)
-        self._windows = list(self.seg_timing.windows)
+        self._windows = [self._release_on_time(w, events) for w in self.seg_timing.windows]
         if self.kind == "cautious":
             self._windows = []
+
+    def _release_on_time(self, w: retiming.Window, events: list) -> retiming.Window:
+        """A release the retiming skipped (no speed change needed) still blends the controller
+        back out: over T from when the path leaves the region."""
+        if w.kind != "release" or w.status != "skipped":
+            return w
+        timing = self.seg_timing
+        s_e = events[w.event_index].s_e
+        t0 = float(timing.t[min(int(np.searchsorted(timing.s, s_e)), len(timing.t) - 1)])
+        T = self.settings.transition_time_s
+        return w._replace(t_start=t0, t_end=t0 + T, duration=T)
 
     def _events(self, one) -> tuple[list, list]:
         """Approach/Release events for this segment from the pending contact's region."""
@@ -324,7 +335,9 @@ class Trial:
         terms = self.dyn.update(q, qd)
         f_meas = sim.measured_force()
         mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
-        in_stable = self.seg_contact_t is None and self.alpha.value(self.t) in (0.0, 1.0)
+        # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
+        # tool may be pushing on the very surface it is looking for, and the model would absorb it.
+        in_stable = self.seg_contact_t is None and self.alpha.value(self.t) == 0.0
         f_hat = self.fm.step(mode, terms.xd[:3], float(np.abs(f_meas[axes]).sum()) if axes.any() else 0.0,
                              f_meas, sim.dt, learn=in_stable)
         h_ff = self.fm.feed_forward(f_hat, ~axes) if self.contact_axes.any() else None
@@ -384,7 +397,7 @@ class Trial:
         # in contact, friction also opposes the motion; an obstacle, unlike friction, stops the
         # tool, so there the tool must also lag the commanded path speed by half.
         along = -float(f_corrected @ self.seg_dir)
-        stopped = not self.contact_axes.any() or (v_path > 0.01 and v_along < 0.5 * v_path)
+        stopped = not self.contact_axes.any() or (v_path > 1e-3 and v_along < 0.5 * v_path)
         if along > st.contact_threshold_n and stopped:
             if self._above_since is None:
                 self._above_since = self.t
