@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cc_viz import prediction, scene as scene_mod
-from cc_viz.experiment import Experiment, Learned
+from cc_viz.experiment import Experiment, Learned, trial_dict
 from cc_viz.forward_model import ForwardModel
 from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict
 from cc_viz.trial import CONTROLLERS, PHASE_NAMES, Trial, TrialRecord
@@ -659,7 +659,7 @@ class Session:
             self._trial = None
             self._run_done += 1
             if record.status.startswith("diverged"):
-                self.experiment.records.append(record)  # shown and exported, but not learned from
+                self._keep_unlearned(record)
                 self._run_total = self._run_done        # stop the run: the person decides
                 self.experiment.sim.reset(self.experiment.q_start)
                 self._notify("error", f"Trial {self._trial_index} diverged",
@@ -688,7 +688,7 @@ class Session:
                     record = trial.record()
                     record.status = f"error: {msg}"
                     self._last_view = self._view_of_record(index, record)
-                    self.experiment.records.append(record)  # shown and exported, not learned from
+                    self._keep_unlearned(record)
                     self._rows.append(self._row(index, record))
                 except Exception:  # noqa: BLE001 - the record itself may be what is broken
                     log.exception("could not record the failed trial")
@@ -704,6 +704,12 @@ class Session:
                                                   "trials is kept.")
         self._apply_pending()
         self._publish(force=True)
+
+    def _keep_unlearned(self, record: TrialRecord) -> None:
+        """A failed trial: in the table and the exports (summary.json, trials.csv), not learned from."""
+        ex = self.experiment
+        ex.trials.append(trial_dict(len(ex.trials) + 1, record, ex.task))
+        ex.records.append(record)
 
     @staticmethod
     def _view_of_record(index: int, r: TrialRecord) -> TrialView:

@@ -149,6 +149,10 @@ def test_an_exception_in_a_trial_is_shown_and_the_server_keeps_serving(app, monk
     person_clicks(app.controls.run_one, FakeClient())
     assert app.session.wait_idle(WAIT_S)
     assert [r.status for r in app.session.snapshot().rows] == ["error: RuntimeError: forced failure", "ok"]
+    client = FakeClient()
+    person_clicks(app.controls.export_json, client)  # the failed trial is exported too, not hidden
+    assert [t["status"] for t in json.loads(client.downloads["summary.json"])["trials"]] == [
+        "error: RuntimeError: forced failure", "ok"]
 
 
 def test_switching_the_task_rebuilds_the_scene_and_controls(app):
