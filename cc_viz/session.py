@@ -27,7 +27,7 @@ import queue
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -127,7 +127,7 @@ class Snapshot:
     run_done: int                 # trials finished in the current run
     run_total: int                # trials in the current run (0: no run)
     pending: tuple[str, ...]      # what will apply when the current trial ends
-    sim_rate: float               # simulated seconds per wall second over the last batches
+    sim_rate: float               # simulated s per wall s of stepping (how fast the CPU could go)
     applied: int                  # commands applied so far (compare with Session.posted)
 
 
