@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cc_viz import prediction, scene as scene_mod
-from cc_viz.experiment import Experiment, Learned, trial_dict
+from cc_viz.experiment import Experiment, Learned, learns_from
 from cc_viz.forward_model import ForwardModel
 from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict
 from cc_viz.trial import CONTROLLERS, PHASE_NAMES, Trial, TrialRecord
@@ -453,7 +453,7 @@ class Session:
         last reset of learning (the same updates ``Experiment.learn`` made)."""
         f = c.make_filter()
         for r in self.experiment.records[self._learn_from:]:
-            if r.controller != "framework" or r.status.startswith(("diverged", "error")):
+            if r.controller != "framework" or not learns_from(r):
                 continue
             for res in r.contacts:
                 if res.name == c.name and res.detected:
@@ -658,14 +658,13 @@ class Session:
         with self._state_lock:
             self._trial = None
             self._run_done += 1
-            if record.status.startswith("diverged"):
-                self._keep_unlearned(record)
+            self.experiment.learn(record)  # an aborted trial is kept in the history, not learned from
+            if not learns_from(record):
                 self._run_total = self._run_done        # stop the run: the person decides
                 self.experiment.sim.reset(self.experiment.q_start)
-                self._notify("error", f"Trial {self._trial_index} diverged",
+                self._notify("error", f"Trial {self._trial_index} aborted",
                              f"{record.status}. The robot was reset; learning from earlier trials is kept.")
             else:
-                self.experiment.learn(record)
                 if record.status != "ok":
                     self._notify("warning", f"Trial {self._trial_index}: {record.status}")
             self._rows.append(self._row(self._trial_index, record))
@@ -688,7 +687,7 @@ class Session:
                     record = trial.record()
                     record.status = f"error: {msg}"
                     self._last_view = self._view_of_record(index, record)
-                    self._keep_unlearned(record)
+                    self.experiment.learn(record)  # kept in the history, not learned from
                     self._rows.append(self._row(index, record))
                 except Exception:  # noqa: BLE001 - the record itself may be what is broken
                     log.exception("could not record the failed trial")
@@ -704,12 +703,6 @@ class Session:
                                                   "trials is kept.")
         self._apply_pending()
         self._publish(force=True)
-
-    def _keep_unlearned(self, record: TrialRecord) -> None:
-        """A failed trial: in the table and the exports (summary.json, trials.csv), not learned from."""
-        ex = self.experiment
-        ex.trials.append(trial_dict(len(ex.trials) + 1, record, ex.task))
-        ex.records.append(record)
 
     @staticmethod
     def _view_of_record(index: int, r: TrialRecord) -> TrialView:

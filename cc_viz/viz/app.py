@@ -66,20 +66,29 @@ class PathModel:
         ends = np.cumsum([s.duration_s for s in task.segments])
         end_idx = np.minimum(np.round(ends / PATH_DT_S).astype(int), len(self.points) - 1)
         self.spans: dict[str, tuple[int, int]] = {}
-        start = 0
+        self.force_axes: dict[str, np.ndarray] = {}  # what the trial's planner ignores (see below)
+        start, made, prev = 0, np.zeros(3, dtype=bool), np.asarray(task.start_position_m, float)
         for seg, end in zip(task.segments, end_idx):
             if seg.contact is not None:
                 self.spans[seg.contact] = (start, int(end) + 1)
+                self.force_axes[seg.contact] = np.asarray(seg.force_mask) | made
                 start = int(end)
+                made = made.copy()
+                made[int(np.argmax(np.abs(np.asarray(seg.position_m) - prev)))] = True  # its normal
+            prev = np.asarray(seg.position_m, float)
 
     def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names):
         """Per contact: (inside mask over all points, p_c or None)."""
         masks, p_c = [], []
         for name in names:
             b = beliefs[name]
-            masks.append(prediction.in_region(self.points, b, lam))
             lo, hi = self.spans.get(name, (0, len(self.points)))
-            cross = prediction.region_crossing(self.points[lo:hi], b, lam)
+            # As the trial plans it: along force-controlled axes the tip sits where it presses.
+            seg_points = prediction.along_motion_axes(self.points[lo:hi], b, self.force_axes.get(name, np.zeros(3, bool)))
+            mask = prediction.in_region(self.points, b, lam)
+            mask[lo:hi] |= prediction.in_region(seg_points, b, lam)
+            masks.append(mask)
+            cross = prediction.region_crossing(seg_points, b, lam)
             p_c.append(None if cross.enter is None else self.points[lo + cross.enter])
         return masks, p_c
 

@@ -136,16 +136,21 @@ def test_a_diverging_trial_is_reported_the_robot_reset_and_learning_kept(session
     session.run(1)
     assert session.wait_idle(WAIT_S)
     belief1 = session.snapshot().beliefs["table"]
-    real = sim_mod.Simulator.is_finite
-    monkeypatch.setattr(sim_mod.Simulator, "is_finite", lambda self: real(self) and self.time < 0.3)
+    real = sim_mod.Simulator.joint_state
+
+    def diverging(self):
+        q, qd = real(self)
+        return (q, qd) if self.time < 0.3 else (q, qd * np.nan)
+    monkeypatch.setattr(sim_mod.Simulator, "joint_state", diverging)
     session.run(3)
     assert session.wait_idle(WAIT_S)
     s = session.snapshot()
-    assert s.rows[-1].status.startswith("diverged") and len(s.rows) == 2   # the run stopped there
-    assert any(n.level == "error" and "diverged" in n.title for n in session.notices_since(0))
+    assert s.rows[-1].status == "aborted: simulation diverged (non-finite joint state)"
+    assert len(s.rows) == 2   # the run stopped there
+    assert any(n.level == "error" and "aborted" in n.title for n in session.notices_since(0))
     np.testing.assert_array_equal(s.beliefs["table"].mean, belief1.mean)  # not learned from
     assert session.experiment.sim.time == 0.0                               # robot reset
-    monkeypatch.setattr(sim_mod.Simulator, "is_finite", real)
+    monkeypatch.setattr(sim_mod.Simulator, "joint_state", real)
     session.run(1)                                                          # still serving
     assert session.wait_idle(WAIT_S)
     assert session.snapshot().rows[-1].status == "ok"
