@@ -19,8 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from cc_viz import robot
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+# Raw LAPACK: for 6x6 matrices numpy.linalg's per-call overhead is several times the work. Not
+# dpotri: its threaded OpenBLAS kernel stalls for milliseconds now and then on small matrices.
+_dpotrf, _dtrtri = lapack.dpotrf, lapack.dtrtri
 
 
 @dataclass
@@ -67,33 +73,50 @@ class ArmDynamics:
         self.data = self.model.createData()
         self.frame_id = self.model.getFrameId(robot.EE_FRAME)
         self.min_eig = float(min_eig)
-        self._J = np.zeros((6, 7))
-        self._Jdot = np.zeros((6, 7))
+        self._max_task_inertia = 1.0 / self.min_eig if self.min_eig > 0 else np.inf
 
     def update(self, q: np.ndarray, qd: np.ndarray) -> Terms:
         """All terms at joint angles q [rad] and velocities qd [rad/s], both (7,)."""
         model, data, fid = self.model, self.data, self.frame_id
-        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         pin.computeJointJacobiansTimeVariation(model, data, q, qd)  # also does forward kinematics
         pin.updateFramePlacements(model, data)
-        J = pin.getFrameJacobian(model, data, fid, rf)
-        Jdot = pin.getFrameJacobianTimeVariation(model, data, fid, rf)
+        J = pin.getFrameJacobian(model, data, fid, _LWA)
+        Jdot = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
+        # The Python bindings return fresh, full symmetric copies (not views of data): no
+        # symmetrising or .copy() needed. computeMinverse (articulated-body) is cheaper than inv(M).
         M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T  # crba fills only the upper triangle
-        C = pin.computeCoriolisMatrix(model, data, q, qd).copy()
-        g = pin.computeGeneralizedGravity(model, data, q).copy()
-        Minv = np.linalg.inv(M)
-        Lambda_inv = J @ Minv @ J.T
-        w, V = np.linalg.eigh(0.5 * (Lambda_inv + Lambda_inv.T))
-        Lambda = (V / np.maximum(w, self.min_eig)) @ V.T
-        Jbar = Minv @ J.T @ Lambda
-        Gamma = Jbar.T @ C @ Jbar - Lambda @ Jdot @ Jbar
-        eta = Jbar.T @ g
+        Minv = pin.computeMinverse(model, data, q)
+        C = pin.computeCoriolisMatrix(model, data, q, qd)
+        g = pin.computeGeneralizedGravity(model, data, q)
+        MinvJt = Minv @ J.T
+        Lambda = self._task_inertia(J @ MinvJt)
+        Jbar = MinvJt @ Lambda
+        Gamma = (Jbar.T @ C - Lambda @ Jdot) @ Jbar
         placement = data.oMf[fid]
         return Terms(
             p=placement.translation.copy(), R=placement.rotation.copy(), J=J, Jdot=Jdot, M=M, Minv=Minv,
-            C=C, g=g, h=C @ qd + g, Lambda=Lambda, Jbar=Jbar, Gamma=Gamma, eta=eta, xd=J @ qd,
+            C=C, g=g, h=C @ qd + g, Lambda=Lambda, Jbar=Jbar, Gamma=Gamma, eta=Jbar.T @ g, xd=J @ qd,
         )
+
+    def _task_inertia(self, Lambda_inv: np.ndarray) -> np.ndarray:
+        """Lambda = (J M^-1 J^T)^-1 with the eigenvalues of J M^-1 J^T cut off below min_eig.
+
+        Away from singularities no eigenvalue is near the cut-off and a Cholesky inverse gives the
+        same matrix at a fraction of an eigendecomposition's cost. trace(Lambda) bounds Lambda's
+        largest eigenvalue, so trace <= 1/min_eig proves the cut-off inactive; otherwise (or if
+        the factorisation fails, or on NaN) the eigendecomposition applies the cut-off. Both end
+        in a product X X^T, which numpy computes exactly symmetric.
+        """
+        U, info = _dpotrf(Lambda_inv)  # Lambda_inv = U^T U, U upper triangular
+        if info == 0:
+            U_inv, info = _dtrtri(U)
+            if info == 0:
+                Lambda = U_inv @ U_inv.T
+                if Lambda.trace() <= self._max_task_inertia:
+                    return Lambda
+        w, V = np.linalg.eigh(0.5 * (Lambda_inv + Lambda_inv.T))
+        X = V / np.sqrt(np.maximum(w, self.min_eig))
+        return X @ X.T
 
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End-effector position (3,) [m] and rotation (3, 3) at joint angles q [rad]."""
