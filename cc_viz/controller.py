@@ -14,6 +14,7 @@ gains (``Impedance``); ``blend`` mixes their outputs, u = (1 - alpha) u1 + alpha
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -70,6 +71,11 @@ class ForceGains:
     integral_limit_n: float = 15.0
 
 
+#: The default force frame: shared and read-only, so the controller can spot it by identity.
+WORLD_AXES = np.eye(3)
+WORLD_AXES.flags.writeable = False
+
+
 @dataclass
 class Reference:
     """What the end-effector should do at one instant (world frame).
@@ -88,7 +94,7 @@ class Reference:
     acceleration: np.ndarray = field(default_factory=lambda: np.zeros(6))
     force_axes: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
     force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+    frame: np.ndarray = field(default_factory=lambda: WORLD_AXES)
 
 
 def pose_error(p_d: np.ndarray, R_d: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -133,44 +139,49 @@ class TaskSpaceController:
         """
         imp = impedance or self.impedance
         k = np.asarray(imp.stiffness)
-        lam_diag = np.clip(np.diag(terms.Lambda), 1e-6, None)
-        kd = 2.0 * imp.damping_ratio * np.sqrt(k * lam_diag)
-
-        # Selection in the force frame: S projects translations onto force-controlled axes.
-        F = ref.frame
-        S = F @ np.diag(ref.force_axes.astype(float)) @ F.T
-        P = np.eye(6)
-        P[:3, :3] -= S  # motion subspace
-
+        kd = (2.0 * imp.damping_ratio) * np.sqrt(k * np.maximum(terms.Lambda.diagonal(), 1e-6))
         dx = pose_error(ref.position, ref.rotation, terms.p, terms.R)
-        dxd = ref.velocity - terms.xd
-        # Inertial terms act on the motion subspace's targets but are not projected afterwards:
-        # Lambda's off-diagonal part is what keeps a force axis still while others accelerate.
-        h = terms.Lambda @ (P @ ref.acceleration) + terms.Gamma @ (P @ ref.velocity) + terms.eta
-        h += P @ (k * dx + kd * dxd)
-        if ref.force_axes.any():
-            g = self.force_gains
-            f_applied = -np.asarray(f_ext_world)
-            err = S @ (ref.force_n - f_applied)
-            self.force_integral = np.clip(self.force_integral + g.ki * err * dt,
-                                          -g.integral_limit_n, g.integral_limit_n)
-            self.force_integral = S @ self.force_integral
-            h[:3] += S @ ref.force_n + g.kp * err + self.force_integral - g.damping_ns_per_m * (S @ terms.xd[:3])
-        else:
-            self.force_integral[:] = 0.0
+        w = k * dx + kd * (ref.velocity - terms.xd)  # impedance wrench, to be projected on P
         if h_ff is not None:
-            h += P @ h_ff
-        u = terms.J.T @ h
-        # Null-space posture torque: (I - J^T Jbar^T) keeps it from disturbing the task.
+            w += h_ff
+        force_control = ref.force_axes.any()
+        if not force_control:
+            self.force_integral[:] = 0.0
+            h = terms.Lambda @ ref.acceleration + terms.Gamma @ ref.velocity + terms.eta + w
+        else:
+            # Motion-subspace projection P = diag(I - S, I), applied as x - S x on the translations
+            # (no 6x6 matrix). S projects translations onto the force-controlled axes.
+            F = ref.frame
+            S = np.diag(ref.force_axes.astype(float)) if F is WORLD_AXES else (F * ref.force_axes) @ F.T
+            # Inertial terms act on the motion subspace's targets but are not projected afterwards:
+            # Lambda's off-diagonal part is what keeps a force axis still while others accelerate.
+            h = terms.Lambda @ _project(S, ref.acceleration) + terms.Gamma @ _project(S, ref.velocity) + terms.eta + w
+            g = self.force_gains
+            err = S @ (ref.force_n + f_ext_world)  # the tool applies -f_ext_world
+            self.force_integral = S @ np.minimum(np.maximum(self.force_integral + (g.ki * dt) * err,
+                                                            -g.integral_limit_n), g.integral_limit_n)
+            # Along force axes: w is projected out; feed-forward force, force P+I terms and damping.
+            h[:3] += S @ (ref.force_n - g.damping_ns_per_m * terms.xd[:3] - w[:3]) + g.kp * err + self.force_integral
+        # Null-space posture torque: u = J^T h + (I - J^T Jbar^T) tau0 keeps it from disturbing the task.
         tau0 = self.posture_stiffness * (self.posture - q) - self.posture_damping * qd
-        u += tau0 - terms.J.T @ (terms.Jbar.T @ tau0)
-        return clip_torque(u)
+        return clip_torque(terms.J.T @ (h - terms.Jbar.T @ tau0) + tau0)
+
+
+def _project(S: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(6,) x with the translational part projected off the force axes: P x."""
+    out = x.copy()
+    out[:3] -= S @ x[:3]
+    return out
+
+
+_TORQUE_LOW, _TORQUE_HIGH = -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM
 
 
 def clip_torque(u: np.ndarray) -> np.ndarray:
     """Torques clipped to the Panda's limits [Nm]; non-finite values become zero (fail safe)."""
-    u = np.where(np.isfinite(u), u, 0.0)
-    return np.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM)
+    if not math.isfinite(u.sum()):  # cheap all-finite test; the exact one only when it fails
+        u = np.where(np.isfinite(u), u, 0.0)
+    return np.minimum(np.maximum(u, _TORQUE_LOW), _TORQUE_HIGH)
 
 
 def blend(u1: np.ndarray, u2: np.ndarray, alpha: float) -> np.ndarray:

@@ -5,7 +5,7 @@ import pytest
 
 from cc_viz import robot
 from cc_viz.controller import (TRANSITION_IMPEDANCE, Impedance, Reference, TaskSpaceController, blend,
-                               blend_alpha, pose_error)
+                               blend_alpha, clip_torque, pose_error)
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.sim import Simulator
@@ -218,3 +218,56 @@ def test_near_singular_pose_gives_finite_torques(table_scene, dyn):
         ref = Reference(position=terms.p + [0.1, 0.1, -0.2], rotation=R_DOWN, velocity=np.r_[0.2, 0, 0, 0, 0, 0])
         u = ctl.compute(terms, qi, qd, ref, np.zeros(3), 0.001)
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= robot.TORQUE_LIMITS_NM)
+
+
+def _matrix_form_law(ctl, integral, terms, q, qd, ref, f_ext, dt, imp, h_ff):
+    """The law of Eqs. 2-3 written with the full 6x6 projection, as the module docstring states it."""
+    k = np.asarray(imp.stiffness)
+    kd = 2.0 * imp.damping_ratio * np.sqrt(k * np.clip(np.diag(terms.Lambda), 1e-6, None))
+    S = ref.frame @ np.diag(ref.force_axes.astype(float)) @ ref.frame.T
+    P = np.eye(6)
+    P[:3, :3] -= S
+    dx = pose_error(ref.position, ref.rotation, terms.p, terms.R)
+    h = terms.Lambda @ (P @ ref.acceleration) + terms.Gamma @ (P @ ref.velocity) + terms.eta
+    h += P @ (k * dx + kd * (ref.velocity - terms.xd))
+    if ref.force_axes.any():
+        g = ctl.force_gains
+        err = S @ (ref.force_n + f_ext)
+        integral = S @ np.clip(integral + g.ki * err * dt, -g.integral_limit_n, g.integral_limit_n)
+        h[:3] += S @ ref.force_n + g.kp * err + integral - g.damping_ns_per_m * (S @ terms.xd[:3])
+    else:
+        integral = np.zeros(3)
+    if h_ff is not None:
+        h += P @ h_ff
+    tau0 = ctl.posture_stiffness * (ctl.posture - q) - ctl.posture_damping * qd
+    u = terms.J.T @ h + tau0 - terms.J.T @ (terms.Jbar.T @ tau0)
+    return np.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM), integral
+
+
+def test_compute_equals_the_matrix_form_of_the_law(dyn):
+    """Random states, references, force axes in world and rotated frames, feed-forward, gains."""
+    rng = np.random.default_rng(7)
+    lo, hi = dyn.model.lowerPositionLimit, dyn.model.upperPositionLimit
+    ctl = TaskSpaceController(posture=robot.Q_READY)
+    integral = np.zeros(3)
+    for i in range(300):
+        q, qd = rng.uniform(lo, hi), rng.normal(0, 0.3, 7)
+        terms = dyn.update(q, qd)
+        frame = np.linalg.qr(rng.normal(size=(3, 3)))[0] if i % 3 == 2 else None
+        axes = rng.random(3) < 0.4 if i % 5 else np.zeros(3, dtype=bool)
+        kw = {} if frame is None else {"frame": frame}
+        ref = Reference(position=terms.p + rng.normal(0, 0.01, 3), rotation=R_DOWN, velocity=rng.normal(0, 0.1, 6),
+                        acceleration=rng.normal(0, 0.5, 6), force_axes=axes, force_n=rng.normal(0, 10, 3), **kw)
+        imp = Impedance().scaled(rng.uniform(1, 2)) if i % 2 else TRANSITION_IMPEDANCE
+        h_ff = rng.normal(0, 2, 6) if i % 4 == 1 else None
+        f_ext = rng.normal(0, 10, 3)
+        u_ref, integral = _matrix_form_law(ctl, integral, terms, q, qd, ref, f_ext, 0.001, imp, h_ff)
+        u = ctl.compute(terms, q, qd, ref, f_ext, 0.001, impedance=imp, h_ff=h_ff)
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * max(1.0, np.abs(u_ref).max()))
+        np.testing.assert_allclose(ctl.force_integral, integral, rtol=0, atol=1e-12)
+
+
+def test_clip_torque_bounds_and_zeroes_non_finite():
+    u = np.array([100.0, -100.0, np.nan, np.inf, -np.inf, 5.0, -13.0])
+    np.testing.assert_array_equal(clip_torque(u), [87.0, -87.0, 0.0, 0.0, 0.0, 5.0, -12.0])
+    np.testing.assert_array_equal(clip_torque(np.full(7, 1e200)), robot.TORQUE_LIMITS_NM)
