@@ -15,7 +15,7 @@ gains (``Impedance``); ``blend`` mixes their outputs, u = (1 - alpha) u1 + alpha
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -37,17 +37,24 @@ class Impedance:
     damping_ratio: float = 1.0
 
     def __post_init__(self):
-        k = np.asarray(self.stiffness, dtype=float)
-        if k.shape != (6,) or not np.all(np.isfinite(k)) or np.any(k <= 0):
+        # Plain-Python checks: the trial builds a scaled Impedance every control step.
+        try:
+            k = [] if isinstance(self.stiffness, str) else [float(x) for x in self.stiffness]
+        except (TypeError, ValueError):
+            k = []
+        if len(k) != 6 or not all(0.0 < x < math.inf for x in k):
             raise ValueError(f"stiffness must be 6 positive finite numbers [N/m x3, Nm/rad x3], got {self.stiffness}")
-        if not (np.isfinite(self.damping_ratio) and self.damping_ratio > 0):
+        if not (math.isfinite(self.damping_ratio) and self.damping_ratio > 0):
             raise ValueError(f"damping_ratio must be positive, got {self.damping_ratio}")
+        k_array = np.array(k)
+        k_array.flags.writeable = False
+        object.__setattr__(self, "stiffness_array", k_array)  # (6,) for the control law; not a field
 
     def scaled(self, translation_scale: float) -> "Impedance":
         """The same impedance with the translational stiffness multiplied by a factor."""
-        k = np.asarray(self.stiffness, dtype=float).copy()
+        k = self.stiffness_array.copy()
         k[:3] *= translation_scale
-        return replace(self, stiffness=tuple(k))
+        return Impedance(tuple(k.tolist()), self.damping_ratio)
 
 
 #: The transition-phase controller's fixed low gains Kp*, Kd* (paper Sec. 5.2).
@@ -137,8 +144,10 @@ class TaskSpaceController:
             impedance: gains for this step (variable impedance); default ``self.impedance``.
             h_ff: (6,) feed-forward wrench [N; Nm] (e.g. cancelling predicted friction).
         """
+        # ndarray.dot rather than @ throughout: the same BLAS call, a third of the Python overhead,
+        # which is most of the cost at these sizes.
         imp = impedance or self.impedance
-        k = np.asarray(imp.stiffness)
+        k = imp.stiffness_array
         kd = (2.0 * imp.damping_ratio) * np.sqrt(k * np.maximum(terms.Lambda.diagonal(), 1e-6))
         dx = pose_error(ref.position, ref.rotation, terms.p, terms.R)
         w = k * dx + kd * (ref.velocity - terms.xd)  # impedance wrench, to be projected on P
@@ -147,33 +156,29 @@ class TaskSpaceController:
         force_control = ref.force_axes.any()
         if not force_control:
             self.force_integral[:] = 0.0
-            h = terms.Lambda @ ref.acceleration + terms.Gamma @ ref.velocity + terms.eta + w
+            h = terms.Lambda.dot(ref.acceleration) + terms.Gamma.dot(ref.velocity) + terms.eta + w
         else:
-            # Motion-subspace projection P = diag(I - S, I), applied as x - S x on the translations
-            # (no 6x6 matrix). S projects translations onto the force-controlled axes.
+            # S projects translations onto the force-controlled axes; P = diag(I - S, I) onto the
+            # motion subspace.
             F = ref.frame
-            S = np.diag(ref.force_axes.astype(float)) if F is WORLD_AXES else (F * ref.force_axes) @ F.T
+            S = np.diag(ref.force_axes.astype(float)) if F is WORLD_AXES else (F * ref.force_axes).dot(F.T)
+            P = _EYE6.copy()
+            P[:3, :3] -= S
             # Inertial terms act on the motion subspace's targets but are not projected afterwards:
             # Lambda's off-diagonal part is what keeps a force axis still while others accelerate.
-            h = terms.Lambda @ _project(S, ref.acceleration) + terms.Gamma @ _project(S, ref.velocity) + terms.eta + w
+            h = terms.Lambda.dot(P.dot(ref.acceleration)) + terms.Gamma.dot(P.dot(ref.velocity)) + terms.eta + w
             g = self.force_gains
-            err = S @ (ref.force_n + f_ext_world)  # the tool applies -f_ext_world
-            self.force_integral = S @ np.minimum(np.maximum(self.force_integral + (g.ki * dt) * err,
-                                                            -g.integral_limit_n), g.integral_limit_n)
+            err = S.dot(ref.force_n + f_ext_world)  # the tool applies -f_ext_world
+            self.force_integral = S.dot(np.minimum(np.maximum(self.force_integral + (g.ki * dt) * err,
+                                                              -g.integral_limit_n), g.integral_limit_n))
             # Along force axes: w is projected out; feed-forward force, force P+I terms and damping.
-            h[:3] += S @ (ref.force_n - g.damping_ns_per_m * terms.xd[:3] - w[:3]) + g.kp * err + self.force_integral
+            h[:3] += S.dot(ref.force_n - g.damping_ns_per_m * terms.xd[:3] - w[:3]) + g.kp * err + self.force_integral
         # Null-space posture torque: u = J^T h + (I - J^T Jbar^T) tau0 keeps it from disturbing the task.
         tau0 = self.posture_stiffness * (self.posture - q) - self.posture_damping * qd
-        return clip_torque(terms.J.T @ (h - terms.Jbar.T @ tau0) + tau0)
+        return clip_torque(terms.J.T.dot(h - terms.Jbar.T.dot(tau0)) + tau0)
 
 
-def _project(S: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """(6,) x with the translational part projected off the force axes: P x."""
-    out = x.copy()
-    out[:3] -= S @ x[:3]
-    return out
-
-
+_EYE6 = np.eye(6)
 _TORQUE_LOW, _TORQUE_HIGH = -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM
 
 
