@@ -17,6 +17,7 @@ per contact mode (free space, on the table, on table and wall, ...).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +27,12 @@ N_FEATURES = 7
 
 def features(velocity: np.ndarray, normal_force_n: float) -> np.ndarray:
     """phi (7,) from the end-effector linear velocity (3,) [m/s] and normal force magnitude [N]."""
-    speed = float(np.linalg.norm(velocity))
-    direction = velocity / speed if speed > 1e-3 else velocity / 1e-3  # smooth through zero speed
-    return np.concatenate([abs(normal_force_n) * direction, velocity, [1.0]])
+    speed = math.sqrt(velocity.dot(velocity))  # what np.linalg.norm computes, without its overhead
+    phi = np.empty(N_FEATURES)
+    phi[:3] = abs(normal_force_n) * (velocity / max(speed, 1e-3))  # smooth through zero speed
+    phi[3:6] = velocity
+    phi[6] = 1.0
+    return phi
 
 
 class WrenchModel:
@@ -48,15 +52,18 @@ class WrenchModel:
         self.n_updates = 0
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
-        return self.W @ phi
+        return self.W.dot(phi)
 
     def update(self, phi: np.ndarray, f_measured: np.ndarray) -> np.ndarray:
         """One RLS step; returns the prediction error before the update (3,) [N]."""
-        err = f_measured - self.W @ phi
-        Pphi = self.P @ phi
-        gain = Pphi / (self.forgetting + phi @ Pphi)
-        self.W += np.outer(err, gain)
-        self.P = (self.P - np.outer(gain, Pphi)) / self.forgetting
+        return self._update(phi, f_measured - self.W.dot(phi))
+
+    def _update(self, phi: np.ndarray, err: np.ndarray) -> np.ndarray:
+        """``update`` given the prediction error err = f_measured - W phi."""
+        Pphi = self.P.dot(phi)
+        gain = Pphi / (self.forgetting + phi.dot(Pphi))
+        self.W += err[:, None] * gain  # outer products by broadcasting: np.outer costs 3x more
+        self.P = (self.P - gain[:, None] * Pphi) / self.forgetting
         self.P = 0.5 * (self.P + self.P.T)
         self.n_updates += 1
         return err
@@ -126,13 +133,14 @@ class ForwardModel:
         m = self.model(mode)
         phi = features(velocity, normal_force_n)
         f_hat = m.predict(phi)
-        err = np.linalg.norm(f_measured - f_hat)
+        err_vec = f_measured - f_hat
+        err = math.sqrt(err_vec.dot(err_vec))  # |err_vec|, as np.linalg.norm computes it
         if learn:
-            m.update(phi, f_measured)
+            m._update(phi, err_vec)
         c = self.config
         a = min(dt / c.time_constant_s, 1.0)
         self.filtered_error_n += a * (err - self.filtered_error_n)
-        ramp = np.clip((self.filtered_error_n - c.error_low_n) / (c.error_high_n - c.error_low_n), 0.0, 1.0)
+        ramp = min(max((self.filtered_error_n - c.error_low_n) / (c.error_high_n - c.error_low_n), 0.0), 1.0)
         target = 1.0 + (c.max_scale - 1.0) * ramp
         self.stiffness_scale += a * (target - self.stiffness_scale)
         return f_hat if m.n_updates >= c.min_updates else np.zeros(3)
