@@ -71,7 +71,7 @@ class Scene:
         massless tool that is minus the contact force on the tool.
         """
         R = data.site_xmat[self.ft_site].reshape(3, 3)
-        return -R @ data.sensordata[self.ft_force_adr:self.ft_force_adr + 3]
+        return R.dot(-data.sensordata[self.ft_force_adr:self.ft_force_adr + 3])  # .dot: less overhead than @
 
 
 def resolve_env_path(env: str | pathlib.Path, relative_to: pathlib.Path | None = None) -> pathlib.Path:

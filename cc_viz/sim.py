@@ -7,6 +7,8 @@ contacts) is available separately for metrics, never to the controller.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -34,6 +36,10 @@ class Simulator:
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.rng = np.random.default_rng(seed)
         self._qa, self._va = scene.qpos_adr, scene.dof_adr
+        self._dt = float(self.model.opt.timestep)
+        # The arm's joints in qpos / qvel as slices when contiguous (as in every scene here): read
+        # every step, they should not cost a fancy index.
+        self._qi, self._vi = _as_index(self._qa), _as_index(self._va)
         self.reset(q0)
 
     def reset(self, q0: np.ndarray = robot.Q_READY, seed=None) -> None:
@@ -56,7 +62,8 @@ class Simulator:
 
     @property
     def dt(self) -> float:
-        return float(self.model.opt.timestep)
+        """The model's timestep [s] (read once: the trial asks for it several times a step)."""
+        return self._dt
 
     def step(self, torque: np.ndarray) -> None:
         """Apply joint torques [Nm] (the motors clip them to the Panda's limits) for one step."""
@@ -66,11 +73,11 @@ class Simulator:
     # What the controller sees.
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """True joint angles [rad] and velocities [rad/s] (7,) each (copies)."""
-        return self.data.qpos[self._qa].copy(), self.data.qvel[self._va].copy()
+        return self.data.qpos[self._qi].copy(), self.data.qvel[self._vi].copy()
 
     def measured_joint_angles(self) -> np.ndarray:
         """Encoder reading: true angles plus seeded Gaussian noise [rad]."""
-        q = self.data.qpos[self._qa].copy()
+        q = self.data.qpos[self._qi].copy()
         if self.encoder_noise_rad > 0:
             q += self.rng.normal(0.0, self.encoder_noise_rad, 7)
         return q
@@ -98,4 +105,15 @@ class Simulator:
         return out
 
     def is_finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel)))
+        qpos, qvel = self.data.qpos, self.data.qvel
+        if math.isfinite(qpos.sum() + qvel.sum()):  # cheap test; a NaN or inf makes the sum non-finite
+            return True
+        return bool(np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)))  # overflow or really not finite
+
+
+def _as_index(adr: np.ndarray) -> slice | np.ndarray:
+    """A slice for contiguous increasing addresses, else the addresses themselves."""
+    adr = np.asarray(adr)
+    if len(adr) and np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr))):
+        return slice(int(adr[0]), int(adr[0]) + len(adr))
+    return adr

@@ -1,0 +1,42 @@
+"""Simulator: what the controller reads is a copy of the state, and the checks see every NaN."""
+
+import numpy as np
+
+from cc_viz import robot
+from cc_viz.sim import Simulator, _as_index
+
+
+def test_joint_state_is_a_copy_of_the_arm_joints(table_scene):
+    sim = Simulator(table_scene, robot.Q_READY)
+    q, qd = sim.joint_state()
+    np.testing.assert_array_equal(q, sim.data.qpos[table_scene.qpos_adr])
+    np.testing.assert_array_equal(qd, sim.data.qvel[table_scene.dof_adr])
+    q[:] = 9.0
+    qd[:] = 9.0
+    assert not np.any(sim.data.qpos == 9.0) and not np.any(sim.data.qvel == 9.0)
+
+
+def test_joint_addresses_become_slices_only_when_contiguous():
+    assert _as_index(np.arange(3, 10)) == slice(3, 10)
+    idx = _as_index(np.array([0, 2, 3]))
+    np.testing.assert_array_equal(np.arange(10)[idx], [0, 2, 3])
+
+
+def test_is_finite_sees_nan_inf_and_survives_overflowing_sums(table_scene):
+    sim = Simulator(table_scene, robot.Q_READY)
+    assert sim.is_finite()
+    for bad in (np.nan, np.inf, -np.inf):
+        sim.reset(robot.Q_READY)
+        sim.data.qvel[2] = bad
+        assert not sim.is_finite()
+    sim.reset(robot.Q_READY)
+    sim.data.qvel[:2] = 1.7e308  # finite, but their sum is not
+    with np.errstate(over="ignore"):
+        assert sim.is_finite()
+
+
+def test_same_seed_same_noise(table_scene):
+    a, b = (Simulator(table_scene, robot.Q_READY, ft_noise_n=0.3, encoder_noise_rad=1e-4, seed=5) for _ in range(2))
+    for _ in range(20):
+        np.testing.assert_array_equal(a.measured_force(), b.measured_force())
+        np.testing.assert_array_equal(a.measured_joint_angles(), b.measured_joint_angles())
