@@ -62,6 +62,29 @@ def _scalar_or_array(a: np.ndarray) -> np.ndarray | float:
     return float(a) if a.ndim == 0 else a
 
 
+def _interp(x: Any, xp: np.ndarray, fp: np.ndarray) -> np.ndarray | float:
+    """np.interp(x, xp, fp) for increasing xp; a float for a scalar x.
+
+    np.interp copies read-only xp and fp on every call (~1 us per 1000 samples each), and the
+    Timing arrays are read-only, so one float (the per-step call) is interpolated here with the
+    same formula and end handling: fp[j] + slope (x - xp[j]), clamped to fp[0], fp[-1].
+    """
+    if not isinstance(x, float):
+        return _scalar_or_array(np.interp(np.asarray(x, dtype=float), xp, fp))
+    if x != x:
+        return math.nan
+    j = int(xp.searchsorted(x, side="right")) - 1  # xp[j] <= x < xp[j + 1]
+    if j < 0:
+        return float(fp[0])
+    if j >= len(xp) - 1:
+        return float(fp[-1])
+    x0 = xp[j]
+    if x == x0:
+        return float(fp[j])
+    y0 = fp[j]
+    return float((fp[j + 1] - y0) / (xp[j + 1] - x0) * (x - x0) + y0)
+
+
 # --------------------------------------------------------------------------- smooth step (Eq. 7)
 def _sigma(t: np.ndarray) -> np.ndarray:
     """Smooth step of a float array without validation and without floating-point warnings."""
@@ -385,11 +408,15 @@ class Timing:
 
     def s_at(self, t: Any) -> np.ndarray | float:
         """Arc length [m] at time(s) t [s] (linear interpolation, clamped to the range)."""
-        return _scalar_or_array(np.interp(np.asarray(t, dtype=float), self.t, self.s))
+        return _interp(t, self.t, self.s)
 
     def v_at(self, t: Any) -> np.ndarray | float:
         """Path speed [m/s] at time(s) t [s] (linear interpolation, clamped to the range)."""
-        return _scalar_or_array(np.interp(np.asarray(t, dtype=float), self.t, self.v))
+        return _interp(t, self.t, self.v)
+
+    def a_at(self, t: Any) -> np.ndarray | float:
+        """Path acceleration [m/s^2] at time(s) t [s] (linear interpolation, clamped to the range)."""
+        return _interp(t, self.t, self.a)
 
     def t_at(self, s: Any) -> np.ndarray | float:
         """Earliest time [s] at which the arc length reaches ``s`` [m].

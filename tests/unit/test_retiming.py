@@ -290,6 +290,19 @@ def test_t_at_inverts_s_at():
         tm.t_at(s[-1] + 0.01)
 
 
+def test_scalar_lookups_equal_np_interp_exactly():
+    """s_at / v_at / a_at take a fast path for one float; it must be np.interp, bit for bit."""
+    t, s, v = two_segments()
+    tm = retime(t, s, [Approach(0.2, 0.05, 0.3), Release(0.25, 0.4)], v_nom=v)
+    rng = np.random.default_rng(0)
+    xs = np.concatenate([rng.uniform(-0.5, tm.t[-1] + 0.5, 3000), tm.t[::50], [tm.t[0], tm.t[-1], -np.inf, np.inf]])
+    for get, fp in ((tm.s_at, tm.s), (tm.v_at, tm.v), (tm.a_at, tm.a)):
+        fast = np.array([get(float(x)) for x in xs])
+        np.testing.assert_array_equal(fast, np.interp(xs, tm.t, fp))  # and the array path is np.interp
+        np.testing.assert_array_equal(get(xs), fast)
+        assert isinstance(get(0.5), float) and np.isnan(get(float("nan")))
+
+
 @pytest.mark.parametrize(
     "events, kw, match",
     [
