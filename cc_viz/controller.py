@@ -128,7 +128,8 @@ class TaskSpaceController:
         self.force_integral[:] = 0.0
 
     def compute(self, terms: Terms, q: np.ndarray, qd: np.ndarray, ref: Reference, f_ext_world: np.ndarray,
-                dt: float, impedance: Impedance | None = None, h_ff: np.ndarray | None = None) -> np.ndarray:
+                dt: float, impedance: Impedance | None = None, h_ff: np.ndarray | None = None,
+                stiffness_scale: float = 1.0) -> np.ndarray:
         """Joint torques (7,) [Nm] for the reference at the current state.
 
         Args:
@@ -138,11 +139,16 @@ class TaskSpaceController:
             dt: control period [s] (for the force integral).
             impedance: gains for this step (variable impedance); default ``self.impedance``.
             h_ff: (6,) feed-forward wrench [N; Nm] (e.g. cancelling predicted friction).
+            stiffness_scale: factor on the translational stiffness for this step (variable
+                impedance; the same as ``impedance.scaled(stiffness_scale)``, without building it).
         """
         # ndarray.dot rather than @ throughout: the same BLAS call, a third of the Python overhead,
         # which is most of the cost at these sizes.
         imp = impedance or self.impedance
         k = imp.stiffness_array
+        if stiffness_scale != 1.0:
+            k = k.copy()
+            k[:3] *= stiffness_scale
         kd = (2.0 * imp.damping_ratio) * np.sqrt(k * np.maximum(terms.Lambda.diagonal(), 1e-6))
         dx = pose_error(ref.position, ref.rotation, terms.p, terms.R)
         w = k * dx + kd * (ref.velocity - terms.xd)  # impedance wrench, to be projected on P

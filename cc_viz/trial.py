@@ -20,6 +20,7 @@ metrics, time series) and ``experiment`` updates the beliefs and approach veloci
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,8 +36,9 @@ from cc_viz.trajectory import Waypoint, build_trajectory
 DEFAULT, BLENDING, TRANSITION, CONTACT = 0, 1, 2, 3
 PHASE_NAMES = ("default", "blending", "transition", "contact")
 CONTROLLERS = ("framework", "reactive", "cautious")
-# Faults that abort a trial: far beyond the Panda's joint speed limits (2.6 rad/s), or every step
-# at a torque limit for this long (the controller has lost the arm).
+# Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
+# seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
+# controller has lost the arm).
 MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
@@ -126,19 +128,47 @@ class _Recorder:
         size = min(n, self.INITIAL_STEPS)
         self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, d in self.FIELDS.items()}
 
-    def add(self, **values) -> None:
-        if self.k >= self.n:
+    def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase) -> None:
+        """One step's values (positional: this runs every step)."""
+        k = self.k
+        if k >= self.n:
             return
-        if self.k == len(self.data["t"]):
-            size = min(2 * self.k, self.n)
-            self.data = {key: np.concatenate([arr, np.zeros((size - self.k,) + arr.shape[1:])])
-                         for key, arr in self.data.items()}
-        for key, val in values.items():
-            self.data[key][self.k] = val
-        self.k += 1
+        d = self.data
+        if k == len(d["t"]):
+            size = min(2 * k, self.n)
+            d = self.data = {key: np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
+                             for key, arr in d.items()}
+        d["t"][k] = t
+        d["p_cmd"][k] = p_cmd
+        d["p"][k] = p
+        d["p_nominal"][k] = p_nominal
+        d["v_cmd"][k] = d["v_plan"][k] = v_plan  # the command is the plan (kept for readers of both)
+        d["v_nominal"][k] = v_nominal
+        d["v"][k] = v
+        d["a"][k] = a
+        d["force"][k] = force
+        d["alpha"][k] = alpha
+        d["phase"][k] = phase
+        self.k = k + 1
 
     def trimmed(self) -> dict[str, np.ndarray]:
         return {key: arr[: self.k].copy() for key, arr in self.data.items()}
+
+
+@dataclass(frozen=True)
+class _ContactState:
+    """Force axes and contact mode of the current segment and the contacts made so far."""
+
+    key: tuple
+    axes: np.ndarray         # (3,) bool: force-controlled world axes
+    any_axes: bool
+    motion_axes: np.ndarray  # (3,) bool: the others
+    in_contact: bool         # any earlier contact made (its friction is predicted and cancelled)
+    force: np.ndarray        # (3,) force to apply along the axes [N]
+    mode: str                # forward-model mode: the surfaces touched, e.g. "table+wall"
+
+
+_BITS = np.array([1, 2, 4])
 
 
 class _Alpha:
@@ -209,10 +239,12 @@ class Trial:
         self.p_target = np.asarray(start_position, float).copy()
         self.R_target = quat_to_matrix(np.asarray(start_quat_wxyz, float))
         self._above_since: float | None = None
-        self._prev_v = None
+        self._prev_v = np.zeros(3)
         self._prev_a = None
         self._time_in_transition = 0.0
         self._saturated_steps = 0
+        self._cstate: _ContactState | None = None
+        self._ref = Reference(position=self.p_target, rotation=self.R_target)  # updated in place each step
         self._start_segment(0)
 
     # ------------------------------------------------------------------ planning
@@ -294,7 +326,7 @@ class Trial:
         if tau <= timing.t_end:
             s = float(timing.s_at(tau))
             v = float(timing.v_at(tau))
-            a = float(np.interp(tau, timing.t, timing.a))
+            a = float(timing.a_at(tau))
         elif self.seg_expects is not None:  # late contact: extend along the segment at v2
             v = float(timing.v[-1])
             s = timing.s_total + v * (tau - timing.t_end)
@@ -331,70 +363,79 @@ class Trial:
             self.status = (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
                            else f"timeout after {st.timeout_s:.1f} s")
             return False
-        fault = self._fault()
+        q, qd = sim.joint_state()
+        fault = self._fault(q, qd)
         if fault:
             self.status = f"aborted: {fault}"
             return False
 
         self._update_alpha_from_plan()
         p_ref, v_path, a_path = self._reference()
-        seg = self.segments[self.seg_index]
-        axes = seg.waypoint.force_axes | self.contact_axes
-        force = np.where(seg.waypoint.force_axes, seg.waypoint.target_force_n, self.contact_force)
-        vel = np.zeros(6)
-        acc = np.zeros(6)
-        vel[:3] = self.seg_dir * v_path
-        acc[:3] = self.seg_dir * a_path
-        ref = Reference(position=p_ref, rotation=self.seg_R, velocity=vel, acceleration=acc,
-                        force_axes=axes, force_n=force)
+        c = self._contact_state()
+        ref = self._ref
+        ref.position = p_ref
+        ref.rotation = self.seg_R
+        ref.velocity[:3] = self.seg_dir * v_path
+        ref.acceleration[:3] = self.seg_dir * a_path
+        ref.force_axes, ref.force_n = c.axes, c.force
 
-        q, qd = sim.joint_state()
         terms = self.dyn.update(q, qd)
+        xd = terms.xd[:3]
         f_meas = sim.measured_force()
-        mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
+        alpha = self.alpha.value(self.t)
         # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
         # tool may be pushing on the very surface it is looking for, and the model would absorb it.
-        in_stable = self.seg_contact_t is None and self.alpha.value(self.t) == 0.0
-        f_hat = self.fm.step(mode, terms.xd[:3], float(np.abs(f_meas[axes]).sum()) if axes.any() else 0.0,
-                             f_meas, sim.dt, learn=in_stable)
-        h_ff = self.fm.feed_forward(f_hat, ~axes) if self.contact_axes.any() else None
-        alpha = self.alpha.value(self.t)
-        imp = st.impedance.scaled(self.fm.stiffness_scale) if self.fm.stiffness_scale != 1.0 else st.impedance
+        learn = self.seg_contact_t is None and alpha == 0.0
+        f_hat = self.fm.step(c.mode, xd, float(np.abs(f_meas[c.axes]).sum()) if c.any_axes else 0.0,
+                             f_meas, sim.dt, learn=learn)
+        h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
         if alpha < 1.0:
-            u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, sim.dt, impedance=imp, h_ff=h_ff)
+            u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff,
+                                          stiffness_scale=self.fm.stiffness_scale)
         if alpha > 0.0:
             u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff)
-        u = clip_torque(u1 if alpha == 0.0 else u2 if alpha == 1.0 else blend(u1, u2, alpha))
-        self._saturated_steps = self._saturated_steps + 1 if np.any(np.abs(u) >= SATURATED) else 0
+        u = u1 if alpha == 0.0 else u2 if alpha == 1.0 else clip_torque(blend(u1, u2, alpha))
+        self._saturated_steps = self._saturated_steps + 1 if np.count_nonzero(np.abs(u) >= SATURATED) else 0
         sim.step(u)
         self.t += sim.dt
 
         # Contact detection along the motion, with the force predicted for existing contacts removed.
-        self._f_corrected = f_meas - (f_hat if self.contact_axes.any() else 0.0)
-        self._detect(self._f_corrected, v_path, float(terms.xd[:3] @ self.seg_dir))
+        self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
+        self._detect(self._f_corrected, v_path, float(xd.dot(self.seg_dir)))
         self._advance_segment()
 
         phase = (CONTACT if self.seg_contact_t is not None else
                  TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
         if alpha > 0.0:
             self._time_in_transition += sim.dt
-        p = terms.p
-        v_act = float(np.linalg.norm(terms.xd[:3]))
         p_nominal, v_nominal = self._nominal_at(self.t)
-        self.rec.add(t=self.t, p_cmd=p_ref, p=p, p_nominal=p_nominal, v_cmd=v_path,
-                     v_plan=v_path, v_nominal=v_nominal, v=v_act,
-                     a=float(np.linalg.norm(terms.xd[:3] - self._prev_v) / sim.dt) if self._prev_v is not None else 0.0,
-                     force=-sim.scene.external_force_world(sim.data), alpha=alpha, phase=phase)
-        self._prev_v = terms.xd[:3].copy()
+        dv = xd - self._prev_v
+        self.rec.add(self.t, p_ref, terms.p, p_nominal, v_path, v_nominal, math.sqrt(xd.dot(xd)),
+                     math.sqrt(dv.dot(dv)) / sim.dt if self.rec.k else 0.0,
+                     -sim.scene.external_force_world(sim.data), alpha, phase)
+        self._prev_v = xd.copy()
         return True
 
-    def _fault(self) -> str | None:
+    def _contact_state(self) -> "_ContactState":
+        """What changes only when a segment starts or a contact is made, cached between those."""
+        key = (self.seg_index, int(self.contact_axes.dot(_BITS)), len(self._surfaces_in_contact()))
+        if self._cstate is None or self._cstate.key != key:
+            wp = self.segments[self.seg_index].waypoint
+            axes = wp.force_axes | self.contact_axes
+            in_contact = bool(self.contact_axes.any())
+            self._cstate = _ContactState(
+                key=key, axes=axes, any_axes=bool(axes.any()), motion_axes=~axes, in_contact=in_contact,
+                force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
+                mode="+".join(sorted(self._surfaces_in_contact())) or "free")
+        return self._cstate
+
+    def _fault(self, q: np.ndarray, qd: np.ndarray) -> str | None:
         """Why the simulation cannot go on (checked every step), or None."""
-        q, qd = self.sim.joint_state()
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+        speed2 = qd.dot(qd)
+        if not (math.isfinite(q.dot(q)) and math.isfinite(speed2)):  # a NaN or inf anywhere
             return "simulation diverged (non-finite joint state)"
-        if np.max(np.abs(qd)) > MAX_JOINT_SPEED_RADPS:
-            return (f"simulation diverged (joint speed {np.max(np.abs(qd)):.1f} rad/s > "
+        if speed2 > MAX_JOINT_SPEED_RADPS**2:
+            return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
                     f"{MAX_JOINT_SPEED_RADPS:g})")
         if self._saturated_steps * self.sim.dt >= MAX_SATURATION_S:
             return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
@@ -407,7 +448,7 @@ class Trial:
         control step, and this runs every step.
         """
         nom = self.nominal
-        i = int(np.searchsorted(nom.t, t))
+        i = int(nom.t.searchsorted(t))
         if i <= 0:
             return nom.position[0], float(nom.speed[0])
         if i >= len(nom.t):
