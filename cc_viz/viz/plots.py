@@ -47,7 +47,24 @@ def _finite(a: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(a), a, 0.0)
 
 
-class TrialPlots:
+class _Charts:
+    """A hint shown until there is data, then the charts (``self.hint``, ``self.charts``)."""
+
+    hint: viser.GuiMarkdownHandle
+    charts: tuple
+
+    def _show(self, data: bool) -> None:
+        self.hint.visible = not data
+        for c in self.charts:
+            c.visible = data
+
+    def remove(self) -> None:
+        self.hint.remove()
+        for c in self.charts:
+            c.remove()
+
+
+class TrialPlots(_Charts):
     """Path speed, acceleration, force and alpha over the current trial.
 
     Args:
@@ -88,17 +105,10 @@ class TrialPlots:
         self.force.data = (t, f, *(np.full(len(t), v) for v in self.target_forces.values()))
         self.alpha.data = (t, series["alpha"][idx])
         self.points = len(t)
-        self.hint.visible = False
-        for c in self.charts:
-            c.visible = True
-
-    def remove(self) -> None:
-        self.hint.remove()
-        for c in self.charts:
-            c.remove()
+        self._show(True)
 
 
-class LearningPlots:
+class LearningPlots(_Charts):
     """Across trials: belief std and approach velocity per contact, impact force vs target,
     completion time. Fed with :class:`cc_viz.session.Row` tuples."""
 
@@ -121,10 +131,8 @@ class LearningPlots:
     def update(self, rows) -> None:
         rows = list(rows)
         self.n = len(rows)
-        self.hint.visible = not rows
         if not rows:
-            for c in self.charts:
-                c.visible = False
+            self._show(False)
             return
         x = np.array([r.index for r in rows], float)
         if len(x) == 1:  # uPlot needs two x values to draw a scale: repeat the one trial
@@ -139,10 +147,4 @@ class LearningPlots:
             self.velocity.data = (x, *col("approach_velocity_mps"))
             self.impact.data = (x, *col("impact_force_n"), *col("target_force_n"))
         self.time.data = (x, np.array([r.completion_time_s for r in rows]))
-        for c in self.charts:
-            c.visible = True
-
-    def remove(self) -> None:
-        self.hint.remove()
-        for c in self.charts:
-            c.remove()
+        self._show(True)
