@@ -31,9 +31,12 @@ class Args:
     seed: Optional[int] = None
     """Random seed of the sensor noise (default: the task file's)."""
     out: Optional[pathlib.Path] = None
-    """Output directory of a headless run (default: runs/<task>-<controller>)."""
+    """Output directory of a headless run (default: runs/<task>-<controller>; with --resume, the
+    resumed directory). App: saves every task's trials in <out>/<task>/ (default runs/app), never
+    over an existing state.json (<task>-2, ... instead)."""
     resume: Optional[pathlib.Path] = None
-    """Continue the run saved in this directory (its state.json) after its last completed trial."""
+    """Continue the run saved in this directory (its state.json) after its last completed trial
+    (headless and app; the app keeps saving there)."""
     controller: Literal["framework", "reactive", "cautious"] = "framework"
     """The framework, or a baseline: reactive (no prediction) or cautious (whole path slow)."""
     experiment: Optional[Literal["h1", "h2", "h3"]] = None

@@ -251,9 +251,11 @@ class Experiment:
         return json.dumps(self.summary(), indent=1)
 
 
-def learns_from(record: TrialRecord) -> bool:
-    """A trial that was aborted or failed teaches nothing: what came before it is kept as it was."""
-    return not record.status.startswith(("aborted", "error"))
+def learns_from(record: TrialRecord | str) -> bool:
+    """A trial (its record or status) that was aborted or failed teaches nothing: what came before
+    it is kept as it was."""
+    status = record if isinstance(record, str) else record.status
+    return not status.startswith(("aborted", "error"))
 
 
 def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
@@ -273,7 +275,7 @@ def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
             "detected_at_s": _num(res.time_s),
         })
     return {
-        "index": index, "status": r.status, "completion_time_s": r.completion_time_s,
+        "index": index, "status": r.status, "controller": r.controller, "completion_time_s": r.completion_time_s,
         "transition_time_s": r.transition_time_s, "tracking_error_m": r.tracking_error_m,
         "timeline_error_m": r.timeline_error_m, "peak_acceleration_mps2": r.peak_acceleration_mps2,
         "peak_jerk_mps3": r.peak_jerk_mps3, "peak_force_n": r.peak_force_n,

@@ -12,7 +12,6 @@ one message per problem on stderr and exit status 2, and nothing is written.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import signal
 import sys
@@ -21,11 +20,11 @@ from cc_viz import paper
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
+from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa: F401 - also this module's API
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
 
 BAR_WIDTH = 30
-STATE_FILE = "state.json"
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 
@@ -57,27 +56,7 @@ def main(args: Args) -> int:
 
 def resume(args: Args) -> tuple[Experiment, int]:
     """The experiment saved in args.resume and how many trials the run should have in total."""
-    path = args.resume / STATE_FILE
-    if not args.resume.is_dir():
-        raise ValueError(f"--resume {args.resume}: no such directory")
-    if not path.is_file():
-        raise ValueError(f"--resume {args.resume}: no {STATE_FILE} in it (not a cc-viz run directory)")
-    try:
-        state = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot be read as JSON ({exc}); the file is corrupted") from exc
-    if not isinstance(state, dict):
-        raise ValueError(f"{path}: not a cc-viz state (expected a JSON object)")
-    ex = Experiment.from_state(state, str(path))
-    if args.task is not None:
-        wanted = load_task(args.task)
-        if wanted.name != ex.task.name:
-            raise ValueError(f"--resume {args.resume}: the run is of task {ex.task.name!r}, not {wanted.name!r} "
-                             f"(--task {args.task})")
-    if args.controller != "framework" and args.controller != ex.controller:
-        raise ValueError(f"--resume {args.resume}: the run used the {ex.controller} controller, not {args.controller}")
-    if args.seed is not None and args.seed != ex.task.seed:
-        raise ValueError(f"--resume {args.resume}: the run used seed {ex.task.seed}, not {args.seed}")
+    ex, state = load_run(args.resume, args.task, args.controller, args.seed)
     run = state.get("run", {})
     done = len(ex.trials)
     requested = done + args.trials if args.trials else max(int(run.get("trials_requested", done)), done)
@@ -130,30 +109,6 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
     for path in report.figures:
         print(f"wrote {path}")
     return 0
-
-
-def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bool = False) -> None:
-    """state.json, summary.json (with the run's status) and trials.csv, each replaced atomically."""
-    done = len(ex.trials)
-    run = {"complete": done >= requested, "partial": done < requested, "interrupted": interrupted,
-           "trials_requested": requested, "trials_done": done}
-    state = ex.state()
-    state["run"] = run
-    write_atomic(out / STATE_FILE, json.dumps(state))
-    summary = ex.summary()
-    summary["run"] = run
-    write_atomic(out / "summary.json", json.dumps(summary, indent=1))
-    write_atomic(out / "trials.csv", ex.trials_csv())
-
-
-def write_atomic(path: pathlib.Path, text: str) -> None:
-    """Write via a temporary file and rename, so a reader (or a crash) never leaves half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def trial_table(summary: dict) -> str:

@@ -15,6 +15,10 @@ The browser app (``cc_viz.viz``) is a thin client of this module, which imports 
   batches of steps, so a given seed gives the same numbers at any speed, paused or not.
 - A trial that diverges or raises is reported (a ``Notice``, logged), the robot is reset, learning
   from earlier trials is kept, and the thread keeps serving.
+- With ``out``, every finished trial rewrites state.json, summary.json and trials.csv (atomically,
+  on the simulation thread) in the loaded task's own directory ``out/<task label>/``; a directory
+  that already holds a state.json is never reused (``<label>-2``, ``-3``, ... instead), except the
+  one given to ``resume``, which the session continues and keeps saving to.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import logging
 import math
 import pathlib
 import queue
+import re
 import threading
 import time
 from collections import deque
@@ -32,7 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import prediction, scene as scene_mod
+from cc_viz import prediction, rundir, scene as scene_mod
 from cc_viz.experiment import Experiment, Learned, learns_from
 from cc_viz.forward_model import ForwardModel
 from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict
@@ -54,6 +59,8 @@ STD_RANGE_M = (1e-4, 0.5)
 FORCE_RANGE_N = (0.5, 100.0)
 BETA_RANGE = (1e-5, 0.1)
 _MAX_BATCH = 200  # steps per batch at most, so commands are never more than ~50 ms late
+#: Applied commands remembered in :attr:`Session.applied_log`.
+APPLIED_LOG_LEN = 10_000
 
 
 class Refused(ValueError):
@@ -129,6 +136,20 @@ class Snapshot:
     pending: tuple[str, ...]      # what will apply when the current trial ends
     sim_rate: float               # simulated s per wall s of stepping (how fast the CPU could go)
     applied: int                  # commands applied so far (compare with Session.posted)
+    sim_time_s: float             # simulated time stepped since the session started, all trials [s]
+    save_dir: pathlib.Path | None  # where finished trials are saved (None: not saved)
+
+
+@dataclass(frozen=True)
+class Applied:
+    """One applied command: ``seq`` is its place in the queue (1, 2, ...), ``origin`` the name of
+    the thread that posted it. A deferred edit counts as applied when it is queued for the trial's
+    end (it then runs in the same order)."""
+
+    seq: int
+    kind: str
+    arg: Any
+    origin: str
 
 
 def task_choices(extra: str | pathlib.Path | None = None) -> dict[str, pathlib.Path]:
@@ -172,17 +193,34 @@ class Session:
         speed: initial speed factor (one of :data:`SPEEDS`).
         choices: label -> task file a client may choose (default :func:`task_choices`).
         publish_period_s: least wall time between two snapshots during a trial [s].
+        out: base directory of the autosave (None: nothing is saved).
+        resume: a run directory to continue (its task, learning and trials; saved there again).
+            ``task`` (None: any), ``controller`` and ``seed`` must then agree with the saved run.
     """
 
-    def __init__(self, task: str = "three_contacts", controller: str = "framework", seed: int | None = None,
+    def __init__(self, task: str | None = "three_contacts", controller: str = "framework", seed: int | None = None,
                  speed: float = 1.0, choices: dict[str, pathlib.Path] | None = None,
-                 publish_period_s: float = 1 / 60):
+                 publish_period_s: float = 1 / 60, out: pathlib.Path | None = None,
+                 resume: pathlib.Path | None = None):
         if controller not in CONTROLLERS:
             raise Refused(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         if speed not in SPEEDS:
             raise Refused(f"speed must be one of {SPEEDS}, got {speed!r}")
-        self.choices = dict(choices) if choices is not None else task_choices(task)
-        if task not in self.choices:
+        resumed, state = None, {}
+        if resume is not None:
+            try:
+                resumed, state = rundir.load_run(pathlib.Path(resume), task, controller, seed)
+            except (ValueError, TaskError) as e:
+                raise Refused(str(e)) from None
+            task, controller = resumed.task.name, resumed.controller
+        task = task or "three_contacts"
+        self._fixed_tasks: dict[str, Task] = {}  # labels without a task file: the resumed task
+        self.choices = dict(choices) if choices is not None else task_choices(None if resumed else task)
+        if resumed is not None:
+            if task not in self.choices:
+                self.choices[task] = pathlib.Path(resume) / rundir.STATE_FILE
+                self._fixed_tasks[task] = resumed.task
+        elif task not in self.choices:
             self.choices.update(task_choices(task))
             label = next((k for k, p in self.choices.items() if k == task or str(p) == str(pathlib.Path(task).resolve())),
                          None)
@@ -200,16 +238,22 @@ class Session:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._count_lock = threading.Lock()
+        #: Every applied command, oldest first (the last APPLIED_LOG_LEN); for tests and debugging.
+        self.applied_log: deque[Applied] = deque(maxlen=APPLIED_LOG_LEN)
+        self.out = pathlib.Path(out) if out is not None else None
 
         # State owned by the simulation thread (read by others only through snapshots).
         self._label = task
-        self.experiment = self._make_experiment(self._load(task))
+        self.experiment = resumed if resumed is not None else self._make_experiment(self._load(task))
+        self._save_dir = pathlib.Path(resume) if resumed is not None else self._free_dir(task)
         self._task_gen = 0
         self._params_gen = 0
-        self._rows: list[Row] = []
+        self._rows: list[Row] = [_row(t, self.experiment.controller) for t in self.experiment.trials]
         self._trial: Trial | None = None
-        self._trial_index = 0
-        self._learn_from = 0                   # records before this index predate a "reset learning"
+        self._trial_index = len(self.experiment.trials)
+        # Trials before this index predate a "reset learning" (kept in state.json for resuming).
+        self._learn_from = int(state.get("app", {}).get("learn_from", 0))
+        self._sim_time = 0.0
         self._paused = False
         self._step_budget = 0
         self._speed = speed
@@ -241,12 +285,19 @@ class Session:
         return self
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        """Stop the simulation thread (the current trial is dropped)."""
+        """Stop the simulation thread. The current trial is dropped; if a run was in progress the
+        saved state (the last finished trial's) is marked as interrupted."""
         self._stop.set()
-        self._queue.put(("noop", None))
+        self._queue.put((0, "noop", None, ""))
         if self._thread is not None:
             self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                return  # never write state a running thread may still change
             self._thread = None
+            if self._trial is not None or self._run_done < self._run_total:
+                self.experiment.discard_trial()  # its online learning is not saved
+                self._trial = None
+                self._save(interrupted=True)
 
     # ------------------------------------------------------------------ reading
     def snapshot(self) -> Snapshot:
@@ -422,10 +473,12 @@ class Session:
     def _post(self, kind: str, arg: Any) -> None:
         with self._count_lock:
             self._posted += 1
-            self._queue.put((kind, arg))
+            self._queue.put((self._posted, kind, arg, threading.current_thread().name))
 
     # ------------------------------------------------------------------ helpers
     def _load(self, label: str) -> Task:
+        if label in self._fixed_tasks:
+            return self._fixed_tasks[label]
         try:
             task = load_task(self.choices[label])
             if self.seed is not None:
@@ -450,15 +503,45 @@ class Session:
 
     def _replayed_filter(self, c) -> prediction.ContactFilter:
         """A filter from contact c's prior, updated with every framework measurement since the
-        last reset of learning (the same updates ``Experiment.learn`` made)."""
+        last reset of learning (the same updates ``Experiment.learn`` made, resumed trials too)."""
         f = c.make_filter()
-        for r in self.experiment.records[self._learn_from:]:
-            if r.controller != "framework" or not learns_from(r):
+        ex = self.experiment
+        for t in ex.trials[self._learn_from:]:
+            if t.get("controller", ex.controller) != "framework" or not learns_from(t["status"]):
                 continue
-            for res in r.contacts:
-                if res.name == c.name and res.detected:
-                    f.update(res.measured_position_m)
+            for res in t["contacts"]:
+                if res["name"] == c.name and res["detected"]:
+                    f.update(np.array(res["measured_position_m"]))
         return f
+
+    def _free_dir(self, label: str) -> pathlib.Path | None:
+        """The first of out/<label>, out/<label>-2, ... without a state.json (never overwrite a run)."""
+        if self.out is None:
+            return None
+        name = re.sub(r"[^\w.-]", "_", label)
+        for i in range(1, 10_000):
+            d = self.out / (name if i == 1 else f"{name}-{i}")
+            try:
+                if not (d / rundir.STATE_FILE).exists():
+                    return d
+            except OSError:  # unreadable: saving there will fail and say so
+                return d
+        raise Refused(f"{self.out}: no free directory for task {label!r}")
+
+    def _save(self, interrupted: bool = False) -> None:
+        """Rewrite the run directory (sim thread, after learning). A failure is reported, never raised."""
+        if self._save_dir is None:
+            return
+        ex = self.experiment
+        requested = len(ex.trials) + max(self._run_total - self._run_done, 0)
+        try:
+            self._save_dir.mkdir(parents=True, exist_ok=True)
+            rundir.write_run(ex, self._save_dir, requested, interrupted=interrupted,
+                             extra={"app": {"learn_from": self._learn_from}})
+        except Exception as e:  # noqa: BLE001 - disk full, permissions, ...: keep serving
+            log.exception("saving to %s failed", self._save_dir)
+            self._notify("error", "Could not save", f"{self._save_dir}: {type(e).__name__}: {e}. The trial is "
+                                                    "kept in memory; downloads still work.")
 
     # ------------------------------------------------------------------ the simulation thread
     def _loop(self) -> None:
@@ -475,7 +558,7 @@ class Session:
                     self._advance()
                 else:  # idle or paused: show the latest state, then sleep until a command comes
                     self._publish(force=True)
-                    self._apply(*self._queue.get())
+                    self._apply(self._queue.get())
             except Exception as e:  # noqa: BLE001 - the thread must survive anything
                 self._fail(e)
 
@@ -485,20 +568,22 @@ class Session:
                 cmd = self._queue.get_nowait()
             except queue.Empty:
                 return
-            self._apply(*cmd)
+            self._apply(cmd)
 
-    def _apply(self, kind: str, arg: Any) -> None:
+    def _apply(self, cmd: tuple[int, str, Any, str]) -> None:
+        seq, kind, arg, origin = cmd
+        if kind == "noop":  # stop()'s wake-up, not a client's command
+            return
         try:
             self._apply_unguarded(kind, arg)
         except Exception as e:  # noqa: BLE001 - a bad command must not stop the thread
             log.exception("command %s failed", kind)
             self._notify("error", f"Could not apply {kind}", f"{type(e).__name__}: {e}")
         self._applied += 1
+        self.applied_log.append(Applied(seq, kind, arg, origin))
         self._publish(force=True)
 
     def _apply_unguarded(self, kind: str, arg: Any) -> None:
-        if kind == "noop":
-            return
         if kind == "run":
             if self._trial is not None or self._run_done < self._run_total:  # another client's run won
                 self._notify("warning", "Run refused", "a run is already in progress")
@@ -553,7 +638,7 @@ class Session:
             ex = self.experiment
             ex.learned = Learned.initial(ex.task)
             ex.forward_model = ForwardModel()
-            self._learn_from = len(ex.records)
+            self._learn_from = len(ex.trials)
             self._params_gen += 1
 
     def _do_controller(self, name: str) -> None:
@@ -568,10 +653,12 @@ class Session:
             with self._post_lock:  # back to the task still loaded (later edits were validated
                 self._accepted_task = self.experiment.task  # against the new one: they will fail)
             raise
+        save_dir = self._free_dir(label)
         with self._state_lock:
             ex.controller = self.experiment.controller
             self.experiment = ex
             self._label = label
+            self._save_dir = save_dir
             self._rows = []
             self._last_view = None
             self._trial_index = 0
@@ -642,6 +729,7 @@ class Session:
             except Exception as e:  # noqa: BLE001
                 self._fail(e, trial=trial)
                 return
+            self._sim_time += self.experiment.sim.dt
             if self._step_budget > 0:
                 self._step_budget -= 1
             if not alive:
@@ -667,8 +755,9 @@ class Session:
             else:
                 if record.status != "ok":
                     self._notify("warning", f"Trial {self._trial_index}: {record.status}")
-            self._rows.append(self._row(self._trial_index, record))
+            self._rows.append(_row(self.experiment.trials[-1], record.controller))
             self._params_gen += 1
+            self._save()
         if self._run_done >= self._run_total:
             self._apply_pending()
         self._publish(force=True)
@@ -688,7 +777,8 @@ class Session:
                     record.status = f"error: {msg}"
                     self._last_view = self._view_of_record(index, record)
                     self.experiment.learn(record)  # kept in the history, not learned from
-                    self._rows.append(self._row(index, record))
+                    self._rows.append(_row(self.experiment.trials[-1], record.controller))
+                    self._save()
                 except Exception:  # noqa: BLE001 - the record itself may be what is broken
                     log.exception("could not record the failed trial")
             else:
@@ -713,20 +803,6 @@ class Session:
                          alpha=float(s["alpha"][-1]) if k else 0.0,
                          detected={c.name: c.true_position_m for c in r.contacts if c.detected})
 
-    def _row(self, index: int, r: TrialRecord) -> Row:
-        contacts = []
-        for res in r.contacts:
-            c = self.experiment.task.contact(res.name)
-            err = (float(np.linalg.norm(res.belief_mean_m - res.true_position_m))
-                   if res.detected and res.true_position_m is not None else float("nan"))
-            contacts.append({"name": res.name, "detected": bool(res.detected),
-                             "impact_force_n": float(res.impact_force_n), "target_force_n": c.target_force_n,
-                             "approach_velocity_mps": float(res.approach_velocity_mps),
-                             "belief_std_m": float(np.max(res.belief_std_m)), "prediction_error_m": err})
-        return Row(index=index, status=r.status, controller=r.controller, completion_time_s=r.completion_time_s,
-                   transition_time_s=r.transition_time_s, tracking_error_m=r.tracking_error_m,
-                   peak_force_n=r.peak_force_n, contacts=tuple(contacts))
-
     def _publish(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_publish < self.publish_period_s:
@@ -744,8 +820,8 @@ class Session:
                                                     if r.detected and r.true_position_m is not None})
         true_points = {}
         for c in ex.task.contacts:
-            pts = [res.true_position_m for r in ex.records for res in r.contacts
-                   if res.name == c.name and res.detected and res.true_position_m is not None]
+            pts = [res["true_position_m"] for t in ex.trials for res in t["contacts"]
+                   if res["name"] == c.name and res["detected"] and res["true_position_m"] is not None]
             if view is not None and c.name in view.detected:
                 pts.append(view.detected[c.name])
             true_points[c.name] = np.array(pts).reshape(-1, 3)
@@ -761,9 +837,23 @@ class Session:
             rows=tuple(self._rows),
             controller=self._accepted_controller, paused=self._paused, speed=self._speed, run_done=self._run_done,
             run_total=self._run_total, pending=tuple(k for k, _ in self._pending), sim_rate=self._rate,
-            applied=self._applied)
+            applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir)
         with self._snap_lock:
             self._snap = snap
+
+
+def _row(t: dict, controller: str) -> Row:
+    """A results-table row from a trial's summary entry (``Experiment.trials``, resumed ones too)."""
+    nan = float("nan")
+    contacts = tuple({"name": c["name"], "detected": bool(c["detected"]),
+                      "impact_force_n": nan if c["impact_force_n"] is None else c["impact_force_n"],
+                      "target_force_n": c["target_force_n"], "approach_velocity_mps": c["approach_velocity_mps"],
+                      "belief_std_m": max(c["belief_std_m"]),
+                      "prediction_error_m": nan if c["prediction_error_m"] is None else c["prediction_error_m"]}
+                     for c in t["contacts"])
+    return Row(index=t["index"], status=t["status"], controller=t.get("controller", controller),
+               completion_time_s=t["completion_time_s"], transition_time_s=t["transition_time_s"],
+               tracking_error_m=t["tracking_error_m"], peak_force_n=t["peak_force_n"], contacts=contacts)
 
 
 def _speed_label(s: float) -> str:

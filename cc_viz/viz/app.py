@@ -15,9 +15,12 @@ In-process use (tests)::
 
 from __future__ import annotations
 
+import dataclasses
 import ipaddress
 import logging
 import math
+import pathlib
+import sys
 import threading
 import time
 import types
@@ -46,6 +49,8 @@ PATH_DT_S = 0.01
 #: apart from the phase colours of the trace (blue, amber, purple, red).
 CONTACT_COLORS = ((0, 160, 160), (214, 60, 150), (110, 160, 30), (150, 100, 60), (90, 90, 200))
 GUESS_GIZMO_SCALE = 0.08
+#: Where ``python app.py`` saves finished trials unless --out says otherwise (one folder per task).
+DEFAULT_OUT = pathlib.Path("runs") / "app"
 
 
 def contact_colors(n: int) -> list[tuple[int, int, int]]:
@@ -371,7 +376,7 @@ class App:
 def results_markdown(snap: Snapshot, last: int = 25) -> str:
     """The results table: one row per trial (the last ``last``)."""
     if not snap.rows:
-        return "No trials yet."
+        return "No trials yet." + _saved_text(snap)
     names = snap.task.contact_names
     head = "| # | status | ctrl | time [s] | low-gain [s] | " + " | ".join(
         f"{n}: F / F_d [N], v [m/s], σ [mm], err [mm]" for n in names) + " |"
@@ -390,7 +395,11 @@ def results_markdown(snap: Snapshot, last: int = 25) -> str:
                      f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
     if len(snap.rows) > last:
         lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
-    return "\n".join(lines)
+    return "\n".join(lines) + _saved_text(snap)
+
+
+def _saved_text(snap: Snapshot) -> str:
+    return f"\n\nSaved after every trial in `{snap.save_dir}`" if snap.save_dir is not None else ""
 
 
 def status_markdown(snap: Snapshot) -> str:
@@ -413,11 +422,15 @@ def status_markdown(snap: Snapshot) -> str:
 # ---------------------------------------------------------------------- entry points
 def start(args, *, speed: float = 1.0) -> App:
     """Start a session and its app on ``args.host``/``args.port`` (0: a free port); returns at once.
+    Finished trials are saved under ``args.out`` (None: not saved) and, with ``args.resume``, in
+    that run directory, which the session continues.
 
     Raises:
-        session.Refused: the task cannot be loaded (message says why).
+        session.Refused: the task or the resume directory cannot be loaded (message says why);
+            raised before the server starts.
     """
-    session = Session(task=args.task, controller=args.controller, seed=args.seed, speed=speed)
+    session = Session(task=args.task, controller=args.controller, seed=args.seed, speed=speed, out=args.out,
+                      resume=args.resume)
     server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
     try:
         app = App(server, session, low_poly=args.low_poly)
@@ -440,18 +453,24 @@ def _is_loopback(host: str) -> bool:
 def main(args) -> int:
     """``python app.py``: serve until Ctrl-C. Returns the process exit status."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    args = dataclasses.replace(args, out=args.out or DEFAULT_OUT)
     try:
         app = start(args)
     except Refused as e:
-        print(f"error: {e}")
+        print(f"cc-viz: error: {e}", file=sys.stderr)
         return 2
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
     print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)
     if app.port != args.port and args.port != 0:
         print(f"(port {args.port} was busy; using {app.port})", flush=True)
+    snap = app.session.snapshot()
+    if args.resume is not None:
+        n = len(snap.rows)
+        print(f"cc-viz: resumed {n} trial{'s' * (n != 1)} of {snap.task_label!r} from {args.resume}", flush=True)
+    print(f"cc-viz: saving after every trial in {snap.save_dir} (other tasks: {args.out}/<task>/)", flush=True)
     if not _is_loopback(args.host):
-        print(f"warning: listening on {args.host}: anyone who can reach this machine can steer the "
-              "simulation (there is no authentication)", flush=True)
+        print(f"cc-viz: warning: listening on {args.host}: anyone who can reach this machine can steer the "
+              "simulation (there is no authentication)", file=sys.stderr, flush=True)
     try:
         while True:
             time.sleep(1.0)

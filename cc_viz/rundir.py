@@ -1,0 +1,80 @@
+"""A run directory: state.json (everything learned), summary.json and trials.csv, written atomically.
+
+Shared by headless runs and the app: both save after every trial and both ``--resume DIR`` through
+:func:`load_run`, which refuses a missing, corrupted or mismatched directory with one message.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+
+from cc_viz.experiment import Experiment
+from cc_viz.task import load_task
+
+STATE_FILE = "state.json"
+
+
+def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bool = False,
+              extra: dict | None = None) -> None:
+    """state.json, summary.json (with the run's status) and trials.csv, each replaced atomically.
+
+    ``extra`` adds top-level keys to state.json (the app's own bookkeeping)."""
+    done = len(ex.trials)
+    run = {"complete": done >= requested, "partial": done < requested, "interrupted": interrupted,
+           "trials_requested": requested, "trials_done": done}
+    state = ex.state()
+    state["run"] = run
+    state.update(extra or {})
+    write_atomic(out / STATE_FILE, json.dumps(state))
+    summary = ex.summary()
+    summary["run"] = run
+    write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+    write_atomic(out / "trials.csv", ex.trials_csv())
+
+
+def write_atomic(path: pathlib.Path, text: str) -> None:
+    """Write via a temporary file and rename, so a reader (or a crash) never leaves half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "framework",
+             seed: int | None = None) -> tuple[Experiment, dict]:
+    """The experiment saved in ``run_dir`` and its raw state.
+
+    Args:
+        task, controller, seed: what the command line asked for; a run of another task, seed or
+            (unless "framework", the default) controller is refused.
+
+    Raises:
+        ValueError: one message naming the directory and the problem.
+        TaskError: ``task`` itself cannot be loaded.
+    """
+    path = run_dir / STATE_FILE
+    if not run_dir.is_dir():
+        raise ValueError(f"--resume {run_dir}: no such directory")
+    if not path.is_file():
+        raise ValueError(f"--resume {run_dir}: no {STATE_FILE} in it (not a cc-viz run directory)")
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot be read as JSON ({exc}); the file is corrupted") from exc
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: not a cc-viz state (expected a JSON object)")
+    ex = Experiment.from_state(state, str(path))
+    if task is not None:
+        wanted = load_task(task)
+        if wanted.name != ex.task.name:
+            raise ValueError(f"--resume {run_dir}: the run is of task {ex.task.name!r}, not {wanted.name!r} "
+                             f"(--task {task})")
+    if controller != "framework" and controller != ex.controller:
+        raise ValueError(f"--resume {run_dir}: the run used the {ex.controller} controller, not {controller}")
+    if seed is not None and seed != ex.task.seed:
+        raise ValueError(f"--resume {run_dir}: the run used seed {ex.task.seed}, not {seed}")
+    return ex, state
