@@ -147,9 +147,10 @@ def test_a_second_browser_leaving_mid_trial_changes_nothing(browser, page, app):
     s.set_speed(math.inf)
     assert s.wait_idle(TIMEOUT_S)
     assert s.snapshot().rows[-1].status == "ok" and len(s.snapshot().rows) == 2
+    page.get_by_text("2 trials done").first.wait_for(timeout=TIMEOUT_S * 1000)  # the page that stayed follows
 
 
-def test_an_exception_in_a_trial_is_shown_on_the_page(page, app, monkeypatch):
+def test_an_exception_in_a_trial_is_shown_on_every_page(browser, page, app, monkeypatch):
     real = trial_mod.Trial.step
 
     def broken(self):
@@ -157,9 +158,14 @@ def test_an_exception_in_a_trial_is_shown_on_the_page(page, app, monkeypatch):
             raise RuntimeError("forced failure in the browser test")
         return real(self)
 
+    other = browser.new_page(viewport={"width": 640, "height": 480})
+    other.goto(f"http://127.0.0.1:{app.port}")
+    assert app.session.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S)
     monkeypatch.setattr(trial_mod.Trial, "step", broken)
     page.get_by_role("button", name="Run one trial").click()
-    page.get_by_text("forced failure in the browser test", exact=False).first.wait_for(timeout=TIMEOUT_S * 1000)
+    for pg in (page, other):  # the error reaches the page that ran the trial and the one watching
+        pg.get_by_text("forced failure in the browser test", exact=False).first.wait_for(timeout=TIMEOUT_S * 1000)
+    other.close()
     monkeypatch.setattr(trial_mod.Trial, "step", real)
     page.get_by_role("button", name="Run one trial").click()   # the server keeps serving
     assert app.session.wait_until(lambda snap: len(snap.rows) == 4, TIMEOUT_S)
