@@ -459,19 +459,19 @@ def main(args) -> int:
     except Refused as e:
         print(f"cc-viz: error: {e}", file=sys.stderr)
         return 2
-    shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
-    print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)
-    if app.port != args.port and args.port != 0:
-        print(f"(port {args.port} was busy; using {app.port})", flush=True)
-    snap = app.session.snapshot()
-    if args.resume is not None:
-        n = len(snap.rows)
-        print(f"cc-viz: resumed {n} trial{'s' * (n != 1)} of {snap.task_label!r} from {args.resume}", flush=True)
-    print(f"cc-viz: saving after every trial in {snap.save_dir} (other tasks: {args.out}/<task>/)", flush=True)
-    if not _is_loopback(args.host):
-        print(f"cc-viz: warning: listening on {args.host}: anyone who can reach this machine can steer the "
-              "simulation (there is no authentication)", file=sys.stderr, flush=True)
-    try:
+    try:  # from here on Ctrl-C (even during the prints) stops the app cleanly
+        shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
+        print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)
+        if app.port != args.port and args.port != 0:
+            print(f"(port {args.port} was busy; using {app.port})", flush=True)
+        if not _is_loopback(args.host):
+            print(f"cc-viz: warning: listening on {args.host}: anyone who can reach this machine can steer the "
+                  "simulation (there is no authentication)", file=sys.stderr, flush=True)
+        snap = app.session.snapshot()
+        if args.resume is not None:
+            n = len(snap.rows)
+            print(f"cc-viz: resumed {n} trial{'s' * (n != 1)} of {snap.task_label!r} from {args.resume}", flush=True)
+        print(f"cc-viz: saving after every trial in {snap.save_dir} (other tasks: {args.out}/<task>/)", flush=True)
         while True:
             time.sleep(1.0)
     except KeyboardInterrupt:
