@@ -23,25 +23,25 @@ def _summary(path):
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("full")
-    assert app.main(["--headless", "--task", "approach", "--trials", "4", "--out", str(out)]) == 0
+    assert app.main(["--headless", "--task", "approach", "--trials", "5", "--out", str(out)]) == 0
     return out
 
 
-def test_resume_after_two_of_four_equals_the_uninterrupted_run(tmp_path, uninterrupted):
+def test_resume_after_two_of_five_equals_the_uninterrupted_run(tmp_path, uninterrupted):
     out = tmp_path / "run"
     assert app.main(["--headless", "--task", "approach", "--trials", "2", "--out", str(out)]) == 0
     state = json.loads((out / "state.json").read_text())
-    state["run"]["trials_requested"] = 4  # as if a run of 4 had stopped after trial 2
+    state["run"]["trials_requested"] = 5  # as if a run of 5 had stopped after trial 2
     (out / "state.json").write_text(json.dumps(state))
     assert app.main(["--headless", "--resume", str(out)]) == 0
     resumed = json.loads((out / "summary.json").read_text())
-    assert resumed["run"]["complete"] and resumed["run"]["trials_done"] == 4
+    assert resumed["run"]["complete"] and resumed["run"]["trials_done"] == 5
     assert _summary(out) == _summary(uninterrupted)  # every number, to the last bit
 
 
 def test_sigterm_mid_run_keeps_the_last_completed_trial_and_resume_finishes_it(tmp_path, uninterrupted):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "app.py", "--headless", "--task", "approach", "--trials", "4",
+    proc = subprocess.Popen([sys.executable, "app.py", "--headless", "--task", "approach", "--trials", "5",
                              "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:  # wait until trial 2 is saved, then stop the run
@@ -60,7 +60,7 @@ def test_sigterm_mid_run_keeps_the_last_completed_trial_and_resume_finishes_it(t
     partial = json.loads((out / "summary.json").read_text())
     assert partial["run"]["partial"] and partial["run"]["interrupted"]
     done = partial["run"]["trials_done"]
-    assert 2 <= done < 4
+    assert 2 <= done < 5
     assert partial["trials"] == _summary(uninterrupted)["trials"][:done]  # completed trials intact
     assert not list(out.glob("*.tmp"))
     assert app.main(["--headless", "--resume", str(out)]) == 0
