@@ -20,6 +20,7 @@ import ipaddress
 import logging
 import math
 import pathlib
+import signal
 import sys
 import threading
 import time
@@ -450,6 +451,10 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(args) -> int:
     """``python app.py``: serve until Ctrl-C. Returns the process exit status."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -459,6 +464,7 @@ def main(args) -> int:
     except Refused as e:
         print(f"cc-viz: error: {e}", file=sys.stderr)
         return 2
+    signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops it as cleanly as Ctrl-C
     try:  # from here on Ctrl-C (even during the prints) stops the app cleanly
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
         print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)

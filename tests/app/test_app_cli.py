@@ -60,7 +60,8 @@ def test_loopback_hosts(host, loopback):
 def test_a_non_loopback_host_warns_and_ctrl_c_stops_cleanly(tmp_path, saved):
     proc = subprocess.Popen([sys.executable, "app.py", "--host", "0.0.0.0", "--port", "0", "--low-poly",
                              "--resume", str(saved), "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     try:
         lines = []
         for line in proc.stdout:  # wait for the start-up lines (the server is up by then)
@@ -83,7 +84,8 @@ def test_a_non_loopback_host_warns_and_ctrl_c_stops_cleanly(tmp_path, saved):
 def test_the_default_host_does_not_warn(tmp_path):
     proc = subprocess.Popen([sys.executable, "app.py", "--port", "0", "--low-poly", "--task", "approach",
                              "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     try:
         for line in proc.stdout:
             if "saving after every trial" in line:
@@ -95,3 +97,24 @@ def test_the_default_host_does_not_warn(tmp_path):
         proc.kill()
     assert proc.returncode == 0, err
     assert "warning" not in err
+
+
+def test_sigterm_stops_the_app_cleanly(tmp_path):
+    proc = subprocess.Popen([sys.executable, "app.py", "--port", "0", "--low-poly", "--task", "approach",
+                             "--out", str(tmp_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stdout:
+            if "saving after every trial" in line:
+                break
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err  # not -15: the server and the simulation thread were stopped
+
+
+def _default_sigint():
+    # A child inherits an ignored SIGINT (e.g. pytest run as a background job by a
+    # non-interactive shell); these tests are about what the app does with Ctrl-C.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
