@@ -257,21 +257,10 @@ def _wire_contact(session: Session, name: str, cc: ContactControls) -> None:
     def revert():
         sync_contact(cc, session.accepted_task.contact(name))
 
-    @cc.guess.on_update
-    async def _(event) -> None:
-        act(event, session.set_contact, name, guess_m=cc.guess.value, revert=revert)
-
-    @cc.std.on_update
-    async def _(event) -> None:
-        act(event, session.set_contact, name, std_m=cc.std.value, revert=revert)
-
-    @cc.force.on_update
-    async def _(event) -> None:
-        act(event, session.set_contact, name, target_force_n=cc.force.value, revert=revert)
-
-    @cc.beta.on_update
-    async def _(event) -> None:
-        act(event, session.set_contact, name, beta=cc.beta.value, revert=revert)
+    for handle, key in ((cc.guess, "guess_m"), (cc.std, "std_m"), (cc.force, "target_force_n"), (cc.beta, "beta")):
+        @handle.on_update
+        async def _(event, handle=handle, key=key) -> None:  # defaults bind this iteration's pair
+            act(event, session.set_contact, name, revert=revert, **{key: handle.value})
 
 
 def sync_contact(cc: ContactControls, contact) -> None:

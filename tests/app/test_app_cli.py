@@ -57,23 +57,34 @@ def test_loopback_hosts(host, loopback):
     assert app_mod._is_loopback(host) is loopback
 
 
-def test_a_non_loopback_host_warns_and_ctrl_c_stops_cleanly(tmp_path, saved):
-    proc = subprocess.Popen([sys.executable, "app.py", "--host", "0.0.0.0", "--port", "0", "--low-poly",
-                             "--resume", str(saved), "--out", str(tmp_path)],
+def _serve_then_signal(args, sig):
+    """Start ``python app.py ARGS``, wait for its start-up lines, send sig; (returncode, stdout, stderr)."""
+    proc = subprocess.Popen([sys.executable, "app.py", "--port", "0", "--low-poly", *args],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_default_sigint)
     try:
         lines = []
-        for line in proc.stdout:  # wait for the start-up lines (the server is up by then)
+        for line in proc.stdout:  # the server is up once it says where it saves
             lines.append(line)
             if "saving after every trial" in line:
                 break
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    text = "".join(lines) + out
-    assert proc.returncode == 0, err
+    return proc.returncode, "".join(lines) + out, err
+
+
+def _default_sigint():
+    # A child inherits an ignored SIGINT (e.g. pytest run as a background job by a
+    # non-interactive shell); these tests are about what the app does with Ctrl-C.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def test_a_non_loopback_host_warns_and_ctrl_c_stops_cleanly(tmp_path, saved):
+    rc, text, err = _serve_then_signal(["--host", "0.0.0.0", "--resume", str(saved), "--out", str(tmp_path)],
+                                       signal.SIGINT)
+    assert rc == 0, err
     assert "open http://127.0.0.1:" in text and f"resumed 1 trial of 'approach' from {saved}" in text
     assert f"saving after every trial in {saved}" in text
     warnings = [ln for ln in err.splitlines() if "warning" in ln]
@@ -82,39 +93,12 @@ def test_a_non_loopback_host_warns_and_ctrl_c_stops_cleanly(tmp_path, saved):
 
 
 def test_the_default_host_does_not_warn(tmp_path):
-    proc = subprocess.Popen([sys.executable, "app.py", "--port", "0", "--low-poly", "--task", "approach",
-                             "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_default_sigint)
-    try:
-        for line in proc.stdout:
-            if "saving after every trial" in line:
-                assert str(tmp_path / "approach") in line
-                break
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    rc, text, err = _serve_then_signal(["--task", "approach", "--out", str(tmp_path)], signal.SIGINT)
+    assert rc == 0, err
+    assert f"saving after every trial in {tmp_path / 'approach'}" in text
     assert "warning" not in err
 
 
 def test_sigterm_stops_the_app_cleanly(tmp_path):
-    proc = subprocess.Popen([sys.executable, "app.py", "--port", "0", "--low-poly", "--task", "approach",
-                             "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        for line in proc.stdout:
-            if "saving after every trial" in line:
-                break
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err  # not -15: the server and the simulation thread were stopped
-
-
-def _default_sigint():
-    # A child inherits an ignored SIGINT (e.g. pytest run as a background job by a
-    # non-interactive shell); these tests are about what the app does with Ctrl-C.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    rc, _, err = _serve_then_signal(["--task", "approach", "--out", str(tmp_path)], signal.SIGTERM)
+    assert rc == 0, err  # not -15: the server and the simulation thread were stopped
