@@ -74,6 +74,7 @@ WORKSPACE_BOX_M = ((-0.2, 1.0), (-0.8, 0.8), (-0.1, 1.0))
 #: A pose is reachable when inverse kinematics gets its error (position [m] + rotation [rad])
 #: below this.
 REACH_TOL = 1e-4
+MAX_TRANSITION_S = 10.0  # T: the velocity change and blend; longer windows make no sense and cost memory
 MAX_TIMEOUT_S = 600.0  # simulated seconds per trial: bounds the trajectory and every trial's memory
 #: A quaternion is accepted (and normalised) when its norm is within this of 1.
 QUAT_NORM_TOL = 0.01
@@ -624,7 +625,7 @@ def _controller(c: _Checker, top: dict) -> ControllerSettings | None:
         "transition_damping_ratio": c.number(tbl, "transition_damping_ratio", p + "transition_damping_ratio",
                                              d["transition_damping_ratio"], _pos, "> 0"),
         "transition_time_s": c.number(tbl, "transition_time_s", p + "transition_time_s", d["transition_time_s"],
-                                      _pos, "> 0 [s]"),
+                                      lambda x: 0 < x <= MAX_TRANSITION_S, f"> 0 and at most {MAX_TRANSITION_S:g} [s]"),
         "confidence": c.number(tbl, "confidence", p + "confidence", d["confidence"], lambda x: 0 < x < 1,
                                "strictly between 0 and 1"),
         "contact_threshold_n": c.number(tbl, "contact_threshold_n", p + "contact_threshold_n",

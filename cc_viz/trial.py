@@ -324,9 +324,10 @@ class Trial:
             return self.p_target, 0.0, 0.0
         timing = self.seg_timing
         if tau <= timing.t_end:
-            s = float(timing.s_at(tau))
-            v = float(timing.v_at(tau))
-            a = float(timing.a_at(tau))
+            # The plan is sampled on the control grid (step dt from the segment's start): read the
+            # sample, no interpolation.
+            k = min(int(round(tau / timing.dt)), len(timing.t) - 1)
+            s, v, a = float(timing.s[k]), float(timing.v[k]), float(timing.a[k])
         elif self.seg_expects is not None:  # late contact: extend along the segment at v2
             v = float(timing.v[-1])
             s = timing.s_total + v * (tau - timing.t_end)
@@ -444,18 +445,12 @@ class Trial:
     def _nominal_at(self, t: float) -> tuple[np.ndarray, float]:
         """P's position [m] and speed [m/s] on its original timeline at t [s].
 
-        Interpolates P's own 1 ms samples: its closed-form ``sample`` costs more than a
-        control step, and this runs every step.
+        P is sampled on the control grid (step dt from 0), so this reads its sample: the
+        closed-form ``sample`` costs more than a control step, and this runs every step.
         """
         nom = self.nominal
-        i = int(nom.t.searchsorted(t))
-        if i <= 0:
-            return nom.position[0], float(nom.speed[0])
-        if i >= len(nom.t):
-            return nom.position[-1], float(nom.speed[-1])
-        w = (t - nom.t[i - 1]) / (nom.t[i] - nom.t[i - 1])
-        return ((1 - w) * nom.position[i - 1] + w * nom.position[i],
-                float((1 - w) * nom.speed[i - 1] + w * nom.speed[i]))
+        k = min(int(round(t / self.sim.dt)), len(nom.t) - 1)
+        return nom.position[k], float(nom.speed[k])
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
