@@ -279,9 +279,10 @@ class Trial:
             self._windows = []
 
     def _release_on_time(self, w: retiming.Window, events: list) -> retiming.Window:
-        """A release the retiming skipped (no speed change needed) still blends the controller
-        back out: over T from when the path leaves the region."""
-        if w.kind != "release" or w.status != "skipped":
+        """A release the retimer skipped or squeezed (no speed change needed, or no room before
+        the path's end) still blends the controller back out: over T from where the path leaves
+        the region."""
+        if w.kind != "release" or w.duration >= self.settings.transition_time_s:
             return w
         timing = self.seg_timing
         s_e = events[w.event_index].s_e
@@ -300,7 +301,6 @@ class Trial:
             return [retiming.Approach(s_c=float(one.s[1]), v2=v2, T=T)], []
         belief = self.beliefs[pending]
         events, regions, start = [], [], 0
-        inside_now = self.alpha.a1 >= 1.0  # already in the transition phase
         path = prediction.along_motion_axes(one.position, belief,
                                             self.segments[self.seg_index].waypoint.force_axes | self.contact_axes)
         while start < len(one.s):
@@ -308,13 +308,13 @@ class Trial:
             if cross.enter is None:
                 break
             regions.append((pending, cross.enter, cross.exit))
-            if not (cross.enter == 0 and inside_now):
-                events.append(retiming.Approach(s_c=float(one.s[cross.enter]), v2=v2, T=T))
+            # Entering at the segment's start (still or already inside) also caps the speed at v2.
+            events.append(retiming.Approach(s_c=float(one.s[cross.enter]), v2=v2, T=T))
             if cross.exit is None:
                 break
             events.append(retiming.Release(s_e=float(one.s[cross.exit]), T=T))
             start = cross.exit + 1
-        return events, regions  # no events while inside the region: the transition phase continues
+        return events, regions
 
     # ------------------------------------------------------------------ one control step
     def _reference(self) -> tuple[np.ndarray, float, float]:
@@ -344,6 +344,8 @@ class Trial:
         while self._windows and self._windows[0].t_start <= tau + 1e-12:
             w = self._windows.pop(0)
             if w.kind == "approach":
+                if self.alpha.a1 >= 1.0:  # already in (or blending into) the transition phase
+                    continue
                 self.alpha.ramp(self.t, 1.0, w.t_end - w.t_start)
                 self.region_entries.append((self._pending() or "", self.t + (w.t_end - w.t_start)))
                 if self._pending():
