@@ -159,7 +159,7 @@ class Experiment:
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
             old = self.records[-KEEP_FULL_SERIES - 1]
-            old.series = {k: v[::THIN_OLD_SERIES] for k, v in old.series.items()}
+            old.series = {k: v[::THIN_OLD_SERIES].copy() for k, v in old.series.items()}  # a view would keep it all
         if not learns_from(record):
             self.discard_trial()
             return

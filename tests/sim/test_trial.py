@@ -103,3 +103,18 @@ def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_th
     before = abs(guess_z - 0.015)
     after = abs(ex.learned.filters["table"].belief.mean[2] - 0.015)
     assert after < 0.5 * before
+
+
+def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():
+    from cc_viz.experiment import KEEP_FULL_SERIES, THIN_OLD_SERIES
+
+    ex = Experiment(load_task("approach"))
+    ex.run(KEEP_FULL_SERIES + 2)
+    first, old, *latest = ex.records
+    assert all(len(r.series["t"]) > 2000 for r in (first, *latest))  # full 1 kHz series
+    n = len(old.series["t"])
+    full = int(round(old.completion_time_s / 0.001))
+    assert n == -(-full // THIN_OLD_SERIES)  # every 20th sample ...
+    for key, arr in old.series.items():
+        assert arr.base is None, key          # ... in its own memory: the 1 kHz arrays are freed
+    assert ex.trials[1]["completion_time_s"] == old.completion_time_s  # the metrics are all kept
