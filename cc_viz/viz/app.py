@@ -15,6 +15,7 @@ In-process use (tests)::
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import ipaddress
 import logging
@@ -173,6 +174,23 @@ class App:
                     self._frame_error_logged = True
             self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
 
+    def _on_event_loop(self, fn, *args) -> None:
+        """Run fn on viser's event loop and wait for it. The GUI callbacks run there too and read
+        the value a browser just sent from the shared control: setting controls from this thread
+        could overwrite that value between viser storing it and the callback reading it."""
+        loop = self.server.get_event_loop()
+        try:
+            on_loop = asyncio.get_running_loop() is loop
+        except RuntimeError:  # not in any event loop: the view thread or a test
+            on_loop = False
+        if on_loop or not loop.is_running():
+            fn(*args)
+            return
+
+        async def call():
+            fn(*args)
+        asyncio.run_coroutine_threadsafe(call(), loop).result(timeout=5.0)
+
     # ------------------------------------------------------------------ one frame
     def frame(self) -> None:
         """Draw the session's latest snapshot (called ~30 times a second by the view thread)."""
@@ -199,7 +217,7 @@ class App:
             self._last_status = now
         sync_key = (snap.speed, snap.controller, snap.task_label, snap.paused, snap.params_gen, snap.lam)
         if self._shown.get("sync") != sync_key:
-            gui_mod.sync(self.controls, snap)
+            self._on_event_loop(gui_mod.sync, self.controls, snap)
             self._shown["sync"] = sync_key
         self._push_notices()
         self._drawn_task_gen = snap.task_gen
