@@ -52,3 +52,8 @@ class Args:
 def parse(argv: list[str] | None = None) -> Args:
     """Parse the command line (exits with status 2 and a message naming the option on bad input)."""
     return tyro.cli(Args, args=argv)
+
+
+def raise_interrupt(signum, frame) -> None:
+    """Signal handler (for SIGTERM): stop the way Ctrl-C does, through KeyboardInterrupt."""
+    raise KeyboardInterrupt

@@ -237,7 +237,7 @@ class Experiment:
         w.writerow(["trial", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
                     "peak_acceleration_mps2", "peak_jerk_mps3", "contact", "detected", "prediction_error_m",
                     "belief_std_max_m", "impact_force_n", "target_force_n", "approach_velocity_mps"])
-        for t in self.summary()["trials"]:
+        for t in self.trials:
             for c in t["contacts"]:
                 w.writerow([t["index"], t["status"], f"{t['completion_time_s']:.3f}", f"{t['transition_time_s']:.3f}",
                             f"{t['tracking_error_m']:.5f}", f"{t['peak_acceleration_mps2']:.3f}",

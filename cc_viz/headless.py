@@ -17,7 +17,7 @@ import signal
 import sys
 
 from cc_viz import paper
-from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args
+from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
 from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa: F401 - also this module's API
@@ -72,7 +72,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
           f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    previous = signal.signal(signal.SIGTERM, raise_interrupt)
     try:
         for i in range(start, requested):
             rec = ex.run_trial()
@@ -87,8 +87,9 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     write_run(ex, out, requested)  # nothing ran (already complete): still mark it so
-    print(trial_table(ex.summary()))
-    for path in run_figures(ex.summary(), ex.records, out):
+    summary = ex.summary()
+    print(trial_table(summary))
+    for path in run_figures(summary, ex.records, out):
         print(f"wrote {path}")
     print(f"wrote {out / 'summary.json'}, {out / 'trials.csv'} and {out / STATE_FILE}")
     return 0
@@ -130,10 +131,6 @@ def trial_table(summary: dict) -> str:
             row += f"  [{t['status']}]"
         rows.append(row)
     return "\n".join(rows)
-
-
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def _progress(i: int, n: int, text: str) -> None:

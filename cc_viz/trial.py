@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cc_viz import prediction, retiming, robot
-from cc_viz.controller import TRANSITION_IMPEDANCE, Impedance, Reference, TaskSpaceController, blend, clip_torque
+from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.sim import Simulator
@@ -68,15 +68,17 @@ class Settings:
         hold_force_n: force along a new contact's normal while the next segment does not say [N].
     """
 
-    impedance: Impedance = Impedance()
-    transition_impedance: Impedance = TRANSITION_IMPEDANCE
-    transition_time_s: float = 0.4
-    lam: float = prediction.confidence_to_lambda(0.95)
-    contact_threshold_n: float = 3.0
-    debounce_s: float = 0.004
-    stable_contact_s: float = 0.15
+    # No defaults here for what a task file sets: task.ControllerSettings is their one source
+    # (experiment.trial_settings builds this from it).
+    impedance: Impedance
+    transition_impedance: Impedance
+    transition_time_s: float
+    lam: float
+    contact_threshold_n: float
+    debounce_s: float
+    stable_contact_s: float
+    timeout_s: float
     impact_window_s: float = 0.08
-    timeout_s: float = 30.0
     hold_force_n: float = 5.0
 
 
@@ -159,7 +161,6 @@ class _Recorder:
 class _ContactState:
     """Force axes and contact mode of the current segment and the contacts made so far."""
 
-    key: tuple
     axes: np.ndarray         # (3,) bool: force-controlled world axes
     any_axes: bool
     motion_axes: np.ndarray  # (3,) bool: the others
@@ -167,8 +168,6 @@ class _ContactState:
     force: np.ndarray        # (3,) force to apply along the axes [N]
     mode: str                # forward-model mode: the surfaces touched, e.g. "table+wall"
 
-
-_BITS = np.array([1, 2, 4])
 
 
 class _Alpha:
@@ -256,6 +255,7 @@ class Trial:
 
     def _start_segment(self, i: int) -> None:
         self.seg_index = i
+        self._cstate = None
         if i >= len(self.segments):
             return
         seg = self.segments[i]
@@ -420,14 +420,12 @@ class Trial:
         return True
 
     def _contact_state(self) -> "_ContactState":
-        """What changes only when a segment starts or a contact is made, cached between those."""
-        key = (self.seg_index, int(self.contact_axes.dot(_BITS)), len(self._surfaces_in_contact()))
-        if self._cstate is None or self._cstate.key != key:
+        """What changes only when a segment starts or a contact is made (both reset the cache)."""
+        if self._cstate is None:
             wp = self.segments[self.seg_index].waypoint
             axes = wp.force_axes | self.contact_axes
-            in_contact = bool(self.contact_axes.any())
             self._cstate = _ContactState(
-                key=key, axes=axes, any_axes=bool(axes.any()), motion_axes=~axes, in_contact=in_contact,
+                axes=axes, any_axes=bool(axes.any()), motion_axes=~axes, in_contact=bool(self.contact_axes.any()),
                 force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
                 mode="+".join(sorted(self._surfaces_in_contact())) or "free")
         return self._cstate
@@ -447,12 +445,19 @@ class Trial:
     def _nominal_at(self, t: float) -> tuple[np.ndarray, float]:
         """P's position [m] and speed [m/s] on its original timeline at t [s].
 
-        P is sampled on the control grid (step dt from 0), so this reads its sample: the
-        closed-form ``sample`` costs more than a control step, and this runs every step.
+        Interpolates P's own samples (its closed-form ``sample`` costs more than a control
+        step). They are uniform only within a segment (step D_k / round(D_k / dt)), so the
+        sample is searched for, not computed from t / dt.
         """
         nom = self.nominal
-        k = min(int(round(t / self.sim.dt)), len(nom.t) - 1)
-        return nom.position[k], float(nom.speed[k])
+        i = int(nom.t.searchsorted(t))
+        if i <= 0:
+            return nom.position[0], float(nom.speed[0])
+        if i >= len(nom.t):
+            return nom.position[-1], float(nom.speed[-1])
+        w = (t - nom.t[i - 1]) / (nom.t[i] - nom.t[i - 1])
+        return ((1 - w) * nom.position[i - 1] + w * nom.position[i],
+                float((1 - w) * nom.speed[i - 1] + w * nom.speed[i]))
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
@@ -486,6 +491,7 @@ class Trial:
                 r.surface, r.contact_point_m = surface, point
                 break
         self.seg_contact_t = self.t
+        self._cstate = None  # a new surface and force axis
         self.p_target = sim.ee_position()  # hold where the tool stopped (cuts the segment short)
         ax = _axis_of(self.seg_dir)
         self.contact_axes[ax] = True

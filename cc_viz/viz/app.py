@@ -30,7 +30,7 @@ import types
 import numpy as np
 import viser
 
-from cc_viz import prediction
+from cc_viz import cli, prediction
 from cc_viz.session import Notice, Refused, Session, Snapshot
 from cc_viz.task import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
@@ -469,10 +469,6 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args) -> int:
     """``python app.py``: serve until Ctrl-C. Returns the process exit status."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -482,7 +478,7 @@ def main(args) -> int:
     except Refused as e:
         print(f"cc-viz: error: {e}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops it as cleanly as Ctrl-C
+    signal.signal(signal.SIGTERM, cli.raise_interrupt)  # `kill` stops it as cleanly as Ctrl-C
     try:  # from here on Ctrl-C (even during the prints) stops the app cleanly
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
         print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)
