@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import prediction, scene as scene_mod
+from cc_viz import learning, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
@@ -154,33 +154,61 @@ class Experiment:
         return record
 
     def learn(self, record: TrialRecord) -> None:
-        """Update beliefs and approach velocities from a finished trial (framework only)."""
-        self.trials.append(trial_dict(len(self.trials) + 1, record, self.task))
+        """Update beliefs and approach velocities from a finished trial (framework only).
+
+        A failed trial (aborted, timed out, a contact missed) still teaches what it can
+        (``learning``); one that raised (status "error") teaches nothing.
+        """
+        index = len(self.trials) + 1
+        ok = learns_from(record)
+        if not ok or record.status != "ok":
+            self.discard_trial()  # the forward model's online learning of a failed trial is undone
+        else:
+            self._forward_model_before = None
+        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}
+        self.trials.append(trial_dict(index, record, self.task, outcomes))
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
             old = self.records[-KEEP_FULL_SERIES - 1]
             old.series = {k: v[::THIN_OLD_SERIES].copy() for k, v in old.series.items()}  # a view would keep it all
-        if not learns_from(record):
-            self.discard_trial()
-            return
-        self._forward_model_before = None  # the trial's online learning stands
-        if self.controller != "framework":
-            return
-        ctrl = self.task.controller
+
+    def _learn_contacts(self, record: TrialRecord) -> dict[str, dict]:
+        """Apply the learning rules to every contact of a trial; what was done, per contact."""
+        ctrl, lam = self.task.controller, self.task.lam
+        failed = record.status != "ok"
+        reached = True  # contacts after the one a failed trial stopped at were never tried
+        out = {}
         for res in record.contacts:
-            if not res.detected:
-                continue
             c = self.task.contact(res.name)
-            self.learned.filters[c.name].update(res.measured_position_m)
-            model = self.learned.impact[c.name]
-            model.add(res.approach_velocity_mps, res.impact_force_n)
-            if self.velocity_rule == "update":
-                v = update_velocity(res.approach_velocity_mps, c.target_force_n, res.impact_force_n, c.beta,
-                                    ctrl.v_min_mps, ctrl.v_max_mps)
+            f, model = self.learned.filters[c.name], self.learned.impact[c.name]
+            v_cmd = self.learned.approach_velocity[c.name]
+            entry: dict = {}
+            if res.detected:
+                r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps)
+                belief = learning.update_belief(f, res.measured_position_m, r_std, lam)
+                v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
+                    else res.approach_velocity_mps
+                model.add(v_touch, res.impact_force_n)
+                vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
+                                             c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
+                                             ctrl.v_max_mps, self.velocity_rule)
+                entry = {"belief_update": belief.kind, "measurement_std_m": belief.measurement_std_m,
+                         "pair": [v_touch, res.impact_force_n]}
+            elif failed and reached:
+                reached = False
+                touched = bool(np.isfinite(res.touch_time_s))  # touched, but the trial failed on it
+                belief = learning.BeliefOutcome("none") if touched else learning.update_belief(f, None, None, lam)
+                vel = learning.after_failure(v_cmd, res.peak_force_n, c.target_force_n, c.impact_limit_n,
+                                             ctrl.v_min_mps)
+                entry = {"belief_update": belief.kind}
             else:
-                v = model.velocity_for(c.target_force_n, res.approach_velocity_mps, c.beta,
-                                       ctrl.v_min_mps, ctrl.v_max_mps)
-            self.learned.approach_velocity[c.name] = v
+                vel = learning.VelocityOutcome(v_cmd, "kept (not reached)")
+                entry = {"belief_update": "none"}
+            f.predict()  # the process model between trials: the contact may move
+            self.learned.approach_velocity[c.name] = vel.velocity_mps
+            entry.update(velocity_rule=vel.rule, next_approach_velocity_mps=vel.velocity_mps)
+            out[c.name] = entry
+        return out
 
     def run(self, n_trials: int, progress=None) -> list[TrialRecord]:
         """Run n trials, learning after each; progress(i, n, record) after each if given."""
@@ -258,8 +286,9 @@ def learns_from(record: TrialRecord | str) -> bool:
     return not status.startswith(("aborted", "error"))
 
 
-def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
-    """summary.json's entry for one trial (scalars only; JSON-ready)."""
+def trial_dict(index: int, r: TrialRecord, task: Task, learned: dict[str, dict] | None = None) -> dict:
+    """summary.json's entry for one trial (scalars only; JSON-ready); learned: what learning did
+    per contact (``Experiment._learn_contacts``)."""
     contacts = []
     for res in r.contacts:
         c = task.contact(res.name)
@@ -272,7 +301,11 @@ def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
             "impact_force_n": _num(res.impact_force_n), "target_force_n": c.target_force_n,
             "force_error_n": _num(res.impact_force_n - c.target_force_n),
             "approach_velocity_mps": res.approach_velocity_mps, "entered_region": res.entered_region,
-            "detected_at_s": _num(res.time_s),
+            "detected_at_s": _num(res.time_s), "touch_at_s": _num(res.touch_time_s),
+            "touch_velocity_mps": _num(res.touch_velocity_mps), "outside_gate": res.outside_gate,
+            "peak_force_n": _num(res.peak_force_n),
+            "rejected_detections": [{"time_s": t, "reason": why} for t, why in res.rejected],
+            **(learned or {}).get(c.name, {}),
         })
     return {
         "index": index, "status": r.status, "controller": r.controller, "completion_time_s": r.completion_time_s,

@@ -27,6 +27,13 @@ __all__ = ["DISTINCT_VELOCITY_TOL", "ImpactFit", "ImpactModel", "update_velocity
 MIN_FIT_SPAN_MPS = 0.01
 """The fit sets the approach velocity only once the tried velocities span this much [m/s]."""
 
+TRUST_MIN_POINTS = 3
+"""A fit is trusted only with at least this many pairs."""
+TRUST_SLOPE = (20.0, 2000.0)
+"""Physically plausible impact-force slopes [N/(m/s)] (a stiff tool on a table is ~150)."""
+TRUST_RMS_N = 1.0
+"""Residual RMS a trusted fit may have at least [N] (the filtered sensor noise is ~0.2 N)."""
+
 DISTINCT_VELOCITY_TOL = 1e-6
 """Two approach velocities closer than this [m/s] count as the same velocity for the fit."""
 
@@ -126,6 +133,19 @@ class ImpactModel:
         ss_res, ss_tot = float(resid @ resid), float(np.sum((f - f.mean()) ** 2))
         r2 = 1.0 - ss_res / ss_tot if ss_tot > 0.0 else (1.0 if ss_res <= 1e-24 else 0.0)
         return ImpactFit(float(slope), float(intercept), float(r2), len(v))
+
+    def trusted_fit(self) -> ImpactFit | None:
+        """The fit, only when it can be trusted: at least ``TRUST_MIN_POINTS`` pairs whose
+        velocities span ``MIN_FIT_SPAN_MPS``, a physically plausible slope (``TRUST_SLOPE``) and
+        residuals (RMS) within ``TRUST_RMS_N`` or 15 % of the mean force, whichever is larger."""
+        fit = self.fit()
+        if fit is None or fit.n < TRUST_MIN_POINTS or np.ptp(self._v) < MIN_FIT_SPAN_MPS:
+            return None
+        if not TRUST_SLOPE[0] <= fit.slope <= TRUST_SLOPE[1]:
+            return None
+        v, f = np.array(self._v), np.array(self._f)
+        rms = float(np.sqrt(np.mean((f - (fit.slope * v + fit.intercept)) ** 2)))
+        return fit if rms <= max(TRUST_RMS_N, 0.15 * float(np.mean(np.abs(f)))) else None
 
     def velocity_for(
         self, force_target: float, current_v: float, beta: float, v_min: float, v_max: float

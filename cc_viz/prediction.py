@@ -282,6 +282,15 @@ class ContactFilter:
         self._n_updates += 1
         return self.belief
 
+    def widen(self, extra_cov: Any) -> Belief:
+        """Sigma <- Sigma + extra_cov: admit the belief was too sure (a contact missed, or found
+        far outside its region). extra_cov (3, 3) symmetric positive semi-definite [m^2]."""
+        cov = self._cov + _psd(_array(extra_cov, "extra_cov", (DIM, DIM)), "extra_cov")
+        cov = 0.5 * (cov + cov.T)
+        _check_result(self._mean, cov, "widen")
+        self._cov = cov
+        return self.belief
+
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
         """Full filter state as plain lists (JSON-serialisable; floats round-trip exactly)."""

@@ -76,6 +76,15 @@ WORKSPACE_BOX_M = ((-0.2, 1.0), (-0.8, 0.8), (-0.1, 1.0))
 REACH_TOL = 1e-4
 MAX_TRANSITION_S = 10.0  # T: the velocity change and blend; longer windows make no sense and cost memory
 MAX_TIMEOUT_S = 600.0  # simulated seconds per trial: bounds the trajectory and every trial's memory
+#: Hard ceiling of any impact force [N]: no target and no contact's max_impact_force_n above it
+#: (a Panda's collision reflex trips at a few tens of N; more than this is a crash, not a contact).
+MAX_IMPACT_CEILING_N = 50.0
+
+
+def default_max_impact_n(target_force_n: float) -> float:
+    """A contact's default maximum impact force [N]: twice its target, at least 5 N above it,
+    never above the ceiling."""
+    return min(MAX_IMPACT_CEILING_N, max(2.0 * target_force_n, target_force_n + 5.0))
 #: A quaternion is accepted (and normalised) when its norm is within this of 1.
 QUAT_NORM_TOL = 0.01
 #: Default tool orientation: pointing straight down, R = diag(1, -1, -1) (wxyz).
@@ -183,8 +192,12 @@ class ExpectedContact:
         target_force_n: desired impact force F_d [N], > 0.
         approach_velocity_mps: initial approach velocity [m/s], in [v_min_mps, v_max_mps].
         beta: learning rate of the approach-velocity update [m/s per N], > 0.
-        measurement_std_m: Kalman measurement noise, R = std^2 I [m], > 0.
-        process_std_m: Kalman process noise, Q = std^2 I [m], >= 0.
+        measurement_std_m: Kalman measurement noise floor (encoders, kinematics) [m], > 0; each
+            detection adds its own uncertainty (``learning.measurement_std``).
+        process_std_m: Kalman process noise per trial, Q = std^2 I [m], >= 0: how far the contact
+            may move between trials; keeps the belief from collapsing so a moved surface is found.
+        max_impact_force_n: no approach velocity whose predicted impact exceeds this is used [N],
+            in [target_force_n, MAX_IMPACT_CEILING_N] (default ``default_max_impact_n``).
         std_m: (3,) the per-axis standard deviation [m] if the file gave one, else None.
     """
 
@@ -195,9 +208,16 @@ class ExpectedContact:
     target_force_n: float
     approach_velocity_mps: float
     beta: float
-    measurement_std_m: float = 0.002
-    process_std_m: float = 0.0
+    measurement_std_m: float = 0.001
+    process_std_m: float = 0.003
     std_m: tuple[float, float, float] | None = None
+    max_impact_force_n: float | None = None
+
+    @property
+    def impact_limit_n(self) -> float:
+        """The maximum impact force [N] (the file's, else the default for the target)."""
+        return self.max_impact_force_n if self.max_impact_force_n is not None else default_max_impact_n(
+            self.target_force_n)
 
     def belief(self) -> prediction.Belief:
         """The initial belief (mean, covariance)."""
@@ -336,6 +356,8 @@ class Task:
                 d["cov_m2"] = [list(r) for r in c.cov_m2]
             d.update(target_force_n=c.target_force_n, approach_velocity_mps=c.approach_velocity_mps, beta=c.beta,
                      measurement_std_m=c.measurement_std_m, process_std_m=c.process_std_m)
+            if c.max_impact_force_n is not None:
+                d["max_impact_force_n"] = c.max_impact_force_n
             contacts.append(d)
         ctrl = {f.name: (list(v) if isinstance(v, tuple) else v)
                 for f in dataclasses.fields(ControllerSettings) for v in [getattr(self.controller, f.name)]}
@@ -416,7 +438,7 @@ _TOP_KEYS = ("name", "environment", "seed", "start_position_m", "orientation_wxy
              "segment", "contact")
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
-                 "beta", "measurement_std_m", "process_std_m")
+                 "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
 
 
 def _defaults(cls) -> dict[str, Any]:
@@ -782,7 +804,16 @@ def _contacts(c: _Checker, top: dict, ctrl: ControllerSettings | None, geoms: di
                                       f"x in [{xl}, {xh}], y in [{yl}, {yh}], z in [{zl}, {zh}] m")
                 guess = None
         std, cov = _covariance(c, tbl, p)
-        force = c.number(tbl, "target_force_n", p + ".target_force_n", _MISSING, _pos, "> 0 [N]")
+        force = c.number(tbl, "target_force_n", p + ".target_force_n", _MISSING,
+                         lambda x: 0 < x <= MAX_IMPACT_CEILING_N, f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+        f_max = None  # optional: absent means the default for the target
+        if tbl.get("max_impact_force_n") is not None:
+            f_max = c.number(tbl, "max_impact_force_n", p + ".max_impact_force_n", _MISSING,
+                             lambda x: 0 < x <= MAX_IMPACT_CEILING_N, f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+            f_max = _MISSING if f_max is None else f_max
+        if f_max not in (None, _MISSING) and force is not None and f_max < force:
+            c.add(p + ".max_impact_force_n", f"must be at least target_force_n ({_fmt(force)}), got {_fmt(f_max)}")
+            force = None
         vel = c.number(tbl, "approach_velocity_mps", p + ".approach_velocity_mps", _MISSING, _pos, "> 0 [m/s]")
         if vel is not None and ctrl is not None and not ctrl.v_min_mps <= vel <= ctrl.v_max_mps:
             c.add(p + ".approach_velocity_mps", f"must lie in the safe range [controller.v_min_mps, "
@@ -792,12 +823,12 @@ def _contacts(c: _Checker, top: dict, ctrl: ControllerSettings | None, geoms: di
         beta = c.number(tbl, "beta", p + ".beta", _MISSING, _pos, "> 0 [m/s per N]")
         r = c.number(tbl, "measurement_std_m", p + ".measurement_std_m", d["measurement_std_m"], _pos, "> 0 [m]")
         q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], _nonneg, ">= 0 [m]")
-        if None in (name, surface, guess, cov, force, vel, beta, r, q):
+        if None in (name, surface, guess, cov, force, vel, beta, r, q) or f_max is _MISSING:
             out.append(None)
             continue
         out.append(ExpectedContact(name=name, surface=surface, guess_m=guess, cov_m2=cov, target_force_n=force,
                                    approach_velocity_mps=vel, beta=beta, measurement_std_m=r, process_std_m=q,
-                                   std_m=std))
+                                   std_m=std, max_impact_force_n=f_max))
     return out, names
 
 

@@ -42,6 +42,8 @@ CONTROLLERS = ("framework", "reactive", "cautious")
 MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
+_ZERO3 = np.zeros(3)
+BASELINE_S = 0.1  # time constant of the force baseline that first touch is measured against [s]
 
 
 @dataclass(frozen=True)
@@ -63,9 +65,22 @@ class Settings:
         contact_threshold_n: bias-corrected force along the motion that means contact [N].
         debounce_s: the force must stay above the threshold this long [s].
         stable_contact_s: time in contact before blending back out [s].
-        impact_window_s: the impact force is the peak within this window after detection [s].
+        impact_window_s: the impact force is the peak of the filtered force along the motion
+            within this window after first touch [s].
         timeout_s: simulated time after which the trial gives up [s].
         hold_force_n: force along a new contact's normal while the next segment does not say [N].
+        touch_level_n: first touch = the filtered force along the motion first exceeds this [N]
+            (the 0.3 N sensor noise, filtered, stays far below it).
+        force_filter_s: time constant of that first-order force filter [s].
+        settle_s: the path runs at the approach velocity for at least this long before the
+            belief's mean (the region is never planned smaller), so the arm has settled into the
+            transition phase when it touches and repeated impacts at one velocity agree [s].
+        gate_chi2, gate_slack_m: innovation gate of a detection: (y - mu)^T (Sigma + slack^2 I)^-1
+            (y - mu) <= gate_chi2 (chi-square 99.9 %, 3 dof; the slack keeps a tight belief from
+            refusing a surface that moved a few cm).
+        confirm_s: a detection outside the gate is accepted only if the tool stays blocked by it
+            this long (a surface far from where it was believed), else it is rejected [s].
+        late_limit_m: a late contact is searched for this far past its segment's end [m].
     """
 
     # No defaults here for what a task file sets: task.ControllerSettings is their one source
@@ -80,6 +95,13 @@ class Settings:
     timeout_s: float
     impact_window_s: float = 0.08
     hold_force_n: float = 5.0
+    touch_level_n: float = 1.0
+    force_filter_s: float = 0.003
+    settle_s: float = 0.15
+    gate_chi2: float = 16.27
+    gate_slack_m: float = 0.02
+    confirm_s: float = 0.1
+    late_limit_m: float = 0.15
 
 
 @dataclass
@@ -98,6 +120,11 @@ class ContactResult:
     belief_mean_m: np.ndarray | None = None        # the belief the trial planned with
     belief_std_m: np.ndarray | None = None
     entered_region: bool = False
+    touch_time_s: float = float("nan")             # first touch (filtered force > touch level)
+    touch_velocity_mps: float = float("nan")       # measured speed along the approach at first touch
+    outside_gate: bool = False                     # detected, but far outside the belief's gate
+    peak_force_n: float = 0.0                      # highest filtered force along its approach [N]
+    rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
 
 
 @dataclass
@@ -220,6 +247,7 @@ class Trial:
         self.ctl_default = TaskSpaceController(settings.impedance, posture=posture)
         self.ctl_transition = TaskSpaceController(settings.transition_impedance, posture=posture)
         self.fm = forward_model if forward_model is not None else ForwardModel()
+        self._uses_fm = controller == "framework"
         self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
         self.order = [s.contact for s in segments if s.contact]
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
@@ -242,6 +270,13 @@ class Trial:
         self._prev_a = None
         self._time_in_transition = 0.0
         self._saturated_steps = 0
+        self._f_filt = self._f_base = 0.0  # filtered force along the motion, its baseline [N]
+        self._v_along = 0.0                # measured speed along the segment [m/s]
+        self._f_before = np.zeros(3)       # the correction of the force before this contact [N]
+        self._touch_q: np.ndarray | None = None  # measured joint angles at first touch
+        self._candidate_rejected: str | None = None
+        self._ext_s = self._ext_v = 0.0    # late-contact extension: distance [m], speed [m/s]
+        self._ext_started = False
         self._cstate: _ContactState | None = None
         self._ref = Reference(position=self.p_target, rotation=self.R_target)  # updated in place each step
         self._start_segment(0)
@@ -268,6 +303,9 @@ class Trial:
         self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
         self.seg_contact_t: float | None = None
         self.seg_timing = None
+        self._reset_touch()
+        self._ext_s = self._ext_v = 0.0
+        self._ext_started = False
         if self.seg_length <= 1e-9:
             return  # a hold: stay put for the segment's duration
         one = build_trajectory(self.seg_start_p, seg.waypoint.quat_wxyz, [seg.waypoint], dt=self.sim.dt)
@@ -299,7 +337,7 @@ class Trial:
         v2 = self.v_approach[pending]
         if self.kind == "cautious":
             return [retiming.Approach(s_c=float(one.s[1]), v2=v2, T=T)], []
-        belief = self.beliefs[pending]
+        belief = planning_belief(self.beliefs[pending], v2 * self.settings.settle_s, self.settings.lam)
         events, regions, start = [], [], 0
         path = prediction.along_motion_axes(one.position, belief,
                                             self.segments[self.seg_index].waypoint.force_axes | self.contact_axes)
@@ -328,13 +366,29 @@ class Trial:
             # sample, no interpolation.
             k = min(int(round(tau / timing.dt)), len(timing.t) - 1)
             s, v, a = float(timing.s[k]), float(timing.v[k]), float(timing.a[k])
-        elif self.seg_expects is not None:  # late contact: extend along the segment at v2
-            v = float(timing.v[-1])
-            s = timing.s_total + v * (tau - timing.t_end)
-            a = 0.0
+        elif self.seg_expects is not None:
+            s, v, a = self._extend(tau - timing.t_end)
         else:
             s, v, a = timing.s_total, 0.0, 0.0
         return self.seg_start_p + self.seg_dir * s, v, a
+
+    def _extend(self, t_ext: float) -> tuple[float, float, float]:
+        """Late contact: past the segment's end, go on along it, the speed changing smoothly
+        (Eq. 7) from the plan's last to the approach velocity over T, in the transition phase."""
+        st, timing = self.settings, self.seg_timing
+        v_end, v2 = float(timing.v[-1]), self.v_approach[self.seg_expects]
+        if not self._ext_started:
+            self._ext_started = True
+            self._ext_v = v_end
+            if self.kind == "framework" and self.alpha.a1 < 1.0:
+                self.alpha.ramp(self.t, 1.0, st.transition_time_s)
+                self.results[self.seg_expects].entered_region = True
+        u = min(t_ext / st.transition_time_s, 1.0)
+        v = float(retiming.velocity_profile(u, v_end, v2)) if 0.0 < u < 1.0 else (v_end if u <= 0.0 else v2)
+        a = (v - self._ext_v) / self.sim.dt
+        self._ext_v = v
+        self._ext_s += v * self.sim.dt
+        return timing.s_total + self._ext_s, v, a
 
     def _update_alpha_from_plan(self) -> None:
         """Start the ramps of the plan's windows when their time comes (framework only)."""
@@ -366,6 +420,10 @@ class Trial:
             self.status = (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
                            else f"timeout after {st.timeout_s:.1f} s")
             return False
+        if self._ext_s > st.late_limit_m:
+            self.status = (f"missed: contact {self.seg_expects!r} not found within {st.late_limit_m:.2f} m "
+                           "past its segment's end")
+            return False
         q, qd = sim.joint_state()
         fault = self._fault(q, qd)
         if fault:
@@ -388,13 +446,17 @@ class Trial:
         alpha = self.alpha.value(self.t)
         # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
         # tool may be pushing on the very surface it is looking for, and the model would absorb it.
-        learn = self.seg_contact_t is None and alpha == 0.0
-        f_hat = self.fm.step(c.mode, xd, float(np.abs(f_meas[c.axes]).sum()) if c.any_axes else 0.0,
-                             f_meas, sim.dt, learn=learn)
-        h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
+        # The forward model is the framework's (Sec. 5): the baselines are plain impedance control.
+        if self._uses_fm:
+            learn = self.seg_contact_t is None and alpha == 0.0
+            f_hat = self.fm.step(c.mode, xd, float(np.abs(f_meas[c.axes]).sum()) if c.any_axes else 0.0,
+                                 f_meas, sim.dt, learn=learn)
+            h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
+        else:
+            f_hat, h_ff = _ZERO3, None
         if alpha < 1.0:
             u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff,
-                                          stiffness_scale=self.fm.stiffness_scale)
+                                          stiffness_scale=self.fm.stiffness_scale if self._uses_fm else 1.0)
         if alpha > 0.0:
             u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff)
         u = u1 if alpha == 0.0 else u2 if alpha == 1.0 else clip_torque(blend(u1, u2, alpha))
@@ -404,6 +466,9 @@ class Trial:
 
         # Contact detection along the motion, with the force predicted for existing contacts removed.
         self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
+        if self.seg_contact_t is None:  # after detection the model of the new mode would skew it
+            self._f_before = self._f_corrected - f_meas
+        self._measure_touch(f_meas + self._f_before, float(xd.dot(self.seg_dir)))
         self._detect(self._f_corrected, v_path, float(xd.dot(self.seg_dir)))
         self._advance_segment()
 
@@ -462,28 +527,93 @@ class Trial:
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
 
+    def _reset_touch(self) -> None:
+        self._f_filt = self._f_base = 0.0
+        self._touch_q = None
+        self._above_since = None
+        self._candidate_rejected = None
+
+    def _measure_touch(self, f_corrected: np.ndarray, v_along: float) -> None:
+        """The one impact-force measurement. The force along the motion (existing contacts'
+        prediction removed) is low-pass filtered; a slow baseline of it follows what sliding on the
+        existing contacts leaves (friction the forward model has not learned yet). First touch is
+        where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
+        is the peak of that rise over ``impact_window_s`` from first touch. A rise that falls back,
+        or that no detection candidate follows within 50 ms, was not a touch."""
+        name = self.seg_expects
+        if name is None:
+            return
+        st, r = self.settings, self.results[name]
+        self._v_along = v_along
+        along = -float(f_corrected @ self.seg_dir)
+        self._f_filt += (along - self._f_filt) * min(self.sim.dt / st.force_filter_s, 1.0)
+        rise = self._f_filt - self._f_base
+        if self.seg_contact_t is None:
+            if self._touch_q is None:
+                if rise > st.touch_level_n:
+                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = self.t, v_along, rise
+                    self._touch_q = self.sim.measured_joint_angles()
+                else:
+                    self._f_base += (self._f_filt - self._f_base) * min(self.sim.dt / BASELINE_S, 1.0)
+            elif rise < 0.5 * st.touch_level_n or (self._above_since is None and self.t - r.touch_time_s > 0.05):
+                self._touch_q = None
+                self._f_base = min(self._f_filt, self._f_base + rise)
+                r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
+        if rise > r.peak_force_n:
+            r.peak_force_n = rise
+        if self._touch_q is not None and self.t - r.touch_time_s <= st.impact_window_s:
+            r.impact_force_n = max(r.impact_force_n, rise)
+
     def _detect(self, f_corrected: np.ndarray, v_path: float, v_along: float) -> None:
+        """Contact = a force along the motion above the threshold (debounced) that existing
+        contacts do not explain, with the tool stopped by it, near where the belief expects it;
+        one far from the belief must block the tool for ``confirm_s`` to count."""
         st, name = self.settings, self.seg_expects
         if name is None or self.seg_contact_t is not None:
             return
-        # The tool pushes along the motion: the environment's reaction opposes it. While already
-        # in contact, friction also opposes the motion; an obstacle, unlike friction, stops the
-        # tool, so there the tool must also lag the commanded path speed by half.
+        # The environment's reaction opposes the motion. While already in contact friction does
+        # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
         along = -float(f_corrected @ self.seg_dir)
         stopped = not self.contact_axes.any() or (v_path > 1e-3 and v_along < 0.5 * v_path)
         if along > st.contact_threshold_n and stopped:
             if self._above_since is None:
                 self._above_since = self.t
-            if self.t - self._above_since >= st.debounce_s:
-                self._on_contact(name)
-        else:
-            self._above_since = None
+            held = self.t - self._above_since
+            if held >= st.debounce_s:
+                if self._in_gate(name):
+                    self._on_contact(name)
+                elif held >= st.confirm_s:
+                    self.results[name].outside_gate = True
+                    self._on_contact(name)
+                else:
+                    self._candidate_rejected = "outside the belief's gate, and the tool moved on"
+            return
+        if self._above_since is not None and self.t - self._above_since >= st.debounce_s:
+            self._reject(name, self._candidate_rejected or "force without the tool stopped")
+        self._above_since = None
+        self._candidate_rejected = None
+
+    def _reject(self, name: str, reason: str) -> None:
+        rejected = self.results[name].rejected
+        if len(rejected) < 20:  # a bounded log: sliding friction can do this repeatedly
+            rejected.append((round(self.t, 4), reason))
+
+    def _in_gate(self, name: str) -> bool:
+        """The innovation gate against the belief the trial planned with."""
+        b = self.beliefs[name]
+        y = self.dyn.forward(self.sim.measured_joint_angles())[0]
+        v = y - b.mean
+        S = b.cov + self.settings.gate_slack_m**2 * np.eye(3)
+        return float(v @ np.linalg.solve(S, v)) <= self.settings.gate_chi2
 
     def _on_contact(self, name: str) -> None:
         sim, r = self.sim, self.results[name]
         r.detected, r.time_s = True, self.t
-        q_meas = sim.measured_joint_angles()
-        r.measured_position_m = self.dyn.forward(q_meas)[0]
+        if self._touch_q is None:  # the filtered force had not reached the touch level yet
+            r.touch_time_s, r.impact_force_n = self.t, max(self._f_filt - self._f_base, 0.0)
+            r.touch_velocity_mps = self._v_along
+        q_meas = self._touch_q if self._touch_q is not None else sim.measured_joint_angles()
+        r.measured_position_m = self.dyn.forward(q_meas)[0]  # where it first touched
         r.true_position_m = sim.ee_position()
         known = set(self._surfaces_in_contact())
         for surface, point in sim.tool_contacts():  # the surface just hit: one not touched before
@@ -506,11 +636,6 @@ class Trial:
         tau = self.t - self.seg_start_t
         if self.seg_contact_t is not None:
             dt_c = self.t - self.seg_contact_t
-            name = self.seg_expects
-            if dt_c <= st.impact_window_s:
-                along = -float(self._f_corrected @ self.seg_dir)
-                r = self.results[name]
-                r.impact_force_n = max(along, 0.0 if np.isnan(r.impact_force_n) else r.impact_force_n)
             if dt_c >= st.stable_contact_s:
                 if self.kind == "reactive":
                     self.alpha.set(0.0, self.t)
@@ -559,6 +684,12 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
+
+
+def planning_belief(belief: prediction.Belief, floor_m: float, lam: float) -> prediction.Belief:
+    """The belief the plan tests the path against: its covariance widened so that the region's
+    radius is at least ``floor_m`` [m] (the settle distance at the approach velocity)."""
+    return prediction.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:

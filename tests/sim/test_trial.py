@@ -84,10 +84,10 @@ def test_a_trial_that_never_meets_its_contact_times_out():
     assert not rec.contacts[0].detected
 
 
-@pytest.mark.parametrize("guess_z, entered", [(-0.04, False), (0.07, True)])
+@pytest.mark.parametrize("guess_z, entered", [(-0.04, False), (0.09, True)])
 def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_them(guess_z, entered):
     # A confident but wrong guess: 5.5 cm below the table (the table comes early, before the
-    # region) or 5.5 cm above it (the path leaves the region without contact and blends back
+    # region) or 7.5 cm above it (the path leaves the region without contact and blends back
     # out; the table comes late). Either way the contact is found at default speed, the trial
     # finishes, and the belief moves to where the table really is.
     d = load_task("approach").to_dict()
