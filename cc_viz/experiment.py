@@ -9,6 +9,7 @@ distinct velocities, else the update rule Delta v = beta (F_d - F_m)).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import logging
@@ -114,6 +115,7 @@ class Experiment:
         self._forward_model_before: dict | None = None
         self.records: list[TrialRecord] = []  # this process's trials (resumed ones have no record)
         self.trials: list[dict] = []          # every trial's summary entry, resumed ones too
+        self.world_shift_m: dict[str, np.ndarray] = {}  # geom -> shift applied so far (task.moves)
 
     def new_trial(self, approach_velocity: dict[str, float] | None = None) -> Trial:
         """Reset the robot and plan the next trial from the current beliefs (run it with .run()).
@@ -123,6 +125,7 @@ class Experiment:
                 instead of the learned one (the velocity sweep of H2).
         """
         t = self.task
+        self.apply_moves()
         self.sim.reset(self.q_start, seed=(t.seed, len(self.trials)))
         beliefs = {k: f.belief for k, f in self.learned.filters.items()}
         velocity = {**self.learned.approach_velocity, **(approach_velocity or {})}
@@ -130,6 +133,37 @@ class Experiment:
         return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
                      beliefs, velocity, self.settings, self.controller,
                      posture=self.q_start, forward_model=self.forward_model)
+
+    def apply_moves(self) -> None:
+        """Put the simulated world where the task's [[move]]s say it is before the next trial.
+
+        The shift of each geom is a function of the number of trials done only (so a resumed run
+        sees the same world); nothing the framework learns from is told.
+        """
+        done = len(self.trials)
+        wanted: dict[str, np.ndarray] = {}
+        for m in self.task.moves:
+            if m.after_trial <= done:
+                wanted[m.geom] = wanted.get(m.geom, np.zeros(3)) + np.array(m.shift_m)
+        for geom in dict.fromkeys([*wanted, *self.world_shift_m]):
+            delta = wanted.get(geom, np.zeros(3)) - self.world_shift_m.get(geom, np.zeros(3))
+            if np.any(delta != 0.0):
+                self.move_geom(geom, delta)
+
+    def move_geom(self, geom: str, shift_m) -> None:
+        """Shift an environment geom by shift_m (3,) [m] (world frame) and recompile the scene.
+
+        The robot's state is carried over; the next ``new_trial`` resets it anyway.
+        """
+        spec_geom = self.scene.spec.geom(geom) if self.scene.spec is not None else None
+        if spec_geom is None or geom not in self.scene.env_geoms:
+            raise ValueError(f"no environment geom {geom!r} to move; the scene has {sorted(self.scene.env_geoms)}")
+        shift = np.asarray(shift_m, dtype=float)
+        spec_geom.pos = np.asarray(spec_geom.pos, dtype=float) + shift  # a world-body geom: pos is world frame
+        model, data = self.scene.spec.recompile(self.sim.model, self.sim.data)
+        self.scene = dataclasses.replace(self.scene, model=model)
+        self.sim.use_scene(self.scene, data)
+        self.world_shift_m[geom] = self.world_shift_m.get(geom, np.zeros(3)) + shift
 
     def discard_trial(self) -> None:
         """Undo what the trial begun by ``new_trial`` taught online (a failed or abandoned trial)."""

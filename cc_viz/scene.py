@@ -8,7 +8,7 @@ options are set here, not in the file, so every scene runs with the same solver.
 from __future__ import annotations
 
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -38,6 +38,8 @@ class Scene:
         tip_geom: geom id of the tool tip.
         tool_body: body id of the (massless) tool.
         env_geoms: environment geom name -> geom id.
+        spec: the MjSpec it was compiled from (kept so the world can be edited and recompiled,
+            e.g. a task's scheduled moves; ids stay the same).
     """
 
     model: mujoco.MjModel
@@ -51,6 +53,7 @@ class Scene:
     tip_geom: int
     tool_body: int
     env_geoms: dict[str, int]
+    spec: mujoco.MjSpec | None = field(default=None, compare=False, repr=False)
 
     @property
     def env_geom_names(self) -> dict[int, str]:
@@ -170,4 +173,5 @@ def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) ->
         tip_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, ROBOT_PREFIX + robot.TIP_GEOM),
         tool_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_PREFIX + robot.TOOL_BODY),
         env_geoms=env_geoms,
+        spec=spec,
     )

@@ -56,6 +56,10 @@ class Simulator:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
 
+    def use_scene(self, scene: Scene, data: mujoco.MjData) -> None:
+        """Continue on a recompiled scene (same structure and ids, e.g. an environment geom moved)."""
+        self.scene, self.model, self.data = scene, scene.model, data
+
     @property
     def time(self) -> float:
         return float(self.data.time)

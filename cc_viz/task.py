@@ -24,6 +24,8 @@ the dataclasses below (:class:`Noise`, :class:`ControllerSettings`, :class:`Segm
 - ``[[contact]]`` (>= 0): see :class:`ExpectedContact`; give ``std_m`` or ``cov_m2``, not both.
   Every contact is named by exactly one segment's ``contact`` and every segment's ``contact``
   names a defined contact.
+- ``[[move]]`` (>= 0): see :class:`Move`: a scheduled change of the simulated world (a geom shifted
+  between trials); the framework is not told.
 
 Cross checks: the start and every segment end point must be reachable by the Panda with the tool
 at ``orientation_wxyz`` (inverse kinematics, pose error < 1e-4; one solve per distinct point,
@@ -55,6 +57,7 @@ __all__ = [
     "AXES",
     "ControllerSettings",
     "ExpectedContact",
+    "Move",
     "Noise",
     "REACH_TOL",
     "Segment",
@@ -212,6 +215,27 @@ class ExpectedContact:
 
 
 @dataclass(frozen=True)
+class Move:
+    """A scheduled move of an environment geom: the world changes between two trials.
+
+    Only the simulated world moves (the experiment shifts the geom and recompiles the scene); the
+    framework is not told, so it must notice from its own detections.
+
+    Attributes:
+        after_trial: the geom moves after this many trials, before the next one (int >= 1).
+        geom: the environment geom to move.
+        shift_m: (3,) its displacement, world frame [m] (each move adds to earlier ones).
+    """
+
+    after_trial: int
+    geom: str
+    shift_m: tuple[float, float, float]
+
+
+MAX_MOVE_M = 0.5  # a scheduled move longer than this is surely a typo
+
+
+@dataclass(frozen=True)
 class Task:
     """A validated task. Build it with :func:`load_task` or :func:`task_from_dict`.
 
@@ -229,6 +253,7 @@ class Task:
         controller: controller, detection and safety settings.
         segments: the segments of P, in order (at least one).
         contacts: the expected contacts, in file order.
+        moves: scheduled moves of environment geoms between trials (:class:`Move`), file order.
         source: the task file's path, or the label given to :func:`task_from_dict` (not compared).
     """
 
@@ -242,6 +267,7 @@ class Task:
     controller: ControllerSettings
     segments: tuple[Segment, ...]
     contacts: tuple[ExpectedContact, ...]
+    moves: tuple[Move, ...] = ()
     source: str = field(default="<task>", compare=False)
 
     # ------------------------------------------------------------------ convenience
@@ -339,7 +365,7 @@ class Task:
             contacts.append(d)
         ctrl = {f.name: (list(v) if isinstance(v, tuple) else v)
                 for f in dataclasses.fields(ControllerSettings) for v in [getattr(self.controller, f.name)]}
-        return {
+        out = {
             "name": self.name,
             "environment": env,
             "seed": self.seed,
@@ -350,6 +376,10 @@ class Task:
             "segment": segments,
             "contact": contacts,
         }
+        if self.moves:  # absent when empty: older saved states and tasks stay as they were
+            out["move"] = [{"after_trial": m.after_trial, "geom": m.geom, "shift_m": list(m.shift_m)}
+                           for m in self.moves]
+        return out
 
 
 # ----------------------------------------------------------------------------- public functions
@@ -413,10 +443,11 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
 # ----------------------------------------------------------------------------- validation
 _MISSING = object()
 _TOP_KEYS = ("name", "environment", "seed", "start_position_m", "orientation_wxyz", "noise", "controller",
-             "segment", "contact")
+             "segment", "contact", "move")
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
                  "beta", "measurement_std_m", "process_std_m")
+_MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
 
 
 def _defaults(cls) -> dict[str, Any]:
@@ -568,6 +599,7 @@ def _build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     segments, seg_names = _segments(c, top)
     contacts, contact_names = _contacts(c, top, ctrl, geoms)
     _cross_check(c, segments, seg_names, contact_names, ctrl)
+    moves = _moves(c, top, geoms)
     if quat is not None:
         points = [("start_position_m", start)] + [
             (f"segment[{i}].position_m", s.position_m if s else None) for i, s in enumerate(segments or [])]
@@ -578,7 +610,7 @@ def _build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     return Task(
         name=name, environment=env_name, environment_path=env_path, seed=seed, start_position_m=start,
         orientation_wxyz=quat, noise=noise, controller=ctrl, segments=tuple(segments), contacts=tuple(contacts),
-        source=str(task_file) if task_file is not None else label,
+        moves=tuple(moves), source=str(task_file) if task_file is not None else label,
     )
 
 
@@ -799,6 +831,40 @@ def _contacts(c: _Checker, top: dict, ctrl: ControllerSettings | None, geoms: di
                                    approach_velocity_mps=vel, beta=beta, measurement_std_m=r, process_std_m=q,
                                    std_m=std))
     return out, names
+
+
+def _moves(c: _Checker, top: dict, geoms: dict[str, bool] | None) -> list[Move]:
+    """The [[move]] tables (a problem is recorded; the move is then left out)."""
+    raw = top.get("move", None)
+    if raw is None:
+        return []
+    items = _as_list(raw)
+    if items is None:
+        c.add("move", f"must be an array of tables ([[move]]), got {_fmt(raw)}")
+        return []
+    out = []
+    for i, item in enumerate(items):
+        p = f"move[{i}]"
+        tbl = c.table(item, p, _MOVE_KEYS, optional=False)
+        if tbl is None:
+            continue
+        after = c.integer(tbl, "after_trial", p + ".after_trial")
+        if after is not None and after < 1:
+            c.add(p + ".after_trial", f"must be an integer >= 1 (moves happen between trials), got {after}")
+            after = None
+        geom = c.string(tbl, "geom", p + ".geom")
+        if geom is not None and geoms is not None and geom not in geoms:
+            close = difflib.get_close_matches(geom, list(geoms), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            c.add(p + ".geom", f"no geom {_fmt(geom)} in the environment file{hint}; its geoms are {sorted(geoms)}")
+            geom = None
+        shift = c.vector(tbl, "shift_m", p + ".shift_m", 3)
+        if shift is not None and not math.sqrt(sum(x * x for x in shift)) <= MAX_MOVE_M:
+            c.add(p + ".shift_m", f"must be at most {MAX_MOVE_M:g} m long, got {_fmt(list(shift))}")
+            shift = None
+        if None not in (after, geom, shift):
+            out.append(Move(after_trial=after, geom=geom, shift_m=shift))
+    return out
 
 
 def _covariance(c: _Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | None]:
