@@ -55,6 +55,8 @@ class ContactTruth:
         axis: 0, 1, 2 for x, y, z: the axis the tool approaches the surface along.
         sign: +1 or -1: the approach direction along that axis (-1 for a support: moving down).
         coordinate_m: the tip centre's coordinate along ``axis`` when it touches [m].
+        point_m: (3,) the tip centre where the nominal path touches (the guess is drawn around
+            it); only ``coordinate_m`` is a property of the surface alone.
     """
 
     name: str
@@ -62,6 +64,7 @@ class ContactTruth:
     axis: int
     sign: int
     coordinate_m: float
+    point_m: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -86,8 +89,12 @@ class Generated:
         """The truth during trial ``trial`` (1-based): after every move with after_trial < trial."""
         out = []
         for t in self.truth:
-            shift = sum(m.shift_m[t.axis] for m in self.task.moves if m.geom == t.surface and m.after_trial < trial)
-            out.append(ContactTruth(t.name, t.surface, t.axis, t.sign, round(t.coordinate_m + shift, 9)))
+            shift = np.zeros(3)
+            for m in self.task.moves:
+                if m.geom == t.surface and m.after_trial < trial:
+                    shift += m.shift_m
+            point = tuple(round(float(v), 9) for v in np.add(t.point_m, shift))
+            out.append(ContactTruth(t.name, t.surface, t.axis, t.sign, point[t.axis], point))
         return tuple(out)
 
     @property
@@ -116,14 +123,19 @@ class _Box:
 
 
 def _box(name: str, lo, hi, friction: float, rgba: str) -> _Box:
-    """An axis-aligned box from its (rounded) corners."""
+    """An axis-aligned box from its corners (rounded to 0.1 mm; centre and half size then need
+    5 decimals to give exactly those faces)."""
     lo, hi = [_r(v) for v in lo], [_r(v) for v in hi]
-    return _Box(name, tuple(_r((a + b) / 2) for a, b in zip(lo, hi)), tuple(_r((b - a) / 2) for a, b in zip(lo, hi)),
-                friction, rgba)
+    return _Box(name, tuple(_r5((a + b) / 2) for a, b in zip(lo, hi)),
+                tuple(_r5((b - a) / 2) for a, b in zip(lo, hi)), friction, rgba)
+
+
+def _r5(x: float) -> float:
+    return round(float(x), 5) + 0.0
 
 
 def _num(v: float) -> str:
-    return repr(_r(v)) if isinstance(v, float) else repr(v)
+    return repr(_r5(v)) if isinstance(v, float) else repr(v)
 
 
 def _in_reach(p) -> bool:
@@ -168,6 +180,10 @@ def _layout(rng: np.random.Generator) -> dict:
                 c=[_round3(c1), _round3(c2), _round3(c3)], move=move)
 
 
+def _pt(p) -> tuple[float, float, float]:
+    return tuple(float(v) for v in p)
+
+
 def _round3(p) -> np.ndarray:
     return np.array([_r(v) for v in p])
 
@@ -180,7 +196,7 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
     d_move = move[1] if move else 0.0
     boxes, truth = [], []
     support = "platform" if L["platform"] else "table"
-    truth.append(ContactTruth(support, support, 2, -1, _r(z + R_TIP)))
+    truth.append(ContactTruth(support, support, 2, -1, _r(z + R_TIP), _pt(c1)))
     on_support: list[_Box] = []
     wall_face = _r(c2[a1] + s1 * R_TIP)
     stop_face = _r(c3[a2] + s2 * R_TIP)
@@ -193,7 +209,7 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
         lo[a2], hi[a2] = sorted(ends)
         lo[2], hi[2] = z, z + WALL_H
         on_support.append(_box("wall", lo, hi, _r(rng.uniform(0.15, 0.35)), "0.55 0.6 0.7 1"))
-        truth.append(ContactTruth("wall", "wall", a1, s1, _r(wall_face - s1 * R_TIP)))
+        truth.append(ContactTruth("wall", "wall", a1, s1, _r(wall_face - s1 * R_TIP), _pt(c2)))
     if n >= 3:
         # The stop stands against the wall's face and blocks the slide along a2.
         lo, hi = np.zeros(3), np.zeros(3)
@@ -201,7 +217,7 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
         lo[a2], hi[a2] = sorted([stop_face, stop_face + s2 * THICK])
         lo[2], hi[2] = z, z + STOP_H
         on_support.append(_box("stop", lo, hi, _r(rng.uniform(0.3, 0.5)), "0.75 0.35 0.3 1"))
-        truth.append(ContactTruth("stop", "stop", a2, s2, _r(stop_face - s2 * R_TIP)))
+        truth.append(ContactTruth("stop", "stop", a2, s2, _r(stop_face - s2 * R_TIP), _pt(c3)))
     table = _Box("table", (0.45, 0.0, -0.02), (0.6, 0.6, 0.02), _r(rng.uniform(0.25, 0.4)), "0.62 0.5 0.38 1")
     boxes.append(table)
     if L["platform"]:
@@ -212,7 +228,9 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
         hi = [pts[:, 0].max() + m, pts[:, 1].max() + m, z]
         boxes.append(_box("platform", lo, hi, _r(rng.uniform(0.25, 0.4)), "0.5 0.55 0.45 1"))
     boxes.extend(on_support)
-    for t, b in zip(truth[1:], on_support):  # the rounded box must give the same face
+    by_name = {b.name: b for b in boxes}
+    for t in truth:  # the written boxes must give the same faces
+        b = by_name[t.surface]
         assert abs((b.pos[t.axis] - t.sign * b.size[t.axis]) - (t.coordinate_m + t.sign * R_TIP)) < 1e-9
     return boxes, truth, [support] + [b.name for b in on_support]
 
@@ -284,7 +302,7 @@ def _task_dict(seed: int, L: dict, truth: list[ContactTruth], moves: list[dict],
     segs.append({"position_m": prev.tolist(), "duration_s": 0.5, "force_axes": sorted(axes), "force_n": force.tolist()})
     contacts = []
     for i, t in enumerate(truth):
-        guess, std = _guess(rng, t, c[i])
+        guess, std = _guess(rng, t, np.array(t.point_m))
         contacts.append({"name": t.name, "surface": t.surface, "guess_m": guess, "std_m": std,
                          "target_force_n": round(float(rng.uniform(4.0, 15.0)), 1),
                          "approach_velocity_mps": round(float(rng.uniform(0.03, 0.06)), 3), "beta": 0.003})

@@ -1,0 +1,172 @@
+"""The task generator (no physics): determinism, validity, truth vs the MJCF geometry, ranges,
+moves, and the written TOML + XML round trip. Also the [[move]] table's validation."""
+
+from __future__ import annotations
+
+import functools
+import time
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from cc_viz import generate as gen_mod
+from cc_viz.robot import TIP_RADIUS_M
+from cc_viz.task import TaskError, load_task, reach_error, task_from_dict
+
+SEEDS = range(200)
+
+
+@functools.cache
+def gen(seed: int) -> gen_mod.Generated:
+    return gen_mod.generate(seed)
+
+
+def boxes(mjcf: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Parse the XML ourselves: geom name -> (pos, half size)."""
+    out = {}
+    for g in ET.fromstring(mjcf).iter("geom"):
+        if g.get("type") == "box":
+            out[g.get("name")] = (np.array(g.get("pos").split(), float), np.array(g.get("size").split(), float))
+    return out
+
+
+def test_deterministic():
+    a, b = gen_mod.generate(11), gen_mod.generate(11)
+    assert a.toml == b.toml and a.mjcf == b.mjcf and a.truth == b.truth and a.task == b.task
+    assert gen_mod.generate(12).toml != a.toml
+
+
+def test_every_seed_validates_and_is_fast():
+    t0 = time.perf_counter()
+    for s in SEEDS:
+        g = gen(s)
+        assert g.task.name == f"generated_{s}" and g.task.seed == s
+        assert [c.name for c in g.task.contacts] == [t.name for t in g.truth]
+    assert (time.perf_counter() - t0) / len(SEEDS) < 0.5  # includes the IK reach checks of new points
+
+
+def test_family_is_covered():
+    n = {len(gen(s).truth) for s in SEEDS}
+    supports = {gen(s).truth[0].surface for s in SEEDS}
+    walls = {(t.axis, t.sign) for s in SEEDS for t in gen(s).truth[1:2]}
+    assert n == {1, 2, 3} and supports == {"table", "platform"} and walls == {(0, -1), (0, 1), (1, -1), (1, 1)}
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_truth_matches_geometry(seed):
+    g = gen(seed)
+    geo = boxes(g.mjcf)
+    for t, c in zip(g.truth, g.task.contacts):
+        pos, size = geo[t.surface]
+        face = pos[t.axis] - t.sign * size[t.axis]          # the face the approach meets
+        assert t.coordinate_m == pytest.approx(face - t.sign * TIP_RADIUS_M, abs=1e-9)
+        # The tip at the true point really meets that face: inside the face's extent, clear of the edges.
+        p = np.array(t.point_m)
+        assert p[t.axis] == t.coordinate_m
+        for k in range(3):
+            if k == 2 and t.axis != 2:  # a wall/stop on the support: the tip sits on the support, below its top
+                assert pos[2] - size[2] < p[2] < pos[2] + size[2] - TIP_RADIUS_M
+            elif k != t.axis:
+                assert abs(p[k] - pos[k]) <= size[k] - TIP_RADIUS_M + 1e-9, (t.name, k)  # a stop: up to the wall
+        # The segment that ends in this contact ends beyond the surface, and starts short of it.
+        i = g.task.segment_index(c.name)
+        start = g.task.start_position_m if i == 0 else g.task.segments[i - 1].position_m
+        end = g.task.segments[i].position_m
+        assert (end[t.axis] - t.coordinate_m) * t.sign > 0.005
+        assert (start[t.axis] - t.coordinate_m) * t.sign < -0.05
+    # Walls and stops stand on the support and are low, so the wrist passes over them.
+    top = geo[g.truth[0].surface][0][2] + geo[g.truth[0].surface][1][2]
+    for name in ("wall", "stop"):
+        if name in geo:
+            pos, size = geo[name]
+            assert pos[2] - size[2] == pytest.approx(top) and 2 * size[2] <= 0.06 + 1e-12
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_guesses_targets_velocities(seed):
+    g = gen(seed)
+    for t, c in zip(g.truth, g.task.contacts):
+        off = np.array(c.guess_m) - t.point_m
+        assert 0.02 - 1e-3 <= np.linalg.norm(off) <= 0.12 + 1e-3
+        assert np.linalg.norm(off / np.array(c.std_m)) <= 2.5 + 0.01  # truth inside the initial region
+        assert all(0.03 <= s <= 0.08 for s in c.std_m)
+        assert 4.0 <= c.target_force_n <= 15.0 and 0.03 <= c.approach_velocity_mps <= 0.06
+        assert c.beta == 0.003
+
+
+def test_guesses_both_short_and_beyond():
+    sides = [np.sign((np.array(c.guess_m) - t.point_m)[t.axis]) * t.sign
+             for s in SEEDS for t, c in zip(gen(s).truth, gen(s).task.contacts)]
+    assert 0.3 < np.mean(np.array(sides) > 0) < 0.7
+
+
+def test_about_a_quarter_move():
+    moved = [s for s in SEEDS if gen(s).moved]
+    assert 0.15 <= len(moved) / len(SEEDS) <= 0.35
+    for s in moved:
+        g = gen(s)
+        before, after = g.truth_at(gen_mod.MOVE_AFTER_TRIAL), g.truth_at(gen_mod.MOVE_AFTER_TRIAL + 1)
+        assert before == g.truth and g.truth_at(1) == g.truth
+        changed = [(a, b) for a, b in zip(before, after) if a.coordinate_m != b.coordinate_m]
+        assert len(changed) == 1  # one surface moves along its normal (what stands on it goes along)
+        a, b = changed[0]
+        assert 0.02 - 1e-9 <= abs(b.coordinate_m - a.coordinate_m) <= 0.05 + 1e-9
+        shifts = {m.shift_m for m in g.task.moves}
+        assert len(shifts) == 1 and all(m.after_trial == gen_mod.MOVE_AFTER_TRIAL for m in g.task.moves)
+        assert np.count_nonzero(next(iter(shifts))) == 1
+        # Still feasible: the moved points are reachable with the tool pointing down, and a
+        # platform stays above the table.
+        for t in after:
+            assert reach_error(t.point_m, g.task.orientation_wxyz) < 1e-4
+        geo = boxes(g.mjcf)
+        if "platform" in geo:
+            dz = sum(m.shift_m[2] for m in g.task.moves if m.geom == "platform")
+            assert geo["platform"][0][2] + geo["platform"][1][2] + dz > 0.005
+
+
+def test_written_files_round_trip(tmp_path):
+    for s in (0, 3, 5):
+        g = gen(s)
+        path = gen_mod.write(g, tmp_path)
+        assert path.read_text() == g.toml and (tmp_path / f"generated_{s}.xml").read_text() == g.mjcf
+        t0 = time.perf_counter()
+        loaded = load_task(path)
+        assert time.perf_counter() - t0 < 1.0
+        a, b = loaded.to_dict(), g.task.to_dict()
+        assert loaded.environment_path == (tmp_path / f"generated_{s}.xml").resolve()
+        a.pop("environment"), b.pop("environment")
+        assert a == b and loaded.moves == g.task.moves
+
+
+def test_rejects_bad_seed():
+    with pytest.raises(ValueError):
+        gen_mod.generate(-1)
+
+
+# ----------------------------------------------------------------------------- [[move]] in task files
+def move_task(moves) -> dict:
+    d = load_task("three_contacts").to_dict()
+    d["move"] = moves
+    return d
+
+
+def test_move_round_trips_and_defaults_to_none():
+    assert load_task("three_contacts").moves == () and "move" not in load_task("three_contacts").to_dict()
+    t = task_from_dict(move_task([{"after_trial": 2, "geom": "wall", "shift_m": [0, 0.03, 0]}]))
+    assert t.moves[0].after_trial == 2 and t.moves[0].shift_m == (0.0, 0.03, 0.0)
+    assert task_from_dict(t.to_dict()) == t
+
+
+@pytest.mark.parametrize("move, field, words", [
+    ({"after_trial": 0, "geom": "wall", "shift_m": [0, 0.03, 0]}, "move[0].after_trial", ">= 1"),
+    ({"after_trial": 1.5, "geom": "wall", "shift_m": [0, 0.03, 0]}, "move[0].after_trial", "integer"),
+    ({"after_trial": 3, "geom": "wal", "shift_m": [0, 0.03, 0]}, "move[0].geom", "did you mean 'wall'"),
+    ({"after_trial": 3, "geom": "wall", "shift_m": [0, 3, 0]}, "move[0].shift_m", "at most"),
+    ({"after_trial": 3, "geom": "wall", "shift_m": [0, float("nan"), 0]}, "move[0].shift_m", "finite"),
+    ({"after_trial": 3, "geom": "wall", "shift": [0, 0.03, 0]}, "move[0].shift", "unknown field"),
+])
+def test_bad_moves_are_refused(move, field, words):
+    with pytest.raises(TaskError) as e:
+        task_from_dict(move_task([move]), "t.toml")
+    assert len(e.value.problems) >= 1 and e.value.problems[0][0] == field and words in e.value.problems[0][1]
