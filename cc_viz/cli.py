@@ -11,6 +11,7 @@ import tyro
 
 DEFAULT_TASK = "three_contacts"
 DEFAULT_TRIALS = 5
+GENERATED_DIR = pathlib.Path("runs") / "generated"
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,12 @@ class Args:
     task: Optional[str] = None
     """A built-in task name (zigzag, approach, three_contacts) or the path of a task file (.toml).
     Default three_contacts (or, with --resume, the resumed run's task)."""
+    generated: Optional[int] = None
+    """Run the generated task of this seed (cc_viz.generate) instead of --task: its files are
+    written to runs/generated/generated_<seed>.toml/.xml and run as --task would run them."""
+    write_generated: Optional[int] = None
+    """Write the generated task of this seed as TOML + XML into --out (default runs/generated)
+    and exit."""
     trials: Optional[int] = None
     """Number of trials (headless; default 5, or with --resume the rest of the resumed run)."""
     seed: Optional[int] = None
