@@ -170,3 +170,58 @@ def test_bad_moves_are_refused(move, field, words):
     with pytest.raises(TaskError) as e:
         task_from_dict(move_task([move]), "t.toml")
     assert len(e.value.problems) >= 1 and e.value.problems[0][0] == field and words in e.value.problems[0][1]
+
+
+# ----------------------------------------------------------------------------- the benchmark's judge
+def bench():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[2] / "benchmarks" / "bench_tasks.py"
+    spec = importlib.util.spec_from_file_location("bench_tasks", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def perfect_summary(g: gen_mod.Generated, n: int, times=None) -> dict:
+    """A summary.json as a flawless run of n trials would write it."""
+    trials = []
+    for k in range(1, n + 1):
+        contacts = []
+        for t, c in zip(g.truth_at(k), g.task.contacts):
+            contacts.append({"name": t.name, "detected": True, "surface": t.surface,
+                             "measured_position_m": list(t.point_m), "impact_force_n": c.target_force_n + 0.5,
+                             "target_force_n": c.target_force_n, "force_error_n": 0.5})
+        trials.append({"index": k, "status": "ok", "completion_time_s": (times or [10.0] + [7.0] * n)[k - 1],
+                       "contacts": contacts})
+    filters = {t.name: {"mean": list(t.point_m)} for t in g.truth_at(n)}
+    return {"trials": trials, "learned": {"filters": filters}, "runner": {}}
+
+
+def test_judge_passes_a_perfect_run_and_names_each_failure():
+    b, g = bench(), gen(1)  # two contacts, no move
+    assert not g.moved
+    assert b.evaluate(perfect_summary(g, 3), g)["success"]
+    s = perfect_summary(g, 3)
+    s["trials"][1]["contacts"][1]["measured_position_m"][g.truth[1].axis] += 0.015
+    s["trials"][2]["contacts"][0]["force_error_n"] = 2.5
+    for k in (1, 2):
+        s["trials"][k]["status"] = f"aborted: torques saturated for {50 + k} ms"
+    r = b.evaluate(s, g)
+    assert not r["success"] and r["aborted_trials"] == 2 and r["repeated_failures"] == 1  # same status twice
+    assert r["causes"] == ["last impact force > 2 N off (support)", "position > 1 cm off (wall)",
+                           "trial aborted: torques saturated for # ms"]
+    slow = perfect_summary(g, 3, times=[10.0, 9.0, 8.0])  # 20 % faster only
+    assert b.evaluate(slow, g)["causes"] == ["completion time drop < 25 %"]
+
+
+def test_judge_uses_the_moved_truth_after_the_move():
+    b = bench()
+    g = gen(next(s for s in SEEDS if gen(s).moved))
+    n = gen_mod.MOVE_AFTER_TRIAL + 2
+    s = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 12.0, 8.0])  # slower again after the move, then 33 % down
+    r = b.evaluate(s, g)
+    assert r["success"] and r["time_drop_from_trial"] == gen_mod.MOVE_AFTER_TRIAL + 1
+    s["learned"]["filters"] = {t.name: {"mean": list(t.point_m)} for t in g.truth}  # the belief never moved
+    assert any(c.startswith("final belief > 1 cm off") for c in b.evaluate(s, g)["causes"])

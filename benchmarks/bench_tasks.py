@@ -1,0 +1,198 @@
+"""Generated-task benchmark: the framework and both baselines on generated tasks 0..N-1, judged
+against the generator's geometric truth (issue 14).
+
+    python benchmarks/bench_tasks.py [--tasks 50] [--trials 6] [--jobs all cores] [--json FILE]
+
+Every (task, controller) is one run in a worker process (cc_viz/runner.py). A run is judged only
+from its summary dict (what summary.json holds) and ``generate(seed)``'s truth, so any saved run
+can be judged the same way (:func:`evaluate`). A task succeeds for a controller when
+
+1. every trial's status is "ok";
+2. in every trial every contact is detected, on the surface it expects, with the measured
+   (noisy-encoder) tip position along the contact's approach axis within 1 cm of the truth for
+   that trial (after a scheduled move: the moved truth);
+3. the final belief mean (``learned.filters``) along that axis is within 1 cm of the last trial's truth;
+4. the last trial's impact force of every contact is within 2 N of its target;
+5. completion time drops >= 25 % from trial 1 to the last trial; for a task with a move, from the
+   first trial after the move to the last (not judged when that is the last trial itself).
+
+Baselines learn nothing, so they mostly fail 3 and 5; they are reported for their forces and faults.
+Per trial, a *failure* is a non-ok status, a missed contact, a contact on the wrong surface, a
+measured position > 1 cm off, or an impact above 3x the target; a *repeated failure* is the same
+failure (same status, or same kind on the same contact) in two consecutive trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import pathlib
+import re
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # this checkout's cc_viz
+
+import numpy as np  # noqa: E402
+
+from cc_viz.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
+from cc_viz.runner import Run, run_many  # noqa: E402
+
+CONTROLLERS = ("framework", "reactive", "cautious")
+POSITION_TOL_M = 0.01
+FORCE_TOL_N = 2.0
+TIME_DROP = 0.25
+EXCESSIVE_IMPACT = 3.0  # x target
+
+
+def _status_kind(status: str) -> str:
+    """A status without its numbers: 'aborted: torques saturated for # ms'."""
+    return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", status)[:80]
+
+
+def _role(name: str) -> str:
+    return "support" if name in ("table", "platform") else name
+
+
+def evaluate(summary: dict, gen: Generated) -> dict:
+    """Judge one run (its summary dict) against the generated task's truth; per-task details."""
+    if "error" in summary.get("runner", {}) or not summary.get("trials"):
+        why = summary.get("runner", {}).get("error", "no trials")
+        return {"seed": gen.seed, "success": False, "causes": [f"run error: {why}"[:120]], "trials": [],
+                "trial_failures": [], "repeated_failures": 0, "aborted_trials": 0}
+    trials = summary["trials"]
+    n = len(trials)
+    causes: set[str] = set()
+    per_trial, trial_failures = [], []
+    for t in trials:
+        k = t["index"]
+        truth = {c.name: c for c in gen.truth_at(k)}
+        fails = set()
+        if t["status"] != "ok":
+            fails.add(("status", _status_kind(t["status"])))
+            causes.add(f"trial {_status_kind(t['status'])}")
+        contacts = []
+        for c in t["contacts"]:
+            tr = truth[c["name"]]
+            err = None if c["measured_position_m"] is None else c["measured_position_m"][tr.axis] - tr.coordinate_m
+            ratio = None if c["impact_force_n"] is None else c["impact_force_n"] / c["target_force_n"]
+            role = _role(c["name"])
+            if not c["detected"]:
+                fails.add(("missed", c["name"]))
+                causes.add(f"missed ({role})")
+            elif c["surface"] != tr.surface:
+                fails.add(("wrong surface", c["name"]))
+                causes.add(f"wrong surface ({role})")
+            elif abs(err) > POSITION_TOL_M:
+                fails.add(("position off", c["name"]))
+                causes.add(f"position > 1 cm off ({role})")
+            if ratio is not None and ratio > EXCESSIVE_IMPACT:
+                fails.add(("impact > 3x target", c["name"]))
+            contacts.append({"name": c["name"], "detected": c["detected"], "surface": c["surface"],
+                             "position_error_m": err, "impact_force_n": c["impact_force_n"],
+                             "target_force_n": c["target_force_n"], "impact_over_target": ratio})
+        per_trial.append({"index": k, "status": t["status"], "completion_time_s": t["completion_time_s"],
+                          "contacts": contacts})
+        trial_failures.append(sorted(" ".join(f) for f in fails))
+    last = trials[-1]
+    truth_last = {c.name: c for c in gen.truth_at(n)}
+    belief_err = {}
+    for name, f in summary["learned"]["filters"].items():
+        tr = truth_last[name]
+        belief_err[name] = f["mean"][tr.axis] - tr.coordinate_m
+        if abs(belief_err[name]) > POSITION_TOL_M:
+            causes.add(f"final belief > 1 cm off ({_role(name)})")
+    force_err = {}
+    for c in last["contacts"]:
+        force_err[c["name"]] = c["force_error_n"]
+        if c["force_error_n"] is None or abs(c["force_error_n"]) > FORCE_TOL_N:
+            causes.add(f"last impact force > 2 N off ({_role(c['name'])})")
+    first = MOVE_AFTER_TRIAL + 1 if gen.moved and n > MOVE_AFTER_TRIAL else 1
+    drop = None
+    if n > first:
+        t0, t1 = trials[first - 1]["completion_time_s"], last["completion_time_s"]
+        drop = 1.0 - t1 / t0
+        if drop < TIME_DROP:
+            causes.add("completion time drop < 25 %")
+    repeated = sum(len(set(a) & set(b)) for a, b in zip(trial_failures, trial_failures[1:]))
+    return {"seed": gen.seed, "contacts": [c.name for c in gen.truth], "moved": gen.moved, "success": not causes,
+            "causes": sorted(causes), "time_drop": drop, "time_drop_from_trial": first,
+            "final_belief_error_m": belief_err, "force_error_last_n": force_err,
+            "aborted_trials": sum(t["status"].startswith(("aborted", "error")) for t in trials),
+            "repeated_failures": repeated, "trial_failures": trial_failures, "trials": per_trial}
+
+
+def aggregate(tasks: list[dict]) -> dict:
+    """Per-controller numbers (the JSON's documented keys) from the per-task evaluations."""
+    f_last = [abs(v) for t in tasks for v in t.get("force_error_last_n", {}).values() if v is not None]
+    ratios = [c["impact_over_target"] for t in tasks for tr in t["trials"][1:] for c in tr["contacts"]
+              if c["impact_over_target"] is not None]
+    causes = collections.Counter(c for t in tasks if not t["success"] for c in t["causes"])
+
+    def q(p):
+        return float(np.percentile(f_last, p)) if f_last else None
+
+    return {"tasks": len(tasks), "success_rate": sum(t["success"] for t in tasks) / max(1, len(tasks)),
+            "force_error_last_n": {"median": q(50), "p90": q(90), "max": max(f_last) if f_last else None,
+                                   "missing": sum(v is None for t in tasks for v in t.get("force_error_last_n", {}).values())},
+            "max_impact_over_target_after_trial_1": max(ratios) if ratios else None,
+            "aborted_trials": sum(t["aborted_trials"] for t in tasks),
+            "repeated_failures": sum(t["repeated_failures"] for t in tasks),
+            "failures_by_cause": dict(causes.most_common())}
+
+
+def table(result: dict) -> str:
+    head = (f"{'controller':<10} {'tasks':>5} {'success':>7}  {'|F-Fd| last: med  p90  max N':>28}  "
+            f"{'max F/Fd t>1':>12} {'aborted':>7} {'repeated':>8}")
+    rows = [head, "-" * len(head)]
+    for name, r in result["controllers"].items():
+        f = r["force_error_last_n"]
+        fs = "-" if f["median"] is None else f"{f['median']:.2f} {f['p90']:.2f} {f['max']:.2f}"
+        mr = r["max_impact_over_target_after_trial_1"]
+        rows.append(f"{name:<10} {r['tasks']:>5} {r['success_rate'] * 100:>6.0f}%  {fs:>28}  "
+                    f"{'-' if mr is None else f'{mr:.2f}':>12} {r['aborted_trials']:>7} {r['repeated_failures']:>8}")
+    rows.append("")
+    for name, r in result["controllers"].items():
+        rows.append(f"{name} failures by cause (tasks): " + (", ".join(f"{c} {k}" for c, k in r["failures_by_cause"].items()) or "none"))
+        bad = [t["seed"] for t in r["per_task"] if not t["success"]]
+        rows.append(f"  failed seeds: {bad}")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", type=int, default=50, help="generated tasks 0..N-1 (default 50)")
+    ap.add_argument("--trials", type=int, default=6, help="trials per run (default 6)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
+    ap.add_argument("--json", type=pathlib.Path, default=None, help="write the results here")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default all three)")
+    a = ap.parse_args(argv)
+    controllers = [c for c in a.controllers.split(",") if c]
+    gens = {s: generate(s) for s in range(a.tasks)}
+    runs = [Run(generated=s, controller=c, trials=a.trials) for s in gens for c in controllers]
+    t0 = time.perf_counter()
+
+    def progress(i, n, s):
+        r = s["runner"]
+        print(f"[{i}/{n}] {r['label']} {r['wall_s']:.0f} s{' ERROR ' + r['error'] if 'error' in r else ''}",
+              file=sys.stderr, flush=True)
+
+    summaries = run_many(runs, jobs=a.jobs, progress=progress)
+    wall = time.perf_counter() - t0
+    per = collections.defaultdict(list)
+    for run, s in zip(runs, summaries):
+        per[run.controller].append(evaluate(s, gens[run.generated]))
+    result = {"config": {"tasks": a.tasks, "trials": a.trials, "jobs": a.jobs, "controllers": controllers},
+              "wall_s": wall, "controllers": {c: {**aggregate(per[c]), "per_task": per[c]} for c in controllers}}
+    print(table(result))
+    print(f"\n{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {wall:.0f} s wall")
+    if a.json:
+        a.json.write_text(json.dumps(result, indent=1))
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
