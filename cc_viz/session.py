@@ -849,7 +849,9 @@ def _row(t: dict, controller: str) -> Row:
                       "impact_force_n": nan if c["impact_force_n"] is None else c["impact_force_n"],
                       "target_force_n": c["target_force_n"], "approach_velocity_mps": c["approach_velocity_mps"],
                       "belief_std_m": max(c["belief_std_m"]),
-                      "prediction_error_m": nan if c["prediction_error_m"] is None else c["prediction_error_m"]}
+                      "prediction_error_m": nan if c["prediction_error_m"] is None else c["prediction_error_m"],
+                      "rejected": tuple((d["time_s"], d["reason"]) for d in c.get("rejected_detections", ())),
+                      "belief_update": c.get("belief_update", "")}
                      for c in t["contacts"])
     return Row(index=t["index"], status=t["status"], controller=t.get("controller", controller),
                completion_time_s=t["completion_time_s"], transition_time_s=t["transition_time_s"],

@@ -43,6 +43,8 @@ MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _ZERO3 = np.zeros(3)
+TOUCH_TRAVEL_M = 0.005  # a "touch" the tool moves on from by this much was none [m]
+TOUCH_LOOKBACK = 150  # steps (ms) before first touch the touch speed is taken from (the settle time)
 BASELINE_S = 0.1  # time constant of the force baseline that first touch is measured against [s]
 
 
@@ -81,6 +83,8 @@ class Settings:
         confirm_s: a detection outside the gate is accepted only if the tool stays blocked by it
             this long (a surface far from where it was believed), else it is rejected [s].
         late_limit_m: a late contact is searched for this far past its segment's end [m].
+        slide_start_m: while in contact, no new contact is detected in a segment's first this
+            much of path [m] (breaking away from static friction stops the tool too).
     """
 
     # No defaults here for what a task file sets: task.ControllerSettings is their one source
@@ -102,6 +106,7 @@ class Settings:
     gate_slack_m: float = 0.02
     confirm_s: float = 0.1
     late_limit_m: float = 0.15
+    slide_start_m: float = 0.01
 
 
 @dataclass
@@ -272,6 +277,10 @@ class Trial:
         self._saturated_steps = 0
         self._f_filt = self._f_base = 0.0  # filtered force along the motion, its baseline [N]
         self._v_along = 0.0                # measured speed along the segment [m/s]
+        self._v_free = 0.0                 # ... coming in, before first touch [m/s]
+        self._p_along = self._touch_p = 0.0  # tool position along the segment, now and at touch [m]
+        self._v_recent = np.zeros(TOUCH_LOOKBACK)
+        self._v_k = 0
         self._f_before = np.zeros(3)       # the correction of the force before this contact [N]
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch
         self._candidate_rejected: str | None = None
@@ -306,6 +315,7 @@ class Trial:
         self._reset_touch()
         self._ext_s = self._ext_v = 0.0
         self._ext_started = False
+        self._s_path = 0.0
         if self.seg_length <= 1e-9:
             return  # a hold: stay put for the segment's duration
         one = build_trajectory(self.seg_start_p, seg.waypoint.quat_wxyz, [seg.waypoint], dt=self.sim.dt)
@@ -366,6 +376,7 @@ class Trial:
             # sample, no interpolation.
             k = min(int(round(tau / timing.dt)), len(timing.t) - 1)
             s, v, a = float(timing.s[k]), float(timing.v[k]), float(timing.a[k])
+            self._s_path = s
         elif self.seg_expects is not None:
             s, v, a = self._extend(tau - timing.t_end)
         else:
@@ -468,7 +479,8 @@ class Trial:
         self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
         if self.seg_contact_t is None:  # after detection the model of the new mode would skew it
             self._f_before = self._f_corrected - f_meas
-        self._measure_touch(f_meas + self._f_before, float(xd.dot(self.seg_dir)))
+        self._p_along = float(terms.p.dot(self.seg_dir))
+        self._measure_touch(f_meas + self._f_before, float(xd.dot(self.seg_dir)), v_path)
         self._detect(self._f_corrected, v_path, float(xd.dot(self.seg_dir)))
         self._advance_segment()
 
@@ -529,17 +541,19 @@ class Trial:
 
     def _reset_touch(self) -> None:
         self._f_filt = self._f_base = 0.0
+        self._v_recent[:] = 0.0
         self._touch_q = None
         self._above_since = None
         self._candidate_rejected = None
 
-    def _measure_touch(self, f_corrected: np.ndarray, v_along: float) -> None:
+    def _measure_touch(self, f_corrected: np.ndarray, v_along: float, v_path: float) -> None:
         """The one impact-force measurement. The force along the motion (existing contacts'
         prediction removed) is low-pass filtered; a slow baseline of it follows what sliding on the
-        existing contacts leaves (friction the forward model has not learned yet). First touch is
+        existing contacts leaves (friction the forward model has not learned yet) while the tool
+        slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
         where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
-        is the peak of that rise over ``impact_window_s`` from first touch. A rise that falls back,
-        or that no detection candidate follows within 50 ms, was not a touch."""
+        is the peak of that rise over ``impact_window_s`` from first touch. A touch after which the
+        tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction)."""
         name = self.seg_expects
         if name is None:
             return
@@ -550,12 +564,18 @@ class Trial:
         rise = self._f_filt - self._f_base
         if self.seg_contact_t is None:
             if self._touch_q is None:
+                # The speed it comes in with: the fastest of the last TOUCH_LOOKBACK steps (a
+                # slow touch may stop the tool before the force reaches the touch level).
+                self._v_recent[self._v_k % TOUCH_LOOKBACK] = v_along
+                self._v_k += 1
+                self._v_free = float(self._v_recent.max())
                 if rise > st.touch_level_n:
-                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = self.t, v_along, rise
+                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = self.t, self._v_free, rise
                     self._touch_q = self.sim.measured_joint_angles()
-                else:
+                    self._touch_p = self._p_along
+                elif self.contact_axes.any() and v_along >= 0.5 * v_path:
                     self._f_base += (self._f_filt - self._f_base) * min(self.sim.dt / BASELINE_S, 1.0)
-            elif rise < 0.5 * st.touch_level_n or (self._above_since is None and self.t - r.touch_time_s > 0.05):
+            elif self._above_since is None and self._p_along - self._touch_p > TOUCH_TRAVEL_M:
                 self._touch_q = None
                 self._f_base = min(self._f_filt, self._f_base + rise)
                 r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
@@ -574,19 +594,26 @@ class Trial:
         # The environment's reaction opposes the motion. While already in contact friction does
         # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
         along = -float(f_corrected @ self.seg_dir)
-        stopped = not self.contact_axes.any() or (v_path > 1e-3 and v_along < 0.5 * v_path)
+        in_contact = bool(self.contact_axes.any())
+        if in_contact and self._s_path < st.slide_start_m:
+            return  # a slide's first mm: breaking away from friction looks like being stopped
+        stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
         if along > st.contact_threshold_n and stopped:
             if self._above_since is None:
                 self._above_since = self.t
             held = self.t - self._above_since
             if held >= st.debounce_s:
-                if self._in_gate(name):
+                d2 = self._innovation(name)
+                if d2 <= st.lam:  # where the belief expects it
                     self._on_contact(name)
-                elif held >= st.confirm_s:
+                elif d2 <= st.gate_chi2 and held >= 0.5 * st.confirm_s:  # away from it: held longer
+                    self._on_contact(name)
+                elif held >= st.confirm_s:  # far outside the gate: only a tool blocked this long
                     self.results[name].outside_gate = True
                     self._on_contact(name)
                 else:
-                    self._candidate_rejected = "outside the belief's gate, and the tool moved on"
+                    self._candidate_rejected = ("outside the belief's gate, and the tool moved on" if d2 > st.gate_chi2
+                                                else "outside the region, and the tool moved on")
             return
         if self._above_since is not None and self.t - self._above_since >= st.debounce_s:
             self._reject(name, self._candidate_rejected or "force without the tool stopped")
@@ -598,20 +625,22 @@ class Trial:
         if len(rejected) < 20:  # a bounded log: sliding friction can do this repeatedly
             rejected.append((round(self.t, 4), reason))
 
-    def _in_gate(self, name: str) -> bool:
-        """The innovation gate against the belief the trial planned with."""
+    def _innovation(self, name: str) -> float:
+        """Squared Mahalanobis distance of the measured tool position from the belief the trial
+        planned with, its covariance widened by the gate's slack."""
         b = self.beliefs[name]
         y = self.dyn.forward(self.sim.measured_joint_angles())[0]
         v = y - b.mean
         S = b.cov + self.settings.gate_slack_m**2 * np.eye(3)
-        return float(v @ np.linalg.solve(S, v)) <= self.settings.gate_chi2
+        return float(v @ np.linalg.solve(S, v))
 
     def _on_contact(self, name: str) -> None:
         sim, r = self.sim, self.results[name]
         r.detected, r.time_s = True, self.t
         if self._touch_q is None:  # the filtered force had not reached the touch level yet
             r.touch_time_s, r.impact_force_n = self.t, max(self._f_filt - self._f_base, 0.0)
-            r.touch_velocity_mps = self._v_along
+            r.touch_velocity_mps = self._v_free
+            self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
         q_meas = self._touch_q if self._touch_q is not None else sim.measured_joint_angles()
         r.measured_position_m = self.dyn.forward(q_meas)[0]  # where it first touched
         r.true_position_m = sim.ee_position()

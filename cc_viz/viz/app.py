@@ -409,11 +409,17 @@ def results_markdown(snap: Snapshot, last: int = 25) -> str:
                              f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
             else:
                 cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
+            if c.get("rejected"):
+                cells[-1] += f", {len(c['rejected'])} rejected"
         status = r.status if len(r.status) < 40 else r.status[:37] + "..."
         lines.append(f"| {r.index} | {status} | {r.controller} | {r.completion_time_s:.2f} | "
                      f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
     if len(snap.rows) > last:
         lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
+    rejected = [f"{c['name']} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.get("rejected", ())]
+    if rejected:  # refused detections of the last trial, with why (issue 14: shown, not silently dropped)
+        lines.append(f"\nTrial {snap.rows[-1].index}, detections refused: " + "; ".join(rejected[:6])
+                     + (f" (+{len(rejected) - 6} more)" if len(rejected) > 6 else ""))
     return "\n".join(lines) + _saved_text(snap)
 
 
