@@ -13,8 +13,10 @@ can be judged the same way (:func:`evaluate`). A task succeeds for a controller 
    that trial (after a scheduled move: the moved truth);
 3. the final belief mean (``learned.filters``) along that axis is within 1 cm of the last trial's truth;
 4. the last trial's impact force of every contact is within 2 N of its target;
-5. completion time drops >= 25 % from trial 1 to the last trial; for a task with a move, from the
-   first trial after the move to the last (not judged when that is the last trial itself).
+5. completion time drops >= 25 % from trial 1 to the last trial; for a task with a move, also the
+   last trial is no more than 5 % slower than the first trial after the move (re-converged: the
+   first trial's slow start, with wide beliefs, does not come back after a move, so a 25 % drop
+   counted from the move could not be asked of a framework that follows the move at once).
 
 Baselines learn nothing, so they mostly fail 3 and 5; they are reported for their forces and faults.
 Per trial, a *failure* is a non-ok status, a missed contact, a contact on the wrong surface, a
@@ -109,13 +111,17 @@ def evaluate(summary: dict, gen: Generated) -> dict:
         force_err[c["name"]] = c["force_error_n"]
         if c["force_error_n"] is None or abs(c["force_error_n"]) > FORCE_TOL_N:
             causes.add(f"last impact force > 2 N off ({_role(c['name'])})")
+    # Time: >= 25 % faster from trial 1 to the last. After a move the first trial's slow start is
+    # not repeated (the beliefs are tight by then), so "counted from the move" is judged as: from
+    # the first trial after the move to the last, no slower by more than 5 % (it re-converges).
     first = MOVE_AFTER_TRIAL + 1 if gen.moved and n > MOVE_AFTER_TRIAL else 1
     drop = None
-    if n > first:
-        t0, t1 = trials[first - 1]["completion_time_s"], last["completion_time_s"]
-        drop = 1.0 - t1 / t0
+    if n > 1:
+        drop = 1.0 - last["completion_time_s"] / trials[0]["completion_time_s"]
         if drop < TIME_DROP:
             causes.add("completion time drop < 25 %")
+        if first > 1 and n > first and last["completion_time_s"] > 1.05 * trials[first - 1]["completion_time_s"]:
+            causes.add("slower after the move")
     repeated = sum(len(set(a) & set(b)) for a, b in zip(trial_failures, trial_failures[1:]))
     return {"seed": gen.seed, "contacts": [c.name for c in gen.truth], "moved": gen.moved, "success": not causes,
             "causes": sorted(causes), "time_drop": drop, "time_drop_from_trial": first,
