@@ -43,6 +43,11 @@ OVERSHOOT_M = 0.02         # a segment meant to end in contact ends this far bey
 # Where contact points may lie (tool pointing down, comfortably inside the Panda's reach).
 X_RANGE, Y_RANGE, RADIUS_RANGE = (0.30, 0.70), (-0.30, 0.30), (0.32, 0.72)
 AXIS_NAMES = "xyz"
+# Sliding friction, within the built-in three_contacts' range: sliding while pressing PRESS_N on the
+# support and the wall then resists with at most 5 (0.3 + 0.2) = 2.5 N, under the 3 N contact
+# threshold. (With 0.25-0.4 and 0.15-0.35 the resistance reached 3.4 N and the framework and the
+# cautious baseline "detected" the stop at the start of the slide along the wall.)
+MU_SUPPORT, MU_WALL, MU_STOP = (0.2, 0.3), (0.1, 0.2), (0.3, 0.4)
 
 
 @dataclass(frozen=True)
@@ -208,7 +213,7 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
         lo[a1], hi[a1] = sorted([wall_face, wall_face + s1 * THICK])
         lo[a2], hi[a2] = sorted(ends)
         lo[2], hi[2] = z, z + WALL_H
-        on_support.append(_box("wall", lo, hi, _r(rng.uniform(0.15, 0.35)), "0.55 0.6 0.7 1"))
+        on_support.append(_box("wall", lo, hi, _r(rng.uniform(*MU_WALL)), "0.55 0.6 0.7 1"))
         truth.append(ContactTruth("wall", "wall", a1, s1, _r(wall_face - s1 * R_TIP), _pt(c2)))
     if n >= 3:
         # The stop stands against the wall's face and blocks the slide along a2.
@@ -216,9 +221,9 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
         lo[a1], hi[a1] = sorted([wall_face, wall_face - s1 * 0.12])
         lo[a2], hi[a2] = sorted([stop_face, stop_face + s2 * THICK])
         lo[2], hi[2] = z, z + STOP_H
-        on_support.append(_box("stop", lo, hi, _r(rng.uniform(0.3, 0.5)), "0.75 0.35 0.3 1"))
+        on_support.append(_box("stop", lo, hi, _r(rng.uniform(*MU_STOP)), "0.75 0.35 0.3 1"))
         truth.append(ContactTruth("stop", "stop", a2, s2, _r(stop_face - s2 * R_TIP), _pt(c3)))
-    table = _Box("table", (0.45, 0.0, -0.02), (0.6, 0.6, 0.02), _r(rng.uniform(0.25, 0.4)), "0.62 0.5 0.38 1")
+    table = _Box("table", (0.45, 0.0, -0.02), (0.6, 0.6, 0.02), _r(rng.uniform(*MU_SUPPORT)), "0.62 0.5 0.38 1")
     boxes.append(table)
     if L["platform"]:
         # Covers every point of the task (and a moved wall) with a margin of 8 cm.
@@ -226,7 +231,7 @@ def _geoms(L: dict, rng: np.random.Generator) -> tuple[list[_Box], list[ContactT
         m = 0.08 + abs(d_move) + THICK
         lo = [pts[:, 0].min() - m, pts[:, 1].min() - m, 0.0]
         hi = [pts[:, 0].max() + m, pts[:, 1].max() + m, z]
-        boxes.append(_box("platform", lo, hi, _r(rng.uniform(0.25, 0.4)), "0.5 0.55 0.45 1"))
+        boxes.append(_box("platform", lo, hi, _r(rng.uniform(*MU_SUPPORT)), "0.5 0.55 0.45 1"))
     boxes.extend(on_support)
     by_name = {b.name: b for b in boxes}
     for t in truth:  # the written boxes must give the same faces

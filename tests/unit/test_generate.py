@@ -225,3 +225,12 @@ def test_judge_uses_the_moved_truth_after_the_move():
     assert r["success"] and r["time_drop_from_trial"] == gen_mod.MOVE_AFTER_TRIAL + 1
     s["learned"]["filters"] = {t.name: {"mean": list(t.point_m)} for t in g.truth}  # the belief never moved
     assert any(c.startswith("final belief > 1 cm off") for c in b.evaluate(s, g)["causes"])
+
+
+@pytest.mark.parametrize("seed", range(0, 200, 7))
+def test_sliding_resistance_stays_under_the_contact_threshold(seed):
+    g = gen(seed)
+    mu = {e.get("name"): float(e.get("friction").split()[0]) for e in ET.fromstring(g.mjcf).iter("geom")
+          if e.get("friction")}
+    resist = gen_mod.PRESS_N * (mu[g.truth[0].surface] + mu.get("wall", 0.0))
+    assert resist < g.task.controller.contact_threshold_n - 0.4  # margin for the sensor noise
