@@ -16,6 +16,7 @@ Pure numpy; no simulator imports.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -33,6 +34,10 @@ TRUST_SLOPE = (20.0, 2000.0)
 """Physically plausible impact-force slopes [N/(m/s)] (a stiff tool on a table is ~150)."""
 TRUST_RMS_N = 1.0
 """Residual RMS a trusted fit may have at least [N] (the filtered sensor noise is ~0.2 N)."""
+TRUST_SLOPE_SE = 0.25
+"""A trusted fit's slope has a standard error of at most this fraction of it."""
+TRUST_NOISE_N = 0.3
+"""Impact-force scatter assumed at least [N] when judging the slope's standard error."""
 
 DISTINCT_VELOCITY_TOL = 1e-6
 """Two approach velocities closer than this [m/s] count as the same velocity for the fit."""
@@ -144,8 +149,15 @@ class ImpactModel:
         if not TRUST_SLOPE[0] <= fit.slope <= TRUST_SLOPE[1]:
             return None
         v, f = np.array(self._v), np.array(self._f)
-        rms = float(np.sqrt(np.mean((f - (fit.slope * v + fit.intercept)) ** 2)))
-        return fit if rms <= max(TRUST_RMS_N, 0.15 * float(np.mean(np.abs(f)))) else None
+        resid = f - (fit.slope * v + fit.intercept)
+        rms = float(np.sqrt(np.mean(resid**2)))
+        if rms > max(TRUST_RMS_N, 0.15 * float(np.mean(np.abs(f)))):
+            return None
+        # The slope must be known: its standard error within TRUST_SLOPE_SE of it (points a hair
+        # apart give any slope; the noise floor keeps an exact-looking fit honest).
+        sxx = float(np.sum((v - v.mean()) ** 2))
+        s2 = max(float(resid @ resid) / max(fit.n - 2, 1), TRUST_NOISE_N**2)
+        return fit if math.sqrt(s2 / sxx) <= TRUST_SLOPE_SE * fit.slope else None
 
     def velocity_for(
         self, force_target: float, current_v: float, beta: float, v_min: float, v_max: float

@@ -18,7 +18,9 @@ Belief (paper Eq. 1, made safe):
 Approach velocity (paper Eq. 4 and Table 1, made safe):
   - Each pair records the speed measured along the approach at first touch, not the command.
   - The force-velocity line is used only when trustworthy (:meth:`ImpactModel.trusted_fit`), else
-    Eq. 4, and Eq. 4 only when the contact was met at the approach velocity.
+    Eq. 4, and Eq. 4 only when the contact was met at the approach velocity. Its slope gives a
+    Newton step from this trial's own (velocity, force) point, so a stale intercept (a surface
+    that moved, a curved relation) cannot pull the velocity away from a force already on target.
   - An impact above the contact's maximum lowers the velocity (also in a failed trial).
   - Each trial changes the velocity by at most ``MAX_STEP_RATIO`` of itself, and never to one
     whose predicted impact exceeds the maximum (:func:`safe_velocity`).
@@ -130,7 +132,11 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
     """
     at_speed = math.isfinite(touch_speed) and abs(touch_speed - v_cmd) <= SAME_SPEED_TOL * v_cmd
     fit = model.trusted_fit() if rule == "auto" else None
-    if fit is not None:
+    if fit is not None and at_speed:
+        # Newton step with the fitted slope from this trial's own point: the line's intercept may
+        # be stale (a moved surface, curvature away from the data), its slope is what is known.
+        v, how = v_cmd + (target_n - impact_n) / fit.slope, "fit (slope)"
+    elif fit is not None:  # met off the approach speed: only the line says what v_cmd gives
         v, how = (target_n - fit.intercept) / fit.slope, "fit"
     elif at_speed or rule == "update":
         v, how = v_cmd + beta * (target_n - impact_n), "update"
