@@ -199,7 +199,7 @@ class Experiment:
             self.discard_trial()  # the forward model's online learning of a failed trial is undone
         else:
             self._forward_model_before = None
-        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}
+        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}  # aborted too
         self.trials.append(trial_dict(index, record, self.task, outcomes))
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
@@ -222,12 +222,17 @@ class Experiment:
                 belief = learning.update_belief(f, res.measured_position_m, r_std, lam)
                 v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
                     else res.approach_velocity_mps
-                model.add(v_touch, res.impact_force_n)
+                # A tool already (nearly) at rest when it touched made no impact: no pair to learn.
+                impact = v_touch >= learning.MIN_IMPACT_SPEED_RATIO * v_cmd
+                if impact:
+                    model.add(v_touch, res.impact_force_n)
                 vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
                                              c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
                                              ctrl.v_max_mps, self.velocity_rule)
+                if not impact:
+                    vel = learning.VelocityOutcome(v_cmd, "kept (the tool was at rest when it touched)")
                 entry = {"belief_update": belief.kind, "measurement_std_m": belief.measurement_std_m,
-                         "pair": [v_touch, res.impact_force_n]}
+                         "pair": [v_touch, res.impact_force_n] if impact else None}
             elif failed and reached:
                 reached = False
                 touched = bool(np.isfinite(res.touch_time_s))  # touched, but the trial failed on it
@@ -314,10 +319,11 @@ class Experiment:
 
 
 def learns_from(record: TrialRecord | str) -> bool:
-    """A trial (its record or status) that was aborted or failed teaches nothing: what came before
-    it is kept as it was."""
+    """Whether a trial (its record or status) teaches anything. One that raised (a bug: status
+    "error") teaches nothing; an aborted, timed-out or missed one teaches what it can
+    (``Experiment._learn_contacts``), so no failure repeats unchanged."""
     status = record if isinstance(record, str) else record.status
-    return not status.startswith(("aborted", "error"))
+    return not status.startswith("error")
 
 
 def trial_dict(index: int, r: TrialRecord, task: Task, learned: dict[str, dict] | None = None) -> dict:

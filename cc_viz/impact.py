@@ -28,6 +28,8 @@ __all__ = ["DISTINCT_VELOCITY_TOL", "ImpactFit", "ImpactModel", "update_velocity
 MIN_FIT_SPAN_MPS = 0.01
 """The fit sets the approach velocity only once the tried velocities span this much [m/s]."""
 
+TRUST_WINDOW = 8
+"""A trusted fit uses only the most recent this many pairs."""
 TRUST_MIN_POINTS = 3
 """A fit is trusted only with at least this many pairs."""
 TRUST_SLOPE = (20.0, 2000.0)
@@ -127,11 +129,12 @@ class ImpactModel:
         v = np.sort(self._v)
         return 1 + int(np.sum(np.diff(v) > DISTINCT_VELOCITY_TOL))
 
-    def fit(self) -> ImpactFit | None:
-        """Least-squares line through all pairs, or None with fewer than 2 distinct velocities."""
-        if self.n_distinct() < 2:
+    def fit(self, last: int | None = None) -> ImpactFit | None:
+        """Least-squares line through all pairs (the ``last`` ones if given), or None with fewer
+        than 2 distinct velocities."""
+        v, f = np.array(self._v[-last:] if last else self._v), np.array(self._f[-last:] if last else self._f)
+        if len(v) < 2 or np.ptp(v) <= DISTINCT_VELOCITY_TOL:
             return None
-        v, f = np.array(self._v), np.array(self._f)
         X = np.column_stack([v, np.ones_like(v)])
         (slope, intercept), *_ = np.linalg.lstsq(X, f, rcond=None)
         resid = f - (slope * v + intercept)
@@ -140,15 +143,16 @@ class ImpactModel:
         return ImpactFit(float(slope), float(intercept), float(r2), len(v))
 
     def trusted_fit(self) -> ImpactFit | None:
-        """The fit, only when it can be trusted: at least ``TRUST_MIN_POINTS`` pairs whose
+        """The fit of the last ``TRUST_WINDOW`` pairs (the world may have changed since older ones),
+        only when it can be trusted: at least ``TRUST_MIN_POINTS`` pairs whose
         velocities span ``MIN_FIT_SPAN_MPS``, a physically plausible slope (``TRUST_SLOPE``) and
         residuals (RMS) within ``TRUST_RMS_N`` or 15 % of the mean force, whichever is larger."""
-        fit = self.fit()
-        if fit is None or fit.n < TRUST_MIN_POINTS or np.ptp(self._v) < MIN_FIT_SPAN_MPS:
+        fit = self.fit(TRUST_WINDOW)
+        v, f = np.array(self._v[-TRUST_WINDOW:]), np.array(self._f[-TRUST_WINDOW:])
+        if fit is None or fit.n < TRUST_MIN_POINTS or np.ptp(v) < MIN_FIT_SPAN_MPS:
             return None
         if not TRUST_SLOPE[0] <= fit.slope <= TRUST_SLOPE[1]:
             return None
-        v, f = np.array(self._v), np.array(self._f)
         resid = f - (fit.slope * v + fit.intercept)
         rms = float(np.sqrt(np.mean(resid**2)))
         if rms > max(TRUST_RMS_N, 0.15 * float(np.mean(np.abs(f)))):

@@ -48,6 +48,8 @@ TOUCH_DELAY_S = 0.004
 """Travel during the touch filter's delay: speed x this [m] (the force filter's ~3 ms, and a step)."""
 DEFLECTION_M = 0.0005
 """The tip's deflection at the touch level [m] (1 N on a contact of ~2 kN/m)."""
+MIN_IMPACT_SPEED_RATIO = 0.3
+"""A touch slower than this fraction of the commanded approach velocity made no impact."""
 SAME_SPEED_TOL = 0.35
 """Met at the approach velocity: measured touch speed within this fraction of the command."""
 
@@ -135,7 +137,10 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
     if fit is not None and at_speed:
         # Newton step with the fitted slope from this trial's own point: the line's intercept may
         # be stale (a moved surface, curvature away from the data), its slope is what is known.
-        v, how = v_cmd + (target_n - impact_n) / fit.slope, "fit (slope)"
+        # The force this velocity gives: the measurement and the line's prediction averaged, so
+        # one noisy impact moves the velocity half as far.
+        f_est = 0.5 * (impact_n + fit.force_at(v_cmd))
+        v, how = v_cmd + (target_n - f_est) / fit.slope, "fit (slope)"
     elif fit is not None:  # met off the approach speed: only the line says what v_cmd gives
         v, how = (target_n - fit.intercept) / fit.slope, "fit"
     elif at_speed or rule == "update":

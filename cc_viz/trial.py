@@ -43,6 +43,7 @@ MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _ZERO3 = np.zeros(3)
+HIGH_FORCE_FACTOR = 3.0  # a force this many times the threshold blocks the tool: no gate asked
 TOUCH_TRAVEL_M = 0.005  # a "touch" the tool moves on from by this much was none [m]
 TOUCH_LOOKBACK = 150  # steps (ms) before first touch the touch speed is taken from (the settle time)
 BASELINE_S = 0.1  # time constant of the force baseline that first touch is measured against [s]
@@ -83,8 +84,9 @@ class Settings:
         confirm_s: a detection outside the gate is accepted only if the tool stays blocked by it
             this long (a surface far from where it was believed), else it is rejected [s].
         late_limit_m: a late contact is searched for this far past its segment's end [m].
-        slide_start_m: while in contact, no new contact is detected in a segment's first this
-            much of path [m] (breaking away from static friction stops the tool too).
+        slide_start_m: while in contact, no new contact is detected before the tool has moved
+            this far along a segment [m] (a tool held by friction looks stopped too), unless the
+            force is one no friction makes (HIGH_FORCE_FACTOR x the threshold).
     """
 
     # No defaults here for what a task file sets: task.ControllerSettings is their one source
@@ -316,6 +318,7 @@ class Trial:
         self._ext_s = self._ext_v = 0.0
         self._ext_started = False
         self._s_path = 0.0
+        self._seg_p0: float | None = None  # tool position along the segment at its start [m]
         if self.seg_length <= 1e-9:
             return  # a hold: stay put for the segment's duration
         one = build_trajectory(self.seg_start_p, seg.waypoint.quat_wxyz, [seg.waypoint], dt=self.sim.dt)
@@ -480,6 +483,8 @@ class Trial:
         if self.seg_contact_t is None:  # after detection the model of the new mode would skew it
             self._f_before = self._f_corrected - f_meas
         self._p_along = float(terms.p.dot(self.seg_dir))
+        if self._seg_p0 is None:
+            self._seg_p0 = self._p_along
         self._measure_touch(f_meas + self._f_before, float(xd.dot(self.seg_dir)), v_path)
         self._detect(self._f_corrected, v_path, float(xd.dot(self.seg_dir)))
         self._advance_segment()
@@ -595,16 +600,23 @@ class Trial:
         # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
         along = -float(f_corrected @ self.seg_dir)
         in_contact = bool(self.contact_axes.any())
-        if in_contact and self._s_path < st.slide_start_m:
-            return  # a slide's first mm: breaking away from friction looks like being stopped
         stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
+        # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
+        # included, where a tool held by friction also looks stopped).
+        blocked = along > HIGH_FORCE_FACTOR * st.contact_threshold_n
+        if in_contact and self._p_along - self._seg_p0 < st.slide_start_m and not blocked:
+            self._above_since = None
+            return
         if along > st.contact_threshold_n and stopped:
             if self._above_since is None:
                 self._above_since = self.t
             held = self.t - self._above_since
             if held >= st.debounce_s:
                 d2 = self._innovation(name)
-                if d2 <= st.lam:  # where the belief expects it
+                if blocked and d2 > st.gate_chi2:
+                    self.results[name].outside_gate = True
+                    self._on_contact(name)
+                elif d2 <= st.lam or blocked:  # where the belief expects it
                     self._on_contact(name)
                 elif d2 <= st.gate_chi2 and held >= 0.5 * st.confirm_s:  # away from it: held longer
                     self._on_contact(name)
@@ -692,10 +704,10 @@ class Trial:
         # Acceleration and jerk of the end-effector, smoothed over 5 ms to keep sensor-free numbers.
         k = 5
         kernel = np.ones(k) / k
-        vel = np.gradient(s["p"], dt, axis=0) if len(speed) > 2 else np.zeros_like(s["p"])
-        vel = np.stack([np.convolve(vel[:, i], kernel, "same") for i in range(3)], 1)
-        a3 = np.gradient(vel, dt, axis=0) if len(speed) > 2 else np.zeros_like(vel)
-        a3 = np.stack([np.convolve(a3[:, i], kernel, "same") for i in range(3)], 1)
+        smooth = (lambda x: np.stack([np.convolve(x[:, i], kernel, "same") for i in range(3)], 1)) \
+            if len(speed) > 2 * k else (lambda x: x)  # a trial that failed at once has no samples
+        vel = smooth(np.gradient(s["p"], dt, axis=0) if len(speed) > 2 else np.zeros_like(s["p"]))
+        a3 = smooth(np.gradient(vel, dt, axis=0) if len(speed) > 2 else np.zeros_like(vel))
         j3 = np.gradient(a3, dt, axis=0) if len(speed) > 2 else np.zeros_like(a3)
         s["a"] = np.linalg.norm(a3, axis=1)
         edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)

@@ -220,9 +220,13 @@ def test_judge_uses_the_moved_truth_after_the_move():
     b = bench()
     g = gen(next(s for s in SEEDS if gen(s).moved))
     n = gen_mod.MOVE_AFTER_TRIAL + 2
-    s = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 12.0, 8.0])  # slower again after the move, then 33 % down
+    s = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 9.0, 7.0])  # slower again after the move, then re-converged
     r = b.evaluate(s, g)
     assert r["success"] and r["time_drop_from_trial"] == gen_mod.MOVE_AFTER_TRIAL + 1
+    drifting = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 7.0, 7.5])  # 25 % down overall, but 7 % slower since
+    assert b.evaluate(drifting, g)["causes"] == ["slower after the move"]
+    slow = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 12.0, 8.0])  # 33 % down from the move, 20 % overall
+    assert b.evaluate(slow, g)["causes"] == ["completion time drop < 25 %"]
     s["learned"]["filters"] = {t.name: {"mean": list(t.point_m)} for t in g.truth}  # the belief never moved
     assert any(c.startswith("final belief > 1 cm off") for c in b.evaluate(s, g)["causes"])
 
