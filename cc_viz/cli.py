@@ -1,4 +1,5 @@
-"""The command line of ``python app.py``: one flat set of options for the app and headless runs."""
+"""The command line (``cc-viz``, ``python -m cc_viz``, ``python app.py``): one flat set of options for the app
+and headless runs."""
 
 from __future__ import annotations
 
@@ -52,6 +53,19 @@ class Args:
 def parse(argv: list[str] | None = None) -> Args:
     """Parse the command line (exits with status 2 and a message naming the option on bad input)."""
     return tyro.cli(Args, args=argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line: the browser app, or with --headless/--experiment a batch run. Returns
+    the exit status (the ``cc-viz`` entry point and ``python -m cc_viz`` exit with it)."""
+    args = parse(argv)
+    if args.headless or args.experiment:
+        from cc_viz import headless  # imported late: the headless path never loads viser
+
+        return headless.main(args)
+    from cc_viz.viz import app
+
+    return app.main(args)
 
 
 def raise_interrupt(signum, frame) -> None:

@@ -1,4 +1,4 @@
-"""A task's environment (scenes/*.xml) + the Panda arm -> one compiled MjModel.
+"""A task's environment (cc_viz/scenes/*.xml) + the Panda arm -> one compiled MjModel.
 
 The environment file holds only the world: named geoms (a ``table`` always, plus whatever the
 task's contacts name) and optionally a ``robot_base`` frame where the arm is attached. Physics
@@ -15,7 +15,7 @@ import numpy as np
 
 from cc_viz import robot
 
-SCENES_DIR = pathlib.Path(__file__).resolve().parent.parent / "scenes"
+SCENES_DIR = pathlib.Path(__file__).resolve().parent / "scenes"  # package data: ships in the wheel
 TIMESTEP_S = 0.001
 REQUIRED_GEOMS = ("table",)
 ROBOT_PREFIX = "robot/"  # every robot element's name in the compiled model starts with this
@@ -75,7 +75,7 @@ class Scene:
 
 
 def resolve_env_path(env: str | pathlib.Path, relative_to: pathlib.Path | None = None) -> pathlib.Path:
-    """An environment file name -> path: as given, else relative to a task file, else in scenes/."""
+    """An environment file name -> path: as given, else relative to a task file, else in cc_viz/scenes/."""
     path = pathlib.Path(env)
     candidates = [path]
     if relative_to is not None and not path.is_absolute():
@@ -110,7 +110,7 @@ def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) ->
     """Compose an environment file and the Panda into a compiled scene.
 
     Args:
-        env: path of an MJCF environment file (or a name in scenes/).
+        env: path of an MJCF environment file (or a name in cc_viz/scenes/).
         required_geoms: geom names the task needs besides ``table`` (e.g. "wall").
 
     Raises:

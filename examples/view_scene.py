@@ -32,7 +32,7 @@ def main(env: str = "table_wall_obstacle.xml", low_poly: bool = False, port: int
     """Serve the scene view.
 
     Args:
-        env: environment file (a name in scenes/ or a path).
+        env: environment file (a name in cc_viz/scenes/ or a path).
         low_poly: draw the collision meshes instead of the visual ones.
         port: HTTP/websocket port (a busy port moves up; the URL printed is the real one).
         host: interface to listen on.

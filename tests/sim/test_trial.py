@@ -1,6 +1,6 @@
 """Closed-loop trials with learning on the built-in zigzag (the paper's H1) and a contact that never comes.
 
-Geometry of scenes/zigzag.toml: table top at z = 0, the tool tip's centre stops at z = 0.015; the
+Geometry of cc_viz/scenes/zigzag.toml: table top at z = 0, the tool tip's centre stops at z = 0.015; the
 first valley (z = 0.10) ends at t = 2.0 s, the real approach starts at t = 3.5 s.
 """
 
