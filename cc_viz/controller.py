@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from cc_viz import robot
+from cc_viz.checks import finite_float
 from cc_viz.dynamics import Terms
 
 
@@ -44,8 +45,7 @@ class Impedance:
             k = []
         if len(k) != 6 or not all(0.0 < x < math.inf for x in k):
             raise ValueError(f"stiffness must be 6 positive finite numbers [N/m x3, Nm/rad x3], got {self.stiffness}")
-        if not (math.isfinite(self.damping_ratio) and self.damping_ratio > 0):
-            raise ValueError(f"damping_ratio must be positive, got {self.damping_ratio}")
+        finite_float(self.damping_ratio, "damping_ratio", positive=True)
         k_array = np.array(k)
         k_array.flags.writeable = False
         object.__setattr__(self, "stiffness_array", k_array)  # (6,) for the control law; not a field

@@ -14,9 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cc_viz.trial import PHASE_NAMES, TrialRecord  # noqa: E402
-
-PHASE_RGB = ("#9e9e9e", "#ffb300", "#1e88e5", "#e53935")  # default, blending, transition, contact
+from cc_viz.phases import PHASE_NAMES, PHASE_RGB  # noqa: E402
+from cc_viz.trial import TrialRecord  # noqa: E402
 
 
 def trial_figure(record: TrialRecord, target_forces_n: dict[str, float], title: str,
@@ -42,7 +41,7 @@ def trial_figure(record: TrialRecord, target_forces_n: dict[str, float], title: 
     ax[3].plot(t, s["alpha"], color="k", lw=1)
     phase = s["phase"].astype(int)
     for k, rgb in enumerate(PHASE_RGB):
-        ax[3].fill_between(t, 0, 1, where=phase == k, color=rgb, alpha=0.25, step="mid", label=PHASE_NAMES[k])
+        ax[3].fill_between(t, 0, 1, where=phase == k, color=np.divide(rgb, 255.0), alpha=0.25, step="mid", label=PHASE_NAMES[k])
     ax[3].set_ylabel("alpha")
     ax[3].set_xlabel("time [s]")
     ax[3].legend(loc="upper right", fontsize=8, ncol=4)

@@ -12,7 +12,7 @@ Kalman equations of the paper:
 The region of anticipated contact is the confidence ellipsoid
 C = {p : (p - mu)^T Sigma^-1 (p - mu) <= lambda}, lambda = chi2.ppf(confidence, 3).
 
-Pure numpy/scipy; no simulator imports.
+Pure numpy/scipy (and :mod:`cc_viz.rotations` for the ellipsoid's quaternion); no simulator imports.
 """
 
 from __future__ import annotations
@@ -22,6 +22,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import linalg, stats
+
+from cc_viz import rotations
+from cc_viz.checks import finite_float
 
 __all__ = [
     "DEFAULT_MEASUREMENT_STD_M",
@@ -37,8 +40,9 @@ __all__ = [
 ]
 
 DIM = 3
-DEFAULT_MEASUREMENT_STD_M = 1e-3
-"""Default per-axis measurement noise std [m]: R = (1 mm)^2 I when R is not given."""
+DEFAULT_MEASUREMENT_STD_M = 2e-3
+"""Default per-axis measurement noise std [m]: R = (2 mm)^2 I when R is not given (task files'
+``measurement_std_m`` defaults to this too)."""
 
 
 # --------------------------------------------------------------------------- validation helpers
@@ -93,13 +97,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 def _lam(lam: Any) -> float:
-    try:
-        value = float(lam)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"lam must be a positive finite number, got {lam!r}") from exc
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"lam must be a positive finite number, got {lam!r}")
-    return value
+    return finite_float(lam, "lam", positive=True)
 
 
 # --------------------------------------------------------------------------- belief and filter
@@ -503,27 +501,5 @@ def ellipsoid(belief: Belief, lam: float) -> Ellipsoid:
         center=b.mean.copy(),
         semi_axes=np.sqrt(lam * np.clip(eigvals, 0.0, None)),
         rotation=vecs,
-        quat_wxyz=_matrix_to_quat_wxyz(vecs),
+        quat_wxyz=rotations.matrix_to_quat(vecs),
     )
-
-
-def _matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) -> unit quaternion (4,) wxyz with w >= 0 (Shepperd's method)."""
-    tr = np.trace(R)
-    diag = np.diag(R)
-    k = int(np.argmax([tr, *diag]))
-    if k == 0:
-        w = 0.5 * np.sqrt(1.0 + tr)
-        q = np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w),
-                      (R[1, 0] - R[0, 1]) / (4 * w)])
-    else:
-        i = k - 1
-        j, m = (i + 1) % 3, (i + 2) % 3
-        r = np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[m, m], 0.0))
-        q = np.empty(4)
-        q[1 + i] = 0.5 * r
-        q[0] = (R[m, j] - R[j, m]) / (2 * r)
-        q[1 + j] = (R[j, i] + R[i, j]) / (2 * r)
-        q[1 + m] = (R[m, i] + R[i, m]) / (2 * r)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0.0 else -q

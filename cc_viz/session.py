@@ -37,11 +37,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import prediction, rundir, scene as scene_mod
+from cc_viz import checks, prediction, rundir, scene as scene_mod
 from cc_viz.experiment import Experiment, Learned, learns_from
 from cc_viz.forward_model import ForwardModel
 from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict
-from cc_viz.trial import CONTROLLERS, PHASE_NAMES, Trial, TrialRecord
+from cc_viz.phases import PHASE_NAMES
+from cc_viz.trial import CONTROLLERS, Trial, TrialRecord
 
 log = logging.getLogger(__name__)
 
@@ -165,22 +166,16 @@ def task_choices(extra: str | pathlib.Path | None = None) -> dict[str, pathlib.P
 
 def _finite_vector(value: Any, n: int, what: str) -> np.ndarray:
     try:
-        v = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise Refused(f"{what} must be {n} numbers, got {value!r}") from None
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise Refused(f"{what} must be {n} finite numbers, got {value!r}")
-    return v
+        return checks.finite_vector(value, what, n)
+    except ValueError as e:
+        raise Refused(str(e)) from None
 
 
 def _finite_in(value: Any, lo: float, hi: float, what: str) -> float:
     try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise Refused(f"{what} must be a number, got {value!r}") from None
-    if not (math.isfinite(x) and lo <= x <= hi):
-        raise Refused(f"{what} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
-    return x
+        return checks.finite_in(value, what, lo, hi)
+    except ValueError as e:
+        raise Refused(str(e)) from None
 
 
 class Session:

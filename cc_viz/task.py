@@ -49,7 +49,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import controller, prediction, scene, trajectory
+from cc_viz import controller, prediction, rotations, scene, trajectory
 
 __all__ = [
     "AXES",
@@ -195,7 +195,7 @@ class ExpectedContact:
     target_force_n: float
     approach_velocity_mps: float
     beta: float
-    measurement_std_m: float = 0.002
+    measurement_std_m: float = prediction.DEFAULT_MEASUREMENT_STD_M
     process_std_m: float = 0.0
     std_m: tuple[float, float, float] | None = None
 
@@ -253,7 +253,7 @@ class Task:
     @property
     def rotation(self) -> np.ndarray:
         """(3, 3) tool rotation matrix, world frame, from ``orientation_wxyz``."""
-        return _quat_to_matrix(self.orientation_wxyz)
+        return rotations.quat_to_matrix(self.orientation_wxyz)
 
     @property
     def duration_s(self) -> float:
@@ -905,7 +905,7 @@ def reach_error(p: Any, quat_wxyz: Any) -> float:
 
 def _reach_error_locked(key: tuple[tuple[float, ...], tuple[float, ...]]) -> float:
     if key not in _REACH_CACHE:
-        arm, pt, R = _arm(), np.array(key[0]), _quat_to_matrix(key[1])
+        arm, pt, R = _arm(), np.array(key[0]), rotations.quat_to_matrix(key[1])
         _REACH_CACHE[key] = float(arm.solve_ik_seeded(pt, R, tol=REACH_TOL)[1])
     return _REACH_CACHE[key]
 
@@ -918,15 +918,3 @@ def _check_reach(c: _Checker, points: list[tuple[str, tuple | None]], quat: tupl
         if not err < REACH_TOL:
             c.add(path, f"{_fmt(list(p))} is outside the Panda's reachable workspace with the tool at "
                         f"orientation_wxyz {_fmt(list(quat))} (inverse kinematics error {err:.3g} >= {REACH_TOL:g})")
-
-
-def _quat_to_matrix(q: Any) -> np.ndarray:
-    """Unit quaternion wxyz -> (3, 3) rotation matrix."""
-    w, x, y, z = (float(v) for v in q)
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])

@@ -14,29 +14,19 @@ Pure numpy; no simulator imports.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
+from cc_viz.checks import finite_float, finite_vector
 from cc_viz.retiming import orientation_along, slerp
 
 __all__ = ["Pose", "Trajectory", "TrajectorySample", "Waypoint", "build_trajectory"]
 
 
-def _vec(x: Any, name: str, n: int) -> np.ndarray:
-    try:
-        a = np.array(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be {n} numbers, got {x!r}") from exc
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be {n} finite numbers (shape ({n},)), got {x!r}")
-    return a
-
-
 def _quat(x: Any, name: str) -> np.ndarray:
-    q = _vec(x, name, 4)
+    q = finite_vector(x, name, 4)
     norm = float(np.linalg.norm(q))
     if norm < 1e-9:
         raise ValueError(f"{name} must be a non-zero quaternion (wxyz), got {x!r}")
@@ -68,20 +58,14 @@ class Waypoint:
     target_force_n: Any = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", _readonly(_vec(self.position, "position", 3)))
+        object.__setattr__(self, "position", _readonly(finite_vector(self.position, "position", 3)))
         object.__setattr__(self, "quat_wxyz", _readonly(_quat(self.quat_wxyz, "quat_wxyz")))
-        try:
-            d = float(self.duration_s)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"duration_s must be a number > 0 [s], got {self.duration_s!r}") from exc
-        if not math.isfinite(d) or d <= 0.0:
-            raise ValueError(f"duration_s must be finite and > 0 [s], got {self.duration_s!r}")
-        object.__setattr__(self, "duration_s", d)
+        object.__setattr__(self, "duration_s", finite_float(self.duration_s, "duration_s", positive=True))
         axes = np.array(self.force_axes)
         if axes.shape != (3,) or not (axes.dtype == bool or np.all(np.isin(axes, (0, 1)))):
             raise ValueError(f"force_axes must be 3 booleans (world x, y, z), got {self.force_axes!r}")
         axes = axes.astype(bool)
-        force = _vec(self.target_force_n, "target_force_n", 3)
+        force = finite_vector(self.target_force_n, "target_force_n", 3)
         if np.any((force != 0.0) & ~axes):
             raise ValueError(
                 f"target_force_n must be 0 on axes not under force control; got {force.tolist()} "
@@ -281,7 +265,7 @@ def build_trajectory(
         The sampled :class:`Trajectory`; positions and orientations at the boundaries equal the
         knots exactly, and velocity/acceleration there are exactly zero.
     """
-    p0 = _vec(start_position, "start_position", 3)
+    p0 = finite_vector(start_position, "start_position", 3)
     q0 = _quat(start_quat_wxyz, "start_quat_wxyz")
     waypoints = tuple(waypoints)
     if not waypoints:
@@ -289,12 +273,7 @@ def build_trajectory(
     for i, w in enumerate(waypoints):
         if not isinstance(w, Waypoint):
             raise ValueError(f"waypoints[{i}] must be a Waypoint, got {type(w).__name__}")
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"dt must be a number > 0 [s], got {dt!r}") from exc
-    if not math.isfinite(dt) or dt <= 0.0:
-        raise ValueError(f"dt must be finite and > 0 [s], got {dt!r}")
+    dt = finite_float(dt, "dt", positive=True)
 
     P = np.vstack([p0] + [w.position for w in waypoints])
     Q = np.vstack([q0] + [w.quat_wxyz for w in waypoints])

@@ -29,12 +29,11 @@ from cc_viz import prediction, retiming, robot
 from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
+from cc_viz.phases import BLENDING, CONTACT, DEFAULT, PHASE_NAMES, TRANSITION  # noqa: F401 (re-exported)
+from cc_viz.rotations import quat_to_matrix
 from cc_viz.sim import Simulator
 from cc_viz.trajectory import Waypoint, build_trajectory
 
-# Phases, as recorded in the time series (and colored by the viewer).
-DEFAULT, BLENDING, TRANSITION, CONTACT = 0, 1, 2, 3
-PHASE_NAMES = ("default", "blending", "transition", "contact")
 CONTROLLERS = ("framework", "reactive", "cautious")
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
 # seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
@@ -559,13 +558,3 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit wxyz quaternion."""
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])

@@ -17,16 +17,12 @@ from collections.abc import Sequence
 
 import numpy as np
 import viser
-import viser.transforms as vtf
+
+from cc_viz import prediction
+from cc_viz.phases import PHASE_RGB
 
 # End-effector trace colours by phase [RGB 0-255], indexed by the phase int.
-PHASE_DEFAULT, PHASE_BLENDING, PHASE_TRANSITION, PHASE_CONTACT = 0, 1, 2, 3
-PHASE_COLORS = np.array([
-    (40, 110, 220),   # 0 default controller: blue
-    (240, 160, 20),   # 1 blending between default and transition controller: amber
-    (150, 60, 200),   # 2 transition (low-gain) phase, approaching contact: purple
-    (220, 40, 40),    # 3 in contact: red
-], dtype=np.uint8)
+PHASE_COLORS = np.array(PHASE_RGB, dtype=np.uint8)
 _UNKNOWN_PHASE_RGB = np.array((128, 128, 128), dtype=np.uint8)
 PATH_RGB = (150, 150, 150)
 
@@ -51,10 +47,8 @@ def ellipsoid_from_covariance(cov: np.ndarray, lam: float) -> tuple[np.ndarray, 
     Returns:
         semi_axes (3,) [m] and wxyz (4,): the rotation whose columns are the axes (det +1).
     """
-    w, V = np.linalg.eigh(np.asarray(cov, dtype=float))
-    if np.linalg.det(V) < 0:
-        V[:, 0] = -V[:, 0]
-    return np.sqrt(lam * np.clip(w, 0.0, None)), vtf.SO3.from_matrix(V).wxyz
+    e = prediction.ellipsoid(prediction.Belief(np.zeros(3), np.asarray(cov, dtype=float)), lam)
+    return e.semi_axes, e.quat_wxyz
 
 
 def _segments(points: np.ndarray) -> np.ndarray:

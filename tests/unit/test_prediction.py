@@ -230,7 +230,7 @@ def test_mahalanobis_numbers_and_shapes():
     np.testing.assert_array_equal(in_region([[1.0, 2.0, 3.0], [2.0, 2.0, 3.0]], b, 7.8), [True, False])
     with pytest.raises(ValueError, match=r"points must have shape \(3,\) or \(N, 3\)"):
         mahalanobis_sq([1.0, 2.0], b)
-    with pytest.raises(ValueError, match="lam must be a positive finite number"):
+    with pytest.raises(ValueError, match="lam must be > 0"):
         in_region([1.0, 2.0, 3.0], b, -1.0)
     with pytest.raises(ValueError, match="belief must be a Belief"):
         mahalanobis_sq([1.0, 2.0, 3.0], "not a belief")

@@ -198,7 +198,7 @@ def test_non_multiple_durations_and_validation():
     assert len(tr.t) == 11  # round(10.5) = 10 equal steps of 1.05 ms
     assert tr.t[-1] == 0.0105
     np.testing.assert_array_equal(tr.position[-1], [0.1, 0, 0])
-    with pytest.raises(ValueError, match="duration_s must be finite and > 0"):
+    with pytest.raises(ValueError, match="duration_s must be > 0"):
         Waypoint([0, 0, 0], DOWN, 0.0)
     with pytest.raises(ValueError, match="position must be 3 finite numbers"):
         Waypoint([0, 0], DOWN, 1.0)
@@ -210,7 +210,7 @@ def test_non_multiple_durations_and_validation():
         Waypoint([0, 0, 0], DOWN, 1.0, force_axes=(False, False, True), target_force_n=(1.0, 0, -5))
     with pytest.raises(ValueError, match="waypoints must contain at least one"):
         build_trajectory([0, 0, 0], DOWN, [])
-    with pytest.raises(ValueError, match="dt must be finite and > 0"):
+    with pytest.raises(ValueError, match="dt must be > 0"):
         build_trajectory([0, 0, 0], DOWN, [Waypoint([0, 0, 0.1], DOWN, 1.0)], dt=-1)
     w = Waypoint([0, 0, 0], [2.0, 0, 0, 0], 1.0)
     np.testing.assert_array_equal(w.quat_wxyz, [1.0, 0, 0, 0])
