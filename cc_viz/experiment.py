@@ -21,7 +21,7 @@ from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
 from cc_viz.sim import Simulator
-from cc_viz.task import Task, task_from_dict
+from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
 from cc_viz.trial import CONTROLLERS, Segment, Settings, Trial, TrialRecord
 
 
@@ -249,6 +249,80 @@ class Experiment:
 
     def summary_json(self) -> str:
         return json.dumps(self.summary(), indent=1)
+
+    # ------------------------------------------------------------------ edits (the app's commands)
+    # Callers (the app's Session) change an experiment only through these, between trials. The task
+    # is the one source of what they edit: settings (lambda) and beliefs are derived from it here.
+    learn_from = 0  # trials before this index predate a reset of learning (the app saves it)
+
+    def set_controller(self, name: str) -> None:
+        """Run the next trials with another controller ("framework" | "reactive" | "cautious")."""
+        if name not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+        self.controller = name
+
+    def reset_robot(self) -> None:
+        """Put the robot back at its start pose (between trials)."""
+        self.sim.reset(self.q_start)
+
+    def reset_learning(self) -> None:
+        """Beliefs, approach velocities and the forward model back to the task's initial guesses;
+        the trials so far stay in the history but no belief is rebuilt from them any more."""
+        self.learned = Learned.initial(self.task)
+        self.forward_model = ForwardModel()
+        self.learn_from = len(self.trials)
+
+    def keep_learning_from(self, index: int) -> None:
+        """Resuming a run whose learning was reset before trial ``index + 1`` (0: never)."""
+        if not 0 <= index <= len(self.trials):
+            raise ValueError(f"learn_from must be in [0, {len(self.trials)}], got {index}")
+        self.learn_from = index
+
+    def set_confidence(self, confidence: float) -> None:
+        """Another region confidence; lambda follows (TaskError if out of range)."""
+        self.use_task(with_confidence(self.task, confidence))
+
+    def edit_contact(self, name: str, **changes) -> None:
+        """Edit a contact's guess_m, std_m, target_force_n or beta (see ``task.with_contact``)."""
+        self.use_task(with_contact(self.task, name, **changes))
+
+    def use_task(self, task: Task) -> None:
+        """Continue with an edited version of the loaded task (same contacts and environment).
+
+        A contact whose prior (guess, covariance) changed gets a belief rebuilt from the new prior
+        and this experiment's measurements of it; one whose target force changed gets the
+        approach velocity the force-velocity line gives for it, once the line is usable.
+        """
+        old = self.task
+        if task.contact_names != old.contact_names or task.environment_path != old.environment_path:
+            raise ValueError(f"an edit of task {task.name!r} does not fit the loaded task {old.name!r}")
+        self.task = task
+        self.settings = trial_settings(task)  # lambda follows the task's confidence
+        v_min, v_max = task.controller.v_min_mps, task.controller.v_max_mps
+        for c in task.contacts:
+            before = old.contact(c.name)
+            if (c.guess_m, c.cov_m2) != (before.guess_m, before.cov_m2):
+                self.learned.filters[c.name] = self.replayed_filter(c)
+            model = self.learned.impact[c.name]
+            if c.target_force_n != before.target_force_n and (fit := model.fit()) is not None and fit.slope > 0:
+                self.learned.approach_velocity[c.name] = model.velocity_for(
+                    c.target_force_n, self.learned.approach_velocity[c.name], c.beta, v_min, v_max)
+
+    def replayed_filter(self, contact) -> prediction.ContactFilter:
+        """A filter from ``contact``'s prior (an ExpectedContact), updated with every framework
+        measurement of it since the last reset of learning, resumed trials too.
+
+        The same Kalman updates ``learn`` made; replayed from the trial entries because resumed
+        trials have no record. (To do: one per-contact rule shared with ``learn``.)
+        """
+        f = contact.make_filter()
+        for t in self.trials[self.learn_from:]:
+            if t.get("controller", self.controller) != "framework" or not learns_from(t["status"]):
+                continue
+            for res in t["contacts"]:
+                if res["name"] == contact.name and res["detected"]:
+                    f.update(np.array(res["measured_position_m"]))
+        return f
 
 
 def learns_from(record: TrialRecord | str) -> bool:

@@ -19,6 +19,10 @@ The browser app (``cc_viz.viz``) is a thin client of this module, which imports 
   on the simulation thread) in the loaded task's own directory ``out/<task label>/``; a directory
   that already holds a state.json is never reused (``<label>-2``, ``-3``, ... instead), except the
   one given to ``resume``, which the session continues and keeps saving to.
+
+The parts: :mod:`cc_viz.session_commands` (the typed commands), :mod:`cc_viz.session_views`
+(snapshots and what they hold), :mod:`cc_viz.pacing` (steps per wall time), :mod:`cc_viz.autosave`.
+The experiment itself is changed only through its own methods (``Experiment.use_task``, ...).
 """
 
 from __future__ import annotations
@@ -28,21 +32,24 @@ import logging
 import math
 import pathlib
 import queue
-import re
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import checks, prediction, rundir, scene as scene_mod
-from cc_viz.experiment import Experiment, Learned, learns_from
-from cc_viz.forward_model import ForwardModel
-from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict
-from cc_viz.phases import PHASE_NAMES
-from cc_viz.trial import CONTROLLERS, Trial, TrialRecord
+from cc_viz import autosave, checks, prediction, rundir, scene as scene_mod
+from cc_viz.experiment import Experiment, learns_from
+from cc_viz.pacing import MAX_BATCH, Pacer
+from cc_viz.session_commands import (
+    Applied, Command, EditTask, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
+)
+from cc_viz.session_views import (  # noqa: F401 (re-exported: the app reads them from here)
+    Notice, Row, Snapshot, TrialView, row_of, true_points, view_of_record, view_of_trial,
+)
+from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict, with_confidence, with_contact
+from cc_viz.trial import CONTROLLERS, Trial
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +66,6 @@ CONFIDENCE_RANGE = (0.5, 0.9999)
 STD_RANGE_M = (1e-4, 0.5)
 FORCE_RANGE_N = (0.5, 100.0)
 BETA_RANGE = (1e-5, 0.1)
-_MAX_BATCH = 200  # steps per batch at most, so commands are never more than ~50 ms late
 #: Applied commands remembered in :attr:`Session.applied_log`.
 APPLIED_LOG_LEN = 10_000
 
@@ -68,93 +74,8 @@ class Refused(ValueError):
     """A command with an invalid value; nothing was changed. ``str()`` says why."""
 
 
-@dataclass(frozen=True)
-class Notice:
-    """A message for every client (and the log). level: "info" | "warning" | "error"."""
-
-    seq: int
-    level: str
-    title: str
-    body: str
-
-
-@dataclass(frozen=True)
-class TrialView:
-    """The trial being run, as readers may see it.
-
-    ``series`` are the trial's own preallocated arrays; entries ``[:k]`` are final (the thread
-    only writes at index >= k), so reading them from another thread is safe.
-    """
-
-    index: int                    # 1-based trial number in this experiment
-    t: float                      # simulated time into the trial [s]
-    k: int                        # number of recorded steps
-    series: dict[str, np.ndarray]
-    phase: str
-    alpha: float
-    detected: dict[str, np.ndarray]   # contact name -> true end-effector position at contact [m]
-
-
-@dataclass(frozen=True)
-class Row:
-    """One finished trial, for the results table and the across-trials plots."""
-
-    index: int
-    status: str
-    controller: str
-    completion_time_s: float
-    transition_time_s: float
-    tracking_error_m: float
-    peak_force_n: float
-    contacts: tuple[dict, ...]    # per contact: name, detected, impact_force_n, target_force_n,
-                                  # approach_velocity_mps, belief_std_m (max axis), prediction_error_m
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """Everything a viewer draws, copied by the simulation thread (never mutated afterwards)."""
-
-    seq: int
-    task_gen: int                 # changes when another task is loaded (rebuild the 3-D scene)
-    params_gen: int               # changes when the task's parameters or the beliefs change
-    task_label: str
-    task: Task                    # the accepted task (pending edits included)
-    lam: float                    # lambda of the accepted confidence
-    beliefs: dict[str, prediction.Belief]   # the beliefs the next (or current) trial plans with
-    true_points: dict[str, np.ndarray]      # contact -> (K, 3) true contact positions so far [m]
-    approach_velocity: dict[str, float]     # contact -> approach velocity of the next trial [m/s]
-    xpos: np.ndarray              # (nbody, 3) body positions, world frame [m]
-    xquat: np.ndarray             # (nbody, 4) body orientations, wxyz
-    trial: TrialView | None       # the trial being run
-    last_trial: TrialView | None  # the last finished trial (its recorded series, complete)
-    scene: scene_mod.Scene        # the compiled scene of the loaded task (read-only)
-    rows: tuple[Row, ...]
-    controller: str
-    paused: bool
-    speed: float
-    run_done: int                 # trials finished in the current run
-    run_total: int                # trials in the current run (0: no run)
-    pending: tuple[str, ...]      # what will apply when the current trial ends
-    sim_rate: float               # simulated s per wall s of stepping (how fast the CPU could go)
-    applied: int                  # commands applied so far (compare with Session.posted)
-    sim_time_s: float             # simulated time stepped since the session started, all trials [s]
-    save_dir: pathlib.Path | None  # where finished trials are saved (None: not saved)
-
-
-@dataclass(frozen=True)
-class Applied:
-    """One applied command: ``seq`` is its place in the queue (1, 2, ...), ``origin`` the name of
-    the thread that posted it. A deferred edit counts as applied when it is queued for the trial's
-    end (it then runs in the same order)."""
-
-    seq: int
-    kind: str
-    arg: Any
-    origin: str
-
-
 def task_choices(extra: str | pathlib.Path | None = None) -> dict[str, pathlib.Path]:
-    """Label -> task file of every task a client may choose: scenes/*.toml, plus ``extra`` (the
+    """Label -> task file of every task a client may choose: the built-in tasks, plus ``extra`` (the
     command line's --task when it is a path). Clients choose by label only, never by path."""
     out = {name: scene_mod.SCENES_DIR / f"{name}.toml" for name in builtin_tasks()}
     if extra is not None and str(extra) not in out:
@@ -164,16 +85,11 @@ def task_choices(extra: str | pathlib.Path | None = None) -> dict[str, pathlib.P
     return out
 
 
-def _finite_vector(value: Any, n: int, what: str) -> np.ndarray:
-    try:
-        return checks.finite_vector(value, what, n)
-    except ValueError as e:
-        raise Refused(str(e)) from None
 
-
-def _finite_in(value: Any, lo: float, hi: float, what: str) -> float:
+def _refuse_bad(check: Callable, *args) -> Any:
+    """check(*args), its ValueError (a bad value) as Refused."""
     try:
-        return checks.finite_in(value, what, lo, hi)
+        return check(*args)
     except ValueError as e:
         raise Refused(str(e)) from None
 
@@ -201,15 +117,56 @@ class Session:
             raise Refused(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         if speed not in SPEEDS:
             raise Refused(f"speed must be one of {SPEEDS}, got {speed!r}")
-        resumed, state = None, {}
+        self.seed = seed
+        self.publish_period_s = publish_period_s
+        self.out = pathlib.Path(out) if out is not None else None
+        self._fixed_tasks: dict[str, Task] = {}  # labels without a task file: the resumed task
+        resumed, task = self._resolve(task, controller, choices, resume)
+        self._init_threading()
+
+        # State owned by the simulation thread (read by others only through snapshots).
+        self._label = task
+        self.experiment = resumed if resumed is not None else self._make_experiment(self._load(task))
+        self._save_dir = pathlib.Path(resume) if resumed is not None else self._free_dir(task)
+        self._task_gen = 0
+        self._params_gen = 0
+        self._rows: list[Row] = [row_of(t, self.experiment.controller) for t in self.experiment.trials]
+        self._trial: Trial | None = None
+        self._trial_index = len(self.experiment.trials)
+        self._sim_time = 0.0
+        self._paused = False
+        self._step_budget = 0
+        self._pacer = Pacer(speed)
+        self._run_total = 0
+        self._run_done = 0
+        self._pending: list[tuple[str, Callable[[], None]]] = []
+        self._rate = 0.0
+        self._snap: Snapshot | None = None
+        self._last_view: TrialView | None = None
+        # What validation sees: the accepted task and controller including edits still queued.
+        self._accepted_task = self.experiment.task
+        self._accepted_controller = controller
+        self.experiment.set_controller(controller)
+        # The one dispatch table: command type -> what the simulation thread does with it.
+        self._handlers: dict[type, Callable[[Any], None]] = {
+            Run: self._do_run, Pause: self._do_pause, Step: self._do_step, SetSpeed: self._do_speed,
+            ResetRobot: self._do_reset_robot, ResetLearning: self._do_reset_learning,
+            SetController: self._do_controller, SelectTask: self._do_task, EditTask: self._do_edit,
+        }
+        self._publish(force=True)
+
+    def _resolve(self, task, controller, choices, resume) -> tuple[Experiment | None, str]:
+        """(the resumed experiment or None, the task's label); sets ``self.choices``."""
+        resumed = None
         if resume is not None:
             try:
-                resumed, state = rundir.load_run(pathlib.Path(resume), task, controller, seed)
+                resumed, state = rundir.load_run(pathlib.Path(resume), task, controller, self.seed)
+                # Trials before this index predate a "reset learning" (kept in state.json for resuming).
+                resumed.keep_learning_from(int(state.get("app", {}).get("learn_from", 0)))
             except (ValueError, TaskError) as e:
                 raise Refused(str(e)) from None
-            task, controller = resumed.task.name, resumed.controller
+            task = resumed.task.name
         task = task or "three_contacts"
-        self._fixed_tasks: dict[str, Task] = {}  # labels without a task file: the resumed task
         self.choices = dict(choices) if choices is not None else task_choices(None if resumed else task)
         if resumed is not None:
             if task not in self.choices:
@@ -222,54 +179,26 @@ class Session:
             if label is None:
                 raise Refused(f"unknown task {task!r}; choose one of {sorted(self.choices)}")
             task = label
-        self.seed = seed
-        self.publish_period_s = publish_period_s
+        return resumed, task
+
+    def _init_threading(self) -> None:
         self._queue: queue.Queue = queue.Queue()
         self._post_lock = threading.Lock()     # validation + enqueue are one atomic step
         self._state_lock = threading.RLock()   # held by the sim thread while it changes records/learning
         self._snap_lock = threading.Lock()
+        self._count_lock = threading.Lock()
         self._notices: deque[Notice] = deque(maxlen=200)
         self._notice_seq = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._count_lock = threading.Lock()
         #: Every applied command, oldest first (the last APPLIED_LOG_LEN); for tests and debugging.
         self.applied_log: deque[Applied] = deque(maxlen=APPLIED_LOG_LEN)
-        self.out = pathlib.Path(out) if out is not None else None
-
-        # State owned by the simulation thread (read by others only through snapshots).
-        self._label = task
-        self.experiment = resumed if resumed is not None else self._make_experiment(self._load(task))
-        self._save_dir = pathlib.Path(resume) if resumed is not None else self._free_dir(task)
-        self._task_gen = 0
-        self._params_gen = 0
-        self._rows: list[Row] = [_row(t, self.experiment.controller) for t in self.experiment.trials]
-        self._trial: Trial | None = None
-        self._trial_index = len(self.experiment.trials)
-        # Trials before this index predate a "reset learning" (kept in state.json for resuming).
-        self._learn_from = int(state.get("app", {}).get("learn_from", 0))
-        self._sim_time = 0.0
-        self._paused = False
-        self._step_budget = 0
-        self._speed = speed
-        self._run_total = 0
-        self._run_done = 0
-        self._pending: list[tuple[str, Callable[[], None]]] = []
-        self._anchor: tuple[float, float] | None = None   # (wall time, trial time) pacing origin
-        self._rate = 0.0
-        self._snap: Snapshot | None = None
-        self._last_view: TrialView | None = None
         self._posted = 0                       # commands posted / applied (wait_idle compares them)
         self._applied = 0
         self._task_posts = 0                   # task switches posted / applied
         self._task_applied = 0
         self._snap_seq = 0
         self._last_publish = 0.0
-        # What validation sees: the accepted task and controller including edits still queued.
-        self._accepted_task = self.experiment.task
-        self._accepted_controller = controller
-        self.experiment.controller = controller
-        self._publish(force=True)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "Session":
@@ -283,7 +212,7 @@ class Session:
         """Stop the simulation thread. The current trial is dropped; if a run was in progress the
         saved state (the last finished trial's) is marked as interrupted."""
         self._stop.set()
-        self._queue.put((0, "noop", None, ""))
+        self._queue.put((0, Wake(), ""))
         if self._thread is not None:
             self._thread.join(timeout_s)
             if self._thread.is_alive():
@@ -343,11 +272,10 @@ class Session:
     def preview_belief(self, name: str, guess_m: Any) -> prediction.Belief:
         """The belief contact ``name`` would have with its initial guess at ``guess_m``: the new
         prior updated with this experiment's measurements of it (what releasing a drag gives)."""
-        guess = _finite_vector(guess_m, 3, "guess_m")
+        guess = _refuse_bad(checks.finite_vector, guess_m, "guess_m", 3)
         with self._state_lock:
-            c = self._accepted_task.contact(name)
-            c = dataclasses.replace(c, guess_m=tuple(guess))
-            return self._replayed_filter(c).belief
+            c = dataclasses.replace(self._accepted_task.contact(name), guess_m=tuple(guess))
+            return self.experiment.replayed_filter(c).belief
 
     # ------------------------------------------------------------------ commands (any thread)
     def run(self, n: Any = 1) -> str:
@@ -361,16 +289,16 @@ class Session:
             snap = self.snapshot()
             if snap.run_total and snap.run_done < snap.run_total or snap.trial is not None:
                 raise Refused("a run is in progress: wait for it, or press Reset robot to stop it")
-            self._post("run", n)
+            self._post(Run(n))
         return f"running {n} trial{'s' * (n != 1)}"
 
     def pause(self, paused: bool = True) -> str:
-        self._post("pause", bool(paused))
+        self._post(Pause(bool(paused)))
         return "paused" if paused else "resumed"
 
     def step(self) -> str:
         """Advance a paused trial by STEP_STEPS control steps (starts a paused trial when idle)."""
-        self._post("step", None)
+        self._post(Step())
         return f"stepping {STEP_STEPS} ms"
 
     def set_speed(self, speed: Any) -> str:
@@ -380,25 +308,25 @@ class Session:
             raise Refused(f"speed must be one of {SPEEDS}, got {speed!r}") from None
         if s not in SPEEDS:
             raise Refused(f"speed must be one of {', '.join(_speed_label(x) for x in SPEEDS)}, got {speed!r}")
-        self._post("speed", s)
+        self._post(SetSpeed(s))
         return f"speed {_speed_label(s)}"
 
     def reset_robot(self) -> str:
         """Abort the running trial (it is not learned from) and put the robot at its start."""
-        self._post("reset_robot", None)
+        self._post(ResetRobot())
         return "robot reset"
 
     def reset_learning(self) -> str:
         """Beliefs, approach velocities and the forward model back to the task's initial guesses."""
         with self._post_lock:
-            return self._post_deferrable("reset_learning", None, "learning reset")
+            return self._post_deferrable(ResetLearning(), "learning reset")
 
     def set_controller(self, name: Any) -> str:
         if name not in CONTROLLERS:
             raise Refused(f"controller must be one of {CONTROLLERS}, got {name!r}")
         with self._post_lock:
             self._accepted_controller = name
-            return self._post_deferrable("controller", name, f"controller {name}")
+            return self._post_deferrable(SetController(name), f"controller {name}")
 
     def select_task(self, label: Any) -> str:
         """Load another task (by its label in ``choices`` only): a new experiment on its scene."""
@@ -408,67 +336,58 @@ class Session:
         with self._post_lock:
             self._accepted_task = task
             self._task_posts += 1
-            return self._post_deferrable("task", (label, task), f"task {label}")
+            return self._post_deferrable(SelectTask(label, task), f"task {label}")
 
     def set_confidence(self, confidence: Any) -> str:
-        c = _finite_in(confidence, *CONFIDENCE_RANGE, "confidence")
+        c = _refuse_bad(checks.finite_in, confidence, "confidence", *CONFIDENCE_RANGE)
         with self._post_lock:
-            d = self._accepted_task.to_dict()
-            d["controller"]["confidence"] = c
-            return self._accept_edit(d, f"confidence {c:g} (lambda {prediction.confidence_to_lambda(c):.3f})")
+            task = _refuse_bad(with_confidence, self._accepted_task, c)
+            return self._accept_edit(task, f"confidence {c:g} (lambda {prediction.confidence_to_lambda(c):.3f})")
 
     def set_contact(self, name: Any, *, guess_m: Any = None, std_m: Any = None, target_force_n: Any = None,
                     beta: Any = None) -> str:
         """Edit one expected contact's initial guess [m], initial std [m] (3 axes), target force [N]
         or learning rate beta [m/s per N]. A new guess or std restarts that contact's belief from
         the new prior, updated again with the measurements made so far."""
+        if name not in self._accepted_task.contact_names:
+            raise Refused(f"no contact {name!r}; the task has {list(self._accepted_task.contact_names)}")
+        changes = {}
+        if guess_m is not None:
+            changes["guess_m"] = _refuse_bad(checks.finite_vector, guess_m, f"{name}: initial guess", 3)
+        if std_m is not None:
+            std = _refuse_bad(checks.finite_vector, std_m, f"{name}: initial std", 3)
+            lo, hi = STD_RANGE_M
+            if not np.all((std >= lo) & (std <= hi)):
+                raise Refused(f"{name}: initial std must be 3 numbers in [{lo:g}, {hi:g}] m, got {std.tolist()}")
+            changes["std_m"] = std
+        if target_force_n is not None:
+            changes["target_force_n"] = _refuse_bad(checks.finite_in, target_force_n, f"{name}: target force [N]",
+                                                    *FORCE_RANGE_N)
+        if beta is not None:
+            changes["beta"] = _refuse_bad(checks.finite_in, beta, f"{name}: beta", *BETA_RANGE)
+        what = ", ".join({"guess_m": "guess", "std_m": "std", "target_force_n": "target force", "beta": "beta"}[k]
+                         for k in changes)
         with self._post_lock:
-            d = self._accepted_task.to_dict()
-            idx = [i for i, c in enumerate(d["contact"]) if c["name"] == name]
-            if not idx:
-                raise Refused(f"no contact {name!r}; the task has {[c['name'] for c in d['contact']]}")
-            c = d["contact"][idx[0]]
-            what = []
-            if guess_m is not None:
-                c["guess_m"] = _finite_vector(guess_m, 3, f"{name}: initial guess").tolist()
-                what.append("guess")
-            if std_m is not None:
-                std = _finite_vector(std_m, 3, f"{name}: initial std")
-                lo, hi = STD_RANGE_M
-                if not np.all((std >= lo) & (std <= hi)):
-                    raise Refused(f"{name}: initial std must be 3 numbers in [{lo:g}, {hi:g}] m, got {std.tolist()}")
-                c.pop("cov_m2", None)
-                c["std_m"] = std.tolist()
-                what.append("std")
-            if target_force_n is not None:
-                c["target_force_n"] = _finite_in(target_force_n, *FORCE_RANGE_N, f"{name}: target force [N]")
-                what.append("target force")
-            if beta is not None:
-                c["beta"] = _finite_in(beta, *BETA_RANGE, f"{name}: beta")
-                what.append("beta")
-            return self._accept_edit(d, f"{name}: {', '.join(what) or 'nothing'} set")
+            task = _refuse_bad(lambda: with_contact(self._accepted_task, name, **changes))
+            return self._accept_edit(task, f"{name}: {what or 'nothing'} set")
 
-    def _accept_edit(self, d: dict, what: str) -> str:
-        try:
-            task = task_from_dict(d, self._accepted_task.source)
-        except TaskError as e:
-            raise Refused(str(e)) from None
+    def _accept_edit(self, task: Task, what: str) -> str:
         if task == self._accepted_task:
             return "unchanged"
         self._accepted_task = task
-        return self._post_deferrable("edit", task, what)
+        return self._post_deferrable(EditTask(task), what)
 
-    def _post_deferrable(self, kind: str, arg: Any, what: str) -> str:
-        self._post(kind, arg)
+    def _post_deferrable(self, cmd: Command, what: str) -> str:
+        self._post(cmd)
         snap = self.snapshot()
         if snap.trial is not None:
             return f"{what}: applies when trial {snap.trial.index} ends"
         return what
 
-    def _post(self, kind: str, arg: Any) -> None:
+    def _post(self, cmd: Command) -> None:
         with self._count_lock:
             self._posted += 1
-            self._queue.put((self._posted, kind, arg, threading.current_thread().name))
+            self._queue.put((self._posted, cmd, threading.current_thread().name))
 
     # ------------------------------------------------------------------ helpers
     def _load(self, label: str) -> Task:
@@ -496,32 +415,8 @@ class Session:
             self._notice_seq += 1
             self._notices.append(Notice(self._notice_seq, level, title, body))
 
-    def _replayed_filter(self, c) -> prediction.ContactFilter:
-        """A filter from contact c's prior, updated with every framework measurement since the
-        last reset of learning (the same updates ``Experiment.learn`` made, resumed trials too)."""
-        f = c.make_filter()
-        ex = self.experiment
-        for t in ex.trials[self._learn_from:]:
-            if t.get("controller", ex.controller) != "framework" or not learns_from(t["status"]):
-                continue
-            for res in t["contacts"]:
-                if res["name"] == c.name and res["detected"]:
-                    f.update(np.array(res["measured_position_m"]))
-        return f
-
     def _free_dir(self, label: str) -> pathlib.Path | None:
-        """The first of out/<label>, out/<label>-2, ... without a state.json (never overwrite a run)."""
-        if self.out is None:
-            return None
-        name = re.sub(r"[^\w.-]", "_", label)
-        for i in range(1, 10_000):
-            d = self.out / (name if i == 1 else f"{name}-{i}")
-            try:
-                if not (d / rundir.STATE_FILE).exists():
-                    return d
-            except OSError:  # unreadable: saving there will fail and say so
-                return d
-        raise Refused(f"{self.out}: no free directory for task {label!r}")
+        return _refuse_bad(autosave.free_dir, self.out, label)
 
     def _save(self, interrupted: bool = False) -> None:
         """Rewrite the run directory (sim thread, after learning). A failure is reported, never raised."""
@@ -530,9 +425,7 @@ class Session:
         ex = self.experiment
         requested = len(ex.trials) + max(self._run_total - self._run_done, 0)
         try:
-            self._save_dir.mkdir(parents=True, exist_ok=True)
-            rundir.write_run(ex, self._save_dir, requested, interrupted=interrupted,
-                             extra={"app": {"learn_from": self._learn_from}})
+            autosave.save(ex, self._save_dir, requested, interrupted)
         except Exception as e:  # noqa: BLE001 - disk full, permissions, ...: keep serving
             log.exception("saving to %s failed", self._save_dir)
             self._notify("error", "Could not save", f"{self._save_dir}: {type(e).__name__}: {e}. The trial is "
@@ -545,9 +438,7 @@ class Session:
                 self._drain()
                 if self._stop.is_set():
                     break
-                if self._trial is None and self._run_done < self._run_total and not self._paused:
-                    self._begin_trial()
-                elif self._trial is None and self._run_done < self._run_total and self._step_budget > 0:
+                if self._trial is None and self._run_done < self._run_total and (not self._paused or self._step_budget > 0):
                     self._begin_trial()
                 if self._trial is not None and (not self._paused or self._step_budget > 0):
                     self._advance()
@@ -565,59 +456,57 @@ class Session:
                 return
             self._apply(cmd)
 
-    def _apply(self, cmd: tuple[int, str, Any, str]) -> None:
-        seq, kind, arg, origin = cmd
-        if kind == "noop":  # stop()'s wake-up, not a client's command
+    def _apply(self, item: tuple[int, Command, str]) -> None:
+        seq, cmd, origin = item
+        if isinstance(cmd, Wake):  # stop()'s wake-up, not a client's command
             return
         try:
-            self._apply_unguarded(kind, arg)
-        except Exception as e:  # noqa: BLE001 - a bad command must not stop the thread
-            log.exception("command %s failed", kind)
-            self._notify("error", f"Could not apply {kind}", f"{type(e).__name__}: {e}")
-        self._applied += 1
-        self.applied_log.append(Applied(seq, kind, arg, origin))
-        self._publish(force=True)
-
-    def _apply_unguarded(self, kind: str, arg: Any) -> None:
-        if kind == "run":
-            if self._trial is not None or self._run_done < self._run_total:  # another client's run won
-                self._notify("warning", "Run refused", "a run is already in progress")
-                return
-            self._run_total, self._run_done = arg, 0
-            self._paused = False
-            self._anchor = None
-        elif kind == "pause":
-            self._paused = arg
-            self._anchor = None
-        elif kind == "step":
-            self._paused = True
-            self._step_budget += STEP_STEPS
-            if self._trial is None and self._run_done >= self._run_total:
-                self._run_total, self._run_done = 1, 0
-        elif kind == "speed":
-            self._speed = arg
-            self._anchor = None
-        elif kind == "reset_robot":
-            aborted = self._trial
-            self._trial = None
-            self._run_total = self._run_done = 0
-            self._step_budget = 0
-            self.experiment.sim.reset(self.experiment.q_start)
-            self._apply_pending()
-            if aborted is not None:
-                self._notify("info", "Robot reset", f"trial {self._trial_index} aborted (not learned from)")
-                self._trial_index -= 1
-        elif kind in ("reset_learning", "controller", "task", "edit"):
-            fn = {"reset_learning": self._do_reset_learning, "controller": self._do_controller,
-                  "task": self._do_task, "edit": self._do_edit}[kind]
-            if self._trial is not None:
-                self._pending.append((kind, lambda: fn(arg)))
-                if kind == "task":  # the rest of the run would belong to the old task
+            handler = self._handlers[type(cmd)]
+            if cmd.deferred and self._trial is not None:  # it would change the running trial's plan
+                self._pending.append((cmd.kind, lambda: handler(cmd)))
+                if isinstance(cmd, SelectTask):  # the rest of the run would belong to the old task
                     self._run_total = self._run_done + 1
             else:
-                fn(arg)
-        else:
-            raise ValueError(f"unknown command {kind!r}")
+                handler(cmd)
+        except Exception as e:  # noqa: BLE001 - a bad command must not stop the thread
+            log.exception("command %s failed", cmd.kind)
+            self._notify("error", f"Could not apply {cmd.kind}", f"{type(e).__name__}: {e}")
+        self._applied += 1
+        self.applied_log.append(Applied(seq, cmd, origin))
+        self._publish(force=True)
+
+    def _do_run(self, cmd: Run) -> None:
+        if self._trial is not None or self._run_done < self._run_total:  # another client's run won
+            self._notify("warning", "Run refused", "a run is already in progress")
+            return
+        self._run_total, self._run_done = cmd.n, 0
+        self._paused = False
+        self._pacer.restart()
+
+    def _do_pause(self, cmd: Pause) -> None:
+        self._paused = cmd.paused
+        self._pacer.restart()
+
+    def _do_step(self, cmd: Step) -> None:
+        self._paused = True
+        self._step_budget += STEP_STEPS
+        if self._trial is None and self._run_done >= self._run_total:
+            self._run_total, self._run_done = 1, 0
+
+    def _do_speed(self, cmd: SetSpeed) -> None:
+        self._pacer.speed = cmd.speed
+        self._pacer.restart()
+
+    def _do_reset_robot(self, cmd: ResetRobot) -> None:
+        aborted = self._trial
+        self._trial = None
+        self._run_total = self._run_done = 0
+        self._step_budget = 0
+        self.experiment.reset_robot()
+        self._apply_pending()
+        if aborted is not None:
+            self._notify("info", "Robot reset", f"trial {self._trial_index} aborted (not learned from)")
+            self._trial_index -= 1
 
     def _apply_pending(self) -> None:
         pending, self._pending = self._pending, []
@@ -628,59 +517,37 @@ class Session:
                 log.exception("pending %s failed", kind)
                 self._notify("error", f"Could not apply {kind}", f"{type(e).__name__}: {e}")
 
-    def _do_reset_learning(self, _=None) -> None:
+    def _do_reset_learning(self, cmd: ResetLearning) -> None:
         with self._state_lock:
-            ex = self.experiment
-            ex.learned = Learned.initial(ex.task)
-            ex.forward_model = ForwardModel()
-            self._learn_from = len(ex.trials)
+            self.experiment.reset_learning()
             self._params_gen += 1
 
-    def _do_controller(self, name: str) -> None:
-        self.experiment.controller = name
+    def _do_controller(self, cmd: SetController) -> None:
+        self.experiment.set_controller(cmd.name)
 
-    def _do_task(self, arg: tuple[str, Task]) -> None:
-        label, task = arg
+    def _do_task(self, cmd: SelectTask) -> None:
         self._task_applied += 1
         try:
-            ex = self._make_experiment(task)
+            ex = self._make_experiment(cmd.task)
         except Exception:
             with self._post_lock:  # back to the task still loaded (later edits were validated
                 self._accepted_task = self.experiment.task  # against the new one: they will fail)
             raise
-        save_dir = self._free_dir(label)
+        save_dir = self._free_dir(cmd.label)
         with self._state_lock:
-            ex.controller = self.experiment.controller
+            ex.set_controller(self.experiment.controller)
             self.experiment = ex
-            self._label = label
+            self._label = cmd.label
             self._save_dir = save_dir
             self._rows = []
             self._last_view = None
             self._trial_index = 0
-            self._learn_from = 0
             self._task_gen += 1
             self._params_gen += 1
 
-    def _do_edit(self, task: Task) -> None:
-        ex = self.experiment
-        if task.contact_names != ex.task.contact_names or task.environment_path != ex.task.environment_path:
-            raise ValueError(f"an edit of task {task.name!r} does not fit the loaded task {ex.task.name!r}")
+    def _do_edit(self, cmd: EditTask) -> None:
         with self._state_lock:
-            old = ex.task
-            ex.task = task
-            ex.settings = dataclasses.replace(ex.settings, lam=task.lam)
-            ctrl = task.controller
-            for c_new in task.contacts:
-                c_old = old.contact(c_new.name)
-                if c_new.guess_m != c_old.guess_m or c_new.cov_m2 != c_old.cov_m2:
-                    ex.learned.filters[c_new.name] = self._replayed_filter(c_new)
-                if c_new.target_force_n != c_old.target_force_n:
-                    model = ex.learned.impact[c_new.name]
-                    fit = model.fit()
-                    if fit is not None and fit.slope > 0:  # the line gives the velocity for any force now
-                        ex.learned.approach_velocity[c_new.name] = model.velocity_for(
-                            c_new.target_force_n, ex.learned.approach_velocity[c_new.name], c_new.beta,
-                            ctrl.v_min_mps, ctrl.v_max_mps)
+            self.experiment.use_task(cmd.task)
             self._params_gen += 1
 
     def _begin_trial(self) -> None:
@@ -692,29 +559,18 @@ class Session:
             self._fail(e, when="planning the next trial")
             return
         self._trial_index += 1
-        self._anchor = None
+        self._pacer.restart()
 
     def _steps_due(self) -> int:
-        """How many control steps to run now to keep trial time = speed x wall time."""
+        """How many control steps to run now: a step command's, else what the pacing allows."""
         if self._step_budget > 0:
-            return min(self._step_budget, _MAX_BATCH)
-        if math.isinf(self._speed):
-            return 50
-        now = time.monotonic()
-        dt = self.experiment.sim.dt
-        if self._anchor is None:
-            self._anchor = (now, self._trial.t)
-        wall0, t0 = self._anchor
-        due = int(((now - wall0) * self._speed - (self._trial.t - t0)) / dt)
-        if due > _MAX_BATCH:  # the CPU cannot keep up: run flat out without piling up a debt
-            self._anchor = (now, self._trial.t)
-            return _MAX_BATCH
-        return max(due, 0)
+            return min(self._step_budget, MAX_BATCH)
+        return self._pacer.steps_due(self._trial.t, self.experiment.sim.dt)
 
     def _advance(self) -> None:
         n = self._steps_due()
         if n < 10 and self._step_budget == 0:  # batch steps: sleep until ~10 are due
-            time.sleep((10 - n) * self.experiment.sim.dt / self._speed)
+            time.sleep((10 - n) * self.experiment.sim.dt / self._pacer.speed)
             n = self._steps_due()
         trial = self._trial
         w0, t0 = time.monotonic(), trial.t
@@ -737,20 +593,20 @@ class Session:
 
     def _finish(self, trial: Trial) -> None:
         record = trial.record()
-        self._last_view = self._view_of_record(self._trial_index, record)
+        self._last_view = view_of_record(self._trial_index, record)
         with self._state_lock:
             self._trial = None
             self._run_done += 1
             self.experiment.learn(record)  # an aborted trial is kept in the history, not learned from
             if not learns_from(record):
                 self._run_total = self._run_done        # stop the run: the person decides
-                self.experiment.sim.reset(self.experiment.q_start)
+                self.experiment.reset_robot()
                 self._notify("error", f"Trial {self._trial_index} aborted",
                              f"{record.status}. The robot was reset; learning from earlier trials is kept.")
             else:
                 if record.status != "ok":
                     self._notify("warning", f"Trial {self._trial_index}: {record.status}")
-            self._rows.append(_row(self.experiment.trials[-1], record.controller))
+            self._rows.append(row_of(self.experiment.trials[-1], record.controller))
             self._params_gen += 1
             self._save()
         if self._run_done >= self._run_total:
@@ -770,9 +626,9 @@ class Session:
                 try:
                     record = trial.record()
                     record.status = f"error: {msg}"
-                    self._last_view = self._view_of_record(index, record)
+                    self._last_view = view_of_record(index, record)
                     self.experiment.learn(record)  # kept in the history, not learned from
-                    self._rows.append(_row(self.experiment.trials[-1], record.controller))
+                    self._rows.append(row_of(self.experiment.trials[-1], record.controller))
                     self._save()
                 except Exception:  # noqa: BLE001 - the record itself may be what is broken
                     log.exception("could not record the failed trial")
@@ -780,7 +636,7 @@ class Session:
                 self._trial = None
                 self._run_total = self._run_done = 0
             try:
-                self.experiment.sim.reset(self.experiment.q_start)
+                self.experiment.reset_robot()
             except Exception:  # noqa: BLE001
                 log.exception("could not reset the robot")
         where = when or (f"trial {index}" if trial is not None else "the simulation")
@@ -789,66 +645,29 @@ class Session:
         self._apply_pending()
         self._publish(force=True)
 
-    @staticmethod
-    def _view_of_record(index: int, r: TrialRecord) -> TrialView:
-        s = r.series
-        k = len(s["t"])
-        return TrialView(index=index, t=r.completion_time_s, k=k, series=s,
-                         phase=PHASE_NAMES[int(s["phase"][-1])] if k else PHASE_NAMES[0],
-                         alpha=float(s["alpha"][-1]) if k else 0.0,
-                         detected={c.name: c.true_position_m for c in r.contacts if c.detected})
-
     def _publish(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_publish < self.publish_period_s:
             return
         self._last_publish = now
         ex = self.experiment
-        trial = self._trial
-        view = None
-        if trial is not None:
-            alpha = float(trial.alpha.value(trial.t))
-            k = trial.rec.k
-            phase = PHASE_NAMES[int(trial.rec.data["phase"][k - 1])] if k else PHASE_NAMES[0]
-            view = TrialView(index=self._trial_index, t=float(trial.t), k=k, series=trial.rec.data, phase=phase,
-                             alpha=alpha, detected={n: r.true_position_m.copy() for n, r in trial.results.items()
-                                                    if r.detected and r.true_position_m is not None})
-        true_points = {}
-        for c in ex.task.contacts:
-            pts = [res["true_position_m"] for t in ex.trials for res in t["contacts"]
-                   if res["name"] == c.name and res["detected"] and res["true_position_m"] is not None]
-            if view is not None and c.name in view.detected:
-                pts.append(view.detected[c.name])
-            true_points[c.name] = np.array(pts).reshape(-1, 3)
+        view = view_of_trial(self._trial_index, self._trial) if self._trial is not None else None
         # Pending edits show at once; a pending task switch only once it is applied.
         accepted = self._accepted_task if self._task_posts == self._task_applied else ex.task
         self._snap_seq += 1
         snap = Snapshot(
             seq=self._snap_seq, task_gen=self._task_gen, params_gen=self._params_gen, task_label=self._label,
             task=accepted, lam=accepted.lam,
-            beliefs={k: f.belief for k, f in ex.learned.filters.items()}, true_points=true_points,
+            beliefs={k: f.belief for k, f in ex.learned.filters.items()},
+            true_points=true_points(ex.trials, ex.task.contact_names, view),
             approach_velocity=dict(ex.learned.approach_velocity),
-            xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), trial=view, last_trial=self._last_view, scene=ex.scene,
-            rows=tuple(self._rows),
-            controller=self._accepted_controller, paused=self._paused, speed=self._speed, run_done=self._run_done,
-            run_total=self._run_total, pending=tuple(k for k, _ in self._pending), sim_rate=self._rate,
-            applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir)
+            xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), trial=view, last_trial=self._last_view,
+            scene=ex.scene, rows=tuple(self._rows),
+            controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,
+            run_done=self._run_done, run_total=self._run_total, pending=tuple(k for k, _ in self._pending),
+            sim_rate=self._rate, applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir)
         with self._snap_lock:
             self._snap = snap
-
-
-def _row(t: dict, controller: str) -> Row:
-    """A results-table row from a trial's summary entry (``Experiment.trials``, resumed ones too)."""
-    nan = float("nan")
-    contacts = tuple({"name": c["name"], "detected": bool(c["detected"]),
-                      "impact_force_n": nan if c["impact_force_n"] is None else c["impact_force_n"],
-                      "target_force_n": c["target_force_n"], "approach_velocity_mps": c["approach_velocity_mps"],
-                      "belief_std_m": max(c["belief_std_m"]),
-                      "prediction_error_m": nan if c["prediction_error_m"] is None else c["prediction_error_m"]}
-                     for c in t["contacts"])
-    return Row(index=t["index"], status=t["status"], controller=t.get("controller", controller),
-               completion_time_s=t["completion_time_s"], transition_time_s=t["transition_time_s"],
-               tracking_error_m=t["tracking_error_m"], peak_force_n=t["peak_force_n"], contacts=contacts)
 
 
 def _speed_label(s: float) -> str:

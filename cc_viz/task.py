@@ -72,6 +72,8 @@ __all__ = [
     "load_task",
     "reach_error",
     "task_from_dict",
+    "with_confidence",
+    "with_contact",
 ]
 
 
@@ -130,3 +132,30 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
     label = p.name if task_file is not None else str(source)
     task = _build(data, label=label, task_file=task_file)
     return dataclasses.replace(task, source=str(source))
+
+
+def with_confidence(task: Task, confidence: float) -> Task:
+    """The task with another region confidence (lambda follows), validated (TaskError)."""
+    d = task.to_dict()
+    d["controller"]["confidence"] = confidence
+    return task_from_dict(d, task.source)
+
+
+def with_contact(task: Task, name: str, *, guess_m: Any = None, std_m: Any = None, target_force_n: Any = None,
+                 beta: Any = None) -> Task:
+    """The task with contact ``name``'s initial guess [m], per-axis std [m] (replacing any
+    covariance), target force [N] or beta [m/s per N] changed (None: kept), validated (TaskError;
+    KeyError if there is no such contact)."""
+    task.contact(name)
+    d = task.to_dict()
+    c = next(c for c in d["contact"] if c["name"] == name)
+    if guess_m is not None:
+        c["guess_m"] = [float(x) for x in guess_m]
+    if std_m is not None:
+        c.pop("cov_m2", None)
+        c["std_m"] = [float(x) for x in std_m]
+    if target_force_n is not None:
+        c["target_force_n"] = target_force_n
+    if beta is not None:
+        c["beta"] = beta
+    return task_from_dict(d, task.source)

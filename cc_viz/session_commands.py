@@ -1,0 +1,106 @@
+"""The commands a Session's clients post: typed values, validated when posted, applied in queue
+order by the simulation thread between two control steps (its one dispatch table maps each type
+to its handler).
+
+``deferred`` commands would change a running trial's plan: they wait for its end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from cc_viz.task import Task
+
+
+@dataclass(frozen=True)
+class Command:
+    kind: ClassVar[str]
+    deferred: ClassVar[bool] = False
+
+    @property
+    def arg(self) -> Any:
+        """The command's value as the applied log shows it: its one field, a tuple, or None."""
+        values = tuple(getattr(self, f.name) for f in dataclasses.fields(self))
+        return None if not values else values[0] if len(values) == 1 else values
+
+
+@dataclass(frozen=True)
+class Wake(Command):
+    """Not a client's command: wakes the idle simulation thread (``Session.stop``)."""
+
+    kind = "noop"
+
+
+@dataclass(frozen=True)
+class Run(Command):
+    n: int
+    kind = "run"
+
+
+@dataclass(frozen=True)
+class Pause(Command):
+    paused: bool
+    kind = "pause"
+
+
+@dataclass(frozen=True)
+class Step(Command):
+    kind = "step"
+
+
+@dataclass(frozen=True)
+class SetSpeed(Command):
+    speed: float
+    kind = "speed"
+
+
+@dataclass(frozen=True)
+class ResetRobot(Command):
+    kind = "reset_robot"
+
+
+@dataclass(frozen=True)
+class ResetLearning(Command):
+    kind, deferred = "reset_learning", True
+
+
+@dataclass(frozen=True)
+class SetController(Command):
+    name: str
+    kind, deferred = "controller", True
+
+
+@dataclass(frozen=True)
+class SelectTask(Command):
+    label: str
+    task: Task
+    kind, deferred = "task", True
+
+
+@dataclass(frozen=True)
+class EditTask(Command):
+    """The loaded task with edited parameters (confidence, a contact's guess/std/force/beta)."""
+
+    task: Task
+    kind, deferred = "edit", True
+
+
+@dataclass(frozen=True)
+class Applied:
+    """One applied command: ``seq`` is its place in the queue (1, 2, ...), ``origin`` the name of
+    the thread that posted it. A deferred edit counts as applied when it is queued for the trial's
+    end (it then runs in the same order)."""
+
+    seq: int
+    command: Command
+    origin: str
+
+    @property
+    def kind(self) -> str:
+        return self.command.kind
+
+    @property
+    def arg(self) -> Any:
+        return self.command.arg
