@@ -9,6 +9,7 @@ distinct velocities, else the update rule Delta v = beta (F_d - F_m)).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import logging
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import prediction, scene as scene_mod
+from cc_viz import learning, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
@@ -114,6 +115,7 @@ class Experiment:
         self._forward_model_before: dict | None = None
         self.records: list[TrialRecord] = []  # this process's trials (resumed ones have no record)
         self.trials: list[dict] = []          # every trial's summary entry, resumed ones too
+        self.world_shift_m: dict[str, np.ndarray] = {}  # geom -> shift applied so far (task.moves)
 
     def new_trial(self, approach_velocity: dict[str, float] | None = None) -> Trial:
         """Reset the robot and plan the next trial from the current beliefs (run it with .run()).
@@ -123,6 +125,7 @@ class Experiment:
                 instead of the learned one (the velocity sweep of H2).
         """
         t = self.task
+        self.apply_moves()
         self.sim.reset(self.q_start, seed=(t.seed, len(self.trials)))
         beliefs = {k: f.belief for k, f in self.learned.filters.items()}
         velocity = {**self.learned.approach_velocity, **(approach_velocity or {})}
@@ -130,6 +133,37 @@ class Experiment:
         return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
                      beliefs, velocity, self.settings, self.controller,
                      posture=self.q_start, forward_model=self.forward_model)
+
+    def apply_moves(self) -> None:
+        """Put the simulated world where the task's [[move]]s say it is before the next trial.
+
+        The shift of each geom is a function of the number of trials done only (so a resumed run
+        sees the same world); nothing the framework learns from is told.
+        """
+        done = len(self.trials)
+        wanted: dict[str, np.ndarray] = {}
+        for m in self.task.moves:
+            if m.after_trial <= done:
+                wanted[m.geom] = wanted.get(m.geom, np.zeros(3)) + np.array(m.shift_m)
+        for geom in dict.fromkeys([*wanted, *self.world_shift_m]):
+            delta = wanted.get(geom, np.zeros(3)) - self.world_shift_m.get(geom, np.zeros(3))
+            if np.any(delta != 0.0):
+                self.move_geom(geom, delta)
+
+    def move_geom(self, geom: str, shift_m) -> None:
+        """Shift an environment geom by shift_m (3,) [m] (world frame) and recompile the scene.
+
+        The robot's state is carried over; the next ``new_trial`` resets it anyway.
+        """
+        spec_geom = self.scene.spec.geom(geom) if self.scene.spec is not None else None
+        if spec_geom is None or geom not in self.scene.env_geoms:
+            raise ValueError(f"no environment geom {geom!r} to move; the scene has {sorted(self.scene.env_geoms)}")
+        shift = np.asarray(shift_m, dtype=float)
+        spec_geom.pos = np.asarray(spec_geom.pos, dtype=float) + shift  # a world-body geom: pos is world frame
+        model, data = self.scene.spec.recompile(self.sim.model, self.sim.data)
+        self.scene = dataclasses.replace(self.scene, model=model)
+        self.sim.use_scene(self.scene, data)
+        self.world_shift_m[geom] = self.world_shift_m.get(geom, np.zeros(3)) + shift
 
     def discard_trial(self) -> None:
         """Undo what the trial begun by ``new_trial`` taught online (a failed or abandoned trial)."""
@@ -154,33 +188,61 @@ class Experiment:
         return record
 
     def learn(self, record: TrialRecord) -> None:
-        """Update beliefs and approach velocities from a finished trial (framework only)."""
-        self.trials.append(trial_dict(len(self.trials) + 1, record, self.task))
+        """Update beliefs and approach velocities from a finished trial (framework only).
+
+        A failed trial (aborted, timed out, a contact missed) still teaches what it can
+        (``learning``); one that raised (status "error") teaches nothing.
+        """
+        index = len(self.trials) + 1
+        ok = learns_from(record)
+        if not ok or record.status != "ok":
+            self.discard_trial()  # the forward model's online learning of a failed trial is undone
+        else:
+            self._forward_model_before = None
+        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}
+        self.trials.append(trial_dict(index, record, self.task, outcomes))
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
             old = self.records[-KEEP_FULL_SERIES - 1]
             old.series = {k: v[::THIN_OLD_SERIES].copy() for k, v in old.series.items()}  # a view would keep it all
-        if not learns_from(record):
-            self.discard_trial()
-            return
-        self._forward_model_before = None  # the trial's online learning stands
-        if self.controller != "framework":
-            return
-        ctrl = self.task.controller
+
+    def _learn_contacts(self, record: TrialRecord) -> dict[str, dict]:
+        """Apply the learning rules to every contact of a trial; what was done, per contact."""
+        ctrl, lam = self.task.controller, self.task.lam
+        failed = record.status != "ok"
+        reached = True  # contacts after the one a failed trial stopped at were never tried
+        out = {}
         for res in record.contacts:
-            if not res.detected:
-                continue
             c = self.task.contact(res.name)
-            self.learned.filters[c.name].update(res.measured_position_m)
-            model = self.learned.impact[c.name]
-            model.add(res.approach_velocity_mps, res.impact_force_n)
-            if self.velocity_rule == "update":
-                v = update_velocity(res.approach_velocity_mps, c.target_force_n, res.impact_force_n, c.beta,
-                                    ctrl.v_min_mps, ctrl.v_max_mps)
+            f, model = self.learned.filters[c.name], self.learned.impact[c.name]
+            v_cmd = self.learned.approach_velocity[c.name]
+            entry: dict = {}
+            if res.detected:
+                r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps)
+                belief = learning.update_belief(f, res.measured_position_m, r_std, lam)
+                v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
+                    else res.approach_velocity_mps
+                model.add(v_touch, res.impact_force_n)
+                vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
+                                             c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
+                                             ctrl.v_max_mps, self.velocity_rule)
+                entry = {"belief_update": belief.kind, "measurement_std_m": belief.measurement_std_m,
+                         "pair": [v_touch, res.impact_force_n]}
+            elif failed and reached:
+                reached = False
+                touched = bool(np.isfinite(res.touch_time_s))  # touched, but the trial failed on it
+                belief = learning.BeliefOutcome("none") if touched else learning.update_belief(f, None, None, lam)
+                vel = learning.after_failure(v_cmd, res.peak_force_n, c.target_force_n, c.impact_limit_n,
+                                             ctrl.v_min_mps)
+                entry = {"belief_update": belief.kind}
             else:
-                v = model.velocity_for(c.target_force_n, res.approach_velocity_mps, c.beta,
-                                       ctrl.v_min_mps, ctrl.v_max_mps)
-            self.learned.approach_velocity[c.name] = v
+                vel = learning.VelocityOutcome(v_cmd, "kept (not reached)")
+                entry = {"belief_update": "none"}
+            f.predict()  # the process model between trials: the contact may move
+            self.learned.approach_velocity[c.name] = vel.velocity_mps
+            entry.update(velocity_rule=vel.rule, next_approach_velocity_mps=vel.velocity_mps)
+            out[c.name] = entry
+        return out
 
     def run(self, n_trials: int, progress=None) -> list[TrialRecord]:
         """Run n trials, learning after each; progress(i, n, record) after each if given."""
@@ -332,8 +394,9 @@ def learns_from(record: TrialRecord | str) -> bool:
     return not status.startswith(("aborted", "error"))
 
 
-def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
-    """summary.json's entry for one trial (scalars only; JSON-ready)."""
+def trial_dict(index: int, r: TrialRecord, task: Task, learned: dict[str, dict] | None = None) -> dict:
+    """summary.json's entry for one trial (scalars only; JSON-ready); learned: what learning did
+    per contact (``Experiment._learn_contacts``)."""
     contacts = []
     for res in r.contacts:
         c = task.contact(res.name)
@@ -346,7 +409,11 @@ def trial_dict(index: int, r: TrialRecord, task: Task) -> dict:
             "impact_force_n": _num(res.impact_force_n), "target_force_n": c.target_force_n,
             "force_error_n": _num(res.impact_force_n - c.target_force_n),
             "approach_velocity_mps": res.approach_velocity_mps, "entered_region": res.entered_region,
-            "detected_at_s": _num(res.time_s),
+            "detected_at_s": _num(res.time_s), "touch_at_s": _num(res.touch_time_s),
+            "touch_velocity_mps": _num(res.touch_velocity_mps), "outside_gate": res.outside_gate,
+            "peak_force_n": _num(res.peak_force_n),
+            "rejected_detections": [{"time_s": t, "reason": why} for t, why in res.rejected],
+            **(learned or {}).get(c.name, {}),
         })
     return {
         "index": index, "status": r.status, "controller": r.controller, "completion_time_s": r.completion_time_s,

@@ -40,8 +40,8 @@ __all__ = [
 ]
 
 DIM = 3
-DEFAULT_MEASUREMENT_STD_M = 2e-3
-"""Default per-axis measurement noise std [m]: R = (2 mm)^2 I when R is not given (task files'
+DEFAULT_MEASUREMENT_STD_M = 1e-3
+"""Default per-axis measurement noise std [m]: R = (1 mm)^2 I when R is not given (task files'
 ``measurement_std_m`` defaults to this too)."""
 
 
@@ -278,6 +278,15 @@ class ContactFilter:
         _check_result(mean, cov, "update")
         self._mean, self._cov = mean, cov
         self._n_updates += 1
+        return self.belief
+
+    def widen(self, extra_cov: Any) -> Belief:
+        """Sigma <- Sigma + extra_cov: admit the belief was too sure (a contact missed, or found
+        far outside its region). extra_cov (3, 3) symmetric positive semi-definite [m^2]."""
+        cov = self._cov + _psd(_array(extra_cov, "extra_cov", (DIM, DIM)), "extra_cov")
+        cov = 0.5 * (cov + cov.T)
+        _check_result(self._mean, cov, "widen")
+        self._cov = cov
         return self.belief
 
     # ------------------------------------------------------------------ serialisation

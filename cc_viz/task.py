@@ -24,6 +24,8 @@ the dataclasses of :mod:`cc_viz.task_schema` (:class:`Noise`, :class:`Controller
 - ``[[contact]]`` (>= 0): see :class:`ExpectedContact`; give ``std_m`` or ``cov_m2``, not both.
   Every contact is named by exactly one segment's ``contact`` and every segment's ``contact``
   names a defined contact.
+- ``[[move]]`` (>= 0): see :class:`Move`: a scheduled change of the simulated world (a geom shifted
+  between trials); the framework is not told.
 
 Cross checks: the start and every segment end point must be reachable by the Panda with the tool
 at ``orientation_wxyz`` (inverse kinematics, pose error < 1e-4; one solve per distinct point,
@@ -53,8 +55,8 @@ from cc_viz import scene
 from cc_viz.reach import _arm, reach_error  # noqa: F401 (_arm: tests share the IK model)
 from cc_viz.task_checker import MISSING as _MISSING  # noqa: F401 (tests build mutations with it)
 from cc_viz.task_schema import (  # noqa: F401 (the public names of the task module)
-    AXES, DOWN_WXYZ, MAX_TIMEOUT_S, MAX_TRANSITION_S, QUAT_NORM_TOL, REACH_TOL, WORKSPACE_BOX_M,
-    ControllerSettings, ExpectedContact, Noise, Segment, Task, TaskError,
+    AXES, DOWN_WXYZ, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_TIMEOUT_S, MAX_TRANSITION_S, QUAT_NORM_TOL, REACH_TOL,
+    WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Noise, Segment, Task, TaskError, default_max_impact_n,
 )
 from cc_viz.task_validation import build as _build
 
@@ -62,6 +64,7 @@ __all__ = [
     "AXES",
     "ControllerSettings",
     "ExpectedContact",
+    "Move",
     "Noise",
     "REACH_TOL",
     "Segment",

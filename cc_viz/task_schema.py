@@ -29,6 +29,15 @@ MAX_TIMEOUT_S = 600.0  # simulated seconds per trial: bounds the trajectory and 
 QUAT_NORM_TOL = 0.01
 #: Default tool orientation: pointing straight down, R = diag(1, -1, -1) (wxyz).
 DOWN_WXYZ = (0.0, 1.0, 0.0, 0.0)
+#: Hard ceiling of any impact force [N]: no target and no contact's max_impact_force_n above it
+#: (a Panda's collision reflex trips at a few tens of N; more than this is a crash, not a contact).
+MAX_IMPACT_CEILING_N = 50.0
+
+
+def default_max_impact_n(target_force_n: float) -> float:
+    """A contact's default maximum impact force [N]: twice its target, at least 5 N above it,
+    never above the ceiling."""
+    return min(MAX_IMPACT_CEILING_N, max(2.0 * target_force_n, target_force_n + 5.0))
 
 
 class TaskError(ValueError):
@@ -132,8 +141,12 @@ class ExpectedContact:
         target_force_n: desired impact force F_d [N], > 0.
         approach_velocity_mps: initial approach velocity [m/s], in [v_min_mps, v_max_mps].
         beta: learning rate of the approach-velocity update [m/s per N], > 0.
-        measurement_std_m: Kalman measurement noise, R = std^2 I [m], > 0.
-        process_std_m: Kalman process noise, Q = std^2 I [m], >= 0.
+        measurement_std_m: Kalman measurement noise floor (encoders, kinematics) [m], > 0; each
+            detection adds its own uncertainty (``learning.measurement_std``).
+        process_std_m: Kalman process noise per trial, Q = std^2 I [m], >= 0: how far the contact
+            may move between trials; keeps the belief from collapsing so a moved surface is found.
+        max_impact_force_n: no approach velocity whose predicted impact exceeds this is used [N],
+            in [target_force_n, MAX_IMPACT_CEILING_N] (default ``default_max_impact_n``).
         std_m: (3,) the per-axis standard deviation [m] if the file gave one, else None.
     """
 
@@ -145,8 +158,15 @@ class ExpectedContact:
     approach_velocity_mps: float
     beta: float
     measurement_std_m: float = prediction.DEFAULT_MEASUREMENT_STD_M
-    process_std_m: float = 0.0
+    process_std_m: float = 0.003
     std_m: tuple[float, float, float] | None = None
+    max_impact_force_n: float | None = None
+
+    @property
+    def impact_limit_n(self) -> float:
+        """The maximum impact force [N] (the file's, else the default for the target)."""
+        return self.max_impact_force_n if self.max_impact_force_n is not None else default_max_impact_n(
+            self.target_force_n)
 
     def belief(self) -> prediction.Belief:
         """The initial belief (mean, covariance)."""
@@ -158,6 +178,27 @@ class ExpectedContact:
             np.array(self.guess_m), cov=np.array(self.cov_m2),
             Q=self.process_std_m**2 * np.eye(3), R=self.measurement_std_m**2 * np.eye(3),
         )
+
+
+@dataclass(frozen=True)
+class Move:
+    """A scheduled move of an environment geom: the world changes between two trials.
+
+    Only the simulated world moves (the experiment shifts the geom and recompiles the scene); the
+    framework is not told, so it must notice from its own detections.
+
+    Attributes:
+        after_trial: the geom moves after this many trials, before the next one (int >= 1).
+        geom: the environment geom to move.
+        shift_m: (3,) its displacement, world frame [m] (each move adds to earlier ones).
+    """
+
+    after_trial: int
+    geom: str
+    shift_m: tuple[float, float, float]
+
+
+MAX_MOVE_M = 0.5  # a scheduled move longer than this is surely a typo
 
 
 @dataclass(frozen=True)
@@ -178,6 +219,7 @@ class Task:
         controller: controller, detection and safety settings.
         segments: the segments of P, in order (at least one).
         contacts: the expected contacts, in file order.
+        moves: scheduled moves of environment geoms between trials (:class:`Move`), file order.
         source: the task file's path, or the label given to :func:`task_from_dict` (not compared).
     """
 
@@ -191,6 +233,7 @@ class Task:
     controller: ControllerSettings
     segments: tuple[Segment, ...]
     contacts: tuple[ExpectedContact, ...]
+    moves: tuple[Move, ...] = ()
     source: str = field(default="<task>", compare=False)
 
     # ------------------------------------------------------------------ convenience
@@ -285,10 +328,12 @@ class Task:
                 d["cov_m2"] = [list(r) for r in c.cov_m2]
             d.update(target_force_n=c.target_force_n, approach_velocity_mps=c.approach_velocity_mps, beta=c.beta,
                      measurement_std_m=c.measurement_std_m, process_std_m=c.process_std_m)
+            if c.max_impact_force_n is not None:
+                d["max_impact_force_n"] = c.max_impact_force_n
             contacts.append(d)
         ctrl = {f.name: (list(v) if isinstance(v, tuple) else v)
                 for f in dataclasses.fields(ControllerSettings) for v in [getattr(self.controller, f.name)]}
-        return {
+        out = {
             "name": self.name,
             "environment": env,
             "seed": self.seed,
@@ -299,3 +344,7 @@ class Task:
             "segment": segments,
             "contact": contacts,
         }
+        if self.moves:  # absent when empty: older saved states and tasks stay as they were
+            out["move"] = [{"after_trial": m.after_trial, "geom": m.geom, "shift_m": list(m.shift_m)}
+                           for m in self.moves]
+        return out

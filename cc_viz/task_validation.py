@@ -19,15 +19,16 @@ from cc_viz.task_checker import (
     MISSING, Checker, as_list, field_defaults, fmt, is_finite, is_number, nonnegative, positive,
 )
 from cc_viz.task_schema import (
-    AXES, DOWN_WXYZ, MAX_TIMEOUT_S, MAX_TRANSITION_S, QUAT_NORM_TOL, REACH_TOL, WORKSPACE_BOX_M,
-    ControllerSettings, ExpectedContact, Noise, Segment, Task, TaskError,
+    AXES, DOWN_WXYZ, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_TIMEOUT_S, MAX_TRANSITION_S, QUAT_NORM_TOL, REACH_TOL,
+    WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Noise, Segment, Task, TaskError,
 )
 
 TOP_KEYS = ("name", "environment", "seed", "start_position_m", "orientation_wxyz", "noise", "controller",
-             "segment", "contact")
+             "segment", "contact", "move")
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
-                 "beta", "measurement_std_m", "process_std_m")
+                 "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
+_MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
 
 
 
@@ -55,6 +56,7 @@ def build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     segments, seg_names = _segments(c, top)
     contacts, contact_names = _contacts(c, top, ctrl, geoms)
     _cross_check(c, segments, seg_names, contact_names, ctrl)
+    moves = _moves(c, top, geoms)
     if quat is not None:
         points = [("start_position_m", start)] + [
             (f"segment[{i}].position_m", s.position_m if s else None) for i, s in enumerate(segments or [])]
@@ -65,7 +67,7 @@ def build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     return Task(
         name=name, environment=env_name, environment_path=env_path, seed=seed, start_position_m=start,
         orientation_wxyz=quat, noise=noise, controller=ctrl, segments=tuple(segments), contacts=tuple(contacts),
-        source=str(task_file) if task_file is not None else label,
+        moves=tuple(moves), source=str(task_file) if task_file is not None else label,
     )
 
 
@@ -269,7 +271,16 @@ def _contacts(c: Checker, top: dict, ctrl: ControllerSettings | None, geoms: dic
                                       f"x in [{xl}, {xh}], y in [{yl}, {yh}], z in [{zl}, {zh}] m")
                 guess = None
         std, cov = _covariance(c, tbl, p)
-        force = c.number(tbl, "target_force_n", p + ".target_force_n", MISSING, positive, "> 0 [N]")
+        force = c.number(tbl, "target_force_n", p + ".target_force_n", MISSING,
+                         lambda x: 0 < x <= MAX_IMPACT_CEILING_N, f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+        f_max = None  # optional: absent means the default for the target
+        if tbl.get("max_impact_force_n") is not None:
+            f_max = c.number(tbl, "max_impact_force_n", p + ".max_impact_force_n", MISSING,
+                             lambda x: 0 < x <= MAX_IMPACT_CEILING_N, f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+            f_max = MISSING if f_max is None else f_max
+        if f_max not in (None, MISSING) and force is not None and f_max < force:
+            c.add(p + ".max_impact_force_n", f"must be at least target_force_n ({fmt(force)}), got {fmt(f_max)}")
+            force = None
         vel = c.number(tbl, "approach_velocity_mps", p + ".approach_velocity_mps", MISSING, positive, "> 0 [m/s]")
         if vel is not None and ctrl is not None and not ctrl.v_min_mps <= vel <= ctrl.v_max_mps:
             c.add(p + ".approach_velocity_mps", f"must lie in the safe range [controller.v_min_mps, "
@@ -279,12 +290,12 @@ def _contacts(c: Checker, top: dict, ctrl: ControllerSettings | None, geoms: dic
         beta = c.number(tbl, "beta", p + ".beta", MISSING, positive, "> 0 [m/s per N]")
         r = c.number(tbl, "measurement_std_m", p + ".measurement_std_m", d["measurement_std_m"], positive, "> 0 [m]")
         q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], nonnegative, ">= 0 [m]")
-        if None in (name, surface, guess, cov, force, vel, beta, r, q):
+        if None in (name, surface, guess, cov, force, vel, beta, r, q) or f_max is MISSING:
             out.append(None)
             continue
         out.append(ExpectedContact(name=name, surface=surface, guess_m=guess, cov_m2=cov, target_force_n=force,
                                    approach_velocity_mps=vel, beta=beta, measurement_std_m=r, process_std_m=q,
-                                   std_m=std))
+                                   std_m=std, max_impact_force_n=f_max))
     return out, names
 
 
@@ -320,6 +331,116 @@ def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | No
                              f"(smallest eigenvalue {eig_min:.3g})")
         return None, None
     return None, tuple(tuple(r) for r in cov.tolist())
+
+
+def _moves(c: Checker, top: dict, geoms: dict[str, bool] | None) -> list[Move]:
+    """The [[move]] tables (a problem is recorded; the move is then left out)."""
+    raw = top.get("move", None)
+    if raw is None:
+        return []
+    items = as_list(raw)
+    if items is None:
+        c.add("move", f"must be an array of tables ([[move]]), got {fmt(raw)}")
+        return []
+    out = []
+    for i, item in enumerate(items):
+        p = f"move[{i}]"
+        tbl = c.table(item, p, _MOVE_KEYS, optional=False)
+        if tbl is None:
+            continue
+        after = c.integer(tbl, "after_trial", p + ".after_trial")
+        if after is not None and after < 1:
+            c.add(p + ".after_trial", f"must be an integer >= 1 (moves happen between trials), got {after}")
+            after = None
+        geom = c.string(tbl, "geom", p + ".geom")
+        if geom is not None and geoms is not None and geom not in geoms:
+            close = difflib.get_close_matches(geom, list(geoms), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            c.add(p + ".geom", f"no geom {fmt(geom)} in the environment file{hint}; its geoms are {sorted(geoms)}")
+            geom = None
+        shift = c.vector(tbl, "shift_m", p + ".shift_m", 3)
+        if shift is not None and not math.sqrt(sum(x * x for x in shift)) <= MAX_MOVE_M:
+            c.add(p + ".shift_m", f"must be at most {MAX_MOVE_M:g} m long, got {fmt(list(shift))}")
+            shift = None
+        if None not in (after, geom, shift):
+            out.append(Move(after_trial=after, geom=geom, shift_m=shift))
+    return out
+
+
+def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | None]:
+    """(std_m or None, cov_m2) from exactly one of std_m / cov_m2; (None, None) on a problem."""
+    has_std, has_cov = tbl.get("std_m") is not None, tbl.get("cov_m2") is not None
+    if has_std and has_cov:
+        c.add(p + ".cov_m2", "give either std_m or cov_m2, not both")
+        return None, None
+    if not has_std and not has_cov:
+        c.add(p + ".std_m", "missing (required): give std_m (3 per-axis standard deviations [m]) "
+                            "or cov_m2 (3x3 covariance [m^2])")
+        return None, None
+    if has_std:
+        std = c.vector(tbl, "std_m", p + ".std_m", 3, ok=positive, desc="positive finite")
+        if std is None:
+            return None, None
+        cov = tuple(tuple(s * s if i == j else 0.0 for j in range(3)) for i, s in enumerate(std))
+        return std, cov
+    raw = tbl["cov_m2"]
+    rows = as_list(raw)
+    if (rows is None or len(rows) != 3 or any(as_list(r) is None or len(as_list(r)) != 3 for r in rows)
+            or not all(is_number(x) and is_finite(x) for r in rows for x in as_list(r))):
+        c.add(p + ".cov_m2", f"must be a 3x3 matrix of finite numbers [m^2] (3 rows of 3), got {fmt(raw)}")
+        return None, None
+    cov = np.array([[float(x) for x in as_list(r)] for r in rows])
+    if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-15):
+        c.add(p + ".cov_m2", f"must be symmetric, got {fmt(cov.tolist())}")
+        return None, None
+    eig_min = float(np.linalg.eigvalsh(cov).min())
+    if eig_min <= 0.0:
+        c.add(p + ".cov_m2", f"must be positive definite, got {fmt(cov.tolist())} "
+                             f"(smallest eigenvalue {eig_min:.3g})")
+        return None, None
+    return None, tuple(tuple(r) for r in cov.tolist())
+
+
+def _cross_check(c: Checker, segments: list | None, seg_names: list, contact_names: list | None,
+                 ctrl: ControllerSettings | None) -> None:
+    """Contact names unique; segments' contacts defined; each contact ends exactly one segment.
+
+    A check is skipped when a field it depends on already had a problem (no knock-on errors).
+    """
+    defined: dict[str, int] = {}
+    for i, name in enumerate(contact_names or []):
+        if name is None:
+            continue
+        if name in defined:
+            c.add(f"contact[{i}].name", f"duplicate name {fmt(name)} (also contact[{defined[name]}])")
+        else:
+            defined[name] = i
+    all_contacts_known = contact_names is not None and None not in contact_names
+    named_by: dict[str, int] = {}
+    hinted: set[str] = set()  # contacts a misspelt segment contact probably meant
+    for i, name in enumerate(seg_names):
+        if name is None or name is MISSING:
+            continue
+        if name in named_by:
+            c.add(f"segment[{i}].contact", f"contact {fmt(name)} already ends segment[{named_by[name]}]; "
+                                           "each contact ends exactly one segment")
+            continue
+        named_by[name] = i
+        if name not in defined and all_contacts_known:
+            close = difflib.get_close_matches(name, list(defined), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hinted.update(close)
+            c.add(f"segment[{i}].contact", f"no [[contact]] named {fmt(name)}{hint}; defined: {list(defined)}")
+    if segments is not None and MISSING not in seg_names:
+        for name, i in defined.items():
+            if name not in named_by and name not in hinted:
+                c.add(f"contact[{i}].name", f"contact {fmt(name)} is not named by any segment's contact field "
+                                            "(the segment expected to end in it)")
+    if ctrl is not None and segments is not None and None not in segments:
+        total = sum(s.duration_s for s in segments)
+        if ctrl.timeout_s <= total:
+            c.add("controller.timeout_s", f"must exceed the nominal duration of the trajectory ({total:g} s), "
+                                          f"got {fmt(ctrl.timeout_s)}")
 
 
 def _cross_check(c: Checker, segments: list | None, seg_names: list, contact_names: list | None,
