@@ -29,6 +29,7 @@ _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
                  "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
 _MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
+MIN_STD_M = 1e-9  # a belief std below a nanometre is a typo (and its square underflows)
 
 
 
@@ -311,6 +312,9 @@ def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | No
         return None, None
     if has_std:
         std = c.vector(tbl, "std_m", p + ".std_m", 3, ok=positive, desc="positive finite")
+        if std is not None and min(std) < MIN_STD_M:  # its square would underflow to a singular covariance
+            c.add(p + ".std_m", f"must be at least {MIN_STD_M:g} m on every axis, got {fmt(list(std))}")
+            std = None
         if std is None:
             return None, None
         cov = tuple(tuple(s * s if i == j else 0.0 for j in range(3)) for i, s in enumerate(std))
@@ -365,82 +369,6 @@ def _moves(c: Checker, top: dict, geoms: dict[str, bool] | None) -> list[Move]:
         if None not in (after, geom, shift):
             out.append(Move(after_trial=after, geom=geom, shift_m=shift))
     return out
-
-
-def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | None]:
-    """(std_m or None, cov_m2) from exactly one of std_m / cov_m2; (None, None) on a problem."""
-    has_std, has_cov = tbl.get("std_m") is not None, tbl.get("cov_m2") is not None
-    if has_std and has_cov:
-        c.add(p + ".cov_m2", "give either std_m or cov_m2, not both")
-        return None, None
-    if not has_std and not has_cov:
-        c.add(p + ".std_m", "missing (required): give std_m (3 per-axis standard deviations [m]) "
-                            "or cov_m2 (3x3 covariance [m^2])")
-        return None, None
-    if has_std:
-        std = c.vector(tbl, "std_m", p + ".std_m", 3, ok=positive, desc="positive finite")
-        if std is None:
-            return None, None
-        cov = tuple(tuple(s * s if i == j else 0.0 for j in range(3)) for i, s in enumerate(std))
-        return std, cov
-    raw = tbl["cov_m2"]
-    rows = as_list(raw)
-    if (rows is None or len(rows) != 3 or any(as_list(r) is None or len(as_list(r)) != 3 for r in rows)
-            or not all(is_number(x) and is_finite(x) for r in rows for x in as_list(r))):
-        c.add(p + ".cov_m2", f"must be a 3x3 matrix of finite numbers [m^2] (3 rows of 3), got {fmt(raw)}")
-        return None, None
-    cov = np.array([[float(x) for x in as_list(r)] for r in rows])
-    if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-15):
-        c.add(p + ".cov_m2", f"must be symmetric, got {fmt(cov.tolist())}")
-        return None, None
-    eig_min = float(np.linalg.eigvalsh(cov).min())
-    if eig_min <= 0.0:
-        c.add(p + ".cov_m2", f"must be positive definite, got {fmt(cov.tolist())} "
-                             f"(smallest eigenvalue {eig_min:.3g})")
-        return None, None
-    return None, tuple(tuple(r) for r in cov.tolist())
-
-
-def _cross_check(c: Checker, segments: list | None, seg_names: list, contact_names: list | None,
-                 ctrl: ControllerSettings | None) -> None:
-    """Contact names unique; segments' contacts defined; each contact ends exactly one segment.
-
-    A check is skipped when a field it depends on already had a problem (no knock-on errors).
-    """
-    defined: dict[str, int] = {}
-    for i, name in enumerate(contact_names or []):
-        if name is None:
-            continue
-        if name in defined:
-            c.add(f"contact[{i}].name", f"duplicate name {fmt(name)} (also contact[{defined[name]}])")
-        else:
-            defined[name] = i
-    all_contacts_known = contact_names is not None and None not in contact_names
-    named_by: dict[str, int] = {}
-    hinted: set[str] = set()  # contacts a misspelt segment contact probably meant
-    for i, name in enumerate(seg_names):
-        if name is None or name is MISSING:
-            continue
-        if name in named_by:
-            c.add(f"segment[{i}].contact", f"contact {fmt(name)} already ends segment[{named_by[name]}]; "
-                                           "each contact ends exactly one segment")
-            continue
-        named_by[name] = i
-        if name not in defined and all_contacts_known:
-            close = difflib.get_close_matches(name, list(defined), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            hinted.update(close)
-            c.add(f"segment[{i}].contact", f"no [[contact]] named {fmt(name)}{hint}; defined: {list(defined)}")
-    if segments is not None and MISSING not in seg_names:
-        for name, i in defined.items():
-            if name not in named_by and name not in hinted:
-                c.add(f"contact[{i}].name", f"contact {fmt(name)} is not named by any segment's contact field "
-                                            "(the segment expected to end in it)")
-    if ctrl is not None and segments is not None and None not in segments:
-        total = sum(s.duration_s for s in segments)
-        if ctrl.timeout_s <= total:
-            c.add("controller.timeout_s", f"must exceed the nominal duration of the trajectory ({total:g} s), "
-                                          f"got {fmt(ctrl.timeout_s)}")
 
 
 def _cross_check(c: Checker, segments: list | None, seg_names: list, contact_names: list | None,
