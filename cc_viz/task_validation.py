@@ -29,7 +29,7 @@ _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
                  "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
 _MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
-MIN_STD_M = 1e-9  # a belief std below a nanometre is a typo (and its square underflows)
+MIN_STD_M = 1e-9  # a belief or measurement std below a nanometre is a typo (and its square underflows)
 
 
 
@@ -252,18 +252,7 @@ def _contacts(c: Checker, top: dict, ctrl: ControllerSettings | None, geoms: dic
             continue
         name = c.string(tbl, "name", p + ".name")
         names.append(name)
-        surface = c.string(tbl, "surface", p + ".surface")
-        if surface is not None and geoms is not None:
-            if surface not in geoms:
-                close = difflib.get_close_matches(surface, list(geoms), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                c.add(p + ".surface", f"no geom {fmt(surface)} in the environment file{hint}; "
-                                      f"its geoms are {sorted(geoms)}")
-                surface = None
-            elif not geoms[surface]:
-                c.add(p + ".surface", f"geom {fmt(surface)} does not collide (contype = conaffinity = 0), "
-                                      "so the tool can never touch it")
-                surface = None
+        surface = _surface(c, tbl, p, geoms)
         guess = c.vector(tbl, "guess_m", p + ".guess_m", 3)
         if guess is not None:
             (xl, xh), (yl, yh), (zl, zh) = WORKSPACE_BOX_M
@@ -289,7 +278,8 @@ def _contacts(c: Checker, top: dict, ctrl: ControllerSettings | None, geoms: dic
                                                 f"got {fmt(vel)}")
             vel = None
         beta = c.number(tbl, "beta", p + ".beta", MISSING, positive, "> 0 [m/s per N]")
-        r = c.number(tbl, "measurement_std_m", p + ".measurement_std_m", d["measurement_std_m"], positive, "> 0 [m]")
+        r = c.number(tbl, "measurement_std_m", p + ".measurement_std_m", d["measurement_std_m"],
+                     lambda x: x >= MIN_STD_M, f">= {MIN_STD_M:g} [m]")
         q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], nonnegative, ">= 0 [m]")
         if None in (name, surface, guess, cov, force, vel, beta, r, q) or f_max is MISSING:
             out.append(None)
@@ -298,6 +288,23 @@ def _contacts(c: Checker, top: dict, ctrl: ControllerSettings | None, geoms: dic
                                    approach_velocity_mps=vel, beta=beta, measurement_std_m=r, process_std_m=q,
                                    std_m=std, max_impact_force_n=f_max))
     return out, names
+
+
+def _surface(c: Checker, tbl: dict, p: str, geoms: dict[str, bool] | None) -> str | None:
+    """A contact's surface: a colliding geom of the environment file."""
+    surface = c.string(tbl, "surface", p + ".surface")
+    if surface is None or geoms is None:
+        return surface
+    if surface not in geoms:
+        close = difflib.get_close_matches(surface, list(geoms), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        c.add(p + ".surface", f"no geom {fmt(surface)} in the environment file{hint}; its geoms are {sorted(geoms)}")
+        return None
+    if not geoms[surface]:
+        c.add(p + ".surface", f"geom {fmt(surface)} does not collide (contype = conaffinity = 0), "
+                              "so the tool can never touch it")
+        return None
+    return surface
 
 
 def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | None]:
