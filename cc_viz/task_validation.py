@@ -29,6 +29,7 @@ _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
                  "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
 _MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
+MIN_SEGMENT_S = 0.01  # shorter segments have too few control steps to be sampled
 MIN_STD_M = 1e-9  # a belief or measurement std below a nanometre is a typo (and its square underflows)
 
 
@@ -197,6 +198,9 @@ def _segments(c: Checker, top: dict) -> tuple[list[Segment | None] | None, list]
             continue
         pos = c.vector(tbl, "position_m", p + ".position_m", 3)
         dur = c.number(tbl, "duration_s", p + ".duration_s", MISSING, positive, "> 0 [s]")
+        if dur is not None and dur < MIN_SEGMENT_S:
+            c.add(p + ".duration_s", f"must be at least {MIN_SEGMENT_S:g} s (ten control steps), got {fmt(dur)}")
+            dur = None
         axes = _force_axes(c, tbl, p + ".force_axes")
         force = c.vector(tbl, "force_n", p + ".force_n", 3, d["force_n"])
         if axes is not None and force is not None:
