@@ -1,8 +1,10 @@
-"""The command line of ``python app.py``: one flat set of options for the app and headless runs."""
+"""The command line (``cc-viz``, ``python -m cc_viz``, ``python app.py``): one flat set of options for the app
+and headless runs."""
 
 from __future__ import annotations
 
 import pathlib
+import sys
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -59,6 +61,48 @@ class Args:
 def parse(argv: list[str] | None = None) -> Args:
     """Parse the command line (exits with status 2 and a message naming the option on bad input)."""
     return tyro.cli(Args, args=argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line: the browser app, or with --headless/--experiment a batch run. Returns
+    the exit status (the ``cc-viz`` entry point and ``python -m cc_viz`` exit with it)."""
+    args = parse(argv)
+    if args.write_generated is not None or args.generated is not None:
+        args = generated(args)
+        if args is None or isinstance(args, int):
+            return args or 0
+    if args.headless or args.experiment:
+        from cc_viz import headless  # imported late: the headless path never loads viser
+
+        return headless.main(args)
+    from cc_viz.viz import app
+
+    return app.main(args)
+
+
+def generated(args: Args) -> Args | int | None:
+    """--write-generated N: write the files, None (done). --generated N: the same args with
+    --task naming the written file. A conflict is an error line and status 2."""
+    import dataclasses
+
+    from cc_viz.generate import generate, write
+
+    seed = args.write_generated if args.write_generated is not None else args.generated
+    problem = ("--generated and --write-generated exclude each other" if None not in (args.generated, args.write_generated)
+               else "--generated replaces --task; give one of them" if args.generated is not None and args.task
+               else "--generated does not apply to --resume (the run remembers its task)" if args.generated is not None and args.resume
+               else f"the seed of a generated task must be >= 0, got {seed}" if seed < 0 else None)
+    if problem:
+        print(f"cc-viz: error: {problem}", file=sys.stderr)
+        return 2
+    gen = generate(seed)
+    if args.write_generated is not None:
+        path = write(gen, args.out or GENERATED_DIR)
+        print(f"wrote {path} and {path.with_suffix('.xml')}")
+        return None
+    path = write(gen, GENERATED_DIR)
+    return dataclasses.replace(args, task=str(path), generated=None)
+
 
 
 def raise_interrupt(signum, frame) -> None:
