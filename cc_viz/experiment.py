@@ -219,7 +219,7 @@ class Experiment:
             entry: dict = {}
             if res.detected:
                 r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps)
-                belief = learning.update_belief(f, res.measured_position_m, r_std, lam)
+                belief = learning.belief_step(f, res.measured_position_m, r_std, False, lam)
                 v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
                     else res.approach_velocity_mps
                 # A tool already (nearly) at rest when it touched made no impact: no pair to learn.
@@ -236,14 +236,13 @@ class Experiment:
             elif failed and reached:
                 reached = False
                 touched = bool(np.isfinite(res.touch_time_s))  # touched, but the trial failed on it
-                belief = learning.BeliefOutcome("none") if touched else learning.update_belief(f, None, None, lam)
+                belief = learning.belief_step(f, None, None, not touched, lam)
                 vel = learning.after_failure(v_cmd, res.peak_force_n, c.target_force_n, c.impact_limit_n,
                                              ctrl.v_min_mps)
                 entry = {"belief_update": belief.kind}
             else:
                 vel = learning.VelocityOutcome(v_cmd, "kept (not reached)")
-                entry = {"belief_update": "none"}
-            f.predict()  # the process model between trials: the contact may move
+                entry = {"belief_update": learning.belief_step(f, None, None, False, lam).kind}
             self.learned.approach_velocity[c.name] = vel.velocity_mps
             entry.update(velocity_rule=vel.rule, next_approach_velocity_mps=vel.velocity_mps)
             out[c.name] = entry
@@ -379,16 +378,17 @@ class Experiment:
         """A filter from ``contact``'s prior (an ExpectedContact), updated with every framework
         measurement of it since the last reset of learning, resumed trials too.
 
-        The same Kalman updates ``learn`` made; replayed from the trial entries because resumed
-        trials have no record. (To do: one per-contact rule shared with ``learn``.)
+        The same belief step ``learn`` made (``learning.belief_step``), replayed from what the
+        trial entries recorded (resumed trials have no record).
         """
         f = contact.make_filter()
+        lam = self.task.lam
         for t in self.trials[self.learn_from:]:
             if t.get("controller", self.controller) != "framework" or not learns_from(t["status"]):
                 continue
             for res in t["contacts"]:
-                if res["name"] == contact.name and res["detected"]:
-                    f.update(np.array(res["measured_position_m"]))
+                if res["name"] == contact.name and "belief_update" in res:
+                    learning.replay_belief(f, res, lam)
         return f
 
 

@@ -92,6 +92,29 @@ def update_belief(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None,
     return BeliefOutcome(kind, r_std_m)
 
 
+def belief_step(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None, missed: bool,
+                lam: float) -> BeliefOutcome:
+    """One trial's whole belief step for one contact: fuse a detection (y [m], std r_std_m), or
+    widen a missed contact, or neither; then the process model (Sigma += Q) for the next trial."""
+    if y is not None:
+        out = update_belief(f, y, r_std_m, lam)
+    elif missed:
+        out = update_belief(f, None, None, lam)
+    else:
+        out = BeliefOutcome("none")
+    f.predict()
+    return out
+
+
+def replay_belief(f: ContactFilter, entry: dict, lam: float) -> BeliefOutcome:
+    """:func:`belief_step` again from a trial's summary entry for the contact (what it recorded:
+    ``belief_update``, ``measured_position_m``, ``measurement_std_m``): e.g. after the initial
+    guess was edited, the same measurements replayed onto the new prior."""
+    fused = entry["belief_update"] in ("fused", "widened")
+    y = np.asarray(entry["measured_position_m"], float) if fused else None
+    return belief_step(f, y, entry.get("measurement_std_m") if fused else None, entry["belief_update"] == "missed", lam)
+
+
 def predicted_impact(model: ImpactModel, v: float) -> float | None:
     """Predicted impact force [N] at approach velocity v [m/s]: the trusted line, else a cautious
     proportional bound (the worst force per speed seen, times SAFETY_FACTOR); None without data."""

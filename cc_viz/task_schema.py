@@ -158,7 +158,7 @@ class ExpectedContact:
     approach_velocity_mps: float
     beta: float
     measurement_std_m: float = prediction.DEFAULT_MEASUREMENT_STD_M
-    process_std_m: float = 0.003
+    process_std_m: float = 0.002
     std_m: tuple[float, float, float] | None = None
     max_impact_force_n: float | None = None
 

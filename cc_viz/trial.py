@@ -102,7 +102,7 @@ class Settings:
     hold_force_n: float = 5.0
     touch_level_n: float = 1.0
     force_filter_s: float = 0.003
-    settle_s: float = 0.15
+    settle_s: float = 0.1
     gate_chi2: float = 16.27
     gate_slack_m: float = 0.02
     confirm_s: float = 0.1
