@@ -17,13 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import learning, prediction, scene as scene_mod
+from cc_viz import learning, policies, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
 from cc_viz.sim import Simulator
 from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
-from cc_viz.trial import CONTROLLERS, Segment, Settings, Trial, TrialRecord
+from cc_viz.policies import CONTROLLERS
+from cc_viz.trial import Segment, Settings, Trial, TrialRecord
 
 
 @dataclass
@@ -199,7 +200,7 @@ class Experiment:
             self.discard_trial()  # the forward model's online learning of a failed trial is undone
         else:
             self._forward_model_before = None
-        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}  # aborted too
+        outcomes = self._learn_contacts(record) if policies.policy(self.controller).learns and ok else {}  # aborted too
         self.trials.append(trial_dict(index, record, self.task, outcomes))
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
@@ -384,7 +385,7 @@ class Experiment:
         f = contact.make_filter()
         lam = self.task.lam
         for t in self.trials[self.learn_from:]:
-            if t.get("controller", self.controller) != "framework" or not learns_from(t["status"]):
+            if not policies.policy(t.get("controller", self.controller)).learns or not learns_from(t["status"]):
                 continue
             for res in t["contacts"]:
                 if res["name"] == contact.name and "belief_update" in res:

@@ -25,16 +25,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cc_viz import prediction, retiming, robot
+from cc_viz import plan, policies, prediction, retiming, robot
 from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
+from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
 from cc_viz.phases import BLENDING, CONTACT, DEFAULT, PHASE_NAMES, TRANSITION  # noqa: F401 (re-exported)
 from cc_viz.rotations import quat_to_matrix
 from cc_viz.sim import Simulator
 from cc_viz.trajectory import Waypoint, build_trajectory
 
-CONTROLLERS = ("framework", "reactive", "cautious")
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
 # seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
 # controller has lost the arm).
@@ -102,7 +102,7 @@ class Settings:
     hold_force_n: float = 5.0
     touch_level_n: float = 1.0
     force_filter_s: float = 0.003
-    settle_s: float = 0.1
+    settle_s: float = plan.SETTLE_S
     gate_chi2: float = 16.27
     gate_slack_m: float = 0.02
     confirm_s: float = 0.1
@@ -221,10 +221,6 @@ class _Alpha:
         self.t0, self.T = t, 0.0
 
 
-def _axis_of(direction: np.ndarray) -> int:
-    return int(np.argmax(np.abs(direction)))
-
-
 class Trial:
     """Runs one trial on a simulator. Construct, then ``run()`` (or ``step()`` repeatedly).
 
@@ -245,15 +241,14 @@ class Trial:
                  beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
                  settings: Settings, controller: str = "framework", posture=None,
                  forward_model: ForwardModel | None = None):
-        if controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
-        self.sim, self.dyn, self.segments, self.settings, self.kind = sim, dyn, segments, settings, controller
+        self.policy = policies.policy(controller)
+        self.sim, self.dyn, self.segments, self.settings = sim, dyn, segments, settings
         self.beliefs, self.v_approach = beliefs, approach_velocity
         posture = sim.joint_state()[0] if posture is None else posture
         self.ctl_default = TaskSpaceController(settings.impedance, posture=posture)
         self.ctl_transition = TaskSpaceController(settings.transition_impedance, posture=posture)
         self.fm = forward_model if forward_model is not None else ForwardModel()
-        self._uses_fm = controller == "framework"
+        self._uses_fm = self.policy.uses_forward_model
         self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
         self.order = [s.contact for s in segments if s.contact]
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
@@ -261,8 +256,7 @@ class Trial:
                         for name in self.order}
         self.rec = _Recorder(int(settings.timeout_s / sim.dt) + 2)
         self.alpha = _Alpha()
-        if controller == "cautious":
-            self.alpha.set(1.0)
+        self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
         self.contact_force = np.zeros(3)              # force applied along them [N]
         self.region_entries: list[tuple[str, float]] = []
@@ -305,66 +299,28 @@ class Trial:
             return
         seg = self.segments[i]
         self.seg_start_t = self.t
-        self.seg_start_p = self.p_target.copy()
-        self.seg_R = quat_to_matrix(seg.waypoint.quat_wxyz)
-        delta = seg.waypoint.position - self.seg_start_p
-        self.seg_length = float(np.linalg.norm(delta))
-        self.seg_dir = delta / self.seg_length if self.seg_length > 1e-9 else np.zeros(3)
         self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
         self.seg_contact_t: float | None = None
-        self.seg_timing = None
         self._reset_touch()
         self._ext_s = self._ext_v = 0.0
         self._ext_started = False
         self._s_path = 0.0
         self._seg_p0: float | None = None  # tool position along the segment at its start [m]
-        if self.seg_length <= 1e-9:
-            return  # a hold: stay put for the segment's duration
-        one = build_trajectory(self.seg_start_p, seg.waypoint.quat_wxyz, [seg.waypoint], dt=self.sim.dt)
-        events, self.seg_regions = self._events(one)
-        end = "clip" if self.seg_expects else "stop"
-        self.seg_timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=self.sim.dt, end=end)
-        self._windows = [self._release_on_time(w, events) for w in self.seg_timing.windows]
-        if self.kind == "cautious":
-            self._windows = []
+        self.seg_plan = p = plan.plan_segment(self.p_target.copy(), seg.waypoint, quat_to_matrix(seg.waypoint.quat_wxyz),
+                                          self.seg_expects, self._events, self.settings.transition_time_s, self.sim.dt)
+        # Read every step: plain attributes, not lookups through the plan.
+        self.seg_start_p, self.seg_R, self.seg_dir, self.seg_length = p.start_m, p.rotation, p.direction, p.length_m
+        self.seg_timing, self._windows = p.timing, list(p.windows)
 
-    def _release_on_time(self, w: retiming.Window, events: list) -> retiming.Window:
-        """A release the retimer skipped or squeezed (no speed change needed, or no room before
-        the path's end) still blends the controller back out: over T from where the path leaves
-        the region."""
-        if w.kind != "release" or w.duration >= self.settings.transition_time_s:
-            return w
-        timing = self.seg_timing
-        s_e = events[w.event_index].s_e
-        t0 = float(timing.t[min(int(np.searchsorted(timing.s, s_e)), len(timing.t) - 1)])
-        T = self.settings.transition_time_s
-        return w._replace(t_start=t0, t_end=t0 + T, duration=T)
-
-    def _events(self, one) -> tuple[list, list]:
-        """Approach/Release events for this segment from the pending contact's region."""
+    def _events(self, one) -> tuple[list, list, bool]:
+        """The controller's retiming events and region intervals for the pending contact."""
         pending = self._pending()
-        T = self.settings.transition_time_s
-        if pending is None or self.kind == "reactive":
-            return [], []
-        v2 = self.v_approach[pending]
-        if self.kind == "cautious":
-            return [retiming.Approach(s_c=float(one.s[1]), v2=v2, T=T)], []
-        belief = planning_belief(self.beliefs[pending], v2 * self.settings.settle_s, self.settings.lam)
-        events, regions, start = [], [], 0
-        path = prediction.along_motion_axes(one.position, belief,
-                                            self.segments[self.seg_index].waypoint.force_axes | self.contact_axes)
-        while start < len(one.s):
-            cross = prediction.region_crossing(path, belief, self.settings.lam, start)
-            if cross.enter is None:
-                break
-            regions.append((pending, cross.enter, cross.exit))
-            # Entering at the segment's start (still or already inside) also caps the speed at v2.
-            events.append(retiming.Approach(s_c=float(one.s[cross.enter]), v2=v2, T=T))
-            if cross.exit is None:
-                break
-            events.append(retiming.Release(s_e=float(one.s[cross.exit]), T=T))
-            start = cross.exit + 1
-        return events, regions
+        if pending is None:
+            return [], [], True
+        st = self.settings
+        axes = plan.force_axes(self.segments[self.seg_index].waypoint, self.contact_axes)
+        return self.policy.events_and_intervals(one, self.beliefs[pending], self.v_approach[pending], st.lam, axes,
+                                                st.transition_time_s, st.settle_s)
 
     # ------------------------------------------------------------------ one control step
     def _reference(self) -> tuple[np.ndarray, float, float]:
@@ -393,8 +349,7 @@ class Trial:
         if not self._ext_started:
             self._ext_started = True
             self._ext_v = v_end
-            if self.kind == "framework" and self.alpha.a1 < 1.0:
-                self.alpha.ramp(self.t, 1.0, st.transition_time_s)
+            if self.policy.on_late(self.alpha, self.t, st.transition_time_s):
                 self.results[self.seg_expects].entered_region = True
         u = min(t_ext / st.transition_time_s, 1.0)
         v = float(retiming.velocity_profile(u, v_end, v2)) if 0.0 < u < 1.0 else (v_end if u <= 0.0 else v2)
@@ -404,8 +359,8 @@ class Trial:
         return timing.s_total + self._ext_s, v, a
 
     def _update_alpha_from_plan(self) -> None:
-        """Start the ramps of the plan's windows when their time comes (framework only)."""
-        if self.kind != "framework" or self.seg_timing is None or self.seg_contact_t is not None:
+        """Start the ramps of the plan's windows when their time comes (only the framework has any)."""
+        if self.seg_timing is None or self.seg_contact_t is not None:
             return
         tau = self.t - self.seg_start_t
         while self._windows and self._windows[0].t_start <= tau + 1e-12:
@@ -663,13 +618,12 @@ class Trial:
         self.seg_contact_t = self.t
         self._cstate = None  # a new surface and force axis
         self.p_target = sim.ee_position()  # hold where the tool stopped (cuts the segment short)
-        ax = _axis_of(self.seg_dir)
+        ax = self.seg_plan.normal_axis
         self.contact_axes[ax] = True
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
         push = np.sign(self.seg_dir[ax]) * self.settings.hold_force_n
         self.contact_force[ax] = nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push
-        if self.kind == "reactive":
-            self.alpha.set(1.0, self.t)  # hard switch to the low gains on detection
+        self.policy.on_contact(self.alpha, self.t)
 
     def _advance_segment(self) -> None:
         st = self.settings
@@ -677,10 +631,7 @@ class Trial:
         if self.seg_contact_t is not None:
             dt_c = self.t - self.seg_contact_t
             if dt_c >= st.stable_contact_s:
-                if self.kind == "reactive":
-                    self.alpha.set(0.0, self.t)
-                elif self.kind == "framework":
-                    self.alpha.ramp(self.t, 0.0, st.transition_time_s)
+                self.policy.after_stable_contact(self.alpha, self.t, st.transition_time_s)
                 self._start_segment(self.seg_index + 1)
             return
         if self.seg_length <= 1e-9:
@@ -712,7 +663,7 @@ class Trial:
         edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)
         return TrialRecord(
             status=self.status or "running",
-            controller=self.kind,
+            controller=self.policy.name,
             completion_time_s=self.t,
             transition_time_s=self._time_in_transition,
             tracking_error_m=float(np.mean(np.linalg.norm(s["p_cmd"] - s["p"], axis=1))) if len(speed) else 0.0,
@@ -724,9 +675,3 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
-
-
-def planning_belief(belief: prediction.Belief, floor_m: float, lam: float) -> prediction.Belief:
-    """The belief the plan tests the path against: its covariance widened so that the region's
-    radius is at least ``floor_m`` [m] (the settle distance at the approach velocity)."""
-    return prediction.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))

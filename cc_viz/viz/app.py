@@ -30,7 +30,7 @@ import types
 import numpy as np
 import viser
 
-from cc_viz import cli, prediction
+from cc_viz import cli, experiment, plan, prediction
 from cc_viz.session import Notice, Refused, Session, Snapshot
 from cc_viz.task import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
@@ -60,43 +60,37 @@ def contact_colors(n: int) -> list[tuple[int, int, int]]:
 
 
 class PathModel:
-    """P sampled for drawing, and for each contact the stretch of P during which it is pending.
+    """P sampled for drawing, with each contact's region and p_c as the trial plans them.
 
-    A trial plans for the first undetected contact only, so contact k's region matters from the
-    end of the segment ending in contact k-1 to the end of the segment ending in contact k; p_c is
-    the first point of that stretch inside the region (as the trial's planner finds it).
+    The plan is ``cc_viz.plan``'s, the trial's own: segment by segment for the pending contact
+    (from the end of the segment ending in contact k-1 to the end of the one ending in contact
+    k), with the belief widened to the settle distance at the next approach velocity and only
+    the motion axes tested. Elsewhere a point is marked when it lies in the belief's region.
     """
 
     def __init__(self, task):
-        traj = task.trajectory(PATH_DT_S)
-        self.points = np.asarray(traj.position)
-        ends = np.cumsum([s.duration_s for s in task.segments])
-        end_idx = np.minimum(np.round(ends / PATH_DT_S).astype(int), len(self.points) - 1)
-        self.spans: dict[str, tuple[int, int]] = {}
-        self.force_axes: dict[str, np.ndarray] = {}  # what the trial's planner ignores (see below)
-        start, made, prev = 0, np.zeros(3, dtype=bool), np.asarray(task.start_position_m, float)
-        for seg, end in zip(task.segments, end_idx):
-            if seg.contact is not None:
-                self.spans[seg.contact] = (start, int(end) + 1)
-                self.force_axes[seg.contact] = np.asarray(seg.force_mask) | made
-                start = int(end)
-                made = made.copy()
-                made[int(np.argmax(np.abs(np.asarray(seg.position_m) - prev)))] = True  # its normal
-            prev = np.asarray(seg.position_m, float)
+        self.segments = plan.nominal_segments(experiment.trial_segments(task), task.start_position_m, PATH_DT_S)
+        paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
+        self.points = np.concatenate(paths)
+        ends = np.cumsum([len(p) for p in paths])
+        self._slices = [slice(e - len(p), e) for p, e in zip(paths, ends)]
 
-    def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names):
+    def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names, approach_velocity: dict[str, float]):
         """Per contact: (inside mask over all points, p_c or None)."""
         masks, p_c = [], []
         for name in names:
-            b = beliefs[name]
-            lo, hi = self.spans.get(name, (0, len(self.points)))
-            # As the trial plans it: along force-controlled axes the tip sits where it presses.
-            seg_points = prediction.along_motion_axes(self.points[lo:hi], b, self.force_axes.get(name, np.zeros(3, bool)))
-            mask = prediction.in_region(self.points, b, lam)
-            mask[lo:hi] |= prediction.in_region(seg_points, b, lam)
+            mask = prediction.in_region(self.points, beliefs[name], lam)
+            first = None
+            for seg, where in zip(self.segments, self._slices):
+                if seg.pending != name or seg.path is None:
+                    continue
+                mask[where] = False
+                for enter, leave in plan.pending_intervals(seg.path, beliefs[name], approach_velocity[name], lam,
+                                                           seg.axes):
+                    mask[where][enter:leave] = True
+                    first = self.points[where][enter] if first is None else first
             masks.append(mask)
-            cross = prediction.region_crossing(seg_points, b, lam)
-            p_c.append(None if cross.enter is None else self.points[lo + cross.enter])
+            p_c.append(first)
         return masks, p_c
 
 
@@ -275,7 +269,7 @@ class App:
         for name in names:
             b = beliefs[name]
             self.beliefs[name].set_from_covariance(b.mean, b.cov, snap.lam)
-        masks, p_c = self._path_model.regions(beliefs, snap.lam, names)
+        masks, p_c = self._path_model.regions(beliefs, snap.lam, names, snap.approach_velocity)
         self.path.set_path(self._path_model.points, masks, contact_colors(len(names)), p_c)
         with self._drag_lock:
             dragging = set(self._dragging)
