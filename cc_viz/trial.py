@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cc_viz import plan, policies, prediction, retiming, robot
+from cc_viz import detection, plan, policies, prediction, retiming, robot
 from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
@@ -42,10 +42,6 @@ MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _ZERO3 = np.zeros(3)
-HIGH_FORCE_FACTOR = 3.0  # a force this many times the threshold blocks the tool: no gate asked
-TOUCH_TRAVEL_M = 0.005  # a "touch" the tool moves on from by this much was none [m]
-TOUCH_LOOKBACK = 150  # steps (ms) before first touch the touch speed is taken from (the settle time)
-BASELINE_S = 0.1  # time constant of the force baseline that first touch is measured against [s]
 
 
 @dataclass(frozen=True)
@@ -154,14 +150,28 @@ class TrialRecord:
 class _Recorder:
     """Per-step arrays, preallocated and doubled when full (up to the timeout), trimmed at the end."""
 
-    FIELDS = {"t": 1, "p_cmd": 3, "p": 3, "p_nominal": 3, "v_cmd": 1, "v_plan": 1, "v_nominal": 1, "v": 1,
-              "a": 1, "force": 3, "alpha": 1, "phase": 1}
+    #: Every recorded time series: name -> (columns, unit, meaning). The one place their units live.
+    FIELDS = {
+        "t": (1, "s", "simulated time at the end of the step"),
+        "p_cmd": (3, "m", "target position of the retimed plan, world frame"),
+        "p": (3, "m", "end-effector position (true), world frame"),
+        "p_nominal": (3, "m", "P on its original timeline"),
+        "v_cmd": (1, "m/s", "path speed commanded (the plan's; kept for readers of both names)"),
+        "v_plan": (1, "m/s", "path speed of the retimed plan"),
+        "v_nominal": (1, "m/s", "P's speed on its original timeline"),
+        "v": (1, "m/s", "end-effector speed |xd|"),
+        "a": (1, "m/s^2", "end-effector acceleration: |dv|/dt while running, record() replaces it by |xdd| "
+                            "smoothed over 5 ms"),
+        "force": (3, "N", "force the tool exerts on the environment (noise-free sensor), world frame"),
+        "alpha": (1, "1", "controller activation: 0 default, 1 transition (Eq. 6)"),
+        "phase": (1, "-", "phase id (cc_viz.phases)"),
+    }
     INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
 
     def __init__(self, n: int):
         self.n, self.k = n, 0
         size = min(n, self.INITIAL_STEPS)
-        self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, d in self.FIELDS.items()}
+        self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
 
     def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase) -> None:
         """One step's values (positional: this runs every step)."""
@@ -265,20 +275,11 @@ class Trial:
         self.seg_index = -1
         self.p_target = np.asarray(start_position, float).copy()
         self.R_target = quat_to_matrix(np.asarray(start_quat_wxyz, float))
-        self._above_since: float | None = None
         self._prev_v = np.zeros(3)
         self._prev_a = None
         self._time_in_transition = 0.0
         self._saturated_steps = 0
-        self._f_filt = self._f_base = 0.0  # filtered force along the motion, its baseline [N]
-        self._v_along = 0.0                # measured speed along the segment [m/s]
-        self._v_free = 0.0                 # ... coming in, before first touch [m/s]
-        self._p_along = self._touch_p = 0.0  # tool position along the segment, now and at touch [m]
-        self._v_recent = np.zeros(TOUCH_LOOKBACK)
-        self._v_k = 0
         self._f_before = np.zeros(3)       # the correction of the force before this contact [N]
-        self._touch_q: np.ndarray | None = None  # measured joint angles at first touch
-        self._candidate_rejected: str | None = None
         self._ext_s = self._ext_v = 0.0    # late-contact extension: distance [m], speed [m/s]
         self._ext_started = False
         self._cstate: _ContactState | None = None
@@ -301,16 +302,17 @@ class Trial:
         self.seg_start_t = self.t
         self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
         self.seg_contact_t: float | None = None
-        self._reset_touch()
         self._ext_s = self._ext_v = 0.0
         self._ext_started = False
         self._s_path = 0.0
-        self._seg_p0: float | None = None  # tool position along the segment at its start [m]
         self.seg_plan = p = plan.plan_segment(self.p_target.copy(), seg.waypoint, quat_to_matrix(seg.waypoint.quat_wxyz),
                                           self.seg_expects, self._events, self.settings.transition_time_s, self.sim.dt)
         # Read every step: plain attributes, not lookups through the plan.
         self.seg_start_p, self.seg_R, self.seg_dir, self.seg_length = p.start_m, p.rotation, p.direction, p.length_m
         self.seg_timing, self._windows = p.timing, list(p.windows)
+        e = self.seg_expects
+        self.detector = None if e is None else detection.Detector(self.sim, self.dyn, self.settings, self.results[e],
+                                                                   self.beliefs[e], p.direction)
 
     def _events(self, one) -> tuple[list, list, bool]:
         """The controller's retiming events and region intervals for the pending contact."""
@@ -436,11 +438,10 @@ class Trial:
         self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
         if self.seg_contact_t is None:  # after detection the model of the new mode would skew it
             self._f_before = self._f_corrected - f_meas
-        self._p_along = float(terms.p.dot(self.seg_dir))
-        if self._seg_p0 is None:
-            self._seg_p0 = self._p_along
-        self._measure_touch(f_meas + self._f_before, float(xd.dot(self.seg_dir)), v_path)
-        self._detect(self._f_corrected, v_path, float(xd.dot(self.seg_dir)))
+        if self.detector is not None and self.detector.step(
+                self.t, float(terms.p.dot(self.seg_dir)), f_meas + self._f_before, self._f_corrected,
+                float(xd.dot(self.seg_dir)), v_path, c.in_contact):
+            self._on_contact()
         self._advance_segment()
 
         phase = (CONTACT if self.seg_contact_t is not None else
@@ -498,126 +499,14 @@ class Trial:
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
 
-    def _reset_touch(self) -> None:
-        self._f_filt = self._f_base = 0.0
-        self._v_recent[:] = 0.0
-        self._touch_q = None
-        self._above_since = None
-        self._candidate_rejected = None
-
-    def _measure_touch(self, f_corrected: np.ndarray, v_along: float, v_path: float) -> None:
-        """The one impact-force measurement. The force along the motion (existing contacts'
-        prediction removed) is low-pass filtered; a slow baseline of it follows what sliding on the
-        existing contacts leaves (friction the forward model has not learned yet) while the tool
-        slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
-        where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
-        is the peak of that rise over ``impact_window_s`` from first touch. A touch after which the
-        tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction)."""
-        name = self.seg_expects
-        if name is None:
-            return
-        st, r = self.settings, self.results[name]
-        self._v_along = v_along
-        along = -float(f_corrected @ self.seg_dir)
-        self._f_filt += (along - self._f_filt) * min(self.sim.dt / st.force_filter_s, 1.0)
-        rise = self._f_filt - self._f_base
-        if self.seg_contact_t is None:
-            if self._touch_q is None:
-                # The speed it comes in with: the fastest of the last TOUCH_LOOKBACK steps (a
-                # slow touch may stop the tool before the force reaches the touch level).
-                self._v_recent[self._v_k % TOUCH_LOOKBACK] = v_along
-                self._v_k += 1
-                self._v_free = float(self._v_recent.max())
-                if rise > st.touch_level_n:
-                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = self.t, self._v_free, rise
-                    self._touch_q = self.sim.measured_joint_angles()
-                    self._touch_p = self._p_along
-                elif self.contact_axes.any() and v_along >= 0.5 * v_path:
-                    self._f_base += (self._f_filt - self._f_base) * min(self.sim.dt / BASELINE_S, 1.0)
-            elif self._above_since is None and self._p_along - self._touch_p > TOUCH_TRAVEL_M:
-                self._touch_q = None
-                self._f_base = min(self._f_filt, self._f_base + rise)
-                r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
-        if rise > r.peak_force_n:
-            r.peak_force_n = rise
-        if self._touch_q is not None and self.t - r.touch_time_s <= st.impact_window_s:
-            r.impact_force_n = max(r.impact_force_n, rise)
-
-    def _detect(self, f_corrected: np.ndarray, v_path: float, v_along: float) -> None:
-        """Contact = a force along the motion above the threshold (debounced) that existing
-        contacts do not explain, with the tool stopped by it, near where the belief expects it;
-        one far from the belief must block the tool for ``confirm_s`` to count."""
-        st, name = self.settings, self.seg_expects
-        if name is None or self.seg_contact_t is not None:
-            return
-        # The environment's reaction opposes the motion. While already in contact friction does
-        # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
-        along = -float(f_corrected @ self.seg_dir)
-        in_contact = bool(self.contact_axes.any())
-        stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
-        # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
-        # included, where a tool held by friction also looks stopped).
-        blocked = along > HIGH_FORCE_FACTOR * st.contact_threshold_n
-        if in_contact and self._p_along - self._seg_p0 < st.slide_start_m and not blocked:
-            self._above_since = None
-            return
-        if along > st.contact_threshold_n and stopped:
-            if self._above_since is None:
-                self._above_since = self.t
-            held = self.t - self._above_since
-            if held >= st.debounce_s:
-                d2 = self._innovation(name)
-                if blocked and d2 > st.gate_chi2:
-                    self.results[name].outside_gate = True
-                    self._on_contact(name)
-                elif d2 <= st.lam or blocked:  # where the belief expects it
-                    self._on_contact(name)
-                elif d2 <= st.gate_chi2 and held >= 0.5 * st.confirm_s:  # away from it: held longer
-                    self._on_contact(name)
-                elif held >= st.confirm_s:  # far outside the gate: only a tool blocked this long
-                    self.results[name].outside_gate = True
-                    self._on_contact(name)
-                else:
-                    self._candidate_rejected = ("outside the belief's gate, and the tool moved on" if d2 > st.gate_chi2
-                                                else "outside the region, and the tool moved on")
-            return
-        if self._above_since is not None and self.t - self._above_since >= st.debounce_s:
-            self._reject(name, self._candidate_rejected or "force without the tool stopped")
-        self._above_since = None
-        self._candidate_rejected = None
-
-    def _reject(self, name: str, reason: str) -> None:
-        rejected = self.results[name].rejected
-        if len(rejected) < 20:  # a bounded log: sliding friction can do this repeatedly
-            rejected.append((round(self.t, 4), reason))
-
-    def _innovation(self, name: str) -> float:
-        """Squared Mahalanobis distance of the measured tool position from the belief the trial
-        planned with, its covariance widened by the gate's slack."""
-        b = self.beliefs[name]
-        y = self.dyn.forward(self.sim.measured_joint_angles())[0]
-        v = y - b.mean
-        S = b.cov + self.settings.gate_slack_m**2 * np.eye(3)
-        return float(v @ np.linalg.solve(S, v))
-
-    def _on_contact(self, name: str) -> None:
-        sim, r = self.sim, self.results[name]
-        r.detected, r.time_s = True, self.t
-        if self._touch_q is None:  # the filtered force had not reached the touch level yet
-            r.touch_time_s, r.impact_force_n = self.t, max(self._f_filt - self._f_base, 0.0)
-            r.touch_velocity_mps = self._v_free
-            self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
-        q_meas = self._touch_q if self._touch_q is not None else sim.measured_joint_angles()
-        r.measured_position_m = self.dyn.forward(q_meas)[0]  # where it first touched
-        r.true_position_m = sim.ee_position()
-        known = set(self._surfaces_in_contact())
-        for surface, point in sim.tool_contacts():  # the surface just hit: one not touched before
-            if surface not in known:
-                r.surface, r.contact_point_m = surface, point
-                break
+    def _on_contact(self) -> None:
+        """The detector accepted the expected contact: hold where the tool stopped (an early contact
+        cuts the segment short) and press along the new normal from now on."""
+        self.detector.record_surface(set(self._surfaces_in_contact()))
+        sim = self.sim
         self.seg_contact_t = self.t
         self._cstate = None  # a new surface and force axis
-        self.p_target = sim.ee_position()  # hold where the tool stopped (cuts the segment short)
+        self.p_target = sim.ee_position()
         ax = self.seg_plan.normal_axis
         self.contact_axes[ax] = True
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
