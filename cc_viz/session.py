@@ -40,7 +40,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cc_viz import autosave, checks, prediction, rundir, scene as scene_mod
-from cc_viz.experiment import Experiment, learns_from
+from cc_viz.experiment import Experiment
 from cc_viz.pacing import MAX_BATCH, Pacer
 from cc_viz.session_commands import (
     Applied, Command, EditTask, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
@@ -597,12 +597,13 @@ class Session:
         with self._state_lock:
             self._trial = None
             self._run_done += 1
-            self.experiment.learn(record)  # an aborted trial is kept in the history, not learned from
-            if not learns_from(record):
+            self.experiment.learn(record)  # an aborted trial teaches what it can (Experiment.learn)
+            if record.status.startswith(("aborted", "error")):
                 self._run_total = self._run_done        # stop the run: the person decides
                 self.experiment.reset_robot()
+                taught = "" if record.status.startswith("error") else " and the failing contact's velocity lowered"
                 self._notify("error", f"Trial {self._trial_index} aborted",
-                             f"{record.status}. The robot was reset; learning from earlier trials is kept.")
+                             f"{record.status}. The robot was reset; learning from earlier trials is kept{taught}.")
             else:
                 if record.status != "ok":
                     self._notify("warning", f"Trial {self._trial_index}: {record.status}")

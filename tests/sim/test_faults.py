@@ -1,4 +1,5 @@
-"""Faults inside a trial: detected at once, the trial aborted with a reason, earlier learning kept."""
+"""Faults inside a trial: detected at once, the trial aborted with a reason, earlier learning kept,
+and the failure taught (the contact it failed on: half the velocity, a wider belief)."""
 
 import json
 
@@ -22,6 +23,22 @@ def _state(ex):
     return json.dumps(s, sort_keys=True)
 
 
+def _taught_the_failure(ex, before):
+    """An abort before the table was touched: what was learned stays (forward model, impact pairs,
+    the belief's mean), and the failure is taught: velocity halved, std doubled (missed), plus Q."""
+    after = ex.state()
+    assert after["forward_model"] == before["forward_model"]  # the trial's online learning undone
+    assert after["learned"]["impact"] == before["learned"]["impact"]
+    c = ex.task.contacts[0]
+    v0, v1 = before["learned"]["approach_velocity_mps"][c.name], after["learned"]["approach_velocity_mps"][c.name]
+    assert v1 == pytest.approx(max(0.5 * v0, ex.task.controller.v_min_mps))
+    f0, f1 = before["learned"]["filters"][c.name], after["learned"]["filters"][c.name]
+    np.testing.assert_array_equal(f0["mean"], f1["mean"])
+    np.testing.assert_allclose(np.array(f1["cov"]), 4 * np.array(f0["cov"]) + c.process_std_m**2 * np.eye(3),
+                               rtol=1e-9, atol=1e-15)
+    assert ex.trials[-1]["contacts"][0]["velocity_rule"] == "lowered (trial failed)"
+
+
 def _run_with(ex, sabotage, at_s=1.0):
     """Run the next trial, calling sabotage(trial) once at simulated time at_s."""
     trial = ex.new_trial()
@@ -35,9 +52,9 @@ def _run_with(ex, sabotage, at_s=1.0):
     return rec
 
 
-def test_nan_in_the_state_aborts_within_a_step_and_learning_is_kept(learned_once):
+def test_nan_in_the_state_aborts_within_a_step_and_the_failure_is_taught(learned_once):
     ex = learned_once
-    before = _state(ex)
+    before = ex.state()
 
     def poison(trial):
         trial.sim.data.qvel[ex.scene.dof_adr[2]] = np.nan
@@ -51,7 +68,7 @@ def test_nan_in_the_state_aborts_within_a_step_and_learning_is_kept(learned_once
     ex.learn(rec)
     assert rec.status == "aborted: simulation diverged (non-finite joint state)"
     assert rec.completion_time_s - trial.t_poisoned <= 0.002  # detected within 2 ms
-    assert _state(ex) == before
+    _taught_the_failure(ex, before)
     assert ex.trials[-1]["status"].startswith("aborted")
     nxt = ex.run_trial()  # the robot is reset and the next trial runs normally
     assert nxt.status == "ok" and nxt.contacts[0].detected
@@ -59,15 +76,15 @@ def test_nan_in_the_state_aborts_within_a_step_and_learning_is_kept(learned_once
 
 def test_exploding_joint_speed_aborts(learned_once):
     ex = learned_once
-    before = _state(ex)
+    before = ex.state()
     rec = _run_with(ex, lambda tr: tr.sim.data.qvel.__setitem__(ex.scene.dof_adr[0], 50.0))
     assert rec.status.startswith("aborted: simulation diverged (joint speed")
-    assert _state(ex) == before
+    _taught_the_failure(ex, before)
 
 
 def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
     ex = learned_once
-    before = _state(ex)
+    before = ex.state()
     import cc_viz.trial as trial_mod
 
     def saturate(trial):
@@ -82,7 +99,7 @@ def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
     rec = _run_with(ex, saturate, at_s=0.5)
     assert rec.status == "aborted: torques saturated for 50 ms"
     assert 0.549 <= rec.completion_time_s <= 0.56
-    assert _state(ex) == before
+    _taught_the_failure(ex, before)
 
 
 def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, monkeypatch, caplog):
