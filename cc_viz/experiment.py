@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import learning, prediction, scene as scene_mod
+from cc_viz import learning, paper_metrics, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
@@ -348,6 +348,7 @@ def trial_dict(index: int, r: TrialRecord, task: Task, learned: dict[str, dict] 
         "peak_jerk_mps3": r.peak_jerk_mps3, "peak_force_n": r.peak_force_n,
         "region_entries": [{"contact": n, "time_s": t} for n, t in r.region_entries],
         "contacts": contacts,
+        "paper": paper_metrics.trial_metrics(r, task),  # the paper's definitions (cc_viz/paper_metrics.py)
     }
 
 
