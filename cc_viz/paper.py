@@ -83,17 +83,27 @@ def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:
           f"{t1['completion_time_s']:.2f} -> {t3['completion_time_s']:.2f}   "
           f"{PAPER_H1['completion_time_s'][0]} -> {PAPER_H1['completion_time_s'][1]}")
     r.add(f"  time in transition phase [s]                  {t1['transition_time_s']:.2f} -> {t3['transition_time_s']:.2f}")
+    p1, p3 = t1["paper"], t3["paper"]
+    r.add(f"  paper way: task time, contact segment run to the plan's end [s]  {_s(p1['task_time_s'])} -> "
+          f"{_s(p3['task_time_s'])}")
+    r.add(f"  paper way: tracking vs P's timeline, reachable part only [cm]     "
+          f"{_cm(p1['tracking_error_original_reachable_m'])} -> {_cm(p3['tracking_error_original_reachable_m'])}"
+          f"   (P below the table: {100 * p3['tracking_error_original_unreachable_fraction']:.0f} % of trial 3's steps,"
+          f" {_cm(p3['tracking_error_original_unreachable_m'])} cm there)")
     r.figures = figures.run_figures(s, ex.records, out)
     return r
 
 
 def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repeats: int = 4,
-       targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None) -> Report:
-    """H2 on approach: velocity sweep and fit, Table 1, and the update rule's convergence."""
+       targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None, table1_repeats: int = 4) -> Report:
+    """H2 on approach: velocity sweep and fit, Table 1, and the update rule's convergence.
+
+    Table 1 is ours (one trial per target) and the paper's way (``table1_repeats`` trials per
+    target: the first is ours, the rest run after the whole of ours, so ours is unchanged)."""
     task = with_seed(load_task("approach"), seed)
     name = task.contacts[0].name
     r = Report("h2")
-    total = len(sweep_mps) * repeats + len(targets_n) + convergence_trials
+    total = len(sweep_mps) * repeats + len(targets_n) * max(table1_repeats, 1) + convergence_trials
     done = 0
 
     def tick(rec):
@@ -140,6 +150,24 @@ def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repea
               f"{row['error_n']:>10.1f}   {ref}")
     errs = [row["error_n"] for row in table]
     r.add(f"  mean |error| over {len(table)} targets: {np.nanmean(errs):.2f} N (paper: ~3 N)")
+    table_paper = []
+    if table1_repeats > 1:  # the paper's Table 1: four trials per target, their mean force
+        more = {row["target_force_n"]: [row["measured_force_n"]] for row in table}
+        for _ in range(table1_repeats - 1):
+            for row in table:
+                rec = sweep.run_trial({name: row["velocity_mps"]})
+                more[row["target_force_n"]].append(rec.contacts[0].impact_force_n if rec.contacts[0].detected
+                                                   else float("nan"))
+                tick(rec)
+        for row in table:
+            f = np.array(more[row["target_force_n"]], float)
+            table_paper.append({"target_force_n": row["target_force_n"], "velocity_mps": row["velocity_mps"],
+                                "measured_force_n": [float(x) for x in f], "mean_force_n": float(np.nanmean(f)),
+                                "std_force_n": float(np.nanstd(f, ddof=1)) if np.isfinite(f).sum() > 1 else None,
+                                "error_n": abs(float(np.nanmean(f)) - row["target_force_n"])})
+        r.add(f"  paper way, {table1_repeats} trials per target: mean |mean force - target| "
+              f"{np.nanmean([x['error_n'] for x in table_paper]):.2f} N; per target " +
+              " ".join(f"{x['target_force_n']}:{x['mean_force_n']:.1f}" for x in table_paper))
 
     # 3. The update rule alone from 0.1 m/s, F_d = 10 N, beta = 0.003.
     d = task.to_dict()
@@ -160,7 +188,7 @@ def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repea
     r.figures.append(figures.convergence_figure(cv, cf, 10.0, out / "velocity_convergence.png"))
     r.data = {"task": task.name, "seed": task.seed, "sweep": [{"velocity_mps": v, "impact_force_n": f} for v, f in pairs],
               "fit": fit._asdict(),
-              "table1": table, "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0}}
+              "table1": table, "table1_paper": table_paper, "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0}}
     return r
 
 
@@ -186,6 +214,10 @@ def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=Non
     r.add(f"  completion time [s]   trial 1 {first['completion_time_s']:.2f} -> trial {trials} "
           f"{last['completion_time_s']:.2f} ({100 * (1 - last['completion_time_s'] / first['completion_time_s']):.0f} % "
           f"faster; nominal {task.duration_s:.1f})   paper {PAPER_H3_TIME_S[0]} -> {PAPER_H3_TIME_S[1]}")
+    r.add(f"  paper way: task time, contact segments run to the plan's end [s]  trial 1 "
+          f"{_s(first['paper']['task_time_s'])} -> trial {trials} {_s(last['paper']['task_time_s'])}")
+    r.add("  paper way: error along the main axis, trial %d [m]  " % trials + ", ".join(
+        f"{c['name']} ({c['axis']}) {_m(c['prediction_error_axis_m'])}" for c in last["paper"]["contacts"]))
     r.add("  impact force per trial [N] (target %s)" % ", ".join(f"{c.name} {c.target_force_n:g}" for c in task.contacts))
     for j, c in enumerate(task.contacts):
         r.add(f"    {c.name:<10s} " + " ".join(f"{_f(t['contacts'][j]['impact_force_n'])}" for t in s["trials"])
@@ -200,6 +232,14 @@ def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=Non
 
 
 EXPERIMENTS = {"h1": h1, "h2": h2, "h3": h3}
+
+
+def _s(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
+def _cm(x) -> str:
+    return "n/a" if x is None else f"{x * 100:.2f}"
 
 
 def _m(x) -> str:

@@ -7,9 +7,15 @@ processes with BLAS/OpenMP threads set to 1: each run is one Python control loop
 threads per process only fight over the cores.
 
     runs = [Run(generated=s, controller=c, trials=6) for s in range(50) for c in CONTROLLERS]
-    summaries = run_many(runs, jobs=2)   # in the order given
+    summaries = run_many(runs, jobs=2)                      # in the order given
+    summaries = run_many(runs, ray_address="local")         # the same through Ray (extra [ray])
 
-Used by benchmarks/bench_tasks.py; general enough for sweeps (``options`` go to Experiment).
+A run may also override task-file fields (``overrides``, dotted keys as ``cc_viz.sweep`` parses
+them), be one of the paper's experiments (``experiment``), and return its output files
+(``files``: summary.json, trials.csv, state.json, figures) as bytes, so that the process that
+collects them writes them, which also works on a cluster without a shared file system.
+
+Used by benchmarks/bench_tasks.py, benchmarks/bench_sim.py and sweeps (cc_viz/sweep.py).
 """
 
 from __future__ import annotations
@@ -17,8 +23,11 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import json
 import multiprocessing
 import os
+import pathlib
+import tempfile
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -39,7 +48,13 @@ class Run:
         controller: "framework" | "reactive" | "cautious".
         trials: number of trials (>= 1).
         seed: the sensor-noise seed (None: the task's own).
-        options: keyword arguments of :class:`cc_viz.experiment.Experiment` (e.g. velocity_rule).
+        options: keyword arguments of :class:`cc_viz.experiment.Experiment` (e.g. velocity_rule),
+            or with ``experiment`` of its function in :mod:`cc_viz.paper` (e.g. repeats).
+        overrides: task-file fields to change, ``{"controller.confidence": 0.9,
+            "contact.*.beta": 0.002}`` (:func:`cc_viz.sweep.apply_overrides`).
+        experiment: "h1" | "h2" | "h3": run that paper experiment (task/generated unused).
+        files: also return the run's output files (``summary["runner"]["files"]``: name -> bytes).
+        figures: with ``files``, include the PNG figures (about 1 s per run).
     """
 
     task: str | None = None
@@ -48,10 +63,17 @@ class Run:
     trials: int = 6
     seed: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    overrides: dict[str, Any] = field(default_factory=dict)
+    experiment: str | None = None
+    files: bool = False
+    figures: bool = False
 
     def label(self) -> str:
+        if self.experiment is not None:
+            return f"{self.experiment}" + (f"/seed{self.seed}" if self.seed is not None else "")
         src = self.task if self.task is not None else f"generated_{self.generated}"
-        return f"{src}/{self.controller}" + (f"/seed{self.seed}" if self.seed is not None else "")
+        extra = "".join(f"/{k}={v}" for k, v in self.overrides.items())
+        return f"{src}/{self.controller}{extra}" + (f"/seed{self.seed}" if self.seed is not None else "")
 
 
 def run_one(run: Run) -> dict:
@@ -59,21 +81,10 @@ def run_one(run: Run) -> dict:
     t0 = time.perf_counter()
     info: dict[str, Any] = {"run": dataclasses.asdict(run), "label": run.label()}
     try:
-        if (run.task is None) == (run.generated is None):
-            raise ValueError("give exactly one of task and generated")
-        from cc_viz.experiment import Experiment  # imported in the worker (spawned processes start bare)
-        from cc_viz.paper import with_seed
-        from cc_viz.task import load_task
-
-        if run.generated is not None:
-            from cc_viz.generate import generate
-
-            task = generate(run.generated).task
+        if run.experiment is not None:
+            summary = _run_experiment(run, info)
         else:
-            task = load_task(run.task)
-        ex = Experiment(with_seed(task, run.seed), run.controller, **run.options)
-        ex.run(run.trials)
-        summary = ex.summary()
+            summary = _run_task(run, info)
     except Exception as exc:  # noqa: BLE001 - one broken run must not stop a sweep
         summary = {}
         info["error"] = f"{type(exc).__name__}: {exc}"
@@ -83,14 +94,68 @@ def run_one(run: Run) -> dict:
     return summary
 
 
+def _run_task(run: Run, info: dict) -> dict:
+    if (run.task is None) == (run.generated is None):
+        raise ValueError("give exactly one of task and generated")
+    from cc_viz.experiment import Experiment  # imported in the worker (spawned processes start bare)
+    from cc_viz.paper import with_seed
+    from cc_viz.task import load_task
+
+    if run.generated is not None:
+        from cc_viz.generate import generate
+
+        task = generate(run.generated).task
+    else:
+        task = load_task(run.task)
+    if run.overrides:
+        from cc_viz.sweep import apply_overrides
+
+        task = apply_overrides(task, run.overrides)
+    ex = Experiment(with_seed(task, run.seed), run.controller, **run.options)
+    ex.run(run.trials)
+    if not run.files:
+        return ex.summary()
+    from cc_viz.figures import run_figures
+    from cc_viz.rundir import write_run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = pathlib.Path(tmp)
+        write_run(ex, out, run.trials)
+        if run.figures:
+            run_figures(ex.summary(), ex.records, out)
+        info["files"] = {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.is_file()}
+    return json.loads(info["files"]["summary.json"])  # with its "run" entry (complete, trials done)
+
+
+def _run_experiment(run: Run, info: dict) -> dict:
+    """One of the paper's experiments for one seed: its report's data, text under "report"."""
+    from cc_viz import paper
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = pathlib.Path(tmp)
+        report = paper.EXPERIMENTS[run.experiment](out, seed=run.seed, **run.options)
+        if run.files:
+            files = {"report.txt": report.text.encode(), "summary.json": json.dumps(report.data, indent=1).encode()}
+            if run.figures:
+                files.update({p.name: p.read_bytes() for p in report.figures if p.is_file()})
+            info["files"] = files
+    return {"experiment": run.experiment, "seed": run.seed, "data": report.data, "text": report.text}
+
+
 def run_many(runs: list[Run], jobs: int | None = None,
-             progress: Callable[[int, int, dict], None] | None = None) -> list[dict]:
+             progress: Callable[[int, int, dict], None] | None = None,
+             ray_address: str | None = None) -> list[dict]:
     """Every run's summary, in the order of ``runs``.
 
     Args:
-        jobs: worker processes (None: every core; 1: in this process, no pool).
+        jobs: worker processes (None: every core; 1: in this process, no pool). With Ray: the
+            CPUs of a local instance it starts (None: every core); a cluster has its own.
         progress: called as progress(done, total, summary) as each run finishes (any order).
+        ray_address: run through Ray: "local" starts a local instance, else the address of a
+            cluster to join (``ray.init(address=...)``, e.g. "auto" or "10.0.0.1:6379").
     """
+    if ray_address is not None:
+        return _run_ray(runs, jobs, progress, ray_address)
     jobs = os.cpu_count() or 1 if jobs is None else max(1, int(jobs))
     out: list[dict | None] = [None] * len(runs)
     if jobs == 1 or len(runs) <= 1:
@@ -102,12 +167,48 @@ def run_many(runs: list[Run], jobs: int | None = None,
     with _worker_env(), cf.ProcessPoolExecutor(max_workers=min(jobs, len(runs)),
                                                mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(run_one, r): i for i, r in enumerate(runs)}
-        for done, fut in enumerate(cf.as_completed(futures), 1):
-            i = futures[fut]
-            out[i] = fut.result()
-            if progress:
-                progress(done, len(runs), out[i])
+        try:
+            for done, fut in enumerate(cf.as_completed(futures), 1):
+                i = futures[fut]
+                out[i] = fut.result()
+                if progress:
+                    progress(done, len(runs), out[i])
+        except BaseException:  # Ctrl-C / SIGTERM: do not wait for the queued runs
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return out  # type: ignore[return-value]
+
+
+def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[dict]:
+    """The same through Ray: one Ray task per run (1 CPU each), results as they finish."""
+    import ray  # the optional extra [ray]
+
+    started = False
+    if not ray.is_initialized():
+        env = {"env_vars": dict(WORKER_ENV)}
+        if address == "local":
+            ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False, runtime_env=env,
+                     log_to_driver=False)
+        else:
+            ray.init(address=address, runtime_env=env, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        refs = {remote.remote(r): i for i, r in enumerate(runs)}
+        out: list[dict | None] = [None] * len(runs)
+        pending, done = list(refs), 0
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                i = refs[ref]
+                out[i] = ray.get(ref)
+                done += 1
+                if progress:
+                    progress(done, len(runs), out[i])
+        return out  # type: ignore[return-value]
+    finally:
+        if started:
+            ray.shutdown()
 
 
 @contextlib.contextmanager

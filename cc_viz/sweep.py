@@ -1,0 +1,440 @@
+"""Sweeps: a task over many seeds and a grid of task-file parameters, or a paper experiment over seeds.
+
+    python app.py --headless --task three_contacts --trials 3 --seeds 0-19 \\
+        --sweep controller.confidence=0.8,0.9,0.95 --out runs/sweep1
+    python app.py --experiment h3 --seeds 20
+
+One run (task, seed, grid point: all its trials) is one unit of work for ``cc_viz.runner`` (local
+worker processes, or Ray). Each run's files go to ``<out>/<run name>/`` as it finishes, summary.json
+last, so a run whose summary.json says ``run.complete`` with the same trials, controller and grid
+point is finished and a re-run of the same command skips it (resume). At the end ``sweep.json``
+and ``sweep.csv`` hold mean, std and the 95 % confidence interval (Student t, n - 1 dof) of every
+metric per grid point, and ``sweep_<key>.png`` plots the main metrics against each swept key.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import pathlib
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from cc_viz.rundir import write_atomic
+from cc_viz.task import ControllerSettings, Noise, Task, TaskError, task_from_dict
+
+EXIT_BAD_INPUT = 2
+SEEDS_HELP = "N (seeds 0..N-1), A-B (A..B inclusive) or a comma list of those, e.g. 0-9,20"
+CONTACT_KEYS = ("target_force_n", "approach_velocity_mps", "beta", "measurement_std_m", "process_std_m",
+                "max_impact_force_n", "std_m")
+CONTROLLER_KEYS = tuple(f for f in ControllerSettings.__dataclass_fields__
+                        if not isinstance(getattr(ControllerSettings, f, None), tuple))
+NOISE_KEYS = tuple(Noise.__dataclass_fields__)
+PLOT_METRICS = ("last.completion_time_s", "last.paper.task_time_s", "last.tracking_error_m",
+                "last.force_error_abs_mean_n", "last.prediction_error_max_m")
+
+
+class SweepError(ValueError):
+    """Bad sweep input: the message names the option and what is allowed."""
+
+
+# ----------------------------------------------------------------------------- parsing
+def parse_seeds(text: str) -> list[int]:
+    """``"20"`` -> 0..19, ``"3-5"`` -> 3, 4, 5, ``"0-2,7"`` -> 0, 1, 2, 7 (sorted, no repeats)."""
+    text = text.strip()
+    try:
+        if text.isdigit():
+            n = int(text)
+            if n < 1:
+                raise ValueError
+            return list(range(n))
+        seeds: set[int] = set()
+        for item in text.split(","):
+            a, sep, b = item.strip().partition("-")
+            lo, hi = int(a), int(b) if sep else int(a)
+            if lo < 0 or hi < lo:
+                raise ValueError
+            seeds.update(range(lo, hi + 1))
+    except ValueError:
+        raise SweepError(f"--seeds {text!r}: expected {SEEDS_HELP} (seeds >= 0, ranges low-high)") from None
+    return sorted(seeds)
+
+
+def allowed_keys(task: Task) -> list[str]:
+    return ([f"controller.{k}" for k in CONTROLLER_KEYS] + [f"noise.{k}" for k in NOISE_KEYS]
+            + [f"contact.{n}.{k}" for n in ("*", *task.contact_names) for k in CONTACT_KEYS])
+
+
+def parse_sweep(spec: str, task: Task) -> tuple[str, list[float]]:
+    """``"controller.confidence=0.8,0.9"`` -> ("controller.confidence", [0.8, 0.9])."""
+    key, sep, values = spec.partition("=")
+    key = key.strip()
+    if not sep or not values.strip():
+        raise SweepError(f"--sweep {spec!r}: expected KEY=V1,V2,... (e.g. controller.confidence=0.8,0.9)")
+    if key not in allowed_keys(task):
+        raise SweepError(f"--sweep {spec!r}: unknown key {key!r}; allowed: controller.<{'|'.join(CONTROLLER_KEYS)}>, "
+                         f"noise.<{'|'.join(NOISE_KEYS)}>, contact.<{'|'.join(('*', *task.contact_names))}>."
+                         f"<{'|'.join(CONTACT_KEYS)}>")
+    out = []
+    for v in values.split(","):
+        try:
+            x = float(v)
+        except ValueError:
+            x = float("nan")
+        if not math.isfinite(x):
+            raise SweepError(f"--sweep {spec!r}: {v.strip()!r} is not a finite number")
+        out.append(x)
+    if len(set(out)) != len(out):
+        raise SweepError(f"--sweep {spec!r}: a value is repeated")
+    return key, out
+
+
+def apply_overrides(task: Task, overrides: dict[str, float]) -> Task:
+    """The task with dotted-key fields replaced (validated again: TaskError names the problem)."""
+    d = task.to_dict()
+    for key, value in overrides.items():
+        part = key.split(".")
+        if part[0] == "contact":
+            for c in d["contact"]:
+                if part[1] in ("*", c["name"]):
+                    if part[2] == "std_m":  # one std for every axis (an isotropic guess)
+                        c.pop("cov_m2", None)
+                        value_ = [value] * 3
+                    else:
+                        value_ = value
+                    c[part[2]] = value_
+        else:
+            d[part[0]][part[1]] = value
+    label = ", ".join(f"{k}={v:g}" for k, v in overrides.items())
+    return task_from_dict(d, f"{task.source} ({label})")
+
+
+# ----------------------------------------------------------------------------- the grid and its runs
+@dataclass(frozen=True)
+class Plan:
+    """What a sweep runs: the task (source), grid points, seeds, trials."""
+
+    task: Task
+    source: str
+    controller: str
+    trials: int
+    seeds: list[int]
+    keys: list[str]
+    points: list[dict[str, float]]
+
+    def runs(self):
+        from cc_viz.runner import Run
+
+        for point in self.points:
+            for seed in self.seeds:
+                yield run_name(point, seed), point, Run(task=self.source, controller=self.controller,
+                                                        trials=self.trials, seed=seed, overrides=point, files=True)
+
+
+def make_plan(source: str, task: Task, controller: str, trials: int, seeds: list[int],
+              sweeps: list[str]) -> Plan:
+    """Parse and validate every --sweep (each grid point's task too) before anything runs."""
+    parsed = [parse_sweep(s, task) for s in sweeps]
+    keys = [k for k, _ in parsed]
+    if len(set(keys)) != len(keys):
+        raise SweepError(f"--sweep: key {next(k for k in keys if keys.count(k) > 1)!r} given twice")
+    points = [dict(zip(keys, combo)) for combo in itertools.product(*(v for _, v in parsed))] or [{}]
+    for p in points:
+        try:
+            apply_overrides(task, p)
+        except TaskError as exc:
+            bad = "; ".join(m for _, m in exc.problems)
+            raise SweepError(f"--sweep {', '.join(f'{k}={v:g}' for k, v in p.items())}: {bad}") from None
+    return Plan(task, source, controller, trials, seeds, keys, points)
+
+
+def run_name(point: dict[str, float], seed: int) -> str:
+    """The run's directory: ``controller.confidence=0.9,seed=3`` (``*`` written ``all``)."""
+    return ",".join([f"{k.replace('*', 'all')}={v:g}" for k, v in point.items()] + [f"seed={seed}"])
+
+
+def finished(run_dir: pathlib.Path, identity: dict) -> bool:
+    """A complete summary.json of this very run (same task, controller, trials, point, seed)."""
+    try:
+        s = json.loads((run_dir / "summary.json").read_text())
+        return bool(s["run"]["complete"]) and s.get("sweep") == identity
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_address: str | None = None,
+              log=print) -> dict:
+    """Run what is not finished yet, write each run as it ends, then sweep.json/.csv and plots."""
+    from cc_viz.runner import run_many
+
+    out.mkdir(parents=True, exist_ok=True)
+    todo, identities = [], {}
+    for name, point, run in plan.runs():
+        identities[name] = {"task": plan.task.name, "controller": plan.controller, "trials": plan.trials,
+                            "seed": run.seed, "point": point}
+        if not finished(out / name, identities[name]):
+            todo.append((name, run))
+    log(f"cc-viz: sweep of {plan.task.name!r}: {len(plan.points)} grid point(s) x {len(plan.seeds)} seed(s) = "
+        f"{len(identities)} runs, {len(identities) - len(todo)} already finished -> {out}", file=sys.stderr)
+
+    def save(done, total, summary):
+        info = summary.get("runner", {})
+        name = run_name(info["run"]["overrides"], info["run"]["seed"])
+        files = info.pop("files", None)
+        if files is None:  # the run failed: keep its error where the run would be
+            (out / name).mkdir(exist_ok=True)
+            write_atomic(out / name / "error.txt", info.get("traceback", info.get("error", "?")))
+            log(f"  [{done}/{total}] {name}: FAILED {info.get('error')}", file=sys.stderr)
+            return
+        d = out / name
+        d.mkdir(exist_ok=True)
+        for fname, data in files.items():
+            if fname != "summary.json":
+                _write_bytes(d / fname, data)
+        summary["sweep"] = identities[name]
+        write_atomic(d / "summary.json", json.dumps(summary, indent=1))  # last: it marks the run finished
+        log(f"  [{done}/{total}] {name}: {info['wall_s']:.1f} s", file=sys.stderr)
+
+    if todo:
+        run_many([r for _, r in todo], jobs=jobs, progress=save, ray_address=ray_address)
+    result = aggregate(plan, out)
+    write_atomic(out / "sweep.json", json.dumps(result, indent=1))
+    write_atomic(out / "sweep.csv", sweep_csv(result))
+    for key in plan.keys:
+        plot(result, key, out / f"sweep_{key.replace('*', 'all')}.png")
+    return result
+
+
+def _write_bytes(path: pathlib.Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+# ----------------------------------------------------------------------------- statistics
+def ci95(values) -> dict:
+    """n, mean, std (ddof 1) and the 95 % CI of the mean, mean +- t_{0.975, n-1} std / sqrt(n).
+
+    Non-finite values are dropped; with n = 1 the std and CI are None."""
+    from scipy import stats
+
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
+    n = len(x)
+    if n == 0:
+        return {"n": 0, "mean": None, "std": None, "ci95": None, "half_width": None}
+    mean = float(x.mean())
+    if n == 1:
+        return {"n": 1, "mean": mean, "std": None, "ci95": None, "half_width": None}
+    std = float(x.std(ddof=1))
+    h = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n))
+    return {"n": n, "mean": mean, "std": std, "ci95": [mean - h, mean + h], "half_width": h}
+
+
+TRIAL_KEYS = ("completion_time_s", "transition_time_s", "tracking_error_m", "timeline_error_m",
+              "peak_jerk_mps3", "peak_force_n")
+PAPER_KEYS = ("task_time_s", "tracking_error_retimed_reachable_m", "tracking_error_original_reachable_m",
+              "tracking_error_original_unreachable_m")
+
+
+def run_metrics(summary: dict) -> dict[str, float]:
+    """A run's scalar metrics: its first and last trial's, per contact, and the share of ok trials."""
+    trials = summary.get("trials") or []
+    if not trials:
+        return {}
+    m: dict[str, float] = {"ok_fraction": float(np.mean([t["status"] == "ok" for t in trials]))}
+    for label, t in (("first", trials[0]), ("last", trials[-1])):
+        for k in TRIAL_KEYS:
+            m[f"{label}.{k}"] = t[k]
+        for k in PAPER_KEYS:
+            m[f"{label}.paper.{k}"] = (t.get("paper") or {}).get(k)
+        forces = [abs(c["force_error_n"]) for c in t["contacts"] if c["force_error_n"] is not None]
+        errs = [c["prediction_error_m"] for c in t["contacts"] if c["prediction_error_m"] is not None]
+        m[f"{label}.force_error_abs_mean_n"] = float(np.mean(forces)) if forces else None
+        m[f"{label}.prediction_error_max_m"] = float(np.max(errs)) if errs else None
+        for c in t["contacts"]:
+            m[f"{label}.contact.{c['name']}.impact_force_n"] = c["impact_force_n"]
+            m[f"{label}.contact.{c['name']}.prediction_error_m"] = c["prediction_error_m"]
+    return {k: (None if v is None else float(v)) for k, v in m.items()}
+
+
+def aggregate(plan: Plan, out: pathlib.Path) -> dict:
+    """sweep.json's content: per grid point, every metric's statistics over its seeds."""
+    points = []
+    for point in plan.points:
+        per_run, failed = [], []
+        for seed in plan.seeds:
+            name = run_name(point, seed)
+            try:
+                per_run.append(run_metrics(json.loads((out / name / "summary.json").read_text())))
+            except (OSError, ValueError):
+                failed.append(name)
+        keys = list(dict.fromkeys(k for r in per_run for k in r))
+        points.append({"point": point, "runs": len(per_run), "failed": failed,
+                       "metrics": {k: ci95([r.get(k) for r in per_run]) for k in keys}})
+    return {"task": plan.task.name, "controller": plan.controller, "trials": plan.trials, "seeds": plan.seeds,
+            "parameters": plan.keys, "confidence_level": 0.95, "points": points}
+
+
+def sweep_csv(result: dict) -> str:
+    """One row per grid point and metric."""
+    f = io.StringIO()
+    w = csv.writer(f)
+    w.writerow([*result["parameters"], "metric", "n", "mean", "std", "ci95_low", "ci95_high"])
+    for p in result["points"]:
+        for metric, s in p["metrics"].items():
+            lo, hi = s["ci95"] or ("", "")
+            w.writerow([*(p["point"][k] for k in result["parameters"]), metric, s["n"],
+                        "" if s["mean"] is None else s["mean"], "" if s["std"] is None else s["std"], lo, hi])
+    return f.getvalue()
+
+
+def plot(result: dict, key: str, path: pathlib.Path) -> pathlib.Path:
+    """The main metrics against one swept key (mean, 95 % CI bars), a line per value of the others."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    others = [k for k in result["parameters"] if k != key]
+    groups: dict[tuple, list] = {}
+    for p in result["points"]:
+        groups.setdefault(tuple(p["point"][k] for k in others), []).append(p)
+    fig, axes = plt.subplots(len(PLOT_METRICS), 1, figsize=(6, 2.2 * len(PLOT_METRICS)), sharex=True)
+    for ax, metric in zip(axes, PLOT_METRICS):
+        for other, pts in groups.items():
+            pts = sorted(pts, key=lambda p: p["point"][key])
+            x = [p["point"][key] for p in pts]
+            s = [p["metrics"].get(metric, {}) for p in pts]
+            y = [np.nan if not v or v.get("mean") is None else v["mean"] for v in s]
+            e = [0.0 if not v or v.get("half_width") is None else v["half_width"] for v in s]
+            label = ", ".join(f"{k}={v:g}" for k, v in zip(others, other)) or None
+            ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=label)
+        ax.set_ylabel(metric.replace("last.", ""), fontsize=8)
+        if others:
+            ax.legend(fontsize=6)
+    axes[-1].set_xlabel(key)
+    fig.suptitle(f"{result['task']}: last trial of {result['trials']}, mean and 95 % CI over "
+                 f"{len(result['seeds'])} seed(s)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------- the paper's experiments
+def experiment_rows(name: str, data: dict) -> dict[str, float | None]:
+    """One seed's scalar results of experiment ``name`` (its report data), in print order."""
+    r: dict[str, float | None] = {}
+    if name == "h1":
+        t = data["summary"]["trials"]
+        first, last = t[0], t[-1]
+        r["first-valley transition, trial 1 (1 = yes)"] = float(data["entered_region_in_first_valley"][0])
+        r[f"first-valley transition, trial {len(t)} (1 = yes)"] = float(data["entered_region_in_first_valley"][-1])
+        for label, k, scale in (("tracking error vs P's timeline [cm]", "timeline_error_m", 100),
+                                ("tracking error vs retimed plan [cm]", "tracking_error_m", 100),
+                                ("completion time [s]", "completion_time_s", 1)):
+            r[f"{label}, trial 1"], r[f"{label}, trial {len(t)}"] = first[k] * scale, last[k] * scale
+        for label, k, scale in (("paper way: tracking vs P's timeline, reachable [cm]",
+                                 "tracking_error_original_reachable_m", 100),
+                                ("paper way: task time incl. contact segments [s]", "task_time_s", 1)):
+            for tag, tr in (("1", first), (str(len(t)), last)):
+                v = (tr.get("paper") or {}).get(k)
+                r[f"{label}, trial {tag}"] = None if v is None else v * scale
+    elif name == "h2":
+        r["fit slope [N/(m/s)]"], r["fit intercept [N]"], r["fit R^2"] = (
+            data["fit"]["slope"], data["fit"]["intercept"], data["fit"]["r2"])
+        r["Table 1 mean |error|, 1 trial per target [N]"] = _nanmean(x["error_n"] for x in data["table1"])
+        if data.get("table1_paper"):
+            r["Table 1 mean |error|, paper way: 4 trials per target [N]"] = _nanmean(
+                x["error_n"] for x in data["table1_paper"])
+        f = data["convergence"]["impact_force_n"]
+        r["update rule: force error trial 1 [N]"] = None if f[0] is None else abs(f[0] - 10.0)
+        r["update rule: force error last trial [N]"] = None if f[-1] is None else abs(f[-1] - 10.0)
+        r["update rule: final velocity [m/s]"] = data["convergence"]["velocity_mps"][-1]
+    elif name == "h3":
+        t = data["framework"]["trials"]
+        first, last = t[0], t[-1]
+        n = len(t)
+        for c1, cl, p1, pl in zip(first["contacts"], last["contacts"], first["paper"]["contacts"],
+                                  last["paper"]["contacts"]):
+            r[f"prediction error {c1['name']} [m], trial 1"] = c1["prediction_error_m"]
+            r[f"prediction error {c1['name']} [m], trial {n}"] = cl["prediction_error_m"]
+            r[f"paper way (along {pl['axis']}): {c1['name']} [m], trial {n}"] = pl["prediction_error_axis_m"]
+        r["completion time [s], trial 1"], r[f"completion time [s], trial {n}"] = (
+            first["completion_time_s"], last["completion_time_s"])
+        r["paper way: task time [s], trial 1"] = first["paper"]["task_time_s"]
+        r[f"paper way: task time [s], trial {n}"] = last["paper"]["task_time_s"]
+        for c in last["contacts"]:
+            r[f"impact force {c['name']} [N], trial {n}"] = c["impact_force_n"]
+        peak = lambda tr: max((c["impact_force_n"] or 0.0) for c in tr["contacts"])  # noqa: E731
+        r[f"peak impact framework trial {n} [N]"] = peak(last)
+        r["peak impact reactive [N]"] = peak(data["baselines"]["reactive"])
+        r["completion time cautious [s]"] = data["baselines"]["cautious"]["completion_time_s"]
+    return r
+
+
+def experiment_table(name: str, per_seed: list[dict]) -> tuple[str, dict]:
+    """Every row as mean +- 95 % CI half width over seeds; (text, {row: stats})."""
+    rows = list(dict.fromkeys(k for d in per_seed for k in d))
+    stats = {k: ci95([d.get(k) for d in per_seed]) for k in rows}
+    width = max(len(k) for k in rows) + 2
+    lines = [f"{name.upper()} over {len(per_seed)} seed(s): mean +- 95 % CI (t-distribution)"]
+    for k in rows:
+        s = stats[k]
+        if s["mean"] is None:
+            val = "n/a"
+        else:
+            val = f"{s['mean']:.4g} +- {s['half_width']:.2g}" if s["half_width"] is not None else f"{s['mean']:.4g}"
+        lines.append(f"  {k:<{width}} {val}  (n={s['n']})")
+    return "\n".join(lines) + "\n", stats
+
+
+def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: int | None = None,
+                         ray_address: str | None = None, options: dict | None = None, log=print) -> str:
+    """Experiment ``name`` once per seed (one run each), its table printed and written."""
+    from cc_viz.runner import Run, run_many
+
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [Run(experiment=name, seed=s, options=dict(options or {}), files=True, figures=True) for s in seeds]
+    per_seed: dict[int, dict] = {}
+    todo = []
+    for r in runs:  # resume: a seed whose summary.json exists is done (written last, atomically)
+        try:
+            per_seed[r.seed] = json.loads((out / f"seed={r.seed}" / "summary.json").read_text())
+        except (OSError, ValueError):
+            todo.append(r)
+    log(f"cc-viz: experiment {name} over {len(seeds)} seed(s), {len(seeds) - len(todo)} already finished -> {out}",
+        file=sys.stderr)
+
+    def save(done, total, result):
+        info = result["runner"]
+        if "error" in info:
+            log(f"  [{done}/{total}] seed {info['run']['seed']}: FAILED {info['error']}", file=sys.stderr)
+            return
+        d = out / f"seed={result['seed']}"
+        d.mkdir(exist_ok=True)
+        files = info.pop("files")
+        for fname, data in files.items():
+            if fname != "summary.json":
+                _write_bytes(d / fname, data)
+        _write_bytes(d / "summary.json", files["summary.json"])
+        per_seed[result["seed"]] = result["data"]
+        log(f"  [{done}/{total}] seed {result['seed']}: {info['wall_s']:.1f} s", file=sys.stderr)
+
+    if todo:
+        run_many(todo, jobs=jobs, progress=save, ray_address=ray_address)
+    rows = [experiment_rows(name, per_seed[s]) for s in seeds if s in per_seed]
+    text, stats = experiment_table(name, rows)
+    write_atomic(out / "table.txt", text)
+    write_atomic(out / "sweep.json", json.dumps({"experiment": name, "seeds": seeds, "rows": stats}, indent=1))
+    return text
+
+
+def _nanmean(xs) -> float | None:
+    a = np.array([np.nan if x is None else x for x in xs], float)
+    return float(np.nanmean(a)) if np.isfinite(a).any() else None
