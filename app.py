@@ -13,6 +13,10 @@ def main(argv: list[str] | None = None) -> int:
         args = generated(args)
         if args is None or isinstance(args, int):
             return args or 0
+    if args.seeds is not None or args.sweep:
+        from cc_viz import sweep
+
+        return sweep.main(args)
     if args.headless or args.experiment:
         from cc_viz import headless
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pathlib
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 import tyro
 
@@ -48,6 +48,21 @@ class Args:
     """The framework, or a baseline: reactive (no prediction) or cautious (whole path slow)."""
     experiment: Optional[Literal["h1", "h2", "h3"]] = None
     """Run one of the paper's experiments headless: h1 zigzag, h2 approach/impact, h3 three contacts."""
+    seeds: Optional[str] = None
+    """Sweep (headless): run the task, or --experiment, once per seed: N (seeds 0..N-1), A-B
+    (inclusive) or a comma list of those (0-9,20). Results merge into --out (default
+    runs/sweep-<task> or runs/<experiment>-seeds); re-running the same command resumes."""
+    sweep: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """Sweep (headless): KEY=V1,V2,... over a task-file field, repeatable (a grid): controller.<field>,
+    noise.<field>, contact.<name|*>.<field> (target_force_n, beta, std_m, ...); e.g.
+    --sweep controller.confidence=0.8,0.9,0.95."""
+    jobs: Optional[int] = None
+    """Sweep: local worker processes (default: every core)."""
+    ray_address: Optional[str] = None
+    """Sweep: run on the Ray cluster at this address (e.g. auto, 10.0.0.1:6379), or 'local' to
+    start a local Ray instance (needs the extra: pip install -e .[ray])."""
+    ray: Optional[Literal["local"]] = None
+    """Sweep: --ray local is --ray-address local."""
     host: str = "127.0.0.1"
     """App: interface to bind (loopback by default)."""
     port: int = 8080

@@ -438,3 +438,77 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
 def _nanmean(xs) -> float | None:
     a = np.array([np.nan if x is None else x for x in xs], float)
     return float(np.nanmean(a)) if np.isfinite(a).any() else None
+
+
+# ----------------------------------------------------------------------------- the command line
+def main(args) -> int:
+    """``python app.py ... --seeds ... | --sweep ...`` (``cli.Args``); the exit status."""
+    import pathlib as _p
+
+    from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS
+    from cc_viz.scene import SceneError
+    from cc_viz.task import load_task
+
+    try:
+        plan, ray_address = None, args.ray_address or args.ray
+        if args.ray_address and args.ray:
+            raise SweepError("--ray local and --ray-address exclude each other; give one")
+        if args.jobs is not None and args.jobs < 1:
+            raise SweepError(f"--jobs must be at least 1, got {args.jobs}")
+        if args.resume:
+            raise SweepError("--resume does not apply to a sweep: re-run the same command to continue it")
+        if args.trials is not None and args.trials < 1:
+            raise SweepError(f"--trials must be at least 1, got {args.trials}")
+        if ray_address is not None:
+            try:
+                import ray  # noqa: F401
+            except ImportError:
+                raise SweepError(f"--ray-address {ray_address}: Ray is not installed "
+                                 "(pip install -e .[ray])") from None
+        if args.experiment:
+            if args.sweep:
+                raise SweepError("--sweep applies to --task runs; --experiment takes only --seeds")
+            seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
+            out = args.out or _p.Path("runs") / f"{args.experiment}-seeds"
+        else:
+            source = args.task or DEFAULT_TASK
+            task = load_task(source)
+            seeds = (parse_seeds(args.seeds) if args.seeds is not None
+                     else [args.seed if args.seed is not None else task.seed])
+            plan = make_plan(source, task, args.controller, args.trials or DEFAULT_TRIALS, seeds, list(args.sweep))
+            out = args.out or _p.Path("runs") / f"sweep-{task.name}"
+    except (SweepError, TaskError, SceneError) as exc:
+        print(f"cc-viz: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"cc-viz: error: --out {out}: cannot create the directory ({exc.strerror})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        if plan is None:
+            print(run_experiment_seeds(args.experiment, seeds, out, args.jobs, ray_address))
+        else:
+            result = run_sweep(plan, out, args.jobs, ray_address)
+            print(summary_text(result))
+            print(f"wrote {out / 'sweep.json'}, {out / 'sweep.csv'} and a plot per swept key", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"\ncc-viz: interrupted; finished runs are kept in {out} (run the same command to continue)",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+def summary_text(result: dict) -> str:
+    """The main metrics per grid point, mean +- 95 % CI half width."""
+    head = [*result["parameters"], "runs"] + [m.replace("last.", "") for m in PLOT_METRICS]
+    lines = [f"{result['task']} ({result['controller']}), last of {result['trials']} trials, mean +- 95 % CI over "
+             f"{len(result['seeds'])} seed(s)", "  ".join(head)]
+    for p in result["points"]:
+        cells = [f"{p['point'][k]:g}" for k in result["parameters"]] + [str(p["runs"])]
+        for m in PLOT_METRICS:
+            s = p["metrics"].get(m)
+            cells.append("n/a" if not s or s["mean"] is None else
+                         f"{s['mean']:.4g}" + ("" if s["half_width"] is None else f" +- {s['half_width']:.2g}"))
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
