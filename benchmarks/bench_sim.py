@@ -45,6 +45,17 @@
    25 scene updates/s. The machine's own load over the window (all cores, Chromium's software
    rendering included) is printed with it: on 2 cores Chromium competes with the app.
 
+6. Sweeps (``--no-sweep`` skips this part): the wall time of :data:`SWEEP_RUNS` runs of
+   three_contacts (:data:`SWEEP_TRIALS` trials each, seeds 0..7) through ``cc_viz.runner`` (the
+   sweeps' runner) with 1 and with 2 local worker processes (``sweep_1_worker_s``,
+   ``sweep_2_workers_s``) and through a local Ray instance with 2 CPUs (``sweep_ray_s``; the
+   instance is started before the clock starts, its start-up is ``ray_start_s``; skipped with a
+   note if Ray is not installed). Each pool's worker start-up (imports, model load) is inside
+   its time, as a user's sweep pays it.
+
+``fraction_of_bare`` = closed-loop RTF / bare-physics RTF of the same run (1 = the closed loop
+costs nothing beyond the physics); ``closed_loop_vs_bare`` is its inverse.
+
 The machine is shared: run it a few times and compare medians.
 """
 
@@ -65,14 +76,18 @@ import tempfile
 import threading
 import time
 
-import mujoco
-import numpy as np
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # this checkout's cc_viz
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
 from cc_viz import controller as controller_mod
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
 
 TASK = "three_contacts"
+SWEEP_RUNS = 8
+SWEEP_TRIALS = 3
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: Launches measured after the warm-up one; their median is app_startup_s.
 STARTUP_LAUNCHES = 3
@@ -344,12 +359,55 @@ def app_measurements(low_poly: bool) -> dict:
     return res
 
 
+def sweep_times() -> dict:
+    """Part 6: the same 8 runs with 1 and 2 local workers and through a local Ray instance."""
+    from cc_viz.runner import Run, ray_runtime_env, run_many
+
+    runs = [Run(task=TASK, trials=SWEEP_TRIALS, seed=s) for s in range(SWEEP_RUNS)]
+    res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS}
+    for key, jobs in (("sweep_1_worker_s", 1), ("sweep_2_workers_s", 2)):
+        t0 = time.perf_counter()
+        # jobs=1 would run in this process, already warm: a pool of one is a fair comparison
+        out = run_many(runs, jobs=jobs) if jobs > 1 else _one_worker(runs)
+        res[key] = time.perf_counter() - t0
+        print(f"  ({key} = {res[key]:.1f})", flush=True)
+        res[key.replace("_s", "_errors")] = sum("error" in o["runner"] for o in out)
+    try:
+        import ray
+    except ImportError:
+        res["sweep_ray_s"], res["sweep_ray_note"] = None, "ray not installed (pip install -e .[ray])"
+        return res
+    t0 = time.perf_counter()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env=ray_runtime_env(local=True))
+    res["ray_start_s"] = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        out = run_many(runs, ray_address="local")  # joins the instance just started
+        res["sweep_ray_s"] = time.perf_counter() - t0
+        res["sweep_ray_errors"] = sum("error" in o["runner"] for o in out)
+    finally:
+        ray.shutdown()
+    return res
+
+
+def _one_worker(runs):
+    """One spawned worker process running every run in turn (what --jobs 1 in a pool would do)."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    from cc_viz.runner import _worker_env, run_one
+
+    with _worker_env(), cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(run_one, runs))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=5, help="trials of the timed closed-loop run")
     ap.add_argument("--trials-for-growth", type=int, default=100, help="trials for the RSS growth (0: skip)")
     ap.add_argument("--no-app", action="store_true", help="skip part 5 (the browser app)")
     ap.add_argument("--app-low-poly", action="store_true", help="part 5 with python app.py --low-poly")
+    ap.add_argument("--no-sweep", action="store_true", help="skip part 6 (8 runs: 1 and 2 workers, Ray)")
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = ap.parse_args()
 
@@ -377,11 +435,14 @@ def main() -> None:
         except Exception as e:  # noqa: BLE001 - report it, keep parts 1-4
             app_error = f"{type(e).__name__}: {e}"
 
+    sweep_res = {} if args.no_sweep else sweep_times()
+
     closed_rtf, bare_rtf = sim_s / wall_s, n_steps * dt / bare_s
     res = {
         "bare_physics_rtf": bare_rtf,
         "closed_loop_rtf": closed_rtf,
         "closed_loop_vs_bare": bare_rtf / closed_rtf,
+        "fraction_of_bare": closed_rtf / bare_rtf,
         "controller_us_median": float(np.median(ctrl_us)),
         "controller_us_p99": float(np.percentile(ctrl_us, 99)),
         "rss_peak_mb": rss_peak,
@@ -394,12 +455,14 @@ def main() -> None:
         "closed_loop_step_us": wall_s / n_steps * 1e6, "mj_step_us": bare_s / n_steps * 1e6,
         **{k: v for k, v in app_res.items() if k not in ("app_startup_s", "app_cpu_percent", "app_updates_per_s")},
         "app_error": app_error,
+        **sweep_res,
     }
 
     print(f"{TASK}: {args.trials} trials, {n_steps} steps ({sim_s:.1f} s simulated), statuses {sorted(set(statuses))}")
     print(f"  bare physics (mj_step only)   RTF {bare_rtf:8.1f}   {res['mj_step_us']:7.1f} us/step")
     print(f"  closed loop, headless         RTF {closed_rtf:8.1f}   {res['closed_loop_step_us']:7.1f} us/step")
-    print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics")
+    print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics "
+          f"(fraction_of_bare {res['fraction_of_bare']:.3f})")
     print(f"  controller step (dynamics + control law): median {res['controller_us_median']:.1f} us, "
           f"p99 {res['controller_us_p99']:.1f} us ({len(ctrl_us)} steps)")
     print(f"  peak RSS after {args.trials} trials: {rss_peak:.1f} MB")
@@ -430,6 +493,15 @@ def main() -> None:
         print(f"  machine during that window: {a['app_machine_cpu_percent']:.0f} % busy of "
               f"{100 * (os.cpu_count() or 1)} % ({os.cpu_count()} cores; Chromium renders in software); "
               f"page showed: {a['app_status_at_end']}")
+    if args.no_sweep:
+        print("  sweep of 8 runs: skipped (--no-sweep)")
+    else:
+        r = sweep_res
+        ray_s = "n/a (" + r.get("sweep_ray_note", "") + ")" if r.get("sweep_ray_s") is None else \
+            f"{r['sweep_ray_s']:.1f} s (+ {r['ray_start_s']:.1f} s to start the instance)"
+        print(f"  sweep, {SWEEP_RUNS} runs x {SWEEP_TRIALS} trials of {TASK}: 1 worker {r['sweep_1_worker_s']:.1f} s, "
+              f"2 workers {r['sweep_2_workers_s']:.1f} s ({r['sweep_1_worker_s'] / r['sweep_2_workers_s']:.2f}x), "
+              f"local Ray (2 CPUs) {ray_s}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)

@@ -185,12 +185,11 @@ def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[
 
     started = False
     if not ray.is_initialized():
-        env = {"env_vars": dict(WORKER_ENV)}
         if address == "local":
-            ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False, runtime_env=env,
-                     log_to_driver=False)
+            ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False,
+                     runtime_env=ray_runtime_env(local=True), log_to_driver=False)
         else:
-            ray.init(address=address, runtime_env=env, log_to_driver=False)
+            ray.init(address=address, runtime_env=ray_runtime_env(local=False), log_to_driver=False)
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
@@ -209,6 +208,17 @@ def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[
     finally:
         if started:
             ray.shutdown()
+
+
+def ray_runtime_env(local: bool) -> dict:
+    """Ray workers' environment: one BLAS thread each, and on a local instance this very cc_viz
+    first on the path (a checkout run from its root need not be the installed one). A cluster's
+    nodes have their own install."""
+    env = dict(WORKER_ENV)
+    if local:
+        here = str(pathlib.Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
+    return {"env_vars": env}
 
 
 @contextlib.contextmanager

@@ -1,0 +1,97 @@
+"""Sweeps end to end: local workers and Ray give the in-process summaries, resume, experiment tables."""
+
+import functools
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+import app
+from cc_viz import paper, sweep
+from cc_viz.runner import run_one
+from cc_viz.task import load_task
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+GRID = ["controller.confidence=0.9,0.95", "contact.*.beta=0.002,0.003"]
+
+
+def _plan(seeds=(0,)):
+    return sweep.make_plan("approach", load_task("approach"), "framework", 1, list(seeds), GRID)
+
+
+def _strip(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in ("runner", "sweep")}
+
+
+@pytest.fixture(scope="module")
+def in_process():
+    """The 2x2 grid's summaries run here, one after the other."""
+    return {name: _strip(run_one(r)) for name, _, r in _plan().runs()}
+
+
+def _check_same(out: pathlib.Path, expected: dict):
+    for name, s in expected.items():
+        got = json.loads((out / name / "summary.json").read_text())
+        assert _strip(got) == s, name
+        assert (out / name / "trials.csv").is_file() and (out / name / "state.json").is_file()
+    result = json.loads((out / "sweep.json").read_text())
+    assert len(result["points"]) == 4 and all(p["runs"] == 1 for p in result["points"])
+    assert (out / "sweep.csv").is_file()
+    assert (out / "sweep_controller.confidence.png").is_file() and (out / "sweep_contact.all.beta.png").is_file()
+
+
+def test_2x2_sweep_in_local_workers_is_the_in_process_result(tmp_path, in_process):
+    sweep.run_sweep(_plan(), tmp_path, jobs=2)
+    _check_same(tmp_path, in_process)
+
+
+def test_2x2_sweep_through_local_ray_is_the_in_process_result(tmp_path, in_process):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        sweep.run_sweep(_plan(), tmp_path, ray_address="local")
+    finally:
+        ray.shutdown()
+    _check_same(tmp_path, in_process)
+
+
+def test_an_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
+    cmd = [sys.executable, "app.py", "--headless", "--task", "approach", "--trials", "1", "--seeds", "0-2",
+           "--jobs", "1", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(tmp_path.glob("*/summary.json")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # as hard as a crash: no handler runs
+        proc.wait()
+    before = {p.parent.name: p.stat().st_mtime_ns for p in tmp_path.glob("*/summary.json")}
+    assert 1 <= len(before) < 3 and not (tmp_path / "sweep.json").exists()
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"3 runs, {len(before)} already finished" in again.stderr
+    after = {p.parent.name: p.stat().st_mtime_ns for p in tmp_path.glob("*/summary.json")}
+    assert set(after) == {"seed=0", "seed=1", "seed=2"}
+    assert all(after[k] == v for k, v in before.items())  # finished runs were not redone
+    assert json.loads((tmp_path / "sweep.json").read_text())["points"][0]["runs"] == 3
+
+
+def test_experiment_h2_over_2_seeds_prints_mean_and_ci_rows(tmp_path, capsys, monkeypatch):
+    # The CLI's --experiment h2 --seeds 2 on a reduced H2 (in this process: --jobs 1)
+    small = functools.partial(paper.h2, sweep_mps=(0.03, 0.09), repeats=1, targets_n=(10,),
+                              convergence_trials=2, table1_repeats=2)
+    monkeypatch.setitem(paper.EXPERIMENTS, "h2", small)
+    assert app.main(["--experiment", "h2", "--seeds", "2", "--jobs", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "H2 over 2 seed(s): mean +- 95 % CI" in out
+    rows = [line for line in out.splitlines() if "(n=2)" in line]
+    assert len(rows) >= 7 and all(" +- " in r for r in rows)
+    assert any("Table 1 mean |error|, paper way" in r for r in rows)
+    assert (tmp_path / "seed=0" / "report.txt").is_file() and (tmp_path / "table.txt").read_text().strip() in out
