@@ -11,6 +11,10 @@ from below (``min_eig``) so Lambda stays bounded and finite.
 
 Jacobians are LOCAL_WORLD_ALIGNED at the end-effector frame: rows [v; omega] in world axes, the
 same convention as MuJoCo's [jacp; jacr] at the ``ee`` site.
+
+``update`` is the fast path: one compiled kernel (``kernels.arm_terms``) with the model's numbers
+read from the Pinocchio model, writing into arrays kept between steps. ``update_reference`` computes
+the same terms with Pinocchio's own algorithms; tests hold the two together.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
-from cc_viz import robot
+from cc_viz import kernels, robot
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # Raw LAPACK: for 6x6 matrices numpy.linalg's per-call overhead is several times the work. Not
@@ -31,7 +35,7 @@ _dpotrf, _dtrtri = lapack.dpotrf, lapack.dtrtri
 
 @dataclass
 class Terms:
-    """Dynamics terms at one state (arrays are overwritten by the next ``update``).
+    """Dynamics terms at one state (``update``'s arrays are overwritten by its next call).
 
     Attributes:
         p: (3,) end-effector position [m], world.
@@ -74,9 +78,30 @@ class ArmDynamics:
         self.frame_id = self.model.getFrameId(robot.EE_FRAME)
         self.min_eig = float(min_eig)
         self._max_task_inertia = 1.0 / self.min_eig if self.min_eig > 0 else np.inf
+        self._chain = _chain_parameters(self.model, self.frame_id)
+        nv = self.model.nv
+        self._terms = Terms(p=np.zeros(3), R=np.zeros((3, 3)), J=np.zeros((6, nv)), Jdot=np.zeros((6, nv)),
+                            M=np.zeros((nv, nv)), Minv=np.zeros((nv, nv)), C=np.zeros((nv, nv)), g=np.zeros(nv),
+                            h=np.zeros(nv), Lambda=np.zeros((6, 6)), Jbar=np.zeros((nv, 6)), Gamma=np.zeros((6, 6)),
+                            eta=np.zeros(6), xd=np.zeros(6))
+        t = self._terms
+        self._outputs = (t.p, t.R, t.J, t.Jdot, t.M, t.Minv, t.C, t.g, t.h, t.Lambda, t.Jbar, t.Gamma, t.eta, t.xd)
 
     def update(self, q: np.ndarray, qd: np.ndarray) -> Terms:
-        """All terms at joint angles q [rad] and velocities qd [rad/s], both (7,)."""
+        """All terms at joint angles q [rad] and velocities qd [rad/s], both (7,).
+
+        The returned Terms and its arrays are reused: the next call overwrites them (copy what
+        must outlive a step). A state where M is not positive definite (non-finite q) gives NaN
+        terms, which the controller turns into zero torque.
+        """
+        if not kernels.arm_terms(*self._chain, self.min_eig, q, qd, *self._outputs):
+            for a in self._outputs[4:]:
+                a.fill(np.nan)
+        return self._terms
+
+    def update_reference(self, q: np.ndarray, qd: np.ndarray) -> Terms:
+        """``update`` computed by Pinocchio's algorithms (fresh arrays): the reference it is tested
+        against."""
         model, data, fid = self.model, self.data, self.frame_id
         pin.computeJointJacobiansTimeVariation(model, data, q, qd)  # also does forward kinematics
         pin.updateFramePlacements(model, data)
@@ -163,6 +188,27 @@ class ArmDynamics:
             if best < tol:
                 break
         return best_q, best
+
+
+def _chain_parameters(model, frame_id: int) -> tuple[np.ndarray, ...]:
+    """The numbers ``kernels.arm_terms`` needs, from a Pinocchio model of a serial chain of
+    revolute joints (as the Panda is): placements, axes, body inertias, end-effector frame, gravity."""
+    axes = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+    n = model.njoints - 1
+    if model.nq != n or model.nv != n or list(model.parents)[1:] != list(range(n)):
+        raise ValueError("ArmDynamics needs a serial chain of 1-DoF joints")
+    joints = list(model.joints)[1:]
+    if any(j.shortname() not in axes for j in joints):
+        raise ValueError(f"ArmDynamics needs revolute joints about x, y or z, got {[j.shortname() for j in joints]}")
+    frame = model.frames[frame_id]
+    if frame.parentJoint != n:
+        raise ValueError("the end-effector frame must be on the last joint")
+    placements, inertias = list(model.jointPlacements)[1:], list(model.inertias)[1:]
+    return (np.array([m.rotation for m in placements]), np.array([m.translation for m in placements]),
+            np.array([axes[j.shortname()] for j in joints]), np.array([I.mass for I in inertias]),
+            np.array([I.lever for I in inertias]), np.array([I.inertia for I in inertias]),
+            np.array(frame.placement.rotation), np.array(frame.placement.translation),
+            np.array(model.gravity.linear))
 
 
 def ik_seeds(p: np.ndarray) -> list[np.ndarray]:
