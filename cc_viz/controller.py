@@ -10,6 +10,9 @@ feed-forward force + proportional and small integral correction on the measured 
 
 The default controller and the transition-phase controller are the same law with different
 gains (``Impedance``); ``blend`` mixes their outputs, u = (1 - alpha) u1 + alpha u2.
+
+``compute`` runs the law as one compiled kernel (``kernels.osc_torque``); ``compute_reference`` is
+the same law in numpy, written to be read, and the reference tests hold ``compute`` to.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from cc_viz import robot
+from cc_viz import kernels, robot
 from cc_viz.dynamics import Terms
 
 
@@ -123,6 +126,8 @@ class TaskSpaceController:
         self.posture_stiffness = posture_stiffness
         self.posture_damping = posture_damping
         self.force_integral = np.zeros(3)
+        self._gains_of: ForceGains | None = None  # the ForceGains self._gains (4,) was made from
+        self._k = np.zeros(6)
 
     def reset(self) -> None:
         self.force_integral[:] = 0.0
@@ -130,7 +135,7 @@ class TaskSpaceController:
     def compute(self, terms: Terms, q: np.ndarray, qd: np.ndarray, ref: Reference, f_ext_world: np.ndarray,
                 dt: float, impedance: Impedance | None = None, h_ff: np.ndarray | None = None,
                 stiffness_scale: float = 1.0) -> np.ndarray:
-        """Joint torques (7,) [Nm] for the reference at the current state.
+        """Joint torques (7,) [Nm] for the reference at the current state (a new array).
 
         Args:
             terms: dynamics at (q, qd) from ``ArmDynamics.update``.
@@ -142,6 +147,27 @@ class TaskSpaceController:
             stiffness_scale: factor on the translational stiffness for this step (variable
                 impedance; the same as ``impedance.scaled(stiffness_scale)``, without building it).
         """
+        imp = impedance or self.impedance
+        k = self._k  # a writable copy: numba compiles read-only arrays as another type
+        k[:] = imp.stiffness_array
+        if stiffness_scale != 1.0:
+            k[:3] *= stiffness_scale
+        if self._gains_of is not self.force_gains:
+            g = self._gains_of = self.force_gains
+            self._gains = np.array([g.kp, g.ki, g.damping_ns_per_m, g.integral_limit_n])
+        u = np.empty(7)
+        kernels.osc_torque(terms.p, terms.R, terms.J, terms.Lambda, terms.Gamma, terms.eta, terms.Jbar, terms.xd,
+                           q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.force_axes,
+                           ref.force_n, ref.frame, f_ext_world, k, float(imp.damping_ratio),
+                           _ZERO6 if h_ff is None else h_ff, self._gains, float(dt), self.posture,
+                           float(self.posture_stiffness), float(self.posture_damping), self.force_integral,
+                           _TORQUE_LOW, _TORQUE_HIGH, u)
+        return u
+
+    def compute_reference(self, terms: Terms, q: np.ndarray, qd: np.ndarray, ref: Reference,
+                          f_ext_world: np.ndarray, dt: float, impedance: Impedance | None = None,
+                          h_ff: np.ndarray | None = None, stiffness_scale: float = 1.0) -> np.ndarray:
+        """``compute`` in numpy (same arguments): the readable law, and what ``compute`` is tested against."""
         # ndarray.dot rather than @ throughout: the same BLAS call, a third of the Python overhead,
         # which is most of the cost at these sizes.
         imp = impedance or self.impedance
@@ -176,18 +202,21 @@ class TaskSpaceController:
             h[:3] += S.dot(ref.force_n - g.damping_ns_per_m * terms.xd[:3] - w[:3]) + g.kp * err + self.force_integral
         # Null-space posture torque: u = J^T h + (I - J^T Jbar^T) tau0 keeps it from disturbing the task.
         tau0 = self.posture_stiffness * (self.posture - q) - self.posture_damping * qd
-        return clip_torque(terms.J.T.dot(h - terms.Jbar.T.dot(tau0)) + tau0)
+        u = terms.J.T.dot(h - terms.Jbar.T.dot(tau0)) + tau0
+        u = np.where(np.isfinite(u), u, 0.0)
+        return np.minimum(np.maximum(u, _TORQUE_LOW), _TORQUE_HIGH)
 
 
 _EYE6 = np.eye(6)
+_ZERO6 = np.zeros(6)  # writable, as every array the kernel gets (read-only ones compile again)
 _TORQUE_LOW, _TORQUE_HIGH = -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM
 
 
 def clip_torque(u: np.ndarray) -> np.ndarray:
     """Torques clipped to the Panda's limits [Nm]; non-finite values become zero (fail safe)."""
-    if not math.isfinite(u.sum()):  # cheap all-finite test; the exact one only when it fails
-        u = np.where(np.isfinite(u), u, 0.0)
-    return np.minimum(np.maximum(u, _TORQUE_LOW), _TORQUE_HIGH)
+    out = np.empty(7)
+    kernels.clip(u, _TORQUE_LOW, _TORQUE_HIGH, out)
+    return out
 
 
 def blend(u1: np.ndarray, u2: np.ndarray, alpha: float) -> np.ndarray:

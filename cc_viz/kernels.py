@@ -262,24 +262,33 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
 # ---------------------------------------------------------------------- control law
 @njit(cache=True)
 def log3(R, out):
-    """Rotation vector (3,) of a rotation matrix, as ``pinocchio.log3``."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    c = min(max(0.5 * (tr - 1.0), -1.0), 1.0)
-    theta = math.acos(c)
-    if theta > math.pi - 1e-6:  # near pi: the axis from the diagonal, its sign from the skew part
+    """Rotation vector (3,) of a rotation matrix (``pinocchio.log3``'s result). The angle comes from
+    atan2(sin, cos), well conditioned up to pi (acos of the trace loses digits near 0 and pi)."""
+    wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]  # 2 sin(theta) axis
+    s2 = math.sqrt(wx * wx + wy * wy + wz * wz)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    theta = math.atan2(0.5 * s2, c)
+    if theta > math.pi - 1e-3:  # near pi the skew part vanishes: the axis from the symmetric part
+        cc = min(max(c, -1.0), 1.0)
         for i in range(3):
-            out[i] = math.sqrt(max((R[i, i] - c) / (1.0 - c), 0.0)) * theta
-        if R[2, 1] - R[1, 2] < 0:
-            out[0] = -out[0]
-        if R[0, 2] - R[2, 0] < 0:
-            out[1] = -out[1]
-        if R[1, 0] - R[0, 1] < 0:
-            out[2] = -out[2]
+            out[i] = math.sqrt(max((R[i, i] - cc) / (1.0 - cc), 0.0)) * theta
+        # signs: the largest component positive relative to the skew part, the others from R's
+        # symmetric off-diagonals (R + R^T = 2 (1 - cos) a a^T away from the diagonal)
+        m = 0
+        for i in range(3):
+            if out[i] > out[m]:
+                m = i
+        sk = wx if m == 0 else (wy if m == 1 else wz)
+        if sk < 0:
+            out[m] = -out[m]
+        for i in range(3):
+            if i != m and (R[i, m] + R[m, i]) * out[m] < 0:
+                out[i] = -out[i]
         return
-    f = 0.5 * (1.0 + theta * theta / 6.0) if theta < 1e-4 else 0.5 * theta / math.sin(theta)
-    out[0] = f * (R[2, 1] - R[1, 2])
-    out[1] = f * (R[0, 2] - R[2, 0])
-    out[2] = f * (R[1, 0] - R[0, 1])
+    f = 0.5 * (1.0 + theta * theta / 6.0) if theta < 1e-4 else 0.5 * theta / (0.5 * s2)
+    out[0] = f * wx
+    out[1] = f * wy
+    out[2] = f * wz
 
 
 @njit(cache=True)
