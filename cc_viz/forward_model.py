@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cc_viz import kernels
+
 N_FEATURES = 7
 
 
@@ -129,14 +131,17 @@ class ForwardModel:
 
     def step(self, mode: str, velocity: np.ndarray, normal_force_n: float, f_measured: np.ndarray,
              dt: float, learn: bool = True) -> np.ndarray:
-        """Predict, learn (if allowed), adapt the stiffness scale; returns the prediction (3,) [N]."""
-        m = self.model(mode)
-        phi = features(velocity, normal_force_n)
-        f_hat = m.predict(phi)
-        err_vec = f_measured - f_hat
-        err = math.sqrt(err_vec.dot(err_vec))  # |err_vec|, as np.linalg.norm computes it
+        """Predict, learn (if allowed), adapt the stiffness scale; returns the prediction (3,) [N].
+
+        Features, prediction and the RLS step are one compiled call (``kernels.rls_step``, the
+        same arithmetic as ``features``, ``predict`` and ``update``) that updates W and P in place.
+        """
+        m = self.models.get(mode) or self.model(mode)
+        f_hat = np.empty(3)
+        err = kernels.rls_step(m.W, m.P, float(m.forgetting), velocity, float(normal_force_n), f_measured,
+                               bool(learn), f_hat)
         if learn:
-            m._update(phi, err_vec)
+            m.n_updates += 1
         c = self.config
         a = min(dt / c.time_constant_s, 1.0)
         self.filtered_error_n += a * (err - self.filtered_error_n)
