@@ -83,19 +83,16 @@ def _force_cross(v, f, out):
 
 
 @njit(cache=True)
-def _spatial_inertia(m, c, Ic, out):
-    """6x6 spatial inertia at the world origin of mass m [kg] with centre c (3,) and rotational
-    inertia Ic (3, 3) about c, world axes: f = m v - m [c]x w, n = m [c]x v + (Ic - m [c]x [c]x) w."""
-    cx = np.array(((0.0, -c[2], c[1]), (c[2], 0.0, -c[0]), (-c[1], c[0], 0.0)))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = m if i == j else 0.0
-            out[i, 3 + j] = -m * cx[i, j]
-            out[3 + i, j] = m * cx[i, j]
-            s = 0.0
-            for k in range(3):
-                s += cx[i, k] * cx[k, j]
-            out[3 + i, 3 + j] = Ic[i, j] - m * s
+def _inertia_apply(m, h, Ibar, x, out):
+    """out = I x for the spatial inertia (m, h = m c, Ibar) at the origin: (m v - h x w, h x v + Ibar w)."""
+    out[0] = m * x[0] - (h[1] * x[5] - h[2] * x[4])
+    out[1] = m * x[1] - (h[2] * x[3] - h[0] * x[5])
+    out[2] = m * x[2] - (h[0] * x[4] - h[1] * x[3])
+    for r in range(3):
+        out[3 + r] = Ibar[r, 0] * x[3] + Ibar[r, 1] * x[4] + Ibar[r, 2] * x[5]
+    out[3] += h[1] * x[2] - h[2] * x[1]
+    out[4] += h[2] * x[0] - h[0] * x[2]
+    out[5] += h[0] * x[1] - h[1] * x[0]
 
 
 @njit(cache=True)
@@ -140,6 +137,57 @@ def _inverse_from_upper(U, Ainv):
 
 
 # ---------------------------------------------------------------------- arm dynamics
+# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes.
+@njit(cache=True)
+def _mv(A, x, out):
+    """out = A x."""
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        out[i] = s
+
+
+@njit(cache=True)
+def _mtv(A, x, out):
+    """out = A^T x."""
+    for j in range(A.shape[1]):
+        s = 0.0
+        for i in range(A.shape[0]):
+            s += A[i, j] * x[i]
+        out[j] = s
+
+
+@njit(cache=True)
+def _mm(A, B, out):
+    """out = A B."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _mtm(A, B, out):
+    """out = A^T B."""
+    for i in range(A.shape[1]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[0]):
+                s += A[k, i] * B[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
 @njit(cache=True)
 def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, qd,
               p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
@@ -151,111 +199,152 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
         body of each joint (centre and inertia about it in the joint's frame); eeR (3, 3), eep (3,):
         end-effector frame in the last joint's frame; gravity (3,) [m/s^2]; min_eig: cut-off of
         the eigenvalues of J M^-1 J^T (see ``ArmDynamics``).
-    Outputs as named in ``Terms``.
+    Outputs as named in ``Terms``. Returns False if M is not positive definite (non-finite q).
     """
     n = q.shape[0]
     Rw = np.eye(3)
+    Rp = np.empty((3, 3))
+    Rj = np.empty((3, 3))
+    T33 = np.empty((3, 3))
     pw = np.zeros(3)
-    S = np.zeros((n, 6))      # world motion axes
-    Sd = np.zeros((n, 6))     # their time derivatives v_k x S_k
-    V = np.zeros((n, 6))      # body velocities
-    Ic = np.zeros((n, 6, 6))  # composite inertias (own first, summed below)
-    Bc = np.zeros((n, 6, 6))  # composite body Coriolis matrices
-    z = np.zeros(3)
-    tmp = np.zeros(3)
+    S = np.empty((n, 6))      # world motion axes at the origin
+    Sd = np.empty((n, 6))     # their time derivatives v_k x S_k
+    V = np.empty((n, 6))      # body velocities
+    # Spatial inertias at the origin in 10 numbers: mass, h = m c (3,), Ibar = Ic - m [c]x [c]x
+    # (3, 3); I (v, w) = (m v - h x w, h x v + Ibar w). Bodies' own, then composites (subtrees).
+    ms = np.empty(n)
+    hs = np.empty((n, 3))
+    Ib = np.empty((n, 3, 3))
+    z = np.empty(3)
+    t3 = np.empty(3)
+    c = np.empty(3)
     v = np.zeros(6)
-    Rj = np.zeros((3, 3))
     for i in range(n):
         # oMi = oM_parent * placement * rot(axis, q_i)
-        pw = pw + Rw @ jp[i]
-        Rp = Rw @ jR[i]
+        _mv(Rw, jp[i], t3)
+        pw += t3
+        _mm(Rw, jR[i], Rp)
         a = axis[i]
         cq, sq = math.cos(q[i]), math.sin(q[i])
-        # Rodrigues: rot(a, q) = I cos q + sin q [a]x + (1 - cos q) a a^T
-        for r in range(3):
-            for s in range(3):
-                Rj[r, s] = (1.0 - cq) * a[r] * a[s] + (cq if r == s else 0.0)
+        for r in range(3):  # Rodrigues: I cos q + sin q [a]x + (1 - cos q) a a^T
+            for s_ in range(3):
+                Rj[r, s_] = (1.0 - cq) * a[r] * a[s_] + (cq if r == s_ else 0.0)
         Rj[0, 1] -= sq * a[2]
         Rj[1, 0] += sq * a[2]
         Rj[0, 2] += sq * a[1]
         Rj[2, 0] -= sq * a[1]
         Rj[1, 2] -= sq * a[0]
         Rj[2, 1] += sq * a[0]
-        Rw = Rp @ Rj
+        _mm(Rp, Rj, Rw)
+        _mv(Rp, a, z)
+        _cross(pw, z, t3)  # a rotation about z through pw, seen at the origin: v = pw x z
         for r in range(3):
-            z[r] = Rp[r, 0] * a[0] + Rp[r, 1] * a[1] + Rp[r, 2] * a[2]
-        _cross(pw, z, tmp)  # a rotation about z through pw, at the origin: v = pw x z
-        S[i, :3] = tmp
-        S[i, 3:] = z
+            S[i, r] = t3[r]
+            S[i, 3 + r] = z[r]
         for r in range(6):
             v[r] += S[i, r] * qd[i]
-        V[i] = v
+            V[i, r] = v[r]
         _motion_cross(v, S[i], Sd[i])
-        c = pw + Rw @ com[i]
-        _spatial_inertia(mass[i], c, Rw @ inertia[i] @ Rw.T, Ic[i])
-        # B(v) = 1/2 (crf(v) I - I crm(v) + X(I v)), X(f) w = w x* f
-        Iv = Ic[i] @ v
-        Bi = np.zeros((6, 6))
-        e = np.zeros(6)
-        col = np.zeros(6)
-        for k in range(6):
-            e[:] = 0.0
-            e[k] = 1.0
-            _force_cross(v, Ic[i][:, k], col)  # crf(v) I e_k
-            Bi[:, k] += col
-            _motion_cross(v, e, col)           # - I (v x e_k)
-            Bi[:, k] -= Ic[i] @ col
-            _force_cross(e, Iv, col)           # e_k x* (I v)
-            Bi[:, k] += col
-        Bc[i] = 0.5 * Bi
-    for i in range(n - 2, -1, -1):
-        Ic[i] += Ic[i + 1]
-        Bc[i] += Bc[i + 1]
+        _mv(Rw, com[i], c)
+        c += pw
+        m = mass[i]
+        ms[i] = m
+        _mm(Rw, inertia[i], T33)
+        for r in range(3):
+            hs[i, r] = m * c[r]
+            for s_ in range(3):  # Rw I Rw^T - m [c]x [c]x = Rw I Rw^T + m (|c|^2 1 - c c^T)
+                Ib[i, r, s_] = (T33[r, 0] * Rw[s_, 0] + T33[r, 1] * Rw[s_, 1] + T33[r, 2] * Rw[s_, 2]
+                                + m * ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2] if r == s_ else 0.0) - c[r] * c[s_]))
+    # Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
+    # term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k.
+    Hb = np.zeros((n, 6))
+    G = np.zeros((n, 6))
+    IS = np.empty(6)
+    vS = np.empty(6)
+    IvS = np.empty(6)
+    Iv = np.empty(6)
+    c1 = np.empty(6)
+    c2 = np.empty(6)
+    for i in range(n):
+        _inertia_apply(ms[i], hs[i], Ib[i], V[i], Iv)
+        for k in range(i + 1):
+            _inertia_apply(ms[i], hs[i], Ib[i], S[k], IS)
+            _motion_cross(V[i], S[k], vS)
+            _inertia_apply(ms[i], hs[i], Ib[i], vS, IvS)
+            _force_cross(V[i], IS, c1)
+            _force_cross(S[k], Iv, c2)
+            for r in range(6):
+                common = c1[r] - IvS[r]
+                Hb[k, r] += 0.5 * (common + c2[r])
+                G[k, r] += 0.5 * (common - c2[r])
+    for i in range(n - 2, -1, -1):  # composite inertias
+        ms[i] += ms[i + 1]
+        hs[i] += hs[i + 1]
+        Ib[i] += Ib[i + 1]
     a0 = np.zeros(6)
-    a0[:3] = -gravity
-    for j in range(n):
-        g[j] = S[j] @ (Ic[j] @ a0)
-        for k in range(n):
-            m = max(j, k)
-            M[j, k] = S[j] @ (Ic[m] @ S[k])
-            C[j, k] = S[j] @ (Ic[m] @ Sd[k] + Bc[m] @ S[k])
+    for r in range(3):
+        a0[r] = -gravity[r]
+    F = np.empty(6)
+    for j in range(n):  # Ic symmetric: S_j^T Ic_j x = (Ic_j S_j) . x
+        _inertia_apply(ms[j], hs[j], Ib[j], S[j], F)
+        g[j] = _dot(F, a0)
+        for k in range(j + 1):
+            M[j, k] = M[k, j] = _dot(F, S[k])
+            C[j, k] = _dot(F, Sd[k]) + _dot(G[j], S[k])  # j >= k
+        _inertia_apply(ms[j], hs[j], Ib[j], Sd[j], c1)
+        for r in range(6):
+            c1[r] += Hb[j, r]
+        for i in range(j):
+            C[i, j] = _dot(S[i], c1)  # i < j
     # End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative.
-    pe = pw + Rw @ eep
-    R[:, :] = Rw @ eeR
-    p[:] = pe
-    vn = V[n - 1]
-    _cross(vn[3:], pe, tmp)
-    pe_dot = vn[:3] + tmp
+    _mv(Rw, eep, t3)
+    for r in range(3):
+        p[r] = pw[r] + t3[r]
+    _mm(Rw, eeR, R)
+    _cross(v[3:], p, t3)
+    pe_dot = v[:3] + t3
     for k in range(n):
-        _cross(S[k, 3:], pe, tmp)
-        J[:3, k] = S[k, :3] + tmp
-        J[3:, k] = S[k, 3:]
-        _cross(Sd[k, 3:], pe, tmp)
-        Jdot[:3, k] = Sd[k, :3] + tmp
-        _cross(S[k, 3:], pe_dot, tmp)
-        Jdot[:3, k] += tmp
-        Jdot[3:, k] = Sd[k, 3:]
-    h[:] = C @ qd + g
-    xd[:] = J @ qd
+        _cross(S[k, 3:], p, t3)
+        for r in range(3):
+            J[r, k] = S[k, r] + t3[r]
+            J[3 + r, k] = S[k, 3 + r]
+        _cross(Sd[k, 3:], p, t3)
+        _cross(S[k, 3:], pe_dot, z)
+        for r in range(3):
+            Jdot[r, k] = Sd[k, r] + t3[r] + z[r]
+            Jdot[3 + r, k] = Sd[k, 3 + r]
+    _mv(C, qd, h)
+    h += g
+    _mv(J, qd, xd)
     # Task space: M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off.
-    U = np.zeros((n, n))
+    U = np.empty((n, n))
     if not _cholesky_upper(M, U):
         return False
     _inverse_from_upper(U, Minv)
-    MinvJt = Minv @ J.T
-    A = J @ MinvJt
-    U6 = np.zeros((6, 6))
+    MinvJt = np.empty((n, 6))
+    for r in range(n):
+        for s_ in range(6):
+            MinvJt[r, s_] = _dot(Minv[r], J[s_])
+    A = np.empty((6, 6))
+    _mm(J, MinvJt, A)
+    U6 = np.empty((6, 6))
     ok = _cholesky_upper(A, U6)
     if ok:
         _inverse_from_upper(U6, Lambda)
-        ok = np.trace(Lambda) <= (1.0 / min_eig if min_eig > 0 else np.inf)
+        ok = Lambda[0, 0] + Lambda[1, 1] + Lambda[2, 2] + Lambda[3, 3] + Lambda[4, 4] + Lambda[5, 5] \
+            <= (1.0 / min_eig if min_eig > 0 else np.inf)
     if not ok:  # near a singularity (or not positive definite): cut the eigenvalues off
         w, Vv = np.linalg.eigh(0.5 * (A + A.T))
         X = Vv / np.sqrt(np.maximum(w, min_eig))
         Lambda[:, :] = X @ X.T
-    Jbar[:, :] = MinvJt @ Lambda
-    Gamma[:, :] = (Jbar.T @ C - Lambda @ Jdot) @ Jbar
-    eta[:] = Jbar.T @ g
+    _mm(MinvJt, Lambda, Jbar)
+    T6 = np.empty((6, n))
+    _mtm(Jbar, C, T6)
+    L6 = np.empty((6, n))
+    _mm(Lambda, Jdot, L6)
+    T6 -= L6
+    _mm(T6, Jbar, Gamma)
+    _mtv(Jbar, g, eta)
     return True
 
 
