@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from cc_viz import kernels, robot
+from cc_viz import robot
+from cc_viz.fast import kernels
 from cc_viz.dynamics import Terms
 
 

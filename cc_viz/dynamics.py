@@ -25,7 +25,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
-from cc_viz import kernels, robot
+from cc_viz import robot
+from cc_viz.fast import kernels
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # Raw LAPACK: for 6x6 matrices numpy.linalg's per-call overhead is several times the work. Not

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import kernels
+from cc_viz.fast import kernels
 
 N_FEATURES = 7
 
