@@ -382,6 +382,7 @@ def main() -> None:
         "bare_physics_rtf": bare_rtf,
         "closed_loop_rtf": closed_rtf,
         "closed_loop_vs_bare": bare_rtf / closed_rtf,
+        "fraction_of_bare": closed_rtf / bare_rtf,  # issue 15's target: >= 0.25
         "controller_us_median": float(np.median(ctrl_us)),
         "controller_us_p99": float(np.percentile(ctrl_us, 99)),
         "rss_peak_mb": rss_peak,
@@ -399,9 +400,11 @@ def main() -> None:
     print(f"{TASK}: {args.trials} trials, {n_steps} steps ({sim_s:.1f} s simulated), statuses {sorted(set(statuses))}")
     print(f"  bare physics (mj_step only)   RTF {bare_rtf:8.1f}   {res['mj_step_us']:7.1f} us/step")
     print(f"  closed loop, headless         RTF {closed_rtf:8.1f}   {res['closed_loop_step_us']:7.1f} us/step")
-    print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics")
+    print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics "
+          f"(fraction of bare: {res['fraction_of_bare']:.3f}, target >= 0.25)")
     print(f"  controller step (dynamics + control law): median {res['controller_us_median']:.1f} us, "
-          f"p99 {res['controller_us_p99']:.1f} us ({len(ctrl_us)} steps)")
+          f"p99 {res['controller_us_p99']:.1f} us ({len(ctrl_us)} steps), "
+          f"{res['controller_us_median'] / res['mj_step_us']:.2f}x a bare mj_step (target <= 2)")
     print(f"  peak RSS after {args.trials} trials: {rss_peak:.1f} MB")
     if growth is None:
         print("  RSS growth: skipped (--trials-for-growth 0)")
