@@ -1,0 +1,469 @@
+"""Compiled (numba) kernels for the 1 kHz control step: arm dynamics, the control law, the RLS update.
+
+Why: at these sizes (7 joints, 6x6 task space) numpy and Pinocchio's Python bindings cost ~1 us per
+call in overhead alone, and a control step made ~100 such calls. Here each of ``arm_terms``,
+``osc_torque`` and ``rls_step`` is one call of plain loops over preallocated arrays.
+
+``arm_terms`` is a rigid-body algorithm for the Panda's serial chain of revolute joints, with the
+model's numbers (joint placements, axes, inertias, end-effector frame) read from the Pinocchio
+model (``robot.pinocchio_model()``, the one URDF). Pinocchio stays the reference: tests pin every
+term and the resulting torques to ``dynamics.ArmDynamics.update_reference`` and
+``TaskSpaceController.compute_reference``. Conventions are Pinocchio's: spatial vectors
+[linear; angular] in world axes at the world origin, Jacobians LOCAL_WORLD_ALIGNED at the
+end-effector, the Christoffel-consistent Coriolis matrix
+
+    C_jk = S_j^T (Ic_m (v_k x S_k) + Bc_m S_k),   m = max(j, k),
+
+with S_j joint j's world motion axis, v_k body k's velocity, Ic_m / Bc_m the composite (subtree)
+inertia and body Coriolis matrix B(v) w = 1/2 (v x* I w - I (v x w) + w x* I v) (Echeandia and
+Wensing 2021; Pinocchio's ``computeCoriolisMatrix`` computes the same matrix).
+
+Compiled code is cached on disk (``cache=True``): next to this module, or where numba falls back
+to when that is not writable (``NUMBA_CACHE_DIR``, set below to a user cache directory if unset).
+The first call after an install compiles (seconds); later processes load the cache.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import tempfile
+
+
+def _cache_dir_fallback() -> None:
+    """Point numba's cache at a writable directory when the package's own is read-only (an
+    installed wheel in a system site-packages). Numba has a user-wide fallback too, but not for
+    every layout (e.g. no home directory): this makes it explicit."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    here = pathlib.Path(__file__).resolve().parent
+    if os.access(here, os.W_OK):
+        return
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    if not os.access(os.path.dirname(base) if not os.path.isdir(base) else base, os.W_OK):
+        base = tempfile.gettempdir()
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(base, "cc_viz", "numba")
+
+
+_cache_dir_fallback()
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+
+# ---------------------------------------------------------------------- small spatial helpers
+@njit(cache=True)
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True)
+def _motion_cross(v, s, out):
+    """out = v x s for spatial motion vectors [lin; ang]."""
+    out[0] = v[4] * s[2] - v[5] * s[1] + v[1] * s[5] - v[2] * s[4]
+    out[1] = v[5] * s[0] - v[3] * s[2] + v[2] * s[3] - v[0] * s[5]
+    out[2] = v[3] * s[1] - v[4] * s[0] + v[0] * s[4] - v[1] * s[3]
+    out[3] = v[4] * s[5] - v[5] * s[4]
+    out[4] = v[5] * s[3] - v[3] * s[5]
+    out[5] = v[3] * s[4] - v[4] * s[3]
+
+
+@njit(cache=True)
+def _force_cross(v, f, out):
+    """out = v x* f for a motion v and a force f, both [lin; ang]."""
+    out[0] = v[4] * f[2] - v[5] * f[1]
+    out[1] = v[5] * f[0] - v[3] * f[2]
+    out[2] = v[3] * f[1] - v[4] * f[0]
+    out[3] = v[4] * f[5] - v[5] * f[4] + v[1] * f[2] - v[2] * f[1]
+    out[4] = v[5] * f[3] - v[3] * f[5] + v[2] * f[0] - v[0] * f[2]
+    out[5] = v[3] * f[4] - v[4] * f[3] + v[0] * f[1] - v[1] * f[0]
+
+
+@njit(cache=True)
+def _inertia_apply(m, h, Ibar, x, out):
+    """out = I x for the spatial inertia (m, h = m c, Ibar) at the origin: (m v - h x w, h x v + Ibar w)."""
+    out[0] = m * x[0] - (h[1] * x[5] - h[2] * x[4])
+    out[1] = m * x[1] - (h[2] * x[3] - h[0] * x[5])
+    out[2] = m * x[2] - (h[0] * x[4] - h[1] * x[3])
+    for r in range(3):
+        out[3 + r] = Ibar[r, 0] * x[3] + Ibar[r, 1] * x[4] + Ibar[r, 2] * x[5]
+    out[3] += h[1] * x[2] - h[2] * x[1]
+    out[4] += h[2] * x[0] - h[0] * x[2]
+    out[5] += h[0] * x[1] - h[1] * x[0]
+
+
+@njit(cache=True)
+def _cholesky_upper(A, U):
+    """A = U^T U from A's upper triangle (as LAPACK dpotrf 'U'); False if A is not positive definite."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(i):
+            U[i, j] = 0.0
+        for j in range(i, n):
+            s = A[i, j]
+            for k in range(i):
+                s -= U[k, i] * U[k, j]
+            if i == j:
+                if not s > 0.0:  # also catches NaN
+                    return False
+                U[i, i] = math.sqrt(s)
+            else:
+                U[i, j] = s / U[i, i]
+    return True
+
+
+@njit(cache=True)
+def _inverse_from_upper(U, Ainv):
+    """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U."""
+    n = U.shape[0]
+    Ui = np.zeros((n, n))
+    for j in range(n):  # upper-triangular inverse, column by column
+        Ui[j, j] = 1.0 / U[j, j]
+        for i in range(j - 1, -1, -1):
+            s = 0.0
+            for k in range(i + 1, j + 1):
+                s += U[i, k] * Ui[k, j]
+            Ui[i, j] = -s / U[i, i]
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(j, n):
+                s += Ui[i, k] * Ui[j, k]
+            Ainv[i, j] = s
+            Ainv[j, i] = s
+
+
+# ---------------------------------------------------------------------- arm dynamics
+# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes.
+@njit(cache=True)
+def _mv(A, x, out):
+    """out = A x."""
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        out[i] = s
+
+
+@njit(cache=True)
+def _mtv(A, x, out):
+    """out = A^T x."""
+    for j in range(A.shape[1]):
+        s = 0.0
+        for i in range(A.shape[0]):
+            s += A[i, j] * x[i]
+        out[j] = s
+
+
+@njit(cache=True)
+def _mm(A, B, out):
+    """out = A B."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _mtm(A, B, out):
+    """out = A^T B."""
+    for i in range(A.shape[1]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[0]):
+                s += A[k, i] * B[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, qd,
+              p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
+    """Every term of ``dynamics.Terms`` at (q, qd), written into the given arrays.
+
+    Model (n joints, a serial chain; joint i's parent is joint i - 1, joint 0's the world):
+        jR (n, 3, 3), jp (n, 3): joint placements in the parent joint's frame; axis (n, 3): the
+        joint's unit rotation axis in its own frame; mass (n,), com (n, 3), inertia (n, 3, 3): the
+        body of each joint (centre and inertia about it in the joint's frame); eeR (3, 3), eep (3,):
+        end-effector frame in the last joint's frame; gravity (3,) [m/s^2]; min_eig: cut-off of
+        the eigenvalues of J M^-1 J^T (see ``ArmDynamics``).
+    Outputs as named in ``Terms``. Returns False if M is not positive definite (non-finite q).
+    """
+    n = q.shape[0]
+    Rw = np.eye(3)
+    Rp = np.empty((3, 3))
+    Rj = np.empty((3, 3))
+    T33 = np.empty((3, 3))
+    pw = np.zeros(3)
+    S = np.empty((n, 6))      # world motion axes at the origin
+    Sd = np.empty((n, 6))     # their time derivatives v_k x S_k
+    V = np.empty((n, 6))      # body velocities
+    # Spatial inertias at the origin in 10 numbers: mass, h = m c (3,), Ibar = Ic - m [c]x [c]x
+    # (3, 3); I (v, w) = (m v - h x w, h x v + Ibar w). Bodies' own, then composites (subtrees).
+    ms = np.empty(n)
+    hs = np.empty((n, 3))
+    Ib = np.empty((n, 3, 3))
+    z = np.empty(3)
+    t3 = np.empty(3)
+    c = np.empty(3)
+    v = np.zeros(6)
+    for i in range(n):
+        # oMi = oM_parent * placement * rot(axis, q_i)
+        _mv(Rw, jp[i], t3)
+        pw += t3
+        _mm(Rw, jR[i], Rp)
+        a = axis[i]
+        cq, sq = math.cos(q[i]), math.sin(q[i])
+        for r in range(3):  # Rodrigues: I cos q + sin q [a]x + (1 - cos q) a a^T
+            for s_ in range(3):
+                Rj[r, s_] = (1.0 - cq) * a[r] * a[s_] + (cq if r == s_ else 0.0)
+        Rj[0, 1] -= sq * a[2]
+        Rj[1, 0] += sq * a[2]
+        Rj[0, 2] += sq * a[1]
+        Rj[2, 0] -= sq * a[1]
+        Rj[1, 2] -= sq * a[0]
+        Rj[2, 1] += sq * a[0]
+        _mm(Rp, Rj, Rw)
+        _mv(Rp, a, z)
+        _cross(pw, z, t3)  # a rotation about z through pw, seen at the origin: v = pw x z
+        for r in range(3):
+            S[i, r] = t3[r]
+            S[i, 3 + r] = z[r]
+        for r in range(6):
+            v[r] += S[i, r] * qd[i]
+            V[i, r] = v[r]
+        _motion_cross(v, S[i], Sd[i])
+        _mv(Rw, com[i], c)
+        c += pw
+        m = mass[i]
+        ms[i] = m
+        _mm(Rw, inertia[i], T33)
+        for r in range(3):
+            hs[i, r] = m * c[r]
+            for s_ in range(3):  # Rw I Rw^T - m [c]x [c]x = Rw I Rw^T + m (|c|^2 1 - c c^T)
+                Ib[i, r, s_] = (T33[r, 0] * Rw[s_, 0] + T33[r, 1] * Rw[s_, 1] + T33[r, 2] * Rw[s_, 2]
+                                + m * ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2] if r == s_ else 0.0) - c[r] * c[s_]))
+    # Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
+    # term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k.
+    Hb = np.zeros((n, 6))
+    G = np.zeros((n, 6))
+    IS = np.empty(6)
+    vS = np.empty(6)
+    IvS = np.empty(6)
+    Iv = np.empty(6)
+    c1 = np.empty(6)
+    c2 = np.empty(6)
+    for i in range(n):
+        _inertia_apply(ms[i], hs[i], Ib[i], V[i], Iv)
+        for k in range(i + 1):
+            _inertia_apply(ms[i], hs[i], Ib[i], S[k], IS)
+            _motion_cross(V[i], S[k], vS)
+            _inertia_apply(ms[i], hs[i], Ib[i], vS, IvS)
+            _force_cross(V[i], IS, c1)
+            _force_cross(S[k], Iv, c2)
+            for r in range(6):
+                common = c1[r] - IvS[r]
+                Hb[k, r] += 0.5 * (common + c2[r])
+                G[k, r] += 0.5 * (common - c2[r])
+    for i in range(n - 2, -1, -1):  # composite inertias
+        ms[i] += ms[i + 1]
+        hs[i] += hs[i + 1]
+        Ib[i] += Ib[i + 1]
+    a0 = np.zeros(6)
+    for r in range(3):
+        a0[r] = -gravity[r]
+    F = np.empty(6)
+    for j in range(n):  # Ic symmetric: S_j^T Ic_j x = (Ic_j S_j) . x
+        _inertia_apply(ms[j], hs[j], Ib[j], S[j], F)
+        g[j] = _dot(F, a0)
+        for k in range(j + 1):
+            M[j, k] = M[k, j] = _dot(F, S[k])
+            C[j, k] = _dot(F, Sd[k]) + _dot(G[j], S[k])  # j >= k
+        _inertia_apply(ms[j], hs[j], Ib[j], Sd[j], c1)
+        for r in range(6):
+            c1[r] += Hb[j, r]
+        for i in range(j):
+            C[i, j] = _dot(S[i], c1)  # i < j
+    # End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative.
+    _mv(Rw, eep, t3)
+    for r in range(3):
+        p[r] = pw[r] + t3[r]
+    _mm(Rw, eeR, R)
+    _cross(v[3:], p, t3)
+    pe_dot = v[:3] + t3
+    for k in range(n):
+        _cross(S[k, 3:], p, t3)
+        for r in range(3):
+            J[r, k] = S[k, r] + t3[r]
+            J[3 + r, k] = S[k, 3 + r]
+        _cross(Sd[k, 3:], p, t3)
+        _cross(S[k, 3:], pe_dot, z)
+        for r in range(3):
+            Jdot[r, k] = Sd[k, r] + t3[r] + z[r]
+            Jdot[3 + r, k] = Sd[k, 3 + r]
+    _mv(C, qd, h)
+    h += g
+    _mv(J, qd, xd)
+    # Task space: M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off.
+    U = np.empty((n, n))
+    if not _cholesky_upper(M, U):
+        return False
+    _inverse_from_upper(U, Minv)
+    MinvJt = np.empty((n, 6))
+    for r in range(n):
+        for s_ in range(6):
+            MinvJt[r, s_] = _dot(Minv[r], J[s_])
+    A = np.empty((6, 6))
+    _mm(J, MinvJt, A)
+    U6 = np.empty((6, 6))
+    ok = _cholesky_upper(A, U6)
+    if ok:
+        _inverse_from_upper(U6, Lambda)
+        ok = Lambda[0, 0] + Lambda[1, 1] + Lambda[2, 2] + Lambda[3, 3] + Lambda[4, 4] + Lambda[5, 5] \
+            <= (1.0 / min_eig if min_eig > 0 else np.inf)
+    if not ok:  # near a singularity (or not positive definite): cut the eigenvalues off
+        w, Vv = np.linalg.eigh(0.5 * (A + A.T))
+        X = Vv / np.sqrt(np.maximum(w, min_eig))
+        Lambda[:, :] = X @ X.T
+    _mm(MinvJt, Lambda, Jbar)
+    T6 = np.empty((6, n))
+    _mtm(Jbar, C, T6)
+    L6 = np.empty((6, n))
+    _mm(Lambda, Jdot, L6)
+    T6 -= L6
+    _mm(T6, Jbar, Gamma)
+    _mtv(Jbar, g, eta)
+    return True
+
+
+# ---------------------------------------------------------------------- control law
+@njit(cache=True)
+def log3(R, out):
+    """Rotation vector (3,) of a rotation matrix (``pinocchio.log3``'s result). The angle comes from
+    atan2(sin, cos), well conditioned up to pi (acos of the trace loses digits near 0 and pi)."""
+    wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]  # 2 sin(theta) axis
+    s2 = math.sqrt(wx * wx + wy * wy + wz * wz)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    theta = math.atan2(0.5 * s2, c)
+    if theta > math.pi - 1e-3:  # near pi the skew part vanishes: the axis from the symmetric part
+        cc = min(max(c, -1.0), 1.0)
+        for i in range(3):
+            out[i] = math.sqrt(max((R[i, i] - cc) / (1.0 - cc), 0.0)) * theta
+        # signs: the largest component positive relative to the skew part, the others from R's
+        # symmetric off-diagonals (R + R^T = 2 (1 - cos) a a^T away from the diagonal)
+        m = 0
+        for i in range(3):
+            if out[i] > out[m]:
+                m = i
+        sk = wx if m == 0 else (wy if m == 1 else wz)
+        if sk < 0:
+            out[m] = -out[m]
+        for i in range(3):
+            if i != m and (R[i, m] + R[m, i]) * out[m] < 0:
+                out[i] = -out[i]
+        return
+    f = 0.5 * (1.0 + theta * theta / 6.0) if theta < 1e-4 else 0.5 * theta / (0.5 * s2)
+    out[0] = f * wx
+    out[1] = f * wy
+    out[2] = f * wz
+
+
+@njit(cache=True)
+def osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
+               p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, zeta, h_ff,
+               gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
+    """``TaskSpaceController.compute`` (see there for the law and the arguments); writes u (7,)
+    and updates force_integral (3,) in place. gains = (kp, ki, damping [N s/m], integral limit [N])."""
+    w = np.empty(6)
+    dx = np.empty(6)
+    for i in range(3):
+        dx[i] = p_d[i] - p[i]
+    log3(R_d @ R.T, dx[3:])
+    for i in range(6):
+        kd = 2.0 * zeta * math.sqrt(k[i] * max(Lambda[i, i], 1e-6))
+        w[i] = k[i] * dx[i] + kd * (v_d[i] - xd[i]) + h_ff[i]
+    nf = 0
+    for i in range(3):
+        nf += force_axes[i]
+    if nf == 0:
+        force_integral[:] = 0.0
+        hc = Lambda @ a_d + Gamma @ v_d + eta + w
+    else:
+        Sm = np.zeros((3, 3))  # F diag(axes) F^T: projection on the force-controlled axes
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for a in range(3):
+                    if force_axes[a]:
+                        s += frame[i, a] * frame[j, a]
+                Sm[i, j] = s
+        Pa, Pv = a_d.copy(), v_d.copy()  # motion-subspace targets
+        Pa[:3] -= Sm @ a_d[:3]
+        Pv[:3] -= Sm @ v_d[:3]
+        hc = Lambda @ Pa + Gamma @ Pv + eta + w
+        kp, ki, damp, lim = gains[0], gains[1], gains[2], gains[3]
+        err = Sm @ (force_n + f_ext)
+        fi = np.minimum(np.maximum(force_integral + (ki * dt) * err, -lim), lim)
+        force_integral[:] = Sm @ fi
+        hc[:3] += Sm @ (force_n - damp * xd[:3] - w[:3]) + kp * err + force_integral
+    tau0 = posture_k * (posture - q) - posture_d * qd
+    tau = J.T @ (hc - Jbar.T @ tau0) + tau0
+    clip(tau, tau_low, tau_high, u)
+
+
+@njit(cache=True)
+def clip(tau, low, high, out):
+    """out = tau clipped to [low, high]; non-finite entries become zero (fail safe)."""
+    for i in range(tau.shape[0]):
+        x = tau[i]
+        out[i] = 0.0 if not math.isfinite(x) else min(max(x, low[i]), high[i])
+
+
+# ---------------------------------------------------------------------- forward model
+@njit(cache=True)
+def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_hat):
+    """Features, prediction and (if learn) one RLS step of ``forward_model.WrenchModel``, in place.
+
+    Writes the prediction before the update into f_hat (3,); returns |f_measured - f_hat| [N].
+    """
+    n = W.shape[1]
+    phi = np.empty(n)
+    speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
+    fn, sp = abs(normal_force_n), max(speed, 1e-3)
+    for i in range(3):
+        phi[i] = fn * (velocity[i] / sp)
+        phi[3 + i] = velocity[i]
+    phi[6] = 1.0
+    err = np.empty(3)
+    for r in range(3):
+        s = 0.0
+        for j in range(n):
+            s += W[r, j] * phi[j]
+        f_hat[r] = s
+        err[r] = f_measured[r] - s
+    if learn:
+        Pphi = P @ phi
+        gain = Pphi / (forgetting + phi @ Pphi)
+        for r in range(3):
+            for j in range(n):
+                W[r, j] += err[r] * gain[j]
+        A = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                A[i, j] = (P[i, j] - gain[i] * Pphi[j]) / forgetting
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = 0.5 * (A[i, j] + A[j, i])
+    return math.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
