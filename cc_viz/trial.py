@@ -14,14 +14,16 @@ region without contact blends back out. A trial that exceeds its timeout (simula
 with a status saying which contact never came; one whose simulation diverges (non-finite or
 exploding joint state) or whose torques stay saturated ends at once with status "aborted: why".
 
-Learning is not done here: the trial returns a ``TrialRecord`` (measurements, impact forces,
+The plan of a segment is ``plan``'s (shared with the viewer), what differs between the
+controllers is ``policies``', detection and the impact measurement are ``detection``'s. Learning
+is not done here: the trial returns a ``TrialRecord`` (``records``: measurements, impact forces,
 metrics, time series) and ``experiment`` updates the beliefs and approach velocities from it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,6 +32,7 @@ from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, 
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
+from cc_viz.records import ContactResult, Recorder, TrialRecord  # noqa: F401 (re-exported)
 from cc_viz.phases import BLENDING, CONTACT, DEFAULT, PHASE_NAMES, TRANSITION  # noqa: F401 (re-exported)
 from cc_viz.rotations import quat_to_matrix
 from cc_viz.sim import Simulator
@@ -106,100 +109,6 @@ class Settings:
     slide_start_m: float = 0.01
 
 
-@dataclass
-class ContactResult:
-    """What one trial learned about one expected contact (positions world frame [m])."""
-
-    name: str
-    detected: bool = False
-    time_s: float = float("nan")
-    measured_position_m: np.ndarray | None = None  # FK of the noisy encoders: the Kalman measurement
-    true_position_m: np.ndarray | None = None      # true end-effector position at first contact
-    contact_point_m: np.ndarray | None = None      # MuJoCo's contact point on the surface
-    surface: str | None = None                     # which environment geom was hit
-    impact_force_n: float = float("nan")           # along the motion, existing contact subtracted
-    approach_velocity_mps: float = float("nan")
-    belief_mean_m: np.ndarray | None = None        # the belief the trial planned with
-    belief_std_m: np.ndarray | None = None
-    entered_region: bool = False
-    touch_time_s: float = float("nan")             # first touch (filtered force > touch level)
-    touch_velocity_mps: float = float("nan")       # measured speed along the approach at first touch
-    outside_gate: bool = False                     # detected, but far outside the belief's gate
-    peak_force_n: float = 0.0                      # highest filtered force along its approach [N]
-    rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
-
-
-@dataclass
-class TrialRecord:
-    """Everything a trial measured. Time series are trimmed to the steps actually run."""
-
-    status: str
-    controller: str
-    completion_time_s: float
-    transition_time_s: float
-    tracking_error_m: float            # mean |p_target - p| per step (the retimed target)
-    timeline_error_m: float            # mean |P(t) - p| per step (P's original timeline)
-    peak_acceleration_mps2: float
-    peak_jerk_mps3: float
-    peak_force_n: float
-    contacts: list[ContactResult]
-    series: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
-    region_entries: list[tuple[str, float]] = field(default_factory=list)  # (contact, time) entered
-
-
-class _Recorder:
-    """Per-step arrays, preallocated and doubled when full (up to the timeout), trimmed at the end."""
-
-    #: Every recorded time series: name -> (columns, unit, meaning). The one place their units live.
-    FIELDS = {
-        "t": (1, "s", "simulated time at the end of the step"),
-        "p_cmd": (3, "m", "target position of the retimed plan, world frame"),
-        "p": (3, "m", "end-effector position (true), world frame"),
-        "p_nominal": (3, "m", "P on its original timeline"),
-        "v_cmd": (1, "m/s", "path speed commanded (the plan's; kept for readers of both names)"),
-        "v_plan": (1, "m/s", "path speed of the retimed plan"),
-        "v_nominal": (1, "m/s", "P's speed on its original timeline"),
-        "v": (1, "m/s", "end-effector speed |xd|"),
-        "a": (1, "m/s^2", "end-effector acceleration: |dv|/dt while running, record() replaces it by |xdd| "
-                            "smoothed over 5 ms"),
-        "force": (3, "N", "force the tool exerts on the environment (noise-free sensor), world frame"),
-        "alpha": (1, "1", "controller activation: 0 default, 1 transition (Eq. 6)"),
-        "phase": (1, "-", "phase id (cc_viz.phases)"),
-    }
-    INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
-
-    def __init__(self, n: int):
-        self.n, self.k = n, 0
-        size = min(n, self.INITIAL_STEPS)
-        self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
-
-    def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase) -> None:
-        """One step's values (positional: this runs every step)."""
-        k = self.k
-        if k >= self.n:
-            return
-        d = self.data
-        if k == len(d["t"]):
-            size = min(2 * k, self.n)
-            d = self.data = {key: np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
-                             for key, arr in d.items()}
-        d["t"][k] = t
-        d["p_cmd"][k] = p_cmd
-        d["p"][k] = p
-        d["p_nominal"][k] = p_nominal
-        d["v_cmd"][k] = d["v_plan"][k] = v_plan  # the command is the plan (kept for readers of both)
-        d["v_nominal"][k] = v_nominal
-        d["v"][k] = v
-        d["a"][k] = a
-        d["force"][k] = force
-        d["alpha"][k] = alpha
-        d["phase"][k] = phase
-        self.k = k + 1
-
-    def trimmed(self) -> dict[str, np.ndarray]:
-        return {key: arr[: self.k].copy() for key, arr in self.data.items()}
-
-
 @dataclass(frozen=True)
 class _ContactState:
     """Force axes and contact mode of the current segment and the contacts made so far."""
@@ -264,7 +173,7 @@ class Trial:
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
-        self.rec = _Recorder(int(settings.timeout_s / sim.dt) + 2)
+        self.rec = Recorder(int(settings.timeout_s / sim.dt) + 2)
         self.alpha = _Alpha()
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
