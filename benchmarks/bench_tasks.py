@@ -135,6 +135,11 @@ def aggregate(tasks: list[dict]) -> dict:
     f_last = [abs(v) for t in tasks for v in t.get("force_error_last_n", {}).values() if v is not None]
     ratios = [c["impact_over_target"] for t in tasks for tr in t["trials"][1:] for c in tr["contacts"]
               if c["impact_over_target"] is not None]
+    # The first trial after a move meets a surface nobody announced (possibly early, at full
+    # speed): reported apart, since no learning can foresee it.
+    unforeseen = [c["impact_over_target"] for t in tasks for tr in t["trials"][1:] for c in tr["contacts"]
+                  if c["impact_over_target"] is not None
+                  and not (t.get("moved") and tr["index"] == MOVE_AFTER_TRIAL + 1)]
     causes = collections.Counter(c for t in tasks if not t["success"] for c in t["causes"])
 
     def q(p):
@@ -144,6 +149,7 @@ def aggregate(tasks: list[dict]) -> dict:
             "force_error_last_n": {"median": q(50), "p90": q(90), "max": max(f_last) if f_last else None,
                                    "missing": sum(v is None for t in tasks for v in t.get("force_error_last_n", {}).values())},
             "max_impact_over_target_after_trial_1": max(ratios) if ratios else None,
+            "max_impact_over_target_after_trial_1_except_first_after_move": max(unforeseen) if unforeseen else None,
             "aborted_trials": sum(t["aborted_trials"] for t in tasks),
             "repeated_failures": sum(t["repeated_failures"] for t in tasks),
             "failures_by_cause": dict(causes.most_common())}

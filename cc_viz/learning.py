@@ -170,7 +170,7 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         v, how = v_cmd + beta * (target_n - impact_n), "update"
     else:  # met early at another speed: the force says nothing about v_cmd (the pair feeds the fit)
         v, how = v_cmd, "kept (met off the approach speed)"
-    if impact_n > limit_n:
+    if impact_n > limit_n and at_speed:  # (met faster, off the approach speed, it says where, not how fast)
         v, how = min(v, v_cmd * max(target_n / impact_n, 1.0 - MAX_STEP_RATIO)), "lowered (impact over the limit)"
     v = min(max(v, v_cmd * (1.0 - MAX_STEP_RATIO)), v_cmd * (1.0 + MAX_STEP_RATIO))
     v = min(max(v, v_min), v_max)

@@ -85,6 +85,9 @@ def test_an_impact_over_the_limit_lowers_the_velocity_by_the_excess():
     out = learning.next_velocity(m, 0.1, 0.1, 40.0, 10.0, 20.0, 0.003, 0.005, 0.25)
     assert out.velocity_mps <= 0.1 * max(10.0 / 40.0, 0.5) + 1e-12
     assert learning.predicted_impact(m, out.velocity_mps) <= 20.0 + 1e-9
+    # The same force met at 0.15 m/s (early, outside the region): it says where, not how fast.
+    early = learning.next_velocity(line_model([(0.15, 40.0)]), 0.05, 0.15, 40.0, 10.0, 20.0, 0.003, 0.005, 0.25)
+    assert early.rule.startswith("kept") and early.velocity_mps == pytest.approx(0.05)
 
 
 def test_a_trusted_fit_takes_a_newton_step_from_the_trials_own_point():
