@@ -33,6 +33,7 @@ class Detector:
         self.sim, self.dyn, self.st, self.r, self.belief, self.dir = sim, dyn, settings, result, belief, direction
         self.contact_t: float | None = None    # when the contact was detected [s]
         self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
+        self._f_prev1 = self._f_prev2 = 0.0    # the two raw samples before this one [N]
         self._v_free = 0.0                     # speed along the motion coming in, before first touch [m/s]
         self._p0: float | None = None          # tool position along the segment at its start [m]
         self._p = self._touch_p = 0.0          # ... now and at first touch [m]
@@ -61,14 +62,18 @@ class Detector:
 
     def _measure(self, t: float, f: np.ndarray, v_along: float, v_path: float, in_contact: bool) -> None:
         """The one impact-force measurement. The force along the motion (existing contacts'
-        prediction removed) is low-pass filtered; a slow baseline of it follows what sliding on the
+        prediction removed) is median-of-3 and low-pass filtered; a slow baseline of it follows what sliding on the
         existing contacts leaves (friction the forward model has not learned yet) while the tool
         slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
         where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
         is the peak of that rise over ``impact_window_s`` from first touch. A touch after which the
         tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction)."""
         st, r, dt = self.st, self.r, self.sim.dt
-        along = -float(f @ self.dir)
+        a, b, c = self._f_prev2, self._f_prev1, -float(f @ self.dir)
+        self._f_prev2, self._f_prev1 = b, c
+        # Median of the last 3 samples first: a lone one-step spike (the contact solver's stick-slip
+        # jolt, tens of N) is no impact; then the low-pass.
+        along = max(min(a, b), min(max(a, b), c))
         self._f_filt += (along - self._f_filt) * min(dt / st.force_filter_s, 1.0)
         rise = self._f_filt - self._f_base
         if self.contact_t is None:
@@ -105,13 +110,16 @@ class Detector:
         # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
         # included, where a tool held by friction also looks stopped).
         blocked = along > HIGH_FORCE_FACTOR * st.contact_threshold_n
-        if in_contact and self._p - self._p0 < st.slide_start_m and not blocked:
+        at_start = in_contact and self._p - self._p0 < st.slide_start_m
+        if at_start and not blocked:
             self._above_since = None
             return False
         if along > st.contact_threshold_n and stopped:
             if self._above_since is None:
                 self._above_since = t
             held = t - self._above_since
+            if at_start:  # breaking away can jolt too: only a block that lasts is a contact here
+                return held >= st.confirm_s and self._accept(t, held, blocked)
             return held >= st.debounce_s and self._accept(t, held, blocked)
         if self._above_since is not None and t - self._above_since >= st.debounce_s:
             self._reject(t, self._candidate_rejected or "force without the tool stopped")
