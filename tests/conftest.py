@@ -1,10 +1,14 @@
 """Shared fixtures: scenes are compiled once per session (compiling costs ~0.1 s)."""
 
 import functools
+import pathlib
+import sys
 
 import pytest
 
 from cc_viz import scene
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))  # tests/oracles.py: `import oracles`
 
 
 @functools.cache

@@ -1,62 +1,165 @@
-"""The whole framework on the built-in three_contacts task (the paper's H3), and its baselines."""
+"""The whole framework on the built-in three_contacts task (the paper's H3), its baselines, and the
+same claims on other seeds.
+
+Learning is checked against independent oracles (tests/oracles.py): every trial's planning belief
+must be the closed-form Gaussian posterior of the task's prior and the measurements before it, and
+every approach velocity the learning rule applied to the (v, F) pairs before it.
+"""
+
+import json
 
 import numpy as np
 import pytest
 
-from cc_viz.experiment import Experiment
+import oracles
+from cc_viz import paper, rundir
+from cc_viz.experiment import Experiment, Learned
 from cc_viz.task import load_task
+
+NAMES = ("table", "wall", "obstacle")
+SEEDS = (1, 2)        # seed 0 is the five-trial fixture; these run 3 trials each
+TARGET_N = 8.0
+
+
+def run(seed=0, trials=5, controller="framework"):
+    ex = Experiment(paper.with_seed(load_task("three_contacts"), seed), controller)
+    ex.run(trials)
+    return ex
 
 
 @pytest.fixture(scope="module")
 def five_trials():
-    ex = Experiment(load_task("three_contacts"))
-    ex.run(5)
-    return ex
+    return run(0, 5)
 
 
-def test_every_contact_is_found_in_every_trial_on_its_own_surface(five_trials):
-    for i, r in enumerate(five_trials.records):
-        assert r.status == "ok", (i, r.status)
-        for c in r.contacts:
-            assert c.detected, (i, c.name)
-            assert c.surface == c.name, (i, c.name, c.surface)  # the built-in names them after their geoms
+@pytest.fixture(scope="module")
+def other_seeds():
+    return {seed: run(seed, 3) for seed in SEEDS}
 
 
-def test_beliefs_converge_within_2_cm_and_the_task_gets_25_percent_faster(five_trials):
+@pytest.fixture(scope="module")
+def baselines():
+    return {kind: run(0, 1, kind) for kind in ("reactive", "cautious")}
+
+
+def all_runs(five_trials, other_seeds):
+    return {0: five_trials, **other_seeds}
+
+
+def test_every_contact_is_found_in_every_trial_on_its_own_surface(five_trials, other_seeds):
+    for seed, ex in all_runs(five_trials, other_seeds).items():
+        for i, t in enumerate(ex.summary()["trials"]):
+            assert t["status"] == "ok", (seed, i, t["status"])
+            for c in t["contacts"]:
+                assert c["detected"] and c["surface"] == c["name"], (seed, i, c["name"], c["surface"])
+
+
+def test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial(five_trials, other_seeds):
+    # Catches a filter with the wrong gain, contacts' beliefs swapped, a velocity update dropped
+    # or of the wrong sign, pairs recorded with the wrong velocity.
+    for seed, ex in all_runs(five_trials, other_seeds).items():
+        s = ex.summary()
+        print("seed", seed, "velocities", [[round(c["approach_velocity_mps"], 4) for c in t["contacts"]]
+                                           for t in s["trials"]])
+        oracles.assert_learning_matches_oracles(json.loads(json.dumps(s)))
+        # The velocity really was learned (not just the prior kept): trial 2 differs from trial 1.
+        t1, t2 = s["trials"][0]["contacts"], s["trials"][1]["contacts"]
+        assert all(abs(a["approach_velocity_mps"] - b["approach_velocity_mps"]) > 1e-4 for a, b in zip(t1, t2)), seed
+
+
+def test_beliefs_converge_within_1_mm_and_the_task_gets_25_percent_faster(five_trials, other_seeds):
+    for seed, ex in all_runs(five_trials, other_seeds).items():
+        s = ex.summary()["trials"]
+        # Trial 1 started badly wrong (~0.1 m off along each contact's main axis) ...
+        assert all(c["prediction_error_m"] > 0.08 for c in s[0]["contacts"]), seed
+        # ... every later trial plans with a belief within 1 mm of the true contact (README: < 1 mm).
+        for t in s[1:]:
+            for c in t["contacts"]:
+                assert c["prediction_error_m"] < 1e-3, (seed, t["index"], c["name"], c["prediction_error_m"])
+        t1, tn = s[0]["completion_time_s"], s[-1]["completion_time_s"]
+        print(seed, "completion", [round(t["completion_time_s"], 2) for t in s])
+        assert tn <= 0.75 * t1, seed
+        assert s[-1]["transition_time_s"] < 0.5 * s[0]["transition_time_s"], seed
+
+
+def test_no_impact_exceeds_twice_its_target(five_trials, other_seeds):
+    for seed, ex in all_runs(five_trials, other_seeds).items():
+        for t in ex.summary()["trials"]:
+            for c in t["contacts"]:
+                assert 0.25 * TARGET_N < c["impact_force_n"] < 2.0 * TARGET_N, (seed, t["index"], c["name"],
+                                                                               c["impact_force_n"])
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 item 7: the impact measurement is noisy beyond the sensor noise "
+                                       "and learning makes the force error worse than trial 1's (0.2/1.9/0.6 N -> "
+                                       "2.8/2.5/1.3 N over trials 3-5)")
+def test_learning_makes_the_force_error_no_worse_than_trial_1(five_trials):
     s = five_trials.summary()["trials"]
-    for c in s[-1]["contacts"]:
-        err = np.linalg.norm(np.array(c["belief_mean_m"]) - np.array(c["true_position_m"]))
-        print(c["name"], "trial 1 error", s[0]["contacts"][[x["name"] for x in s[0]["contacts"]].index(c["name"])]
-              ["prediction_error_m"], "trial 5 error", err)
-        assert err < 0.02, c["name"]
-    # Trial 1 started badly wrong (~0.1 m off along each contact's main axis).
-    assert all(c["prediction_error_m"] > 0.08 for c in s[0]["contacts"])
-    t1, t5 = s[0]["completion_time_s"], s[-1]["completion_time_s"]
-    print("completion", [round(t["completion_time_s"], 2) for t in s])
-    assert t5 <= 0.75 * t1
-    assert s[-1]["transition_time_s"] < 0.5 * s[0]["transition_time_s"]
+    for j, name in enumerate(NAMES):
+        errors = np.abs([t["contacts"][j]["force_error_n"] for t in s])
+        print(name, "force error per trial [N]", np.round(errors, 2))
+        assert np.mean(errors[2:]) <= errors[0] + 0.5, name  # 0.5 N: the sensor noise's worth
 
 
-def test_impact_forces_of_contacts_made_while_sliding_approach_the_target(five_trials):
-    # Contacts 2 and 3 are made while already pressing on the table (and wall): their impact
-    # force is measured after subtracting the forward model's prediction of the existing contact's
-    # friction. Each contact's force error is reported per trial; over trials 3-5 it stays small.
-    s = five_trials.summary()["trials"]
-    for j, name in enumerate(("table", "wall", "obstacle")):
-        errors = [t["contacts"][j]["force_error_n"] for t in s]
-        print(name, "force error per trial [N]", np.round(errors, 1))
-        assert all(e is not None for e in errors)
-        assert np.mean(np.abs(errors[2:])) < 3.5, name
-
-
-def test_framework_against_reactive_and_cautious_on_the_same_seed(five_trials):
+def test_framework_against_reactive_and_cautious_on_the_same_seed(five_trials, baselines):
     fw = five_trials.records[-1]
-    reactive = Experiment(load_task("three_contacts"), "reactive").run(1)[0]
-    cautious = Experiment(load_task("three_contacts"), "cautious").run(1)[0]
+    reactive, cautious = baselines["reactive"].records[0], baselines["cautious"].records[0]
     peak = lambda r: max(c.impact_force_n for c in r.contacts)  # noqa: E731
     print(f"peak impact {peak(fw):.1f} vs reactive {peak(reactive):.1f} N; jerk {fw.peak_jerk_mps3:.0f} vs "
           f"{reactive.peak_jerk_mps3:.0f}; time {fw.completion_time_s:.2f} vs cautious {cautious.completion_time_s:.2f} s")
     assert reactive.status == cautious.status == "ok"
-    assert peak(fw) < peak(reactive)
-    assert fw.peak_jerk_mps3 < reactive.peak_jerk_mps3
-    assert fw.completion_time_s < cautious.completion_time_s
+    assert peak(fw) <= 0.5 * peak(reactive)                            # README: 7.4 vs 35.8 N
+    assert fw.peak_jerk_mps3 <= 0.8 * reactive.peak_jerk_mps3       # seed 0: 295 vs 456 m/s^3
+    assert fw.completion_time_s <= 0.75 * cautious.completion_time_s   # README: 7.6 vs 16.0 s
+
+
+def test_reactive_switches_to_low_gains_only_on_contact_and_cautious_stays_in_them(baselines):
+    r = baselines["reactive"].records[0]
+    first = r.contacts[0].time_s
+    t, alpha = r.series["t"], r.series["alpha"]
+    assert np.all(alpha[t < first - 1e-9] == 0.0)          # no prediction: default gains until contact
+    after = (t > first + 1e-6) & (t < first + 0.1)
+    assert after.any() and np.all(alpha[after] == 1.0)     # a hard switch on detection
+    assert r.transition_time_s < 0.5 * r.completion_time_s
+    c = baselines["cautious"].records[0]
+    assert np.all(c.series["alpha"] == 1.0)                 # the whole path in the transition phase
+    assert c.transition_time_s == pytest.approx(c.completion_time_s, abs=2e-3)
+
+
+def test_baselines_learn_nothing_and_plan_every_trial_like_the_first():
+    task = load_task("approach")
+    initial = Learned.initial(task).to_dict()
+    for kind in ("reactive", "cautious"):
+        ex = Experiment(task, kind)
+        ex.run(2)
+        s = ex.summary()
+        assert [t["status"] for t in s["trials"]] == ["ok", "ok"], kind
+        assert all(t["contacts"][0]["detected"] for t in s["trials"])
+        assert s["learned"] == initial, kind
+        a, b = (t["contacts"][0] for t in s["trials"])
+        assert a["belief_mean_m"] == b["belief_mean_m"] and a["belief_std_m"] == b["belief_std_m"]
+        assert a["approach_velocity_mps"] == b["approach_velocity_mps"] == task.contacts[0].approach_velocity_mps
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 item 5: the reactive baseline diverges on three_contacts from "
+                                       "trial 2 on (225 N on the wall, joint speed > 10 rad/s)")
+def test_the_reactive_baseline_completes_a_second_trial(baselines):
+    ex = baselines["reactive"]
+    rec = ex.run_trial()
+    assert rec.status == "ok", rec.status
+
+
+def test_resume_after_trial_2_equals_the_uninterrupted_run(tmp_path, five_trials):
+    """Stopped after trial 2 (saved state.json, as headless and the app write it) and resumed for 2
+    more: the trials equal the uninterrupted run's to the last bit, so every contact mode's forward
+    model (table, table+wall, ...) and all learning round-tripped."""
+    ex = run(0, 2)
+    rundir.write_run(ex, tmp_path, 5)
+    saved = json.loads((tmp_path / rundir.STATE_FILE).read_text())
+    assert {"table", "table+wall"} <= set(saved["forward_model"]["models"])
+    assert all(m["n_updates"] > 200 for k, m in saved["forward_model"]["models"].items() if k != "obstacle+table+wall")
+    resumed, _ = rundir.load_run(tmp_path)
+    assert resumed.forward_model.to_dict() == ex.forward_model.to_dict()
+    assert resumed.learned.to_dict() == ex.learned.to_dict()
+    resumed.run(2)
+    assert resumed.trials == five_trials.trials[:4]
