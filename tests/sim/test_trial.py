@@ -7,7 +7,10 @@ first valley (z = 0.10) ends at t = 2.0 s, the real approach starts at t = 3.5 s
 import numpy as np
 import pytest
 
+import oracles
+from cc_viz import controller as controller_mod, prediction
 from cc_viz.experiment import Experiment
+from cc_viz.sim import Simulator
 from cc_viz.task import load_task, task_from_dict
 
 
@@ -36,10 +39,14 @@ def test_zigzag_learns_to_skip_the_first_valley(zigzag_runs):
     # by trial 3 the belief is tight and only the real approach enters it.
     assert any(e["time_s"] < 2.1 for e in s[0]["region_entries"])
     assert not any(e["time_s"] < 2.1 for e in s[2]["region_entries"])
+    # The belief of every trial is the closed-form posterior of the prior and the measurements
+    # before it (not just "shrinking"), and the approach velocity the learning rule's.
+    oracles.assert_learning_matches_oracles(zigzag_runs.summary())
     stds = [max(t["contacts"][0]["belief_std_m"]) for t in s]
-    assert stds[0] > stds[1] > stds[2]
-    assert s[2]["completion_time_s"] < s[0]["completion_time_s"]
-    assert s[2]["timeline_error_m"] < s[0]["timeline_error_m"]
+    assert stds[1] < 0.1 * stds[0]
+    # README: completion 10.7 -> 6.7 s, tracking error vs P's timeline 6.8 -> 0.3 cm.
+    assert s[2]["completion_time_s"] <= 0.8 * s[0]["completion_time_s"]
+    assert s[2]["timeline_error_m"] <= 0.25 * s[0]["timeline_error_m"]
     assert s[2]["transition_time_s"] < 0.5 * s[0]["transition_time_s"]
 
 
@@ -60,9 +67,9 @@ def test_framework_beats_reactive_impact_and_cautious_time(zigzag_runs):
     print(f"impact force framework {fw.contacts[0].impact_force_n:.1f} N, reactive {reactive.contacts[0].impact_force_n:.1f} N; "
           f"jerk {fw.peak_jerk_mps3:.0f} vs {reactive.peak_jerk_mps3:.0f} m/s^3; "
           f"time {fw.completion_time_s:.2f} s vs cautious {cautious.completion_time_s:.2f} s")
-    assert fw.contacts[0].impact_force_n < reactive.contacts[0].impact_force_n
-    assert fw.peak_jerk_mps3 < reactive.peak_jerk_mps3
-    assert fw.completion_time_s < cautious.completion_time_s
+    assert fw.contacts[0].impact_force_n <= 0.7 * reactive.contacts[0].impact_force_n
+    assert fw.peak_jerk_mps3 <= 0.8 * reactive.peak_jerk_mps3
+    assert fw.completion_time_s <= 0.8 * cautious.completion_time_s
 
 
 def test_same_seed_same_numbers_other_seed_other_noise():
@@ -71,8 +78,30 @@ def test_same_seed_same_numbers_other_seed_other_noise():
     c = Experiment(zigzag_setup(seed=5))
     ra, rb, rc = a.run(1)[0], b.run(1)[0], c.run(1)[0]
     assert a.summary_json() == b.summary_json()
-    assert not np.array_equal(ra.contacts[0].measured_position_m, rc.contacts[0].measured_position_m)
     np.testing.assert_array_equal(ra.series["force"], rb.series["force"])
+    # There is noise, and the seed drives it: the encoders' reading differs from the truth (by
+    # encoder noise: 2e-5 rad per joint is ~10-100 um at the tip) and from the other seed's.
+    for r in (ra, rc):
+        err = np.linalg.norm(r.contacts[0].measured_position_m - r.contacts[0].true_position_m)
+        assert 2e-6 < err < 5e-4, err
+    assert not np.array_equal(ra.contacts[0].measured_position_m, rc.contacts[0].measured_position_m)
+    assert a.summary()["trials"][0]["contacts"][0]["impact_force_n"] != c.summary()["trials"][0]["contacts"][0][
+        "impact_force_n"]
+
+
+def test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed(table_scene):
+    task = load_task("zigzag")
+    q0 = Experiment(task).q_start
+    sims = [Simulator(table_scene, q0, ft_noise_n=task.noise.ft_force_n, encoder_noise_rad=task.noise.encoder_rad,
+                      seed=s) for s in (4, 4, 5)]
+    forces = [np.array([s.measured_force() for _ in range(2000)]) for s in sims]
+    angles = [np.array([s.measured_joint_angles() for _ in range(2000)]) for s in sims]
+    true_force = table_scene.external_force_world(sims[0].data)
+    q_true = sims[0].joint_state()[0]
+    np.testing.assert_allclose((forces[0] - true_force).std(0), task.noise.ft_force_n, rtol=0.1)
+    np.testing.assert_allclose((angles[0] - q_true).std(0), task.noise.encoder_rad, rtol=0.1)
+    np.testing.assert_array_equal(forces[0], forces[1])
+    assert not np.allclose(forces[0], forces[2])
 
 
 def test_a_trial_that_never_meets_its_contact_times_out():
@@ -100,9 +129,123 @@ def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_th
     assert c.entered_region == entered
     assert rec.series["alpha"][k] < 1e-9            # hit with the default controller
     assert c.impact_force_n > 10.0                   # harder than the planned 0.1 m/s approach would
-    before = abs(guess_z - 0.015)
-    after = abs(ex.learned.filters["table"].belief.mean[2] - 0.015)
-    assert after < 0.5 * before
+    # Prior std 4 mm, R = (2 mm)^2: the Kalman gain is 16 / (16 + 4) = 0.8 on every axis.
+    mean = ex.learned.filters["table"].belief.mean
+    y = c.measured_position_m
+    np.testing.assert_allclose(mean, np.array([0.45, 0.0, guess_z]) + 0.8 * (y - [0.45, 0.0, guess_z]), atol=1e-12)
+    np.testing.assert_allclose(ex.learned.filters["table"].belief.std, np.sqrt(0.2 * 0.004**2), rtol=1e-9)
+    before = guess_z - 0.015
+    after = mean[2] - 0.015
+    assert abs(after - 0.2 * before) < 1e-3, (before, after)  # the tip stops within ~1 mm of z = 0.015
+
+
+def approach_with(segment=None, controller=None, **contact):
+    d = load_task("approach").to_dict()
+    d["segment"][0].update(segment or {})
+    d["controller"].update(controller or {})
+    d["contact"][0].update(contact)
+    return task_from_dict(d, "approach (edited)")
+
+
+def test_a_contact_beyond_the_segments_end_is_found_by_extending_it_at_the_approach_velocity():
+    # The segment ends 1 cm above where the table stops the tip; the belief is right, so the
+    # segment's end lies inside the region and the path is there at the approach velocity.
+    ex = Experiment(approach_with(segment={"position_m": [0.45, 0.0, 0.025]}, guess_m=[0.45, 0.0, 0.015],
+                                  std_m=[0.004] * 3))
+    trial = ex.new_trial()
+    t_end = trial.seg_timing.t_end
+    rec = trial.run()
+    c = rec.contacts[0]
+    assert rec.status == "ok" and c.detected and c.surface == "table", rec.status
+    assert c.time_s > t_end + 0.05                     # found past the end of the plan ...
+    assert abs(c.true_position_m[2] - 0.015) < 0.003   # ... on the table, 1 cm beyond P's end
+    k = int(np.searchsorted(rec.series["t"], c.time_s)) - 20
+    assert rec.series["v_plan"][k] == pytest.approx(c.approach_velocity_mps)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 item 10: the late-contact extension moves at the plan's last "
+                                       "speed, 0 when the segment ends at rest outside the region: timeout")
+def test_a_contact_beyond_the_segments_end_is_found_even_when_the_belief_is_wrong():
+    ex = Experiment(approach_with(segment={"position_m": [0.45, 0.0, 0.025]}, guess_m=[0.45, 0.0, 0.3],
+                                  std_m=[0.004] * 3, controller={"timeout_s": 6.0}))
+    rec = ex.run_trial()
+    assert rec.status == "ok" and rec.contacts[0].detected, rec.status
+
+
+def test_the_tool_arrives_at_the_approach_velocity():
+    # The retimed plan reaches v2 at p_c and keeps it: the measured tip speed just before contact
+    # is the approach velocity, not P's nominal (min-jerk) speed there.
+    for v2 in (0.04, 0.1):
+        rec = Experiment(approach_with(approach_velocity_mps=v2)).run_trial()
+        c = rec.contacts[0]
+        t = rec.series["t"]
+        before = (t > c.time_s - 0.1) & (t < c.time_s - 0.02)
+        nominal = rec.series["v_nominal"][before]
+        print(v2, rec.series["v"][before].mean(), nominal.mean())
+        np.testing.assert_allclose(rec.series["v"][before], v2, rtol=0.05)
+        np.testing.assert_allclose(rec.series["v_plan"][before], v2, rtol=1e-9)
+
+
+def test_detection_waits_out_the_debounce():
+    for debounce in (0.004, 0.03):
+        rec = Experiment(approach_with(controller={"debounce_s": debounce})).run_trial()
+        c = rec.contacts[0]
+        t, fz = rec.series["t"], -rec.series["force"][:, 2]     # force on the table (true), +z down
+        first = t[np.argmax(fz > 3.0 + 1.5)]                    # surely above the threshold despite 0.3 N noise
+        print(debounce, first, c.time_s)
+        assert c.time_s >= first + debounce - 0.004
+        assert c.time_s <= first + debounce + 0.004
+
+
+def test_the_forward_models_stiffness_scale_reaches_the_control_law(monkeypatch):
+    # Variable impedance: the default law is given the forward model's current stiffness scale.
+    seen = []  # (scale passed to the default law, the forward model's scale at that step)
+    real = controller_mod.TaskSpaceController.compute
+    trial = None
+
+    def spy(self, *args, stiffness_scale=1.0, **kwargs):
+        if self is trial.ctl_default:
+            seen.append((stiffness_scale, trial.fm.stiffness_scale))
+        return real(self, *args, stiffness_scale=stiffness_scale, **kwargs)
+
+    monkeypatch.setattr(controller_mod.TaskSpaceController, "compute", spy)
+    trial = Experiment(load_task("approach")).new_trial()
+    trial.run()
+    passed, model = np.array(seen).T
+    assert len(passed) > 1000
+    np.testing.assert_array_equal(passed, model)
+    assert model.max() > 1.05, "the impact's prediction error must stiffen the default controller"
+
+
+def test_impact_pairs_record_the_velocity_each_trial_used():
+    ex = Experiment(load_task("approach"))
+    for v in (0.03, 0.09):
+        ex.run_trial({"table": v})
+    model = ex.learned.impact["table"]
+    np.testing.assert_array_equal(model.velocities, [0.03, 0.09])
+    np.testing.assert_array_equal(model.forces, [t["contacts"][0]["impact_force_n"] for t in ex.trials])
+    assert model.forces[1] > 2 * model.forces[0]       # three times faster hits much harder
+
+
+def test_along_motion_axes_replaces_only_the_force_controlled_coordinates():
+    b = prediction.Belief(mean=[0.4, 0.2, 0.015], cov=np.diag([1e-4, 4e-4, 9e-6]))
+    path = np.column_stack([np.linspace(0.3, 0.5, 5), np.full(5, 0.1), np.full(5, 0.013)])
+    before = path.copy()
+    out = prediction.along_motion_axes(path, b, np.array([False, False, True]))
+    np.testing.assert_array_equal(path, before)             # a copy: the path is not changed
+    np.testing.assert_array_equal(out[:, :2], path[:, :2])
+    np.testing.assert_array_equal(out[:, 2], 0.015)
+    out = prediction.along_motion_axes(path, b, np.array([False, True, True]))
+    np.testing.assert_array_equal(out[:, 0], path[:, 0])
+    np.testing.assert_array_equal(out[:, 1:], np.tile([0.2, 0.015], (5, 1)))
+    np.testing.assert_array_equal(prediction.along_motion_axes(path, b, np.zeros(3, bool)), path)
+    # Pressing 2 mm into the table puts P 2 mm below a belief with a 1 mm std (3 mm in lambda = 9):
+    # outside the region on P, inside along the motion axes.
+    tight = prediction.Belief(mean=[0.4, 0.1, 0.015], cov=np.diag([1e-4, 1e-4, 1e-6]))
+    assert not prediction.in_region(path[2], tight, 2.0)
+    assert prediction.in_region(prediction.along_motion_axes(path, tight, np.array([False, False, True]))[2], tight, 2.0)
+    with pytest.raises(ValueError, match="force_axes"):
+        prediction.along_motion_axes(path, b, np.array([True, False]))
 
 
 def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():
