@@ -3,6 +3,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 import app
@@ -82,12 +83,86 @@ def test_h2_small_sweep_fits_a_line_and_the_update_rule_slows_down(tmp_path):
     r = paper.h2(tmp_path, sweep_mps=(0.03, 0.09), repeats=2, targets_n=(10, 16), convergence_trials=3)
     fit = r.data["fit"]
     print(r.text)
-    assert fit["n"] == 4 and 60 < fit["slope"] < 300  # N per m/s; the paper's is ~127
-    for row in r.data["table1"]:
-        assert row["error_n"] < 5.0, row
+    # The fit is the least-squares line through the sweep's own pairs (an independent polyfit).
+    vs = [p["velocity_mps"] for p in r.data["sweep"]]
+    fs = [p["impact_force_n"] for p in r.data["sweep"]]
+    assert vs == [0.03, 0.03, 0.09, 0.09]
+    slope, intercept = np.polyfit(vs, fs, 1)
+    assert fit["n"] == 4 and fit["slope"] == pytest.approx(slope, rel=1e-9) and fit["intercept"] == pytest.approx(
+        intercept, abs=1e-9)
+    assert 60 < fit["slope"] < 300  # N per m/s; the paper's is ~127
+    # Table 1: each target's velocity is the fit's inverse at that target, and the force it gives
+    # follows the target (a table that ignored the target would give the same force twice).
+    rows = r.data["table1"]
+    for row in rows:
+        assert row["velocity_mps"] == pytest.approx((row["target_force_n"] - intercept) / slope, rel=1e-9), row
+        assert row["error_n"] < 4.0, row  # a 4-impact line (the full H2 sweep: 1.3 N mean)
+    lo, hi = rows
+    assert hi["velocity_mps"] > 1.2 * lo["velocity_mps"]
+    assert hi["measured_force_n"] - lo["measured_force_n"] > 0.5 * (hi["target_force_n"] - lo["target_force_n"])
+    # Eq. 4 from 0.1 m/s at beta = 0.003 towards 10 N: every step is the rule applied to the last force.
     v = r.data["convergence"]["velocity_mps"]
     f = r.data["convergence"]["impact_force_n"]
     assert v[0] == 0.1 and f[0] > 10.0    # 0.1 m/s hits harder than 10 N ...
+    for k in range(len(v) - 1):
+        assert v[k + 1] == pytest.approx(v[k] + 0.003 * (10.0 - f[k]), rel=1e-12)
     assert v[-1] < v[0]                    # ... so Eq. 4 slows the approach down
-    assert abs(f[-1] - 10.0) < abs(f[0] - 10.0)
+    assert abs(f[-1] - 10.0) < 0.5 * abs(f[0] - 10.0)
     assert "Table 1" in r.text and (tmp_path / "impact_fit.png").exists()
+
+
+@pytest.fixture(scope="module")
+def h1_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("h1")
+    assert app.main(["--experiment", "h1", "--out", str(out)]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_experiment_h1_enters_the_transition_phase_in_the_first_valley_in_trial_1_only(h1_run):
+    out, data = h1_run
+    assert data["entered_region_in_first_valley"] == [True, False, False]
+    s = data["summary"]["trials"]
+    assert [t["status"] for t in s] == ["ok"] * 3
+    # The paper's claims, with margins (README seed 0: 6.8 -> 0.3 cm, 10.7 -> 6.7 s).
+    assert s[2]["timeline_error_m"] <= 0.25 * s[0]["timeline_error_m"]
+    assert s[2]["completion_time_s"] <= 0.8 * s[0]["completion_time_s"]
+    assert max(s[2]["contacts"][0]["belief_std_m"]) < 0.1 * max(s[0]["contacts"][0]["belief_std_m"])
+    report = (out / "report.txt").read_text()
+    assert "transition phase in the first valley          yes -> no" in report
+    for name in ("trial_first.png", "trial_last.png", "belief_std.png"):
+        assert (out / name).stat().st_size > 10_000, name
+
+
+def test_experiment_h3_beats_both_baselines_and_gets_faster(tmp_path):
+    out = tmp_path / "h3"
+    assert app.main(["--experiment", "h3", "--out", str(out)]) == 0
+    data = json.loads((out / "summary.json").read_text())
+    s = data["framework"]["trials"]
+    first, last = s[0], s[-1]
+    assert len(s) == 5 and all(t["status"] == "ok" for t in s)
+    assert last["completion_time_s"] <= 0.75 * first["completion_time_s"]     # README: 16.0 -> 7.6 s
+    for c1, c5 in zip(first["contacts"], last["contacts"]):
+        assert c1["prediction_error_m"] > 0.08 and c5["prediction_error_m"] < 1e-3, c1["name"]
+    peak = lambda t: max(c["impact_force_n"] for c in t["contacts"])  # noqa: E731
+    reactive, cautious = data["baselines"]["reactive"], data["baselines"]["cautious"]
+    assert peak(last) <= 0.5 * peak(reactive)                                 # README: 7.4 vs 35.8 N
+    assert last["completion_time_s"] <= 0.75 * cautious["completion_time_s"]  # README: 7.6 vs 16.0 s
+    assert reactive["controller"] == "reactive" and cautious["controller"] == "cautious"
+    assert "framework" in (out / "report.txt").read_text()
+
+
+def test_experiment_with_resume_is_refused(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert app.main(["--experiment", "h1", "--resume", str(tmp_path), "--out", str(out)]) == 2
+    assert "--resume continues a run of trials; it does not apply to --experiment" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv", [["--headless", "--task", "approach", "--trials", "1"], ["--experiment", "h1"]])
+def test_an_out_that_cannot_be_created_exits_2(tmp_path, capsys, argv):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert app.main(argv + ["--out", str(blocker / "run")]) == 2
+    err = capsys.readouterr().err
+    assert f"cc-viz: error: --out {blocker / 'run'}: cannot create the directory" in err
+    assert blocker.read_text() == "not a directory"

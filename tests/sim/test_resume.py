@@ -67,6 +67,29 @@ def test_sigterm_mid_run_keeps_the_last_completed_trial_and_resume_finishes_it(t
     assert _summary(out) == _summary(uninterrupted)
 
 
+def test_resume_with_trials_adds_that_many_more(tmp_path, uninterrupted, capsys):
+    out = tmp_path / "run"
+    assert app.main(["--headless", "--task", "approach", "--trials", "2", "--out", str(out)]) == 0
+    assert app.main(["--headless", "--resume", str(out), "--trials", "3"]) == 0   # 2 + 3 = 5
+    resumed = json.loads((out / "summary.json").read_text())
+    assert resumed["run"] == {"complete": True, "partial": False, "interrupted": False, "trials_requested": 5,
+                              "trials_done": 5}
+    assert _summary(out) == _summary(uninterrupted)
+    assert "trials 3-5 of 'approach'" in capsys.readouterr().err
+
+
+def test_resume_refuses_another_controller_and_seed(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert app.main(["--headless", "--task", "approach", "--trials", "1", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    assert app.main(["--headless", "--resume", str(out), "--controller", "reactive"]) == 2
+    assert "the run used the framework controller, not reactive" in capsys.readouterr().err
+    assert app.main(["--headless", "--resume", str(out), "--seed", "7"]) == 2
+    assert "the run used seed 0, not 7" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 @pytest.mark.parametrize("damage, message", [
     (lambda d: (d / "state.json").unlink(), "no state.json in it"),
     (lambda d: (d / "state.json").write_text('{"version": 1, "task": '), "cannot be read as JSON"),

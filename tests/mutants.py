@@ -1,0 +1,307 @@
+"""Deliberate breakages: does the test suite notice when the framework is broken?
+
+    python tests/mutants.py                  # every mutant, 2 at a time; prints the table
+    python tests/mutants.py -k kalman -j 1   # only mutants whose name contains "kalman"
+    python tests/mutants.py --list           # the mutants and the tests each runs
+
+Each mutant is one plausible single breakage, written as (file, old snippet, new snippet). The
+repository is copied into a temporary directory (one per worker) and the snippet is replaced
+there, never in your tree (an interrupted run leaves nothing behind). Then the mutant's own
+fast subset of tests runs in that copy (``python -m pytest -x`` with the copy first on sys.path).
+
+Results:  caught      a test failed (or the copy no longer imported)
+          NOT CAUGHT  every selected test passed on the broken code
+          stale       the old snippet is not in the file exactly once: update the mutant
+          timeout     the tests did not finish in --timeout seconds
+Before the mutants, the union of all selected tests runs once unmutated and must pass (a failing
+baseline would make every mutant look caught). Exit status: 0 if every mutant was caught, else 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import dataclasses
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+IGNORE = shutil.ignore_patterns(".git", "runs", "test-artifacts", ".hypothesis", "__pycache__", ".benchmarks",
+                                "*.egg-info", ".pytest_cache")
+
+
+@dataclasses.dataclass(frozen=True)
+class Mutant:
+    name: str
+    file: str          # relative to the repository root
+    old: str           # must occur exactly once
+    new: str
+    tests: tuple[str, ...]   # pytest node ids / paths, relative to the root
+    why: str = ""
+
+
+T3 = "tests/sim/test_three_contacts.py"
+TT = "tests/sim/test_trial.py"
+
+MUTANTS = [
+    Mutant("kalman_half_gain", "cc_viz/prediction.py",
+           "K = linalg.cho_solve(S_chol, H @ P).T",
+           "K = 0.5 * linalg.cho_solve(S_chol, H @ P).T",
+           ("tests/unit/test_prediction.py", f"{TT}::test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_them"),
+           "halve the Kalman gain"),
+    Mutant("kalman_cov_not_updated", "cc_viz/prediction.py",
+           "cov = P - K @ S @ K.T",
+           "cov = P",
+           (f"{TT}::test_zigzag_learns_to_skip_the_first_valley",),
+           "the covariance never shrinks"),
+    Mutant("no_velocity_update", "cc_viz/experiment.py",
+           "            self.learned.approach_velocity[c.name] = v\n",
+           "            pass\n",
+           (f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial",),
+           "drop the velocity update"),
+    Mutant("velocity_update_sign", "cc_viz/impact.py",
+           "v + beta * (f_target - f_measured)",
+           "v - beta * (f_target - f_measured)",
+           (f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial",),
+           "sign of the velocity update"),
+    Mutant("inverted_blend", "cc_viz/controller.py",
+           "return (1.0 - a) * u1 + a * u2",
+           "return a * u1 + (1.0 - a) * u2",
+           ("tests/sim/test_controller.py::test_blend_endpoints", f"{TT}::test_zigzag_learns_to_skip_the_first_valley"),
+           "invert the blend (alpha -> 1 - alpha) in the law"),
+    Mutant("inverted_blend_in_trial", "cc_viz/trial.py",
+           "clip_torque(blend(u1, u2, alpha))",
+           "clip_torque(blend(u1, u2, 1.0 - alpha))",
+           (f"{TT}::test_zigzag_learns_to_skip_the_first_valley", f"{TT}::test_framework_beats_reactive_impact_and_cautious_time",
+            f"{TT}::test_blending_is_smooth_in_the_closed_loop"),
+           "invert the blend where the trial mixes the two laws"),
+    Mutant("skip_region_test", "cc_viz/trial.py",
+           "cross = prediction.region_crossing(path, belief, self.settings.lam, start)",
+           "cross = prediction.Crossing(None, None)",
+           (f"{TT}::test_zigzag_learns_to_skip_the_first_valley",),
+           "skip the region test"),
+    Mutant("frozen_retiming", "cc_viz/trial.py",
+           "        self.seg_timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=self.sim.dt, end=end)\n",
+           "        self.seg_timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=self.sim.dt, end=end)\n"
+           "        self.seg_timing = __import__('dataclasses').replace(retiming.retime(one.t, one.s, [], v_nom=one.speed,"
+           " dt=self.sim.dt), windows=self.seg_timing.windows)\n",
+           (f"{TT}::test_the_tool_arrives_at_the_approach_velocity",),
+           "freeze the retiming: P's own timeline, windows kept"),
+    Mutant("ignored_force_axis", "cc_viz/controller.py",
+           "S = (F * ref.force_axes).dot(F.T)",
+           "S = (F * (ref.force_axes & np.array([True, True, False]))).dot(F.T)",
+           ("tests/sim/test_controller.py::test_pressing_on_the_table_at_10_n",),
+           "ignore the z force axis"),
+    Mutant("contact_normal_not_force_controlled", "cc_viz/trial.py",
+           "            axes = wp.force_axes | self.contact_axes\n",
+           "            axes = wp.force_axes\n",
+           (f"{T3}::test_every_contact_is_found_in_every_trial_on_its_own_surface",),
+           "a contact made is not held under force control"),
+    Mutant("commanded_velocity_in_pairs", "cc_viz/experiment.py",
+           "model.add(res.approach_velocity_mps, res.impact_force_n)",
+           "model.add(self.learned.approach_velocity[c.name], res.impact_force_n)",
+           (f"{TT}::test_impact_pairs_record_the_velocity_each_trial_used",),
+           "pairs record the learned (commanded) velocity, not the one the trial used"),
+    Mutant("swapped_beliefs", "cc_viz/experiment.py",
+           "beliefs = {k: f.belief for k, f in self.learned.filters.items()}",
+           "beliefs = dict(zip(self.learned.filters, reversed([f.belief for f in self.learned.filters.values()])))",
+           (f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial",),
+           "swap two contacts' beliefs (table <-> obstacle)"),
+    Mutant("lambda_one_dof", "cc_viz/prediction.py",
+           "return float(stats.chi2.ppf(c, DIM))",
+           "return float(stats.chi2.ppf(c, 1))",
+           ("tests/unit/test_prediction.py",),
+           "wrong lambda dof"),
+    Mutant("no_debounce", "cc_viz/trial.py",
+           "if self.t - self._above_since >= st.debounce_s:",
+           "if True:",
+           (f"{TT}::test_detection_waits_out_the_debounce",),
+           "no debounce"),
+    Mutant("stiffness_unscaled", "cc_viz/trial.py",
+           "stiffness_scale=self.fm.stiffness_scale)",
+           "stiffness_scale=1.0)",
+           (f"{TT}::test_the_forward_models_stiffness_scale_reaches_the_control_law",),
+           "the forward model's stiffness scale is not applied"),
+    Mutant("forward_model_never_learns", "cc_viz/trial.py",
+           "learn = self.seg_contact_t is None and alpha == 0.0",
+           "learn = False",
+           (f"{T3}::test_resume_after_trial_2_equals_the_uninterrupted_run",),
+           "forward model never learns"),
+    Mutant("no_friction_cancel", "cc_viz/trial.py",
+           "self._f_corrected = f_meas - f_hat if c.in_contact else f_meas",
+           "self._f_corrected = f_meas",
+           (f"{T3}::test_every_contact_is_found_in_every_trial_on_its_own_surface",
+            f"{T3}::test_no_impact_exceeds_twice_its_target"),
+           "impact/detection forces without the existing contact's predicted friction removed"),
+    Mutant("no_late_extension", "cc_viz/trial.py",
+           "s = timing.s_total + v * (tau - timing.t_end)",
+           "s = timing.s_total",
+           (f"{TT}::test_a_contact_beyond_the_segments_end_is_found_by_extending_it_at_the_approach_velocity",),
+           "late-contact extension removed"),
+    Mutant("no_release", "cc_viz/trial.py",
+           "                self.alpha.ramp(self.t, 0.0, w.t_end - w.t_start)\n",
+           "                pass\n",
+           (f"{TT}::test_zigzag_learns_to_skip_the_first_valley",),
+           "leaving the region never blends back out"),
+    Mutant("impact_not_peak", "cc_viz/trial.py",
+           "r.impact_force_n = max(along, 0.0 if np.isnan(r.impact_force_n) else r.impact_force_n)",
+           "r.impact_force_n = along if np.isnan(r.impact_force_n) else r.impact_force_n",
+           (f"{TT}::test_impact_pairs_record_the_velocity_each_trial_used", "tests/sim/test_headless.py::test_h2_small_sweep_fits_a_line_and_the_update_rule_slows_down"),
+           "the impact force is the first sample after detection, not the peak"),
+    Mutant("reactive_no_switch", "cc_viz/trial.py",
+           "            self.alpha.set(1.0, self.t)  # hard switch to the low gains on detection\n",
+           "            pass\n",
+           (f"{T3}::test_reactive_switches_to_low_gains_only_on_contact_and_cautious_stays_in_them",),
+           "reactive never switches to the low gains"),
+    Mutant("cautious_default_gains", "cc_viz/trial.py",
+           "        if controller == \"cautious\":\n            self.alpha.set(1.0)\n",
+           "        if controller == \"cautious\":\n            self.alpha.set(0.0)\n",
+           (f"{T3}::test_reactive_switches_to_low_gains_only_on_contact_and_cautious_stays_in_them",),
+           "cautious runs with the default gains"),
+    Mutant("baselines_learn", "cc_viz/experiment.py",
+           "        if self.controller != \"framework\":\n            return\n",
+           "        if False:\n            return\n",
+           (f"{T3}::test_baselines_learn_nothing_and_plan_every_trial_like_the_first",),
+           "reactive and cautious learn"),
+    Mutant("ft_noise_off", "cc_viz/sim.py",
+           "        if self.ft_noise_n > 0:\n",
+           "        if False:\n",
+           (f"{TT}::test_same_seed_same_numbers_other_seed_other_noise",
+            f"{TT}::test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed"),
+           "F/T noise off"),
+    Mutant("encoder_noise_off", "cc_viz/sim.py",
+           "        if self.encoder_noise_rad > 0:\n",
+           "        if False:\n",
+           (f"{TT}::test_same_seed_same_numbers_other_seed_other_noise",),
+           "encoder noise off"),
+    Mutant("resume_drops_forward_model", "cc_viz/experiment.py",
+           "ex.forward_model = ForwardModel.from_dict(state[\"forward_model\"])",
+           "ex.forward_model = ForwardModel(); state[\"forward_model\"]",
+           (f"{T3}::test_resume_after_trial_2_equals_the_uninterrupted_run",),
+           "resume loses the forward model"),
+    Mutant("table1_ignores_target", "cc_viz/paper.py",
+           "v = float(np.clip((f_d - fit.intercept) / fit.slope, ctrl.v_min_mps, ctrl.v_max_mps))",
+           "v = 0.1",
+           ("tests/sim/test_headless.py::test_h2_small_sweep_fits_a_line_and_the_update_rule_slows_down",),
+           "H2 Table 1 ignores the target force"),
+    Mutant("drawn_p_c_on_P", "cc_viz/viz/app.py",
+           "seg_points = prediction.along_motion_axes(self.points[lo:hi], b, self.force_axes.get(name, np.zeros(3, bool)))",
+           "seg_points = self.points[lo:hi]",
+           ("tests/app/test_path_model.py",),
+           "the app draws p_c on P, not as the planner sees it"),
+    Mutant("gui_run_n_runs_one", "cc_viz/viz/gui.py",
+           "act(event, session.run, c.trials.value)",
+           "act(event, session.run, 1)",
+           ("tests/app/test_app.py",),
+           "'Run trials' runs one trial"),
+    Mutant("reset_learning_keeps_forward_model", "cc_viz/session.py",
+           "            ex.forward_model = ForwardModel()\n            self._learn_from",
+           "            self._learn_from",
+           ("tests/app/test_app.py",),
+           "'Reset learning' keeps the forward model"),
+]
+
+
+def _copy_repo(dest: pathlib.Path) -> pathlib.Path:
+    root = dest / "repo"
+    shutil.copytree(ROOT, root, ignore=IGNORE, symlinks=True)
+    return root
+
+
+def _pytest(root: pathlib.Path, tests, timeout: float) -> tuple[str, float, str]:
+    env = dict(os.environ, PYTHONPATH=str(root), PYTHONDONTWRITEBYTECODE="1")
+    env.pop("CC_VIZ_REQUIRE_BROWSER", None)
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rN", *tests]
+    t0 = time.monotonic()
+    try:
+        p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "timeout", time.monotonic() - t0, ""
+    out = (p.stdout + p.stderr).strip().splitlines()
+    last = out[-1] if out else ""
+    failed = next((line.split()[1] for line in out if line.startswith(("FAILED", "ERROR"))), "")
+    if p.returncode == 0:
+        return "NOT CAUGHT", time.monotonic() - t0, last
+    if p.returncode == 5:
+        return "no tests", time.monotonic() - t0, last
+    return "caught", time.monotonic() - t0, failed or last
+
+
+def _imports_from(root: pathlib.Path) -> str:
+    env = dict(os.environ, PYTHONPATH=str(root))
+    p = subprocess.run([sys.executable, "-c", "import cc_viz; print(cc_viz.__file__)"], cwd=root, env=env,
+                       capture_output=True, text=True, check=True)
+    return p.stdout.strip()
+
+
+def run_one(m: Mutant, root: pathlib.Path, timeout: float) -> tuple[str, float, str]:
+    path = root / m.file
+    original = (ROOT / m.file).read_text()
+    if original.count(m.old) != 1:
+        return "stale", 0.0, f"old snippet found {original.count(m.old)} times in {m.file}"
+    try:
+        path.write_text(original.replace(m.old, m.new))
+        return _pytest(root, m.tests, timeout)
+    finally:
+        path.write_text(original)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-k", default="", help="only mutants whose name contains this")
+    ap.add_argument("-j", "--jobs", type=int, default=2, help="mutants run in parallel (one repo copy each)")
+    ap.add_argument("--timeout", type=float, default=900.0, help="per mutant [s]")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of the selected tests")
+    ap.add_argument("--list", action="store_true")
+    args = ap.parse_args(argv)
+    mutants = [m for m in MUTANTS if args.k in m.name]
+    if args.list:
+        for m in mutants:
+            print(f"{m.name:<38s} {m.file:<22s} {m.why}\n{'':<38s} tests: {' '.join(m.tests)}")
+        return 0
+    with tempfile.TemporaryDirectory(prefix="cc-viz-mutants-") as tmp:
+        roots = [_copy_repo(pathlib.Path(tmp) / f"w{i}") for i in range(max(1, args.jobs))]
+        where = _imports_from(roots[0])
+        if not where.startswith(str(roots[0])):
+            print(f"the copy imports cc_viz from {where}, not from the copy: mutants would test nothing")
+            return 2
+        if not args.no_baseline:
+            tests = list(dict.fromkeys(t for m in mutants for t in m.tests))
+            print(f"baseline: {len(tests)} test selections on the unmutated copy ...", flush=True)
+            status, secs, detail = _pytest(roots[0], tests, args.timeout * 2)
+            if status != "NOT CAUGHT":
+                print(f"the unmutated suite does not pass ({status}: {detail}); fix that first")
+                return 2
+            print(f"baseline passes ({secs:.0f} s)", flush=True)
+        free = list(roots)
+        results: dict[str, tuple[str, float, str]] = {}
+        with concurrent.futures.ThreadPoolExecutor(len(roots)) as pool:
+            def job(m):
+                root = free.pop()
+                try:
+                    return run_one(m, root, args.timeout)
+                finally:
+                    free.append(root)
+            futures = {pool.submit(job, m): m for m in mutants}
+            for f in concurrent.futures.as_completed(futures):
+                m = futures[f]
+                results[m.name] = f.result()
+                status, secs, detail = results[m.name]
+                print(f"  {m.name:<38s} {status:<10s} {secs:5.0f} s  {detail}", flush=True)
+    print()
+    print(f"| mutant | breakage | result | caught by |\n|---|---|---|---|")
+    for m in mutants:
+        status, secs, detail = results[m.name]
+        print(f"| {m.name} | {m.why} | {status} | {detail if status == 'caught' else ''} |")
+    counts = {s: sum(r[0] == s for r in results.values()) for s in ("caught", "NOT CAUGHT", "stale", "timeout", "no tests")}
+    print("\n" + ", ".join(f"{k}: {v}" for k, v in counts.items() if v))
+    return 0 if counts["caught"] == len(mutants) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
