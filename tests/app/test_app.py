@@ -172,3 +172,84 @@ def test_stopping_frees_the_port():
     a.stop()
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", port))
+
+
+def test_run_trials_runs_the_number_set_and_reset_learning_starts_over(app):
+    client = FakeClient()
+    person_sets(app.controls.trials, 2, client)
+    person_clicks(app.controls.run_n, client)
+    assert app.session.wait_idle(WAIT_S)
+    s = app.session.snapshot()
+    assert [r.status for r in s.rows] == ["ok", "ok"]
+    task = app.session.accepted_task
+    prior = task.contact("table")
+    assert s.beliefs["table"].std.max() < 0.1 * max(prior.std_m)             # learned ...
+    assert s.approach_velocity["table"] != prior.approach_velocity_mps
+    assert app.session.experiment.forward_model.models
+    person_clicks(app.controls.reset_learning, client)
+    assert app.session.wait_idle(WAIT_S)
+    s = app.session.snapshot()
+    np.testing.assert_array_equal(s.beliefs["table"].mean, prior.guess_m)   # ... and forgotten
+    np.testing.assert_allclose(s.beliefs["table"].std, prior.std_m)
+    assert s.approach_velocity["table"] == prior.approach_velocity_mps
+    assert not app.session.experiment.forward_model.models
+    assert len(s.rows) == 2                                                 # the history is kept
+    assert [t for t, _ in client.notifications] == ["Learning reset"]
+
+
+def test_pause_step_and_reset_robot_from_the_gui(app):
+    client = FakeClient()
+    person_clicks(app.controls.pause, client)
+    assert app.session.wait_idle(WAIT_S) and app.session.snapshot().paused
+    person_clicks(app.controls.step, client)        # idle and paused: starts a trial, 25 steps of it
+    assert app.session.wait_until(lambda s: s.trial is not None and s.trial.k == 25, WAIT_S)
+    person_clicks(app.controls.step, client)
+    assert app.session.wait_until(lambda s: s.trial is not None and s.trial.k == 50, WAIT_S)
+    assert app.session.snapshot().trial.t == pytest.approx(0.05)
+    person_clicks(app.controls.reset_robot, client)
+    assert app.session.wait_idle(WAIT_S)
+    s = app.session.snapshot()
+    assert s.trial is None and s.rows == () and app.session.experiment.sim.time == 0.0
+    np.testing.assert_allclose(app.session.experiment.sim.joint_state()[0], app.session.experiment.q_start)
+    assert not client.notifications
+
+
+def test_speed_and_controller_from_the_gui(app):
+    client = FakeClient()
+    person_sets(app.controls.speed, "1x", client)
+    assert app.session.wait_idle(WAIT_S) and app.session.snapshot().speed == 1.0
+    person_sets(app.controls.speed, "max", client)
+    assert app.session.wait_idle(WAIT_S) and math.isinf(app.session.snapshot().speed)
+    person_sets(app.controls.controller, "reactive", client)
+    assert app.session.wait_idle(WAIT_S)
+    assert app.session.experiment.controller == "reactive"
+    person_clicks(app.controls.run_one, client)
+    assert app.session.wait_idle(WAIT_S)
+    row = app.session.snapshot().rows[-1]
+    assert row.controller == "reactive" and row.status == "ok"
+    assert app.session.snapshot().approach_velocity["table"] == app.session.accepted_task.contact(
+        "table").approach_velocity_mps                                      # reactive learns nothing
+    assert not client.notifications
+
+
+def test_valid_contact_edits_from_the_gui_change_the_task_and_the_belief(app):
+    client = FakeClient()
+    cc = app.controls.contacts["table"]
+    person_sets(cc.guess, (0.46, 0.01, 0.05), client)
+    person_sets(cc.std, (0.01, 0.02, 0.03), client)
+    person_sets(cc.force, 12.0, client)
+    person_sets(cc.beta, 0.002, client)
+    assert app.session.wait_idle(WAIT_S)
+    assert not client.notifications
+    c = app.session.experiment.task.contact("table")
+    assert (c.guess_m, tuple(c.std_m), c.target_force_n, c.beta) == ((0.46, 0.01, 0.05), (0.01, 0.02, 0.03), 12.0, 0.002)
+    b = app.session.snapshot().beliefs["table"]
+    np.testing.assert_allclose(b.mean, [0.46, 0.01, 0.05])
+    np.testing.assert_allclose(b.std, [0.01, 0.02, 0.03])
+    assert _wait_frame(app, lambda: np.allclose(app.gizmos["table"].position, [0.46, 0.01, 0.05]))
+    assert _wait_frame(app, lambda: np.allclose(sorted(np.square(app.beliefs["table"].ellipsoid.scale)),
+                                                sorted(app.session.snapshot().lam * np.array([1e-4, 4e-4, 9e-4]))))
+    person_clicks(app.controls.run_one, client)   # the next trial plans with the edited values
+    assert app.session.wait_idle(WAIT_S)
+    t = app.session.experiment.trials[-1]["contacts"][0]
+    assert t["target_force_n"] == 12.0 and t["belief_mean_m"] == [0.46, 0.01, 0.05]
