@@ -15,7 +15,8 @@ from cc_viz.scene import SCENES_DIR
 from cc_viz.task import TaskError, builtin_tasks, task_from_dict
 
 BASES = {name: tomllib.loads((SCENES_DIR / f"{name}.toml").read_text()) for name in builtin_tasks()}
-COUNT = {"tried": 0, "accepted": 0, "rejected": 0}
+COUNT = {"tried": 0, "accepted": 0, "rejected": 0, "reached_contact": 0, "ran_to_contact": 0}
+RUN_TO_CONTACT = 20  # the first accepted tasks run until their first contact (the rest 0.3 s)
 
 # Fields that must agree with each other: a problem may be reported on either side.
 RELATED = {
@@ -73,9 +74,10 @@ def problem_roots(err: TaskError):
     return {re.split(r"[.\[]", p)[0] for p, _ in err.problems}
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
-def test_mutated_tasks_are_accepted_and_run_or_refused_naming_the_field(data):
+def mutated_task_is_accepted_and_runs_or_refused_naming_the_field(data):
     name = data.draw(st.sampled_from(sorted(BASES)), label="task")
     task_dict = copy.deepcopy(BASES[name])
     path = data.draw(st.sampled_from(leaf_paths(task_dict)), label="path")
@@ -97,17 +99,35 @@ def test_mutated_tasks_are_accepted_and_run_or_refused_naming_the_field(data):
         assert roots & (allowed | {""}), f"{path} {op} {value!r}: problems on {roots}\n{err}"
         return
     COUNT["accepted"] += 1
-    # Accepted: it must set up and run (a short piece of a trial), with finite numbers.
+    # Accepted: it must set up and run with finite numbers: the first RUN_TO_CONTACT accepted
+    # tasks until their first expected contact is detected (or the trial ends), the rest 0.3 s.
     ex = Experiment(task)
     trial = ex.new_trial()
-    for _ in range(300):
-        if not trial.step():
+    to_contact = COUNT["ran_to_contact"] < RUN_TO_CONTACT and bool(trial.order)
+    COUNT["ran_to_contact"] += to_contact
+    first = trial.results[trial.order[0]] if trial.order else None
+    steps = int(task.controller.timeout_s / 0.001) + 10 if to_contact else 300
+    for _ in range(steps):
+        if not trial.step() or (to_contact and first.detected):
             break
     rec = trial.record()
     assert np.all(np.isfinite(rec.series["p"])), rec.status
     assert math.isfinite(rec.completion_time_s)
+    if to_contact and first.detected:
+        COUNT["reached_contact"] += 1
+        assert first.surface is not None, rec.status
 
 
-def teardown_module():
-    print(f"\ntask mutations tried: {COUNT['tried']} (accepted and ran: {COUNT['accepted']}, "
-          f"refused with a named field: {COUNT['rejected']})")
+def test_mutated_tasks_are_accepted_and_run_or_refused_naming_the_field():
+    for key in COUNT:
+        COUNT[key] = 0
+    mutated_task_is_accepted_and_runs_or_refused_naming_the_field()
+    print(f"\ntask mutations tried: {COUNT['tried']} (accepted and ran: {COUNT['accepted']}, refused with a named "
+          f"field: {COUNT['rejected']}; run to the first contact: {COUNT['ran_to_contact']}, "
+          f"reached it: {COUNT['reached_contact']})")
+    # Derandomized: the same 400 mutations every run; both outcomes must be common, and most
+    # accepted tasks run to their first contact must reach it.
+    assert COUNT["tried"] >= 400
+    assert COUNT["accepted"] >= 30 and COUNT["rejected"] >= 200, COUNT  # today 40 and 360
+    assert COUNT["ran_to_contact"] == RUN_TO_CONTACT
+    assert COUNT["reached_contact"] >= 0.6 * RUN_TO_CONTACT, COUNT

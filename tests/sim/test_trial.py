@@ -261,3 +261,25 @@ def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():
     for key, arr in old.series.items():
         assert arr.base is None, key          # ... in its own memory: the 1 kHz arrays are freed
     assert ex.trials[1]["completion_time_s"] == old.completion_time_s  # the metrics are all kept
+
+
+def test_blending_is_smooth_in_the_closed_loop(monkeypatch):
+    # Eq. 6 mixes the two laws continuously: while blending (and when the blend starts or ends)
+    # no joint torque jumps. The two laws' outputs differ by ~1 Nm; a blend with alpha and
+    # 1 - alpha swapped jumps by that much at each end of every window (measured: 1.5 Nm).
+    torques = []
+    real = Simulator.step
+
+    def spy(self, u):
+        torques.append(np.array(u))
+        real(self, u)
+
+    monkeypatch.setattr(Simulator, "step", spy)
+    rec = Experiment(zigzag_setup()).run_trial()
+    assert rec.status == "ok"
+    jumps = np.abs(np.diff(np.array(torques), axis=0)).max(1)   # per step [Nm]
+    phase = rec.series["phase"][1:]
+    assert np.count_nonzero(phase == 1) > 500                     # it did blend (several windows)
+    free = phase <= 1                                             # default and blending, no contact
+    print("largest torque step while blending", jumps[phase == 1].max(), "default", jumps[phase == 0].max())
+    assert jumps[free].max() < 0.5
