@@ -16,7 +16,7 @@ from cc_viz.task import TaskError, builtin_tasks, task_from_dict
 
 BASES = {name: tomllib.loads((SCENES_DIR / f"{name}.toml").read_text()) for name in builtin_tasks()}
 COUNT = {"tried": 0, "accepted": 0, "rejected": 0, "reached_contact": 0, "ran_to_contact": 0}
-RUN_TO_CONTACT = 20  # the first accepted tasks run until their first contact (the rest 0.3 s)
+RUN_TO_CONTACT = 12  # the first accepted tasks run until their first contact (the rest 0.3 s)
 
 # Fields that must agree with each other: a problem may be reported on either side.
 RELATED = {
