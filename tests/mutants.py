@@ -25,6 +25,7 @@ import dataclasses
 import os
 import pathlib
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -241,7 +242,7 @@ def _imports_from(root: pathlib.Path) -> str:
 
 def run_one(m: Mutant, root: pathlib.Path, timeout: float) -> tuple[str, float, str]:
     path = root / m.file
-    original = (ROOT / m.file).read_text()
+    original = (root / m.file).read_text()  # the copy's: the tree may change while this runs
     if original.count(m.old) != 1:
         return "stale", 0.0, f"old snippet found {original.count(m.old)} times in {m.file}"
     try:
@@ -259,6 +260,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of the selected tests")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))  # clean up on kill
     mutants = [m for m in MUTANTS if args.k in m.name]
     if args.list:
         for m in mutants:
