@@ -24,6 +24,8 @@ the dataclasses below (:class:`Noise`, :class:`ControllerSettings`, :class:`Segm
 - ``[[contact]]`` (>= 0): see :class:`ExpectedContact`; give ``std_m`` or ``cov_m2``, not both.
   Every contact is named by exactly one segment's ``contact`` and every segment's ``contact``
   names a defined contact.
+- ``[[move]]`` (>= 0): see :class:`Move`: a scheduled change of the simulated world (a geom shifted
+  between trials); the framework is not told.
 
 Cross checks: the start and every segment end point must be reachable by the Panda with the tool
 at ``orientation_wxyz`` (inverse kinematics, pose error < 1e-4; one solve per distinct point,
@@ -55,6 +57,7 @@ __all__ = [
     "AXES",
     "ControllerSettings",
     "ExpectedContact",
+    "Move",
     "Noise",
     "REACH_TOL",
     "Segment",
@@ -76,6 +79,15 @@ WORKSPACE_BOX_M = ((-0.2, 1.0), (-0.8, 0.8), (-0.1, 1.0))
 REACH_TOL = 1e-4
 MAX_TRANSITION_S = 10.0  # T: the velocity change and blend; longer windows make no sense and cost memory
 MAX_TIMEOUT_S = 600.0  # simulated seconds per trial: bounds the trajectory and every trial's memory
+#: Hard ceiling of any impact force [N]: no target and no contact's max_impact_force_n above it
+#: (a Panda's collision reflex trips at a few tens of N; more than this is a crash, not a contact).
+MAX_IMPACT_CEILING_N = 50.0
+
+
+def default_max_impact_n(target_force_n: float) -> float:
+    """A contact's default maximum impact force [N]: twice its target, at least 5 N above it,
+    never above the ceiling."""
+    return min(MAX_IMPACT_CEILING_N, max(2.0 * target_force_n, target_force_n + 5.0))
 #: A quaternion is accepted (and normalised) when its norm is within this of 1.
 QUAT_NORM_TOL = 0.01
 #: Default tool orientation: pointing straight down, R = diag(1, -1, -1) (wxyz).
@@ -183,8 +195,12 @@ class ExpectedContact:
         target_force_n: desired impact force F_d [N], > 0.
         approach_velocity_mps: initial approach velocity [m/s], in [v_min_mps, v_max_mps].
         beta: learning rate of the approach-velocity update [m/s per N], > 0.
-        measurement_std_m: Kalman measurement noise, R = std^2 I [m], > 0.
-        process_std_m: Kalman process noise, Q = std^2 I [m], >= 0.
+        measurement_std_m: Kalman measurement noise floor (encoders, kinematics) [m], > 0; each
+            detection adds its own uncertainty (``learning.measurement_std``).
+        process_std_m: Kalman process noise per trial, Q = std^2 I [m], >= 0: how far the contact
+            may move between trials; keeps the belief from collapsing so a moved surface is found.
+        max_impact_force_n: no approach velocity whose predicted impact exceeds this is used [N],
+            in [target_force_n, MAX_IMPACT_CEILING_N] (default ``default_max_impact_n``).
         std_m: (3,) the per-axis standard deviation [m] if the file gave one, else None.
     """
 
@@ -195,9 +211,16 @@ class ExpectedContact:
     target_force_n: float
     approach_velocity_mps: float
     beta: float
-    measurement_std_m: float = 0.002
-    process_std_m: float = 0.0
+    measurement_std_m: float = 0.001
+    process_std_m: float = 0.003
     std_m: tuple[float, float, float] | None = None
+    max_impact_force_n: float | None = None
+
+    @property
+    def impact_limit_n(self) -> float:
+        """The maximum impact force [N] (the file's, else the default for the target)."""
+        return self.max_impact_force_n if self.max_impact_force_n is not None else default_max_impact_n(
+            self.target_force_n)
 
     def belief(self) -> prediction.Belief:
         """The initial belief (mean, covariance)."""
@@ -209,6 +232,27 @@ class ExpectedContact:
             np.array(self.guess_m), cov=np.array(self.cov_m2),
             Q=self.process_std_m**2 * np.eye(3), R=self.measurement_std_m**2 * np.eye(3),
         )
+
+
+@dataclass(frozen=True)
+class Move:
+    """A scheduled move of an environment geom: the world changes between two trials.
+
+    Only the simulated world moves (the experiment shifts the geom and recompiles the scene); the
+    framework is not told, so it must notice from its own detections.
+
+    Attributes:
+        after_trial: the geom moves after this many trials, before the next one (int >= 1).
+        geom: the environment geom to move.
+        shift_m: (3,) its displacement, world frame [m] (each move adds to earlier ones).
+    """
+
+    after_trial: int
+    geom: str
+    shift_m: tuple[float, float, float]
+
+
+MAX_MOVE_M = 0.5  # a scheduled move longer than this is surely a typo
 
 
 @dataclass(frozen=True)
@@ -229,6 +273,7 @@ class Task:
         controller: controller, detection and safety settings.
         segments: the segments of P, in order (at least one).
         contacts: the expected contacts, in file order.
+        moves: scheduled moves of environment geoms between trials (:class:`Move`), file order.
         source: the task file's path, or the label given to :func:`task_from_dict` (not compared).
     """
 
@@ -242,6 +287,7 @@ class Task:
     controller: ControllerSettings
     segments: tuple[Segment, ...]
     contacts: tuple[ExpectedContact, ...]
+    moves: tuple[Move, ...] = ()
     source: str = field(default="<task>", compare=False)
 
     # ------------------------------------------------------------------ convenience
@@ -336,10 +382,12 @@ class Task:
                 d["cov_m2"] = [list(r) for r in c.cov_m2]
             d.update(target_force_n=c.target_force_n, approach_velocity_mps=c.approach_velocity_mps, beta=c.beta,
                      measurement_std_m=c.measurement_std_m, process_std_m=c.process_std_m)
+            if c.max_impact_force_n is not None:
+                d["max_impact_force_n"] = c.max_impact_force_n
             contacts.append(d)
         ctrl = {f.name: (list(v) if isinstance(v, tuple) else v)
                 for f in dataclasses.fields(ControllerSettings) for v in [getattr(self.controller, f.name)]}
-        return {
+        out = {
             "name": self.name,
             "environment": env,
             "seed": self.seed,
@@ -350,6 +398,10 @@ class Task:
             "segment": segments,
             "contact": contacts,
         }
+        if self.moves:  # absent when empty: older saved states and tasks stay as they were
+            out["move"] = [{"after_trial": m.after_trial, "geom": m.geom, "shift_m": list(m.shift_m)}
+                           for m in self.moves]
+        return out
 
 
 # ----------------------------------------------------------------------------- public functions
@@ -413,10 +465,11 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
 # ----------------------------------------------------------------------------- validation
 _MISSING = object()
 _TOP_KEYS = ("name", "environment", "seed", "start_position_m", "orientation_wxyz", "noise", "controller",
-             "segment", "contact")
+             "segment", "contact", "move")
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
-                 "beta", "measurement_std_m", "process_std_m")
+                 "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
+_MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
 
 
 def _defaults(cls) -> dict[str, Any]:
@@ -568,6 +621,7 @@ def _build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     segments, seg_names = _segments(c, top)
     contacts, contact_names = _contacts(c, top, ctrl, geoms)
     _cross_check(c, segments, seg_names, contact_names, ctrl)
+    moves = _moves(c, top, geoms)
     if quat is not None:
         points = [("start_position_m", start)] + [
             (f"segment[{i}].position_m", s.position_m if s else None) for i, s in enumerate(segments or [])]
@@ -578,7 +632,7 @@ def _build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     return Task(
         name=name, environment=env_name, environment_path=env_path, seed=seed, start_position_m=start,
         orientation_wxyz=quat, noise=noise, controller=ctrl, segments=tuple(segments), contacts=tuple(contacts),
-        source=str(task_file) if task_file is not None else label,
+        moves=tuple(moves), source=str(task_file) if task_file is not None else label,
     )
 
 
@@ -782,7 +836,16 @@ def _contacts(c: _Checker, top: dict, ctrl: ControllerSettings | None, geoms: di
                                       f"x in [{xl}, {xh}], y in [{yl}, {yh}], z in [{zl}, {zh}] m")
                 guess = None
         std, cov = _covariance(c, tbl, p)
-        force = c.number(tbl, "target_force_n", p + ".target_force_n", _MISSING, _pos, "> 0 [N]")
+        force = c.number(tbl, "target_force_n", p + ".target_force_n", _MISSING,
+                         lambda x: 0 < x <= MAX_IMPACT_CEILING_N, f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+        f_max = None  # optional: absent means the default for the target
+        if tbl.get("max_impact_force_n") is not None:
+            f_max = c.number(tbl, "max_impact_force_n", p + ".max_impact_force_n", _MISSING,
+                             lambda x: 0 < x <= MAX_IMPACT_CEILING_N, f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+            f_max = _MISSING if f_max is None else f_max
+        if f_max not in (None, _MISSING) and force is not None and f_max < force:
+            c.add(p + ".max_impact_force_n", f"must be at least target_force_n ({_fmt(force)}), got {_fmt(f_max)}")
+            force = None
         vel = c.number(tbl, "approach_velocity_mps", p + ".approach_velocity_mps", _MISSING, _pos, "> 0 [m/s]")
         if vel is not None and ctrl is not None and not ctrl.v_min_mps <= vel <= ctrl.v_max_mps:
             c.add(p + ".approach_velocity_mps", f"must lie in the safe range [controller.v_min_mps, "
@@ -792,13 +855,47 @@ def _contacts(c: _Checker, top: dict, ctrl: ControllerSettings | None, geoms: di
         beta = c.number(tbl, "beta", p + ".beta", _MISSING, _pos, "> 0 [m/s per N]")
         r = c.number(tbl, "measurement_std_m", p + ".measurement_std_m", d["measurement_std_m"], _pos, "> 0 [m]")
         q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], _nonneg, ">= 0 [m]")
-        if None in (name, surface, guess, cov, force, vel, beta, r, q):
+        if None in (name, surface, guess, cov, force, vel, beta, r, q) or f_max is _MISSING:
             out.append(None)
             continue
         out.append(ExpectedContact(name=name, surface=surface, guess_m=guess, cov_m2=cov, target_force_n=force,
                                    approach_velocity_mps=vel, beta=beta, measurement_std_m=r, process_std_m=q,
-                                   std_m=std))
+                                   std_m=std, max_impact_force_n=f_max))
     return out, names
+
+
+def _moves(c: _Checker, top: dict, geoms: dict[str, bool] | None) -> list[Move]:
+    """The [[move]] tables (a problem is recorded; the move is then left out)."""
+    raw = top.get("move", None)
+    if raw is None:
+        return []
+    items = _as_list(raw)
+    if items is None:
+        c.add("move", f"must be an array of tables ([[move]]), got {_fmt(raw)}")
+        return []
+    out = []
+    for i, item in enumerate(items):
+        p = f"move[{i}]"
+        tbl = c.table(item, p, _MOVE_KEYS, optional=False)
+        if tbl is None:
+            continue
+        after = c.integer(tbl, "after_trial", p + ".after_trial")
+        if after is not None and after < 1:
+            c.add(p + ".after_trial", f"must be an integer >= 1 (moves happen between trials), got {after}")
+            after = None
+        geom = c.string(tbl, "geom", p + ".geom")
+        if geom is not None and geoms is not None and geom not in geoms:
+            close = difflib.get_close_matches(geom, list(geoms), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            c.add(p + ".geom", f"no geom {_fmt(geom)} in the environment file{hint}; its geoms are {sorted(geoms)}")
+            geom = None
+        shift = c.vector(tbl, "shift_m", p + ".shift_m", 3)
+        if shift is not None and not math.sqrt(sum(x * x for x in shift)) <= MAX_MOVE_M:
+            c.add(p + ".shift_m", f"must be at most {MAX_MOVE_M:g} m long, got {_fmt(list(shift))}")
+            shift = None
+        if None not in (after, geom, shift):
+            out.append(Move(after_trial=after, geom=geom, shift_m=shift))
+    return out
 
 
 def _covariance(c: _Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | None]:
