@@ -183,7 +183,7 @@ def test_run_trials_runs_the_number_set_and_reset_learning_starts_over(app):
     assert [r.status for r in s.rows] == ["ok", "ok"]
     task = app.session.accepted_task
     prior = task.contact("table")
-    assert s.beliefs["table"].std.max() < 0.1 * max(prior.std_m)             # learned ...
+    assert s.beliefs["table"].std.max() < 0.2 * max(prior.std_m)             # learned (Q keeps ~3 mm) ...
     assert s.approach_velocity["table"] != prior.approach_velocity_mps
     assert app.session.experiment.forward_model.models
     person_clicks(app.controls.reset_learning, client)

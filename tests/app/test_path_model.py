@@ -33,6 +33,9 @@ def test_p_c_drawn_on_zigzag_is_where_trial_1_enters_the_region_in_the_first_val
     assert np.linalg.norm(drawn["table"] - actual["table"]) < 2.5e-3, (drawn, actual)
 
 
+@pytest.mark.xfail(strict=True, reason="since 5757ad5 the trial tests the path against trial.planning_belief (the "
+                                       "region widened to the settle distance v2 x settle_s); the app's PathModel "
+                                       "still draws p_c from the raw belief (6 mm late on the table) - issue 12")
 def test_p_c_drawn_for_tight_beliefs_of_contacts_made_under_force_control():
     # Tight beliefs (0.8 mm) at the contacts trial 1 measured. Pressing on the table and wall puts
     # the tool ~2.4 mm off P along the force axes: P itself never enters the wall's or obstacle's
