@@ -65,9 +65,9 @@ MUTANTS = [
            "            pass\n",
            (f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial",),
            "drop the velocity update"),
-    Mutant("velocity_update_sign", "cc_viz/impact.py",
-           "v + beta * (f_target - f_measured)",
-           "v - beta * (f_target - f_measured)",
+    Mutant("velocity_update_sign", "cc_viz/learning.py",
+           "v_cmd + beta * (target_n - impact_n)",
+           "v_cmd - beta * (target_n - impact_n)",
            (f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial",),
            "sign of the velocity update"),
     Mutant("inverted_blend", "cc_viz/controller.py",
@@ -217,7 +217,7 @@ def _copy_repo(dest: pathlib.Path) -> pathlib.Path:
 def _pytest(root: pathlib.Path, tests, timeout: float) -> tuple[str, float, str]:
     env = dict(os.environ, PYTHONPATH=str(root), PYTHONDONTWRITEBYTECODE="1")
     env.pop("CC_VIZ_REQUIRE_BROWSER", None)
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rN", *tests]
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rfE", *tests]
     t0 = time.monotonic()
     try:
         p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=timeout)

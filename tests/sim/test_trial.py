@@ -39,6 +39,14 @@ def test_zigzag_learns_to_skip_the_first_valley(zigzag_runs):
     # by trial 3 the belief is tight and only the real approach enters it.
     assert any(e["time_s"] < 2.1 for e in s[0]["region_entries"])
     assert not any(e["time_s"] < 2.1 for e in s[2]["region_entries"])
+    # Leaving the region after the first valley without contact blends back out (the path only
+    # grazes out of the wide initial region at z = 0.2, so alpha dips before it re-enters).
+    rec = zigzag_runs.records[0]
+    t, alpha = rec.series["t"], rec.series["alpha"]
+    first, second = (e["time_s"] for e in s[0]["region_entries"][:2])
+    between = (t > first) & (t < second)
+    print("alpha between the two region entries of trial 1: min", alpha[between].min())
+    assert alpha[between].min() < 0.9, "no blend back out after the first valley"  # seed 0: 0.78
     # The belief of every trial is the closed-form posterior of the prior and the measurements
     # before it (not just "shrinking"), and the approach velocity the learning rule's.
     oracles.assert_learning_matches_oracles(zigzag_runs.summary())
