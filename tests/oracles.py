@@ -135,6 +135,7 @@ def _lambda(confidence: float) -> float:
 # RULE: cc_viz.learning / cc_viz.impact's documented constants (issue 14's safe learning).
 MAX_STEP_RATIO, SAME_SPEED_TOL, SAFETY_FACTOR = 0.5, 0.35, 1.25
 TRUST_MIN_POINTS, TRUST_SPAN_MPS, TRUST_SLOPE, TRUST_RMS_N = 3, 0.01, (20.0, 2000.0), 1.0
+TRUST_SLOPE_SE, TRUST_NOISE_N = 0.25, 0.3
 
 
 def impact_limit(cfg: dict) -> float:
@@ -151,8 +152,13 @@ def trusted_line(vs, fs):
     if len(vs) < TRUST_MIN_POINTS or vs.max() - vs.min() < TRUST_SPAN_MPS:
         return None
     a, b = np.polyfit(vs, fs, 1)
-    rms = float(np.sqrt(np.mean((fs - (a * vs + b)) ** 2)))
+    resid = fs - (a * vs + b)
+    rms = float(np.sqrt(np.mean(resid**2)))
     if not TRUST_SLOPE[0] <= a <= TRUST_SLOPE[1] or rms > max(TRUST_RMS_N, 0.15 * float(np.mean(np.abs(fs)))):
+        return None
+    # the slope's standard error (residual variance at least the noise floor's) within 25 % of it
+    s2 = max(float(resid @ resid) / max(len(vs) - 2, 1), TRUST_NOISE_N**2)
+    if np.sqrt(s2 / float(np.sum((vs - vs.mean()) ** 2))) > TRUST_SLOPE_SE * a:
         return None
     return a, b
 
@@ -170,13 +176,15 @@ def impact_cap(vs, fs, limit: float, v_min: float) -> float:
 def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, target: float, limit: float, beta: float,
                   v_min: float, v_max: float, update_only: bool = False) -> float:
     """RULE: the next approach velocity [m/s] after a detected contact, from the (v, F) pairs so far
-    (this trial's included), written independently of cc_viz.learning: the trusted line's inverse,
-    else Eq. 4 if the contact was met at the approach velocity, else unchanged; lowered if the
+    (this trial's included), written independently of cc_viz.learning: with a trusted line, a
+    Newton step with its slope (met at the approach speed) or its inverse (met off it); else Eq. 4 if the contact was met at the approach velocity, else unchanged; lowered if the
     impact was over the limit; a step of at most 50 %; the safe range; capped where the predicted
     impact would exceed the limit."""
     at_speed = touch is not None and np.isfinite(touch) and abs(touch - v_cmd) <= SAME_SPEED_TOL * v_cmd
     line = None if update_only else trusted_line(vs, fs)
-    if line is not None:
+    if line is not None and at_speed:   # a Newton step with the fitted slope from this trial's point
+        v = v_cmd + (target - impact) / line[0]
+    elif line is not None:
         v = (target - line[1]) / line[0]
     elif at_speed or update_only:
         v = v_cmd + beta * (target - impact)
