@@ -22,7 +22,7 @@ from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
 from cc_viz.sim import Simulator
-from cc_viz.task import Task, task_from_dict
+from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
 from cc_viz.trial import CONTROLLERS, Segment, Settings, Trial, TrialRecord
 
 
@@ -199,7 +199,7 @@ class Experiment:
             self.discard_trial()  # the forward model's online learning of a failed trial is undone
         else:
             self._forward_model_before = None
-        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}
+        outcomes = self._learn_contacts(record) if self.controller == "framework" and ok else {}  # aborted too
         self.trials.append(trial_dict(index, record, self.task, outcomes))
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
@@ -219,26 +219,30 @@ class Experiment:
             entry: dict = {}
             if res.detected:
                 r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps)
-                belief = learning.update_belief(f, res.measured_position_m, r_std, lam)
+                belief = learning.belief_step(f, res.measured_position_m, r_std, False, lam)
                 v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
                     else res.approach_velocity_mps
-                model.add(v_touch, res.impact_force_n)
+                # A tool already (nearly) at rest when it touched made no impact: no pair to learn.
+                impact = v_touch >= learning.MIN_IMPACT_SPEED_RATIO * v_cmd
+                if impact:
+                    model.add(v_touch, res.impact_force_n)
                 vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
                                              c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
                                              ctrl.v_max_mps, self.velocity_rule)
+                if not impact:
+                    vel = learning.VelocityOutcome(v_cmd, "kept (the tool was at rest when it touched)")
                 entry = {"belief_update": belief.kind, "measurement_std_m": belief.measurement_std_m,
-                         "pair": [v_touch, res.impact_force_n]}
+                         "pair": [v_touch, res.impact_force_n] if impact else None}
             elif failed and reached:
                 reached = False
                 touched = bool(np.isfinite(res.touch_time_s))  # touched, but the trial failed on it
-                belief = learning.BeliefOutcome("none") if touched else learning.update_belief(f, None, None, lam)
+                belief = learning.belief_step(f, None, None, not touched, lam)
                 vel = learning.after_failure(v_cmd, res.peak_force_n, c.target_force_n, c.impact_limit_n,
                                              ctrl.v_min_mps)
                 entry = {"belief_update": belief.kind}
             else:
                 vel = learning.VelocityOutcome(v_cmd, "kept (not reached)")
-                entry = {"belief_update": "none"}
-            f.predict()  # the process model between trials: the contact may move
+                entry = {"belief_update": learning.belief_step(f, None, None, False, lam).kind}
             self.learned.approach_velocity[c.name] = vel.velocity_mps
             entry.update(velocity_rule=vel.rule, next_approach_velocity_mps=vel.velocity_mps)
             out[c.name] = entry
@@ -312,12 +316,88 @@ class Experiment:
     def summary_json(self) -> str:
         return json.dumps(self.summary(), indent=1)
 
+    # ------------------------------------------------------------------ edits (the app's commands)
+    # Callers (the app's Session) change an experiment only through these, between trials. The task
+    # is the one source of what they edit: settings (lambda) and beliefs are derived from it here.
+    learn_from = 0  # trials before this index predate a reset of learning (the app saves it)
+
+    def set_controller(self, name: str) -> None:
+        """Run the next trials with another controller ("framework" | "reactive" | "cautious")."""
+        if name not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+        self.controller = name
+
+    def reset_robot(self) -> None:
+        """Put the robot back at its start pose (between trials)."""
+        self.sim.reset(self.q_start)
+
+    def reset_learning(self) -> None:
+        """Beliefs, approach velocities and the forward model back to the task's initial guesses;
+        the trials so far stay in the history but no belief is rebuilt from them any more."""
+        self.learned = Learned.initial(self.task)
+        self.forward_model = ForwardModel()
+        self.learn_from = len(self.trials)
+
+    def keep_learning_from(self, index: int) -> None:
+        """Resuming a run whose learning was reset before trial ``index + 1`` (0: never)."""
+        if not 0 <= index <= len(self.trials):
+            raise ValueError(f"learn_from must be in [0, {len(self.trials)}], got {index}")
+        self.learn_from = index
+
+    def set_confidence(self, confidence: float) -> None:
+        """Another region confidence; lambda follows (TaskError if out of range)."""
+        self.use_task(with_confidence(self.task, confidence))
+
+    def edit_contact(self, name: str, **changes) -> None:
+        """Edit a contact's guess_m, std_m, target_force_n or beta (see ``task.with_contact``)."""
+        self.use_task(with_contact(self.task, name, **changes))
+
+    def use_task(self, task: Task) -> None:
+        """Continue with an edited version of the loaded task (same contacts and environment).
+
+        A contact whose prior (guess, covariance) changed gets a belief rebuilt from the new prior
+        and this experiment's measurements of it; one whose target force changed gets the
+        approach velocity the force-velocity line gives for it, once the line is usable.
+        """
+        old = self.task
+        if task.contact_names != old.contact_names or task.environment_path != old.environment_path:
+            raise ValueError(f"an edit of task {task.name!r} does not fit the loaded task {old.name!r}")
+        self.task = task
+        self.settings = trial_settings(task)  # lambda follows the task's confidence
+        v_min, v_max = task.controller.v_min_mps, task.controller.v_max_mps
+        for c in task.contacts:
+            before = old.contact(c.name)
+            if (c.guess_m, c.cov_m2) != (before.guess_m, before.cov_m2):
+                self.learned.filters[c.name] = self.replayed_filter(c)
+            model = self.learned.impact[c.name]
+            if c.target_force_n != before.target_force_n and (fit := model.fit()) is not None and fit.slope > 0:
+                self.learned.approach_velocity[c.name] = model.velocity_for(
+                    c.target_force_n, self.learned.approach_velocity[c.name], c.beta, v_min, v_max)
+
+    def replayed_filter(self, contact) -> prediction.ContactFilter:
+        """A filter from ``contact``'s prior (an ExpectedContact), updated with every framework
+        measurement of it since the last reset of learning, resumed trials too.
+
+        The same belief step ``learn`` made (``learning.belief_step``), replayed from what the
+        trial entries recorded (resumed trials have no record).
+        """
+        f = contact.make_filter()
+        lam = self.task.lam
+        for t in self.trials[self.learn_from:]:
+            if t.get("controller", self.controller) != "framework" or not learns_from(t["status"]):
+                continue
+            for res in t["contacts"]:
+                if res["name"] == contact.name and "belief_update" in res:
+                    learning.replay_belief(f, res, lam)
+        return f
+
 
 def learns_from(record: TrialRecord | str) -> bool:
-    """A trial (its record or status) that was aborted or failed teaches nothing: what came before
-    it is kept as it was."""
+    """Whether a trial (its record or status) teaches anything. One that raised (a bug: status
+    "error") teaches nothing; an aborted, timed-out or missed one teaches what it can
+    (``Experiment._learn_contacts``), so no failure repeats unchanged."""
     status = record if isinstance(record, str) else record.status
-    return not status.startswith(("aborted", "error"))
+    return not status.startswith("error")
 
 
 def trial_dict(index: int, r: TrialRecord, task: Task, learned: dict[str, dict] | None = None) -> dict:

@@ -48,6 +48,8 @@ TOUCH_DELAY_S = 0.004
 """Travel during the touch filter's delay: speed x this [m] (the force filter's ~3 ms, and a step)."""
 DEFLECTION_M = 0.0005
 """The tip's deflection at the touch level [m] (1 N on a contact of ~2 kN/m)."""
+MIN_IMPACT_SPEED_RATIO = 0.3
+"""A touch slower than this fraction of the commanded approach velocity made no impact."""
 SAME_SPEED_TOL = 0.35
 """Met at the approach velocity: measured touch speed within this fraction of the command."""
 
@@ -88,6 +90,29 @@ def update_belief(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None,
         kind = "widened"
     f.update(y, R)
     return BeliefOutcome(kind, r_std_m)
+
+
+def belief_step(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None, missed: bool,
+                lam: float) -> BeliefOutcome:
+    """One trial's whole belief step for one contact: fuse a detection (y [m], std r_std_m), or
+    widen a missed contact, or neither; then the process model (Sigma += Q) for the next trial."""
+    if y is not None:
+        out = update_belief(f, y, r_std_m, lam)
+    elif missed:
+        out = update_belief(f, None, None, lam)
+    else:
+        out = BeliefOutcome("none")
+    f.predict()
+    return out
+
+
+def replay_belief(f: ContactFilter, entry: dict, lam: float) -> BeliefOutcome:
+    """:func:`belief_step` again from a trial's summary entry for the contact (what it recorded:
+    ``belief_update``, ``measured_position_m``, ``measurement_std_m``): e.g. after the initial
+    guess was edited, the same measurements replayed onto the new prior."""
+    fused = entry["belief_update"] in ("fused", "widened")
+    y = np.asarray(entry["measured_position_m"], float) if fused else None
+    return belief_step(f, y, entry.get("measurement_std_m") if fused else None, entry["belief_update"] == "missed", lam)
 
 
 def predicted_impact(model: ImpactModel, v: float) -> float | None:
@@ -135,7 +160,10 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
     if fit is not None and at_speed:
         # Newton step with the fitted slope from this trial's own point: the line's intercept may
         # be stale (a moved surface, curvature away from the data), its slope is what is known.
-        v, how = v_cmd + (target_n - impact_n) / fit.slope, "fit (slope)"
+        # The force this velocity gives: the measurement and the line's prediction averaged, so
+        # one noisy impact moves the velocity half as far.
+        f_est = 0.5 * (impact_n + fit.force_at(v_cmd))
+        v, how = v_cmd + (target_n - f_est) / fit.slope, "fit (slope)"
     elif fit is not None:  # met off the approach speed: only the line says what v_cmd gives
         v, how = (target_n - fit.intercept) / fit.slope, "fit"
     elif at_speed or rule == "update":
