@@ -135,7 +135,7 @@ def _lambda(confidence: float) -> float:
 # RULE: cc_viz.learning / cc_viz.impact's documented constants (issue 14's safe learning).
 MAX_STEP_RATIO, SAME_SPEED_TOL, SAFETY_FACTOR = 0.5, 0.35, 1.25
 TRUST_MIN_POINTS, TRUST_SPAN_MPS, TRUST_SLOPE, TRUST_RMS_N = 3, 0.01, (20.0, 2000.0), 1.0
-TRUST_SLOPE_SE, TRUST_NOISE_N = 0.25, 0.3
+TRUST_SLOPE_SE, TRUST_NOISE_N, TRUST_WINDOW, MIN_IMPACT_SPEED_RATIO = 0.25, 0.3, 8, 0.3
 
 
 def impact_limit(cfg: dict) -> float:
@@ -147,8 +147,9 @@ def impact_limit(cfg: dict) -> float:
 
 
 def trusted_line(vs, fs):
-    """(slope, intercept) of the least-squares line when it can be trusted, else None."""
-    vs, fs = np.asarray(vs, float), np.asarray(fs, float)
+    """(slope, intercept) of the least-squares line through the last TRUST_WINDOW pairs when it
+    can be trusted, else None."""
+    vs, fs = np.asarray(vs, float)[-TRUST_WINDOW:], np.asarray(fs, float)[-TRUST_WINDOW:]
     if len(vs) < TRUST_MIN_POINTS or vs.max() - vs.min() < TRUST_SPAN_MPS:
         return None
     a, b = np.polyfit(vs, fs, 1)
@@ -182,8 +183,9 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
     impact would exceed the limit."""
     at_speed = touch is not None and np.isfinite(touch) and abs(touch - v_cmd) <= SAME_SPEED_TOL * v_cmd
     line = None if update_only else trusted_line(vs, fs)
-    if line is not None and at_speed:   # a Newton step with the fitted slope from this trial's point
-        v = v_cmd + (target - impact) / line[0]
+    if line is not None and at_speed:   # a Newton step with the fitted slope from this trial's point,
+        f_est = 0.5 * (impact + line[0] * v_cmd + line[1])   # its force averaged with the line's
+        v = v_cmd + (target - f_est) / line[0]
     elif line is not None:
         v = (target - line[1]) / line[0]
     elif at_speed or update_only:
@@ -215,6 +217,8 @@ def expected_velocities(summary: dict, update_rule_only: bool = False) -> list[d
                 continue
             if c["detected"]:
                 vs, fs = pairs[name]
+                if velocity_of_pair(c) < MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"]:
+                    continue   # the tool was (nearly) at rest when it touched: no impact, no pair, v kept
                 vs.append(velocity_of_pair(c))
                 fs.append(float(c["impact_force_n"]))
                 v[name] = velocity_rule(vs, fs, c["approach_velocity_mps"], c.get("touch_velocity_mps"),
@@ -255,7 +259,8 @@ def assert_learning_matches_oracles(summary: dict, rtol: float = 1e-9, velocitie
     if velocities:
         for name, model in summary["learned"]["impact"].items():
             pairs = [(velocity_of_pair(c), c["impact_force_n"]) for t in summary["trials"] for c in t["contacts"]
-                     if c["name"] == name and learns_from(t) and c["detected"]]
+                     if c["name"] == name and learns_from(t) and c["detected"]
+                     and velocity_of_pair(c) >= MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"]]
             pairs = [(float(a), float(b)) for a, b in pairs]
             assert list(zip(model["velocities"], model["forces"])) == pairs, f"{name}: (v, F) pairs"
         for name, v in summary["learned"]["approach_velocity_mps"].items():
