@@ -1,10 +1,14 @@
-"""Faults inside a trial: detected at once, the trial aborted with a reason, earlier learning kept."""
+"""Faults inside a trial: detected at once, the trial aborted with a reason. An aborted trial
+teaches what it can (issue 14: the contact it was approaching gets a lower velocity and a wider
+belief, so the failure cannot repeat unchanged), checked against the oracles; its online
+forward-model learning is undone. A trial that raised teaches nothing."""
 
 import json
 
 import numpy as np
 import pytest
 
+import oracles
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
 
@@ -20,6 +24,16 @@ def _state(ex):
     s = ex.state()
     s.pop("trials")
     return json.dumps(s, sort_keys=True)
+
+
+def _assert_the_failure_taught_safely(ex, before):
+    """After an aborted trial: the forward model as before it, the learning the oracles', and the
+    contact it never reached approached more slowly (and less sure of where it is) next time."""
+    was, now = json.loads(before), ex.state()
+    assert now["forward_model"] == was["forward_model"]
+    oracles.assert_learning_matches_oracles(ex.summary())
+    assert now["learned"]["approach_velocity_mps"]["table"] < was["learned"]["approach_velocity_mps"]["table"]
+    assert np.trace(now["learned"]["filters"]["table"]["cov"]) > np.trace(was["learned"]["filters"]["table"]["cov"])
 
 
 def _run_with(ex, sabotage, at_s=1.0):
@@ -51,7 +65,7 @@ def test_nan_in_the_state_aborts_within_a_step_and_learning_is_kept(learned_once
     ex.learn(rec)
     assert rec.status == "aborted: simulation diverged (non-finite joint state)"
     assert rec.completion_time_s - trial.t_poisoned <= 0.002  # detected within 2 ms
-    assert _state(ex) == before
+    _assert_the_failure_taught_safely(ex, before)
     assert ex.trials[-1]["status"].startswith("aborted")
     nxt = ex.run_trial()  # the robot is reset and the next trial runs normally
     assert nxt.status == "ok" and nxt.contacts[0].detected
@@ -62,7 +76,7 @@ def test_exploding_joint_speed_aborts(learned_once):
     before = _state(ex)
     rec = _run_with(ex, lambda tr: tr.sim.data.qvel.__setitem__(ex.scene.dof_adr[0], 50.0))
     assert rec.status.startswith("aborted: simulation diverged (joint speed")
-    assert _state(ex) == before
+    _assert_the_failure_taught_safely(ex, before)
 
 
 def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
@@ -82,7 +96,7 @@ def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
     rec = _run_with(ex, saturate, at_s=0.5)
     assert rec.status == "aborted: torques saturated for 50 ms"
     assert 0.549 <= rec.completion_time_s <= 0.56
-    assert _state(ex) == before
+    _assert_the_failure_taught_safely(ex, before)
 
 
 def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, monkeypatch, caplog):
