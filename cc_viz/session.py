@@ -40,7 +40,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cc_viz import autosave, checks, prediction, rundir, scene as scene_mod
-from cc_viz.experiment import Experiment, learns_from
+from cc_viz.experiment import Experiment
 from cc_viz.pacing import MAX_BATCH, Pacer
 from cc_viz.session_commands import (
     Applied, Command, EditTask, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
@@ -597,8 +597,8 @@ class Session:
         with self._state_lock:
             self._trial = None
             self._run_done += 1
-            self.experiment.learn(record)  # an aborted trial is kept in the history, not learned from
-            if not learns_from(record):
+            self.experiment.learn(record)  # an aborted trial is kept in the history and teaches what it can
+            if record.status.startswith(("aborted", "error")):  # stop the run (aborted ones teach now)
                 self._run_total = self._run_done        # stop the run: the person decides
                 self.experiment.reset_robot()
                 self._notify("error", f"Trial {self._trial_index} aborted",

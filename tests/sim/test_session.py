@@ -148,7 +148,7 @@ def test_a_diverging_trial_is_reported_the_robot_reset_and_learning_kept(session
     assert s.rows[-1].status == "aborted: simulation diverged (non-finite joint state)"
     assert len(s.rows) == 2   # the run stopped there
     assert any(n.level == "error" and "aborted" in n.title for n in session.notices_since(0))
-    np.testing.assert_array_equal(s.beliefs["table"].mean, belief1.mean)  # not learned from
+    np.testing.assert_array_equal(s.beliefs["table"].mean, belief1.mean)  # widened (missed), not moved
     assert session.experiment.sim.time == 0.0                               # robot reset
     monkeypatch.setattr(sim_mod.Simulator, "joint_state", real)
     session.run(1)                                                          # still serving
