@@ -200,9 +200,9 @@ MUTANTS = [
            "act(event, session.run, 1)",
            ("tests/app/test_app.py",),
            "'Run trials' runs one trial"),
-    Mutant("reset_learning_keeps_forward_model", "cc_viz/session.py",
-           "            ex.forward_model = ForwardModel()\n            self._learn_from",
-           "            self._learn_from",
+    Mutant("reset_learning_keeps_forward_model", "cc_viz/experiment.py",
+           "        self.forward_model = ForwardModel()\n        self.learn_from = len(self.trials)\n",
+           "        self.learn_from = len(self.trials)\n",
            ("tests/app/test_app.py",),
            "'Reset learning' keeps the forward model"),
 ]
