@@ -46,7 +46,7 @@ from cc_viz.session_commands import (
     Applied, Command, EditTask, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
 )
 from cc_viz.session_views import (  # noqa: F401 (re-exported: the app reads them from here)
-    Notice, Row, Snapshot, TrialView, row_of, true_points, view_of_record, view_of_trial,
+    ContactForce, Notice, Row, Snapshot, TrialView, row_of, true_points, view_of_record, view_of_trial,
 )
 from cc_viz.task import Task, TaskError, builtin_tasks, load_task, task_from_dict, with_confidence, with_contact
 from cc_viz.trial import CONTROLLERS, Trial
@@ -593,7 +593,7 @@ class Session:
 
     def _finish(self, trial: Trial) -> None:
         record = trial.record()
-        self._last_view = view_of_record(self._trial_index, record)
+        self._last_view = view_of_record(self._trial_index, record, self.experiment.task)
         with self._state_lock:
             self._trial = None
             self._run_done += 1
@@ -627,7 +627,7 @@ class Session:
                 try:
                     record = trial.record()
                     record.status = f"error: {msg}"
-                    self._last_view = view_of_record(index, record)
+                    self._last_view = view_of_record(index, record, self.experiment.task)
                     self.experiment.learn(record)  # kept in the history, not learned from
                     self._rows.append(row_of(self.experiment.trials[-1], record.controller))
                     self._save()
@@ -652,7 +652,7 @@ class Session:
             return
         self._last_publish = now
         ex = self.experiment
-        view = view_of_trial(self._trial_index, self._trial) if self._trial is not None else None
+        view = view_of_trial(self._trial_index, self._trial, ex.task) if self._trial is not None else None
         # Pending edits show at once; a pending task switch only once it is applied.
         accepted = self._accepted_task if self._task_posts == self._task_applied else ex.task
         self._snap_seq += 1
@@ -662,7 +662,10 @@ class Session:
             beliefs={k: f.belief for k, f in ex.learned.filters.items()},
             true_points=true_points(ex.trials, ex.task.contact_names, view),
             approach_velocity=dict(ex.learned.approach_velocity),
-            xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), trial=view, last_trial=self._last_view,
+            xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), ee_position_m=ex.sim.ee_position(),
+            # noise-free: the noisy reading would draw from the trial's noise stream
+            wrist_force_n=ex.sim.scene.external_force_world(ex.sim.data),
+            contacts=tuple(ContactForce(*c) for c in ex.sim.contact_forces()), trial=view, last_trial=self._last_view,
             scene=ex.scene, rows=tuple(self._rows),
             controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,
             run_done=self._run_done, run_total=self._run_total, pending=tuple(k for k, _ in self._pending),

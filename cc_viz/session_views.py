@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pathlib
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,6 +25,14 @@ class Notice:
     body: str
 
 
+class ContactForce(NamedTuple):
+    """One contact between the robot and the environment now, as MuJoCo reports it (ground truth)."""
+
+    geom: str                     # the environment geom touched
+    position_m: np.ndarray        # (3,) contact point, world frame [m]
+    force_n: np.ndarray           # (3,) force on the robot, world frame [N]
+
+
 @dataclass(frozen=True)
 class TrialView:
     """The trial being run, as readers may see it.
@@ -39,6 +48,7 @@ class TrialView:
     phase: str
     alpha: float
     detected: dict[str, np.ndarray]   # contact name -> true end-effector position at contact [m]
+    target_forces: dict[str, float]   # contact name -> the target force this trial ran with [N]
 
 
 @dataclass(frozen=True)
@@ -71,6 +81,9 @@ class Snapshot:
     approach_velocity: dict[str, float]     # contact -> approach velocity of the next trial [m/s]
     xpos: np.ndarray              # (nbody, 3) body positions, world frame [m]
     xquat: np.ndarray             # (nbody, 4) body orientations, wxyz
+    ee_position_m: np.ndarray     # (3,) the tool tip's centre, world frame [m]
+    wrist_force_n: np.ndarray     # (3,) F/T sensor: external force on the tool, world frame, noise-free [N]
+    contacts: tuple[ContactForce, ...]   # robot-environment contacts of this step
     trial: TrialView | None       # the trial being run
     last_trial: TrialView | None  # the last finished trial (its recorded series, complete)
     scene: scene_mod.Scene        # the compiled scene of the loaded task (read-only)
@@ -103,23 +116,30 @@ def row_of(t: dict, controller: str) -> Row:
                tracking_error_m=t["tracking_error_m"], peak_force_n=t["peak_force_n"], contacts=contacts)
 
 
-def view_of_record(index: int, r: TrialRecord) -> TrialView:
+def _targets(task: Task) -> dict[str, float]:
+    return {c.name: float(c.target_force_n) for c in task.contacts}
+
+
+def view_of_record(index: int, r: TrialRecord, task: Task) -> TrialView:
+    """A finished trial; ``task`` is the one it ran with (edits wait for its end)."""
     s = r.series
     k = len(s["t"])
     return TrialView(index=index, t=r.completion_time_s, k=k, series=s,
                      phase=PHASE_NAMES[int(s["phase"][-1])] if k else PHASE_NAMES[0],
                      alpha=float(s["alpha"][-1]) if k else 0.0,
-                     detected={c.name: c.true_position_m for c in r.contacts if c.detected})
+                     detected={c.name: c.true_position_m for c in r.contacts if c.detected},
+                     target_forces=_targets(task))
 
 
-def view_of_trial(index: int, trial: Trial) -> TrialView:
+def view_of_trial(index: int, trial: Trial, task: Task) -> TrialView:
     """The running trial as readers may see it (its arrays up to k are final)."""
     k = trial.rec.k
     return TrialView(index=index, t=float(trial.t), k=k, series=trial.rec.data,
                      phase=PHASE_NAMES[int(trial.rec.data["phase"][k - 1])] if k else PHASE_NAMES[0],
                      alpha=float(trial.alpha.value(trial.t)),
                      detected={n: r.true_position_m.copy() for n, r in trial.results.items()
-                               if r.detected and r.true_position_m is not None})
+                               if r.detected and r.true_position_m is not None},
+                     target_forces=_targets(task))
 
 
 def true_points(trials: list[dict], names, live: TrialView | None) -> dict[str, np.ndarray]:

@@ -108,6 +108,27 @@ class Simulator:
                 out.append((names.get(int(other), f"geom{other}"), c.pos.copy()))
         return out
 
+    def contact_forces(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(environment geom name, contact point [m], force on the robot [N], world frame) for every
+        contact between a robot geom and the environment, as MuJoCo's solver reports it (ground
+        truth, for display: the F/T sensor's ``external_force_world`` is their sum for the tip).
+
+        Pure reads of the current step (no noise drawn, so a viewer calling it changes nothing).
+        """
+        model, data, out = self.model, self.data, []
+        f6 = np.zeros(6)
+        for i in range(data.ncon):
+            c = data.contact[i]
+            world1, world2 = model.geom_bodyid[c.geom1] == 0, model.geom_bodyid[c.geom2] == 0
+            if world1 == world2:  # robot-robot (none here) or world-world
+                continue
+            mujoco.mj_contactForce(model, data, i, f6)
+            # f6[:3] is in the contact frame (rows of c.frame; normal first) and acts on geom2.
+            f_on_geom2 = c.frame.reshape(3, 3).T @ f6[:3]
+            env = c.geom1 if world1 else c.geom2
+            out.append((model.geom(env).name or f"geom{env}", c.pos.copy(), f_on_geom2 if world1 else -f_on_geom2))
+        return out
+
     def is_finite(self) -> bool:
         qpos, qvel = self.data.qpos, self.data.qvel
         if math.isfinite(qpos.sum() + qvel.sum()):  # cheap test; a NaN or inf makes the sum non-finite

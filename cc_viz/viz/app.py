@@ -34,7 +34,7 @@ from cc_viz import cli, experiment, plan, prediction
 from cc_viz.session import Notice, Refused, Session, Snapshot
 from cc_viz.task import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
-from cc_viz.viz.overlays import BeliefOverlay, PathOverlay, TraceOverlay
+from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay
 from cc_viz.viz.plots import LearningPlots, TrialPlots
 from cc_viz.viz.scene_view import SceneView
 
@@ -130,6 +130,9 @@ class App:
         self._thread: threading.Thread | None = None
         self._frame_error_logged = False
         self._drawn_task_gen: int | None = None
+        self.forces = ForceOverlay(server, "/forces")
+        self._following: dict[int, np.ndarray] = {}   # client id -> tool position last followed [m]
+        self._wire_view(self.controls.view)
         self.frame()  # draw the first state before anyone connects
 
     # ------------------------------------------------------------------ lifecycle
@@ -200,6 +203,8 @@ class App:
                 self._shown["params"] = params_key
             self._draw_trace(snap, now)
             self._draw_true_points(snap)
+            self.forces.update(snap.ee_position_m, snap.wrist_force_n, snap.contacts)
+        self._follow(snap.ee_position_m)  # per-client messages: outside the shared atomic block
         if now - self._last_plot >= 1.0 / PLOT_HZ:
             self._draw_trial_plots(snap)
             self._last_plot = now
@@ -322,7 +327,7 @@ class App:
         key = (view.index, view.k, view is snap.last_trial)
         if self._shown.get("trial_plot") == key:
             return
-        self.trial_plots.update(view.series, view.k)
+        self.trial_plots.update(view.series, view.k, view.target_forces)
         self._shown["trial_plot"] = key
 
     def _draw_rows(self, snap: Snapshot) -> None:
@@ -356,6 +361,67 @@ class App:
                     log.debug("notification to a closing client failed", exc_info=True)
             self.notices_shown.append(n)
             self._notice_seq = n.seq
+
+    # ------------------------------------------------------------------ what a page shows
+    def _wire_view(self, v: gui_mod.ViewControls) -> None:
+        """Force toggles (shared, like every control) and camera presets (per page)."""
+        def show() -> None:
+            self.forces.show_wrist = bool(v.wrist_force.value)
+            self.forces.show_contacts = bool(v.contact_forces.value)
+
+        for box in (v.wrist_force, v.contact_forces):
+            @box.on_update
+            async def _(event) -> None:
+                show()
+
+        @v.commands["Force arrows"].on_trigger
+        async def _(event) -> None:
+            on = not (v.wrist_force.value or v.contact_forces.value)
+            v.wrist_force.value = v.contact_forces.value = on
+            show()
+
+        for name, button in v.cameras.items():
+            key = {"follow": "Camera: follow the tool"}.get(name, f"Camera: {name}")
+            for handle in (button, v.commands[key]):
+                register = handle.on_click if hasattr(handle, "on_click") else handle.on_trigger
+
+                @register
+                async def _(event, name=name) -> None:
+                    if event.client is not None:
+                        self.set_camera(event.client, name)
+
+        @self.server.on_client_disconnect
+        def _(client) -> None:
+            self._following.pop(client.client_id, None)
+
+    def set_camera(self, client, preset: str) -> None:
+        """Put one page's camera at a preset of :data:`gui.CAMERA_PRESETS`; "follow" keeps
+        moving it with the tool (each frame, by the tool's displacement, so the person can orbit)."""
+        offset, look_at = gui_mod.CAMERA_PRESETS[preset]
+        self._following.pop(client.client_id, None)
+        if look_at is None:
+            look_at = self.session.snapshot().ee_position_m
+            self._following[client.client_id] = np.array(look_at, dtype=float)
+        look_at = np.asarray(look_at, dtype=float)
+        with client.atomic():
+            client.camera.look_at = look_at
+            client.camera.position = look_at + offset
+            client.camera.up_direction = (0.0, 0.0, 1.0)
+
+    def _follow(self, ee: np.ndarray) -> None:
+        if not self._following:
+            return
+        clients = self.server.get_clients()
+        for cid, last in list(self._following.items()):
+            client = clients.get(cid)
+            delta = ee - last
+            if client is None or not np.any(np.abs(delta) > 1e-4):
+                continue
+            cam = client.camera
+            with client.atomic():
+                cam.look_at = np.asarray(cam.look_at) + delta
+                cam.position = np.asarray(cam.position) + delta
+            self._following[cid] = ee.copy()
 
     # ------------------------------------------------------------------ dragging a guess
     def _wire_gizmo(self, name: str, g: viser.TransformControlsHandle) -> None:

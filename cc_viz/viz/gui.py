@@ -86,9 +86,39 @@ class Controls:
     lam: viser.GuiMarkdownHandle
     results: viser.GuiMarkdownHandle
     contacts_folder: object
+    view: "ViewControls | None" = None
     contacts: dict[str, ContactControls] = field(default_factory=dict)
     plots_trial: object = None     # tab containers for the charts
     plots_learning: object = None
+
+
+#: Camera presets: name -> (position relative to the look-at point [m], look-at point [m]); the
+#: look-at is the workspace above the table (the "follow" preset looks at the tool instead).
+CAMERA_PRESETS = {"front": ((1.6, 0.0, 0.35), (0.45, 0.0, 0.2)),
+                  "side": ((0.0, -1.6, 0.35), (0.45, 0.0, 0.2)),
+                  "top": ((0.001, 0.0, 1.8), (0.45, 0.0, 0.0)),
+                  "follow": ((0.45, -0.45, 0.3), None)}
+#: Keyboard commands: label -> (viser hotkey, what it does). Viser ignores them while a text
+#: field has the focus, so typing a number never pauses the run.
+HOTKEYS = {"Run / pause": ("space", "idle: run one trial; running: pause or resume"),
+           "Step": ("arrowright", "advance a paused trial by 25 ms (starts one, paused, when idle)"),
+           "Reset robot": ("backspace", "abort the running trial, robot to its start"),
+           "Camera: front": ("1", "look along -x at the workspace"),
+           "Camera: side": ("2", "look along +y"),
+           "Camera: top": ("3", "look down"),
+           "Camera: follow the tool": ("4", "keep the tool tip in view (orbit freely; another preset stops it)"),
+           "Force arrows": ("F", "show / hide the wrist and contact force arrows")}
+
+
+@dataclass
+class ViewControls:
+    """What this page shows (forces, camera) and the keyboard commands; the App wires them."""
+
+    wrist_force: viser.GuiCheckboxHandle
+    contact_forces: viser.GuiCheckboxHandle
+    cameras: dict[str, viser.GuiButtonHandle]
+    help: viser.GuiMarkdownHandle
+    commands: dict[str, object]    # HOTKEYS label -> viser CommandHandle
 
 
 def _speed_label(speed: float) -> str:
@@ -128,6 +158,8 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
         contacts_folder = gui.add_folder("Expected contacts")
     with tabs.add_tab("Results", viser.Icon.TABLE):
         results = gui.add_markdown("No trials yet.")
+    with tabs.add_tab("View", viser.Icon.EYE):
+        view = _build_view(gui)
 
     panel = gui.add_panel()
     plots_trial = panel.add_tab("This trial", viser.Icon.CHART_LINE)
@@ -140,9 +172,34 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
                  step=step, reset_robot=reset_robot, reset_learning=reset_learning, speed=speed,
                  controller=controller, export_json=export_json, export_csv=export_csv, task=task,
                  confidence=confidence, lam=lam, results=results, contacts_folder=contacts_folder,
-                 plots_trial=plots_trial, plots_learning=plots_learning)
+                 plots_trial=plots_trial, plots_learning=plots_learning, view=view)
     _wire(server, session, c)
     return c
+
+
+def _build_view(gui) -> ViewControls:
+    wrist = gui.add_checkbox("Wrist force arrow", False, hint="The F/T sensor's force on the tool, 1 cm per N")
+    contact = gui.add_checkbox("Contact forces and points", False,
+                               hint="Each contact MuJoCo reports: its point and its force on the robot, 1 cm per N")
+    cameras = {}
+    for name in CAMERA_PRESETS:
+        label = "Follow the tool" if name == "follow" else name.capitalize()
+        cameras[name] = gui.add_button(f"Camera: {label}", icon=viser.Icon.CAMERA)
+    rows = "\n".join(f"| `{'Space' if k == 'space' else '→' if k == 'arrowright' else k.capitalize()}` | "
+                      f"{label} | {what} |" for label, (k, what) in HOTKEYS.items())
+    help_md = gui.add_markdown("**Keyboard** (not while typing in a field; Ctrl+K lists them)\n\n"
+                               "| key | command | what |\n|---|---|---|\n" + rows)
+    commands = {label: gui.add_command(label, description=what, hotkey=key)
+                for label, (key, what) in HOTKEYS.items()}
+    return ViewControls(wrist, contact, cameras, help_md, commands)
+
+
+def run_or_pause(session: Session) -> str:
+    """The space key: idle, run one trial; otherwise pause or resume."""
+    snap = session.snapshot()
+    if snap.trial is None and snap.run_done >= snap.run_total:
+        return session.run(1)
+    return session.pause(not snap.paused)
 
 
 def _lam_text(lam: float) -> str:
@@ -184,6 +241,13 @@ def _wire(server: viser.ViserServer, session: Session, c: Controls) -> None:
     @c.reset_robot.on_click
     async def _(event) -> None:
         act(event, session.reset_robot)
+
+    keys = c.view.commands
+    for label, fn in (("Run / pause", lambda: run_or_pause(session)), ("Step", session.step),
+                      ("Reset robot", session.reset_robot)):
+        @keys[label].on_trigger
+        async def _(event, fn=fn) -> None:
+            act(event, fn)
 
     @c.reset_learning.on_click
     async def _(event) -> None:

@@ -6,6 +6,7 @@
   contact's colour, and each boundary point p_c.
 - :class:`TraceOverlay`: the actual end-effector trace, coloured by phase (:data:`PHASE_COLORS`),
   buffered and bounded.
+- :class:`ForceOverlay`: the wrist force and MuJoCo's contact forces as arrows, contact points.
 
 Colours are viser colours: a 3-tuple of ints 0-255 or floats 0-1. Positions are world frame [m],
 quaternions wxyz.
@@ -295,3 +296,66 @@ class TraceOverlay:
 
     def remove(self) -> None:
         self.handle.remove()
+
+
+class ForceOverlay:
+    """The wrist force as an arrow at the tool tip, and each contact MuJoCo reports as a marker with
+    its force arrow; the two parts are shown or hidden separately (``show_wrist``, ``show_contacts``).
+
+    Arrows are ``scale_m_per_n`` long per newton (10 N: 10 cm) and drawn only above
+    ``min_force_n``, so sensor-free rest shows nothing. Both are forces *on the robot* (world frame),
+    so at one tip contact the contact arrow and the wrist arrow agree.
+
+    Nodes: ``<name>/wrist`` (arrows), ``<name>/contact_forces`` (arrows), ``<name>/contact_points``.
+    """
+
+    WRIST_RGB = (230, 120, 0)
+    CONTACT_RGB = (200, 30, 30)
+
+    def __init__(self, server: viser.ViserServer, name: str = "/forces", *, scale_m_per_n: float = 0.01,
+                 min_force_n: float = 0.2, point_size_m: float = 0.012) -> None:
+        self.server = server
+        self.scale = float(scale_m_per_n)
+        self.min_force_n = float(min_force_n)
+        api = server.scene
+        self.root = api.add_frame(name, show_axes=False)
+        none = np.zeros((1, 2, 3), dtype=np.float32)
+        kw = dict(shaft_radius=0.003, head_radius=0.008, head_length=0.015, visible=False)
+        self.wrist = api.add_arrows(f"{name}/wrist", none, self.WRIST_RGB, **kw)
+        self.contact_forces = api.add_arrows(f"{name}/contact_forces", none, self.CONTACT_RGB, **kw)
+        self.contact_points = api.add_point_cloud(f"{name}/contact_points", np.zeros((1, 3), np.float32),
+                                                  self.CONTACT_RGB, point_size=point_size_m, point_shape="circle",
+                                                  visible=False)
+        self.show_wrist = False
+        self.show_contacts = False
+        self.n_contacts = 0           # contacts drawn in the last update (for tests)
+        self._key = None
+
+    def _arrows(self, origins: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        keep = np.linalg.norm(forces, axis=1) >= self.min_force_n
+        o = origins[keep]
+        return np.stack([o, o + self.scale * forces[keep]], axis=1).astype(np.float32)
+
+    def update(self, ee_position_m: np.ndarray, wrist_force_n: np.ndarray, contacts) -> None:
+        """Draw one step's forces: tip (3,) [m], wrist force (3,) [N], ContactForce tuple."""
+        wrist = self._arrows(np.reshape(ee_position_m, (1, 3)), np.reshape(wrist_force_n, (1, 3)))
+        points = np.array([c.position_m for c in contacts], dtype=np.float32).reshape(-1, 3)
+        arrows = self._arrows(points, np.array([c.force_n for c in contacts], dtype=float).reshape(-1, 3))
+        self.n_contacts = len(points)
+        key = (self.show_wrist, self.show_contacts, wrist.tobytes(), points.tobytes(), arrows.tobytes())
+        if key == self._key:  # unchanged (a robot at rest): send nothing
+            return
+        self._key = key
+        with self.server.atomic():
+            self.wrist.visible = self.show_wrist and len(wrist) > 0
+            if self.wrist.visible:
+                self.wrist.points = wrist
+            self.contact_points.visible = self.show_contacts and len(points) > 0
+            if self.contact_points.visible:
+                self.contact_points.points = points
+            self.contact_forces.visible = self.show_contacts and len(arrows) > 0
+            if self.contact_forces.visible:
+                self.contact_forces.points = arrows
+
+    def remove(self) -> None:
+        self.root.remove()

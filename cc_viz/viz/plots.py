@@ -89,8 +89,11 @@ class TrialPlots(_Charts):
         self.charts = (self.speed, self.accel, self.force, self.alpha)
         self.points = 0  # points sent in the last update (for tests)
 
-    def update(self, series: dict[str, np.ndarray], k: int) -> None:
-        """Draw the first k recorded steps of a trial's series."""
+    def update(self, series: dict[str, np.ndarray], k: int, target_forces: dict[str, float] | None = None) -> None:
+        """Draw the first k recorded steps of a trial's series; ``target_forces`` (contact -> [N]) are
+        the targets that trial ran with (an edit since the charts were built changes them)."""
+        if target_forces is not None:
+            self.target_forces.update((n, v) for n, v in target_forces.items() if n in self.target_forces)
         if k < 2:
             return
         idx = downsample(k)
