@@ -51,6 +51,10 @@ PATH_DT_S = 0.01
 #: apart from the phase colours of the trace (blue, amber, purple, red).
 CONTACT_COLORS = ((0, 160, 160), (214, 60, 150), (110, 160, 30), (150, 100, 60), (90, 90, 200))
 GUESS_GIZMO_SCALE = 0.08
+#: While force arrows are shown these links are drawn see-through: at a tip contact the arrows run
+#: up the tool into the hand (MuJoCo's simulate makes the robot transparent for the same reason).
+SEE_THROUGH_LINKS = ("tool", "panda_hand")
+SEE_THROUGH_OPACITY = 0.3
 #: Where ``python app.py`` saves finished trials unless --out says otherwise (one folder per task).
 DEFAULT_OUT = pathlib.Path("runs") / "app"
 
@@ -231,6 +235,8 @@ class App:
         names = snap.task.contact_names
         colors = contact_colors(len(names))
         self.view = SceneView(self.server, snap.scene, low_poly=self.low_poly)
+        if hasattr(self, "forces"):  # (the first rebuild comes before the force overlay exists)
+            self._tool_opacity()
         self.beliefs = {n: BeliefOverlay(self.server, f"/beliefs/{n}", c) for n, c in zip(names, colors)}
         self.path = PathOverlay(self.server, "/path")
         self.trace = TraceOverlay(self.server, "/trace", max_points=int(snap.task.controller.timeout_s * 1000
@@ -368,6 +374,7 @@ class App:
         def show() -> None:
             self.forces.show_wrist = bool(v.wrist_force.value)
             self.forces.show_contacts = bool(v.contact_forces.value)
+            self._tool_opacity()
 
         for box in (v.wrist_force, v.contact_forces):
             @box.on_update
@@ -394,6 +401,12 @@ class App:
         def _(client) -> None:
             self._following.pop(client.client_id, None)
 
+    def _tool_opacity(self) -> None:
+        """Arrows along the tool would hide inside it and the hand: see-through while any is shown."""
+        if self.view is not None:
+            shown = self.forces.show_wrist or self.forces.show_contacts
+            self.view.set_see_through(SEE_THROUGH_LINKS, SEE_THROUGH_OPACITY if shown else 1.0)
+
     def set_camera(self, client, preset: str) -> None:
         """Put one page's camera at a preset of :data:`gui.CAMERA_PRESETS`; "follow" keeps
         moving it with the tool (each frame, by the tool's displacement, so the person can orbit)."""
@@ -403,10 +416,10 @@ class App:
             look_at = self.session.snapshot().ee_position_m
             self._following[client.client_id] = np.array(look_at, dtype=float)
         look_at = np.asarray(look_at, dtype=float)
-        with client.atomic():
-            client.camera.look_at = look_at
-            client.camera.position = look_at + offset
+        with client.atomic():  # viser moves look_at along with position: position first
             client.camera.up_direction = (0.0, 0.0, 1.0)
+            client.camera.position = look_at + offset
+            client.camera.look_at = look_at
 
     def _follow(self, ee: np.ndarray) -> None:
         if not self._following:
@@ -418,9 +431,10 @@ class App:
             if client is None or not np.any(np.abs(delta) > 1e-4):
                 continue
             cam = client.camera
+            look_at = np.asarray(cam.look_at) + delta
             with client.atomic():
-                cam.look_at = np.asarray(cam.look_at) + delta
                 cam.position = np.asarray(cam.position) + delta
+                cam.look_at = look_at
             self._following[cid] = ee.copy()
 
     # ------------------------------------------------------------------ dragging a guess

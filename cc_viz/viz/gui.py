@@ -97,7 +97,7 @@ class Controls:
 CAMERA_PRESETS = {"front": ((1.6, 0.0, 0.35), (0.45, 0.0, 0.2)),
                   "side": ((0.0, -1.6, 0.35), (0.45, 0.0, 0.2)),
                   "top": ((0.001, 0.0, 1.8), (0.45, 0.0, 0.0)),
-                  "follow": ((0.45, -0.45, 0.3), None)}
+                  "follow": ((0.3, -0.3, 0.08), None)}
 #: Keyboard commands: label -> (viser hotkey, what it does). Viser ignores them while a text
 #: field has the focus, so typing a number never pauses the run.
 HOTKEYS = {"Run / pause": ("space", "idle: run one trial; running: pause or resume"),
@@ -178,9 +178,9 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
 
 
 def _build_view(gui) -> ViewControls:
-    wrist = gui.add_checkbox("Wrist force arrow", False, hint="The F/T sensor's force on the tool, 1 cm per N")
+    wrist = gui.add_checkbox("Wrist force arrow", False, hint="The F/T sensor's force on the tool, 5 mm per N (the tool turns see-through)")
     contact = gui.add_checkbox("Contact forces and points", False,
-                               hint="Each contact MuJoCo reports: its point and its force on the robot, 1 cm per N")
+                               hint="Each contact MuJoCo reports: its point and its force on the robot, 5 mm per N")
     cameras = {}
     for name in CAMERA_PRESETS:
         label = "Follow the tool" if name == "follow" else name.capitalize()

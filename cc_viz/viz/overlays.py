@@ -302,17 +302,18 @@ class ForceOverlay:
     """The wrist force as an arrow at the tool tip, and each contact MuJoCo reports as a marker with
     its force arrow; the two parts are shown or hidden separately (``show_wrist``, ``show_contacts``).
 
-    Arrows are ``scale_m_per_n`` long per newton (10 N: 10 cm) and drawn only above
-    ``min_force_n``, so sensor-free rest shows nothing. Both are forces *on the robot* (world frame),
-    so at one tip contact the contact arrow and the wrist arrow agree.
+    Arrows are ``scale_m_per_n`` long per newton (10 N: 5 cm, inside the see-through tool) and drawn
+    only above ``min_force_n``, so free motion shows nothing. Both are forces *on the robot* (world
+    frame): at one tip contact the wrist arrow (thin, from the tip's centre) is the contact arrow
+    (thick, from the contact point) moved up by the tip's radius, MuJoCo's sum and the sensor agreeing.
 
     Nodes: ``<name>/wrist`` (arrows), ``<name>/contact_forces`` (arrows), ``<name>/contact_points``.
     """
 
-    WRIST_RGB = (230, 120, 0)
-    CONTACT_RGB = (200, 30, 30)
+    WRIST_RGB = (255, 140, 0)
+    CONTACT_RGB = (230, 20, 20)
 
-    def __init__(self, server: viser.ViserServer, name: str = "/forces", *, scale_m_per_n: float = 0.01,
+    def __init__(self, server: viser.ViserServer, name: str = "/forces", *, scale_m_per_n: float = 0.005,
                  min_force_n: float = 0.2, point_size_m: float = 0.012) -> None:
         self.server = server
         self.scale = float(scale_m_per_n)
@@ -320,9 +321,10 @@ class ForceOverlay:
         api = server.scene
         self.root = api.add_frame(name, show_axes=False)
         none = np.zeros((1, 2, 3), dtype=np.float32)
-        kw = dict(shaft_radius=0.003, head_radius=0.008, head_length=0.015, visible=False)
-        self.wrist = api.add_arrows(f"{name}/wrist", none, self.WRIST_RGB, **kw)
-        self.contact_forces = api.add_arrows(f"{name}/contact_forces", none, self.CONTACT_RGB, **kw)
+        self.wrist = api.add_arrows(f"{name}/wrist", none, self.WRIST_RGB, shaft_radius=0.003, head_radius=0.007,
+                                    head_length=0.012, visible=False)
+        self.contact_forces = api.add_arrows(f"{name}/contact_forces", none, self.CONTACT_RGB, shaft_radius=0.005,
+                                             head_radius=0.011, head_length=0.015, visible=False)
         self.contact_points = api.add_point_cloud(f"{name}/contact_points", np.zeros((1, 3), np.float32),
                                                   self.CONTACT_RGB, point_size=point_size_m, point_shape="circle",
                                                   visible=False)

@@ -223,6 +223,7 @@ class SceneView:
                 self.env_nodes[label] = handle
 
         self.body_nodes: dict[str, viser.SceneNodeHandle] = {}
+        self.link_nodes: dict[str, list] = {}   # link (e.g. "panda_hand", "tool") -> its mesh handles
         ids = []
         with server.atomic():
             for b in range(1, model.nbody):
@@ -235,13 +236,16 @@ class SceneView:
                 self.body_nodes[body_name] = frame
                 ids.append(b)
                 parts = link_meshes(link, low_poly)
+                meshes = self.link_nodes.setdefault(link, [])
                 for k, part in enumerate(parts):
-                    api.add_mesh_simple(f"{node}/mesh_{k}", part.vertices, part.faces, color=part.rgb,
-                                        opacity=None if part.opacity >= 1.0 else part.opacity)
+                    meshes.append(api.add_mesh_simple(f"{node}/mesh_{k}", part.vertices, part.faces, color=part.rgb,
+                                                      opacity=None if part.opacity >= 1.0 else part.opacity))
                 geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
                 if not parts:  # no URDF mesh (the tool): draw the model's own geoms
                     for g in geoms:
-                        self._add_geom(f"{node}/{_geom_label(model, g)}", model, g)
+                        h = self._add_geom(f"{node}/{_geom_label(model, g)}", model, g)
+                        if h is not None:
+                            meshes.append(h)
                 if collision_overlay:
                     for g in geoms:
                         self._add_geom(f"{node}/collision_{g}", model, g, rgba=(1.0, 0.1, 0.1, 0.35))
@@ -286,6 +290,13 @@ class SceneView:
             for frame, b in self._moving:
                 frame.position = xpos[b]
                 frame.wxyz = xquat[b]
+
+    def set_see_through(self, links, opacity: float) -> None:
+        """Make these links' meshes see-through (opacity < 1), e.g. so force arrows running inside
+        the tool and hand stay visible; opacity 1: as drawn (the URDF's opacities)."""
+        for link in links:
+            for h in self.link_nodes.get(link, ()):
+                h.opacity = None if opacity >= 1.0 else float(opacity)
 
     @property
     def robot_visible(self) -> bool:

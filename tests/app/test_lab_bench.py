@@ -69,11 +69,14 @@ def test_contact_forces_are_in_the_snapshot_and_drawn_when_toggled(app):
     assert s.wait_until(lambda _: f.contact_points.visible and f.wrist.visible and f.contact_points.points.shape
                         == points.shape and np.allclose(f.contact_points.points, points, atol=5e-4)
                         and np.allclose(f.wrist.points[0, 0], snap.ee_position_m, atol=1e-6), WAIT_S)
-    np.testing.assert_allclose(f.wrist.points[0, 1] - f.wrist.points[0, 0], 0.01 * snap.wrist_force_n, atol=1e-5)
+    np.testing.assert_allclose(f.wrist.points[0, 1] - f.wrist.points[0, 0], 0.005 * snap.wrist_force_n, atol=1e-5)
+    tool = [h for link in app_mod.SEE_THROUGH_LINKS for h in app.view.link_nodes[link]]
+    assert len(tool) == 3 and all(h.opacity == app_mod.SEE_THROUGH_OPACITY for h in tool)   # rod, tip, hand
     person_sets(app.controls.view.wrist_force, False, client)          # toggled off: hidden
     person_sets(app.controls.view.contact_forces, False, client)
     assert s.wait_until(lambda _: not f.contact_points.visible and not f.wrist.visible
                         and not f.contact_forces.visible, WAIT_S)
+    assert all(h.opacity is None for h in tool)                                         # opaque again
     press(app, "Force arrows", client)                                 # F: both back on
     assert app.controls.view.wrist_force.value and app.controls.view.contact_forces.value
     assert s.wait_until(lambda _: f.contact_forces.visible, WAIT_S)
@@ -107,8 +110,19 @@ def test_keyboard_commands_run_pause_step_and_reset(app):
 
 
 class FakeCamera:
+    """Like viser's CameraHandle: moving the position moves look_at by the same offset."""
+
     def __init__(self):
-        self.position, self.look_at, self.up_direction = np.zeros(3), np.ones(3), (0.0, 0.0, 1.0)
+        self._position, self.look_at, self.up_direction = np.zeros(3), np.ones(3), (0.0, 0.0, 1.0)
+
+    @property
+    def position(self):
+        return self._position
+
+    @position.setter
+    def position(self, p):
+        self.look_at = np.asarray(self.look_at) + np.asarray(p) - self._position
+        self._position = np.asarray(p, dtype=float)
 
 
 class FakeCameraClient(FakeClient):
@@ -139,7 +153,8 @@ def test_camera_presets_and_following_the_tool(app, monkeypatch):
     assert app.session.wait_idle(WAIT_S)
     ee1 = app.session.snapshot().ee_position_m
     assert np.linalg.norm(ee1 - ee0) > 0.05
-    assert app.session.wait_until(lambda _: np.allclose(client.camera.look_at, ee1, atol=1e-6), WAIT_S)
+    # followed to within the 0.1 mm the view ignores (a camera message per frame for a creeping tool is noise)
+    assert app.session.wait_until(lambda _: np.allclose(client.camera.look_at, ee1, atol=1.5e-4), WAIT_S)
     np.testing.assert_allclose(client.camera.position - client.camera.look_at,
                                gui_mod.CAMERA_PRESETS["follow"][0], atol=1e-9)   # same view, moved along
     person_clicks(app.controls.view.cameras["top"], client)                     # another preset: stops following

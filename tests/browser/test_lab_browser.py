@@ -1,0 +1,115 @@
+"""Issue 16 in Chromium: force arrows toggled from the page appear in the scene (state and pixels),
+and the keyboard shortcuts and camera presets work from a real key press."""
+
+import io
+import math
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cc_viz import cli
+from cc_viz.viz import app as app_mod, gui as gui_mod
+
+from test_app_browser import _save  # noqa: E402 - same directory (rootdir import)
+from test_render import changed  # noqa: E402
+
+TIMEOUT_S = 90.0
+
+
+@pytest.fixture(scope="module")
+def app():
+    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    yield a
+    a.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser, app):
+    pg = browser.new_page(viewport={"width": 1280, "height": 720})
+    pg.goto(f"http://127.0.0.1:{app.port}")
+    pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
+    assert app.session.wait_until(lambda s: len(app.server.get_clients()) == 1, TIMEOUT_S)
+    for close in pg.locator(".mantine-Notification-root button").all():  # the software-WebGL notice
+        close.click()
+    yield pg
+    pg.close()
+
+
+def _client(app):
+    return next(iter(app.server.get_clients().values()))
+
+
+def _keys(page, *keys):
+    """Key presses with the focus on the page itself (viser ignores hotkeys typed into a field)."""
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    for k in keys:
+        page.keyboard.press(k)
+
+
+def _canvas(page) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())).convert("RGB"))
+
+
+def test_shortcuts_run_pause_step_reset_and_camera(page, app):
+    s = app.session
+    s.set_speed(0.5)
+    _keys(page, "Space")                                   # idle: runs one trial
+    assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k > 100, TIMEOUT_S)
+    _keys(page, "Space")                                   # pauses
+    assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S)
+    time.sleep(0.2)
+    k = s.snapshot().trial.k
+    _keys(page, "ArrowRight")
+    assert s.wait_until(lambda snap: snap.trial.k == k + 25, TIMEOUT_S)
+    _keys(page, "Backspace")                               # reset: the trial is dropped
+    assert s.wait_until(lambda snap: snap.trial is None and snap.applied >= s.posted, TIMEOUT_S)
+    assert s.snapshot().rows == ()
+    offset, look_at = gui_mod.CAMERA_PRESETS["top"]
+    _keys(page, "3")
+    cam = _client(app).camera                              # the page reports its camera back
+    assert s.wait_until(lambda _: np.allclose(cam.position, np.add(look_at, offset), atol=1e-3), TIMEOUT_S)
+    page.get_by_role("tab", name="View").click()
+    page.get_by_role("button", name="Camera: Side").click()
+    offset, look_at = gui_mod.CAMERA_PRESETS["side"]
+    assert s.wait_until(lambda _: np.allclose(cam.position, np.add(look_at, offset), atol=1e-3), TIMEOUT_S)
+    for label in gui_mod.HOTKEYS:                          # the help table lists every shortcut
+        page.locator("td", has_text=label).first.wait_for(timeout=TIMEOUT_S * 1000)
+
+
+def test_force_arrows_toggled_on_the_page(page, app):
+    s = app.session
+    page.get_by_role("tab", name="View").click()
+    page.get_by_role("button", name="Camera: Follow the tool").click()   # close enough to see 5 cm arrows
+    s.set_speed(1.0)
+    s.run(1)
+    assert s.wait_until(lambda snap: any(c.geom == "table" for c in snap.contacts)
+                        and np.linalg.norm(snap.wrist_force_n) > 5.0, TIMEOUT_S)
+    s.pause(True)
+    assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S)
+    time.sleep(2.0)  # the paused scene settles (software WebGL)
+    before = _canvas(page)
+    page.get_by_label("Wrist force arrow").check()
+    page.get_by_label("Contact forces and points").check()
+    f = app.forces
+    assert s.wait_until(lambda _: f.wrist.visible and f.contact_forces.visible and f.contact_points.visible,
+                        TIMEOUT_S)
+    t0 = time.monotonic()
+    while changed(before, _canvas(page)).sum() < 300 and time.monotonic() - t0 < TIMEOUT_S:  # seconds per frame
+        time.sleep(0.5)
+    time.sleep(1.0)
+    after = _canvas(page)
+    _save("app_forces.png", page.screenshot())
+    diff = changed(before, after)
+    assert diff.sum() >= 300, f"only {diff.sum()} pixels changed when the arrows were shown"
+    rows, cols = np.nonzero(diff)         # what changed is at the tool: a small part of the canvas
+    assert np.ptp(rows) < 0.6 * diff.shape[0] and np.ptp(cols) < 0.6 * diff.shape[1], (np.ptp(rows), np.ptp(cols))
+    page.get_by_label("Wrist force arrow").uncheck()
+    page.get_by_label("Contact forces and points").uncheck()
+    assert s.wait_until(lambda _: not (f.wrist.visible or f.contact_forces.visible or f.contact_points.visible),
+                        TIMEOUT_S)
+    s.set_speed(math.inf)
+    s.pause(False)
+    assert s.wait_idle(TIMEOUT_S)
+    assert s.snapshot().rows[-1].status == "ok"
