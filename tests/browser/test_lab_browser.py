@@ -3,6 +3,8 @@ and the keyboard shortcuts and camera presets work from a real key press."""
 
 import io
 import math
+import os
+import shutil
 import time
 
 import numpy as np
@@ -12,7 +14,7 @@ from PIL import Image
 from cc_viz import cli
 from cc_viz.viz import app as app_mod, gui as gui_mod
 
-from test_app_browser import _save  # noqa: E402 - same directory (rootdir import)
+from test_app_browser import ROOT, _save  # noqa: E402 - same directory (rootdir import)
 from test_render import changed  # noqa: E402
 
 TIMEOUT_S = 90.0
@@ -76,6 +78,15 @@ def test_shortcuts_run_pause_step_reset_and_camera(page, app):
     assert s.wait_until(lambda _: np.allclose(cam.position, np.add(look_at, offset), atol=1e-3), TIMEOUT_S)
     for label in gui_mod.HOTKEYS:                          # the help table lists every shortcut
         page.locator("td", has_text=label).first.wait_for(timeout=TIMEOUT_S * 1000)
+    page.get_by_role("tab", name="Run").click()
+    page.get_by_role("button", name="Step").click()        # idle: a paused trial, 25 steps of it
+    assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k == 25, TIMEOUT_S)
+    n = len(s.applied_log)
+    s.set_speed(math.inf)
+    page.keyboard.press("Space")                           # the focus is on the Step button:
+    assert s.wait_idle(TIMEOUT_S)                          # only the hotkey acts (resume), no click
+    assert [a.kind for a in list(s.applied_log)[n:]] == ["speed", "pause"]
+    assert s.snapshot().rows[-1].status == "ok"
 
 
 def test_force_arrows_toggled_on_the_page(page, app):
@@ -83,8 +94,8 @@ def test_force_arrows_toggled_on_the_page(page, app):
     page.get_by_role("tab", name="View").click()
     page.get_by_role("button", name="Camera: Follow the tool").click()   # close enough to see 5 cm arrows
     s.set_speed(1.0)
-    s.run(1)
-    assert s.wait_until(lambda snap: any(c.geom == "table" for c in snap.contacts)
+    s.run(1)                                               # (the last trial left the tool resting on the table)
+    assert s.wait_until(lambda snap: snap.trial is not None and any(c.geom == "table" for c in snap.contacts)
                         and np.linalg.norm(snap.wrist_force_n) > 5.0, TIMEOUT_S)
     s.pause(True)
     assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S)
@@ -100,7 +111,11 @@ def test_force_arrows_toggled_on_the_page(page, app):
         time.sleep(0.5)
     time.sleep(1.0)
     after = _canvas(page)
-    _save("app_forces.png", page.screenshot())
+    page.mouse.move(5, 715)  # no tooltip over the toggles in the picture
+    time.sleep(0.5)
+    path = _save("app_forces.png", page.screenshot())
+    if os.environ.get("CC_VIZ_SAVE_SCREENSHOT") == "1":  # the README's picture
+        shutil.copy(path, ROOT / "static" / "app_forces.png")
     diff = changed(before, after)
     assert diff.sum() >= 300, f"only {diff.sum()} pixels changed when the arrows were shown"
     rows, cols = np.nonzero(diff)         # what changed is at the tool: a small part of the canvas
