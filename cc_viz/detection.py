@@ -14,6 +14,7 @@ HIGH_FORCE_FACTOR = 3.0  # a force this many times the threshold blocks the tool
 TOUCH_TRAVEL_M = 0.005  # a "touch" the tool moves on from by this much was none [m]
 TOUCH_LOOKBACK = 150  # steps (ms) before first touch the touch speed is taken from (the settle time)
 BASELINE_S = 0.1  # time constant of the force baseline that first touch is measured against [s]
+MEDIAN_N = 7  # samples (ms) of the running median before the force filter: longer than a solver jolt
 MAX_REJECTED = 20  # a bounded log of refused detections: sliding friction can make many
 
 
@@ -33,7 +34,8 @@ class Detector:
         self.sim, self.dyn, self.st, self.r, self.belief, self.dir = sim, dyn, settings, result, belief, direction
         self.contact_t: float | None = None    # when the contact was detected [s]
         self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
-        self._f_prev1 = self._f_prev2 = 0.0    # the two raw samples before this one [N]
+        self._f_raw = [0.0] * MEDIAN_N         # the last raw samples along the motion [N]
+        self._f_k = 0
         self._v_free = 0.0                     # speed along the motion coming in, before first touch [m/s]
         self._p0: float | None = None          # tool position along the segment at its start [m]
         self._p = self._touch_p = 0.0          # ... now and at first touch [m]
@@ -42,6 +44,11 @@ class Detector:
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
         self._above_since: float | None = None   # the force has been above the threshold since [s]
         self._candidate_rejected: str | None = None
+
+    @property
+    def touched(self) -> bool:
+        """Whether a first touch is being measured (its impact window may be running)."""
+        return self._touch_q is not None
 
     def step(self, t: float, p_along: float, f_touch: np.ndarray, f_corrected: np.ndarray, v_along: float,
              v_path: float, in_contact: bool) -> bool:
@@ -62,18 +69,18 @@ class Detector:
 
     def _measure(self, t: float, f: np.ndarray, v_along: float, v_path: float, in_contact: bool) -> None:
         """The one impact-force measurement. The force along the motion (existing contacts'
-        prediction removed) is median-of-3 and low-pass filtered; a slow baseline of it follows what sliding on the
+        prediction removed) is median (MEDIAN_N samples) and low-pass filtered; a slow baseline of it follows what sliding on the
         existing contacts leaves (friction the forward model has not learned yet) while the tool
         slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
         where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
         is the peak of that rise over ``impact_window_s`` from first touch. A touch after which the
         tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction)."""
         st, r, dt = self.st, self.r, self.sim.dt
-        a, b, c = self._f_prev2, self._f_prev1, -float(f @ self.dir)
-        self._f_prev2, self._f_prev1 = b, c
-        # Median of the last 3 samples first: a lone one-step spike (the contact solver's stick-slip
-        # jolt, tens of N) is no impact; then the low-pass.
-        along = max(min(a, b), min(max(a, b), c))
+        # Median of the last MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
+        # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
+        self._f_raw[self._f_k % MEDIAN_N] = -float(f @ self.dir)
+        self._f_k += 1
+        along = sorted(self._f_raw)[MEDIAN_N // 2]
         self._f_filt += (along - self._f_filt) * min(dt / st.force_filter_s, 1.0)
         rise = self._f_filt - self._f_base
         if self.contact_t is None:

@@ -345,7 +345,9 @@ class Trial:
 
         # Contact detection along the motion, with the force predicted for existing contacts removed.
         self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
-        if self.seg_contact_t is None:  # after detection the model of the new mode would skew it
+        # The impact is measured against the existing contacts' prediction as it was at first touch:
+        # after it the tool slows, and a velocity-dependent friction prediction would skew it.
+        if self.seg_contact_t is None and (self.detector is None or not self.detector.touched):
             self._f_before = self._f_corrected - f_meas
         if self.detector is not None and self.detector.step(
                 self.t, float(terms.p.dot(self.seg_dir)), f_meas + self._f_before, self._f_corrected,
