@@ -87,6 +87,19 @@ def pending_intervals(one: Trajectory, belief: prediction.Belief, v2: float, lam
     return region_intervals(one.position, planning_belief(belief, v2 * settle_s, lam), lam, axes)
 
 
+def region_beyond_end(one: Trajectory, belief: prediction.Belief, v2: float, lam: float, axes: np.ndarray,
+                      reach_m: float, settle_s: float = SETTLE_S) -> bool:
+    """Whether the pending contact's region lies ahead past the segment's end, within reach_m [m]
+    along its direction (a contact believed beyond P's end: the late-contact case)."""
+    d = one.position[-1] - one.position[0]
+    n = float(np.linalg.norm(d))
+    if n <= HOLD_M:
+        return False
+    ahead = one.position[-1] + np.outer(np.linspace(0.0, reach_m, 64), d / n)
+    b = planning_belief(belief, v2 * settle_s, lam)
+    return bool(prediction.in_region(prediction.along_motion_axes(ahead, b, axes), b, lam).any())
+
+
 @dataclass(frozen=True)
 class SegmentPlan:
     """What a trial follows on one segment.

@@ -22,6 +22,7 @@ class Policy:
     uses_forward_model = True  # the wrench model's feed-forward and stiffness revision (Sec. 5)
     learns = True              # beliefs and approach velocities are updated after the trial
     initial_alpha = 0.0        # controller activation at the start (1: the transition controller)
+    approaches_past_end = True  # a contact believed past P's end is approached at v2 from P's end
 
     def events_and_intervals(self, one, belief, v2: float, lam: float, axes, T: float, settle_s: float):
         """(retiming events, region intervals, whether alpha follows the plan's windows) of one
@@ -50,6 +51,7 @@ class Framework(Policy):
 
 
 class Reactive(Policy):
+    approaches_past_end = False
     name = "reactive"
     uses_forward_model = learns = False
 
@@ -67,6 +69,7 @@ class Reactive(Policy):
 
 
 class Cautious(Policy):
+    approaches_past_end = False  # (at the approach velocity throughout anyway)
     name = "cautious"
     uses_forward_model = learns = False
     initial_alpha = 1.0  # the transition controller throughout

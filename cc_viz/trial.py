@@ -230,8 +230,17 @@ class Trial:
             return [], [], True
         st = self.settings
         axes = plan.force_axes(self.segments[self.seg_index].waypoint, self.contact_axes)
-        return self.policy.events_and_intervals(one, self.beliefs[pending], self.v_approach[pending], st.lam, axes,
-                                                st.transition_time_s, st.settle_s)
+        events, intervals, follow = self.policy.events_and_intervals(
+            one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s)
+        # The contact this segment ends in is believed past P's end: arrive there at the approach
+        # velocity (the late-contact search goes on at it) instead of stopping and starting again.
+        ends_inside = bool(intervals) and intervals[-1][1] is None
+        if self.policy.approaches_past_end and pending == self.seg_expects and not ends_inside:
+            if plan.region_beyond_end(one, self.beliefs[pending], self.v_approach[pending], st.lam, axes,
+                                      st.late_limit_m, st.settle_s):
+                events = [*events, retiming.Approach(s_c=float(one.s[-1]), v2=self.v_approach[pending],
+                                                     T=st.transition_time_s)]
+        return events, intervals, follow
 
     # ------------------------------------------------------------------ one control step
     def _reference(self) -> tuple[np.ndarray, float, float]:

@@ -179,7 +179,7 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
     """RULE: the next approach velocity [m/s] after a detected contact, from the (v, F) pairs so far
     (this trial's included), written independently of cc_viz.learning: with a trusted line, a
     Newton step with its slope (met at the approach speed) or its inverse (met off it); else Eq. 4 if the contact was met at the approach velocity, else unchanged; lowered if the
-    impact was over the limit; a step of at most 50 %; the safe range; capped where the predicted
+    impact, met at the approach speed, was over the limit; a step of at most 50 %; the safe range; capped where the predicted
     impact would exceed the limit."""
     at_speed = touch is not None and np.isfinite(touch) and abs(touch - v_cmd) <= SAME_SPEED_TOL * v_cmd
     line = None if update_only else trusted_line(vs, fs)
@@ -192,7 +192,7 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
         v = v_cmd + beta * (target - impact)
     else:
         v = v_cmd
-    if impact > limit:
+    if impact > limit and at_speed:  # an impact met faster, off the approach speed, says where, not how fast
         v = min(v, v_cmd * max(target / impact, 1.0 - MAX_STEP_RATIO))
     v = float(np.clip(v, v_cmd * (1.0 - MAX_STEP_RATIO), v_cmd * (1.0 + MAX_STEP_RATIO)))
     v = float(np.clip(v, v_min, v_max))

@@ -123,12 +123,17 @@ def test_a_trial_that_never_meets_its_contact_times_out():
 
 @pytest.mark.parametrize("guess_z, entered", [(-0.04, False), (0.09, True)])
 def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_them(guess_z, entered):
+    # (P here runs on to z = -0.09, so the guess below the table is not past P's end: a contact
+    # believed past P's end is approached at v2 from P's end, see the next test; and T = 0.1 s, so
+    # the blend towards that region has not begun when the table comes.)
     # A confident but wrong guess: 5.5 cm below the table (the table comes early, before the
     # region) or 7.5 cm above it (the path leaves the region without contact and blends back
     # out; the table comes late). Either way the contact is found at default speed, the trial
     # finishes, and the belief moves to where the table really is.
     d = load_task("approach").to_dict()
     d["contact"][0].update(guess_m=[0.45, 0.0, guess_z], std_m=[0.004] * 3)
+    d["segment"][0]["position_m"][2] = -0.09
+    d["controller"]["transition_time_s"] = 0.1  # the blend towards a region 4 cm down starts below the table
     ex = Experiment(task_from_dict(d, "wrong guess"))
     rec = ex.run_trial()
     c = rec.contacts[0]
@@ -146,6 +151,23 @@ def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_th
     before = abs(guess_z - 0.015)
     after = abs(ex.learned.filters["table"].belief.mean[2] - 0.015)
     assert after < 0.05 * before, (before, after)
+
+
+def test_a_contact_believed_past_the_end_of_p_is_approached_at_v2_from_there():
+    # The table moved 4 cm down (belief there, tight): P ends 2 cm above it. The framework reaches
+    # the approach velocity at P's end and searches on at it, never stopping in between.
+    d = load_task("approach").to_dict()
+    d["contact"][0].update(guess_m=[0.45, 0.0, -0.025], std_m=[0.003] * 3)
+    d["segment"][0]["position_m"][2] = 0.035  # P ends 2 cm above the table (and 6 cm above the belief)
+    rec = Experiment(task_from_dict(d, "past the end")).run_trial()
+    c = rec.contacts[0]
+    assert rec.status == "ok" and c.detected and c.surface == "table" and c.entered_region
+    v2 = d["contact"][0]["approach_velocity_mps"]
+    assert c.touch_velocity_mps == pytest.approx(v2, rel=0.1)       # met at the approach velocity
+    s = rec.series
+    past_end = (s["p_cmd"][:, 2] <= 0.0351) & (s["t"] < c.touch_time_s)  # from P's end to first touch
+    assert past_end.sum() > 50                                         # the search past P's end ran
+    assert s["v_plan"][past_end].min() > 0.8 * v2, s["v_plan"][past_end].min()  # never stopped at P's end
 
 
 def approach_with(segment=None, controller=None, **contact):
