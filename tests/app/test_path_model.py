@@ -41,6 +41,9 @@ def test_p_c_drawn_for_tight_beliefs_of_contacts_made_under_force_control():
     ex.run(1)
     for name in ex.task.contact_names:
         ex.learned.filters[name] = prediction.ContactFilter(ex.learned.filters[name].belief.mean, std=[8e-4] * 3)
+        # The slowest approach: the settle widening (v2 x 0.1 s = 0.5 mm) no longer hides the tool's
+        # ~2.4 mm offset from P along the force axes.
+        ex.learned.approach_velocity[name] = ex.task.controller.v_min_mps
     drawn, actual = drawn_and_actual(ex)
     for name, axis in AXIS.items():
         assert name in actual, f"the trial never entered {name}'s region"

@@ -163,3 +163,25 @@ def test_resume_after_trial_2_equals_the_uninterrupted_run(tmp_path, five_trials
     assert resumed.learned.to_dict() == ex.learned.to_dict()
     resumed.run(2)
     assert resumed.trials == five_trials.trials[:4]
+
+
+def test_sticky_surfaces_slide_to_their_contacts_without_false_detections(tmp_path):
+    # Friction 0.5 on table and wall: sliding on both resists with ~5 N, above the 3 N contact
+    # threshold. The forward model's friction prediction (learned while no contact change is
+    # expected) is what keeps that from reading as the next contact later in the run.
+    from cc_viz.scene import SCENES_DIR
+    from cc_viz.task import task_from_dict
+
+    xml = (SCENES_DIR / "table_wall_obstacle.xml").read_text()
+    xml = xml.replace('friction="0.3 0.005 0.0001"', 'friction="0.5 0.005 0.0001"')
+    xml = xml.replace('friction="0.2 0.005 0.0001"', 'friction="0.5 0.005 0.0001"')
+    (tmp_path / "sticky.xml").write_text(xml)
+    d = load_task("three_contacts").to_dict()
+    d["environment"] = str(tmp_path / "sticky.xml")
+    ex = Experiment(task_from_dict(d, "sticky"))
+    ex.run(4)
+    for t in ex.trials:
+        assert t["status"] == "ok", t["status"]
+        for c in t["contacts"]:
+            assert c["detected"] and c["surface"] == c["name"], (t["index"], c["name"], c["surface"])
+            assert c["impact_force_n"] <= 2 * c["target_force_n"] or t["index"] == 1, (t["index"], c["name"])

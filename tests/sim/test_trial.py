@@ -170,6 +170,21 @@ def test_a_contact_believed_past_the_end_of_p_is_approached_at_v2_from_there():
     assert s["v_plan"][past_end].min() > 0.8 * v2, s["v_plan"][past_end].min()  # never stopped at P's end
 
 
+def test_a_contact_made_stays_under_force_control_when_the_next_segment_names_no_axis():
+    # After the table the hold segment lists no force axis: the contact's normal stays under force
+    # control anyway, pressing with Settings.hold_force_n (5 N), not held by position.
+    d = load_task("approach").to_dict()
+    d["segment"][1].update(force_axes=[], force_n=[0.0, 0.0, 0.0], duration_s=1.0)
+    rec = Experiment(task_from_dict(d, "hold without axes")).run_trial()
+    c = rec.contacts[0]
+    assert rec.status == "ok" and c.detected
+    s = rec.series
+    hold = s["t"] > c.time_s + 0.6      # settled: stable contact (0.15 s) and the blend out (0.4 s)
+    fz = s["force"][hold, 2]            # the force the tool applies on the table (down: negative)
+    assert hold.sum() > 300
+    assert abs(fz.mean() + 5.0) < 0.7, fz.mean()
+
+
 def approach_with(segment=None, controller=None, **contact):
     d = load_task("approach").to_dict()
     d["segment"][0].update(segment or {})
