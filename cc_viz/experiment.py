@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import learning, paper_metrics, policies, prediction, scene as scene_mod
+from cc_viz import checks, learning, paper_metrics, policies, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.impact import ImpactModel, update_velocity
@@ -117,6 +117,8 @@ class Experiment:
         self.records: list[TrialRecord] = []  # this process's trials (resumed ones have no record)
         self.trials: list[dict] = []          # every trial's summary entry, resumed ones too
         self.world_shift_m: dict[str, np.ndarray] = {}  # geom -> shift applied so far (task.moves)
+        #: Moves a person made between trials (the app), in order: after_trial, geom, old_m, new_m.
+        self.user_moves: list[dict] = []
 
     def new_trial(self, approach_velocity: dict[str, float] | None = None) -> Trial:
         """Reset the robot and plan the next trial from the current beliefs (run it with .run()).
@@ -165,6 +167,25 @@ class Experiment:
         self.scene = dataclasses.replace(self.scene, model=model)
         self.sim.use_scene(self.scene, data)
         self.world_shift_m[geom] = self.world_shift_m.get(geom, np.zeros(3)) + shift
+
+    def move_geom_to(self, geom: str, position_m) -> dict:
+        """A person moves environment geom ``geom`` to ``position_m`` (3,) [m, world] between trials.
+
+        Recorded as an event (in state and summary; :meth:`from_state` replays it). Nothing the
+        framework learns from is told: its beliefs must find the moved surface. Returns the event.
+        """
+        if geom not in self.scene.env_geoms:
+            raise ValueError(f"no environment geom {geom!r} to move; the scene has {sorted(self.scene.env_geoms)}")
+        old = self.scene.model.geom_pos[self.scene.env_geoms[geom]].copy()
+        new = np.asarray(position_m, dtype=float)
+        self._user_shift(geom, new - old)
+        event = {"after_trial": len(self.trials), "geom": geom, "old_m": old.tolist(), "new_m": new.tolist()}
+        self.user_moves.append(event)
+        return event
+
+    def _user_shift(self, geom: str, shift: np.ndarray) -> None:
+        self.move_geom(geom, shift)
+        self.world_shift_m[geom] = self.world_shift_m[geom] - shift  # not a [[move]]: apply_moves keeps it
 
     def discard_trial(self) -> None:
         """Undo what the trial begun by ``new_trial`` taught online (a failed or abandoned trial)."""
@@ -262,7 +283,8 @@ class Experiment:
         """Everything needed to continue exactly where this left off (JSON-ready)."""
         return {"version": STATE_VERSION, "task": self.task.to_dict(), "controller": self.controller,
                 "velocity_rule": self.velocity_rule, "learned": self.learned.to_dict(),
-                "forward_model": self.forward_model.to_dict(), "trials": list(self.trials)}
+                "forward_model": self.forward_model.to_dict(), "trials": list(self.trials),
+                "user_moves": [dict(m) for m in self.user_moves]}
 
     @classmethod
     def from_state(cls, state: dict, source: str = "state") -> "Experiment":
@@ -278,6 +300,11 @@ class Experiment:
             if not isinstance(trials, list) or [t.get("index") for t in trials] != list(range(1, len(trials) + 1)):
                 raise ValueError("trials: must be the list of trials 1..n")
             ex.trials = list(trials)
+            for m in state.get("user_moves", []):  # the world as the person left it (shifts add up)
+                old, new = (checks.finite_vector(m[k], f"user_moves: {k}", 3) for k in ("old_m", "new_m"))
+                ex._user_shift(str(m["geom"]), new - old)
+                ex.user_moves.append({"after_trial": int(m["after_trial"]), "geom": str(m["geom"]),
+                                      "old_m": old.tolist(), "new_m": new.tolist()})
         except KeyError as exc:
             raise ValueError(f"{source}: missing key {exc}") from exc
         except (TypeError, AttributeError) as exc:
@@ -295,7 +322,7 @@ class Experiment:
             fits[name] = None if fit is None else {"slope": fit.slope, "intercept": fit.intercept, "r2": fit.r2, "n": fit.n}
         return {"task": self.task.name, "controller": self.controller, "seed": self.task.seed,
                 "config": self.task.to_dict(), "learned": self.learned.to_dict(), "fits": fits,
-                "trials": list(self.trials)}
+                "user_moves": [dict(m) for m in self.user_moves], "trials": list(self.trials)}
 
     def trials_csv(self) -> str:
         """One row per trial and contact."""

@@ -43,7 +43,7 @@ from cc_viz import autosave, checks, prediction, rundir, scene as scene_mod
 from cc_viz.experiment import Experiment
 from cc_viz.pacing import MAX_BATCH, Pacer
 from cc_viz.session_commands import (
-    Applied, Command, EditTask, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
+    Applied, Command, EditTask, MoveGeom, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
 )
 from cc_viz.session_views import (  # noqa: F401 (re-exported: the app reads them from here)
     ContactForce, Notice, Row, Snapshot, TrialView, row_of, true_points, view_of_record, view_of_trial,
@@ -68,6 +68,8 @@ FORCE_RANGE_N = (0.5, 100.0)
 BETA_RANGE = (1e-5, 0.1)
 #: Applied commands remembered in :attr:`Session.applied_log`.
 APPLIED_LOG_LEN = 10_000
+#: The longest move of an environment geom a person may make at once [m] (as a task's [[move]]).
+MAX_MOVE_M = 0.5
 
 
 class Refused(ValueError):
@@ -152,6 +154,7 @@ class Session:
             Run: self._do_run, Pause: self._do_pause, Step: self._do_step, SetSpeed: self._do_speed,
             ResetRobot: self._do_reset_robot, ResetLearning: self._do_reset_learning,
             SetController: self._do_controller, SelectTask: self._do_task, EditTask: self._do_edit,
+            MoveGeom: self._do_move,
         }
         self._publish(force=True)
 
@@ -371,6 +374,19 @@ class Session:
             task = _refuse_bad(lambda: with_contact(self._accepted_task, name, **changes))
             return self._accept_edit(task, f"{name}: {what or 'nothing'} set")
 
+    def move_geom(self, geom: str, position_m: Any) -> str:
+        """Move environment geom ``geom`` (one the task's contacts name) to ``position_m`` [m, world]
+        before the next trial; at most MAX_MOVE_M from where it is."""
+        if geom not in self._accepted_task.required_geoms:
+            raise Refused(f"geom {geom!r} cannot be moved; the task's surfaces are {list(self._accepted_task.required_geoms)}")
+        pos = _refuse_bad(checks.finite_vector, position_m, f"{geom}: position", 3)
+        now = self.snapshot().geom_positions[geom]
+        if np.linalg.norm(pos - now) > MAX_MOVE_M:
+            raise Refused(f"{geom}: a move of {np.linalg.norm(pos - now):.3f} m is more than {MAX_MOVE_M} m")
+        if np.array_equal(pos, now):
+            return "unchanged"
+        return self._post_deferrable(MoveGeom(geom, tuple(float(x) for x in pos)), f"{geom} moved")
+
     def _accept_edit(self, task: Task, what: str) -> str:
         if task == self._accepted_task:
             return "unchanged"
@@ -550,6 +566,14 @@ class Session:
             self.experiment.use_task(cmd.task)
             self._params_gen += 1
 
+    def _do_move(self, cmd: MoveGeom) -> None:
+        with self._state_lock:
+            e = self.experiment.move_geom_to(cmd.geom, cmd.position_m)
+            self._params_gen += 1
+            self._save()  # the move is in state.json at once: a resume reproduces it
+        self._notify("info", f"{cmd.geom} moved", f"from ({', '.join(f'{x:.3f}' for x in e['old_m'])}) to "
+                     f"({', '.join(f'{x:.3f}' for x in e['new_m'])}) m before trial {e['after_trial'] + 1}")
+
     def _begin_trial(self) -> None:
         self._apply_pending()
         try:
@@ -667,6 +691,7 @@ class Session:
             wrist_force_n=ex.sim.scene.external_force_world(ex.sim.data),
             contacts=tuple(ContactForce(*c) for c in ex.sim.contact_forces()), trial=view, last_trial=self._last_view,
             scene=ex.scene, rows=tuple(self._rows),
+            geom_positions={g: ex.scene.model.geom_pos[i].copy() for g, i in ex.scene.env_geoms.items()},
             controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,
             run_done=self._run_done, run_total=self._run_total, pending=tuple(k for k, _ in self._pending),
             sim_rate=self._rate, applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir)

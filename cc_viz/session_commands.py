@@ -88,6 +88,15 @@ class EditTask(Command):
 
 
 @dataclass(frozen=True)
+class MoveGeom(Command):
+    """A person moves an environment geom the task names to ``position_m`` [m, world]."""
+
+    geom: str
+    position_m: tuple[float, float, float]
+    kind, deferred = "move", True
+
+
+@dataclass(frozen=True)
 class Applied:
     """One applied command: ``seq`` is its place in the queue (1, 2, ...), ``origin`` the name of
     the thread that posted it. A deferred edit counts as applied when it is queued for the trial's

@@ -86,7 +86,8 @@ class Snapshot:
     contacts: tuple[ContactForce, ...]   # robot-environment contacts of this step
     trial: TrialView | None       # the trial being run
     last_trial: TrialView | None  # the last finished trial (its recorded series, complete)
-    scene: scene_mod.Scene        # the compiled scene of the loaded task (read-only)
+    scene: scene_mod.Scene        # the compiled scene of the loaded task (read-only; a new one after a move)
+    geom_positions: dict[str, np.ndarray]   # environment geom -> its position now, world frame [m]
     rows: tuple[Row, ...]
     controller: str
     paused: bool

@@ -27,6 +27,7 @@ import threading
 import time
 import types
 
+import mujoco
 import numpy as np
 import viser
 
@@ -51,6 +52,7 @@ PATH_DT_S = 0.01
 #: apart from the phase colours of the trace (blue, amber, purple, red).
 CONTACT_COLORS = ((0, 160, 160), (214, 60, 150), (110, 160, 30), (150, 100, 60), (90, 90, 200))
 GUESS_GIZMO_SCALE = 0.08
+ENV_GIZMO_SCALE = 0.15   # larger than a guess's, so the two handles of a surface stay apart
 #: While force arrows are shown these links are drawn see-through: at a tip contact the arrows run
 #: up the tool into the hand (MuJoCo's simulate makes the robot transparent for the same reason).
 SEE_THROUGH_LINKS = ("tool", "panda_hand")
@@ -98,6 +100,15 @@ class PathModel:
         return masks, p_c
 
 
+def env_handle_offset(model, geom: int) -> np.ndarray:
+    """Where a geom's move handle sits relative to its centre [m]: on a box's top, near its corner
+    towards the default camera, away from the tool, the guesses' handles and the robot."""
+    if int(model.geom_type[geom]) == mujoco.mjtGeom.mjGEOM_BOX:  # geom_size: half sizes
+        sx, sy, sz = model.geom_size[geom]
+        return np.array([0.8 * sx, -0.8 * sy, sz])
+    return np.zeros(3)
+
+
 class App:
     """The viser front end of a session. Construct, then :meth:`start`; :meth:`stop` frees the port.
 
@@ -115,6 +126,8 @@ class App:
         self.view: SceneView | None = None
         self.beliefs: dict[str, BeliefOverlay] = {}
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
+        self.env_gizmos: dict[str, viser.TransformControlsHandle] = {}   # geom -> its move handle
+        self._env_dragging: set[str] = set()
         self.path: PathOverlay | None = None
         self.trace: TraceOverlay | None = None
         self.trial_plots: TrialPlots | None = None
@@ -201,6 +214,9 @@ class App:
             self._rebuild(snap)
         params_key = (snap.params_gen, snap.lam, id(snap.task))
         with self.server.atomic():
+            if self.view.scene is not snap.scene:  # an environment geom moved: the scene was recompiled
+                self.view.update_env(snap.scene)
+                self._sync_env_handles(snap)
             self.view.update(types.SimpleNamespace(xpos=snap.xpos, xquat=snap.xquat))
             if self._shown.get("params") != params_key:
                 self._draw_params(snap)
@@ -251,6 +267,17 @@ class App:
             self.gizmos[contact.name] = g
             self._wire_gizmo(contact.name, g)
         gui_mod.build_contacts(self.server, self.session, self.controls, snap, colors)
+        for h in self.env_gizmos.values():
+            h.remove()
+        self.env_gizmos = {}
+        self._env_offset = {g: env_handle_offset(snap.scene.model, snap.scene.env_geoms[g]) for g in snap.task.required_geoms}
+        for geom in snap.task.required_geoms:
+            g = self.server.scene.add_transform_controls(
+                f"/move/{geom}", scale=ENV_GIZMO_SCALE, disable_rotations=True,
+                position=snap.geom_positions[geom] + self._env_offset[geom], depth_test=False, opacity=0.6)
+            self.env_gizmos[geom] = g
+            self._wire_env_gizmo(geom, g)
+        gui_mod.build_environment(self.server, self.session, self.controls, snap)
         with self.controls.plots_trial:
             self.trial_plots = TrialPlots(self.server.gui, {c.name: c.target_force_n for c in snap.task.contacts})
         with self.controls.plots_learning:
@@ -436,6 +463,26 @@ class App:
                 cam.position = np.asarray(cam.position) + delta
                 cam.look_at = look_at
             self._following[cid] = ee.copy()
+
+    # ------------------------------------------------------------------ moving the environment
+    def _wire_env_gizmo(self, geom: str, g: viser.TransformControlsHandle) -> None:
+        @g.on_update
+        async def _(event) -> None:
+            if event.phase != "end":
+                self._env_dragging.add(geom)
+                return
+            self._env_dragging.discard(geom)
+            if event.client is None:
+                return
+            offset = self._env_offset[geom]
+            if gui_mod.act(event, self.session.move_geom, geom, np.asarray(g.position, dtype=float) - offset) is None:
+                g.position = self.session.snapshot().geom_positions[geom] + offset   # refused: back
+
+    def _sync_env_handles(self, snap: Snapshot) -> None:
+        for geom, g in self.env_gizmos.items():
+            if geom not in self._env_dragging and geom in snap.geom_positions:
+                g.position = snap.geom_positions[geom] + self._env_offset[geom]
+        self._on_event_loop(gui_mod.sync_environment, self.controls, snap)
 
     # ------------------------------------------------------------------ dragging a guess
     def _wire_gizmo(self, name: str, g: viser.TransformControlsHandle) -> None:

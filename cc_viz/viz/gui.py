@@ -87,6 +87,8 @@ class Controls:
     results: viser.GuiMarkdownHandle
     contacts_folder: object
     view: "ViewControls | None" = None
+    environment_folder: object = None
+    environment: dict[str, viser.GuiVector3Handle] = field(default_factory=dict)  # geom -> position input
     contacts: dict[str, ContactControls] = field(default_factory=dict)
     plots_trial: object = None     # tab containers for the charts
     plots_learning: object = None
@@ -156,6 +158,7 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
                                     hint="Probability mass of each anticipated-contact region")
         lam = gui.add_markdown(_lam_text(snap.lam))
         contacts_folder = gui.add_folder("Expected contacts")
+        environment_folder = gui.add_folder("Move the environment")
     with tabs.add_tab("Results", viser.Icon.TABLE):
         results = gui.add_markdown("No trials yet.")
     with tabs.add_tab("View", viser.Icon.EYE):
@@ -172,7 +175,8 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
                  step=step, reset_robot=reset_robot, reset_learning=reset_learning, speed=speed,
                  controller=controller, export_json=export_json, export_csv=export_csv, task=task,
                  confidence=confidence, lam=lam, results=results, contacts_folder=contacts_folder,
-                 plots_trial=plots_trial, plots_learning=plots_learning, view=view)
+                 plots_trial=plots_trial, plots_learning=plots_learning, view=view,
+                 environment_folder=environment_folder)
     _wire(server, session, c)
     return c
 
@@ -315,6 +319,31 @@ def build_contacts(server: viser.ViserServer, session: Session, c: Controls, sna
             cc = ContactControls(folder, info, guess, std, force, beta)
             c.contacts[contact.name] = cc
             _wire_contact(session, contact.name, cc)
+
+
+def build_environment(server: viser.ViserServer, session: Session, c: Controls, snap: Snapshot) -> None:
+    """(Re)build one position input per environment geom the task's contacts name."""
+    for h in c.environment.values():
+        h.remove()
+    c.environment.clear()
+    with c.environment_folder:
+        for geom in snap.task.required_geoms:
+            h = server.gui.add_vector3(f"{geom} [m]", tuple(float(x) for x in snap.geom_positions[geom]), step=0.001,
+                                       hint="Where the geom is (its centre); also draggable in the 3D view. "
+                                            "Moves apply before the next trial; the beliefs are not told.")
+            c.environment[geom] = h
+
+            @h.on_update
+            async def _(event, geom=geom, h=h) -> None:
+                def revert():
+                    h.value = tuple(float(x) for x in session.snapshot().geom_positions[geom])
+                act(event, session.move_geom, geom, h.value, revert=revert)
+
+
+def sync_environment(c: Controls, snap: Snapshot) -> None:
+    for geom, h in c.environment.items():
+        if geom in snap.geom_positions:
+            h.value = tuple(float(x) for x in snap.geom_positions[geom])
 
 
 def _wire_contact(session: Session, name: str, cc: ContactControls) -> None:

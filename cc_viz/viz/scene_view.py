@@ -291,6 +291,15 @@ class SceneView:
                 frame.position = xpos[b]
                 frame.wxyz = xquat[b]
 
+    def update_env(self, scene: Scene) -> None:
+        """Place the environment's nodes where ``scene`` (recompiled after a move) has its geoms."""
+        model = scene.model
+        for g in range(model.ngeom):
+            label = model.geom(g).name or f"geom{g}"
+            if model.geom_bodyid[g] == 0 and label in self.env_nodes:
+                self.env_nodes[label].position = model.geom_pos[g].copy()
+        self.scene = scene
+
     def set_see_through(self, links, opacity: float) -> None:
         """Make these links' meshes see-through (opacity < 1), e.g. so force arrows running inside
         the tool and hand stay visible; opacity 1: as drawn (the URDF's opacities)."""

@@ -159,3 +159,36 @@ def test_camera_presets_and_following_the_tool(app, monkeypatch):
                                gui_mod.CAMERA_PRESETS["follow"][0], atol=1e-9)   # same view, moved along
     person_clicks(app.controls.view.cameras["top"], client)                     # another preset: stops following
     assert not app._following
+
+
+def test_moving_the_table_from_the_page_is_met_next_trial_saved_and_resumed(tmp_path):
+    from cc_viz.session import Session
+
+    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
+    try:
+        s, client = a.session, FakeClient()
+        person_clicks(a.controls.run_one, client)
+        assert s.wait_idle(WAIT_S)
+        z1 = s.experiment.trials[-1]["contacts"][0]["true_position_m"][2]
+        old = s.snapshot().geom_positions["table"].copy()
+        new = old + [0.0, 0.0, -0.02]
+        for bad in ((0.0, float("nan"), 0.0), tuple(old + [0.0, 0.0, -0.9])):   # refused, nothing changes
+            person_sets(a.controls.environment["table"], bad, client)
+        assert [t for t, _ in client.notifications] == ["Refused", "Refused"] and s.posted == 1
+        person_sets(a.controls.environment["table"], tuple(new), client)
+        assert s.wait_idle(WAIT_S)
+        np.testing.assert_allclose(s.snapshot().geom_positions["table"], new)
+        assert s.wait_until(lambda _: np.allclose(a.view.env_nodes["table"].position, new)         # redrawn
+                            and np.allclose(a.env_gizmos["table"].position, new + a._env_offset["table"]), WAIT_S)
+        person_clicks(a.controls.run_one, client)
+        assert s.wait_idle(WAIT_S)
+        t2 = s.experiment.trials[-1]["contacts"][0]
+        assert t2["detected"] and t2["true_position_m"][2] == pytest.approx(z1 - 0.02, abs=2e-3)  # met lower
+        event = {"after_trial": 1, "geom": "table", "old_m": old.tolist(), "new_m": new.tolist()}
+        assert s.experiment.summary()["user_moves"] == [event]
+        save_dir = s.snapshot().save_dir
+    finally:
+        a.stop()
+    resumed = Session(task=None, resume=save_dir)   # the saved state reproduces the moved world
+    np.testing.assert_allclose(resumed.snapshot().geom_positions["table"], new)
+    assert resumed.experiment.user_moves == [event]

@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from cc_viz import cli
-from cc_viz.viz import app as app_mod, gui as gui_mod
+from cc_viz.viz import app as app_mod, gui as gui_mod, scene_view
 
 from test_app_browser import ROOT, _save  # noqa: E402 - same directory (rootdir import)
 from test_render import changed  # noqa: E402
@@ -128,3 +128,39 @@ def test_force_arrows_toggled_on_the_page(page, app):
     s.pause(False)
     assert s.wait_idle(TIMEOUT_S)
     assert s.snapshot().rows[-1].status == "ok"
+
+
+def test_dragging_the_table_moves_the_next_trials_contact(page, app):
+    from test_app_browser import _project
+
+    s = app.session
+    s.set_speed(math.inf)
+    s.run(1)                                                # where the table is met before the move
+    assert s.wait_idle(TIMEOUT_S)
+    z_before = s.experiment.trials[-1]["contacts"][0]["true_position_m"][2]
+    old = s.snapshot().geom_positions["table"].copy()
+    handle = old + app._env_offset["table"]
+    cam = _client(app).camera                               # the start-up view: the handle's corner in sight
+    cam.position, cam.look_at = scene_view.CAMERA_POSITION, scene_view.CAMERA_LOOK_AT
+    assert s.wait_until(lambda _: np.allclose(cam.look_at, scene_view.CAMERA_LOOK_AT, atol=1e-3), TIMEOUT_S)
+    time.sleep(2.0)  # software WebGL draws the new view
+    box = page.locator("canvas").first.bounding_box()
+    u, v = _project(cam, box, handle + [0.0, 0.0, 0.12])   # on the handle's z arrow
+    _save("app_move_before.png", page.screenshot())
+    page.mouse.move(u, v)
+    page.mouse.down()
+    for i in range(10):
+        page.mouse.move(u, v + 3 * (i + 1))                 # down
+    page.mouse.up()
+    assert s.wait_until(lambda snap: snap.geom_positions["table"][2] < old[2] - 0.01, TIMEOUT_S)
+    new = s.snapshot().geom_positions["table"]
+    np.testing.assert_allclose(new[:2], old[:2], atol=1e-6)                         # along z only
+    assert s.wait_until(lambda _: np.allclose(app.view.env_nodes["table"].position, new), TIMEOUT_S)
+    page.get_by_role("tab", name="Run").click()
+    page.get_by_role("button", name="Run one trial").click()
+    assert s.wait_until(lambda snap: snap.trial is not None or snap.rows[-1].index > len(s.experiment.trials) - 1,
+                        TIMEOUT_S)
+    assert s.wait_idle(TIMEOUT_S)
+    c = s.experiment.trials[-1]["contacts"][0]
+    assert c["detected"] and c["true_position_m"][2] == pytest.approx(z_before + new[2] - old[2], abs=3e-3)
+    assert s.experiment.user_moves[-1]["new_m"] == new.tolist()
