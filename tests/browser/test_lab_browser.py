@@ -134,6 +134,9 @@ def test_dragging_the_table_moves_the_next_trials_contact(page, app):
     from test_app_browser import _project
 
     s = app.session
+    page.get_by_role("tab", name="View").click()
+    page.get_by_role("button", name="Camera: Top").click()  # a preset ends following the tool
+    assert s.wait_until(lambda _: not app._following, TIMEOUT_S)
     s.set_speed(math.inf)
     s.run(1)                                                # where the table is met before the move
     assert s.wait_idle(TIMEOUT_S)
