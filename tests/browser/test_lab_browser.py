@@ -99,8 +99,13 @@ def test_force_arrows_toggled_on_the_page(page, app):
                         and np.linalg.norm(snap.wrist_force_n) > 5.0, TIMEOUT_S)
     s.pause(True)
     assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S)
-    time.sleep(2.0)  # the paused scene settles (software WebGL)
-    before = _canvas(page)
+    before, t0 = _canvas(page), time.monotonic()
+    while time.monotonic() - t0 < TIMEOUT_S:  # the paused scene settles (camera, trace; seconds in software WebGL)
+        time.sleep(1.0)
+        now = _canvas(page)
+        if changed(before, now).sum() == 0:
+            break
+        before = now
     page.get_by_label("Wrist force arrow").check()
     page.get_by_label("Contact forces and points").check()
     f = app.forces
