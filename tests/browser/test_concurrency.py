@@ -177,8 +177,8 @@ def test_five_clients_steering_at_once(browser, app, caplog):
         assert np.all(np.isfinite(b.mean)) and np.allclose(b.cov, b.cov.T)
         assert np.all(np.linalg.eigvalsh(b.cov) > 0)
     trials = s.experiment.trials
-    # 30 s of simulated time: trial 1 of three_contacts alone takes 16 s, clients reset the robot
-    # (aborting a trial) and switch tasks, so at least two finished trials is what is certain.
+    # 30 s of simulated time, and trial 1 of three_contacts alone takes 16 s (the clients' commands
+    # also stop and restart runs): at least two finished trials is what the time allows for sure.
     assert len(trials) >= 2
     assert [r.index for r in snap.rows] == [t["index"] for t in trials] == list(range(1, len(trials) + 1))
     assert s.wait_until(lambda _: f"{lam:.3f}" in app.controls.lam.content
