@@ -36,7 +36,6 @@ class Detector:
         self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
         self._f_raw = [0.0] * MEDIAN_N         # the last raw samples along the motion [N]
         self._f_k = 0
-        self._v_free = 0.0                     # speed along the motion coming in, before first touch [m/s]
         self._p0: float | None = None          # tool position along the segment at its start [m]
         self._p = self._touch_p = 0.0          # ... now and at first touch [m]
         self._v_recent = np.zeros(TOUCH_LOOKBACK)
@@ -44,6 +43,11 @@ class Detector:
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
         self._above_since: float | None = None   # the force has been above the threshold since [s]
         self._candidate_rejected: str | None = None
+
+    def _v_in(self) -> float:
+        """The speed it comes in with [m/s]: the fastest of the last TOUCH_LOOKBACK steps (taken
+        only when needed: a max over the ring every step would cost more than the rest)."""
+        return float(self._v_recent.max())
 
     @property
     def touched(self) -> bool:
@@ -89,9 +93,8 @@ class Detector:
                 # slow touch may stop the tool before the force reaches the touch level).
                 self._v_recent[self._v_k % TOUCH_LOOKBACK] = v_along
                 self._v_k += 1
-                self._v_free = float(self._v_recent.max())
                 if rise > st.touch_level_n:
-                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = t, self._v_free, rise
+                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = t, self._v_in(), rise
                     self._touch_q = self.sim.measured_joint_angles()
                     self._touch_p = self._p
                 elif in_contact and v_along >= 0.5 * v_path:
@@ -173,7 +176,7 @@ class Detector:
         r.detected, r.time_s = True, t
         if self._touch_q is None:  # the filtered force had not reached the touch level yet
             r.touch_time_s, r.impact_force_n = t, max(self._f_filt - self._f_base, 0.0)
-            r.touch_velocity_mps = self._v_free
+            r.touch_velocity_mps = self._v_in()
             self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
         r.measured_position_m = self.dyn.forward(self._touch_q)[0]  # where it first touched
         r.true_position_m = sim.ee_position()
