@@ -54,6 +54,9 @@ def test_scene_renders_in_chromium(browser, three_scene):
             if (table > 0.03 and content > 0.2) or time.monotonic() - t0 > TIMEOUT_S:
                 break
             time.sleep(0.25)
+        # The table shows first; under load the belief's mesh can come a frame or two later: shoot
+        # the full scene again once it has settled.
+        png, img = shot(canvas, settle_s=2.0)
         ARTIFACTS.mkdir(exist_ok=True)
         (ARTIFACTS / "render.png").write_bytes(png)
         assert content > 0.2, f"only {content:.1%} of the canvas differs from the background"
