@@ -132,12 +132,13 @@ def test_five_clients_steering_at_once(browser, app, caplog):
     t0 = time.monotonic()
     j = 0
     try:
-        while s.snapshot().sim_time_s < SIM_S and time.monotonic() - t0 < DEADLINE_S:
-            j += 1
+        # At least three rounds, the first a pause: on a loaded machine one round can take seconds.
+        while (s.snapshot().sim_time_s < SIM_S or j < 3) and time.monotonic() - t0 < DEADLINE_S:
             if j % 3:
                 runner.get_by_role("button", name="Run one trial").click()
             else:
                 pause_button.click()
+            j += 1
             value = f"{0.8 + 0.001 * (j % 190):.3f}"
             conf_box.fill(value)
             conf_box.press("Enter")
