@@ -132,12 +132,13 @@ def test_five_clients_steering_at_once(browser, app, caplog):
     t0 = time.monotonic()
     j = 0
     try:
-        while s.snapshot().sim_time_s < SIM_S and time.monotonic() - t0 < DEADLINE_S:
-            j += 1
+        # At least three rounds, the first a pause: on a loaded machine one round can take seconds.
+        while (s.snapshot().sim_time_s < SIM_S or j < 3) and time.monotonic() - t0 < DEADLINE_S:
             if j % 3:
                 runner.get_by_role("button", name="Run one trial").click()
             else:
                 pause_button.click()
+            j += 1
             value = f"{0.8 + 0.001 * (j % 190):.3f}"
             conf_box.fill(value)
             conf_box.press("Enter")
@@ -177,7 +178,9 @@ def test_five_clients_steering_at_once(browser, app, caplog):
         assert np.all(np.isfinite(b.mean)) and np.allclose(b.cov, b.cov.T)
         assert np.all(np.linalg.eigvalsh(b.cov) > 0)
     trials = s.experiment.trials
-    assert len(trials) > 3
+    # 30 s of simulated time, and trial 1 of three_contacts alone takes 16 s (the clients' commands
+    # also stop and restart runs): at least two finished trials is what the time allows for sure.
+    assert len(trials) >= 2
     assert [r.index for r in snap.rows] == [t["index"] for t in trials] == list(range(1, len(trials) + 1))
     assert s.wait_until(lambda _: f"{lam:.3f}" in app.controls.lam.content
                         and f"| {len(trials)} |" in app.controls.results.content, 60)
