@@ -248,10 +248,10 @@ class Experiment:
                 impact = v_touch >= learning.MIN_IMPACT_SPEED_RATIO * v_cmd
                 if impact:
                     model.add(v_touch, res.impact_force_n)
-                vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
-                                             c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
-                                             ctrl.v_max_mps, self.velocity_rule)
-                if not impact:
+                    vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
+                                                 c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
+                                                 ctrl.v_max_mps, self.velocity_rule)
+                else:
                     vel = learning.VelocityOutcome(v_cmd, "kept (the tool was at rest when it touched)")
                 entry = {"belief_update": belief.kind, "measurement_std_m": belief.measurement_std_m,
                          "pair": [v_touch, res.impact_force_n] if impact else None}

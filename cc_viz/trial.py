@@ -213,7 +213,6 @@ class Trial:
         self.seg_contact_t: float | None = None
         self._ext_s = self._ext_v = 0.0
         self._ext_started = False
-        self._s_path = 0.0
         self.seg_plan = p = plan.plan_segment(self.p_target.copy(), seg.waypoint, quat_to_matrix(seg.waypoint.quat_wxyz),
                                           self.seg_expects, self._events, self.settings.transition_time_s, self.sim.dt)
         # Read every step: plain attributes, not lookups through the plan.
@@ -254,7 +253,6 @@ class Trial:
             # sample, no interpolation.
             k = min(int(round(tau / timing.dt)), len(timing.t) - 1)
             s, v, a = float(timing.s[k]), float(timing.v[k]), float(timing.a[k])
-            self._s_path = s
         elif self.seg_expects is not None:
             s, v, a = self._extend(tau - timing.t_end)
         else:
