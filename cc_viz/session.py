@@ -478,7 +478,9 @@ class Session:
             return
         try:
             handler = self._handlers[type(cmd)]
-            if cmd.deferred and self._trial is not None:  # it would change the running trial's plan
+            # A deferred command waits for the running trial's end; while earlier ones wait (between
+            # the trials of a run) it queues behind them, or an older edit would overwrite it.
+            if cmd.deferred and (self._trial is not None or self._pending):
                 self._pending.append((cmd.kind, lambda: handler(cmd)))
                 if isinstance(cmd, SelectTask):  # the rest of the run would belong to the old task
                     self._run_total = self._run_done + 1

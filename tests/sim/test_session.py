@@ -98,6 +98,31 @@ def test_edits_during_a_trial_apply_when_it_ends(session):
     assert session.experiment.controller == "reactive" and session.snapshot().pending == ()
 
 
+def test_an_edit_between_the_trials_of_a_run_does_not_jump_the_queue(session, monkeypatch):
+    """An edit made during trial 1 waits for its end; one posted between trials 1 and 2 (while the
+    first still waits) must apply after it, as posted: the last edit wins."""
+    ex = session.experiment
+    learn = ex.learn
+
+    def learn_then_edit(record):
+        learn(record)
+        if len(ex.trials) == 1:
+            session.set_confidence(0.7)   # reaches the queue before trial 2 begins
+    monkeypatch.setattr(ex, "learn", learn_then_edit)
+    session.pause(True)
+    session.run(2)
+    session.pause(True)
+    session.step()
+    assert session.wait_until(lambda s: s.trial is not None, WAIT_S)
+    session.set_confidence(0.8)           # deferred: trial 1 is running
+    session.pause(False)
+    assert session.wait_idle(WAIT_S)
+    assert [e.arg.controller.confidence for e in session.applied_log if e.kind == "edit"] == [0.8, 0.7]
+    assert session.experiment.task.controller.confidence == 0.7
+    assert session.experiment.settings.lam == pytest.approx(prediction.confidence_to_lambda(0.7))
+    assert session.snapshot().pending == ()
+
+
 def test_commands_apply_in_the_order_posted(session):
     values = [0.9, 0.7, 0.85, 0.6, 0.95, 0.75]
     for v in values:
