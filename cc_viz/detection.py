@@ -15,6 +15,10 @@ TOUCH_TRAVEL_M = 0.005  # a "touch" the tool moves on from by this much was none
 TOUCH_LOOKBACK = 150  # steps (ms) before first touch the touch speed is taken from (the settle time)
 BASELINE_S = 0.1  # time constant of the force baseline that first touch is measured against [s]
 MEDIAN_N = 7  # samples (ms) of the running median before the force filter: longer than a solver jolt
+# Samples (ms) of the running median the impact peak is taken from: the contact solver's transient
+# at first touch (2-10 ms, up to 2x the quasi-static peak, seen at random in repeated impacts at
+# one speed) is no part of the force-velocity relation the learning needs; 21 ms removes it.
+IMPACT_MEDIAN_N = 21
 MAX_REJECTED = 20  # a bounded log of refused detections: sliding friction can make many
 
 
@@ -34,7 +38,7 @@ class Detector:
         self.sim, self.dyn, self.st, self.r, self.belief, self.dir = sim, dyn, settings, result, belief, direction
         self.contact_t: float | None = None    # when the contact was detected [s]
         self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
-        self._f_raw = [0.0] * MEDIAN_N         # the last raw samples along the motion [N]
+        self._f_raw = [0.0] * IMPACT_MEDIAN_N  # the last raw samples along the motion [N]
         self._f_k = 0
         self._p0: float | None = None          # tool position along the segment at its start [m]
         self._p = self._touch_p = 0.0          # ... now and at first touch [m]
@@ -77,14 +81,18 @@ class Detector:
         existing contacts leaves (friction the forward model has not learned yet) while the tool
         slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
         where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
-        is the peak of that rise over ``impact_window_s`` from first touch. A touch after which the
+        is the peak over ``impact_window_s`` from first touch of the rise of a longer running
+        median (IMPACT_MEDIAN_N samples: no solver transient). A touch after which the
         tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction)."""
         st, r, dt = self.st, self.r, self.sim.dt
         # Median of the last MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
         # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
-        self._f_raw[self._f_k % MEDIAN_N] = -float(f @ self.dir)
+        k = self._f_k % IMPACT_MEDIAN_N
+        self._f_raw[k] = -float(f @ self.dir)
         self._f_k += 1
-        along = sorted(self._f_raw)[MEDIAN_N // 2]
+        last = self._f_raw[k - MEDIAN_N + 1:k + 1] if k >= MEDIAN_N - 1 else \
+            self._f_raw[k - MEDIAN_N + 1:] + self._f_raw[:k + 1]
+        along = sorted(last)[MEDIAN_N // 2]
         self._f_filt += (along - self._f_filt) * min(dt / st.force_filter_s, 1.0)
         rise = self._f_filt - self._f_base
         if self.contact_t is None:
@@ -94,7 +102,7 @@ class Detector:
                 self._v_recent[self._v_k % TOUCH_LOOKBACK] = v_along
                 self._v_k += 1
                 if rise > st.touch_level_n:
-                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = t, self._v_in(), rise
+                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = t, self._v_in(), self._impact_rise()
                     self._touch_q = self.sim.measured_joint_angles()
                     self._touch_p = self._p
                 elif in_contact and v_along >= 0.5 * v_path:
@@ -105,8 +113,13 @@ class Detector:
                 r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
         if rise > r.peak_force_n:
             r.peak_force_n = rise
-        if self._touch_q is not None and t - r.touch_time_s <= st.impact_window_s:
-            r.impact_force_n = max(r.impact_force_n, rise)
+        # The long median lags by half its length: the window is extended by that much.
+        if self._touch_q is not None and t - r.touch_time_s <= st.impact_window_s + IMPACT_MEDIAN_N // 2 * dt:
+            r.impact_force_n = max(r.impact_force_n, self._impact_rise())
+
+    def _impact_rise(self) -> float:
+        """The rise above the baseline of the IMPACT_MEDIAN_N-sample running median [N]."""
+        return sorted(self._f_raw)[IMPACT_MEDIAN_N // 2] - self._f_base
 
     def _detect(self, t: float, f: np.ndarray, v_path: float, v_along: float, in_contact: bool) -> bool:
         """Contact = a force along the motion above the threshold (debounced) that existing

@@ -152,7 +152,7 @@ MUTANTS = [
            (f"{TT}::test_zigzag_learns_to_skip_the_first_valley",),
            "leaving the region never blends back out"),
     Mutant("impact_not_peak", "cc_viz/detection.py",
-           "            r.impact_force_n = max(r.impact_force_n, rise)\n",
+           "            r.impact_force_n = max(r.impact_force_n, self._impact_rise())\n",
            "            pass\n",
            (f"{TT}::test_impact_pairs_record_the_velocity_each_trial_used", "tests/sim/test_headless.py::test_h2_small_sweep_fits_a_line_and_the_update_rule_slows_down"),
            "the impact force is the rise at first touch, not its peak over the window"),
