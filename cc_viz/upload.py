@@ -1,0 +1,300 @@
+"""A task uploaded from a browser: a stranger's files, checked before anything of them is used.
+
+An upload is a task TOML plus the MJCF environment it names: two uploads one after the other
+(either order; :class:`Pending` holds the first for its page), or one ``.zip`` holding both. A
+TOML whose ``environment`` names a built-in scene (``table.xml``, ...) needs no XML.
+
+What is refused, each with one line naming the file and the problem (:class:`UploadError`):
+
+- a file name that is not a plain name (``../``, ``/abs``, ``a\\b``, a leading dot) or not
+  ``.toml``/``.xml``/``.zip``; a file over :data:`MAX_FILE_BYTES` (a zip over
+  :data:`MAX_ZIP_BYTES`, or a member larger than a file may be: read at most that far);
+- a zip holding folders, other files, or more than one TOML / XML;
+- an ``environment`` that is not a plain ``.xml`` name of the upload or of a built-in scene;
+- an MJCF with a DOCTYPE or ENTITY (no entity expansion), an ``<include>``, any file reference
+  (``file=``, ``fileright=``..., ``meshdir``/``texturedir``/``assetdir``: an upload holds no other
+  files), an element outside :data:`MJCF_ELEMENTS`, or more than :data:`MAX_GEOMS` geoms;
+- a task with more segments, contacts or moves than an upload may have, or any problem
+  ``--task`` would report (``cc_viz.task``), or an environment that does not compile with the robot.
+
+Files are parsed from memory; only after these checks are they written, into a fresh directory
+under the given root (the app's run directory), where the task is validated exactly as a
+``--task`` file. A refused upload's directory is removed; an accepted one stays (its runs resume
+from there). The environment is given to the validator as its absolute path in that directory,
+so no name is ever looked up in the working directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import pathlib
+import re
+import shutil
+import tempfile
+import tomllib
+import xml.etree.ElementTree as ET
+import zipfile
+
+from cc_viz import scene
+from cc_viz.task import Task, TaskError, task_from_dict
+
+MAX_FILE_BYTES = 1_000_000
+MAX_ZIP_BYTES = 2_000_000
+MAX_GEOMS = 100
+#: Bounds on a task's tables (each segment end costs an inverse-kinematics solve to validate).
+MAX_ITEMS = {"segment": 100, "contact": 20, "move": 50}
+#: The MJCF elements an uploaded environment may use: a static world of primitive geoms.
+MJCF_ELEMENTS = frozenset({"mujoco", "worldbody", "frame", "geom", "site", "light", "camera", "default", "asset",
+                           "material"})
+#: Attributes that name other files (MuJoCo's compiler dirs; ``file``, ``fileright``, ... of assets).
+_DIR_ATTRIBUTES = ("meshdir", "texturedir", "assetdir")
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+SUFFIXES = (".toml", ".xml", ".zip")
+
+
+class UploadError(ValueError):
+    """An upload that was refused; ``problems`` has one line per problem (``str()`` joins them)."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+@dataclasses.dataclass(frozen=True)
+class Accepted:
+    """A validated upload: the task, and the directory (under the root) holding its files."""
+
+    task: Task
+    directory: pathlib.Path
+    toml_path: pathlib.Path
+
+
+def builtin_scenes() -> list[str]:
+    """File names of the built-in environments a TOML may name without uploading them."""
+    return sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:g} MB"
+
+
+def check_name(name: object, what: str = "file") -> str | None:
+    """The problem with an uploaded file name, or None: plain names only, nothing to escape with."""
+    if not isinstance(name, str) or not name:
+        return f"{what} has no name"
+    if "/" in name or "\\" in name or name.startswith(("..", ".")) or ":" in name:
+        return f"{what} name {name!r} is refused: give a plain file name (no folders, '../' or absolute paths)"
+    if not _NAME.fullmatch(name):
+        return f"{what} name {name!r} is refused: use letters, digits, '_', '-' and '.' (at most 64)"
+    if not name.lower().endswith(SUFFIXES):
+        where = name if what == "file" else f"{what} {name!r}"
+        return f"{where}: only .toml (the task), .xml (its environment) or .zip (both) can be uploaded"
+    return None
+
+
+def unpack(name: str, content: bytes) -> dict[str, bytes]:
+    """One uploaded file -> the files it holds (a zip's members; else itself), names and sizes checked."""
+    problem = check_name(name)
+    if problem:
+        raise UploadError([problem])
+    limit = MAX_ZIP_BYTES if name.lower().endswith(".zip") else MAX_FILE_BYTES
+    if len(content) > limit:
+        raise UploadError([f"{name}: {len(content):,} bytes; an uploaded {name.rsplit('.', 1)[-1]} file may be at "
+                           f"most {_mb(limit)}"])
+    if not content:
+        raise UploadError([f"{name}: the file is empty"])
+    if not name.lower().endswith(".zip"):
+        return {name: content}
+    return _unzip(name, content)
+
+
+def _unzip(name: str, content: bytes) -> dict[str, bytes]:
+    try:
+        zf = zipfile.ZipFile(io.BytesIO(content))
+        infos = zf.infolist()
+    except (zipfile.BadZipFile, ValueError, OSError) as e:
+        raise UploadError([f"{name}: not a valid zip file ({e})"]) from None
+    files, problems = {}, []
+    for info in infos:
+        if info.is_dir() or info.filename.startswith("__MACOSX/"):  # folders and macOS metadata: nothing to read
+            continue
+        member = f"{name}: {info.filename!r}"
+        problem = check_name(info.filename, f"{name}: member")
+        if problem is None and info.filename.lower().endswith(".zip"):
+            problem = f"{member}: a zip inside the zip is refused"
+        if problem is None and info.file_size > MAX_FILE_BYTES:
+            problem = f"{member}: {info.file_size:,} bytes unpacked; a file may be at most {_mb(MAX_FILE_BYTES)}"
+        if problem:
+            problems.append(problem)
+            continue
+        try:
+            with zf.open(info) as f:
+                data = f.read(MAX_FILE_BYTES + 1)  # never trust the header's size: read at most this far
+        except (zipfile.BadZipFile, RuntimeError, NotImplementedError, OSError, EOFError) as e:
+            problems.append(f"{member}: cannot be read ({e})")
+            continue
+        if len(data) > MAX_FILE_BYTES:
+            problems.append(f"{member}: larger than {_mb(MAX_FILE_BYTES)}")
+        files[info.filename] = data
+    if problems:
+        raise UploadError(problems)
+    if not files:
+        raise UploadError([f"{name}: the zip holds no files; put the task TOML and its environment XML in it"])
+    return files
+
+
+def environment_of(toml: bytes) -> str | None:
+    """The ``environment`` a TOML names, or None when it cannot be read (:func:`accept` says why)."""
+    try:
+        env = tomllib.loads(toml.decode("utf-8")).get("environment")
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None
+    return env if isinstance(env, str) else None
+
+
+def check_mjcf(name: str, content: bytes) -> list[str]:
+    """Problems of an uploaded environment (empty: safe to hand to MuJoCo, which reads no other file)."""
+    try:
+        text = content.decode("utf-8")
+    except UnicodeDecodeError as e:
+        return [f"{name}: not UTF-8 text ({e})"]
+    if re.search(r"<!\s*(DOCTYPE|ENTITY)", text, re.IGNORECASE):
+        return [f"{name}: a DOCTYPE or ENTITY declaration is refused (MJCF needs neither)"]
+    try:
+        root = ET.fromstring(content)  # expat: no external entities fetched; none declared (checked above)
+    except ET.ParseError as e:
+        return [f"{name}: not well-formed XML: {e}"]
+    if root.tag != "mujoco":
+        return [f"{name}: the root element must be <mujoco>, got <{root.tag}>"]
+    problems, others, geoms = [], set(), 0
+    for el in root.iter():
+        tag = el.tag if isinstance(el.tag, str) else "comment"
+        refs = [f'{k}="{v}"' for k, v in el.attrib.items() if k.lower().startswith("file") or k.lower() in _DIR_ATTRIBUTES]
+        if tag == "include":
+            problems.append(f"{name}: <include {' '.join(refs)}> is refused: an upload is one environment file, "
+                            "and no other file is read")
+        elif refs:
+            problems.append(f"{name}: <{tag} {' '.join(refs)}>: file references are refused (an upload holds only the "
+                            "task TOML and this XML; use primitive geoms and rgba colours)")
+        elif tag not in MJCF_ELEMENTS:
+            others.add(tag)
+        geoms += tag == "geom"
+    if others:
+        problems.append(f"{name}: element(s) {sorted(others)} are not allowed in an uploaded environment; allowed: "
+                        f"{sorted(MJCF_ELEMENTS)}")
+    if geoms > MAX_GEOMS:
+        problems.append(f"{name}: {geoms} geoms; an uploaded environment may have at most {MAX_GEOMS}")
+    return problems
+
+
+class Pending:
+    """One page's files waiting for their partner (not thread-safe: one per page, under its lock).
+
+    :meth:`add` returns the complete upload (name -> bytes) to :func:`accept`, or None and a line
+    saying what is held and what to upload next.
+    """
+
+    def __init__(self):
+        self.files: dict[str, bytes] = {}
+
+    def add(self, name: str, content: bytes) -> tuple[dict[str, bytes] | None, str]:
+        try:
+            files = unpack(name, content)
+        except UploadError:
+            self.files = {}
+            raise
+        if name.lower().endswith(".zip"):
+            self.files = {}
+            return files, ""
+        kind = pathlib.PurePath(name).suffix.lower()
+        held = {n: b for n, b in self.files.items() if pathlib.PurePath(n).suffix.lower() != kind}  # a newer one replaces it
+        held[name] = content
+        toml = next((n for n in held if n.lower().endswith(".toml")), None)
+        if toml is None:
+            self.files = held
+            return None, f"{name} is held: now upload the task TOML that names it as its environment"
+        env = environment_of(held[toml])
+        if env is None or env in held or env in builtin_scenes():
+            self.files = {}
+            return {n: b for n, b in held.items() if n == toml or n == env or env is None}, ""
+        self.files = held
+        return None, f"{toml} is held: now upload {env}, the environment it names (or one .zip with both)"
+
+
+def accept(files: dict[str, bytes], root: pathlib.Path) -> Accepted:
+    """Validate an upload (name -> bytes, names already checked by :func:`unpack`) as a ``--task``
+    file, in a fresh directory under ``root``; the directory is removed again if it is refused.
+
+    Raises:
+        UploadError: one line per problem; nothing is left behind.
+    """
+    data, toml_name, env_name = _parse(files)
+    root = pathlib.Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    directory = pathlib.Path(tempfile.mkdtemp(prefix=pathlib.PurePath(toml_name).stem + "-", dir=root))
+    try:
+        return _validate(files, data, toml_name, env_name, directory)
+    except BaseException:
+        shutil.rmtree(directory, ignore_errors=True)
+        raise
+
+
+def _parse(files: dict[str, bytes]) -> tuple[dict, str, str]:
+    """The TOML's data, its name and its environment's name; everything checkable before writing."""
+    tomls = [n for n in files if n.lower().endswith(".toml")]
+    xmls = [n for n in files if n.lower().endswith(".xml")]
+    if len(tomls) != 1 or len(xmls) > 1:
+        raise UploadError([f"an upload is one task TOML and at most one environment XML; got {sorted(files)}"])
+    toml_name = tomls[0]
+    try:
+        data = tomllib.loads(files[toml_name].decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise UploadError([f"{toml_name}: not UTF-8 text ({e})"]) from None
+    except tomllib.TOMLDecodeError as e:
+        raise UploadError([f"{toml_name}: not valid TOML: {e}"]) from None
+    problems = [f"{toml_name}: {key}: at most {n} [[{key}]] tables in an upload, got {len(data[key])}"
+                for key, n in MAX_ITEMS.items() if isinstance(data.get(key), list) and len(data[key]) > n]
+    env = data.get("environment")
+    builtins = builtin_scenes()
+    if not isinstance(env, str) or not env:
+        problems.append(f"{toml_name}: environment: must name the MJCF file (.xml) of the upload, or a built-in "
+                        f"scene {builtins}")
+    elif check_name(env, "environment") or not env.lower().endswith(".xml"):
+        problems.append(f"{toml_name}: environment: {env!r} is refused: name the .xml file of the upload by its plain "
+                        f"name (no folders, '../' or absolute paths), or a built-in scene {builtins}")
+    elif env not in files and env not in builtins:
+        problems.append(f"{toml_name}: environment: {env!r} is neither in the upload nor a built-in scene {builtins}; "
+                        "upload it too (or one .zip with both)")
+    for x in xmls:
+        if x != env:
+            problems.append(f"{x}: not the environment {toml_name} names ({env!r})")
+        else:
+            problems += check_mjcf(x, files[x])
+    if problems:
+        raise UploadError(problems)
+    return data, toml_name, env
+
+
+def _validate(files: dict[str, bytes], data: dict, toml_name: str, env_name: str, directory: pathlib.Path) -> Accepted:
+    for name, content in files.items():
+        with open(directory / name, "xb") as f:  # a fresh directory: exclusive creation, no symlink followed
+            f.write(content)
+    env_path = (directory / env_name) if env_name in files else (scene.SCENES_DIR / env_name)
+    toml_path = directory / toml_name
+    data = dict(data, environment=str(env_path.resolve()))
+    try:
+        task = task_from_dict(data, source=str(toml_path))
+    except TaskError as e:
+        raise UploadError([_relabel(line, toml_name, directory) for line in str(e).splitlines()]) from None
+    try:  # what the session will do when the task is chosen: the world must compile with the robot
+        scene.load_scene(task.environment_path, task.required_geoms)
+    except scene.SceneError as e:
+        raise UploadError([_relabel(str(e).splitlines()[0], toml_name, directory)]) from None
+    return Accepted(task=task, directory=directory, toml_path=toml_path)
+
+
+def _relabel(line: str, toml_name: str, directory: pathlib.Path) -> str:
+    """A validator's line with the upload's own names (not the run directory's paths)."""
+    return line.replace(str(directory.resolve()) + "/", "").replace(str(directory) + "/", "").replace(
+        str(scene.SCENES_DIR) + "/", "")
