@@ -43,7 +43,7 @@ from cc_viz import autosave, checks, prediction, rundir, scene as scene_mod
 from cc_viz.experiment import Experiment
 from cc_viz.pacing import MAX_BATCH, Pacer
 from cc_viz.session_commands import (
-    Applied, Command, EditTask, MoveGeom, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
+    AddTask, Applied, Command, EditTask, MoveGeom, Pause, ResetLearning, ResetRobot, Run, SelectTask, SetController, SetSpeed, Step, Wake,
 )
 from cc_viz.session_views import (  # noqa: F401 (re-exported: the app reads them from here)
     ContactForce, Notice, Row, Snapshot, TrialView, row_of, true_points, view_of_record, view_of_trial,
@@ -70,6 +70,10 @@ BETA_RANGE = (1e-5, 0.1)
 APPLIED_LOG_LEN = 10_000
 #: The longest move of an environment geom a person may make at once [m] (as a task's [[move]]).
 MAX_MOVE_M = 0.5
+#: Uploaded tasks a session keeps offering (each is a directory under ``out/uploads/``).
+MAX_UPLOADED_TASKS = 50
+#: Where uploads are validated and kept, under the session's ``out``.
+UPLOADS_DIR = "uploads"
 
 
 class Refused(ValueError):
@@ -122,7 +126,7 @@ class Session:
         self.seed = seed
         self.publish_period_s = publish_period_s
         self.out = pathlib.Path(out) if out is not None else None
-        self._fixed_tasks: dict[str, Task] = {}  # labels without a task file: the resumed task
+        self._fixed_tasks: dict[str, Task] = {}  # labels loaded as validated tasks: the resumed one, uploads
         resumed, task = self._resolve(task, controller, choices, resume)
         self._init_threading()
 
@@ -154,7 +158,7 @@ class Session:
             Run: self._do_run, Pause: self._do_pause, Step: self._do_step, SetSpeed: self._do_speed,
             ResetRobot: self._do_reset_robot, ResetLearning: self._do_reset_learning,
             SetController: self._do_controller, SelectTask: self._do_task, EditTask: self._do_edit,
-            MoveGeom: self._do_move,
+            MoveGeom: self._do_move, AddTask: lambda cmd: None,  # (applying it publishes the new choices)
         }
         self._publish(force=True)
 
@@ -340,6 +344,29 @@ class Session:
             self._accepted_task = task
             self._task_posts += 1
             return self._post_deferrable(SelectTask(label, task), f"task {label}")
+
+    @property
+    def upload_dir(self) -> pathlib.Path | None:
+        """Where uploaded tasks are validated and kept: ``out/uploads`` (None without ``out``)."""
+        return self.out / UPLOADS_DIR if self.out is not None else None
+
+    def add_task(self, task: Task, path: pathlib.Path) -> str:
+        """Offer a validated task (an upload; ``path`` its stored TOML) to every client as
+        ``"upload: <name>"`` (made unique); returns the label. The loaded task is not changed."""
+        if self.seed is not None:  # like every task file: the command line's seed wins
+            task = _refuse_bad(task_from_dict, dict(task.to_dict(), seed=int(self.seed)), task.source)
+        with self._post_lock:
+            uploaded = [k for k in self.choices if k.startswith("upload: ")]
+            if len(uploaded) >= MAX_UPLOADED_TASKS:
+                raise Refused(f"this session already offers {MAX_UPLOADED_TASKS} uploaded tasks, the most it keeps; "
+                              "restart the app to upload more")
+            base = "upload: " + " ".join(task.name.split())[:40]
+            label = next(x for x in (base if i == 1 else f"{base} ({i})" for i in range(1, len(self.choices) + 2))
+                         if x not in self.choices)
+            self._fixed_tasks[label] = task
+            self.choices = {**self.choices, label: pathlib.Path(path)}  # replaced, never mutated: readers iterate it
+            self._post(AddTask(label))
+        return label
 
     def set_confidence(self, confidence: Any) -> str:
         c = _refuse_bad(checks.finite_in, confidence, "confidence", *CONFIDENCE_RANGE)
@@ -696,7 +723,8 @@ class Session:
             geom_positions={g: ex.scene.model.geom_pos[i].copy() for g, i in ex.scene.env_geoms.items()},
             controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,
             run_done=self._run_done, run_total=self._run_total, pending=tuple(k for k, _ in self._pending),
-            sim_rate=self._rate, applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir)
+            sim_rate=self._rate, applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir,
+            choices=tuple(self.choices))
         with self._snap_lock:
             self._snap = snap
 

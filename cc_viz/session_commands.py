@@ -97,6 +97,14 @@ class MoveGeom(Command):
 
 
 @dataclass(frozen=True)
+class AddTask(Command):
+    """An uploaded task joins the choices under ``label`` (already added: this republishes them)."""
+
+    label: str
+    kind = "add_task"
+
+
+@dataclass(frozen=True)
 class Applied:
     """One applied command: ``seq`` is its place in the queue (1, 2, ...), ``origin`` the name of
     the thread that posted it. A deferred edit counts as applied when it is queued for the trial's

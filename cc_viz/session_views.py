@@ -99,6 +99,7 @@ class Snapshot:
     applied: int                  # commands applied so far (compare with Session.posted)
     sim_time_s: float             # simulated time stepped since the session started, all trials [s]
     save_dir: pathlib.Path | None  # where finished trials are saved (None: not saved)
+    choices: tuple[str, ...] = ()  # the task labels a client may choose (uploads add to them)
 
 
 def row_of(t: dict, controller: str) -> Row:

@@ -234,7 +234,7 @@ class App:
         if now - self._last_status >= 1.0 / STATUS_HZ:
             self._draw_status(snap)
             self._last_status = now
-        sync_key = (snap.speed, snap.controller, snap.task_label, snap.paused, snap.params_gen, snap.lam)
+        sync_key = (snap.speed, snap.controller, snap.task_label, snap.paused, snap.params_gen, snap.lam, snap.choices)
         if self._shown.get("sync") != sync_key:
             self._on_event_loop(gui_mod.sync, self.controls, snap)
             self._shown["sync"] = sync_key
@@ -427,6 +427,7 @@ class App:
         @self.server.on_client_disconnect
         def _(client) -> None:
             self._following.pop(client.client_id, None)
+            self.controls.upload.forget(client.client_id)
 
     def _tool_opacity(self) -> None:
         """Arrows along the tool would hide inside it and the hand: see-through while any is shown."""

@@ -92,6 +92,7 @@ class Controls:
     contacts: dict[str, ContactControls] = field(default_factory=dict)
     plots_trial: object = None     # tab containers for the charts
     plots_learning: object = None
+    upload: object = None          # upload_panel.UploadPanel: "Your own task"
 
 
 #: Camera presets: name -> (position relative to the look-at point [m], look-at point [m]); the
@@ -153,6 +154,9 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
         export_csv = gui.add_button("Download trials.csv", icon=viser.Icon.DOWNLOAD)
     with tabs.add_tab("Task", viser.Icon.SETTINGS):
         task = gui.add_dropdown("Task", tuple(session.choices), initial_value=snap.task_label)
+        from cc_viz.viz.upload_panel import UploadPanel  # (it reports through this module's notify)
+
+        upload = UploadPanel(gui, session)
         confidence = gui.add_slider("Confidence", min=CONFIDENCE_RANGE[0], max=0.999, step=0.001,
                                     initial_value=snap.task.controller.confidence,
                                     hint="Probability mass of each anticipated-contact region")
@@ -176,7 +180,7 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
                  controller=controller, export_json=export_json, export_csv=export_csv, task=task,
                  confidence=confidence, lam=lam, results=results, contacts_folder=contacts_folder,
                  plots_trial=plots_trial, plots_learning=plots_learning, view=view,
-                 environment_folder=environment_folder)
+                 environment_folder=environment_folder, upload=upload)
     _wire(server, session, c)
     return c
 
@@ -369,6 +373,8 @@ def sync(c: Controls, snap: Snapshot) -> None:
     """Make every control show the session's accepted state (another client may have changed it)."""
     c.speed.value = _speed_label(snap.speed)
     c.controller.value = snap.controller
+    if snap.choices and tuple(c.task.options) != snap.choices:  # an upload added a task
+        c.task.options = snap.choices
     c.task.value = snap.task_label
     c.confidence.value = float(snap.task.controller.confidence)
     c.lam.content = _lam_text(snap.lam)
