@@ -25,12 +25,10 @@ MAX_NOTIFICATIONS = 8
 
 
 def help_markdown() -> str:
-    scenes = ", ".join(f"`{s}`" for s in upload.builtin_scenes())
-    return ("Upload a task TOML (fields as in the built-in files) and the MJCF environment it names: one after "
-            f"the other, or both in one `.zip`. A TOML naming a built-in scene ({scenes}) needs no XML. Each file "
-            f"at most {upload.MAX_FILE_BYTES // 1_000_000} MB; the environment holds primitive geoms only (no "
-            "`<include>`, meshes or texture files). It is checked like `--task`; an accepted task joins every "
-            "page's Task list as *upload: name*.")
+    return ("Upload a task TOML and the MJCF environment it names, one after the other or both in one `.zip` "
+            f"(a TOML naming a built-in scene, {' or '.join(upload.builtin_scenes())}, needs no XML). At most "
+            f"{upload.MAX_FILE_BYTES // 1_000_000} MB a file; primitive geoms only, no `<include>` or mesh and "
+            "texture files. Checked like `--task`; an accepted task joins every page's Task list as *upload: name*.")
 
 
 class UploadPanel:

@@ -10,7 +10,7 @@ import zipfile
 import pytest
 import viser
 
-from cc_viz import cli, generate, scene, upload
+from cc_viz import cli, generate, rundir, scene, upload
 from cc_viz.viz import app as app_mod
 
 from test_app import WAIT_S, FakeClient, _wait_frame, person_sets  # noqa: E402 - same directory
@@ -56,8 +56,11 @@ def test_an_accepted_upload_joins_the_task_list_and_runs(app, tmp_path):
     app.session.run(1)
     assert s.wait_idle(WAIT_S)
     assert [r.status for r in s.snapshot().rows] == ["ok"]
-    assert (s.snapshot().save_dir / "state.json").is_file()
-    assert s.snapshot().save_dir.parent == tmp_path / "runs"
+    save_dir = s.snapshot().save_dir
+    assert save_dir == tmp_path / "runs" / "upload__my_zigzag" and (save_dir / "state.json").is_file()
+    resumed, _ = rundir.load_run(save_dir)                        # the run resumes from the kept upload
+    assert resumed.task.environment_path == (scene.SCENES_DIR / "table.xml").resolve()
+    assert resumed.task.name == "my zigzag" and len(resumed.trials) == 1
 
 
 def test_a_task_and_its_environment_uploaded_one_after_the_other(app):
@@ -69,7 +72,15 @@ def test_a_task_and_its_environment_uploaded_one_after_the_other(app):
     assert other.notifications[0][0] == "Upload held" and "now upload the task TOML" in other.notifications[0][1]
     person_uploads(app, page, "generated_3.xml", gen.mjcf.encode())
     assert page.notifications[-1][0] == "Task added"
-    assert app.session._load("upload: generated_3").contacts == gen.task.contacts
+    task = app.session._load("upload: generated_3")
+    assert task.contacts == gen.task.contacts
+    assert task.environment_path.parent.parent == app.session.upload_dir
+    app.session.select_task("upload: generated_3")
+    app.session.run(1)
+    assert app.session.wait_idle(WAIT_S) and [r.status for r in app.session.snapshot().rows] == ["ok"]
+    resumed, _ = rundir.load_run(app.session.snapshot().save_dir)   # its own environment, kept with it
+    assert resumed.task.environment_path == task.environment_path and resumed.scene.env_geoms.keys() == {
+        "table", "platform", "wall", "stop", "floor"}
 
 
 def test_a_refused_upload_is_one_notification_per_problem_and_changes_nothing(app, tmp_path):
@@ -124,3 +135,16 @@ def _zip(members):
         for n, d in members.items():
             zf.writestr(n, d)
     return buf.getvalue()
+
+
+def test_the_session_applies_its_seed_and_keeps_at_most_so_many_uploads(tmp_path, monkeypatch):
+    from cc_viz import session as session_mod
+
+    s = session_mod.Session(task="approach", seed=7, out=tmp_path)
+    a = upload.accept({"mine.toml": MINE}, s.upload_dir)
+    monkeypatch.setattr(session_mod, "MAX_UPLOADED_TASKS", 2)
+    assert [s.add_task(a.task, a.toml_path) for _ in range(2)] == ["upload: my zigzag", "upload: my zigzag (2)"]
+    assert s._load("upload: my zigzag").seed == 7 and a.task.seed == 0    # the command line's seed wins
+    with pytest.raises(session_mod.Refused, match="already offers 2 uploaded tasks"):
+        s.add_task(a.task, a.toml_path)
+    assert len(s.choices) == 5 and s.posted == 2
