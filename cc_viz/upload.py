@@ -170,7 +170,8 @@ def check_mjcf(name: str, content: bytes) -> list[str]:
     problems, others, geoms = [], set(), 0
     for el in root.iter():
         tag = el.tag if isinstance(el.tag, str) else "comment"
-        refs = [f'{k}="{v}"' for k, v in el.attrib.items() if k.lower().startswith("file") or k.lower() in _DIR_ATTRIBUTES]
+        refs = [f'{k}="{v}"' for k, v in el.attrib.items()
+                if k.lower().startswith("file") or k.lower() in _DIR_ATTRIBUTES]
         if tag == "include":
             problems.append(f"{name}: <include {' '.join(refs)}> is refused: an upload is one environment file, "
                             "and no other file is read")
@@ -215,9 +216,10 @@ class Pending:
             self.files = held
             return None, f"{name} is held: now upload the task TOML that names it as its environment"
         env = environment_of(held[toml])
-        if env is None or env in held or env in builtin_scenes():
+        unusable = env is None or check_name(env) is not None or not env.lower().endswith(".xml")
+        if unusable or env in held or env in builtin_scenes():  # complete, or refused by accept(), which says why
             self.files = {}
-            return {n: b for n, b in held.items() if n == toml or n == env or env is None}, ""
+            return {n: b for n, b in held.items() if n == toml or n == env or unusable}, ""
         self.files = held
         return None, f"{toml} is held: now upload {env}, the environment it names (or one .zip with both)"
 
@@ -276,7 +278,8 @@ def _parse(files: dict[str, bytes]) -> tuple[dict, str, str]:
     return data, toml_name, env
 
 
-def _validate(files: dict[str, bytes], data: dict, toml_name: str, env_name: str, directory: pathlib.Path) -> Accepted:
+def _validate(files: dict[str, bytes], data: dict, toml_name: str, env_name: str,
+              directory: pathlib.Path) -> Accepted:
     for name, content in files.items():
         with open(directory / name, "xb") as f:  # a fresh directory: exclusive creation, no symlink followed
             f.write(content)

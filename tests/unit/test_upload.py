@@ -261,6 +261,13 @@ def test_pending_passes_a_builtin_scene_task_alone_and_a_refused_file_clears_it(
     assert p.files == {}
 
 
+def test_pending_hands_a_toml_with_an_unusable_environment_on_to_be_refused(tmp_path):
+    toml = ZIGZAG.replace('environment = "table.xml"', 'environment = "../../etc/passwd.xml"').encode()
+    files, msg = upload.Pending().add("mine.toml", toml)
+    assert files == {"mine.toml": toml} and msg == ""
+    assert "'../../etc/passwd.xml' is refused" in _refused(files, tmp_path)[0]
+
+
 def test_the_limits_are_the_documented_ones():
     assert (upload.MAX_FILE_BYTES, upload.MAX_ZIP_BYTES) == (1_000_000, 2_000_000)
     assert upload.builtin_scenes() == sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
