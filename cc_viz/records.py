@@ -67,6 +67,8 @@ class Recorder:
         "force": (3, "N", "force the tool exerts on the environment (noise-free sensor), world frame"),
         "alpha": (1, "1", "controller activation: 0 default, 1 transition (Eq. 6)"),
         "phase": (1, "-", "phase id (cc_viz.phases)"),
+        "q": (7, "rad", "true joint angles at the start of the step (p is their forward kinematics): what a "
+                        "replay poses the robot from (56 bytes a step; older trials keep every 20th)"),
     }
     INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
 
@@ -75,7 +77,7 @@ class Recorder:
         size = min(n, self.INITIAL_STEPS)
         self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
 
-    def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase) -> None:
+    def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase, q) -> None:
         """One step's values (positional: this runs every step)."""
         k = self.k
         if k >= self.n:
@@ -96,6 +98,7 @@ class Recorder:
         d["force"][k] = force
         d["alpha"][k] = alpha
         d["phase"][k] = phase
+        d["q"][k] = q
         self.k = k + 1
 
     def trimmed(self) -> dict[str, np.ndarray]:

@@ -370,7 +370,7 @@ class Trial:
         dv = xd - self._prev_v
         self.rec.add(self.t, p_ref, terms.p, p_nominal, v_path, v_nominal, math.sqrt(xd.dot(xd)),
                      math.sqrt(dv.dot(dv)) / sim.dt if self.rec.k else 0.0,
-                     -sim.scene.external_force_world(sim.data), alpha, phase)
+                     -sim.scene.external_force_world(sim.data), alpha, phase, q)
         self._prev_v = xd.copy()
         return True
 

@@ -1,0 +1,160 @@
+"""Record a finished trial as a ``.viser`` file and one standalone HTML page that replays it.
+
+The trial is re-drawn frame by frame from its :class:`cc_viz.replay.Tape` on a private viser
+server (port 0, loopback, no clients; stopped at the end) with the app's own drawing code: the
+robot (:class:`SceneView`, posed from the recorded joint angles by forward kinematics), each
+contact's belief region and mean, P with the parts inside the regions and p_c, the tool's trace
+coloured by phase (one new piece per frame, so a file grows linearly with the trial), and each true
+contact point from the moment it was met. Between frames the recording sleeps 1/fps s: the page
+plays the trial in simulated time. viser records only scene messages, not the GUI, so the page
+carries the trial's charts itself: the headless run's figure as an embedded PNG, in a panel over
+the viewer.
+
+``python app.py --headless --record`` writes both files for every trial into the run directory;
+the app's "Record and replay" folder sends them to the browser (:mod:`cc_viz.viz.replay_panel`).
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import io
+import html as html_mod
+import pathlib
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from cc_viz import replay
+from cc_viz.replay import Tape
+from cc_viz.viz.overlays import PHASE_COLORS, BeliefOverlay, PathOverlay
+from cc_viz.viz.scene_view import SceneView, set_default_camera
+
+#: The trace gets one point every this many control steps (10 ms), as in the app.
+TRACE_STRIDE = 10
+TRACE_PX = 3.0
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One trial's recording: ``viser`` (the .viser file's bytes), ``html`` (the standalone page),
+    ``frames`` drawn and the simulated ``duration_s`` they span."""
+
+    stem: str
+    viser: bytes
+    html: str
+    frames: int
+    duration_s: float
+
+    def write(self, directory: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
+        """Write ``<stem>.viser`` and ``<stem>.html`` into ``directory``; returns their paths."""
+        from cc_viz.rundir import write_atomic
+
+        directory = pathlib.Path(directory)
+        vpath, hpath = directory / f"{self.stem}.viser", directory / f"{self.stem}.html"
+        tmp = vpath.with_name(vpath.name + ".tmp")
+        tmp.write_bytes(self.viser)
+        tmp.replace(vpath)
+        write_atomic(hpath, self.html)
+        return vpath, hpath
+
+
+def record(tape: Tape, scene, *, fps: float = replay.DEFAULT_FPS, low_poly: bool = True) -> Recording:
+    """Draw ``tape`` on its compiled ``scene`` into a recording.
+
+    Args:
+        low_poly: the Panda's collision meshes (a page of ~1.3 MB) instead of the visual ones.
+
+    Raises:
+        ValueError: the trial cannot be replayed (no joint angles, say), naming what is missing.
+    """
+    tape.check()
+    with contextlib.redirect_stdout(io.StringIO()):  # viser's banner and "stopped" line: not for a batch run's output
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        try:
+            frames = _draw(server, tape, scene, fps, low_poly)
+        finally:
+            server.stop()
+    data, n = frames
+    return Recording(stem=replay.file_stem(tape.task.name, tape.index), viser=data,
+                     html=standalone_html(data, charts_html(tape)), frames=n, duration_s=tape.duration_s)
+
+
+def _draw(server: viser.ViserServer, tape: Tape, scene, fps: float, low_poly: bool) -> tuple[bytes, int]:
+    from cc_viz.viz.app import PathModel, contact_colors  # app imports this module's users
+
+    names = tape.task.contact_names
+    colors = contact_colors(len(names))
+    view = SceneView(server, scene, low_poly=low_poly)
+    beliefs = {n: BeliefOverlay(server, f"/beliefs/{n}", c) for n, c in zip(names, colors)}
+    for n in names:
+        if n in tape.beliefs:
+            b = tape.beliefs[n]
+            beliefs[n].set_from_covariance(b.mean, b.cov, tape.lam)
+    if all(n in tape.beliefs for n in names):
+        path = PathModel(tape.task)
+        masks, p_c = path.regions(tape.beliefs, tape.lam, names, tape.approach_velocity)
+        PathOverlay(server, "/path").set_path(path.points, masks, colors, p_c)
+    kin = replay.Kinematics(scene)
+    s = tape.series
+    steps = replay.frame_steps(s["t"], fps)
+    serializer = server.get_scene_serializer()
+    set_default_camera(server)  # again, as recorded messages: the page ignores the snapshot's initial camera
+    shown_points: set[str] = set()
+    last = 0
+    for i, k in enumerate(steps):
+        if i:
+            serializer.insert_sleep(float(s["t"][k] - s["t"][steps[i - 1]]))
+        view.update(kin.pose(s["q"][k]))
+        last = _trace_piece(server, s, last, int(k), i)
+        for name, (t_hit, p) in tape.detected.items():
+            if name not in shown_points and name in beliefs and s["t"][k] >= t_hit:
+                beliefs[name].add_true_point(p)
+                shown_points.add(name)
+    return serializer.serialize(), len(steps)
+
+
+def _trace_piece(server: viser.ViserServer, s: dict, start: int, k: int, i: int) -> int:
+    """The trace from step ``start`` to ``k`` as one new node; returns where the next piece starts."""
+    idx = np.arange(start, k + 1, TRACE_STRIDE)
+    if len(idx) == 0 or idx[-1] != k:
+        idx = np.append(idx, k)
+    if len(idx) < 2:
+        return start
+    pts = s["p"][idx].astype(np.float32)
+    ph = s["phase"][idx[1:]].astype(int)
+    rgb = PHASE_COLORS[np.clip(ph, 0, len(PHASE_COLORS) - 1)]
+    server.scene.add_line_segments(f"/trace/{i:05d}", np.stack([pts[:-1], pts[1:]], axis=1),
+                                   np.repeat(rgb[:, None, :], 2, axis=1), thickness=TRACE_PX,
+                                   thickness_units="screen")
+    return k
+
+
+def charts_html(tape: Tape) -> str:
+    """The panel of the trial's charts (an embedded PNG) and a line about the trial."""
+    png = base64.b64encode(replay.chart_png(tape)).decode("ascii")
+    title = html_mod.escape(f"cc-viz replay: {tape.task.name}, trial {tape.index} ({tape.status}, "
+                            f"{tape.duration_s:.2f} s)")
+    return (
+        '<details id="cc-viz-charts" open style="position:fixed;right:8px;top:8px;z-index:1000;'
+        'width:min(340px,40vw);max-height:calc(100vh - 80px);overflow:auto;background:rgba(255,255,255,0.92);'
+        'border:1px solid #ccc;border-radius:6px;padding:4px 8px;font:13px sans-serif">'
+        f'<summary style="cursor:pointer"><b>{title}</b></summary>'
+        '<div>Charts of this trial (speed, acceleration, force, controller activation); the 3-D view '
+        'plays the trial in simulated time (robot, beliefs, regions on P, p_c, trace by phase).</div>'
+        f'<img id="cc-viz-chart" alt="charts of the trial" style="width:100%" src="data:image/png;base64,{png}">'
+        '</details>')
+
+
+def standalone_html(viser_bytes: bytes, extra_body: str = "") -> str:
+    """viser's self-contained client page playing ``viser_bytes`` (what ``StateSerializer.as_html``
+    builds, which cannot be used here: it serializes again, and a serializer serializes once),
+    with ``extra_body`` added at the end of the body."""
+    client = (pathlib.Path(viser.__file__).parent / "client" / "build" / "index.html").read_text()
+    b64 = base64.b64encode(viser_bytes).decode("ascii")
+    inject = f'<script>window.__VISER_EMBED_DATA__="{b64}";window.__VISER_EMBED_CONFIG__={{darkMode:false}};</script>'
+    head = client.index("</head>")
+    page = client[:head] + inject + client[head:]
+    body = page.rindex("</body>")
+    return page[:body] + extra_body + page[body:]
