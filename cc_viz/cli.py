@@ -71,6 +71,9 @@ class Args:
     """App: port (0 picks a free one)."""
     low_poly: bool = False
     """App: draw the Panda with its low-poly collision meshes."""
+    record: bool = False
+    """Headless: also write every trial as a replay into the run directory, <task>-trial-NNN.viser and
+    <task>-trial-NNN.html (a standalone page that plays the trial with its charts; no server needed)."""
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -82,6 +85,10 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line: the browser app, or with --headless/--experiment a batch run. Returns
     the exit status (the ``cc-viz`` entry point and ``python -m cc_viz`` exit with it)."""
     args = parse(argv)
+    if args.record and (not args.headless or args.experiment or args.seeds is not None or args.sweep):
+        print("cc-viz: error: --record writes the replays of a --headless run of trials (not of --experiment or a "
+              "sweep; in the app, use the Record and replay folder)", file=sys.stderr)
+        return 2
     if args.write_generated is not None or args.generated is not None:
         args = generated(args)
         if args is None or isinstance(args, int):

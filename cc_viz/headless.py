@@ -16,7 +16,7 @@ import pathlib
 import signal
 import sys
 
-from cc_viz import paper
+from cc_viz import paper, replay
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
@@ -51,7 +51,7 @@ def main(args: Args) -> int:
             out = args.out or pathlib.Path("runs") / f"{task.name}-{args.controller}"
     except (TaskError, SceneError, ValueError) as exc:
         return _fail(str(exc))
-    return run_trials(ex, requested, out)
+    return run_trials(ex, requested, out, record=args.record)
 
 
 def resume(args: Args) -> tuple[Experiment, int]:
@@ -63,8 +63,9 @@ def resume(args: Args) -> tuple[Experiment, int]:
     return ex, requested
 
 
-def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
-    """Trials with learning until ``requested`` are done; outputs rewritten after each trial."""
+def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False) -> int:
+    """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
+    with ``record`` each trial's replay files, :func:`write_recording`)."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -75,8 +76,11 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
     previous = signal.signal(signal.SIGTERM, raise_interrupt)
     try:
         for i in range(start, requested):
+            planned = replay.beliefs_of(ex) if record else None  # what the trial plans with, before it learns
             rec = ex.run_trial()
             write_run(ex, out, requested)
+            if record:
+                write_recording(ex, rec, i + 1, planned, out)
             _progress(i + 1 - start, requested - start, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
     except KeyboardInterrupt:
         ex.discard_trial()  # the state saved is the last completed trial's, not half of the next
@@ -93,6 +97,20 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path) -> int:
         print(f"wrote {path}")
     print(f"wrote {out / 'summary.json'}, {out / 'trials.csv'} and {out / STATE_FILE}")
     return 0
+
+
+def write_recording(ex: Experiment, rec, index: int, planned, out: pathlib.Path) -> list[pathlib.Path]:
+    """Trial ``index``'s replay files into ``out`` (``cc_viz.viz.record``, imported only here: the
+    recording draws with the app's scene code on a private viser server). A recording that fails
+    is one warning line; the run and its other outputs go on."""
+    try:
+        from cc_viz.viz import record as record_mod
+
+        recording = record_mod.record(replay.tape_of(ex, rec, index, *planned), ex.scene)
+        return list(recording.write(out))
+    except Exception as exc:  # noqa: BLE001 - a replay is an extra: it must not cost the run
+        print(f"\ncc-viz: warning: trial {index}: no recording written ({type(exc).__name__}: {exc})", file=sys.stderr)
+        return []
 
 
 def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:

@@ -37,6 +37,7 @@ from cc_viz.task import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay
 from cc_viz.viz.plots import LearningPlots, TrialPlots
+from cc_viz.viz.replay_panel import ReplayPanel
 from cc_viz.viz.scene_view import SceneView
 
 log = logging.getLogger(__name__)
@@ -150,6 +151,7 @@ class App:
         self.forces = ForceOverlay(server, "/forces")
         self._following: dict[int, np.ndarray] = {}   # client id -> tool position last followed [m]
         self._wire_view(self.controls.view)
+        self.replay = ReplayPanel(self)
         self.frame()  # draw the first state before anyone connects
 
     # ------------------------------------------------------------------ lifecycle
@@ -213,11 +215,13 @@ class App:
         if self._shown.get("task_gen") != snap.task_gen:
             self._rebuild(snap)
         params_key = (snap.params_gen, snap.lam, id(snap.task))
+        replaying = self.replay.frame(snap)  # True: the replay poses the robot, not the snapshot
         with self.server.atomic():
             if self.view.scene is not snap.scene:  # an environment geom moved: the scene was recompiled
                 self.view.update_env(snap.scene)
                 self._sync_env_handles(snap)
-            self.view.update(types.SimpleNamespace(xpos=snap.xpos, xquat=snap.xquat))
+            if not replaying:
+                self.view.update(types.SimpleNamespace(xpos=snap.xpos, xquat=snap.xquat))
             if self._shown.get("params") != params_key:
                 self._draw_params(snap)
                 self._shown["params"] = params_key

@@ -158,3 +158,16 @@ def standalone_html(viser_bytes: bytes, extra_body: str = "") -> str:
     page = client[:head] + inject + client[head:]
     body = page.rindex("</body>")
     return page[:body] + extra_body + page[body:]
+
+
+def read_viser(data: bytes) -> dict:
+    """The metadata of a ``.viser`` file: ``durationSeconds``, ``messages`` ((time [s], message
+    dict) in order), ``viserVersion`` (the format ``StateSerializer.serialize`` writes: an 8-byte
+    size, then zstd of an 8-byte msgpack length, the msgpack and the binary buffers)."""
+    import msgspec
+    import zstandard
+
+    size = int.from_bytes(data[:8], "little")
+    inner = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=size)
+    n = int.from_bytes(inner[:8], "little")
+    return msgspec.msgpack.decode(inner[8:8 + n])
