@@ -148,8 +148,8 @@ class ReplayPanel:
                 del self._planned[old]
         last = snap.last_trial
         if last is not self._last:
-            self._last = last
             self._show_last(last)
+            self._last = last
         if self._restore and last is not None and snap.trial is None:
             self._draw(last, float("inf"), snap)
         self._restore = False

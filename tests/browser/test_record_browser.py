@@ -1,0 +1,123 @@
+"""Issue 16 item 3 in Chromium: the replay slider moves the robot in the app; a recording downloaded
+from the page opens from file:// in a fresh page with the app stopped, and its robot moves."""
+
+import io
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cc_viz import cli, replay
+from cc_viz.viz import app as app_mod
+
+from test_render import changed  # noqa: E402 - same directory (rootdir import)
+
+TIMEOUT_S = 90.0
+B = "robot/panda_link7"
+
+
+@pytest.fixture(scope="module")
+def app():
+    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a.stopped = False
+    yield a
+    if not a.stopped:
+        a.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser, app):
+    pg = browser.new_page(viewport={"width": 1280, "height": 720}, accept_downloads=True)
+    pg.goto(f"http://127.0.0.1:{app.port}")
+    pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
+    assert app.session.wait_until(lambda s: len(app.server.get_clients()) == 1, TIMEOUT_S)
+    for close in pg.locator(".mantine-Notification-root button").all():  # the software-WebGL notice
+        close.click()
+    pg.get_by_role("button", name="Run one trial").click()
+    assert app.session.wait_until(lambda s: s.last_trial is not None and app.replay._last is s.last_trial
+                                  and s.trial is None, TIMEOUT_S)
+    yield pg
+    pg.close()
+
+
+def _canvas(page) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())).convert("RGB"))
+
+
+def _number_box(page, label):
+    slider = page.locator(f'label:text-is("{label}")').get_attribute("for")
+    return page.locator(f'[id="{slider}"]').locator("xpath=../..").locator("input:not([type=hidden])")
+
+
+def _hand(app) -> np.ndarray:
+    return np.asarray(app.view.body_nodes[B].position, dtype=float)
+
+
+def _settled(page, timeout_s=TIMEOUT_S) -> np.ndarray:
+    """The canvas once two screenshots 0.5 s apart agree (software rendering takes its time)."""
+    deadline = time.monotonic() + timeout_s
+    prev = _canvas(page)
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        cur = _canvas(page)
+        if changed(prev, cur).sum() < 50:
+            return cur
+        prev = cur
+    raise AssertionError("the canvas never settled")
+
+
+def test_the_replay_slider_moves_the_robot_in_the_app(page, app):
+    last = app.session.snapshot().last_trial
+    kin = replay.Kinematics(app.session.snapshot().scene)
+    b = list(app.view.body_nodes).index(B)
+    images = []
+    for t in (0.2, 1.8):
+        box = _number_box(page, "Replay time [s]")
+        box.fill(str(t))
+        box.press("Enter")
+        want = kin.pose(last.series["q"][replay.step_at(last.series["t"], t)]).xpos[app.view.body_ids[b]]
+        assert app.session.wait_until(lambda s: np.allclose(_hand(app), want, atol=1e-9), TIMEOUT_S)
+        images.append(_settled(page))
+    assert changed(*images).sum() > 2000                       # the arm moved on the page
+    page.get_by_role("button", name="Back to live").click()
+    live = app.session.snapshot().xpos[app.view.body_ids[b]]
+    assert app.session.wait_until(lambda s: np.allclose(_hand(app), live, atol=1e-9), TIMEOUT_S)
+
+
+def test_a_downloaded_replay_plays_from_file_with_no_server(page, app, browser, tmp_path):
+    with page.expect_download(timeout=TIMEOUT_S * 1000) as info:
+        page.get_by_role("button", name="Download last trial (.html)").click()
+    download = info.value
+    assert download.suggested_filename == "approach-trial-001.html"
+    path = tmp_path / download.suggested_filename
+    download.save_as(path)
+    port = app.port
+    app.stop()
+    app.stopped = True
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=1.0).close()   # no server left
+
+    ctx = browser.new_context(viewport={"width": 1000, "height": 700})
+    fresh = ctx.new_page()
+    requests = []
+    fresh.on("request", lambda r: requests.append(r.url))
+    try:
+        fresh.goto(path.as_uri())
+        fresh.locator("#cc-viz-chart").wait_for(timeout=TIMEOUT_S * 1000)   # the charts travel with the page
+        time_box = fresh.locator("input.mantine-NumberInput-input").first
+        time_box.wait_for(timeout=TIMEOUT_S * 1000)
+        fresh.locator("#cc-viz-charts summary").click()           # fold the charts away from the view
+        fresh.locator("button.mantine-ActionIcon-root:not([aria-label])").first.click()   # the player's pause
+        images = []
+        for t in ("0.2", "2.0"):
+            time_box.fill(t)
+            time_box.press("Enter")
+            images.append(_settled(fresh))
+        assert changed(*images).sum() > 2000                     # the robot moved between the two times
+        assert (images[0] != images[0][0, 0]).any(axis=-1).sum() > 10000   # a scene was drawn at all
+        assert all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests
+    finally:
+        ctx.close()
