@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return sweep.main(args)
     if args.headless or args.experiment:
-        from cc_viz import headless  # imported late: the headless path never loads viser
+        from cc_viz import headless  # imported late: the headless path loads viser only for --record
 
         return headless.main(args)
     from cc_viz.viz import app
