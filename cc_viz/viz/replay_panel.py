@@ -24,6 +24,12 @@ from cc_viz import replay
 from cc_viz.session import Snapshot
 from cc_viz.viz import gui as gui_mod
 
+
+def app_colors(n: int):
+    from cc_viz.viz.app import contact_colors  # the app imports this module
+
+    return contact_colors(n)
+
 log = logging.getLogger(__name__)
 
 #: A detected contact's true point is shown from the first step whose tool position is this close.
@@ -150,8 +156,10 @@ class ReplayPanel:
         if last is not self._last:
             self._show_last(last)
             self._last = last
-        if self._restore and last is not None and snap.trial is None:
-            self._draw(last, float("inf"), snap)
+        if self._restore:
+            self.app._shown.pop("params", None)   # the app redraws the live beliefs and regions
+            if last is not None and snap.trial is None:
+                self._draw(last, float("inf"), snap)
         self._restore = False
         if self.time_s is None:
             return False
@@ -181,6 +189,8 @@ class ReplayPanel:
         key = (id(last), k)
         if key == self._drawn:
             return
+        if self._drawn is None and np.isfinite(time_s):
+            self._draw_planned(last, snap)
         if self._kin is None or self._kin.scene.model is not snap.scene.model:
             self._kin = replay.Kinematics(snap.scene)
         pose = self._kin.pose(s["q"][k])
@@ -192,3 +202,17 @@ class ReplayPanel:
             trace.append(s["p"][i], int(s["phase"][i]))
         trace.flush()
         self._drawn = key if np.isfinite(time_s) else None
+
+    def _draw_planned(self, last, snap: Snapshot) -> None:
+        """The beliefs, regions on P and p_c the replayed trial planned with (when they were seen)."""
+        if last.index not in self._planned:
+            return
+        task, beliefs, velocity, lam = self._planned[last.index]
+        app = self.app
+        names = [n for n in task.contact_names if n in beliefs and n in app.beliefs]
+        if names != list(snap.task.contact_names):   # another task's contacts: leave the live drawing
+            return
+        for n in names:
+            app.beliefs[n].set_from_covariance(beliefs[n].mean, beliefs[n].cov, lam)
+        masks, p_c = app._path_model.regions(beliefs, lam, names, velocity)
+        app.path.set_path(app._path_model.points, masks, app_colors(len(names)), p_c)

@@ -58,8 +58,13 @@ def test_the_slider_poses_the_robot_from_the_recorded_joint_angles_and_back_to_l
         assert np.linalg.norm(want - live) > 0.02          # not where the live robot is
         assert app.session.wait_until(lambda s: len(app.trace) == k // 10 + 1 + (k % 10 > 0), WAIT_S)
     assert panel.back.visible
+    planned, learned = panel._planned[1][1]["table"].mean, snap.beliefs["table"].mean
+    assert np.linalg.norm(planned - learned) > 1e-3            # trial 1 learned: the two differ
+    region = app.beliefs["table"].ellipsoid
+    assert app.session.wait_until(lambda s: np.allclose(region.position, planned), WAIT_S)  # what it planned with
     click(panel.back, client)
     assert app.session.wait_until(lambda s: np.allclose(hand_position(app), live, atol=1e-9), WAIT_S)
+    assert app.session.wait_until(lambda s: np.allclose(region.position, learned), WAIT_S)   # live again
     assert panel.time_s is None and not panel.back.visible
     assert client.notifications == []
 
