@@ -59,6 +59,7 @@ class ReplayPanel:
                                                  hint="viser's recording file of the trial's scene")
         self.time_s: float | None = None
         self._planned: dict[int, tuple] = {}    # trial index -> (task, beliefs, approach velocity, lam)
+        self._running: int | None = None        # the trial running in the last frame
         self._last = None                       # the TrialView shown in the folder
         self._kin: replay.Kinematics | None = None
         self._drawn = None
@@ -132,8 +133,9 @@ class ReplayPanel:
         last = snap.last_trial
         if last is None:
             return None
-        task, beliefs, velocity, lam = self._planned.get(
-            last.index, (snap.task, snap.beliefs, snap.approach_velocity, snap.lam))  # unseen: the learned ones
+        task, beliefs, velocity, lam = self._planned.get(last.index, (None,) * 4)
+        if task is None or task.contact_names != snap.task.contact_names:   # unseen: the learned ones
+            task, beliefs, velocity, lam = snap.task, snap.beliefs, snap.approach_velocity, snap.lam
         row = next((r for r in snap.rows if r.index == last.index), None)
         s = last.series
         detected = {}
@@ -148,10 +150,11 @@ class ReplayPanel:
     def frame(self, snap: Snapshot) -> bool:
         """Keep the folder in step with the session; draw the replay. True: the robot shows the
         replay (the app must not pose it from the snapshot)."""
-        if snap.trial is not None and snap.trial.index not in self._planned:
-            self._planned[snap.trial.index] = (snap.task, dict(snap.beliefs), dict(snap.approach_velocity), snap.lam)
-            for old in [i for i in self._planned if i < snap.trial.index - 1]:
-                del self._planned[old]
+        running = snap.trial.index if snap.trial is not None else None
+        if running is not None and running != self._running:  # a trial starts (numbers restart after a reset)
+            self._planned = {**{i: v for i, v in self._planned.items() if i == running - 1},
+                             running: (snap.task, dict(snap.beliefs), dict(snap.approach_velocity), snap.lam)}
+        self._running = running
         last = snap.last_trial
         if last is not self._last:
             self._show_last(last)
