@@ -121,3 +121,14 @@ def test_a_failing_recording_is_one_warning_and_the_run_goes_on(tmp_path, capsys
 def test_record_outside_a_headless_run_of_trials_is_refused(extra, capsys):
     assert cli.main(["--record", *extra]) == 2
     assert "--record" in capsys.readouterr().err
+
+
+def test_the_committed_example_replay_is_small_and_standalone():
+    import pathlib
+
+    page = pathlib.Path(__file__).resolve().parents[2] / "static" / "replay_approach_trial1.html"
+    assert page.stat().st_size < 3_000_000
+    text = page.read_text()
+    data = base64.b64decode(re.search(r'window.__VISER_EMBED_DATA__="([A-Za-z0-9+/=]+)"', text).group(1))
+    assert record.read_viser(data)["durationSeconds"] > 1.0
+    assert "approach, trial 1" in text and 'id="cc-viz-chart"' in text
