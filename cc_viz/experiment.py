@@ -8,18 +8,17 @@ distinct velocities, else the update rule Delta v = beta (F_d - F_m)).
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import json
 import logging
 from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz import checks, learning, paper_metrics, policies, prediction, scene as scene_mod
+from cc_viz import checks, learning, policies, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
+from cc_viz.history import ContactOutcome, TrialEntry, trials_csv
 from cc_viz.impact import ImpactModel, update_velocity
 from cc_viz.sim import Simulator
 from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
@@ -115,7 +114,7 @@ class Experiment:
         self.forward_model = ForwardModel()
         self._forward_model_before: dict | None = None
         self.records: list[TrialRecord] = []  # this process's trials (resumed ones have no record)
-        self.trials: list[dict] = []          # every trial's summary entry, resumed ones too
+        self.trials: list[TrialEntry] = []    # every trial's entry, resumed ones too
         self.world_shift_m: dict[str, np.ndarray] = {}  # geom -> shift applied so far (task.moves)
         #: Moves a person made between trials (the app), in order: after_trial, geom, old_m, new_m.
         self.user_moves: list[dict] = []
@@ -222,13 +221,13 @@ class Experiment:
         else:
             self._forward_model_before = None
         outcomes = self._learn_contacts(record) if policies.policy(self.controller).learns and ok else {}  # aborted too
-        self.trials.append(trial_dict(index, record, self.task, outcomes))
+        self.trials.append(TrialEntry.of(index, record, self.task, outcomes))
         self.records.append(record)
         if len(self.records) > KEEP_FULL_SERIES + 1:  # keep the first trial's and the latest in full
             old = self.records[-KEEP_FULL_SERIES - 1]
             old.series = {k: v[::THIN_OLD_SERIES].copy() for k, v in old.series.items()}  # a view would keep it all
 
-    def _learn_contacts(self, record: TrialRecord) -> dict[str, dict]:
+    def _learn_contacts(self, record: TrialRecord) -> dict[str, ContactOutcome]:
         """Apply the learning rules to every contact of a trial; what was done, per contact."""
         ctrl, lam = self.task.controller, self.task.lam
         failed = record.status != "ok"
@@ -238,7 +237,7 @@ class Experiment:
             c = self.task.contact(res.name)
             f, model = self.learned.filters[c.name], self.learned.impact[c.name]
             v_cmd = self.learned.approach_velocity[c.name]
-            entry: dict = {}
+            measured: dict = {}
             if res.detected:
                 r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps)
                 belief = learning.belief_step(f, res.measured_position_m, r_std, False, lam)
@@ -253,21 +252,19 @@ class Experiment:
                                                  ctrl.v_max_mps, self.velocity_rule)
                 else:
                     vel = learning.VelocityOutcome(v_cmd, "kept (the tool was at rest when it touched)")
-                entry = {"belief_update": belief.kind, "measurement_std_m": belief.measurement_std_m,
-                         "pair": [v_touch, res.impact_force_n] if impact else None}
+                measured = {"measurement_std_m": belief.measurement_std_m,
+                            "pair": (v_touch, res.impact_force_n) if impact else None}
             elif failed and reached:
                 reached = False
                 touched = bool(np.isfinite(res.touch_time_s))  # touched, but the trial failed on it
                 belief = learning.belief_step(f, None, None, not touched, lam)
                 vel = learning.after_failure(v_cmd, res.peak_force_n, c.target_force_n, c.impact_limit_n,
                                              ctrl.v_min_mps)
-                entry = {"belief_update": belief.kind}
             else:
                 vel = learning.VelocityOutcome(v_cmd, "kept (not reached)")
-                entry = {"belief_update": learning.belief_step(f, None, None, False, lam).kind}
+                belief = learning.belief_step(f, None, None, False, lam)
             self.learned.approach_velocity[c.name] = vel.velocity_mps
-            entry.update(velocity_rule=vel.rule, next_approach_velocity_mps=vel.velocity_mps)
-            out[c.name] = entry
+            out[c.name] = ContactOutcome(belief.kind, vel.rule, vel.velocity_mps, **measured)
         return out
 
     def run(self, n_trials: int, progress=None) -> list[TrialRecord]:
@@ -283,7 +280,7 @@ class Experiment:
         """Everything needed to continue exactly where this left off (JSON-ready)."""
         return {"version": STATE_VERSION, "task": self.task.to_dict(), "controller": self.controller,
                 "velocity_rule": self.velocity_rule, "learned": self.learned.to_dict(),
-                "forward_model": self.forward_model.to_dict(), "trials": list(self.trials),
+                "forward_model": self.forward_model.to_dict(), "trials": [t.to_dict() for t in self.trials],
                 "user_moves": [dict(m) for m in self.user_moves]}
 
     @classmethod
@@ -299,7 +296,7 @@ class Experiment:
             trials = state["trials"]
             if not isinstance(trials, list) or [t.get("index") for t in trials] != list(range(1, len(trials) + 1)):
                 raise ValueError("trials: must be the list of trials 1..n")
-            ex.trials = list(trials)
+            ex.trials = [TrialEntry.from_dict(t, ex.controller) for t in trials]
             for m in state.get("user_moves", []):  # the world as the person left it (shifts add up)
                 old, new = (checks.finite_vector(m[k], f"user_moves: {k}", 3) for k in ("old_m", "new_m"))
                 ex._user_shift(str(m["geom"]), new - old)
@@ -322,24 +319,11 @@ class Experiment:
             fits[name] = None if fit is None else {"slope": fit.slope, "intercept": fit.intercept, "r2": fit.r2, "n": fit.n}
         return {"task": self.task.name, "controller": self.controller, "seed": self.task.seed,
                 "config": self.task.to_dict(), "learned": self.learned.to_dict(), "fits": fits,
-                "user_moves": [dict(m) for m in self.user_moves], "trials": list(self.trials)}
+                "user_moves": [dict(m) for m in self.user_moves], "trials": [t.to_dict() for t in self.trials]}
 
     def trials_csv(self) -> str:
-        """One row per trial and contact."""
-        out = io.StringIO()
-        w = csv.writer(out)
-        w.writerow(["trial", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
-                    "peak_acceleration_mps2", "peak_jerk_mps3", "contact", "detected", "prediction_error_m",
-                    "belief_std_max_m", "impact_force_n", "target_force_n", "approach_velocity_mps"])
-        for t in self.trials:
-            for c in t["contacts"]:
-                w.writerow([t["index"], t["status"], f"{t['completion_time_s']:.3f}", f"{t['transition_time_s']:.3f}",
-                            f"{t['tracking_error_m']:.5f}", f"{t['peak_acceleration_mps2']:.3f}",
-                            f"{t['peak_jerk_mps3']:.2f}", c["name"], c["detected"],
-                            "" if c["prediction_error_m"] is None else f"{c['prediction_error_m']:.4f}",
-                            f"{max(c['belief_std_m']):.4f}", "" if c["impact_force_n"] is None else f"{c['impact_force_n']:.2f}",
-                            c["target_force_n"], f"{c['approach_velocity_mps']:.4f}"])
-        return out.getvalue()
+        """trials.csv: one row per trial and contact."""
+        return trials_csv(self.trials)
 
     def summary_json(self) -> str:
         return json.dumps(self.summary(), indent=1)
@@ -412,11 +396,11 @@ class Experiment:
         f = contact.make_filter()
         lam = self.task.lam
         for t in self.trials[self.learn_from:]:
-            if not policies.policy(t.get("controller", self.controller)).learns or not learns_from(t["status"]):
+            if not policies.policy(t.controller).learns or not learns_from(t.status):
                 continue
-            for res in t["contacts"]:
-                if res["name"] == contact.name and "belief_update" in res:
-                    learning.replay_belief(f, res, lam)
+            res = t.contact(contact.name)
+            if res is not None and res.learned is not None:
+                learning.replay_belief(f, res.measured_position_m, res.learned, lam)
         return f
 
 
@@ -426,43 +410,3 @@ def learns_from(record: TrialRecord | str) -> bool:
     (``Experiment._learn_contacts``), so no failure repeats unchanged."""
     status = record if isinstance(record, str) else record.status
     return not status.startswith("error")
-
-
-def trial_dict(index: int, r: TrialRecord, task: Task, learned: dict[str, dict] | None = None) -> dict:
-    """summary.json's entry for one trial (scalars only; JSON-ready); learned: what learning did
-    per contact (``Experiment._learn_contacts``)."""
-    contacts = []
-    for res in r.contacts:
-        c = task.contact(res.name)
-        err = (float(np.linalg.norm(res.belief_mean_m - res.true_position_m)) if res.detected else None)
-        contacts.append({
-            "name": c.name, "detected": res.detected, "surface": res.surface,
-            "true_position_m": _list(res.true_position_m), "measured_position_m": _list(res.measured_position_m),
-            "contact_point_m": _list(res.contact_point_m), "prediction_error_m": err,
-            "belief_mean_m": _list(res.belief_mean_m), "belief_std_m": _list(res.belief_std_m),
-            "impact_force_n": _num(res.impact_force_n), "target_force_n": c.target_force_n,
-            "force_error_n": _num(res.impact_force_n - c.target_force_n),
-            "approach_velocity_mps": res.approach_velocity_mps, "entered_region": res.entered_region,
-            "detected_at_s": _num(res.time_s), "touch_at_s": _num(res.touch_time_s),
-            "touch_velocity_mps": _num(res.touch_velocity_mps), "outside_gate": res.outside_gate,
-            "peak_force_n": _num(res.peak_force_n),
-            "rejected_detections": [{"time_s": t, "reason": why} for t, why in res.rejected],
-            **(learned or {}).get(c.name, {}),
-        })
-    return {
-        "index": index, "status": r.status, "controller": r.controller, "completion_time_s": r.completion_time_s,
-        "transition_time_s": r.transition_time_s, "tracking_error_m": r.tracking_error_m,
-        "timeline_error_m": r.timeline_error_m, "peak_acceleration_mps2": r.peak_acceleration_mps2,
-        "peak_jerk_mps3": r.peak_jerk_mps3, "peak_force_n": r.peak_force_n,
-        "region_entries": [{"contact": n, "time_s": t} for n, t in r.region_entries],
-        "contacts": contacts,
-        "paper": paper_metrics.trial_metrics(r, task),  # the paper's definitions (cc_viz/paper_metrics.py)
-    }
-
-
-def _list(a) -> list | None:
-    return None if a is None else [float(x) for x in a]
-
-
-def _num(x: float) -> float | None:
-    return None if x is None or not np.isfinite(x) else float(x)

@@ -106,13 +106,14 @@ def belief_step(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None, m
     return out
 
 
-def replay_belief(f: ContactFilter, entry: dict, lam: float) -> BeliefOutcome:
-    """:func:`belief_step` again from a trial's summary entry for the contact (what it recorded:
-    ``belief_update``, ``measured_position_m``, ``measurement_std_m``): e.g. after the initial
-    guess was edited, the same measurements replayed onto the new prior."""
-    fused = entry["belief_update"] in ("fused", "widened")
-    y = np.asarray(entry["measured_position_m"], float) if fused else None
-    return belief_step(f, y, entry.get("measurement_std_m") if fused else None, entry["belief_update"] == "missed", lam)
+def replay_belief(f: ContactFilter, measured_m, outcome, lam: float) -> BeliefOutcome:
+    """:func:`belief_step` again from what a trial recorded for the contact: its measured position
+    ``measured_m`` [m] and ``outcome`` (a ``history.ContactOutcome``: the belief update's kind and
+    the measurement's std). E.g. after the initial guess was edited, the same measurements are
+    replayed onto the new prior."""
+    fused = outcome.belief_update in ("fused", "widened")
+    y = np.asarray(measured_m, float) if fused else None
+    return belief_step(f, y, outcome.measurement_std_m if fused else None, outcome.belief_update == "missed", lam)
 
 
 def predicted_impact(model: ImpactModel, v: float) -> float | None:

@@ -132,7 +132,7 @@ class Session:
         self._save_dir = pathlib.Path(resume) if resumed is not None else self._free_dir(task)
         self._task_gen = 0
         self._params_gen = 0
-        self._rows: list[Row] = [row_of(t, self.experiment.controller) for t in self.experiment.trials]
+        self._rows: list[Row] = [row_of(t) for t in self.experiment.trials]
         self._trial: Trial | None = None
         self._trial_index = len(self.experiment.trials)
         self._sim_time = 0.0
@@ -633,7 +633,7 @@ class Session:
             else:
                 if record.status != "ok":
                     self._notify("warning", f"Trial {self._trial_index}: {record.status}")
-            self._rows.append(row_of(self.experiment.trials[-1], record.controller))
+            self._rows.append(row_of(self.experiment.trials[-1]))
             self._params_gen += 1
             self._save()
         if self._run_done >= self._run_total:
@@ -655,7 +655,7 @@ class Session:
                     record.status = f"error: {msg}"
                     self._last_view = view_of_record(index, record, self.experiment.task)
                     self.experiment.learn(record)  # kept in the history, not learned from
-                    self._rows.append(row_of(self.experiment.trials[-1], record.controller))
+                    self._rows.append(row_of(self.experiment.trials[-1]))
                     self._save()
                 except Exception:  # noqa: BLE001 - the record itself may be what is broken
                     log.exception("could not record the failed trial")

@@ -10,6 +10,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cc_viz import prediction, scene as scene_mod
+from cc_viz.history import TrialEntry
 from cc_viz.phases import PHASE_NAMES
 from cc_viz.task import Task
 from cc_viz.trial import Trial, TrialRecord
@@ -101,20 +102,20 @@ class Snapshot:
     save_dir: pathlib.Path | None  # where finished trials are saved (None: not saved)
 
 
-def row_of(t: dict, controller: str) -> Row:
-    """A results-table row from a trial's summary entry (``Experiment.trials``, resumed ones too)."""
+def row_of(t: TrialEntry) -> Row:
+    """A results-table row from a trial's entry (``Experiment.trials``, resumed ones too)."""
     nan = float("nan")
-    contacts = tuple({"name": c["name"], "detected": bool(c["detected"]),
-                      "impact_force_n": nan if c["impact_force_n"] is None else c["impact_force_n"],
-                      "target_force_n": c["target_force_n"], "approach_velocity_mps": c["approach_velocity_mps"],
-                      "belief_std_m": max(c["belief_std_m"]),
-                      "prediction_error_m": nan if c["prediction_error_m"] is None else c["prediction_error_m"],
-                      "rejected": tuple((d["time_s"], d["reason"]) for d in c.get("rejected_detections", ())),
-                      "belief_update": c.get("belief_update", "")}
-                     for c in t["contacts"])
-    return Row(index=t["index"], status=t["status"], controller=t.get("controller", controller),
-               completion_time_s=t["completion_time_s"], transition_time_s=t["transition_time_s"],
-               tracking_error_m=t["tracking_error_m"], peak_force_n=t["peak_force_n"], contacts=contacts)
+    contacts = tuple({"name": c.name, "detected": bool(c.detected),
+                      "impact_force_n": nan if c.impact_force_n is None else c.impact_force_n,
+                      "target_force_n": c.target_force_n, "approach_velocity_mps": c.approach_velocity_mps,
+                      "belief_std_m": max(c.belief_std_m),
+                      "prediction_error_m": nan if c.prediction_error_m is None else c.prediction_error_m,
+                      "rejected": c.rejected_detections,
+                      "belief_update": "" if c.learned is None else c.learned.belief_update}
+                     for c in t.contacts)
+    return Row(index=t.index, status=t.status, controller=t.controller,
+               completion_time_s=t.completion_time_s, transition_time_s=t.transition_time_s,
+               tracking_error_m=t.tracking_error_m, peak_force_n=t.peak_force_n, contacts=contacts)
 
 
 def _targets(task: Task) -> dict[str, float]:
@@ -143,12 +144,12 @@ def view_of_trial(index: int, trial: Trial, task: Task) -> TrialView:
                      target_forces=_targets(task))
 
 
-def true_points(trials: list[dict], names, live: TrialView | None) -> dict[str, np.ndarray]:
+def true_points(trials: list[TrialEntry], names, live: TrialView | None) -> dict[str, np.ndarray]:
     """Contact name -> (K, 3) true contact positions so far [m]: the finished trials' and the live one's."""
     out = {}
     for name in names:
-        pts = [res["true_position_m"] for t in trials for res in t["contacts"]
-               if res["name"] == name and res["detected"] and res["true_position_m"] is not None]
+        pts = [res.true_position_m for t in trials for res in t.contacts
+               if res.name == name and res.detected and res.true_position_m is not None]
         if live is not None and name in live.detected:
             pts.append(live.detected[name])
         out[name] = np.array(pts).reshape(-1, 3)

@@ -251,5 +251,5 @@ def test_valid_contact_edits_from_the_gui_change_the_task_and_the_belief(app):
                                                 sorted(app.session.snapshot().lam * np.array([1e-4, 4e-4, 9e-4]))))
     person_clicks(app.controls.run_one, client)   # the next trial plans with the edited values
     assert app.session.wait_idle(WAIT_S)
-    t = app.session.experiment.trials[-1]["contacts"][0]
-    assert t["target_force_n"] == 12.0 and t["belief_mean_m"] == [0.46, 0.01, 0.05]
+    t = app.session.experiment.trials[-1].contacts[0]
+    assert t.target_force_n == 12.0 and t.belief_mean_m == (0.46, 0.01, 0.05)

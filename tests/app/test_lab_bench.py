@@ -38,7 +38,7 @@ def test_the_force_line_shows_the_edited_target_after_the_next_trial(app):
     person_sets(app.controls.contacts["table"].force, old + 4.0, client)
     person_clicks(app.controls.run_one, client)
     assert app.session.wait_idle(WAIT_S) and len(app.session.snapshot().rows) == 2
-    assert app.session.experiment.trials[-1]["contacts"][0]["target_force_n"] == old + 4.0
+    assert app.session.experiment.trials[-1].contacts[0].target_force_n == old + 4.0
     assert app.session.wait_until(lambda s: app._shown.get("trial_plot", (0,))[0] == 2, WAIT_S)
     np.testing.assert_array_equal(app.trial_plots.force.data[2], old + 4.0)   # was: the old target
 
@@ -169,7 +169,7 @@ def test_moving_the_table_from_the_page_is_met_next_trial_saved_and_resumed(tmp_
         s, client = a.session, FakeClient()
         person_clicks(a.controls.run_one, client)
         assert s.wait_idle(WAIT_S)
-        z1 = s.experiment.trials[-1]["contacts"][0]["true_position_m"][2]
+        z1 = s.experiment.trials[-1].contacts[0].true_position_m[2]
         old = s.snapshot().geom_positions["table"].copy()
         new = old + [0.0, 0.0, -0.02]
         for bad in ((0.0, float("nan"), 0.0), tuple(old + [0.0, 0.0, -0.9])):   # refused, nothing changes
@@ -182,8 +182,8 @@ def test_moving_the_table_from_the_page_is_met_next_trial_saved_and_resumed(tmp_
                             and np.allclose(a.env_gizmos["table"].position, new + a._env_offset["table"]), WAIT_S)
         person_clicks(a.controls.run_one, client)
         assert s.wait_idle(WAIT_S)
-        t2 = s.experiment.trials[-1]["contacts"][0]
-        assert t2["detected"] and t2["true_position_m"][2] == pytest.approx(z1 - 0.02, abs=2e-3)  # met lower
+        t2 = s.experiment.trials[-1].contacts[0]
+        assert t2.detected and t2.true_position_m[2] == pytest.approx(z1 - 0.02, abs=2e-3)  # met lower
         event = {"after_trial": 1, "geom": "table", "old_m": old.tolist(), "new_m": new.tolist()}
         assert s.experiment.summary()["user_moves"] == [event]
         save_dir = s.snapshot().save_dir

@@ -181,12 +181,12 @@ def test_five_clients_steering_at_once(browser, app, caplog):
     # 30 s of simulated time, and trial 1 of three_contacts alone takes 16 s (the clients' commands
     # also stop and restart runs): at least two finished trials is what the time allows for sure.
     assert len(trials) >= 2
-    assert [r.index for r in snap.rows] == [t["index"] for t in trials] == list(range(1, len(trials) + 1))
+    assert [r.index for r in snap.rows] == [t.index for t in trials] == list(range(1, len(trials) + 1))
     assert s.wait_until(lambda _: f"{lam:.3f}" in app.controls.lam.content
                         and f"| {len(trials)} |" in app.controls.results.content, 60)
     saved = json.loads((snap.save_dir / "state.json").read_text())
-    assert [t["index"] for t in saved["trials"]] == [t["index"] for t in trials]
-    assert [t["status"] for t in saved["trials"]] == [t["status"] for t in trials]
+    assert [t["index"] for t in saved["trials"]] == [t.index for t in trials]
+    assert [t["status"] for t in saved["trials"]] == [t.status for t in trials]
 
     # Nothing went wrong along the way.
     assert not [n for n in s.notices_since(0) if n.level == "error"]

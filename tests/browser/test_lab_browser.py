@@ -145,7 +145,7 @@ def test_dragging_the_table_moves_the_next_trials_contact(page, app):
     s.set_speed(math.inf)
     s.run(1)                                                # where the table is met before the move
     assert s.wait_idle(TIMEOUT_S)
-    z_before = s.experiment.trials[-1]["contacts"][0]["true_position_m"][2]
+    z_before = s.experiment.trials[-1].contacts[0].true_position_m[2]
     old = s.snapshot().geom_positions["table"].copy()
     handle = old + app._env_offset["table"]
     cam = _client(app).camera                               # the start-up view: the handle's corner in sight
@@ -169,6 +169,6 @@ def test_dragging_the_table_moves_the_next_trials_contact(page, app):
     assert s.wait_until(lambda snap: snap.trial is not None or snap.rows[-1].index > len(s.experiment.trials) - 1,
                         TIMEOUT_S)
     assert s.wait_idle(TIMEOUT_S)
-    c = s.experiment.trials[-1]["contacts"][0]
-    assert c["detected"] and c["true_position_m"][2] == pytest.approx(z_before + new[2] - old[2], abs=3e-3)
+    c = s.experiment.trials[-1].contacts[0]
+    assert c.detected and c.true_position_m[2] == pytest.approx(z_before + new[2] - old[2], abs=3e-3)
     assert s.experiment.user_moves[-1]["new_m"] == new.tolist()

@@ -66,7 +66,7 @@ def test_nan_in_the_state_aborts_within_a_step_and_learning_is_kept(learned_once
     assert rec.status == "aborted: simulation diverged (non-finite joint state)"
     assert rec.completion_time_s - trial.t_poisoned <= 0.002  # detected within 2 ms
     _assert_the_failure_taught_safely(ex, before)
-    assert ex.trials[-1]["status"].startswith("aborted")
+    assert ex.trials[-1].status.startswith("aborted")
     nxt = ex.run_trial()  # the robot is reset and the next trial runs normally
     assert nxt.status == "ok" and nxt.contacts[0].detected
 

@@ -13,7 +13,7 @@ def test_replayed_beliefs_equal_the_learned_ones_and_follow_an_edited_prior():
     learned, replayed = ex.learned.filters[c.name].belief, ex.replayed_filter(c).belief
     np.testing.assert_array_equal(learned.mean, replayed.mean)
     np.testing.assert_array_equal(learned.cov, replayed.cov)
-    assert [t["contacts"][0]["belief_update"] for t in ex.trials] == ["fused", "fused"]
+    assert [t.contacts[0].learned.belief_update for t in ex.trials] == ["fused", "fused"]
     # The same measurements on a prior 5 cm higher and as wide: the posterior hardly moves (the
     # measurements dominate), but it is a different prior's posterior, not the old filter.
     edited = with_contact(ex.task, c.name, guess_m=[c.guess_m[0], c.guess_m[1], c.guess_m[2] + 0.05])

@@ -181,7 +181,7 @@ def test_sticky_surfaces_slide_to_their_contacts_without_false_detections(tmp_pa
     ex = Experiment(task_from_dict(d, "sticky"))
     ex.run(4)
     for t in ex.trials:
-        assert t["status"] == "ok", t["status"]
-        for c in t["contacts"]:
-            assert c["detected"] and c["surface"] == c["name"], (t["index"], c["name"], c["surface"])
-            assert c["impact_force_n"] <= 2 * c["target_force_n"] or t["index"] == 1, (t["index"], c["name"])
+        assert t.status == "ok", t.status
+        for c in t.contacts:
+            assert c.detected and c.surface == c.name, (t.index, c.name, c.surface)
+            assert c.impact_force_n <= 2 * c.target_force_n or t.index == 1, (t.index, c.name)

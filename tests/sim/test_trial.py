@@ -269,11 +269,11 @@ def test_impact_pairs_record_the_velocity_each_trial_used():
     model = ex.learned.impact["table"]
     # Each pair's velocity is the speed measured along the approach at first touch (issue 14),
     # close to the command but not the command itself.
-    touch = [t["contacts"][0]["touch_velocity_mps"] for t in ex.trials]
+    touch = [t.contacts[0].touch_velocity_mps for t in ex.trials]
     np.testing.assert_array_equal(model.velocities, touch)
     np.testing.assert_allclose(touch, [0.03, 0.09], rtol=0.05)
     assert all(v != c for v, c in zip(touch, (0.03, 0.09)))
-    np.testing.assert_array_equal(model.forces, [t["contacts"][0]["impact_force_n"] for t in ex.trials])
+    np.testing.assert_array_equal(model.forces, [t.contacts[0].impact_force_n for t in ex.trials])
     assert model.forces[1] > 2 * model.forces[0]       # three times faster hits much harder
 
 
@@ -310,7 +310,7 @@ def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():
     assert n == -(-full // THIN_OLD_SERIES)  # every 20th sample ...
     for key, arr in old.series.items():
         assert arr.base is None, key          # ... in its own memory: the 1 kHz arrays are freed
-    assert ex.trials[1]["completion_time_s"] == old.completion_time_s  # the metrics are all kept
+    assert ex.trials[1].completion_time_s == old.completion_time_s  # the metrics are all kept
 
 
 def test_blending_is_smooth_in_the_closed_loop(monkeypatch):
