@@ -114,7 +114,7 @@ MUTANTS = [
            "beliefs = dict(zip(self.learned.filters, reversed([f.belief for f in self.learned.filters.values()])))",
            (f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial",),
            "swap two contacts' beliefs (table <-> obstacle)"),
-    Mutant("lambda_one_dof", "cc_viz/prediction.py",
+    Mutant("lambda_one_dof", "cc_viz/region.py",
            "return float(stats.chi2.ppf(c, DIM))",
            "return float(stats.chi2.ppf(c, 1))",
            ("tests/unit/test_prediction.py",),
