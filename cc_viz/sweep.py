@@ -1,4 +1,5 @@
-"""Sweeps: a task over many seeds and a grid of task-file parameters, or a paper experiment over seeds.
+"""Sweeps: a task over many seeds and a grid of task-file parameters (a paper experiment over seeds:
+``sweep_experiments``).
 
     python app.py --headless --task three_contacts --trials 3 --seeds 0-19 \\
         --sweep controller.confidence=0.8,0.9,0.95 --out runs/sweep1
@@ -191,13 +192,8 @@ def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_addres
             write_atomic(out / name / "error.txt", info.get("traceback", info.get("error", "?")))
             log(f"  [{done}/{total}] {name}: FAILED {info.get('error')}", file=sys.stderr)
             return
-        d = out / name
-        d.mkdir(exist_ok=True)
-        for fname, data in files.items():
-            if fname != "summary.json":
-                _write_bytes(d / fname, data)
         summary["sweep"] = identities[name]
-        write_atomic(d / "summary.json", json.dumps(summary, indent=1))  # last: it marks the run finished
+        write_run_files(out / name, files, json.dumps(summary, indent=1))
         log(f"  [{done}/{total}] {name}: {info['wall_s']:.1f} s", file=sys.stderr)
 
     if todo:
@@ -208,6 +204,16 @@ def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_addres
     for key in plan.keys:
         plot(result, key, out / f"sweep_{key.replace('*', 'all')}.png")
     return result
+
+
+def write_run_files(run_dir: pathlib.Path, files: dict[str, bytes], summary: str) -> None:
+    """A finished run's files (a runner result's ``files``) into run_dir, its summary.json last:
+    summary.json marks the run finished, so a run cut short is run again."""
+    run_dir.mkdir(exist_ok=True)
+    for fname, data in files.items():
+        if fname != "summary.json":
+            _write_bytes(run_dir / fname, data)
+    write_atomic(run_dir / "summary.json", summary)
 
 
 def _write_bytes(path: pathlib.Path, data: bytes) -> None:
@@ -326,157 +332,13 @@ def plot(result: dict, key: str, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-# ----------------------------------------------------------------------------- the paper's experiments
-def experiment_rows(name: str, data: dict) -> dict[str, float | None]:
-    """One seed's scalar results of experiment ``name`` (its report data), in print order."""
-    r: dict[str, float | None] = {}
-    if name == "h1":
-        t = data["summary"]["trials"]
-        first, last = t[0], t[-1]
-        r["first-valley transition, trial 1 (1 = yes)"] = float(data["entered_region_in_first_valley"][0])
-        r[f"first-valley transition, trial {len(t)} (1 = yes)"] = float(data["entered_region_in_first_valley"][-1])
-        for label, k, scale in (("tracking error vs P's timeline [cm]", "timeline_error_m", 100),
-                                ("tracking error vs retimed plan [cm]", "tracking_error_m", 100),
-                                ("completion time [s]", "completion_time_s", 1)):
-            r[f"{label}, trial 1"], r[f"{label}, trial {len(t)}"] = first[k] * scale, last[k] * scale
-        for label, k, scale in (("paper way: tracking vs P's timeline, reachable [cm]",
-                                 "tracking_error_original_reachable_m", 100),
-                                ("paper way: task time incl. contact segments [s]", "task_time_s", 1)):
-            for tag, tr in (("1", first), (str(len(t)), last)):
-                v = (tr.get("paper") or {}).get(k)
-                r[f"{label}, trial {tag}"] = None if v is None else v * scale
-    elif name == "h2":
-        r["fit slope [N/(m/s)]"], r["fit intercept [N]"], r["fit R^2"] = (
-            data["fit"]["slope"], data["fit"]["intercept"], data["fit"]["r2"])
-        r["Table 1 mean |error|, 1 trial per target [N]"] = _nanmean(x["error_n"] for x in data["table1"])
-        if data.get("table1_paper"):
-            r["Table 1 mean |error|, paper way: 4 trials per target [N]"] = _nanmean(
-                x["error_n"] for x in data["table1_paper"])
-        f = data["convergence"]["impact_force_n"]
-        r["update rule: force error trial 1 [N]"] = None if f[0] is None else abs(f[0] - 10.0)
-        r["update rule: force error last trial [N]"] = None if f[-1] is None else abs(f[-1] - 10.0)
-        r["update rule: final velocity [m/s]"] = data["convergence"]["velocity_mps"][-1]
-    elif name == "h3":
-        t = data["framework"]["trials"]
-        first, last = t[0], t[-1]
-        n = len(t)
-        for c1, cl, p1, pl in zip(first["contacts"], last["contacts"], first["paper"]["contacts"],
-                                  last["paper"]["contacts"]):
-            r[f"prediction error {c1['name']} [m], trial 1"] = c1["prediction_error_m"]
-            r[f"prediction error {c1['name']} [m], trial {n}"] = cl["prediction_error_m"]
-            r[f"paper way (along {pl['axis']}): {c1['name']} [m], trial {n}"] = pl["prediction_error_axis_m"]
-        r["completion time [s], trial 1"], r[f"completion time [s], trial {n}"] = (
-            first["completion_time_s"], last["completion_time_s"])
-        r["paper way: task time [s], trial 1"] = first["paper"]["task_time_s"]
-        r[f"paper way: task time [s], trial {n}"] = last["paper"]["task_time_s"]
-        for c in last["contacts"]:
-            r[f"impact force {c['name']} [N], trial {n}"] = c["impact_force_n"]
-        peak = lambda tr: max((c["impact_force_n"] or 0.0) for c in tr["contacts"])  # noqa: E731
-        r[f"peak impact framework trial {n} [N]"] = peak(last)
-        r["peak impact reactive [N]"] = peak(data["baselines"]["reactive"])
-        r["completion time cautious [s]"] = data["baselines"]["cautious"]["completion_time_s"]
-    return r
-
-
-def experiment_table(name: str, per_seed: list[dict]) -> tuple[str, dict]:
-    """Every row as mean +- 95 % CI half width over seeds; (text, {row: stats})."""
-    rows = list(dict.fromkeys(k for d in per_seed for k in d))
-    stats = {k: ci95([d.get(k) for d in per_seed]) for k in rows}
-    width = max(len(k) for k in rows) + 2
-    lines = [f"{name.upper()} over {len(per_seed)} seed(s): mean +- 95 % CI (t-distribution)"]
-    for k in rows:
-        s = stats[k]
-        if s["mean"] is None:
-            val = "n/a"
-        else:
-            val = f"{s['mean']:.4g} +- {s['half_width']:.2g}" if s["half_width"] is not None else f"{s['mean']:.4g}"
-        lines.append(f"  {k:<{width}} {val}  (n={s['n']})")
-    return "\n".join(lines) + "\n", stats
-
-
-def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: int | None = None,
-                         ray_address: str | None = None, options: dict | None = None, log=print) -> str:
-    """Experiment ``name`` once per seed (one run each), its table printed and written."""
-    from cc_viz.runner import Run, run_many
-
-    out.mkdir(parents=True, exist_ok=True)
-    runs = [Run(experiment=name, seed=s, options=dict(options or {}), files=True, figures=True) for s in seeds]
-    per_seed: dict[int, dict] = {}
-    todo = []
-    for r in runs:  # resume: a seed whose summary.json exists is done (written last, atomically)
-        try:
-            per_seed[r.seed] = json.loads((out / f"seed={r.seed}" / "summary.json").read_text())
-        except (OSError, ValueError):
-            todo.append(r)
-    log(f"cc-viz: experiment {name} over {len(seeds)} seed(s), {len(seeds) - len(todo)} already finished -> {out}",
-        file=sys.stderr)
-
-    def save(done, total, result):
-        info = result["runner"]
-        if "error" in info:
-            log(f"  [{done}/{total}] seed {info['run']['seed']}: FAILED {info['error']}", file=sys.stderr)
-            return
-        d = out / f"seed={result['seed']}"
-        d.mkdir(exist_ok=True)
-        files = info.pop("files")
-        for fname, data in files.items():
-            if fname != "summary.json":
-                _write_bytes(d / fname, data)
-        _write_bytes(d / "summary.json", files["summary.json"])
-        per_seed[result["seed"]] = result["data"]
-        log(f"  [{done}/{total}] seed {result['seed']}: {info['wall_s']:.1f} s", file=sys.stderr)
-
-    if todo:
-        run_many(todo, jobs=jobs, progress=save, ray_address=ray_address)
-    rows = [experiment_rows(name, per_seed[s]) for s in seeds if s in per_seed]
-    text, stats = experiment_table(name, rows)
-    write_atomic(out / "table.txt", text)
-    write_atomic(out / "sweep.json", json.dumps({"experiment": name, "seeds": seeds, "rows": stats}, indent=1))
-    return text
-
-
-def _nanmean(xs) -> float | None:
-    a = np.array([np.nan if x is None else x for x in xs], float)
-    return float(np.nanmean(a)) if np.isfinite(a).any() else None
-
-
 # ----------------------------------------------------------------------------- the command line
 def main(args) -> int:
     """``python app.py ... --seeds ... | --sweep ...`` (``cli.Args``); the exit status."""
-    import pathlib as _p
-
-    from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS
     from cc_viz.scene import SceneError
-    from cc_viz.task import load_task
 
     try:
-        plan, ray_address = None, args.ray_address or args.ray
-        if args.ray_address and args.ray:
-            raise SweepError("--ray local and --ray-address exclude each other; give one")
-        if args.jobs is not None and args.jobs < 1:
-            raise SweepError(f"--jobs must be at least 1, got {args.jobs}")
-        if args.resume:
-            raise SweepError("--resume does not apply to a sweep: re-run the same command to continue it")
-        if args.trials is not None and args.trials < 1:
-            raise SweepError(f"--trials must be at least 1, got {args.trials}")
-        if ray_address is not None:
-            try:
-                import ray  # noqa: F401
-            except ImportError:
-                raise SweepError(f"--ray-address {ray_address}: Ray is not installed "
-                                 "(pip install -e .[ray])") from None
-        if args.experiment:
-            if args.sweep:
-                raise SweepError("--sweep applies to --task runs; --experiment takes only --seeds")
-            seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
-            out = args.out or _p.Path("runs") / f"{args.experiment}-seeds"
-        else:
-            source = args.task or DEFAULT_TASK
-            task = load_task(source)
-            seeds = (parse_seeds(args.seeds) if args.seeds is not None
-                     else [args.seed if args.seed is not None else task.seed])
-            plan = make_plan(source, task, args.controller, args.trials or DEFAULT_TRIALS, seeds, list(args.sweep))
-            out = args.out or _p.Path("runs") / f"sweep-{task.name}"
+        plan, seeds, out, ray_address = _what_to_run(args)
     except (SweepError, TaskError, SceneError) as exc:
         print(f"cc-viz: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -487,6 +349,8 @@ def main(args) -> int:
         return EXIT_BAD_INPUT
     try:
         if plan is None:
+            from cc_viz.sweep_experiments import run_experiment_seeds
+
             print(run_experiment_seeds(args.experiment, seeds, out, args.jobs, ray_address))
         else:
             result = run_sweep(plan, out, args.jobs, ray_address)
@@ -497,6 +361,39 @@ def main(args) -> int:
               file=sys.stderr)
         return 130
     return 0
+
+
+def _what_to_run(args) -> tuple[Plan | None, list[int], pathlib.Path, str | None]:
+    """(the sweep's plan, or None for --experiment; seeds; out; Ray address) of the command line,
+    or SweepError / TaskError naming the option."""
+    from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS
+    from cc_viz.task import load_task
+
+    ray_address = args.ray_address or args.ray
+    if args.ray_address and args.ray:
+        raise SweepError("--ray local and --ray-address exclude each other; give one")
+    if args.jobs is not None and args.jobs < 1:
+        raise SweepError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.resume:
+        raise SweepError("--resume does not apply to a sweep: re-run the same command to continue it")
+    if args.trials is not None and args.trials < 1:
+        raise SweepError(f"--trials must be at least 1, got {args.trials}")
+    if ray_address is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise SweepError(f"--ray-address {ray_address}: Ray is not installed "
+                             "(pip install -e .[ray])") from None
+    if args.experiment:
+        if args.sweep:
+            raise SweepError("--sweep applies to --task runs; --experiment takes only --seeds")
+        seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
+        return None, seeds, args.out or pathlib.Path("runs") / f"{args.experiment}-seeds", ray_address
+    source = args.task or DEFAULT_TASK
+    task = load_task(source)
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed if args.seed is not None else task.seed]
+    plan = make_plan(source, task, args.controller, args.trials or DEFAULT_TRIALS, seeds, list(args.sweep))
+    return plan, seeds, args.out or pathlib.Path("runs") / f"sweep-{task.name}", ray_address
 
 
 def summary_text(result: dict) -> str:
