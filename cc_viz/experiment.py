@@ -19,11 +19,12 @@ from cc_viz import checks, learning, policies, prediction, scene as scene_mod
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.history import ContactOutcome, TrialEntry, trials_csv
-from cc_viz.impact import ImpactModel, update_velocity
+from cc_viz.impact import ImpactModel
 from cc_viz.sim import Simulator
 from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
 from cc_viz.policies import CONTROLLERS
-from cc_viz.trial import Segment, Settings, Trial, TrialRecord
+from cc_viz.trial import Trial, TrialRecord
+from cc_viz.trial_config import trial_segments, trial_settings  # noqa: F401 (trial_segments: the viewer's too)
 
 
 @dataclass
@@ -59,19 +60,6 @@ class Learned:
         return {"filters": {k: f.to_dict() for k, f in self.filters.items()},
                 "approach_velocity_mps": dict(self.approach_velocity),
                 "impact": {k: m.to_dict() for k, m in self.impact.items()}}
-
-
-def trial_settings(task: Task) -> Settings:
-    """The trial parameters of a task's [controller] table."""
-    c = task.controller
-    return Settings(impedance=task.impedance(), transition_impedance=task.transition_impedance(),
-                    transition_time_s=c.transition_time_s, lam=task.lam, contact_threshold_n=c.contact_threshold_n,
-                    debounce_s=c.debounce_s, stable_contact_s=c.stable_contact_s, timeout_s=c.timeout_s)
-
-
-def trial_segments(task: Task) -> list[Segment]:
-    """The task's segments of P, each with the contact it ends in."""
-    return [Segment(w, s.contact) for w, s in zip(task.waypoints(), task.segments)]
 
 
 log = logging.getLogger(__name__)

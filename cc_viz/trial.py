@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz import detection, plan, policies, prediction, retiming, robot
-from cc_viz.controller import Impedance, Reference, TaskSpaceController, blend, clip_torque
+from cc_viz.controller import Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
@@ -36,7 +36,8 @@ from cc_viz.records import ContactResult, Recorder, TrialRecord  # noqa: F401 (r
 from cc_viz.phases import BLENDING, CONTACT, DEFAULT, PHASE_NAMES, TRANSITION  # noqa: F401 (re-exported)
 from cc_viz.rotations import quat_to_matrix
 from cc_viz.sim import Simulator
-from cc_viz.trajectory import Waypoint, build_trajectory
+from cc_viz.trial_config import Segment, Settings  # noqa: F401 (re-exported)
+from cc_viz.trajectory import build_trajectory
 
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
 # seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
@@ -45,68 +46,6 @@ MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _ZERO3 = np.zeros(3)
-
-
-@dataclass(frozen=True)
-class Segment:
-    """One segment of P and the contact it is expected to end in (None: free motion)."""
-
-    waypoint: Waypoint
-    contact: str | None = None
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Trial parameters (from the task's [controller] table).
-
-    Attributes:
-        impedance / transition_impedance: default gains and the transition phase's Kp*, Kd*.
-        transition_time_s: T of Eqs. 6 and 7 [s].
-        lam: region scale lambda (chi-square ppf of the confidence, 3 dof).
-        contact_threshold_n: bias-corrected force along the motion that means contact [N].
-        debounce_s: the force must stay above the threshold this long [s].
-        stable_contact_s: time in contact before blending back out [s].
-        impact_window_s: the impact force is the peak of the filtered force along the motion
-            within this window after first touch [s].
-        timeout_s: simulated time after which the trial gives up [s].
-        hold_force_n: force along a new contact's normal while the next segment does not say [N].
-        touch_level_n: first touch = the filtered force along the motion first exceeds this [N]
-            (the 0.3 N sensor noise, filtered, stays far below it).
-        force_filter_s: time constant of that first-order force filter [s].
-        settle_s: the path runs at the approach velocity for at least this long before the
-            belief's mean (the region is never planned smaller), so the arm has settled into the
-            transition phase when it touches and repeated impacts at one velocity agree [s].
-        gate_chi2, gate_slack_m: innovation gate of a detection: (y - mu)^T (Sigma + slack^2 I)^-1
-            (y - mu) <= gate_chi2 (chi-square 99.9 %, 3 dof; the slack keeps a tight belief from
-            refusing a surface that moved a few cm).
-        confirm_s: a detection outside the gate is accepted only if the tool stays blocked by it
-            this long (a surface far from where it was believed), else it is rejected [s].
-        late_limit_m: a late contact is searched for this far past its segment's end [m].
-        slide_start_m: while in contact, no new contact is detected before the tool has moved
-            this far along a segment [m] (a tool held by friction looks stopped too), unless the
-            force is one no friction makes (HIGH_FORCE_FACTOR x the threshold).
-    """
-
-    # No defaults here for what a task file sets: task.ControllerSettings is their one source
-    # (experiment.trial_settings builds this from it).
-    impedance: Impedance
-    transition_impedance: Impedance
-    transition_time_s: float
-    lam: float
-    contact_threshold_n: float
-    debounce_s: float
-    stable_contact_s: float
-    timeout_s: float
-    impact_window_s: float = 0.08
-    hold_force_n: float = 5.0
-    touch_level_n: float = 1.0
-    force_filter_s: float = 0.003
-    settle_s: float = plan.SETTLE_S
-    gate_chi2: float = 16.27
-    gate_slack_m: float = 0.02
-    confirm_s: float = 0.1
-    late_limit_m: float = 0.15
-    slide_start_m: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -297,25 +236,14 @@ class Trial:
         """One 1 ms control step; returns False when the trial is over."""
         if self.status is not None:
             return False
-        sim, st = self.sim, self.settings
-        if self.seg_index >= len(self.segments):
-            self.status = "ok"
+        self.status = self._end_status()
+        if self.status is not None:
             return False
-        if self.t > st.timeout_s:
-            missing = [n for n in self.order if not self.results[n].detected]
-            self.status = (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
-                           else f"timeout after {st.timeout_s:.1f} s")
-            return False
-        if self._ext_s > st.late_limit_m:
-            self.status = (f"missed: contact {self.seg_expects!r} not found within {st.late_limit_m:.2f} m "
-                           "past its segment's end")
-            return False
-        q, qd = sim.joint_state()
+        q, qd = self.sim.joint_state()
         fault = self._fault(q, qd)
         if fault:
             self.status = f"aborted: {fault}"
             return False
-
         self._update_alpha_from_plan()
         p_ref, v_path, a_path = self._reference()
         c = self._contact_state()
@@ -327,15 +255,38 @@ class Trial:
         ref.force_axes, ref.force_n = c.axes, c.force
 
         terms = self.dyn.update(q, qd)
-        xd = terms.xd[:3]
-        f_meas = sim.measured_force()
+        f_meas = self.sim.measured_force()
         alpha = self.alpha.value(self.t)
+        f_hat = self._control(terms, q, qd, c, f_meas, alpha)
+        self._detect(terms, c, f_meas, f_hat, v_path)
+        self._advance_segment()
+        self._record(terms, p_ref, v_path, alpha)
+        return True
+
+    def _end_status(self) -> str | None:
+        """Why the trial ends before this step (done, timed out, missed), or None."""
+        st = self.settings
+        if self.seg_index >= len(self.segments):
+            return "ok"
+        if self.t > st.timeout_s:
+            missing = [n for n in self.order if not self.results[n].detected]
+            return (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
+                    else f"timeout after {st.timeout_s:.1f} s")
+        if self._ext_s > st.late_limit_m:
+            return (f"missed: contact {self.seg_expects!r} not found within {st.late_limit_m:.2f} m "
+                    "past its segment's end")
+        return None
+
+    def _control(self, terms, q, qd, c: "_ContactState", f_meas: np.ndarray, alpha: float) -> np.ndarray:
+        """Compute and apply this step's torques (one simulator step); the force the forward
+        model predicts for the existing contacts (f_hat)."""
+        sim, ref = self.sim, self._ref
         # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
         # tool may be pushing on the very surface it is looking for, and the model would absorb it.
         # The forward model is the framework's (Sec. 5): the baselines are plain impedance control.
         if self._uses_fm:
             learn = self.seg_contact_t is None and alpha == 0.0
-            f_hat = self.fm.step(c.mode, xd, float(np.abs(f_meas[c.axes]).sum()) if c.any_axes else 0.0,
+            f_hat = self.fm.step(c.mode, terms.xd[:3], float(np.abs(f_meas[c.axes]).sum()) if c.any_axes else 0.0,
                                  f_meas, sim.dt, learn=learn)
             h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
         else:
@@ -349,19 +300,24 @@ class Trial:
         self._saturated_steps = self._saturated_steps + 1 if np.count_nonzero(np.abs(u) >= SATURATED) else 0
         sim.step(u)
         self.t += sim.dt
+        return f_hat
 
-        # Contact detection along the motion, with the force predicted for existing contacts removed.
+    def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float) -> None:
+        """Contact detection along the motion, with the force predicted for existing contacts removed."""
         self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
         # The impact is measured against the existing contacts' prediction as it was at first touch:
         # after it the tool slows, and a velocity-dependent friction prediction would skew it.
         if self.seg_contact_t is None and (self.detector is None or not self.detector.touched):
             self._f_before = self._f_corrected - f_meas
+        xd = terms.xd[:3]
         if self.detector is not None and self.detector.step(
                 self.t, float(terms.p.dot(self.seg_dir)), f_meas + self._f_before, self._f_corrected,
                 float(xd.dot(self.seg_dir)), v_path, c.in_contact):
             self._on_contact()
-        self._advance_segment()
 
+    def _record(self, terms, p_ref: np.ndarray, v_path: float, alpha: float) -> None:
+        """This step's row of the time series (and the time spent in transition)."""
+        sim, xd = self.sim, terms.xd[:3]
         phase = (CONTACT if self.seg_contact_t is not None else
                  TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
         if alpha > 0.0:
@@ -372,7 +328,6 @@ class Trial:
                      math.sqrt(dv.dot(dv)) / sim.dt if self.rec.k else 0.0,
                      -sim.scene.external_force_world(sim.data), alpha, phase)
         self._prev_v = xd.copy()
-        return True
 
     def _contact_state(self) -> "_ContactState":
         """What changes only when a segment starts or a contact is made (both reset the cache)."""
