@@ -94,6 +94,18 @@ def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:
     return r
 
 
+class _Progress:
+    """progress(done, total, record) after every trial of an experiment, if given."""
+
+    def __init__(self, total: int, progress=None) -> None:
+        self.done, self.total, self.progress = 0, total, progress
+
+    def __call__(self, rec) -> None:
+        self.done += 1
+        if self.progress:
+            self.progress(self.done, self.total, rec)
+
+
 def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repeats: int = 4,
        targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None, table1_repeats: int = 4) -> Report:
     """H2 on approach: velocity sweep and fit, Table 1, and the update rule's convergence.
@@ -101,20 +113,24 @@ def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repea
     Table 1 is ours (one trial per target) and the paper's way (``table1_repeats`` trials per
     target: the first is ours, the rest run after the whole of ours, so ours is unchanged)."""
     task = with_seed(load_task("approach"), seed)
-    name = task.contacts[0].name
     r = Report("h2")
-    total = len(sweep_mps) * repeats + len(targets_n) * max(table1_repeats, 1) + convergence_trials
-    done = 0
-
-    def tick(rec):
-        nonlocal done
-        done += 1
-        if progress:
-            progress(done, total, rec)
-
-    # 1. The sweep: fixed approach velocities, the impact force of each.
+    tick = _Progress(len(sweep_mps) * repeats + len(targets_n) * max(table1_repeats, 1) + convergence_trials,
+                     progress)
     sweep = Experiment(task)
-    pairs = []
+    pairs, fit = _h2_sweep(r, sweep, sweep_mps, repeats, tick, out)
+    table = _h2_table1(r, sweep, fit, targets_n, tick)
+    table_paper = _h2_table1_paper(r, sweep, table, table1_repeats, tick) if table1_repeats > 1 else []
+    cv, cf = _h2_convergence(r, task, convergence_trials, tick, out)
+    r.data = {"task": task.name, "seed": task.seed, "sweep": [{"velocity_mps": v, "impact_force_n": f} for v, f in pairs],
+              "fit": fit._asdict(),
+              "table1": table, "table1_paper": table_paper, "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0}}
+    return r
+
+
+def _h2_sweep(r: Report, sweep: Experiment, sweep_mps, repeats: int, tick, out: pathlib.Path):
+    """1. The sweep: fixed approach velocities, the impact force of each; (pairs, their fit)."""
+    task, pairs = sweep.task, []
+    name = task.contacts[0].name
     for v in sweep_mps:
         for _ in range(repeats):
             rec = sweep.run_trial({name: v})
@@ -131,10 +147,13 @@ def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repea
     r.add(f"  sweep {sweep_mps[0]}-{sweep_mps[-1]} m/s x {repeats}: {len(pairs)} impacts; "
           f"fit F = {fit.slope:.1f} v {fit.intercept:+.2f} N (R^2 {fit.r2:.3f})")
     r.figures.append(figures.impact_fit_figure(vs, fs, fit.slope, fit.intercept, out / "impact_fit.png"))
+    return pairs, fit
 
-    # 2. Table 1: the fit's velocity for each target force, and the force it gives.
+
+def _h2_table1(r: Report, sweep: Experiment, fit, targets_n, tick) -> list[dict]:
+    """2. Table 1: the fit's velocity for each target force, and the force it gives."""
     table = []
-    ctrl = task.controller
+    ctrl, name = sweep.task.controller, sweep.task.contacts[0].name
     for f_d in targets_n:
         v = float(np.clip((f_d - fit.intercept) / fit.slope, ctrl.v_min_mps, ctrl.v_max_mps))
         rec = sweep.run_trial({name: v})
@@ -150,26 +169,34 @@ def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repea
               f"{row['error_n']:>10.1f}   {ref}")
     errs = [row["error_n"] for row in table]
     r.add(f"  mean |error| over {len(table)} targets: {np.nanmean(errs):.2f} N (paper: ~3 N)")
-    table_paper = []
-    if table1_repeats > 1:  # the paper's Table 1: four trials per target, their mean force
-        more = {row["target_force_n"]: [row["measured_force_n"]] for row in table}
-        for _ in range(table1_repeats - 1):
-            for row in table:
-                rec = sweep.run_trial({name: row["velocity_mps"]})
-                more[row["target_force_n"]].append(rec.contacts[0].impact_force_n if rec.contacts[0].detected
-                                                   else float("nan"))
-                tick(rec)
-        for row in table:
-            f = np.array(more[row["target_force_n"]], float)
-            table_paper.append({"target_force_n": row["target_force_n"], "velocity_mps": row["velocity_mps"],
-                                "measured_force_n": [float(x) for x in f], "mean_force_n": float(np.nanmean(f)),
-                                "std_force_n": float(np.nanstd(f, ddof=1)) if np.isfinite(f).sum() > 1 else None,
-                                "error_n": abs(float(np.nanmean(f)) - row["target_force_n"])})
-        r.add(f"  paper way, {table1_repeats} trials per target: mean |mean force - target| "
-              f"{np.nanmean([x['error_n'] for x in table_paper]):.2f} N; per target " +
-              " ".join(f"{x['target_force_n']}:{x['mean_force_n']:.1f}" for x in table_paper))
+    return table
 
-    # 3. The update rule alone from 0.1 m/s, F_d = 10 N, beta = 0.003.
+
+def _h2_table1_paper(r: Report, sweep: Experiment, table: list[dict], table1_repeats: int, tick) -> list[dict]:
+    """The paper's Table 1: ``table1_repeats`` trials per target, their mean force."""
+    name = sweep.task.contacts[0].name
+    more = {row["target_force_n"]: [row["measured_force_n"]] for row in table}
+    for _ in range(table1_repeats - 1):
+        for row in table:
+            rec = sweep.run_trial({name: row["velocity_mps"]})
+            more[row["target_force_n"]].append(rec.contacts[0].impact_force_n if rec.contacts[0].detected
+                                               else float("nan"))
+            tick(rec)
+    table_paper = []
+    for row in table:
+        f = np.array(more[row["target_force_n"]], float)
+        table_paper.append({"target_force_n": row["target_force_n"], "velocity_mps": row["velocity_mps"],
+                            "measured_force_n": [float(x) for x in f], "mean_force_n": float(np.nanmean(f)),
+                            "std_force_n": float(np.nanstd(f, ddof=1)) if np.isfinite(f).sum() > 1 else None,
+                            "error_n": abs(float(np.nanmean(f)) - row["target_force_n"])})
+    r.add(f"  paper way, {table1_repeats} trials per target: mean |mean force - target| "
+          f"{np.nanmean([x['error_n'] for x in table_paper]):.2f} N; per target " +
+          " ".join(f"{x['target_force_n']}:{x['mean_force_n']:.1f}" for x in table_paper))
+    return table_paper
+
+
+def _h2_convergence(r: Report, task: Task, convergence_trials: int, tick, out: pathlib.Path):
+    """3. The update rule alone from 0.1 m/s, F_d = 10 N, beta = 0.003; (velocities, forces)."""
     d = task.to_dict()
     d["contact"][0].update(approach_velocity_mps=0.1, target_force_n=10.0, beta=0.003)
     conv = Experiment(task_from_dict(d, f"{task.source} (H2 convergence)"), velocity_rule="update")
@@ -186,10 +213,7 @@ def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repea
           f"final velocity {cv[-1]:.3f} m/s   (paper: {PAPER_H2_CONVERGENCE['force_error_n'][0]} -> "
           f"{PAPER_H2_CONVERGENCE['force_error_n'][1]} N, ~{PAPER_H2_CONVERGENCE['velocity_mps']} m/s)")
     r.figures.append(figures.convergence_figure(cv, cf, 10.0, out / "velocity_convergence.png"))
-    r.data = {"task": task.name, "seed": task.seed, "sweep": [{"velocity_mps": v, "impact_force_n": f} for v, f in pairs],
-              "fit": fit._asdict(),
-              "table1": table, "table1_paper": table_paper, "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0}}
-    return r
+    return cv, cf
 
 
 def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=None) -> Report:

@@ -121,6 +121,13 @@ def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) ->
             model does not compile. The message starts with the file's path.
     """
     path = resolve_env_path(env)
+    spec = _env_spec(path, required_geoms)
+    model = _with_robot(spec, path)
+    return _scene_of(model, path, spec)
+
+
+def _env_spec(path: pathlib.Path, required_geoms: tuple[str, ...]) -> mujoco.MjSpec:
+    """The environment file parsed, checked for its required (and no reserved) geom names."""
     try:
         spec = mujoco.MjSpec.from_string(path.read_text())
     except (ValueError, mujoco.FatalError) as e:  # MuJoCo raises ValueError on parse errors
@@ -131,7 +138,12 @@ def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) ->
         raise SceneError(f"{path}: missing required geom(s) {missing}; the file has {sorted(n for n in names if n)}")
     if any(n.startswith(ROBOT_PREFIX) for n in names):
         raise SceneError(f"{path}: geom names starting with {ROBOT_PREFIX!r} are reserved for the robot")
+    return spec
 
+
+def _with_robot(spec: mujoco.MjSpec, path: pathlib.Path) -> mujoco.MjModel:
+    """The simulation options set, the Panda attached (at ``robot_base`` if the file has that
+    frame), the tip's contact pairs added, compiled."""
     spec.option.timestep = TIMESTEP_S
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -143,35 +155,33 @@ def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) ->
     spec.attach(arm, frame=base, prefix=ROBOT_PREFIX)
     _add_tip_pairs(spec, env_geoms, path)
     try:
-        model = spec.compile()
+        return spec.compile()
     except ValueError as e:
         raise SceneError(f"{path}: the scene does not compile with the robot: {e}") from e
 
-    def jid(name: str) -> int:
-        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, ROBOT_PREFIX + name)
 
-    def sid(name: str) -> int:
-        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, ROBOT_PREFIX + name)
+def _scene_of(model: mujoco.MjModel, path: pathlib.Path, spec: mujoco.MjSpec) -> Scene:
+    """The compiled model with the robot's joint, site and sensor addresses looked up once."""
+    def robot_id(kind, name: str) -> int:
+        return mujoco.mj_name2id(model, kind, ROBOT_PREFIX + name)
 
-    def sensor_adr(name: str) -> int:
-        return int(model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, ROBOT_PREFIX + name)])
-
-    joints = [jid(n) for n in robot.JOINT_NAMES]
+    joints = [robot_id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.JOINT_NAMES]
     env_geoms = {}
     for i in range(model.ngeom):
         if model.geom_bodyid[i] == 0 and model.geom(i).name:
             env_geoms[model.geom(i).name] = i
+    sensor = mujoco.mjtObj.mjOBJ_SENSOR
     return Scene(
         model=model,
         path=path,
         qpos_adr=np.array([model.jnt_qposadr[j] for j in joints]),
         dof_adr=np.array([model.jnt_dofadr[j] for j in joints]),
-        ee_site=sid(robot.EE_SITE),
-        ft_site=sid(robot.FT_SITE),
-        ft_force_adr=sensor_adr(robot.FT_FORCE_SENSOR),
-        ft_torque_adr=sensor_adr(robot.FT_TORQUE_SENSOR),
-        tip_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, ROBOT_PREFIX + robot.TIP_GEOM),
-        tool_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_PREFIX + robot.TOOL_BODY),
+        ee_site=robot_id(mujoco.mjtObj.mjOBJ_SITE, robot.EE_SITE),
+        ft_site=robot_id(mujoco.mjtObj.mjOBJ_SITE, robot.FT_SITE),
+        ft_force_adr=int(model.sensor_adr[robot_id(sensor, robot.FT_FORCE_SENSOR)]),
+        ft_torque_adr=int(model.sensor_adr[robot_id(sensor, robot.FT_TORQUE_SENSOR)]),
+        tip_geom=robot_id(mujoco.mjtObj.mjOBJ_GEOM, robot.TIP_GEOM),
+        tool_body=robot_id(mujoco.mjtObj.mjOBJ_BODY, robot.TOOL_BODY),
         env_geoms=env_geoms,
         spec=spec,
     )
