@@ -202,11 +202,9 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
     Outputs as named in ``Terms``. Returns False if M is not positive definite (non-finite q).
     """
     n = q.shape[0]
-    Rw = np.eye(3)
-    Rp = np.empty((3, 3))
-    Rj = np.empty((3, 3))
-    T33 = np.empty((3, 3))
-    pw = np.zeros(3)
+    Rw = np.eye(3)            # the last joint's frame, world axes
+    pw = np.zeros(3)          # and its origin [m]
+    v = np.zeros(6)           # the last body's velocity
     S = np.empty((n, 6))      # world motion axes at the origin
     Sd = np.empty((n, 6))     # their time derivatives v_k x S_k
     V = np.empty((n, 6))      # body velocities
@@ -215,26 +213,50 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
     ms = np.empty(n)
     hs = np.empty((n, 3))
     Ib = np.empty((n, 3, 3))
+    _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib)
+    Hb = np.zeros((n, 6))
+    G = np.zeros((n, 6))
+    _body_coriolis(ms, hs, Ib, S, V, Hb, G)
+    _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g)
+    _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot)
+    _mv(C, qd, h)
+    h += g
+    _mv(J, qd, xd)
+    return _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta)
+
+
+@njit(cache=True, inline="always")  # one compiled function with arm_terms: no call overhead
+def _rodrigues(a, qi, Rj):
+    """Rj = rotation by qi about the unit axis a: I cos q + sin q [a]x + (1 - cos q) a a^T."""
+    cq, sq = math.cos(qi), math.sin(qi)
+    for r in range(3):
+        for s_ in range(3):
+            Rj[r, s_] = (1.0 - cq) * a[r] * a[s_] + (cq if r == s_ else 0.0)
+    Rj[0, 1] -= sq * a[2]
+    Rj[1, 0] += sq * a[2]
+    Rj[0, 2] += sq * a[1]
+    Rj[2, 0] -= sq * a[1]
+    Rj[1, 2] -= sq * a[0]
+    Rj[2, 1] += sq * a[0]
+
+
+@njit(cache=True, inline="always")
+def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib):
+    """Joint frames down the chain (Rw, pw end at the last joint's), motion axes S and their
+    derivatives Sd, body velocities V (v ends as the last one's) and the bodies' own inertias."""
+    Rp = np.empty((3, 3))
+    Rj = np.empty((3, 3))
+    T33 = np.empty((3, 3))
     z = np.empty(3)
     t3 = np.empty(3)
     c = np.empty(3)
-    v = np.zeros(6)
-    for i in range(n):
+    for i in range(q.shape[0]):
         # oMi = oM_parent * placement * rot(axis, q_i)
         _mv(Rw, jp[i], t3)
         pw += t3
         _mm(Rw, jR[i], Rp)
         a = axis[i]
-        cq, sq = math.cos(q[i]), math.sin(q[i])
-        for r in range(3):  # Rodrigues: I cos q + sin q [a]x + (1 - cos q) a a^T
-            for s_ in range(3):
-                Rj[r, s_] = (1.0 - cq) * a[r] * a[s_] + (cq if r == s_ else 0.0)
-        Rj[0, 1] -= sq * a[2]
-        Rj[1, 0] += sq * a[2]
-        Rj[0, 2] += sq * a[1]
-        Rj[2, 0] -= sq * a[1]
-        Rj[1, 2] -= sq * a[0]
-        Rj[2, 1] += sq * a[0]
+        _rodrigues(a, q[i], Rj)
         _mm(Rp, Rj, Rw)
         _mv(Rp, a, z)
         _cross(pw, z, t3)  # a rotation about z through pw, seen at the origin: v = pw x z
@@ -255,17 +277,19 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
             for s_ in range(3):  # Rw I Rw^T - m [c]x [c]x = Rw I Rw^T + m (|c|^2 1 - c c^T)
                 Ib[i, r, s_] = (T33[r, 0] * Rw[s_, 0] + T33[r, 1] * Rw[s_, 1] + T33[r, 2] * Rw[s_, 2]
                                 + m * ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2] if r == s_ else 0.0) - c[r] * c[s_]))
-    # Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
-    # term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k.
-    Hb = np.zeros((n, 6))
-    G = np.zeros((n, 6))
+
+
+@njit(cache=True, inline="always")
+def _body_coriolis(ms, hs, Ib, S, V, Hb, G):
+    """Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
+    term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k."""
     IS = np.empty(6)
     vS = np.empty(6)
     IvS = np.empty(6)
     Iv = np.empty(6)
     c1 = np.empty(6)
     c2 = np.empty(6)
-    for i in range(n):
+    for i in range(ms.shape[0]):
         _inertia_apply(ms[i], hs[i], Ib[i], V[i], Iv)
         for k in range(i + 1):
             _inertia_apply(ms[i], hs[i], Ib[i], S[k], IS)
@@ -277,6 +301,12 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
                 common = c1[r] - IvS[r]
                 Hb[k, r] += 0.5 * (common + c2[r])
                 G[k, r] += 0.5 * (common - c2[r])
+
+
+@njit(cache=True, inline="always")
+def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g):
+    """The bodies' inertias made composite (in place), then M, C and g."""
+    n = ms.shape[0]
     for i in range(n - 2, -1, -1):  # composite inertias
         ms[i] += ms[i + 1]
         hs[i] += hs[i + 1]
@@ -285,6 +315,7 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
     for r in range(3):
         a0[r] = -gravity[r]
     F = np.empty(6)
+    c1 = np.empty(6)
     for j in range(n):  # Ic symmetric: S_j^T Ic_j x = (Ic_j S_j) . x
         _inertia_apply(ms[j], hs[j], Ib[j], S[j], F)
         g[j] = _dot(F, a0)
@@ -296,14 +327,20 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
             c1[r] += Hb[j, r]
         for i in range(j):
             C[i, j] = _dot(S[i], c1)  # i < j
-    # End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative.
+
+
+@njit(cache=True, inline="always")
+def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot):
+    """End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative."""
+    t3 = np.empty(3)
+    z = np.empty(3)
     _mv(Rw, eep, t3)
     for r in range(3):
         p[r] = pw[r] + t3[r]
     _mm(Rw, eeR, R)
     _cross(v[3:], p, t3)
     pe_dot = v[:3] + t3
-    for k in range(n):
+    for k in range(S.shape[0]):
         _cross(S[k, 3:], p, t3)
         for r in range(3):
             J[r, k] = S[k, r] + t3[r]
@@ -313,10 +350,13 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
         for r in range(3):
             Jdot[r, k] = Sd[k, r] + t3[r] + z[r]
             Jdot[3 + r, k] = Sd[k, 3 + r]
-    _mv(C, qd, h)
-    h += g
-    _mv(J, qd, xd)
-    # Task space: M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off.
+
+
+@njit(cache=True, inline="always")
+def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta):
+    """M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off, Jbar, Gamma, eta.
+    False if M is not positive definite."""
+    n = M.shape[0]
     U = np.empty((n, n))
     if not _cholesky_upper(M, U):
         return False
