@@ -149,16 +149,6 @@ def _mv(A, x, out):
 
 
 @njit(cache=True)
-def _mtv(A, x, out):
-    """out = A^T x."""
-    for j in range(A.shape[1]):
-        s = 0.0
-        for i in range(A.shape[0]):
-            s += A[i, j] * x[i]
-        out[j] = s
-
-
-@njit(cache=True)
 def _mm(A, B, out):
     """out = A B."""
     for i in range(A.shape[0]):
@@ -166,17 +156,6 @@ def _mm(A, B, out):
             s = 0.0
             for k in range(A.shape[1]):
                 s += A[i, k] * B[k, j]
-            out[i, j] = s
-
-
-@njit(cache=True)
-def _mtm(A, B, out):
-    """out = A^T B."""
-    for i in range(A.shape[1]):
-        for j in range(B.shape[1]):
-            s = 0.0
-            for k in range(A.shape[0]):
-                s += A[k, i] * B[k, j]
             out[i, j] = s
 
 
@@ -379,12 +358,12 @@ def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta):
         Lambda[:, :] = X @ X.T
     _mm(MinvJt, Lambda, Jbar)
     T6 = np.empty((6, n))
-    _mtm(Jbar, C, T6)
+    _mm(Jbar.T, C, T6)  # a transposed view: the same loops, no copy
     L6 = np.empty((6, n))
     _mm(Lambda, Jdot, L6)
     T6 -= L6
     _mm(T6, Jbar, Gamma)
-    _mtv(Jbar, g, eta)
+    _mv(Jbar.T, g, eta)
     return True
 
 

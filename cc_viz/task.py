@@ -34,7 +34,8 @@ cached for the process); contact guesses must lie inside :data:`WORKSPACE_BOX_M`
 [v_min_mps, v_max_mps]; ``timeout_s`` must exceed the nominal duration of P.
 
 Modules: :mod:`cc_viz.task_schema` (the dataclasses), :mod:`cc_viz.task_validation` (the checks,
-on the generic :mod:`cc_viz.task_checker`), :mod:`cc_viz.reach` (inverse-kinematics reach); this
+with :mod:`cc_viz.task_tables` for the arrays of tables, on the generic :mod:`cc_viz.task_checker`),
+:mod:`cc_viz.reach` (inverse-kinematics reach); this
 module loads files and re-exports the public names.
 
 Public API: :func:`load_task`, :func:`builtin_tasks`, :func:`task_from_dict`, :class:`Task`
