@@ -22,7 +22,6 @@ from cc_viz.history import ContactOutcome, TrialEntry, trials_csv
 from cc_viz.impact import ImpactModel
 from cc_viz.sim import Simulator
 from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
-from cc_viz.policies import CONTROLLERS
 from cc_viz.trial import Trial, TrialRecord
 from cc_viz.trial_config import trial_segments, trial_settings  # noqa: F401 (trial_segments: the viewer's too)
 
@@ -82,8 +81,7 @@ class Experiment:
     """
 
     def __init__(self, task: Task, controller: str = "framework", velocity_rule: str = "auto"):
-        if controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        policies.policy(controller)  # ValueError naming the choices
         if velocity_rule not in VELOCITY_RULES:
             raise ValueError(f"velocity_rule must be one of {VELOCITY_RULES}, got {velocity_rule!r}")
         self.velocity_rule = velocity_rule
@@ -323,8 +321,7 @@ class Experiment:
 
     def set_controller(self, name: str) -> None:
         """Run the next trials with another controller ("framework" | "reactive" | "cautious")."""
-        if name not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+        policies.policy(name)  # ValueError naming the choices
         self.controller = name
 
     def reset_robot(self) -> None:
