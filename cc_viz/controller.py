@@ -230,3 +230,22 @@ def blend_alpha(t_since_start: float, duration: float, towards_transition: bool)
     """Activation of the transition controller: alpha = t/T into it, 1 - t/T back out."""
     a = min(max(t_since_start / duration, 0.0), 1.0) if duration > 0 else 1.0
     return a if towards_transition else 1.0 - a
+
+
+class Activation:
+    """Controller activation alpha in [0, 1] (Eq. 6) as a linear ramp between two levels: a trial's
+    ``alpha``, which its policy sets and ramps."""
+
+    def __init__(self) -> None:
+        self.a0, self.a1, self.t0, self.T = 0.0, 0.0, 0.0, 1.0
+
+    def value(self, t: float) -> float:
+        u = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 1.0
+        return self.a0 + (self.a1 - self.a0) * u
+
+    def ramp(self, t: float, target: float, duration: float) -> None:
+        self.a0, self.a1, self.t0, self.T = self.value(t), target, t, max(duration, 0.0)
+
+    def set(self, target: float, t: float = 0.0) -> None:
+        self.a0 = self.a1 = target
+        self.t0, self.T = t, 0.0

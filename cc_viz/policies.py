@@ -7,7 +7,7 @@
   back after stable contact (a real Panda's impedance controller with collision reflexes).
 * **cautious**: the whole trajectory at the approach velocity in the transition phase.
 
-``alpha`` is the trial's activation ramp (``trial._Alpha``): set, ramp, and its target a1.
+``alpha`` is the trial's activation ramp (``controller.Activation``): set, ramp, and its target a1.
 """
 
 from __future__ import annotations

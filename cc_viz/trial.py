@@ -28,11 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz import detection, plan, policies, prediction, retiming, robot
-from cc_viz.controller import Reference, TaskSpaceController, blend, clip_torque
+from cc_viz.controller import Activation, Reference, TaskSpaceController, blend, clip_torque
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
-from cc_viz.records import ContactResult, Recorder, TrialRecord  # noqa: F401 (re-exported)
+from cc_viz.records import ContactResult, Recorder, TrialRecord, motion_peaks  # noqa: F401 (re-exported)
 from cc_viz.phases import BLENDING, CONTACT, DEFAULT, PHASE_NAMES, TRANSITION  # noqa: F401 (re-exported)
 from cc_viz.rotations import quat_to_matrix
 from cc_viz.sim import Simulator
@@ -58,25 +58,6 @@ class _ContactState:
     in_contact: bool         # any earlier contact made (its friction is predicted and cancelled)
     force: np.ndarray        # (3,) force to apply along the axes [N]
     mode: str                # forward-model mode: the surfaces touched, e.g. "table+wall"
-
-
-
-class _Alpha:
-    """Controller activation alpha in [0, 1] as a linear ramp between two levels (Eq. 6)."""
-
-    def __init__(self) -> None:
-        self.a0, self.a1, self.t0, self.T = 0.0, 0.0, 0.0, 1.0
-
-    def value(self, t: float) -> float:
-        u = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 1.0
-        return self.a0 + (self.a1 - self.a0) * u
-
-    def ramp(self, t: float, target: float, duration: float) -> None:
-        self.a0, self.a1, self.t0, self.T = self.value(t), target, t, max(duration, 0.0)
-
-    def set(self, target: float, t: float = 0.0) -> None:
-        self.a0 = self.a1 = target
-        self.t0, self.T = t, 0.0
 
 
 class Trial:
@@ -113,7 +94,7 @@ class Trial:
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
         self.rec = Recorder(int(settings.timeout_s / sim.dt) + 2)
-        self.alpha = _Alpha()
+        self.alpha = Activation()
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
         self.contact_force = np.zeros(3)              # force applied along them [N]
@@ -411,27 +392,17 @@ class Trial:
 
     def record(self) -> TrialRecord:
         s = self.rec.trimmed()
-        dt = self.sim.dt
-        speed = s["v"]
-        # Acceleration and jerk of the end-effector, smoothed over 5 ms to keep sensor-free numbers.
-        k = 5
-        kernel = np.ones(k) / k
-        smooth = (lambda x: np.stack([np.convolve(x[:, i], kernel, "same") for i in range(3)], 1)) \
-            if len(speed) > 2 * k else (lambda x: x)  # a trial that failed at once has no samples
-        vel = smooth(np.gradient(s["p"], dt, axis=0) if len(speed) > 2 else np.zeros_like(s["p"]))
-        a3 = smooth(np.gradient(vel, dt, axis=0) if len(speed) > 2 else np.zeros_like(vel))
-        j3 = np.gradient(a3, dt, axis=0) if len(speed) > 2 else np.zeros_like(a3)
-        s["a"] = np.linalg.norm(a3, axis=1)
-        edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)
+        steps = len(s["v"])
+        peak_a, peak_j = motion_peaks(s, self.sim.dt)
         return TrialRecord(
             status=self.status or "running",
             controller=self.policy.name,
             completion_time_s=self.t,
             transition_time_s=self._time_in_transition,
-            tracking_error_m=float(np.mean(np.linalg.norm(s["p_cmd"] - s["p"], axis=1))) if len(speed) else 0.0,
-            timeline_error_m=float(np.mean(np.linalg.norm(s["p_nominal"] - s["p"], axis=1))) if len(speed) else 0.0,
-            peak_acceleration_mps2=float(np.max(np.linalg.norm(a3[edge], axis=1), initial=0.0)),
-            peak_jerk_mps3=float(np.max(np.linalg.norm(j3[edge], axis=1), initial=0.0)),
+            tracking_error_m=float(np.mean(np.linalg.norm(s["p_cmd"] - s["p"], axis=1))) if steps else 0.0,
+            timeline_error_m=float(np.mean(np.linalg.norm(s["p_nominal"] - s["p"], axis=1))) if steps else 0.0,
+            peak_acceleration_mps2=peak_a,
+            peak_jerk_mps3=peak_j,
             peak_force_n=float(np.max(np.linalg.norm(s["force"], axis=1), initial=0.0)),
             contacts=[self.results[n] for n in self.order],
             series=s,
