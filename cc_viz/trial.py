@@ -241,7 +241,7 @@ class Trial:
         f_hat = self._control(terms, q, qd, c, f_meas, alpha)
         self._detect(terms, c, f_meas, f_hat, v_path)
         self._advance_segment()
-        self._record(terms, p_ref, v_path, alpha)
+        self._record(terms, p_ref, v_path, alpha, q)
         return True
 
     def _end_status(self) -> str | None:
@@ -296,8 +296,8 @@ class Trial:
                 float(xd.dot(self.seg_dir)), v_path, c.in_contact):
             self._on_contact()
 
-    def _record(self, terms, p_ref: np.ndarray, v_path: float, alpha: float) -> None:
-        """This step's row of the time series (and the time spent in transition)."""
+    def _record(self, terms, p_ref: np.ndarray, v_path: float, alpha: float, q: np.ndarray) -> None:
+        """This step's row of the time series (and the time spent in transition); q: the joint angles."""
         sim, xd = self.sim, terms.xd[:3]
         phase = (CONTACT if self.seg_contact_t is not None else
                  TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)

@@ -179,6 +179,11 @@ class ReplayPanel:
             self.slider.disabled = True
             self.leave()
             return
+        if not len(last.series["t"]):  # e.g. a trial that failed in its first step: nothing to scrub
+            self.info.content = f"Last trial: **{last.index}** recorded no steps."
+            self.slider.disabled = True
+            self.leave()
+            return
         self.info.content = (f"Last trial: **{last.index}**, {last.t:.2f} s. Scrub it below while no trial runs; "
                              "download it as a page that plays it anywhere.")
         self.slider.max = max(round(float(last.series["t"][-1]), 2), 0.01)
