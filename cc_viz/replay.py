@@ -6,10 +6,14 @@ the contacts it detected, and the task (for P and its regions). :func:`frame_ste
 steps a recording draws (``fps`` frames per simulated second, the last step always included),
 :func:`Kinematics` turns joint angles into link poses (MuJoCo ``mj_kinematics`` on the task's
 compiled model: the bodies the simulator simulated), and :func:`file_stem` names a trial's files.
+:class:`Shelf` holds the finished trials the app can replay (older ones thinned like
+``Experiment.records``); :func:`trace_steps` and :func:`contact_time` work on full (1 kHz) and
+thinned series alike.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import re
 from dataclasses import dataclass, field
@@ -24,6 +28,11 @@ from cc_viz.scene import Scene
 #: Frames per simulated second of a recording: smooth enough to follow the arm, and a few seconds
 #: of trial stay well under a megabyte of scene messages.
 DEFAULT_FPS = 25.0
+#: The trace gets one point every this much simulated time (every 10th 1 kHz step, as in the app).
+TRACE_PERIOD_S = 0.01
+#: Finished trials a :class:`Shelf` holds (the oldest after the first go first): ~11 kB per
+#: simulated second of a thinned trial, so a few tens of MB at most.
+MAX_SHELVED = 200
 
 
 @dataclass(frozen=True)
@@ -82,6 +91,94 @@ def tape_of(ex, record, index: int, beliefs: dict, approach_velocity: dict, lam:
                           for c in record.contacts if c.detected and c.true_position_m is not None},
                 target_forces={c.name: float(c.target_force_n) for c in task.contacts},
                 region_entries=tuple(record.region_entries))
+
+
+@dataclass(frozen=True)
+class Finished:
+    """A finished trial the app keeps for replay.
+
+    Attributes:
+        index: 1-based trial number; status: its results-table status; duration_s: its length [s].
+        series: its time series (every ``stride``-th step once it is no longer among the latest).
+        detected, target_forces: as :class:`cc_viz.session_views.TrialView`'s.
+        planned: (task, beliefs, approach velocities, lam) it planned with, None if not seen while it ran.
+        scene: the compiled scene it ran on (the environment before any later move), None if not seen.
+    """
+
+    index: int
+    status: str
+    duration_s: float
+    series: dict[str, np.ndarray]
+    detected: dict[str, np.ndarray]
+    target_forces: dict[str, float]
+    planned: tuple | None = None
+    scene: Scene | None = None
+    stride: int = 1
+
+
+def thinned(series: dict[str, np.ndarray], every: int) -> dict[str, np.ndarray]:
+    """Every ``every``-th step of ``series`` and its last one (so the trial's end and duration stay), as copies."""
+    n = len(series["t"])
+    idx = np.unique(np.append(np.arange(0, n, every), n - 1)) if n else np.zeros(0, dtype=int)
+    return {k: np.asarray(v)[idx].copy() for k, v in series.items()}
+
+
+class Shelf:
+    """The finished trials held for replay, oldest first; like ``Experiment.records`` the first and
+    the latest ``keep_full`` keep every step, the others every ``thin``-th (bounded memory)."""
+
+    def __init__(self, keep_full: int | None = None, thin: int | None = None, cap: int = MAX_SHELVED):
+        from cc_viz.experiment import KEEP_FULL_SERIES, THIN_OLD_SERIES
+
+        self.keep_full = KEEP_FULL_SERIES if keep_full is None else keep_full
+        self.thin = THIN_OLD_SERIES if thin is None else thin
+        self.cap = cap
+        self._trials: dict[int, Finished] = {}
+
+    def add(self, f: Finished) -> None:
+        """Shelve ``f``; a trial with the same number replaces the one before (numbers restart after
+        a reset: that trial was never finished)."""
+        self._trials.pop(f.index, None)
+        self._trials[f.index] = f
+        order = list(self._trials)
+        while len(order) > max(self.cap, 2):
+            del self._trials[order.pop(1)]
+        for i in order[1:len(order) - self.keep_full]:
+            old = self._trials[i]
+            if old.stride == 1:
+                self._trials[i] = dataclasses.replace(old, series=thinned(old.series, self.thin), stride=self.thin)
+
+    def get(self, index: int) -> Finished | None:
+        return self._trials.get(index)
+
+    def indices(self) -> list[int]:
+        """The trial numbers held, oldest first."""
+        return list(self._trials)
+
+    def clear(self) -> None:
+        self._trials.clear()
+
+
+def trace_stride(t: np.ndarray, period_s: float = TRACE_PERIOD_S) -> int:
+    """Every how many steps of a series (times ``t`` [s]) the trace takes a point: about one every
+    ``period_s`` (every 10th step of a 1 kHz series, each step of a 50 Hz thinned one)."""
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else period_s
+    return max(1, int(round(period_s / dt))) if dt > 0 else 1
+
+
+def trace_steps(t: np.ndarray, k: int, stride: int | None = None) -> list[int]:
+    """The steps up to ``k`` the trace draws (every ``stride``-th, default :func:`trace_stride`), ``k`` last."""
+    stride = trace_stride(t) if stride is None else stride
+    return list(range(0, k + 1, stride)) + ([k] if k % stride else [])
+
+
+def contact_time(series: dict[str, np.ndarray], p: np.ndarray, tol_m: float = 1e-3) -> float:
+    """When the tool first came within ``tol_m`` of its closest approach to ``p`` [s] (the contact
+    point a trial detected; a thinned series may not hold the touching step itself)."""
+    d = np.linalg.norm(series["p"] - np.asarray(p, float), axis=1)
+    if not len(d):
+        return 0.0
+    return float(series["t"][np.flatnonzero(d <= d.min() + tol_m)[0]])
 
 
 def beliefs_of(ex) -> tuple[dict[str, prediction.Belief], dict[str, float]]:

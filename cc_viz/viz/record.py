@@ -31,8 +31,6 @@ from cc_viz.replay import Tape
 from cc_viz.viz.overlays import PHASE_COLORS, BeliefOverlay, PathOverlay
 from cc_viz.viz.scene_view import SceneView, set_default_camera
 
-#: The trace gets one point every this many control steps (10 ms), as in the app.
-TRACE_STRIDE = 10
 TRACE_PX = 3.0
 
 
@@ -102,12 +100,12 @@ def _draw(server: viser.ViserServer, tape: Tape, scene, fps: float, low_poly: bo
     serializer = server.get_scene_serializer()
     set_default_camera(server)  # again, as recorded messages: the page ignores the snapshot's initial camera
     shown_points: set[str] = set()
-    last = 0
+    last, stride = 0, replay.trace_stride(s["t"])   # one point per 10 ms of a full or a thinned series
     for i, k in enumerate(steps):
         if i:
             serializer.insert_sleep(float(s["t"][k] - s["t"][steps[i - 1]]))
         view.update(kin.pose(s["q"][k]))
-        last = _trace_piece(server, s, last, int(k), i)
+        last = _trace_piece(server, s, last, int(k), i, stride)
         for name, (t_hit, p) in tape.detected.items():
             if name not in shown_points and name in beliefs and s["t"][k] >= t_hit:
                 beliefs[name].add_true_point(p)
@@ -115,9 +113,9 @@ def _draw(server: viser.ViserServer, tape: Tape, scene, fps: float, low_poly: bo
     return serializer.serialize(), len(steps)
 
 
-def _trace_piece(server: viser.ViserServer, s: dict, start: int, k: int, i: int) -> int:
+def _trace_piece(server: viser.ViserServer, s: dict, start: int, k: int, i: int, stride: int) -> int:
     """The trace from step ``start`` to ``k`` as one new node; returns where the next piece starts."""
-    idx = np.arange(start, k + 1, TRACE_STRIDE)
+    idx = np.arange(start, k + 1, stride)
     if len(idx) == 0 or idx[-1] != k:
         idx = np.append(idx, k)
     if len(idx) < 2:

@@ -1,14 +1,18 @@
-"""The app's "Record and replay" folder: scrub the last finished trial, download it as a replay.
+"""The app's "Record and replay" folder: scrub any finished trial, download it as a replay.
 
-While no trial runs, moving "Replay time" poses the robot from the last trial's recorded joint
-angles (forward kinematics on the task's model, never the simulator's data) and draws the tool's
-trace up to that time; "Back to live" (or a trial starting) returns to the live robot. Replay is
-shared by every page, like the scene. "Download last trial (.html)" / "(.viser)" record that trial
-(:mod:`cc_viz.viz.record`) and send the file to the page that clicked. A refusal (no trial yet,
-one recording at a time) or a failure is one notification to that page; nothing else changes.
+"Trial" chooses one of the finished trials held in memory (:class:`cc_viz.replay.Shelf`: the
+first and the latest in full, older ones at every 20th step, as the experiment keeps them); each
+trial that finishes is chosen, and another task empties the list. While no trial runs, choosing a
+trial or moving "Replay time" poses the robot from that trial's recorded joint angles (forward
+kinematics on the scene it ran on, never the simulator's data), draws its trace up to that time and
+the beliefs and regions it planned with; "Back to live" (or a trial starting) returns to the live
+robot. Replay is shared by every page, like the scene. "Download trial (.html)" / "(.viser)"
+record the chosen trial (:mod:`cc_viz.viz.record`) and send the file to the page that clicked. A
+refusal (no trial yet, a trial no longer held, one recording at a time) or a failure is one
+notification to that page; nothing else changes.
 
-The beliefs a trial planned with are taken from the snapshots while it runs (afterwards the
-session shows the learned ones), so the recording draws the regions the trial used.
+The beliefs a trial planned with, and its scene (a later move changes the environment), are taken
+from the snapshots while it runs (afterwards the session shows the learned ones) and kept with it.
 """
 
 from __future__ import annotations
@@ -32,17 +36,21 @@ def app_colors(n: int):
 
 log = logging.getLogger(__name__)
 
-#: A detected contact's true point is shown from the first step whose tool position is this close.
-_AT_CONTACT_M = 1e-3
-_TRACE_STRIDE = 10
+_NONE = "no finished trial yet"
+
+
+def trial_label(f: replay.Finished) -> str:
+    """The chooser's text for a trial: ``"3: ok, 2.41 s"`` (a long status cut at its colon)."""
+    return f"{f.index}: {f.status.split(':')[0]}, {f.duration_s:.2f} s"
 
 
 class ReplayPanel:
     """The folder's controls and the replay state; :meth:`frame` is called by the app's view thread.
 
     Attributes:
-        time_s: the time of the last trial being shown [s], or None (live).
-        slider, back, download_html, download_viser, info: the controls.
+        time_s: the time of the chosen trial being shown [s], or None (live).
+        chosen: the number of the chosen trial (None: none held).
+        chooser, slider, back, download_html, download_viser, info: the controls.
     """
 
     def __init__(self, app) -> None:
@@ -50,17 +58,23 @@ class ReplayPanel:
         gui = app.server.gui
         with gui.add_folder("Record and replay"):
             self.info = gui.add_markdown("No finished trial yet.")
+            self.chooser = gui.add_dropdown("Trial", (_NONE,), initial_value=_NONE, disabled=True,
+                                            hint="Which finished trial to scrub and download (the newest when one ends)")
             self.slider = gui.add_slider("Replay time [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0,
-                                         disabled=True, hint="Scrub the last finished trial (while no trial runs)")
+                                         disabled=True, hint="Scrub the chosen trial (while no trial runs)")
             self.back = gui.add_button("Back to live", icon=viser.Icon.PLAYER_PLAY, visible=False)
-            self.download_html = gui.add_button("Download last trial (.html)", icon=viser.Icon.DOWNLOAD,
-                                                hint="A standalone page that plays the trial with its charts")
-            self.download_viser = gui.add_button("Download last trial (.viser)", icon=viser.Icon.DOWNLOAD,
-                                                 hint="viser's recording file of the trial's scene")
+            self.download_html = gui.add_button("Download trial (.html)", icon=viser.Icon.DOWNLOAD,
+                                                hint="A standalone page that plays the chosen trial with its charts")
+            self.download_viser = gui.add_button("Download trial (.viser)", icon=viser.Icon.DOWNLOAD,
+                                                 hint="viser's recording file of the chosen trial's scene")
         self.time_s: float | None = None
-        self._planned: dict[int, tuple] = {}    # trial index -> (task, beliefs, approach velocity, lam)
+        self.chosen: int | None = None
+        self._shelf = replay.Shelf()
+        self._labels: dict[str, int] = {}       # chooser text -> trial number, of the trials held
+        self._planned: dict[int, tuple] = {}    # trial -> (task, beliefs, approach velocity, lam, scene)
         self._running: int | None = None        # the trial running in the last frame
-        self._last = None                       # the TrialView shown in the folder
+        self._task_gen: int | None = None
+        self._last = None                       # the session's last TrialView, once shelved
         self._kin: replay.Kinematics | None = None
         self._drawn = None
         self._restore = False
@@ -73,16 +87,14 @@ class ReplayPanel:
         async def _(event) -> None:
             if event.client is None:  # the server's own update of the range
                 return
-            snap = self.app.session.snapshot()
-            if snap.trial is not None:
-                gui_mod.notify(event.client, "Replay waits", "a trial is running; scrub its replay when it ends",
-                               "warning")
-                return
-            if snap.last_trial is None:
-                gui_mod.notify(event.client, "Nothing to replay", "no trial has finished yet", "warning")
-                return
-            self.time_s = float(self.slider.value)
-            self.back.visible = True
+            if self._may_replay(event.client):
+                self.time_s = float(self.slider.value)
+                self.back.visible = True
+
+        @self.chooser.on_update
+        async def _(event) -> None:
+            if event.client is not None:
+                self._on_choose(event.client, self.chooser.value)
 
         @self.back.on_click
         async def _(event) -> None:
@@ -94,6 +106,31 @@ class ReplayPanel:
                 if event.client is not None:
                     self.download(event.client, kind)
 
+    def _may_replay(self, client) -> bool:
+        """Whether the chosen trial can be shown now; if not, one notification to ``client``."""
+        if self.app.session.snapshot().trial is not None:
+            gui_mod.notify(client, "Replay waits", "a trial is running; scrub a replay when it ends", "warning")
+            return False
+        if self.chosen_trial() is None:
+            gui_mod.notify(client, "Nothing to replay", "no trial has finished yet", "warning")
+            return False
+        return True
+
+    def _on_choose(self, client, label: str) -> None:
+        index = self._labels.get(label)
+        if index is None or self._shelf.get(index) is None:
+            now = trial_label(self.chosen_trial()) if self.chosen_trial() is not None else "none"
+            gui_mod.notify(client, "Trial not held", f"{label!r} is no longer in memory (another task was "
+                           f"loaded, or it is too old); the chosen trial stays {now}", "warning")
+            self._show_chooser()
+            return
+        self.chosen = index
+        self._show_chosen()
+        if self.app.session.snapshot().trial is None:  # show it at once, from where the slider is
+            self.time_s = float(self.slider.value)
+            self.back.visible = True
+        self._drawn = None
+
     def leave(self) -> None:
         """Back to the live robot (the last trial's whole trace stays drawn, as after a trial)."""
         if self.time_s is not None:
@@ -103,10 +140,11 @@ class ReplayPanel:
         self.back.visible = False
 
     def download(self, client, kind: str) -> bool:
-        """Record the last trial and send it as ``<task>-trial-NNN.<kind>`` to ``client``; a refusal
+        """Record the chosen trial and send it as ``<task>-trial-NNN.<kind>`` to ``client``; a refusal
         or failure is one notification there. Returns whether a file was sent."""
-        tape = self.tape(self.app.session.snapshot())
-        if tape is None:
+        snap = self.app.session.snapshot()
+        f = self.chosen_trial()
+        if f is None:
             gui_mod.notify(client, "Nothing to record", "no trial has finished yet", "warning")
             return False
         if not self._recording.acquire(blocking=False):
@@ -116,102 +154,140 @@ class ReplayPanel:
         try:
             from cc_viz.viz import record
 
-            rec = record.record(tape, self.app.session.snapshot().scene, low_poly=self.app.low_poly)
+            tape = self.tape(snap, f.index)
+            rec = record.record(tape, f.scene or snap.scene, low_poly=self.app.low_poly)
             content = rec.html.encode() if kind == "html" else rec.viser
             client.send_file_download(f"{rec.stem}.{kind}", content, save_immediately=True)
         except Exception as e:  # noqa: BLE001 - a failed recording must not take the app down
-            log.exception("recording trial %s failed", tape.index)
-            gui_mod.notify(client, "Recording failed", f"trial {tape.index}: {type(e).__name__}: {e}", "error")
+            log.exception("recording trial %s failed", f.index)
+            gui_mod.notify(client, "Recording failed", f"trial {f.index}: {type(e).__name__}: {e}", "error")
             return False
         finally:
             self._recording.release()
         return True
 
-    # ------------------------------------------------------------------ the last trial as a tape
-    def tape(self, snap: Snapshot) -> replay.Tape | None:
-        """The last finished trial of ``snap`` as a tape (None: none yet)."""
-        last = snap.last_trial
-        if last is None:
+    # ------------------------------------------------------------------ the trials held
+    def chosen_trial(self) -> replay.Finished | None:
+        return self._shelf.get(self.chosen) if self.chosen is not None else None
+
+    def tape(self, snap: Snapshot, index: int | None = None) -> replay.Tape | None:
+        """Trial ``index`` (default: the chosen one) as a tape (None: not held)."""
+        f = self._shelf.get(self.chosen if index is None else index)
+        if f is None:
             return None
-        task, beliefs, velocity, lam = self._planned.get(last.index, (None,) * 4)
+        task, beliefs, velocity, lam = f.planned or (None,) * 4
         if task is None or task.contact_names != snap.task.contact_names:   # unseen: the learned ones
             task, beliefs, velocity, lam = snap.task, snap.beliefs, snap.approach_velocity, snap.lam
+        s = f.series
+        detected = {n: (replay.contact_time(s, p), np.asarray(p, float)) for n, p in f.detected.items()}
+        return replay.Tape(task=task, index=f.index, status=f.status, series=s, beliefs=dict(beliefs), lam=lam,
+                           approach_velocity=dict(velocity), detected=detected, target_forces=dict(f.target_forces))
+
+    def _shelve(self, last, snap: Snapshot) -> None:
         row = next((r for r in snap.rows if r.index == last.index), None)
-        s = last.series
-        detected = {}
-        for name, p in last.detected.items():
-            near = np.flatnonzero(np.linalg.norm(s["p"] - p, axis=1) < _AT_CONTACT_M)
-            detected[name] = (float(s["t"][near[0]]) if len(near) else float(s["t"][-1]), np.asarray(p, float))
-        return replay.Tape(task=task, index=last.index, status=row.status if row else "finished", series=s,
-                           beliefs=dict(beliefs), lam=lam, approach_velocity=dict(velocity), detected=detected,
-                           target_forces=dict(last.target_forces))
+        planned = self._planned.get(last.index)
+        self._shelf.add(replay.Finished(
+            index=last.index, status=row.status if row else "finished", duration_s=float(last.series["t"][-1])
+            if len(last.series["t"]) else 0.0, series=last.series, detected=dict(last.detected),
+            target_forces=dict(last.target_forces), planned=planned[:4] if planned else None,
+            scene=planned[4] if planned else snap.scene))
+
+    def _show_chooser(self) -> None:
+        """The chooser lists the trials held, the chosen one selected (on viser's event loop: a
+        page's choice may be arriving there)."""
+        held = [self._shelf.get(i) for i in self._shelf.indices()]
+        self._labels = {trial_label(f): f.index for f in held}
+        chosen = self.chosen_trial()
+
+        def show() -> None:
+            self.chooser.options = list(reversed(self._labels)) or [_NONE]   # newest first
+            self.chooser.value = trial_label(chosen) if chosen is not None else _NONE
+            self.chooser.disabled = chosen is None
+        self.app._on_event_loop(show)
+        self._show_chosen()
+
+    def _show_chosen(self) -> None:
+        f = self.chosen_trial()
+        if f is None:
+            self.info.content = "No finished trial yet."
+            self.slider.disabled = True
+            self.leave()
+            return
+        self.info.content = (f"Trial **{f.index}** of {len(self._labels)} held, {f.duration_s:.2f} s. Scrub it below "
+                             "while no trial runs; download it as a page that plays it anywhere.")
+        self.slider.max = max(round(f.duration_s, 2), 0.01)
+        if self.slider.value > self.slider.max:
+            self.slider.value = self.slider.max
+        self.slider.disabled = False
 
     # ------------------------------------------------------------------ drawing (view thread)
     def frame(self, snap: Snapshot) -> bool:
         """Keep the folder in step with the session; draw the replay. True: the robot shows the
         replay (the app must not pose it from the snapshot)."""
+        if snap.task_gen != self._task_gen:   # another task: its trials are gone
+            self._task_gen, self._planned, self.chosen, self._last = snap.task_gen, {}, None, None
+            self._shelf.clear()
+            self._show_chooser()
         running = snap.trial.index if snap.trial is not None else None
         if running is not None and running != self._running:  # a trial starts (numbers restart after a reset)
             self._planned = {**{i: v for i, v in self._planned.items() if i == running - 1},
-                             running: (snap.task, dict(snap.beliefs), dict(snap.approach_velocity), snap.lam)}
+                             running: (snap.task, dict(snap.beliefs), dict(snap.approach_velocity), snap.lam,
+                                       snap.scene)}
         self._running = running
         last = snap.last_trial
         if last is not self._last:
-            self._show_last(last)
             self._last = last
+            if last is not None and "q" in last.series:
+                self._shelve(last, snap)
+                self.chosen = last.index
+            self._show_chooser()
         if self._restore:
             self.app._shown.pop("params", None)   # the app redraws the live beliefs and regions
-            if last is not None and snap.trial is None:
-                self._draw(last, float("inf"), snap)
+            newest = self._shelf.get(last.index) if last is not None else None
+            if newest is not None and snap.trial is None:
+                self._draw(newest, float("inf"), snap)
         self._restore = False
         if self.time_s is None:
             return False
-        if snap.trial is not None or last is None:  # a trial started (or the task changed): live wins
+        f = self.chosen_trial()
+        if snap.trial is not None or f is None:  # a trial started (or the task changed): live wins
             self.leave()
             self._restore = False
             return False
-        self._draw(last, self.time_s, snap)
+        self._draw(f, self.time_s, snap)
         return True
 
-    def _show_last(self, last) -> None:
-        if last is None:
-            self.info.content = "No finished trial yet."
-            self.slider.disabled = True
-            self.leave()
-            return
-        self.info.content = (f"Last trial: **{last.index}**, {last.t:.2f} s. Scrub it below while no trial runs; "
-                             "download it as a page that plays it anywhere.")
-        self.slider.max = max(round(float(last.series["t"][-1]), 2), 0.01)
-        self.slider.disabled = False
-
-    def _draw(self, last, time_s: float, snap: Snapshot) -> None:
-        s = last.series
-        if "q" not in s or not len(s["t"]):
+    def _draw(self, f: replay.Finished, time_s: float, snap: Snapshot) -> None:
+        s = f.series
+        if not len(s["t"]):
             return
         k = replay.step_at(s["t"], time_s)
-        key = (id(last), k)
+        key = (id(f), k)
         if key == self._drawn:
             return
         if self._drawn is None and np.isfinite(time_s):
-            self._draw_planned(last, snap)
-        if self._kin is None or self._kin.scene.model is not snap.scene.model:
-            self._kin = replay.Kinematics(snap.scene)
+            self._draw_planned(f, snap)
+        scene = f.scene or snap.scene
+        if self._kin is None or self._kin.scene.model is not scene.model:
+            self._kin = replay.Kinematics(scene)
         pose = self._kin.pose(s["q"][k])
         app = self.app
         app.view.update(types.SimpleNamespace(xpos=pose.xpos, xquat=pose.xquat))
         trace = app.trace
         trace.clear()
-        for i in list(range(0, k + 1, _TRACE_STRIDE)) + ([k] if k % _TRACE_STRIDE else []):
+        for i in replay.trace_steps(s["t"], k):
             trace.append(s["p"][i], int(s["phase"][i]))
         trace.flush()
         self._drawn = key if np.isfinite(time_s) else None
 
-    def _draw_planned(self, last, snap: Snapshot) -> None:
-        """The beliefs, regions on P and p_c the replayed trial planned with (when they were seen)."""
-        if last.index not in self._planned:
-            return
-        task, beliefs, velocity, lam = self._planned[last.index]
+    def _draw_planned(self, f: replay.Finished, snap: Snapshot) -> None:
+        """The beliefs, regions on P and p_c the replayed trial planned with (the live ones when
+        they were not seen)."""
         app = self.app
+        if f.planned is None:
+            app._shown.pop("params", None)
+            return
+        task, beliefs, velocity, lam = f.planned
         names = [n for n in task.contact_names if n in beliefs and n in app.beliefs]
         if names != list(snap.task.contact_names):   # another task's contacts: leave the live drawing
             return

@@ -126,3 +126,78 @@ def test_a_failed_or_concurrent_recording_is_one_notification_and_the_app_serves
     assert app.session.wait_until(lambda s: app.frames > frames + 5, WAIT_S)
     assert len(app.session.snapshot().rows) == 2 and len(client.notifications) == 2
     assert threading.active_count() < 200
+
+
+def test_an_older_trial_is_chosen_replayed_and_downloaded_with_its_own_angles_and_beliefs(app):
+    """Issue 16 item 3: any finished trial, not only the last. Trial 1 (kept in full) and trial 2
+    (thinned to every 20th step, as older trials are kept) after three trials."""
+    client = FakeClient()
+    panel = app.replay
+    panel._shelf.keep_full = 1            # trial 2 is then an older, thinned one after three trials
+    snaps = [one_trial(app, client) for _ in range(3)]
+    full = {i + 1: r.series for i, r in enumerate(app.session.experiment.records)}   # not thinned yet (3 held)
+    assert all(len(full[i]["t"]) > 1000 for i in full)
+    labels = list(panel.chooser.options)
+    assert [lab.split(":")[0] for lab in labels] == ["3", "2", "1"] and panel.chooser.value == labels[0]
+    assert panel.chosen == 3 and not panel.chooser.disabled
+    assert panel._shelf.get(2).stride == 20 and panel._shelf.get(1).stride == 1
+    b = app.view.body_ids[list(app.view.body_nodes).index("robot/panda_link7")]
+    kin = replay.Kinematics(snaps[0].scene)
+
+    person_sets(panel.chooser, labels[2], client)                      # trial 1
+    assert panel.chosen == 1 and panel.time_s is not None and panel.back.visible
+    assert panel.slider.max == pytest.approx(full[1]["t"][-1], abs=0.01)
+    moved = []
+    for t in (0.3, 1.75):                 # in free space, then when the two trials' approaches differ
+        person_sets(panel.slider, t, client)
+        k = replay.step_at(full[1]["t"], t)
+        pose = kin.pose(full[1]["q"][k])
+        assert np.linalg.norm(pose.ee - full[1]["p"][k]) < 2e-3        # q and p are trial 1's own
+        assert app.session.wait_until(lambda s: np.allclose(hand_position(app), pose.xpos[b], atol=1e-9), WAIT_S)
+        k3 = replay.step_at(full[3]["t"], t)
+        moved.append(np.linalg.norm(pose.xpos[b] - kin.pose(full[3]["q"][k3]).xpos[b]))
+    assert moved[1] > 0.01                                             # trial 3 was elsewhere then
+    planned1 = app.session.experiment.records[0].contacts[0].belief_mean_m   # what trial 1 planned with
+    planned3 = app.session.experiment.records[2].contacts[0].belief_mean_m
+    assert np.linalg.norm(planned1 - planned3) > 1e-3
+    region = app.beliefs["table"].ellipsoid
+    assert app.session.wait_until(lambda s: np.allclose(region.position, planned1, atol=1e-9), WAIT_S)
+
+    click(panel.download_html, client)
+    page = client.downloads["approach-trial-001.html"].decode()
+    d1, d3 = f"{full[1]['t'][-1]:.2f} s", f"{full[3]['t'][-1]:.2f} s"
+    assert d1 != d3 and f"trial 1 (ok, {d1})" in page and d3 not in page
+
+    person_sets(panel.chooser, labels[1], client)                      # trial 2: every 20th step kept
+    person_sets(panel.slider, 1.61, client)
+    kept = panel._shelf.get(2).series
+    k = replay.step_at(kept["t"], 1.61)
+    j = int(np.flatnonzero(full[2]["t"] == kept["t"][k])[0])            # a step of the full series ...
+    assert 1.61 - 0.02 < kept["t"][k] <= 1.61                          # ... at most 20 ms before
+    want = kin.pose(kept["q"][k])
+    assert np.allclose(want.ee, kin.pose(full[2]["q"][j]).ee) and np.linalg.norm(want.ee - full[2]["p"][j]) < 2e-3
+    assert app.session.wait_until(lambda s: np.allclose(hand_position(app), want.xpos[b], atol=1e-9), WAIT_S)
+    assert app.session.wait_until(lambda s: len(app.trace) == k + 1, WAIT_S)   # one trace point per kept step
+    click(panel.download_viser, client)
+    meta = record.read_viser(client.downloads["approach-trial-002.viser"])
+    assert meta["durationSeconds"] == pytest.approx(full[2]["t"][-1] - full[2]["t"][0], abs=0.05)
+    assert client.notifications == []
+
+
+def test_a_trial_no_longer_held_is_one_notification_and_nothing_breaks(app):
+    client = FakeClient()
+    one_trial(app, client)
+    stale = app.replay.chooser.value
+    assert stale.startswith("1: ")
+    person_sets(app.controls.task, "zigzag", client)
+    assert app.session.wait_until(lambda s: s.task_label == "zigzag" and app.replay.chosen is None
+                                  and tuple(app.replay.chooser.options) == ("no finished trial yet",), WAIT_S)
+    person_sets(app.replay.chooser, stale, client)                    # a page that still shows the old list
+    assert [t for t, _ in client.notifications] == ["Trial not held"]
+    assert app.replay.chosen is None and app.replay.time_s is None
+    assert app.replay.chooser.value == "no finished trial yet"
+    frames = app.frames
+    one_trial(app, client)                                            # serving on: zigzag's trial 1 is held
+    assert app.session.wait_until(lambda s: app.frames > frames + 5, WAIT_S)
+    assert app.replay.chosen == 1 and app.replay.chooser.value.startswith("1: ")
+    assert len(client.notifications) == 1
