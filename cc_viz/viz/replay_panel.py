@@ -78,6 +78,7 @@ class ReplayPanel:
         self._kin: replay.Kinematics | None = None
         self._drawn = None
         self._restore = False
+        self._chooser_shown = True
         self._recording = threading.Lock()
         self._wire()
 
@@ -195,15 +196,16 @@ class ReplayPanel:
     def _show_chooser(self) -> None:
         """The chooser lists the trials held, the chosen one selected (on viser's event loop: a
         page's choice may be arriving there)."""
-        held = [self._shelf.get(i) for i in self._shelf.indices()]
-        self._labels = {trial_label(f): f.index for f in held}
-        chosen = self.chosen_trial()
-
         def show() -> None:
+            held = [self._shelf.get(i) for i in self._shelf.indices()]
+            self._labels = {trial_label(f): f.index for f in held}
+            chosen = self.chosen_trial()
             self.chooser.options = list(reversed(self._labels)) or [_NONE]   # newest first
             self.chooser.value = trial_label(chosen) if chosen is not None else _NONE
             self.chooser.disabled = chosen is None
+        self._chooser_shown = False   # until it is: the view thread tries again next frame
         self.app._on_event_loop(show)
+        self._chooser_shown = True
         self._show_chosen()
 
     def _show_chosen(self) -> None:
@@ -240,6 +242,8 @@ class ReplayPanel:
             if last is not None and "q" in last.series:
                 self._shelve(last, snap)
                 self.chosen = last.index
+            self._show_chooser()
+        elif not self._chooser_shown:
             self._show_chooser()
         if self._restore:
             self.app._shown.pop("params", None)   # the app redraws the live beliefs and regions

@@ -1,5 +1,6 @@
-"""Issue 16 item 3 in Chromium: the replay slider moves the robot in the app; a recording downloaded
-from the page opens from file:// in a fresh page with the app stopped, and its robot moves."""
+"""Issue 16 item 3 in Chromium: the replay slider moves the robot in the app, choosing an older trial
+poses it from that trial; a recording downloaded from the page opens from file:// in a fresh page
+with the app stopped, and its robot moves."""
 
 import io
 import math
@@ -87,9 +88,36 @@ def test_the_replay_slider_moves_the_robot_in_the_app(page, app):
     assert app.session.wait_until(lambda s: np.allclose(_hand(app), live, atol=1e-9), TIMEOUT_S)
 
 
+def test_choosing_an_older_trial_on_the_page_poses_the_robot_from_it(page, app):
+    """Two trials: at 1.75 s (where their approaches differ) trial 1's arm stands elsewhere than trial 2's."""
+    page.get_by_role("button", name="Run one trial").click()
+    assert app.session.wait_until(lambda s: s.trial is None and s.last_trial is not None and s.last_trial.index == 2
+                                  and app.replay._last is s.last_trial, TIMEOUT_S)
+    box = _number_box(page, "Replay time [s]")
+    box.fill("1.75")
+    box.press("Enter")
+    records = app.session.experiment.records
+    kin = replay.Kinematics(app.session.snapshot().scene)
+    b = app.view.body_ids[list(app.view.body_nodes).index(B)]
+    want = {i + 1: kin.pose(r.series["q"][replay.step_at(r.series["t"], 1.75)]).xpos[b] for i, r in enumerate(records)}
+    assert np.linalg.norm(want[1] - want[2]) > 0.01
+    assert app.session.wait_until(lambda s: np.allclose(_hand(app), want[2], atol=1e-9), TIMEOUT_S)
+    before = _settled(page)
+    field = page.locator('label:text-is("Trial")').first.get_attribute("for")
+    page.locator(f'[id="{field}"]').click()
+    options = page.get_by_role("option")
+    options.first.wait_for(timeout=TIMEOUT_S * 1000)
+    assert [o.inner_text().split(":")[0] for o in options.all()] == ["2", "1"]   # newest first
+    page.get_by_role("option", name="1: ").click()
+    assert app.session.wait_until(lambda s: app.replay.chosen == 1
+                                  and np.allclose(_hand(app), want[1], atol=1e-9), TIMEOUT_S)
+    assert changed(before, _settled(page)).sum() > 500                # the arm moved on the page
+
+
 def test_a_downloaded_replay_plays_from_file_with_no_server(page, app, browser, tmp_path):
+    assert app.replay.chosen == 1                                      # (the test before chose it)
     with page.expect_download(timeout=TIMEOUT_S * 1000) as info:
-        page.get_by_role("button", name="Download last trial (.html)").click()
+        page.get_by_role("button", name="Download trial (.html)").click()
     download = info.value
     assert download.suggested_filename == "approach-trial-001.html"
     path = tmp_path / download.suggested_filename
