@@ -132,3 +132,38 @@ def test_the_committed_example_replay_is_small_and_standalone():
     data = base64.b64decode(re.search(r'window.__VISER_EMBED_DATA__="([A-Za-z0-9+/=]+)"', text).group(1))
     assert record.read_viser(data)["durationSeconds"] > 1.0
     assert "approach, trial 1" in text and 'id="cc-viz-chart"' in text
+
+
+def test_a_thinned_trial_records_like_the_full_one(trial):
+    """An older trial keeps every 20th step (replay.Shelf, like Experiment.records): its recording
+    spans the same time, poses the robot from kept steps and draws its trace from every kept step."""
+    ex, _rec, tape = trial
+    thin = replay.thinned(tape.series, 20)
+    n = len(tape.series["t"])
+    assert len(thin["t"]) == -(-n // 20) + ((n - 1) % 20 != 0) and thin["t"][-1] == tape.series["t"][-1]
+    assert replay.trace_stride(tape.series["t"]) == 10 and replay.trace_stride(thin["t"]) == 1
+    small = replay.Tape(**{**tape.__dict__, "series": thin})
+    rec = record.record(small, ex.scene, fps=25.0)
+    full = record.record(tape, ex.scene, fps=25.0)
+    assert rec.duration_s == full.duration_s and abs(rec.frames - full.frames) <= 1
+    meta = record.read_viser(rec.viser)
+    assert meta["durationSeconds"] == pytest.approx(record.read_viser(full.viser)["durationSeconds"], abs=0.03)
+    for name, (t_hit, _p) in small.detected.items():   # the kept step nearest the contact, not the end
+        assert abs(replay.contact_time(thin, tape.detected[name][1]) - t_hit) <= 0.02 + 1e-9
+        assert replay.contact_time(thin, tape.detected[name][1]) < thin["t"][-1] - 0.1
+
+
+def test_the_shelf_keeps_the_first_and_latest_in_full_and_thins_the_others():
+    t = np.arange(1000) / 1000.0
+    series = {"t": t, "q": np.zeros((1000, 7)), "p": np.zeros((1000, 3)), "phase": np.zeros(1000)}
+    shelf = replay.Shelf(keep_full=2, thin=20, cap=4)
+    for i in range(1, 6):
+        shelf.add(replay.Finished(index=i, status="ok", duration_s=0.999, series=series, detected={},
+                                  target_forces={}))
+    assert shelf.indices() == [1, 3, 4, 5]                     # the cap drops the oldest after the first
+    assert [shelf.get(i).stride for i in shelf.indices()] == [1, 20, 1, 1]
+    assert len(shelf.get(3).series["t"]) == 51 and shelf.get(3).series["t"][-1] == t[-1]
+    shelf.add(replay.Finished(index=5, status="aborted: x", duration_s=0.5, series=series, detected={},
+                              target_forces={}))             # a number reused after a reset replaces it
+    assert shelf.get(5).status == "aborted: x" and len(shelf.indices()) == 4
+    assert shelf.get(2) is None

@@ -201,3 +201,25 @@ def test_a_trial_no_longer_held_is_one_notification_and_nothing_breaks(app):
     assert app.session.wait_until(lambda s: app.frames > frames + 5, WAIT_S)
     assert app.replay.chosen == 1 and app.replay.chooser.value.startswith("1: ")
     assert len(client.notifications) == 1
+
+
+def test_a_trial_from_before_a_move_is_recorded_with_the_environment_where_it_was(app, monkeypatch):
+    client = FakeClient()
+    one_trial(app, client)
+    g = app.session.snapshot().scene.env_geoms["table"]
+    before = app.session.snapshot().geom_positions["table"].copy()
+    app.session.move_geom("table", before + [0.0, 0.0, -0.01])
+    assert app.session.wait_until(lambda s: s.geom_positions["table"][2] == pytest.approx(before[2] - 0.01), WAIT_S)
+    one_trial(app, client)
+    person_sets(app.replay.chooser, next(o for o in app.replay.chooser.options if o.startswith("1: ")), client)
+    scenes = []
+
+    def seen(tape, scene, **kwargs):   # what the recording would draw; no need to draw it
+        scenes.append(scene)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(record, "record", seen)
+    click(app.replay.download_viser, client)
+    assert np.allclose(scenes[0].model.geom_pos[g], before)                        # trial 1's table
+    assert np.allclose(app.session.snapshot().scene.model.geom_pos[g], before + [0, 0, -0.01])   # moved since
+    assert client.notifications == [("Recording failed", "trial 1: RuntimeError: stop here")]
