@@ -78,7 +78,6 @@ class ReplayPanel:
         self._kin: replay.Kinematics | None = None
         self._drawn = None
         self._restore = False
-        self._chooser_shown = True
         self._recording = threading.Lock()
         self._wire()
 
@@ -203,9 +202,7 @@ class ReplayPanel:
             self.chooser.options = list(reversed(self._labels)) or [_NONE]   # newest first
             self.chooser.value = trial_label(chosen) if chosen is not None else _NONE
             self.chooser.disabled = chosen is None
-        self._chooser_shown = False   # until it is: the view thread tries again next frame
         self.app._on_event_loop(show)
-        self._chooser_shown = True
         self._show_chosen()
 
     def _show_chosen(self) -> None:
@@ -227,9 +224,10 @@ class ReplayPanel:
         """Keep the folder in step with the session; draw the replay. True: the robot shows the
         replay (the app must not pose it from the snapshot)."""
         if snap.task_gen != self._task_gen:   # another task: its trials are gone
-            self._task_gen, self._planned, self.chosen, self._last = snap.task_gen, {}, None, None
+            self._planned, self.chosen, self._last = {}, None, None
             self._shelf.clear()
             self._show_chooser()
+            self._task_gen = snap.task_gen
         running = snap.trial.index if snap.trial is not None else None
         if running is not None and running != self._running:  # a trial starts (numbers restart after a reset)
             self._planned = {**{i: v for i, v in self._planned.items() if i == running - 1},
@@ -238,13 +236,11 @@ class ReplayPanel:
         self._running = running
         last = snap.last_trial
         if last is not self._last:
-            self._last = last
             if last is not None and "q" in last.series:
-                self._shelve(last, snap)
+                self._shelve(last, snap)     # (again, harmlessly, if showing it failed last frame)
                 self.chosen = last.index
             self._show_chooser()
-        elif not self._chooser_shown:
-            self._show_chooser()
+            self._last = last                # shown: readers may wait for this
         if self._restore:
             self.app._shown.pop("params", None)   # the app redraws the live beliefs and regions
             newest = self._shelf.get(last.index) if last is not None else None
