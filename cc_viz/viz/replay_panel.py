@@ -117,6 +117,8 @@ class ReplayPanel:
         return True
 
     def _on_choose(self, client, label: str) -> None:
+        if label == _NONE:   # the placeholder: nothing to choose
+            return
         index = self._labels.get(label)
         if index is None or self._shelf.get(index) is None:
             now = trial_label(self.chosen_trial()) if self.chosen_trial() is not None else "none"
