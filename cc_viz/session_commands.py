@@ -9,9 +9,24 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 from cc_viz.task import Task
+
+#: Control steps one "step" command advances a paused trial (25 ms at 1 kHz).
+STEP_STEPS = 25
+
+
+class Refused(ValueError):
+    """A command with an invalid value; nothing was changed. ``str()`` says why."""
+
+
+def refuse_bad(check: Callable, *args) -> Any:
+    """check(*args), its ValueError (a bad value) as Refused."""
+    try:
+        return check(*args)
+    except ValueError as e:
+        raise Refused(str(e)) from None
 
 
 @dataclass(frozen=True)

@@ -138,11 +138,11 @@ def _zip(members):
 
 
 def test_the_session_applies_its_seed_and_keeps_at_most_so_many_uploads(tmp_path, monkeypatch):
-    from cc_viz import session as session_mod
+    from cc_viz import session as session_mod, session_tasks
 
     s = session_mod.Session(task="approach", seed=7, out=tmp_path)
     a = upload.accept({"mine.toml": MINE}, s.upload_dir)
-    monkeypatch.setattr(session_mod, "MAX_UPLOADED_TASKS", 2)
+    monkeypatch.setattr(session_tasks, "MAX_UPLOADED_TASKS", 2)
     assert [s.add_task(a.task, a.toml_path) for _ in range(2)] == ["upload: my zigzag", "upload: my zigzag (2)"]
     assert s._load("upload: my zigzag").seed == 7 and a.task.seed == 0    # the command line's seed wins
     with pytest.raises(session_mod.Refused, match="already offers 2 uploaded tasks"):

@@ -11,7 +11,8 @@ import pytest
 
 from cc_viz import prediction, sim as sim_mod, trial as trial_mod
 from cc_viz.experiment import Experiment
-from cc_viz.session import STEP_STEPS, Refused, Session, task_choices
+from cc_viz.session import STEP_STEPS, Refused, Session
+from cc_viz.session_tasks import task_choices
 from cc_viz.task import load_task
 
 WAIT_S = 120.0
