@@ -49,9 +49,7 @@ from cc_viz.session_commands import (
 )
 from cc_viz.session_loop import SimLoop
 from cc_viz.session_tasks import TaskChoices
-from cc_viz.session_views import (  # noqa: F401 (re-exported: the app reads them from here)
-    ContactForce, Notice, Row, Snapshot, TrialView, row_of, true_points, view_of_record, view_of_trial,
-)
+from cc_viz.session_views import Notice, Row, Snapshot, TrialView, row_of  # noqa: F401 (the app reads them here)
 from cc_viz.task import Task, with_confidence, with_contact
 from cc_viz.trial import CONTROLLERS, Trial
 
@@ -80,7 +78,7 @@ class Session(TaskChoices, SimLoop):
         controller: "framework" | "reactive" | "cautious".
         seed: overrides the task files' seed (sensor noise) when given.
         speed: initial speed factor (one of :data:`SPEEDS`).
-        choices: label -> task file a client may choose (default :func:`task_choices`).
+        choices: label -> task file a client may choose (default :func:`cc_viz.session_tasks.task_choices`).
         publish_period_s: least wall time between two snapshots during a trial [s].
         out: base directory of the autosave (None: nothing is saved).
         resume: a run directory to continue (its task, learning and trials; saved there again).
@@ -194,13 +192,8 @@ class Session(TaskChoices, SimLoop):
         """Block until every command posted so far was applied, no trial runs and no run is left
         (polls snapshots; for tests and scripts). False on timeout."""
         target = self._posted
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            s = self.snapshot()
-            if s.applied >= target and s.trial is None and s.run_done >= s.run_total:
-                return True
-            time.sleep(0.01)
-        return False
+        return self.wait_until(lambda s: s.applied >= target and s.trial is None and s.run_done >= s.run_total,
+                               timeout_s)
 
     def wait_until(self, predicate: Callable[[Snapshot], bool], timeout_s: float) -> bool:
         """Poll snapshots until ``predicate(snapshot)`` holds (True) or the timeout passes (False)."""
