@@ -6,6 +6,12 @@ reads its snapshots and draws them: one view thread pushes the scene ~30 times a
 sees the same scene and GUI (viser's shared ``server.scene``/``server.gui``), so several people
 can watch and steer one session; a browser closing changes nothing for the others.
 
+The parts of the page: :mod:`~cc_viz.viz.handles` (the guess and surface drag handles),
+:mod:`~cc_viz.viz.page_view` (force toggles, camera presets, following the tool),
+:mod:`~cc_viz.viz.path_model` (P and the regions drawn on it), :mod:`~cc_viz.viz.status_text`
+(results table, status line), :mod:`~cc_viz.viz.gui` (the controls); this module syncs them
+with each snapshot.
+
 In-process use (tests)::
 
     app = start(cli.Args(port=0, low_poly=True), speed=math.inf)
@@ -19,7 +25,6 @@ import asyncio
 import dataclasses
 import ipaddress
 import logging
-import math
 import pathlib
 import signal
 import sys
@@ -27,18 +32,20 @@ import threading
 import time
 import types
 
-import mujoco
 import numpy as np
 import viser
 
-from cc_viz import cli, experiment, plan, prediction
+from cc_viz import cli
 from cc_viz.session import Notice, Refused, Session, Snapshot
-from cc_viz.task import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
+from cc_viz.viz.handles import Handles
 from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay
+from cc_viz.viz.page_view import PageView
+from cc_viz.viz.path_model import PathModel, contact_colors  # noqa: F401 (record and replay_panel import them from here)
 from cc_viz.viz.plots import LearningPlots, TrialPlots
 from cc_viz.viz.replay_panel import ReplayPanel
 from cc_viz.viz.scene_view import SceneView
+from cc_viz.viz.status_text import results_markdown, status_markdown
 
 log = logging.getLogger(__name__)
 
@@ -47,70 +54,11 @@ PLOT_HZ = 10.0
 STATUS_HZ = 5.0
 #: Every TRACE_STRIDE-th control step goes into the 3-D end-effector trace (10 ms).
 TRACE_STRIDE = 10
-#: P is sampled this finely for the path line and the regions on it [s].
-PATH_DT_S = 0.01
-#: One colour per expected contact (ellipsoid, mean, highlighted path, p_c) [RGB 0-255]; kept
-#: apart from the phase colours of the trace (blue, amber, purple, red).
-CONTACT_COLORS = ((0, 160, 160), (214, 60, 150), (110, 160, 30), (150, 100, 60), (90, 90, 200))
-GUESS_GIZMO_SCALE = 0.08
-ENV_GIZMO_SCALE = 0.15   # larger than a guess's, so the two handles of a surface stay apart
-#: While force arrows are shown these links are drawn see-through: at a tip contact the arrows run
-#: up the tool into the hand (MuJoCo's simulate makes the robot transparent for the same reason).
-SEE_THROUGH_LINKS = ("tool", "panda_hand")
-SEE_THROUGH_OPACITY = 0.3
 #: Where ``python app.py`` saves finished trials unless --out says otherwise (one folder per task).
 DEFAULT_OUT = pathlib.Path("runs") / "app"
 
 
-def contact_colors(n: int) -> list[tuple[int, int, int]]:
-    return [CONTACT_COLORS[i % len(CONTACT_COLORS)] for i in range(n)]
-
-
-class PathModel:
-    """P sampled for drawing, with each contact's region and p_c as the trial plans them.
-
-    The plan is ``cc_viz.plan``'s, the trial's own: segment by segment for the pending contact
-    (from the end of the segment ending in contact k-1 to the end of the one ending in contact
-    k), with the belief widened to the settle distance at the next approach velocity and only
-    the motion axes tested. Elsewhere a point is marked when it lies in the belief's region.
-    """
-
-    def __init__(self, task):
-        self.segments = plan.nominal_segments(experiment.trial_segments(task), task.start_position_m, PATH_DT_S)
-        paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
-        self.points = np.concatenate(paths)
-        ends = np.cumsum([len(p) for p in paths])
-        self._slices = [slice(e - len(p), e) for p, e in zip(paths, ends)]
-
-    def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names, approach_velocity: dict[str, float]):
-        """Per contact: (inside mask over all points, p_c or None)."""
-        masks, p_c = [], []
-        for name in names:
-            mask = prediction.in_region(self.points, beliefs[name], lam)
-            first = None
-            for seg, where in zip(self.segments, self._slices):
-                if seg.pending != name or seg.path is None:
-                    continue
-                mask[where] = False
-                for enter, leave in plan.pending_intervals(seg.path, beliefs[name], approach_velocity[name], lam,
-                                                           seg.axes):
-                    mask[where][enter:leave] = True
-                    first = self.points[where][enter] if first is None else first
-            masks.append(mask)
-            p_c.append(first)
-        return masks, p_c
-
-
-def env_handle_offset(model, geom: int) -> np.ndarray:
-    """Where a geom's move handle sits relative to its centre [m]: on a box's top, near its corner
-    towards the default camera, away from the tool, the guesses' handles and the robot."""
-    if int(model.geom_type[geom]) == mujoco.mjtGeom.mjGEOM_BOX:  # geom_size: half sizes
-        sx, sy, sz = model.geom_size[geom]
-        return np.array([0.8 * sx, -0.8 * sy, sz])
-    return np.zeros(3)
-
-
-class App:
+class App(Handles, PageView):
     """The viser front end of a session. Construct, then :meth:`start`; :meth:`stop` frees the port.
 
     Attributes:
@@ -263,24 +211,9 @@ class App:
                                                                           / TRACE_STRIDE) + 10,
                                   flush_every=10**9)
         self._path_model = PathModel(snap.task)
-        self.gizmos = {}
-        for contact in snap.task.contacts:
-            g = self.server.scene.add_transform_controls(
-                f"/guess/{contact.name}", scale=GUESS_GIZMO_SCALE, disable_rotations=True,
-                translation_limits=WORKSPACE_BOX_M, position=contact.guess_m, depth_test=False, opacity=0.9)
-            self.gizmos[contact.name] = g
-            self._wire_gizmo(contact.name, g)
+        self._add_guess_handles(snap)
         gui_mod.build_contacts(self.server, self.session, self.controls, snap, colors)
-        for h in self.env_gizmos.values():
-            h.remove()
-        self.env_gizmos = {}
-        self._env_offset = {g: env_handle_offset(snap.scene.model, snap.scene.env_geoms[g]) for g in snap.task.required_geoms}
-        for geom in snap.task.required_geoms:
-            g = self.server.scene.add_transform_controls(
-                f"/move/{geom}", scale=ENV_GIZMO_SCALE, disable_rotations=True,
-                position=snap.geom_positions[geom] + self._env_offset[geom], depth_test=False, opacity=0.6)
-            self.env_gizmos[geom] = g
-            self._wire_env_gizmo(geom, g)
+        self._add_env_handles(snap)
         gui_mod.build_environment(self.server, self.session, self.controls, snap)
         with self.controls.plots_trial:
             self.trial_plots = TrialPlots(self.server.gui, {c.name: c.target_force_n for c in snap.task.contacts})
@@ -288,17 +221,6 @@ class App:
             self.learning_plots = LearningPlots(self.server.gui, names, colors)
         self._trace_trial, self._trace_k = None, 0
         self._shown = {"task_gen": snap.task_gen}
-
-    def _beliefs_for_display(self, snap: Snapshot) -> dict[str, prediction.Belief]:
-        beliefs = dict(snap.beliefs)
-        with self._drag_lock:
-            dragging = dict(self._dragging)
-        for name, guess in dragging.items():
-            try:
-                beliefs[name] = self.session.preview_belief(name, guess)
-            except (Refused, KeyError):
-                pass
-        return beliefs
 
     def _draw_params(self, snap: Snapshot, beliefs=None) -> None:
         """Ellipsoids, regions on P, p_c, guess gizmos and the per-contact info lines."""
@@ -398,176 +320,6 @@ class App:
                     log.debug("notification to a closing client failed", exc_info=True)
             self.notices_shown.append(n)
             self._notice_seq = n.seq
-
-    # ------------------------------------------------------------------ what a page shows
-    def _wire_view(self, v: gui_mod.ViewControls) -> None:
-        """Force toggles (shared, like every control) and camera presets (per page)."""
-        def show() -> None:
-            self.forces.show_wrist = bool(v.wrist_force.value)
-            self.forces.show_contacts = bool(v.contact_forces.value)
-            self._tool_opacity()
-
-        for box in (v.wrist_force, v.contact_forces):
-            @box.on_update
-            async def _(event) -> None:
-                show()
-
-        @v.commands["Force arrows"].on_trigger
-        async def _(event) -> None:
-            on = not (v.wrist_force.value or v.contact_forces.value)
-            v.wrist_force.value = v.contact_forces.value = on
-            show()
-
-        for name, button in v.cameras.items():
-            key = {"follow": "Camera: follow the tool"}.get(name, f"Camera: {name}")
-            for handle in (button, v.commands[key]):
-                register = handle.on_click if hasattr(handle, "on_click") else handle.on_trigger
-
-                @register
-                async def _(event, name=name) -> None:
-                    if event.client is not None:
-                        self.set_camera(event.client, name)
-
-        @self.server.on_client_disconnect
-        def _(client) -> None:
-            self._following.pop(client.client_id, None)
-            self.controls.upload.forget(client.client_id)
-
-    def _tool_opacity(self) -> None:
-        """Arrows along the tool would hide inside it and the hand: see-through while any is shown."""
-        if self.view is not None:
-            shown = self.forces.show_wrist or self.forces.show_contacts
-            self.view.set_see_through(SEE_THROUGH_LINKS, SEE_THROUGH_OPACITY if shown else 1.0)
-
-    def set_camera(self, client, preset: str) -> None:
-        """Put one page's camera at a preset of :data:`gui.CAMERA_PRESETS`; "follow" keeps
-        moving it with the tool (each frame, by the tool's displacement, so the person can orbit)."""
-        offset, look_at = gui_mod.CAMERA_PRESETS[preset]
-        self._following.pop(client.client_id, None)
-        if look_at is None:
-            look_at = self.session.snapshot().ee_position_m
-            self._following[client.client_id] = np.array(look_at, dtype=float)
-        look_at = np.asarray(look_at, dtype=float)
-        with client.atomic():  # viser moves look_at along with position: position first
-            client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.position = look_at + offset
-            client.camera.look_at = look_at
-
-    def _follow(self, ee: np.ndarray) -> None:
-        if not self._following:
-            return
-        clients = self.server.get_clients()
-        for cid, last in list(self._following.items()):
-            client = clients.get(cid)
-            delta = ee - last
-            if client is None or not np.any(np.abs(delta) > 1e-4):
-                continue
-            cam = client.camera
-            look_at = np.asarray(cam.look_at) + delta
-            with client.atomic():
-                cam.position = np.asarray(cam.position) + delta
-                cam.look_at = look_at
-            self._following[cid] = ee.copy()
-
-    # ------------------------------------------------------------------ moving the environment
-    def _wire_env_gizmo(self, geom: str, g: viser.TransformControlsHandle) -> None:
-        @g.on_update
-        async def _(event) -> None:
-            if event.phase != "end":
-                self._env_dragging.add(geom)
-                return
-            self._env_dragging.discard(geom)
-            if event.client is None:
-                return
-            offset = self._env_offset[geom]
-            if gui_mod.act(event, self.session.move_geom, geom, np.asarray(g.position, dtype=float) - offset) is None:
-                g.position = self.session.snapshot().geom_positions[geom] + offset   # refused: back
-
-    def _sync_env_handles(self, snap: Snapshot) -> None:
-        for geom, g in self.env_gizmos.items():
-            if geom not in self._env_dragging and geom in snap.geom_positions:
-                g.position = snap.geom_positions[geom] + self._env_offset[geom]
-        self._on_event_loop(gui_mod.sync_environment, self.controls, snap)
-
-    # ------------------------------------------------------------------ dragging a guess
-    def _wire_gizmo(self, name: str, g: viser.TransformControlsHandle) -> None:
-        @g.on_update
-        async def _(event) -> None:
-            pos = np.asarray(g.position, dtype=float)
-            if event.phase != "end":
-                with self._drag_lock:
-                    self._dragging[name] = pos
-                self._preview()
-                return
-            with self._drag_lock:
-                self._dragging.pop(name, None)
-            if event.client is None:
-                return
-            msg = gui_mod.act(event, self.session.set_contact, name, guess_m=pos)
-            if msg is None:  # refused: back to the accepted guess and its belief
-                g.position = self.session.accepted_task.contact(name).guess_m
-                self._shown.pop("params", None)
-
-    def _preview(self) -> None:
-        """While dragging: the ellipsoid, regions and p_c as releasing here would make them."""
-        snap = self.session.snapshot()
-        try:
-            with self.server.atomic():
-                self._draw_params(snap)
-        except Refused:
-            pass
-
-
-def results_markdown(snap: Snapshot, last: int = 25) -> str:
-    """The results table: one row per trial (the last ``last``)."""
-    if not snap.rows:
-        return "No trials yet." + _saved_text(snap)
-    names = snap.task.contact_names
-    head = "| # | status | ctrl | time [s] | low-gain [s] | " + " | ".join(
-        f"{n}: F / F_d [N], v [m/s], σ [mm], err [mm]" for n in names) + " |"
-    sep = "|" + "---|" * (5 + len(names))
-    lines = [head, sep]
-    for r in snap.rows[-last:]:
-        cells = []
-        for c in r.contacts:
-            if c["detected"]:
-                cells.append(f"{c['impact_force_n']:.1f} / {c['target_force_n']:g}, {c['approach_velocity_mps']:.3f}, "
-                             f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
-            else:
-                cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
-            if c.get("rejected"):
-                cells[-1] += f", {len(c['rejected'])} rejected"
-        status = r.status if len(r.status) < 40 else r.status[:37] + "..."
-        lines.append(f"| {r.index} | {status} | {r.controller} | {r.completion_time_s:.2f} | "
-                     f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
-    if len(snap.rows) > last:
-        lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
-    rejected = [f"{c['name']} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.get("rejected", ())]
-    if rejected:  # refused detections of the last trial, with why (issue 14: shown, not silently dropped)
-        lines.append(f"\nTrial {snap.rows[-1].index}, detections refused: " + "; ".join(rejected[:6])
-                     + (f" (+{len(rejected) - 6} more)" if len(rejected) > 6 else ""))
-    return "\n".join(lines) + _saved_text(snap)
-
-
-def _saved_text(snap: Snapshot) -> str:
-    return f"\n\nSaved after every trial in `{snap.save_dir}`" if snap.save_dir is not None else ""
-
-
-def status_markdown(snap: Snapshot) -> str:
-    speed = "max" if math.isinf(snap.speed) else f"{snap.speed:g}x"
-    parts = [f"**{snap.task_label}** · {snap.controller} · {speed}"]
-    if snap.trial is not None:
-        t = snap.trial
-        parts.append(f"trial **{t.index}** · t = {t.t:.2f} s · {t.phase} · α = {t.alpha:.2f}")
-        if snap.run_total > 1:
-            parts.append(f"run {snap.run_done + 1}/{snap.run_total}")
-    else:
-        parts.append(f"idle · {len(snap.rows)} trial{'s' * (len(snap.rows) != 1)} done")
-    if snap.paused:
-        parts.append("**paused**")
-    if snap.pending:
-        parts.append("after this trial: " + ", ".join(dict.fromkeys(snap.pending)))
-    return "  \n".join(parts)
 
 
 # ---------------------------------------------------------------------- entry points

@@ -215,6 +215,13 @@ def _lam_text(lam: float) -> str:
 
 
 def _wire(server: viser.ViserServer, session: Session, c: Controls) -> None:
+    _wire_running(session, c)
+    _wire_settings(session, c)
+    _wire_downloads(session, c)
+
+
+def _wire_running(session: Session, c: Controls) -> None:
+    """The number of trials, Run/Pause/Step/Reset robot and their keyboard commands."""
     last_trials = {"value": int(c.trials.value)}
 
     @c.trials.on_update
@@ -257,6 +264,9 @@ def _wire(server: viser.ViserServer, session: Session, c: Controls) -> None:
         async def _(event, fn=fn) -> None:
             act(event, fn)
 
+
+def _wire_settings(session: Session, c: Controls) -> None:
+    """Reset learning, speed, controller, task and confidence (a refused value is put back)."""
     @c.reset_learning.on_click
     async def _(event) -> None:
         msg = act(event, session.reset_learning)
@@ -288,6 +298,8 @@ def _wire(server: viser.ViserServer, session: Session, c: Controls) -> None:
         if act(event, session.set_confidence, c.confidence.value, revert=revert):
             c.lam.content = _lam_text(session.accepted_task.lam)
 
+
+def _wire_downloads(session: Session, c: Controls) -> None:
     @c.export_json.on_click
     async def _(event) -> None:
         if event.client is not None:

@@ -9,7 +9,7 @@ import pytest
 import viser
 
 from cc_viz import cli
-from cc_viz.viz import app as app_mod, gui as gui_mod
+from cc_viz.viz import app as app_mod, gui as gui_mod, page_view
 
 from test_app import WAIT_S, FakeClient, person_clicks, person_sets  # noqa: E402 - same directory
 
@@ -70,8 +70,8 @@ def test_contact_forces_are_in_the_snapshot_and_drawn_when_toggled(app):
                         == points.shape and np.allclose(f.contact_points.points, points, atol=5e-4)
                         and np.allclose(f.wrist.points[0, 0], snap.ee_position_m, atol=1e-6), WAIT_S)
     np.testing.assert_allclose(f.wrist.points[0, 1] - f.wrist.points[0, 0], 0.005 * snap.wrist_force_n, atol=1e-5)
-    tool = [h for link in app_mod.SEE_THROUGH_LINKS for h in app.view.link_nodes[link]]
-    assert len(tool) == 3 and all(h.opacity == app_mod.SEE_THROUGH_OPACITY for h in tool)   # rod, tip, hand
+    tool = [h for link in page_view.SEE_THROUGH_LINKS for h in app.view.link_nodes[link]]
+    assert len(tool) == 3 and all(h.opacity == page_view.SEE_THROUGH_OPACITY for h in tool)   # rod, tip, hand
     person_sets(app.controls.view.wrist_force, False, client)          # toggled off: hidden
     person_sets(app.controls.view.contact_forces, False, client)
     assert s.wait_until(lambda _: not f.contact_points.visible and not f.wrist.visible

@@ -6,7 +6,7 @@ import pytest
 from cc_viz import prediction
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
-from cc_viz.viz.app import PATH_DT_S, PathModel
+from cc_viz.viz.path_model import PATH_DT_S, PathModel
 
 AXIS = {"table": 2, "wall": 1, "obstacle": 0}  # the world axis each contact is approached along
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from cc_viz import prediction
 from cc_viz.task import load_task
-from cc_viz.viz.app import PathModel
+from cc_viz.viz.path_model import PathModel
 
 
 def test_a_tight_belief_is_drawn_widened_to_the_settle_distance():

@@ -1,0 +1,53 @@
+"""P sampled for drawing, with each contact's region and p_c as the trial plans them; the contact
+colours. Used by the live app and by a recorded trial (``viz.record``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cc_viz import experiment, plan, prediction
+
+#: P is sampled this finely for the path line and the regions on it [s].
+PATH_DT_S = 0.01
+#: One colour per expected contact (ellipsoid, mean, highlighted path, p_c) [RGB 0-255]; kept
+#: apart from the phase colours of the trace (blue, amber, purple, red).
+CONTACT_COLORS = ((0, 160, 160), (214, 60, 150), (110, 160, 30), (150, 100, 60), (90, 90, 200))
+
+
+def contact_colors(n: int) -> list[tuple[int, int, int]]:
+    return [CONTACT_COLORS[i % len(CONTACT_COLORS)] for i in range(n)]
+
+
+class PathModel:
+    """P sampled for drawing, with each contact's region and p_c as the trial plans them.
+
+    The plan is ``cc_viz.plan``'s, the trial's own: segment by segment for the pending contact
+    (from the end of the segment ending in contact k-1 to the end of the one ending in contact
+    k), with the belief widened to the settle distance at the next approach velocity and only
+    the motion axes tested. Elsewhere a point is marked when it lies in the belief's region.
+    """
+
+    def __init__(self, task):
+        self.segments = plan.nominal_segments(experiment.trial_segments(task), task.start_position_m, PATH_DT_S)
+        paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
+        self.points = np.concatenate(paths)
+        ends = np.cumsum([len(p) for p in paths])
+        self._slices = [slice(e - len(p), e) for p, e in zip(paths, ends)]
+
+    def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names, approach_velocity: dict[str, float]):
+        """Per contact: (inside mask over all points, p_c or None)."""
+        masks, p_c = [], []
+        for name in names:
+            mask = prediction.in_region(self.points, beliefs[name], lam)
+            first = None
+            for seg, where in zip(self.segments, self._slices):
+                if seg.pending != name or seg.path is None:
+                    continue
+                mask[where] = False
+                for enter, leave in plan.pending_intervals(seg.path, beliefs[name], approach_velocity[name], lam,
+                                                           seg.axes):
+                    mask[where][enter:leave] = True
+                    first = self.points[where][enter] if first is None else first
+            masks.append(mask)
+            p_c.append(first)
+        return masks, p_c

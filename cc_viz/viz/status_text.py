@@ -1,0 +1,59 @@
+"""The app's text panels: the results table and the status line, as Markdown from a snapshot."""
+
+from __future__ import annotations
+
+import math
+
+from cc_viz.session_views import Snapshot
+
+
+def results_markdown(snap: Snapshot, last: int = 25) -> str:
+    """The results table: one row per trial (the last ``last``)."""
+    if not snap.rows:
+        return "No trials yet." + _saved_text(snap)
+    names = snap.task.contact_names
+    head = "| # | status | ctrl | time [s] | low-gain [s] | " + " | ".join(
+        f"{n}: F / F_d [N], v [m/s], σ [mm], err [mm]" for n in names) + " |"
+    sep = "|" + "---|" * (5 + len(names))
+    lines = [head, sep]
+    for r in snap.rows[-last:]:
+        cells = []
+        for c in r.contacts:
+            if c["detected"]:
+                cells.append(f"{c['impact_force_n']:.1f} / {c['target_force_n']:g}, {c['approach_velocity_mps']:.3f}, "
+                             f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
+            else:
+                cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
+            if c.get("rejected"):
+                cells[-1] += f", {len(c['rejected'])} rejected"
+        status = r.status if len(r.status) < 40 else r.status[:37] + "..."
+        lines.append(f"| {r.index} | {status} | {r.controller} | {r.completion_time_s:.2f} | "
+                     f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
+    if len(snap.rows) > last:
+        lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
+    rejected = [f"{c['name']} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.get("rejected", ())]
+    if rejected:  # refused detections of the last trial, with why (issue 14: shown, not silently dropped)
+        lines.append(f"\nTrial {snap.rows[-1].index}, detections refused: " + "; ".join(rejected[:6])
+                     + (f" (+{len(rejected) - 6} more)" if len(rejected) > 6 else ""))
+    return "\n".join(lines) + _saved_text(snap)
+
+
+def _saved_text(snap: Snapshot) -> str:
+    return f"\n\nSaved after every trial in `{snap.save_dir}`" if snap.save_dir is not None else ""
+
+
+def status_markdown(snap: Snapshot) -> str:
+    speed = "max" if math.isinf(snap.speed) else f"{snap.speed:g}x"
+    parts = [f"**{snap.task_label}** · {snap.controller} · {speed}"]
+    if snap.trial is not None:
+        t = snap.trial
+        parts.append(f"trial **{t.index}** · t = {t.t:.2f} s · {t.phase} · α = {t.alpha:.2f}")
+        if snap.run_total > 1:
+            parts.append(f"run {snap.run_done + 1}/{snap.run_total}")
+    else:
+        parts.append(f"idle · {len(snap.rows)} trial{'s' * (len(snap.rows) != 1)} done")
+    if snap.paused:
+        parts.append("**paused**")
+    if snap.pending:
+        parts.append("after this trial: " + ", ".join(dict.fromkeys(snap.pending)))
+    return "  \n".join(parts)
