@@ -62,7 +62,6 @@ class SimLoop:
             self._notify("error", "Could not save", f"{self._save_dir}: {type(e).__name__}: {e}. The trial is "
                                                     "kept in memory; downloads still work.")
 
-
     # ------------------------------------------------------------------ the simulation thread
     def _loop(self) -> None:
         while not self._stop.is_set():

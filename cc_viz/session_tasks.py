@@ -61,7 +61,6 @@ class TaskChoices:
             task = label
         return resumed, task
 
-
     @property
     def upload_dir(self) -> pathlib.Path | None:
         """Where uploaded tasks are validated and kept: ``out/uploads`` (None without ``out``)."""
