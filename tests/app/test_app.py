@@ -43,8 +43,11 @@ def person_sets(handle, value, client):
 
 
 def person_clicks(button, client):
+    """A page's click, for async callbacks as well as plain (thread-pool) ones."""
     for cb in button._impl.click_cb if hasattr(button._impl, "click_cb") else button._impl.update_cb:
-        asyncio.run(cb(viser.GuiEvent(client, client.client_id, button)))
+        out = cb(viser.GuiEvent(client, client.client_id, button))
+        if asyncio.iscoroutine(out):
+            asyncio.run(out)
 
 
 @pytest.fixture

@@ -2,33 +2,15 @@
 trial's joint angles, returns to live, and sends recordings; refusals and failures are one
 notification to that page and the app serves on."""
 
-import asyncio
-import math
 import threading
 
 import numpy as np
 import pytest
-import viser
 
-from cc_viz import cli, replay
-from cc_viz.viz import app as app_mod, record
+from cc_viz import replay
+from cc_viz.viz import record
 
-from test_app import WAIT_S, FakeClient, person_clicks, person_sets  # noqa: E402 - same directory
-
-
-@pytest.fixture
-def app():
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
-    yield a
-    a.stop()
-
-
-def click(button, client):
-    """A page's click, for plain (thread-pool) callbacks as well as async ones."""
-    for cb in button._impl.click_cb if hasattr(button._impl, "click_cb") else button._impl.update_cb:
-        out = cb(viser.GuiEvent(client, client.client_id, button))
-        if asyncio.iscoroutine(out):
-            asyncio.run(out)
+from test_app import WAIT_S, FakeClient, app, person_clicks, person_sets  # noqa: E402,F401 - same directory (app: its fixture)
 
 
 def one_trial(app, client):
@@ -62,7 +44,7 @@ def test_the_slider_poses_the_robot_from_the_recorded_joint_angles_and_back_to_l
     assert np.linalg.norm(planned - learned) > 1e-3            # trial 1 learned: the two differ
     region = app.beliefs["table"].ellipsoid
     assert app.session.wait_until(lambda s: np.allclose(region.position, planned), WAIT_S)  # what it planned with
-    click(panel.back, client)
+    person_clicks(panel.back, client)
     assert app.session.wait_until(lambda s: np.allclose(hand_position(app), live, atol=1e-9), WAIT_S)
     assert app.session.wait_until(lambda s: np.allclose(region.position, learned), WAIT_S)   # live again
     assert panel.time_s is None and not panel.back.visible
@@ -82,7 +64,7 @@ def test_a_trial_starting_leaves_the_replay(app):
 def test_scrubbing_or_downloading_before_any_trial_is_one_notification(app):
     client = FakeClient()
     person_sets(app.replay.slider, 0.5, client)
-    click(app.replay.download_html, client)
+    person_clicks(app.replay.download_html, client)
     assert [t for t, _ in client.notifications] == ["Nothing to replay", "Nothing to record"]
     assert client.downloads == {} and app.replay.time_s is None
 
@@ -90,8 +72,8 @@ def test_scrubbing_or_downloading_before_any_trial_is_one_notification(app):
 def test_downloads_send_the_last_trial_as_a_page_and_a_viser_file(app):
     client = FakeClient()
     one_trial(app, client)
-    click(app.replay.download_html, client)
-    click(app.replay.download_viser, client)
+    person_clicks(app.replay.download_html, client)
+    person_clicks(app.replay.download_viser, client)
     assert sorted(client.downloads) == ["approach-trial-001.html", "approach-trial-001.viser"]
     page = client.downloads["approach-trial-001.html"].decode()
     assert "__VISER_EMBED_DATA__" in page and 'id="cc-viz-chart"' in page
@@ -111,12 +93,12 @@ def test_a_failed_or_concurrent_recording_is_one_notification_and_the_app_serves
         raise RuntimeError("out of memory")
 
     monkeypatch.setattr(record, "record", broken)
-    click(app.replay.download_html, client)
+    person_clicks(app.replay.download_html, client)
     assert client.notifications == [("Recording failed", "trial 1: RuntimeError: out of memory")]
     monkeypatch.undo()
     app.replay._recording.acquire()   # another page's recording in progress
     try:
-        click(app.replay.download_viser, client)
+        person_clicks(app.replay.download_viser, client)
     finally:
         app.replay._recording.release()
     assert [t for t, _ in client.notifications] == ["Recording failed", "Recording refused"]
@@ -163,7 +145,7 @@ def test_an_older_trial_is_chosen_replayed_and_downloaded_with_its_own_angles_an
     region = app.beliefs["table"].ellipsoid
     assert app.session.wait_until(lambda s: np.allclose(region.position, planned1, atol=1e-9), WAIT_S)
 
-    click(panel.download_html, client)
+    person_clicks(panel.download_html, client)
     page = client.downloads["approach-trial-001.html"].decode()
     d1, d3 = f"{full[1]['t'][-1]:.2f} s", f"{full[3]['t'][-1]:.2f} s"
     assert d1 != d3 and f"trial 1 (ok, {d1})" in page and d3 not in page
@@ -178,7 +160,7 @@ def test_an_older_trial_is_chosen_replayed_and_downloaded_with_its_own_angles_an
     assert np.allclose(want.ee, kin.pose(full[2]["q"][j]).ee) and np.linalg.norm(want.ee - full[2]["p"][j]) < 2e-3
     assert app.session.wait_until(lambda s: np.allclose(hand_position(app), want.xpos[b], atol=1e-9), WAIT_S)
     assert app.session.wait_until(lambda s: len(app.trace) == k + 1, WAIT_S)   # one trace point per kept step
-    click(panel.download_viser, client)
+    person_clicks(panel.download_viser, client)
     meta = record.read_viser(client.downloads["approach-trial-002.viser"])
     assert meta["durationSeconds"] == pytest.approx(full[2]["t"][-1] - full[2]["t"][0], abs=0.05)
     assert client.notifications == []
@@ -219,7 +201,7 @@ def test_a_trial_from_before_a_move_is_recorded_with_the_environment_where_it_wa
         raise RuntimeError("stop here")
 
     monkeypatch.setattr(record, "record", seen)
-    click(app.replay.download_viser, client)
+    person_clicks(app.replay.download_viser, client)
     assert np.allclose(scenes[0].model.geom_pos[g], before)                        # trial 1's table
     assert np.allclose(app.session.snapshot().scene.model.geom_pos[g], before + [0, 0, -0.01])   # moved since
     assert client.notifications == [("Recording failed", "trial 1: RuntimeError: stop here")]
