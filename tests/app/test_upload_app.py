@@ -3,9 +3,7 @@ an accepted task joins every page's Task list and runs; a refused one is one not
 problem to the page that uploaded, and nothing changes."""
 
 import asyncio
-import io
 import math
-import zipfile
 
 import pytest
 import viser
@@ -13,6 +11,7 @@ import viser
 from cc_viz import cli, generate, rundir, scene, upload
 from cc_viz.viz import app as app_mod
 
+from uploads import zip_bytes as _zip  # tests/uploads.py (tests/ is on sys.path: conftest)
 from test_app import WAIT_S, FakeClient, _wait_frame, person_sets  # noqa: E402 - same directory
 
 ZIGZAG = (scene.SCENES_DIR / "zigzag.toml").read_text()
@@ -127,14 +126,6 @@ def test_without_a_run_directory_uploads_are_refused(tmp_path, monkeypatch):
         assert list(tmp_path.iterdir()) == []
     finally:
         a.stop()
-
-
-def _zip(members):
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zf:
-        for n, d in members.items():
-            zf.writestr(n, d)
-    return buf.getvalue()
 
 
 def test_the_session_applies_its_seed_and_keeps_at_most_so_many_uploads(tmp_path, monkeypatch):

@@ -20,7 +20,8 @@ from PIL import Image
 from cc_viz import cli, trial as trial_mod
 from cc_viz.viz import app as app_mod
 
-from test_render import non_background, table_mask  # noqa: E402 - same directory (rootdir import)
+from pages import open_page  # noqa: E402 - same directory (rootdir import)
+from test_render import non_background, table_mask  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
@@ -37,10 +38,7 @@ def app():
 
 @pytest.fixture(scope="module")
 def page(browser, app):
-    pg = browser.new_page(viewport=VIEWPORT)
-    pg.goto(f"http://127.0.0.1:{app.port}")
-    pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
-    assert app.session.wait_until(lambda s: len(app.server.get_clients()) == 1, TIMEOUT_S)
+    pg = open_page(browser, app, viewport=VIEWPORT)
     yield pg
     pg.close()
 

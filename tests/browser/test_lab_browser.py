@@ -14,7 +14,8 @@ from PIL import Image
 from cc_viz import cli
 from cc_viz.viz import app as app_mod, gui as gui_mod, scene_view
 
-from test_app_browser import ROOT, _save  # noqa: E402 - same directory (rootdir import)
+from pages import open_page  # noqa: E402 - same directory (rootdir import)
+from test_app_browser import ROOT, _save  # noqa: E402
 from test_render import changed  # noqa: E402
 
 TIMEOUT_S = 90.0
@@ -29,12 +30,7 @@ def app():
 
 @pytest.fixture(scope="module")
 def page(browser, app):
-    pg = browser.new_page(viewport={"width": 1280, "height": 720})
-    pg.goto(f"http://127.0.0.1:{app.port}")
-    pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
-    assert app.session.wait_until(lambda s: len(app.server.get_clients()) == 1, TIMEOUT_S)
-    for close in pg.locator(".mantine-Notification-root button").all():  # the software-WebGL notice
-        close.click()
+    pg = open_page(browser, app, close_notices=True)
     yield pg
     pg.close()
 

@@ -6,17 +6,18 @@ With CC_VIZ_SAVE_SCREENSHOT=1 the page after the upload is saved as static/app_u
 README's picture).
 """
 
-import io
 import math
 import os
 import pathlib
 import shutil
-import zipfile
 
 import pytest
 
 from cc_viz import cli, generate, scene
 from cc_viz.viz import app as app_mod
+
+from pages import open_page  # noqa: E402 - same directory (rootdir import)
+from uploads import zip_bytes as _zip  # tests/uploads.py
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
@@ -34,12 +35,7 @@ def app(tmp_path_factory):
 
 
 def _open(browser, app, n_clients, viewport):
-    pg = browser.new_page(viewport=viewport)
-    pg.goto(f"http://127.0.0.1:{app.port}")
-    pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
-    assert app.session.wait_until(lambda s: len(app.server.get_clients()) == n_clients, TIMEOUT_S)
-    for close in pg.locator(".mantine-Notification-root button").all():  # the software-WebGL notice
-        close.click()
+    pg = open_page(browser, app, clients=n_clients, viewport=viewport, close_notices=True)
     pg.get_by_role("tab", name="Task").click()
     return pg
 
@@ -72,14 +68,6 @@ def _task_options(page) -> list[str]:
     options = [o.inner_text().strip() for o in page.get_by_role("option").all()]
     box.press("Escape")
     return options
-
-
-def _zip(members: dict[str, bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zf:
-        for n, d in members.items():
-            zf.writestr(n, d)
-    return buf.getvalue()
 
 
 def test_a_good_task_uploaded_on_one_page_is_chosen_and_run_on_another(pages, app):

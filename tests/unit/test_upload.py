@@ -1,7 +1,6 @@
 """Uploaded tasks (cc_viz.upload): a good upload is validated like --task; each kind of stranger's
 file is refused with a line naming the file and the problem, and a refusal leaves nothing behind."""
 
-import io
 import pathlib
 import zipfile
 
@@ -9,6 +8,7 @@ import pytest
 
 from cc_viz import generate, scene, upload
 from cc_viz.upload import UploadError
+from uploads import zip_bytes  # tests/uploads.py (tests/ is on sys.path: conftest)
 
 ZIGZAG = (scene.SCENES_DIR / "zigzag.toml").read_text()
 GEN = generate.generate(3)        # a table, walls and stops: a task with its own environment file
@@ -17,11 +17,7 @@ XML_NAME = "generated_3.xml"
 
 
 def _zip(members: dict[str, bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
-    return buf.getvalue()
+    return zip_bytes(members, zipfile.ZIP_DEFLATED)   # deflated: a bomb is small on the wire
 
 
 def _refused(files: dict[str, bytes], root: pathlib.Path) -> list[str]:
