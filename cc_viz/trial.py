@@ -285,13 +285,15 @@ class Trial:
 
     def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float) -> None:
         """Contact detection along the motion, with the force predicted for existing contacts removed."""
+        if self.detector is None:  # a segment expecting no contact (a detector's first step sets _f_before)
+            return
         self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
         # The impact is measured against the existing contacts' prediction as it was at first touch:
         # after it the tool slows, and a velocity-dependent friction prediction would skew it.
-        if self.seg_contact_t is None and (self.detector is None or not self.detector.touched):
+        if self.seg_contact_t is None and not self.detector.touched:
             self._f_before = self._f_corrected - f_meas
         xd = terms.xd[:3]
-        if self.detector is not None and self.detector.step(
+        if self.detector.step(
                 self.t, float(terms.p.dot(self.seg_dir)), f_meas + self._f_before, self._f_corrected,
                 float(xd.dot(self.seg_dir)), v_path, c.in_contact):
             self._on_contact()
