@@ -240,7 +240,7 @@ class Activation:
         self.a0, self.a1, self.t0, self.T = 0.0, 0.0, 0.0, 1.0
 
     def value(self, t: float) -> float:
-        u = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 1.0
+        u = blend_alpha(t - self.t0, self.T, True)
         return self.a0 + (self.a1 - self.a0) * u
 
     def ramp(self, t: float, target: float, duration: float) -> None:
