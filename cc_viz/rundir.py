@@ -34,11 +34,12 @@ def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bo
     write_atomic(out / "trials.csv", ex.trials_csv())
 
 
-def write_atomic(path: pathlib.Path, text: str) -> None:
-    """Write via a temporary file and rename, so a reader (or a crash) never leaves half a file."""
+def write_atomic(path: pathlib.Path, content: str | bytes) -> None:
+    """Write text or bytes via a temporary file and rename, so a reader (or a crash) never leaves
+    half a file."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
+    with open(tmp, "wb" if isinstance(content, bytes) else "w") as f:
+        f.write(content)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)

@@ -212,14 +212,8 @@ def write_run_files(run_dir: pathlib.Path, files: dict[str, bytes], summary: str
     run_dir.mkdir(exist_ok=True)
     for fname, data in files.items():
         if fname != "summary.json":
-            _write_bytes(run_dir / fname, data)
+            write_atomic(run_dir / fname, data)
     write_atomic(run_dir / "summary.json", summary)
-
-
-def _write_bytes(path: pathlib.Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
 
 
 # ----------------------------------------------------------------------------- statistics

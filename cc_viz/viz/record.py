@@ -29,6 +29,7 @@ import viser
 from cc_viz import replay
 from cc_viz.replay import Tape
 from cc_viz.viz.overlays import PHASE_COLORS, BeliefOverlay, PathOverlay
+from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.scene_view import SceneView, set_default_camera
 
 TRACE_PX = 3.0
@@ -51,9 +52,7 @@ class Recording:
 
         directory = pathlib.Path(directory)
         vpath, hpath = directory / f"{self.stem}.viser", directory / f"{self.stem}.html"
-        tmp = vpath.with_name(vpath.name + ".tmp")
-        tmp.write_bytes(self.viser)
-        tmp.replace(vpath)
+        write_atomic(vpath, self.viser)
         write_atomic(hpath, self.html)
         return vpath, hpath
 
@@ -80,7 +79,6 @@ def record(tape: Tape, scene, *, fps: float = replay.DEFAULT_FPS, low_poly: bool
 
 
 def _draw(server: viser.ViserServer, tape: Tape, scene, fps: float, low_poly: bool) -> tuple[bytes, int]:
-    from cc_viz.viz.app import PathModel, contact_colors  # app imports this module's users
 
     names = tape.task.contact_names
     colors = contact_colors(len(names))
