@@ -41,7 +41,7 @@ from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
 from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay
 from cc_viz.viz.page_view import PageView
-from cc_viz.viz.path_model import PathModel, contact_colors  # noqa: F401 (record and replay_panel import them from here)
+from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.plots import LearningPlots, TrialPlots
 from cc_viz.viz.replay_panel import ReplayPanel
 from cc_viz.viz.scene_view import SceneView
@@ -203,8 +203,7 @@ class App(Handles, PageView):
         names = snap.task.contact_names
         colors = contact_colors(len(names))
         self.view = SceneView(self.server, snap.scene, low_poly=self.low_poly)
-        if hasattr(self, "forces"):  # (the first rebuild comes before the force overlay exists)
-            self._tool_opacity()
+        self._tool_opacity()
         self.beliefs = {n: BeliefOverlay(self.server, f"/beliefs/{n}", c) for n, c in zip(names, colors)}
         self.path = PathOverlay(self.server, "/path")
         self.trace = TraceOverlay(self.server, "/trace", max_points=int(snap.task.controller.timeout_s * 1000

@@ -27,12 +27,7 @@ import viser
 from cc_viz import replay
 from cc_viz.session import Snapshot
 from cc_viz.viz import gui as gui_mod
-
-
-def app_colors(n: int):
-    from cc_viz.viz.app import contact_colors  # the app imports this module
-
-    return contact_colors(n)
+from cc_viz.viz.path_model import contact_colors
 
 log = logging.getLogger(__name__)
 
@@ -296,4 +291,4 @@ class ReplayPanel:
         for n in names:
             app.beliefs[n].set_from_covariance(beliefs[n].mean, beliefs[n].cov, lam)
         masks, p_c = app._path_model.regions(beliefs, lam, names, velocity)
-        app.path.set_path(app._path_model.points, masks, app_colors(len(names)), p_c)
+        app.path.set_path(app._path_model.points, masks, contact_colors(len(names)), p_c)
