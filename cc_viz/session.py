@@ -342,7 +342,6 @@ class Session(TaskChoices, SimLoop):
             self._posted += 1
             self._queue.put((self._posted, cmd, threading.current_thread().name))
 
-    # ------------------------------------------------------------------ helpers
 
 def _speed_label(s: float) -> str:
     return "max" if math.isinf(s) else f"{s:g}x"

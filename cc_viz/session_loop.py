@@ -16,6 +16,7 @@ import time
 from typing import Any, Callable
 
 from cc_viz import autosave
+from cc_viz.experiment import learns_from
 from cc_viz.pacing import MAX_BATCH
 from cc_viz.session_commands import (
     STEP_STEPS, AddTask, Applied, Command, EditTask, MoveGeom, Pause, ResetLearning, ResetRobot, Run, SelectTask,
@@ -242,7 +243,7 @@ class SimLoop:
             if record.status.startswith(("aborted", "error")):
                 self._run_total = self._run_done        # stop the run: the person decides
                 self.experiment.reset_robot()
-                taught = "" if record.status.startswith("error") else " and the failing contact's velocity lowered"
+                taught = " and the failing contact's velocity lowered" if learns_from(record) else ""
                 self._notify("error", f"Trial {self._trial_index} aborted",
                              f"{record.status}. The robot was reset; learning from earlier trials is kept{taught}.")
             else:
