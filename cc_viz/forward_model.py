@@ -57,11 +57,9 @@ class WrenchModel:
         return self.W.dot(phi)
 
     def update(self, phi: np.ndarray, f_measured: np.ndarray) -> np.ndarray:
-        """One RLS step; returns the prediction error before the update (3,) [N]."""
-        return self._update(phi, f_measured - self.W.dot(phi))
-
-    def _update(self, phi: np.ndarray, err: np.ndarray) -> np.ndarray:
-        """``update`` given the prediction error err = f_measured - W phi."""
+        """One RLS step; returns the prediction error before the update (3,) [N]. (The trial's
+        step runs the same arithmetic compiled: ``kernels.rls_step``, held to this by a test.)"""
+        err = f_measured - self.W.dot(phi)
         Pphi = self.P.dot(phi)
         gain = Pphi / (self.forgetting + phi.dot(Pphi))
         self.W += err[:, None] * gain  # outer products by broadcasting: np.outer costs 3x more

@@ -120,3 +120,25 @@ def test_non_finite_state_gives_zero_torque():
     u = TaskSpaceController().compute(terms, q, np.zeros(7), Reference(position=np.zeros(3), rotation=np.eye(3)),
                                       np.zeros(3), 1e-3)
     assert np.all(np.isfinite(u))
+
+
+def test_the_compiled_rls_step_equals_features_predict_and_update():
+    """ForwardModel.step runs kernels.rls_step; the plain WrenchModel is its reference."""
+    from cc_viz.forward_model import WrenchModel, features
+
+    rng = np.random.default_rng(3)
+    ref, fast = WrenchModel(), WrenchModel()
+    for k in range(300):
+        v = rng.normal(0.0, 0.05, 3) * (k % 7 != 0)      # some steps at rest (speed floor 1 mm/s)
+        fn, f = float(rng.uniform(-10.0, 10.0)), rng.normal(0.0, 3.0, 3)
+        learn = k % 5 != 0
+        phi = features(v, fn)
+        expected_hat = ref.predict(phi)
+        expected_err = ref.update(phi, f) if learn else f - expected_hat
+        f_hat = np.empty(3)
+        err = kernels.rls_step(fast.W, fast.P, fast.forgetting, v, fn, f, learn, f_hat)
+        np.testing.assert_allclose(f_hat, expected_hat, rtol=0, atol=1e-9)
+        assert err == pytest.approx(float(np.linalg.norm(expected_err)), abs=1e-9)
+        np.testing.assert_allclose(fast.W, ref.W, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast.P, ref.P, rtol=1e-9, atol=1e-9)
+    assert np.abs(ref.W).max() > 0.1   # it learned something: the comparison was not of zeros
