@@ -98,7 +98,7 @@ def test_fast_terms_equal_pinocchio_on_recorded_states(recorded):
 
 
 def test_log3_matches_pinocchio_including_near_zero_and_pi():
-    pin = pytest.importorskip("pinocchio")
+    import pinocchio as pin  # a core dependency
     rng = np.random.default_rng(0)
     for _ in range(500):
         a = rng.normal(size=3)

@@ -51,12 +51,12 @@ def test_2x2_sweep_in_local_workers_is_the_in_process_result(tmp_path, in_proces
 
 
 def test_2x2_sweep_through_local_ray_is_the_in_process_result(tmp_path, in_process):
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        sweep.run_sweep(_plan(), tmp_path, ray_address="local")
-    finally:
-        ray.shutdown()
+    import ray  # in the test extra: a missing Ray fails here, never skips
+
+    # The runner starts the local instance itself (its runtime env and PYTHONPATH for the workers),
+    # as `--ray local` does, and shuts it down again.
+    sweep.run_sweep(_plan(), tmp_path, jobs=2, ray_address="local")
+    assert not ray.is_initialized()
     _check_same(tmp_path, in_process)
 
 
