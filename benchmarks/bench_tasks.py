@@ -1,7 +1,7 @@
 """Generated-task benchmark: the framework and both baselines on generated tasks 0..N-1, judged
 against the generator's geometric truth (issue 14).
 
-    python benchmarks/bench_tasks.py [--tasks 50] [--trials 6] [--jobs all cores] [--json FILE]
+    python benchmarks/bench_tasks.py [--tasks 50] [--first 0] [--trials 6] [--jobs all cores] [--json FILE]
 
 Every (task, controller) is one run in a worker process (cc_viz/runner.py). A run is judged only
 from its summary dict (what summary.json holds) and ``generate(seed)``'s truth, so any saved run
@@ -13,10 +13,19 @@ can be judged the same way (:func:`evaluate`). A task succeeds for a controller 
    that trial (after a scheduled move: the moved truth);
 3. the final belief mean (``learned.filters``) along that axis is within 1 cm of the last trial's truth;
 4. the last trial's impact force of every contact is within 2 N of its target;
-5. completion time drops >= 25 % from trial 1 to the last trial; for a task with a move, also the
-   last trial is no more than 5 % slower than the first trial after the move (re-converged: the
-   first trial's slow start, with wide beliefs, does not come back after a move, so a 25 % drop
-   counted from the move could not be asked of a framework that follows the move at once).
+5. completion time drops >= 25 % from trial 1 to the last trial. With a move the world of the
+   last trials is not trial 1's (a surface moved away makes every later trial travel farther), so
+   the drop is counted over the trials before the move (1 -> MOVE_AFTER_TRIAL), and after the move
+   the last trial is no more than 5 % slower than the first trial after it (re-converged: the first
+   trial's slow start with wide beliefs does not come back after a move, so a 25 % drop counted
+   from the move could not be asked of a framework that follows the move at once).
+
+A 25 % drop is not always possible: reactive runs the same plan at nominal speed and never slows,
+so its time is what a trial costs with nothing to slow down for. When the framework's trial 1 is
+less than 4/3 of reactive's time (e.g. a guess beyond the surface: trial 1 meets it right after
+entering the region), no learner following the plan can drop 25 %. The table and JSON say which
+tasks those are (``time_drop_attainable``; needs reactive in --controllers) and the success rate
+over the others, beside the plain success rate.
 
 Baselines learn nothing, so they mostly fail 3 and 5; they are reported for their forces and faults.
 Per trial, a *failure* is a non-ok status, a missed contact, a contact on the wrong surface, a
@@ -115,19 +124,33 @@ def evaluate(summary: dict, gen: Generated) -> dict:
     # not repeated (the beliefs are tight by then), so "counted from the move" is judged as: from
     # the first trial after the move to the last, no slower by more than 5 % (it re-converges).
     first = MOVE_AFTER_TRIAL + 1 if gen.moved and n > MOVE_AFTER_TRIAL else 1
+    drop_to = MOVE_AFTER_TRIAL if first > 1 else n  # the last trial in trial 1's world
     drop = None
-    if n > 1:
-        drop = 1.0 - last["completion_time_s"] / trials[0]["completion_time_s"]
+    if drop_to > 1:
+        drop = 1.0 - trials[drop_to - 1]["completion_time_s"] / trials[0]["completion_time_s"]
         if drop < TIME_DROP:
             causes.add("completion time drop < 25 %")
-        if first > 1 and n > first and last["completion_time_s"] > 1.05 * trials[first - 1]["completion_time_s"]:
-            causes.add("slower after the move")
+    if first > 1 and n > first and last["completion_time_s"] > 1.05 * trials[first - 1]["completion_time_s"]:
+        causes.add("slower after the move")
     repeated = sum(len(set(a) & set(b)) for a, b in zip(trial_failures, trial_failures[1:]))
     return {"seed": gen.seed, "contacts": [c.name for c in gen.truth], "moved": gen.moved, "success": not causes,
-            "causes": sorted(causes), "time_drop": drop, "time_drop_from_trial": first,
+            "causes": sorted(causes), "time_drop": drop, "time_drop_to_trial": drop_to, "reconverge_from_trial": first,
             "final_belief_error_m": belief_err, "force_error_last_n": force_err,
             "aborted_trials": sum(t["status"].startswith(("aborted", "error")) for t in trials),
             "repeated_failures": repeated, "trial_failures": trial_failures, "trials": per_trial}
+
+
+def mark_attainable(tasks: list[dict], reactive: list[dict]) -> None:
+    """Mark each task's ``time_drop_attainable`` (in place): could any controller that follows the
+    plan drop 25 %? Reactive never slows, so its time in the judged trial is the floor."""
+    floor = {t["seed"]: t for t in reactive}
+    for t in tasks:
+        r = floor.get(t["seed"])
+        if not t["trials"] or not r or len(r["trials"]) < t["time_drop_to_trial"]:
+            continue
+        best = r["trials"][t["time_drop_to_trial"] - 1]["completion_time_s"]
+        t["time_drop_floor"] = 1.0 - best / t["trials"][0]["completion_time_s"]
+        t["time_drop_attainable"] = t["time_drop_floor"] >= TIME_DROP
 
 
 def aggregate(tasks: list[dict]) -> dict:
@@ -145,7 +168,12 @@ def aggregate(tasks: list[dict]) -> dict:
     def q(p):
         return float(np.percentile(f_last, p)) if f_last else None
 
+    marked = any("time_drop_attainable" in t for t in tasks)  # only when reactive ran too
+    judged = [t for t in tasks if t.get("time_drop_attainable") is not False]
     return {"tasks": len(tasks), "success_rate": sum(t["success"] for t in tasks) / max(1, len(tasks)),
+            "time_drop_unattainable": sorted(t["seed"] for t in tasks if t.get("time_drop_attainable") is False)
+            if marked else None,
+            "success_rate_where_attainable": sum(t["success"] for t in judged) / max(1, len(judged)) if marked else None,
             "force_error_last_n": {"median": q(50), "p90": q(90), "max": max(f_last) if f_last else None,
                                    "missing": sum(v is None for t in tasks for v in t.get("force_error_last_n", {}).values())},
             "max_impact_over_target_after_trial_1": max(ratios) if ratios else None,
@@ -170,19 +198,25 @@ def table(result: dict) -> str:
         rows.append(f"{name} failures by cause (tasks): " + (", ".join(f"{c} {k}" for c, k in r["failures_by_cause"].items()) or "none"))
         bad = [t["seed"] for t in r["per_task"] if not t["success"]]
         rows.append(f"  failed seeds: {bad}")
+        if name == "framework" and r["success_rate_where_attainable"] is not None:  # the one that learns
+            n = r["tasks"] - len(r["time_drop_unattainable"])
+            rows.append(f"  a 25 % drop is out of reach (reactive, never slowing, is not 25 % faster than trial 1) "
+                        f"on {r['time_drop_unattainable']}; success on the other {n}: "
+                        f"{r['success_rate_where_attainable'] * 100:.0f}%")
     return "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", type=int, default=50, help="generated tasks 0..N-1 (default 50)")
+    ap.add_argument("--tasks", type=int, default=50, help="how many generated tasks (default 50)")
+    ap.add_argument("--first", type=int, default=0, help="seed of the first task (default 0): tasks first..first+N-1")
     ap.add_argument("--trials", type=int, default=6, help="trials per run (default 6)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="write the results here")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default all three)")
     a = ap.parse_args(argv)
     controllers = [c for c in a.controllers.split(",") if c]
-    gens = {s: generate(s) for s in range(a.tasks)}
+    gens = {s: generate(s) for s in range(a.first, a.first + a.tasks)}
     runs = [Run(generated=s, controller=c, trials=a.trials) for s in gens for c in controllers]
     t0 = time.perf_counter()
 
@@ -196,7 +230,10 @@ def main(argv: list[str] | None = None) -> int:
     per = collections.defaultdict(list)
     for run, s in zip(runs, summaries):
         per[run.controller].append(evaluate(s, gens[run.generated]))
-    result = {"config": {"tasks": a.tasks, "trials": a.trials, "jobs": a.jobs, "controllers": controllers},
+    if "reactive" in per:
+        for c in controllers:
+            mark_attainable(per[c], per["reactive"])
+    result = {"config": {"tasks": a.tasks, "first": a.first, "trials": a.trials, "jobs": a.jobs, "controllers": controllers},
               "wall_s": wall, "controllers": {c: {**aggregate(per[c]), "per_task": per[c]} for c in controllers}}
     print(table(result))
     print(f"\n{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {wall:.0f} s wall")

@@ -222,10 +222,14 @@ def test_judge_uses_the_moved_truth_after_the_move():
     n = gen_mod.MOVE_AFTER_TRIAL + 2
     s = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 9.0, 7.0])  # slower again after the move, then re-converged
     r = b.evaluate(s, g)
-    assert r["success"] and r["time_drop_from_trial"] == gen_mod.MOVE_AFTER_TRIAL + 1
+    assert r["success"] and r["reconverge_from_trial"] == gen_mod.MOVE_AFTER_TRIAL + 1
+    assert r["time_drop_to_trial"] == gen_mod.MOVE_AFTER_TRIAL and r["time_drop"] == pytest.approx(0.3)
     drifting = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 7.0, 7.5])  # 25 % down overall, but 7 % slower since
     assert b.evaluate(drifting, g)["causes"] == ["slower after the move"]
-    slow = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 12.0, 8.0])  # 33 % down from the move, 20 % overall
+    # Moved away: every later trial travels farther, so only 20 % down overall, but 30 % before the move.
+    farther = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 9.0, 8.0])
+    assert b.evaluate(farther, g)["success"]
+    slow = perfect_summary(g, n, times=[10.0, 8.0, 8.0, 7.0, 7.0])  # 30 % down overall, only 20 % before the move
     assert b.evaluate(slow, g)["causes"] == ["completion time drop < 25 %"]
     s["learned"]["filters"] = {t.name: {"mean": list(t.point_m)} for t in g.truth}  # the belief never moved
     assert any(c.startswith("final belief > 1 cm off") for c in b.evaluate(s, g)["causes"])
@@ -238,3 +242,23 @@ def test_sliding_resistance_stays_under_the_contact_threshold(seed):
           if e.get("friction")}
     resist = gen_mod.PRESS_N * (mu[g.truth[0].surface] + mu.get("wall", 0.0))
     assert resist < g.task.controller.contact_threshold_n - 0.4  # margin for the sensor noise
+
+
+def test_judge_says_where_a_25_percent_drop_is_out_of_reach():
+    b, g = bench(), gen(1)
+    slow = b.evaluate(perfect_summary(g, 3, times=[10.0, 9.0, 9.0]), g)       # 10 % down: fails
+    fine = b.evaluate(perfect_summary(g, 3, times=[10.0, 7.0, 7.0]), g)
+    reactive_near = b.evaluate(perfect_summary(g, 3, times=[8.5] * 3), g)      # never slows: 8.5 s
+    reactive_far = b.evaluate(perfect_summary(g, 3, times=[6.0] * 3), g)
+    slow2 = {**slow, "seed": 2}
+    reactive_far["seed"] = 2
+    tasks = [slow, fine, slow2]
+    b.mark_attainable(tasks, [reactive_near, reactive_far])
+    assert slow["time_drop_attainable"] is False and slow["time_drop_floor"] == pytest.approx(0.15)
+    assert fine["time_drop_attainable"] is False  # same seed, same floor: 15 % is the most any run gets
+    assert slow2["time_drop_attainable"] is True and slow2["time_drop_floor"] == pytest.approx(0.4)
+    a = b.aggregate(tasks)
+    assert a["success_rate"] == pytest.approx(1 / 3) and a["time_drop_unattainable"] == [1, 1]
+    assert a["success_rate_where_attainable"] == 0.0  # seed 2 could drop 25 % and did not
+    unmarked = b.evaluate(perfect_summary(g, 3, times=[10.0, 7.0, 7.0]), g)
+    assert b.aggregate([unmarked])["success_rate_where_attainable"] is None  # reactive did not run
