@@ -350,6 +350,9 @@ def main(args) -> int:
             result = run_sweep(plan, out, args.jobs, ray_address)
             print(summary_text(result))
             print(f"wrote {out / 'sweep.json'}, {out / 'sweep.csv'} and a plot per swept key", file=sys.stderr)
+    except SweepError as exc:  # e.g. --out holds another experiment's runs
+        print(f"cc-viz: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"\ncc-viz: interrupted; finished runs are kept in {out} (run the same command to continue)",
               file=sys.stderr)

@@ -1,7 +1,7 @@
 """The paper's experiments over seeds: ``python app.py --experiment h3 --seeds 20``.
 
 One run per seed (``cc_viz.runner``), its files in ``<out>/seed=<s>/`` (summary.json last, so a
-re-run skips the seeds already finished); then every scalar result as mean +- 95 % CI over the
+re-run skips the seeds already finished; ``run.json`` says what each was run as); then every scalar result as mean +- 95 % CI over the
 seeds (``sweep.ci95``) in ``table.txt`` and ``sweep.json``.
 """
 
@@ -14,7 +14,7 @@ import sys
 import numpy as np
 
 from cc_viz.rundir import write_atomic
-from cc_viz.sweep import ci95, write_run_files
+from cc_viz.sweep import SweepError, ci95, write_run_files
 
 
 def _h1_rows(data: dict) -> dict[str, float | None]:
@@ -108,10 +108,10 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
     runs = [Run(experiment=name, seed=s, options=dict(options or {}), files=True, figures=True) for s in seeds]
     per_seed: dict[int, dict] = {}
     todo = []
-    for r in runs:  # resume: a seed whose summary.json exists is done (written last, atomically)
-        try:
+    for r in runs:  # resume: a seed whose run.json is this run and whose summary.json exists is done
+        if _done_as(out / f"seed={r.seed}", _identity(r)):
             per_seed[r.seed] = json.loads((out / f"seed={r.seed}" / "summary.json").read_text())
-        except (OSError, ValueError):
+        else:
             todo.append(r)
     log(f"cc-viz: experiment {name} over {len(seeds)} seed(s), {len(seeds) - len(todo)} already finished -> {out}",
         file=sys.stderr)
@@ -122,6 +122,7 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
             log(f"  [{done}/{total}] seed {info['run']['seed']}: FAILED {info['error']}", file=sys.stderr)
             return
         files = info.pop("files")
+        files["run.json"] = json.dumps(_identity(info["run"])).encode()
         write_run_files(out / f"seed={result['seed']}", files, files["summary.json"].decode())
         per_seed[result["seed"]] = result["data"]
         log(f"  [{done}/{total}] seed {result['seed']}: {info['wall_s']:.1f} s", file=sys.stderr)
@@ -133,6 +134,26 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
     write_atomic(out / "table.txt", text)
     write_atomic(out / "sweep.json", json.dumps({"experiment": name, "seeds": seeds, "rows": stats}, indent=1))
     return text
+
+
+def _identity(run) -> dict:
+    """What a seed's directory must have been run as to count as done (a Run or its dict)."""
+    get = run.get if isinstance(run, dict) else lambda k: getattr(run, k)
+    return {"experiment": get("experiment"), "seed": get("seed"), "options": get("options") or {}}
+
+
+def _done_as(run_dir: pathlib.Path, identity: dict) -> bool:
+    """True when run_dir holds this very run, finished; SweepError when it holds another
+    experiment's (re-running would overwrite results nothing else has)."""
+    try:
+        had = json.loads((run_dir / "run.json").read_text())
+        (run_dir / "summary.json").stat()  # written last: its presence means finished
+    except (OSError, ValueError):
+        return False
+    if had.get("experiment") != identity["experiment"]:
+        raise SweepError(f"--out {run_dir.parent}: {run_dir.name} holds a run of experiment "
+                         f"{had.get('experiment')!r}, not {identity['experiment']!r}; give another --out")
+    return had == identity
 
 
 def _nanmean(xs) -> float | None:

@@ -95,3 +95,19 @@ def test_experiment_h2_over_2_seeds_prints_mean_and_ci_rows(tmp_path, capsys, mo
     assert len(rows) >= 7 and all(" +- " in r for r in rows)
     assert any("Table 1 mean |error|, paper way" in r for r in rows)
     assert (tmp_path / "seed=0" / "report.txt").is_file() and (tmp_path / "table.txt").read_text().strip() in out
+    before = {p.parent.name: p.stat().st_mtime_ns for p in tmp_path.glob("*/summary.json")}
+    assert app.main(["--experiment", "h2", "--seeds", "3", "--jobs", "1", "--out", str(tmp_path)]) == 0
+    assert "2 already finished" in capsys.readouterr().err  # resumed: seeds 0 and 1 kept, 2 run
+    after = {p.parent.name: p.stat().st_mtime_ns for p in tmp_path.glob("*/summary.json")}
+    assert set(after) == {"seed=0", "seed=1", "seed=2"} and all(after[k] == v for k, v in before.items())
+
+
+def test_an_experiment_does_not_resume_from_another_experiments_runs(tmp_path, capsys):
+    seed0 = tmp_path / "seed=0"
+    seed0.mkdir()
+    (seed0 / "run.json").write_text(json.dumps({"experiment": "h1", "seed": 0, "options": {}}))
+    (seed0 / "summary.json").write_text(json.dumps({"not": "h2 data"}))
+    assert app.main(["--experiment", "h2", "--seeds", "1", "--jobs", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {tmp_path}: seed=0 holds a run of experiment 'h1', not 'h2'; give another --out" in err
+    assert json.loads((seed0 / "summary.json").read_text()) == {"not": "h2 data"}  # nothing overwritten
