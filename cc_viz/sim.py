@@ -53,12 +53,14 @@ class Simulator:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self._qa] = q0
         mujoco.mj_forward(self.model, self.data)
+        self._force = None
         if seed is not None:
             self.rng = np.random.default_rng(seed)
 
     def use_scene(self, scene: Scene, data: mujoco.MjData) -> None:
         """Continue on a recompiled scene (same structure and ids, e.g. an environment geom moved)."""
         self.scene, self.model, self.data = scene, scene.model, data
+        self._force = None
 
     @property
     def time(self) -> float:
@@ -73,6 +75,7 @@ class Simulator:
         """Apply joint torques [Nm] (the motors clip them to the Panda's limits) for one step."""
         self.data.ctrl[:] = torque
         mujoco.mj_step(self.model, self.data)
+        self._force = None
 
     # What the controller sees.
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -88,10 +91,16 @@ class Simulator:
 
     def measured_force(self) -> np.ndarray:
         """External force on the tool in world frame [N], from the F/T sensor, with seeded noise."""
-        f = self.scene.external_force_world(self.data)
-        if self.ft_noise_n > 0:
-            f = f + self.rng.normal(0.0, self.ft_noise_n, 3)
-        return f
+        f = self.true_force()
+        return f + self.rng.normal(0.0, self.ft_noise_n, 3) if self.ft_noise_n > 0 else f.copy()
+
+    def true_force(self) -> np.ndarray:
+        """The F/T sensor's noise-free reading (``Scene.external_force_world``) [N], world frame:
+        computed once per state (the trial records it after a step and reads it before the next).
+        Do not modify the returned array."""
+        if self._force is None:
+            self._force = self.scene.external_force_world(self.data)
+        return self._force
 
     # Ground truth, for metrics only.
     def ee_position(self) -> np.ndarray:

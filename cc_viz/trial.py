@@ -53,7 +53,7 @@ class _ContactState:
     """Force axes and contact mode of the current segment and the contacts made so far."""
 
     axes: np.ndarray         # (3,) bool: force-controlled world axes
-    any_axes: bool
+    axis_index: tuple        # their indices
     motion_axes: np.ndarray  # (3,) bool: the others
     in_contact: bool         # any earlier contact made (its friction is predicted and cancelled)
     force: np.ndarray        # (3,) force to apply along the axes [N]
@@ -89,6 +89,8 @@ class Trial:
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
+        self._nom_t, self._nom_speed = self.nominal.t.tolist(), self.nominal.speed.tolist()  # read every step
+        self._nom_i = 0
         self.order = [s.contact for s in segments if s.contact]
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
@@ -113,6 +115,7 @@ class Trial:
         self._ext_started = False
         self._cstate: _ContactState | None = None
         self._ref = Reference(position=self.p_target, rotation=self.R_target)  # updated in place each step
+        self._ref_v, self._ref_a = self._ref.velocity[:3], self._ref.acceleration[:3]
         self._start_segment(0)
 
     # ------------------------------------------------------------------ planning
@@ -231,8 +234,8 @@ class Trial:
         ref = self._ref
         ref.position = p_ref
         ref.rotation = self.seg_R
-        ref.velocity[:3] = self.seg_dir * v_path
-        ref.acceleration[:3] = self.seg_dir * a_path
+        np.multiply(self.seg_dir, v_path, out=self._ref_v)  # into ref's arrays: no temporaries
+        np.multiply(self.seg_dir, a_path, out=self._ref_a)
         ref.force_axes, ref.force_n = c.axes, c.force
 
         terms = self.dyn.update(q, qd)
@@ -267,8 +270,10 @@ class Trial:
         # The forward model is the framework's (Sec. 5): the baselines are plain impedance control.
         if self._uses_fm:
             learn = self.seg_contact_t is None and alpha == 0.0
-            f_hat = self.fm.step(c.mode, terms.xd[:3], float(np.abs(f_meas[c.axes]).sum()) if c.any_axes else 0.0,
-                                 f_meas, sim.dt, learn=learn)
+            normal = 0.0  # |force| summed over the force axes, in numpy's order
+            for i in c.axis_index:
+                normal += abs(f_meas[i])
+            f_hat = self.fm.step(c.mode, terms.xd[:3], float(normal), f_meas, sim.dt, learn=learn)
             h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
         else:
             f_hat, h_ff = _ZERO3, None
@@ -309,7 +314,7 @@ class Trial:
         dv = xd - self._prev_v
         self.rec.add(self.t, p_ref, terms.p, p_nominal, v_path, v_nominal, math.sqrt(xd.dot(xd)),
                      math.sqrt(dv.dot(dv)) / sim.dt if self.rec.k else 0.0,
-                     -sim.scene.external_force_world(sim.data), alpha, phase, q)
+                     -sim.true_force(), alpha, phase, q)
         self._prev_v = xd.copy()
 
     def _contact_state(self) -> "_ContactState":
@@ -318,7 +323,7 @@ class Trial:
             wp = self.segments[self.seg_index].waypoint
             axes = wp.force_axes | self.contact_axes
             self._cstate = _ContactState(
-                axes=axes, any_axes=bool(axes.any()), motion_axes=~axes, in_contact=bool(self.contact_axes.any()),
+                axes=axes, axis_index=tuple(int(i) for i in np.flatnonzero(axes)), motion_axes=~axes, in_contact=bool(self.contact_axes.any()),
                 force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
                 mode="+".join(sorted(self._surfaces_in_contact())) or "free")
         return self._cstate
@@ -342,15 +347,19 @@ class Trial:
         step). They are uniform only within a segment (step D_k / round(D_k / dt)), so the
         sample is searched for, not computed from t / dt.
         """
-        nom = self.nominal
-        i = int(nom.t.searchsorted(t))
+        nom, ts, speed = self.nominal, self._nom_t, self._nom_speed
+        # t only grows (one step a call): walk on from the last index instead of searching; the
+        # index is searchsorted's (the first sample at or after t).
+        i, n = self._nom_i, len(ts)
+        while i < n and ts[i] < t:
+            i += 1
+        self._nom_i = i
         if i <= 0:
-            return nom.position[0], float(nom.speed[0])
-        if i >= len(nom.t):
-            return nom.position[-1], float(nom.speed[-1])
-        w = (t - nom.t[i - 1]) / (nom.t[i] - nom.t[i - 1])
-        return ((1 - w) * nom.position[i - 1] + w * nom.position[i],
-                float((1 - w) * nom.speed[i - 1] + w * nom.speed[i]))
+            return nom.position[0], speed[0]
+        if i >= n:
+            return nom.position[-1], speed[-1]
+        w = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+        return (1 - w) * nom.position[i - 1] + w * nom.position[i], (1 - w) * speed[i - 1] + w * speed[i]
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
