@@ -88,7 +88,7 @@ class Detector:
         # Median of the last MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
         # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
         k = self._f_k % IMPACT_MEDIAN_N
-        self._f_raw[k] = -float(f @ self.dir)
+        self._f_raw[k] = -float(f.dot(self.dir))
         self._f_k += 1
         last = self._f_raw[k - MEDIAN_N + 1:k + 1] if k >= MEDIAN_N - 1 else \
             self._f_raw[k - MEDIAN_N + 1:] + self._f_raw[:k + 1]
@@ -128,7 +128,7 @@ class Detector:
         st = self.st
         # The environment's reaction opposes the motion. While already in contact friction does
         # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
-        along = -float(f @ self.dir)
+        along = -float(f.dot(self.dir))
         stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
         # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
         # included, where a tool held by friction also looks stopped).

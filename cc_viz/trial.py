@@ -45,6 +45,7 @@ from cc_viz.trajectory import build_trajectory
 MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
+_SATURATED = SATURATED.tolist()
 _ZERO3 = np.zeros(3)
 
 
@@ -96,6 +97,7 @@ class Trial:
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
         self.rec = Recorder(int(settings.timeout_s / sim.dt) + 2)
+        self._dt = sim.dt  # read several times a step
         self.alpha = Activation()
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
@@ -194,9 +196,9 @@ class Trial:
                 self.results[self.seg_expects].entered_region = True
         u = min(t_ext / st.transition_time_s, 1.0)
         v = float(retiming.velocity_profile(u, v_end, v2)) if 0.0 < u < 1.0 else (v_end if u <= 0.0 else v2)
-        a = (v - self._ext_v) / self.sim.dt
+        a = (v - self._ext_v) / self._dt
         self._ext_v = v
-        self._ext_s += v * self.sim.dt
+        self._ext_s += v * self._dt
         return timing.s_total + self._ext_s, v, a
 
     def _update_alpha_from_plan(self) -> None:
@@ -273,19 +275,24 @@ class Trial:
             normal = 0.0  # |force| summed over the force axes, in numpy's order
             for i in c.axis_index:
                 normal += abs(f_meas[i])
-            f_hat = self.fm.step(c.mode, terms.xd[:3], float(normal), f_meas, sim.dt, learn=learn)
+            f_hat = self.fm.step(c.mode, terms.xd[:3], float(normal), f_meas, self._dt, learn)
             h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
         else:
             f_hat, h_ff = _ZERO3, None
         if alpha < 1.0:
-            u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff,
+            u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, self._dt, h_ff=h_ff,
                                           stiffness_scale=self.fm.stiffness_scale if self._uses_fm else 1.0)
         if alpha > 0.0:
-            u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, sim.dt, h_ff=h_ff)
+            u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, self._dt, h_ff=h_ff)
         u = u1 if alpha == 0.0 else u2 if alpha == 1.0 else clip_torque(blend(u1, u2, alpha))
-        self._saturated_steps = self._saturated_steps + 1 if np.count_nonzero(np.abs(u) >= SATURATED) else 0
+        saturated = False
+        for x, limit in zip(u.tolist(), _SATURATED):  # 7 floats: cheaper than three numpy calls
+            if abs(x) >= limit:
+                saturated = True
+                break
+        self._saturated_steps = self._saturated_steps + 1 if saturated else 0
         sim.step(u)
-        self.t += sim.dt
+        self.t += self._dt
         return f_hat
 
     def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float) -> None:
@@ -309,11 +316,11 @@ class Trial:
         phase = (CONTACT if self.seg_contact_t is not None else
                  TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
         if alpha > 0.0:
-            self._time_in_transition += sim.dt
+            self._time_in_transition += self._dt
         p_nominal, v_nominal = self._nominal_at(self.t)
         dv = xd - self._prev_v
         self.rec.add(self.t, p_ref, terms.p, p_nominal, v_path, v_nominal, math.sqrt(xd.dot(xd)),
-                     math.sqrt(dv.dot(dv)) / sim.dt if self.rec.k else 0.0,
+                     math.sqrt(dv.dot(dv)) / self._dt if self.rec.k else 0.0,
                      -sim.true_force(), alpha, phase, q)
         self._prev_v = xd.copy()
 
@@ -336,7 +343,7 @@ class Trial:
         if speed2 > MAX_JOINT_SPEED_RADPS**2:
             return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
                     f"{MAX_JOINT_SPEED_RADPS:g})")
-        if self._saturated_steps * self.sim.dt >= MAX_SATURATION_S:
+        if self._saturated_steps * self._dt >= MAX_SATURATION_S:
             return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
         return None
 
