@@ -100,7 +100,7 @@ class Finished:
     Attributes:
         index: 1-based trial number; status: its results-table status; duration_s: its length [s].
         series: its time series (every ``stride``-th step once it is no longer among the latest).
-        detected, target_forces: as :class:`cc_viz.session_views.TrialView`'s.
+        detected, target_forces, detected_at_s, region_entries: as :class:`cc_viz.session_views.TrialView`'s.
         planned: (task, beliefs, approach velocities, lam) it planned with, None if not seen while it ran.
         scene: the compiled scene it ran on (the environment before any later move), None if not seen.
     """
@@ -114,6 +114,8 @@ class Finished:
     planned: tuple | None = None
     scene: Scene | None = None
     stride: int = 1
+    detected_at_s: dict[str, float] = field(default_factory=dict)
+    region_entries: tuple = ()
 
 
 def thinned(series: dict[str, np.ndarray], every: int) -> dict[str, np.ndarray]:

@@ -4,7 +4,7 @@ afterwards), so any thread may read them without locks."""
 from __future__ import annotations
 
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -50,6 +50,8 @@ class TrialView:
     alpha: float
     detected: dict[str, np.ndarray]   # contact name -> true end-effector position at contact [m]
     target_forces: dict[str, float]   # contact name -> the target force this trial ran with [N]
+    detected_at_s: dict[str, float] = field(default_factory=dict)  # contact name -> when detected [s]
+    region_entries: tuple = ()        # (contact, time [s]) each region was entered, so far
 
 
 @dataclass(frozen=True)
@@ -131,7 +133,9 @@ def view_of_record(index: int, r: TrialRecord, task: Task) -> TrialView:
                      phase=PHASE_NAMES[int(s["phase"][-1])] if k else PHASE_NAMES[0],
                      alpha=float(s["alpha"][-1]) if k else 0.0,
                      detected={c.name: c.true_position_m for c in r.contacts if c.detected},
-                     target_forces=_targets(task))
+                     target_forces=_targets(task),
+                     detected_at_s={c.name: float(c.time_s) for c in r.contacts if c.detected},
+                     region_entries=tuple(r.region_entries))
 
 
 def view_of_trial(index: int, trial: Trial, task: Task) -> TrialView:
@@ -142,7 +146,9 @@ def view_of_trial(index: int, trial: Trial, task: Task) -> TrialView:
                      alpha=float(trial.alpha.value(trial.t)),
                      detected={n: r.true_position_m.copy() for n, r in trial.results.items()
                                if r.detected and r.true_position_m is not None},
-                     target_forces=_targets(task))
+                     target_forces=_targets(task),
+                     detected_at_s={n: float(r.time_s) for n, r in trial.results.items() if r.detected},
+                     region_entries=tuple(trial.region_entries))
 
 
 def true_points(trials: list[TrialEntry], names, live: TrialView | None) -> dict[str, np.ndarray]:

@@ -176,9 +176,13 @@ class ReplayPanel:
         if task is None or task.contact_names != snap.task.contact_names:   # unseen: the learned ones
             task, beliefs, velocity, lam = snap.task, snap.beliefs, snap.approach_velocity, snap.lam
         s = f.series
-        detected = {n: (replay.contact_time(s, p), np.asarray(p, float)) for n, p in f.detected.items()}
+        # The detection times the trial measured (estimated from the path only for a trial seen
+        # without them).
+        detected = {n: (f.detected_at_s[n] if n in f.detected_at_s else replay.contact_time(s, p),
+                        np.asarray(p, float)) for n, p in f.detected.items()}
         return replay.Tape(task=task, index=f.index, status=f.status, series=s, beliefs=dict(beliefs), lam=lam,
-                           approach_velocity=dict(velocity), detected=detected, target_forces=dict(f.target_forces))
+                           approach_velocity=dict(velocity), detected=detected, target_forces=dict(f.target_forces),
+                           region_entries=f.region_entries)
 
     def _shelve(self, last, snap: Snapshot) -> None:
         row = next((r for r in snap.rows if r.index == last.index), None)
@@ -187,7 +191,8 @@ class ReplayPanel:
             index=last.index, status=row.status if row else "finished", duration_s=float(last.series["t"][-1])
             if len(last.series["t"]) else 0.0, series=last.series, detected=dict(last.detected),
             target_forces=dict(last.target_forces), planned=planned[:4] if planned else None,
-            scene=planned[4] if planned else snap.scene))
+            scene=planned[4] if planned else snap.scene, detected_at_s=dict(last.detected_at_s),
+            region_entries=tuple(last.region_entries)))
 
     def _show_chooser(self) -> None:
         """The chooser lists the trials held, the chosen one selected (on viser's event loop: a

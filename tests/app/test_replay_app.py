@@ -83,6 +83,12 @@ def test_downloads_send_the_last_trial_as_a_page_and_a_viser_file(app):
     # The regions drawn are the ones the trial planned with, not the learned ones after it.
     tape = app.replay.tape(app.session.snapshot())
     assert not np.allclose(tape.beliefs["table"].cov, app.session.snapshot().beliefs["table"].cov)
+    # Region entries and detection times are the trial's own, as in a recording made headless
+    # (the chart's marks), not estimated from the path.
+    rec = app.session.experiment.records[-1]
+    assert len(rec.region_entries) == 1 and tape.region_entries == tuple(rec.region_entries)
+    (c,) = [c for c in rec.contacts if c.detected]
+    assert tape.detected[c.name][0] == c.time_s
 
 
 def test_a_failed_or_concurrent_recording_is_one_notification_and_the_app_serves_on(app, monkeypatch):
