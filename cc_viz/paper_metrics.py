@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cc_viz import plan
+
 REACH_TOL_M = 0.003  # a reference this far beyond a surface is still reachable: the soft tip sinks ~2 mm under the 5 N holds [m]
 
 
@@ -46,9 +48,7 @@ def _segment_geometry(task) -> list[tuple[np.ndarray, np.ndarray, str | None]]:
     out, start = [], np.asarray(task.start_position_m, float)
     for seg in task.segments:
         end = np.asarray(seg.position_m, float)
-        d = end - start
-        n = np.linalg.norm(d)
-        out.append((end, d / n if n > 1e-9 else np.zeros(3), seg.contact))
+        out.append((end, plan.direction(start, end)[0], seg.contact))
         start = end
     return out
 
@@ -57,7 +57,7 @@ def _axis(task, contact: str) -> tuple[int, float]:
     """(main axis index, sign of the approach along it) of the segment ending in ``contact``."""
     for _, d, c in _segment_geometry(task):
         if c == contact:
-            i = int(np.argmax(np.abs(d)))
+            i = plan.normal_axis(d)
             return i, float(np.sign(d[i]) or 1.0)
     return 2, -1.0
 
