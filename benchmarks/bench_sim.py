@@ -361,14 +361,14 @@ def app_measurements(low_poly: bool) -> dict:
 
 def sweep_times() -> dict:
     """Part 6: the same 8 runs with 1 and 2 local workers and through a local Ray instance."""
-    from cc_viz.runner import Run, ray_runtime_env, run_many
+    from cc_viz.runner import Run, run_many, start_ray
 
     runs = [Run(task=TASK, trials=SWEEP_TRIALS, seed=s) for s in range(SWEEP_RUNS)]
     res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS}
     for key, jobs in (("sweep_1_worker_s", 1), ("sweep_2_workers_s", 2)):
         t0 = time.perf_counter()
-        # jobs=1 would run in this process, already warm: a pool of one is a fair comparison
-        out = run_many(runs, jobs=jobs) if jobs > 1 else _one_worker(runs)
+        # jobs=1 alone would run in this process, already warm: a pool of one is a fair comparison
+        out = run_many(runs, jobs=jobs, pool=True)
         res[key] = time.perf_counter() - t0
         print(f"  ({key} = {res[key]:.1f})", flush=True)
         res[key.replace("_s", "_errors")] = sum("error" in o["runner"] for o in out)
@@ -378,7 +378,7 @@ def sweep_times() -> dict:
         res["sweep_ray_s"], res["sweep_ray_note"] = None, "ray not installed (pip install -e .[ray])"
         return res
     t0 = time.perf_counter()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env=ray_runtime_env(local=True))
+    start_ray("local", jobs=2)
     res["ray_start_s"] = time.perf_counter() - t0
     try:
         t0 = time.perf_counter()
@@ -388,17 +388,6 @@ def sweep_times() -> dict:
     finally:
         ray.shutdown()
     return res
-
-
-def _one_worker(runs):
-    """One spawned worker process running every run in turn (what --jobs 1 in a pool would do)."""
-    import concurrent.futures as cf
-    import multiprocessing
-
-    from cc_viz.runner import _worker_env, run_one
-
-    with _worker_env(), cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(run_one, runs))
 
 
 def main() -> None:

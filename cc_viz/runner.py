@@ -79,7 +79,7 @@ class Run:
 def run_one(run: Run) -> dict:
     """Run it here, in this process; an exception becomes ``summary["runner"]["error"]``."""
     t0 = time.perf_counter()
-    info: dict[str, Any] = {"run": dataclasses.asdict(run), "label": run.label()}
+    info: dict[str, Any] = {"run": dataclasses.asdict(run), "label": run.label(), "pid": os.getpid()}
     try:
         if run.experiment is not None:
             summary = _run_experiment(run, info)
@@ -144,12 +144,13 @@ def _run_experiment(run: Run, info: dict) -> dict:
 
 def run_many(runs: list[Run], jobs: int | None = None,
              progress: Callable[[int, int, dict], None] | None = None,
-             ray_address: str | None = None) -> list[dict]:
+             ray_address: str | None = None, pool: bool = False) -> list[dict]:
     """Every run's summary, in the order of ``runs``.
 
     Args:
-        jobs: worker processes (None: every core; 1: in this process, no pool). With Ray: the
-            CPUs of a local instance it starts (None: every core); a cluster has its own.
+        jobs: worker processes (None: every core; 1: in this process, no pool, unless ``pool``).
+            With Ray: the CPUs of a local instance it starts (None: every core); a cluster has its own.
+        pool: run in worker processes even for one job or one run (a benchmark comparing pools).
         progress: called as progress(done, total, summary) as each run finishes (any order).
         ray_address: run through Ray: "local" starts a local instance, else the address of a
             cluster to join (``ray.init(address=...)``, e.g. "auto" or "10.0.0.1:6379").
@@ -158,7 +159,7 @@ def run_many(runs: list[Run], jobs: int | None = None,
         return _run_ray(runs, jobs, progress, ray_address)
     jobs = os.cpu_count() or 1 if jobs is None else max(1, int(jobs))
     out: list[dict | None] = [None] * len(runs)
-    if jobs == 1 or len(runs) <= 1:
+    if not pool and (jobs == 1 or len(runs) <= 1):
         for i, r in enumerate(runs):
             out[i] = run_one(r)
             if progress:
@@ -183,14 +184,7 @@ def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[
     """The same through Ray: one Ray task per run (1 CPU each), results as they finish."""
     import ray  # the optional extra [ray]
 
-    started = False
-    if not ray.is_initialized():
-        if address == "local":
-            ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False,
-                     runtime_env=ray_runtime_env(local=True), log_to_driver=False)
-        else:
-            ray.init(address=address, runtime_env=ray_runtime_env(local=False), log_to_driver=False)
-        started = True
+    started = start_ray(address, jobs)
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
         refs = {remote.remote(r): i for i, r in enumerate(runs)}
@@ -208,6 +202,21 @@ def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[
     finally:
         if started:
             ray.shutdown()
+
+
+def start_ray(address: str, jobs: int | None = None) -> bool:
+    """Start ("local": a local instance with ``jobs`` CPUs, None: every core) or join (a cluster's
+    address) Ray, unless it is running already; True if this call started it."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    if address == "local":
+        ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False,
+                 runtime_env=ray_runtime_env(local=True), log_to_driver=False)
+    else:
+        ray.init(address=address, runtime_env=ray_runtime_env(local=False), log_to_driver=False)
+    return True
 
 
 def ray_runtime_env(local: bool) -> dict:

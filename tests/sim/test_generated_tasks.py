@@ -4,6 +4,7 @@ moves applied to the MuJoCo model between the right trials, the parallel runner,
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import mujoco
@@ -90,6 +91,13 @@ def test_runner_in_two_processes_gives_the_in_process_summaries():
 def test_runner_reports_a_broken_run_instead_of_raising():
     out = run_one(Run(task="no_such_task", trials=1))
     assert "no built-in task" in out["runner"]["error"] and "trials" not in out
+
+
+def test_one_job_runs_here_unless_a_pool_is_asked_for():
+    broken = [Run(task="no_such_task", trials=1)]
+    assert run_many(broken, jobs=1)[0]["runner"]["pid"] == os.getpid()
+    (there,) = run_many(broken, jobs=1, pool=True)  # a benchmark's pool of one worker
+    assert there["runner"]["pid"] != os.getpid() and "no built-in task" in there["runner"]["error"]
 
 
 def test_cli_writes_and_runs_a_generated_task(tmp_path, monkeypatch, capsys):
