@@ -150,6 +150,9 @@ class ForwardModel:
 
     def feed_forward(self, f_hat: np.ndarray, motion_axes: np.ndarray) -> np.ndarray:
         """h_ff (6,): cancel the predicted external force along the motion axes (bool (3,))."""
-        h = np.zeros(6)
-        h[:3] = -np.where(motion_axes, f_hat, 0.0)
+        h = _FF_ZERO.copy()
+        np.negative(f_hat, out=h[:3], where=motion_axes)  # as -where(motion_axes, f_hat, 0): -0.0 elsewhere
         return h
+
+
+_FF_ZERO = np.array([-0.0, -0.0, -0.0, 0.0, 0.0, 0.0])

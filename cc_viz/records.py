@@ -76,29 +76,33 @@ class Recorder:
         self.n, self.k = n, 0
         size = min(n, self.INITIAL_STEPS)
         self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
+        self._size = size
+        self._columns = tuple(self.data.values())  # read every step, unpacked in add()
 
     def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase, q) -> None:
         """One step's values (positional: this runs every step)."""
         k = self.k
         if k >= self.n:
             return
-        d = self.data
-        if k == len(d["t"]):
-            size = min(2 * k, self.n)
-            d = self.data = {key: np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
-                             for key, arr in d.items()}
-        d["t"][k] = t
-        d["p_cmd"][k] = p_cmd
-        d["p"][k] = p
-        d["p_nominal"][k] = p_nominal
-        d["v_cmd"][k] = d["v_plan"][k] = v_plan  # the command is the plan (kept for readers of both)
-        d["v_nominal"][k] = v_nominal
-        d["v"][k] = v
-        d["a"][k] = a
-        d["force"][k] = force
-        d["alpha"][k] = alpha
-        d["phase"][k] = phase
-        d["q"][k] = q
+        if k == self._size:
+            self._size = size = min(2 * k, self.n)
+            self.data = {key: np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
+                         for key, arr in self.data.items()}
+            self._columns = tuple(self.data[key] for key in self.FIELDS)
+        (c_t, c_p_cmd, c_p, c_p_nominal, c_v_cmd, c_v_plan, c_v_nominal, c_v, c_a, c_force, c_alpha, c_phase,
+         c_q) = self._columns  # FIELDS' order
+        c_t[k] = t
+        c_p_cmd[k] = p_cmd
+        c_p[k] = p
+        c_p_nominal[k] = p_nominal
+        c_v_cmd[k] = c_v_plan[k] = v_plan  # the command is the plan (kept for readers of both)
+        c_v_nominal[k] = v_nominal
+        c_v[k] = v
+        c_a[k] = a
+        c_force[k] = force
+        c_alpha[k] = alpha
+        c_phase[k] = phase
+        c_q[k] = q
         self.k = k + 1
 
     def trimmed(self) -> dict[str, np.ndarray]:
