@@ -18,7 +18,10 @@ can be judged the same way (:func:`evaluate`). A task succeeds for a controller 
    the drop is counted over the trials before the move (1 -> MOVE_AFTER_TRIAL), and after the move
    the last trial is no more than 5 % slower than the first trial after it (re-converged: the first
    trial's slow start with wide beliefs does not come back after a move, so a 25 % drop counted
-   from the move could not be asked of a framework that follows the move at once).
+   from the move could not be asked of a framework that follows the move at once). A move towards
+   the tool makes that first trial fast instead (met early, at P's speed, without slowing down):
+   then the last trial has also re-converged when its time over reactive's is at most 5 % above
+   what it was in the last trial before the move (needs reactive; see ``mark_attainable``).
 
 A 25 % drop is not always possible: reactive runs the same plan at nominal speed and never slows,
 so its time is what a trial costs with nothing to slow down for. When the framework's trial 1 is
@@ -141,16 +144,30 @@ def evaluate(summary: dict, gen: Generated) -> dict:
 
 
 def mark_attainable(tasks: list[dict], reactive: list[dict]) -> None:
-    """Mark each task's ``time_drop_attainable`` (in place): could any controller that follows the
-    plan drop 25 %? Reactive never slows, so its time in the judged trial is the floor."""
+    """Judge time against reactive's, which never slows down: its time in a trial is that trial's
+    floor (in place, per task).
+
+    - ``time_drop_attainable``: could any controller that follows the plan drop 25 %?
+    - After a move towards the tool, the first trial meets the surface early at P's speed, without
+      slowing: fast, and no reference for "re-converged". So a task whose last trial is more than
+      5 % slower than that one has still re-converged if its last trial costs over the floor no
+      more than the last trial before the move did (+5 %); its "slower after the move" is dropped.
+    """
     floor = {t["seed"]: t for t in reactive}
     for t in tasks:
         r = floor.get(t["seed"])
-        if not t["trials"] or not r or len(r["trials"]) < t["time_drop_to_trial"]:
+        if not t["trials"] or not r or len(r["trials"]) < len(t["trials"]):
             continue
-        best = r["trials"][t["time_drop_to_trial"] - 1]["completion_time_s"]
-        t["time_drop_floor"] = 1.0 - best / t["trials"][0]["completion_time_s"]
+        rt = [x["completion_time_s"] for x in r["trials"]]
+        times = [x["completion_time_s"] for x in t["trials"]]
+        t["time_drop_floor"] = 1.0 - rt[t["time_drop_to_trial"] - 1] / times[0]
         t["time_drop_attainable"] = t["time_drop_floor"] >= TIME_DROP
+        if "slower after the move" in t["causes"]:
+            before = times[MOVE_AFTER_TRIAL - 1] / rt[MOVE_AFTER_TRIAL - 1]
+            t["overhead_before_after_move"] = (before, times[-1] / rt[len(times) - 1])
+            if times[-1] / rt[len(times) - 1] <= 1.05 * before:
+                t["causes"].remove("slower after the move")
+                t["success"] = not t["causes"]
 
 
 def aggregate(tasks: list[dict]) -> dict:

@@ -262,3 +262,19 @@ def test_judge_says_where_a_25_percent_drop_is_out_of_reach():
     assert a["success_rate_where_attainable"] == 0.0  # seed 2 could drop 25 % and did not
     unmarked = b.evaluate(perfect_summary(g, 3, times=[10.0, 7.0, 7.0]), g)
     assert b.aggregate([unmarked])["success_rate_where_attainable"] is None  # reactive did not run
+
+
+def test_a_fast_first_trial_after_a_move_is_judged_against_reactive():
+    # A surface moved towards the tool: trial 4 meets it early at P's speed (fast), the next ones
+    # slow down for it again. Re-converged when the overhead over reactive's time is as before.
+    b = bench()
+    g = gen(next(s for s in SEEDS if gen(s).moved))
+    n = gen_mod.MOVE_AFTER_TRIAL + 2
+    reactive = b.evaluate(perfect_summary(g, n, times=[6.5, 6.5, 6.5, 5.0, 5.0]), g)
+    ok = b.evaluate(perfect_summary(g, n, times=[10.0, 7.0, 7.0, 5.0, 5.5]), g)
+    worse = b.evaluate(perfect_summary(g, n, times=[10.0, 7.0, 7.0, 5.0, 6.5]), g)
+    assert ok["causes"] == worse["causes"] == ["slower after the move"]
+    b.mark_attainable([ok, worse], [reactive])
+    assert ok["success"] and ok["causes"] == [] and ok["overhead_before_after_move"] == pytest.approx((7 / 6.5, 1.1))
+    assert not worse["success"] and worse["causes"] == ["slower after the move"]  # 1.3 > 1.05 x 1.077
+
