@@ -127,8 +127,7 @@ class TaskSpaceController:
         self.posture_stiffness = posture_stiffness
         self.posture_damping = posture_damping
         self.force_integral = np.zeros(3)
-        self._gains_of: ForceGains | None = None  # the ForceGains self._gains (4,) was made from
-        self._k = np.zeros(6)
+        self._params_of: tuple | None = None  # what self._params (kernels.control_params) was made from
 
     def reset(self) -> None:
         self.force_integral[:] = 0.0
@@ -149,21 +148,24 @@ class TaskSpaceController:
                 impedance; the same as ``impedance.scaled(stiffness_scale)``, without building it).
         """
         imp = impedance or self.impedance
-        k = self._k  # a writable copy: numba compiles read-only arrays as another type
-        k[:] = imp.stiffness_array
-        if stiffness_scale != 1.0:
-            k[:3] *= stiffness_scale
-        if self._gains_of is not self.force_gains:
-            g = self._gains_of = self.force_gains
-            self._gains = np.array([g.kp, g.ki, g.damping_ns_per_m, g.integral_limit_n])
+        # The constant parameters as one array for the kernel, packed again when one changes.
+        key = (imp, self.force_gains, self.posture_stiffness, self.posture_damping)
+        if key != self._params_of:
+            self._params, self._params_of = self._pack_params(*key), key
+        flat = terms.flat
+        if flat is None:  # Terms not from ArmDynamics.update (e.g. update_reference)
+            flat = _flat_terms(terms)
         u = np.empty(7)
-        kernels.osc_torque(terms.p, terms.R, terms.J, terms.Lambda, terms.Gamma, terms.eta, terms.Jbar, terms.xd,
-                           q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.force_axes,
-                           ref.force_n, ref.frame, f_ext_world, k, float(imp.damping_ratio),
-                           _ZERO6 if h_ff is None else h_ff, self._gains, float(dt), self.posture,
-                           float(self.posture_stiffness), float(self.posture_damping), self.force_integral,
-                           _TORQUE_LOW, _TORQUE_HIGH, u)
+        kernels.osc_torque(flat, q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.force_axes,
+                           ref.force_n, ref.frame, f_ext_world, _ZERO6 if h_ff is None else h_ff, self._params,
+                           float(stiffness_scale), float(dt), self.posture, self.force_integral, u)
         return u
+
+    @staticmethod
+    def _pack_params(imp: Impedance, g: ForceGains, posture_k: float, posture_d: float) -> np.ndarray:
+        return kernels.control_params(imp.stiffness_array, float(imp.damping_ratio),
+                                      [g.kp, g.ki, g.damping_ns_per_m, g.integral_limit_n], float(posture_k),
+                                      float(posture_d), _TORQUE_LOW, _TORQUE_HIGH)
 
     def compute_reference(self, terms: Terms, q: np.ndarray, qd: np.ndarray, ref: Reference,
                           f_ext_world: np.ndarray, dt: float, impedance: Impedance | None = None,
@@ -211,6 +213,15 @@ class TaskSpaceController:
 _EYE6 = np.eye(6)
 _ZERO6 = np.zeros(6)  # writable, as every array the kernel gets (read-only ones compile again)
 _TORQUE_LOW, _TORQUE_HIGH = -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM
+
+
+def _flat_terms(terms: Terms) -> np.ndarray:
+    """Terms' arrays copied into the one flat array ``kernels.osc_torque`` takes."""
+    n = terms.M.shape[0]
+    flat = np.zeros(kernels.terms_length(n))
+    for view, name in zip(kernels.terms_views(flat, n), Terms.__dataclass_fields__):
+        view[...] = getattr(terms, name)
+    return flat
 
 
 def clip_torque(u: np.ndarray) -> np.ndarray:

@@ -47,6 +47,10 @@ class Terms:
         Lambda: (6, 6) task-space inertia; Jbar: (7, 6) dynamically consistent inverse.
         Gamma: (6, 6) task-space Coriolis/centrifugal matrix; eta: (6,) gravity wrench.
         xd: (6,) end-effector twist [m/s; rad/s] = J qd.
+
+    The Terms ``ArmDynamics.update`` returns also carry ``flat``: the one array (see
+    ``kernels.terms_views``) all these are views of, which the control kernel takes instead (so
+    change their values in place, not by assigning new arrays). Other Terms have flat None.
     """
 
     p: np.ndarray
@@ -63,6 +67,7 @@ class Terms:
     Gamma: np.ndarray
     eta: np.ndarray
     xd: np.ndarray
+    flat = None  # not a dataclass field (no annotation): set on update's Terms only
 
 
 class ArmDynamics:
@@ -79,14 +84,18 @@ class ArmDynamics:
         self.frame_id = self.model.getFrameId(robot.EE_FRAME)
         self.min_eig = float(min_eig)
         self._max_task_inertia = 1.0 / self.min_eig if self.min_eig > 0 else np.inf
-        self._chain = _chain_parameters(self.model, self.frame_id)
+        self._flat = None  # the kernel's buffers, made at the first update (kernels imports numba)
+
+    def _make_buffers(self) -> None:
+        """The kernel's input and output as one flat array each (fewer arguments to pass): the
+        model's numbers, and the terms, whose Terms' arrays are views of it (``Terms.flat``)."""
         nv = self.model.nv
-        self._terms = Terms(p=np.zeros(3), R=np.zeros((3, 3)), J=np.zeros((6, nv)), Jdot=np.zeros((6, nv)),
-                            M=np.zeros((nv, nv)), Minv=np.zeros((nv, nv)), C=np.zeros((nv, nv)), g=np.zeros(nv),
-                            h=np.zeros(nv), Lambda=np.zeros((6, 6)), Jbar=np.zeros((nv, 6)), Gamma=np.zeros((6, 6)),
-                            eta=np.zeros(6), xd=np.zeros(6))
-        t = self._terms
-        self._outputs = (t.p, t.R, t.J, t.Jdot, t.M, t.Minv, t.C, t.g, t.h, t.Lambda, t.Jbar, t.Gamma, t.eta, t.xd)
+        self._chain = np.zeros(kernels.chain_length(nv))
+        for view, values in zip(kernels.chain_views(self._chain, nv), _chain_parameters(self.model, self.frame_id)):
+            view[...] = values
+        self._flat = np.zeros(kernels.terms_length(nv))
+        self._terms = Terms(*kernels.terms_views(self._flat, nv))
+        self._terms.flat = self._flat
 
     def update(self, q: np.ndarray, qd: np.ndarray) -> Terms:
         """All terms at joint angles q [rad] and velocities qd [rad/s], both (7,).
@@ -95,8 +104,11 @@ class ArmDynamics:
         must outlive a step). A state where M is not positive definite (non-finite q) gives NaN
         terms, which the controller turns into zero torque.
         """
-        if not kernels.arm_terms(*self._chain, self.min_eig, q, qd, *self._outputs):
-            for a in self._outputs[4:]:
+        if self._flat is None:
+            self._make_buffers()
+        if not kernels.arm_terms(self._chain, self.min_eig, q, qd, self._flat):
+            t = self._terms
+            for a in (t.M, t.Minv, t.C, t.g, t.h, t.Lambda, t.Jbar, t.Gamma, t.eta, t.xd):
                 a.fill(np.nan)
         return self._terms
 

@@ -167,9 +167,86 @@ def _dot(a, b):
     return s
 
 
+# Flat buffers: a compiled call costs ~65 ns per array argument to unbox, so arm_terms and
+# osc_torque take the chain parameters and the dynamics terms as one array each and carve views.
+# Each array starts at a multiple of 8 doubles (64 bytes), as aligned as a separately allocated
+# one: BLAS kernels (the ``@`` in osc_torque) may take alignment-dependent paths.
+def _padded(size):
+    return (size + 7) // 8 * 8
+
+
+def chain_length(n):
+    """Length of the flat buffer ``chain_views`` carves (n joints)."""
+    return sum(_padded(s) for s in (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, 9, 3, 3))
+
+
+def terms_length(n):
+    """Length of the flat buffer ``terms_views`` carves (n joints)."""
+    return sum(_padded(s) for s in (3, 9, 6 * n, 6 * n, n * n, n * n, n * n, n, n, 36, 6 * n, 36, 6, 6))
+
+
+@njit(cache=True, inline="always")
+def _carve(buf, at, size):
+    """buf[at:at + size] and the offset of the next array."""
+    return buf[at:at + size], at + (size + 7) // 8 * 8
+
+
 @njit(cache=True)
-def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, qd,
-              p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
+def chain_views(buf, n):
+    """The chain parameters of ``arm_terms`` (jR, jp, axis, mass, com, inertia, eeR, eep,
+    gravity; see there) as views of one flat buffer of ``chain_length(n)``."""
+    jR, at = _carve(buf, 0, 9 * n)
+    jp, at = _carve(buf, at, 3 * n)
+    axis, at = _carve(buf, at, 3 * n)
+    mass, at = _carve(buf, at, n)
+    com, at = _carve(buf, at, 3 * n)
+    inertia, at = _carve(buf, at, 9 * n)
+    eeR, at = _carve(buf, at, 9)
+    eep, at = _carve(buf, at, 3)
+    gravity, at = _carve(buf, at, 3)
+    if at != buf.shape[0]:
+        raise ValueError("chain buffer: wrong length (see chain_length)")
+    return (jR.reshape((n, 3, 3)), jp.reshape((n, 3)), axis.reshape((n, 3)), mass, com.reshape((n, 3)),
+            inertia.reshape((n, 3, 3)), eeR.reshape((3, 3)), eep, gravity)
+
+
+@njit(cache=True)
+def terms_views(buf, n):
+    """The arrays of ``dynamics.Terms`` in field order (p, R, J, Jdot, M, Minv, C, g, h, Lambda,
+    Jbar, Gamma, eta, xd) as views of one flat buffer of ``terms_length(n)``."""
+    p, at = _carve(buf, 0, 3)
+    R, at = _carve(buf, at, 9)
+    J, at = _carve(buf, at, 6 * n)
+    Jdot, at = _carve(buf, at, 6 * n)
+    M, at = _carve(buf, at, n * n)
+    Minv, at = _carve(buf, at, n * n)
+    C, at = _carve(buf, at, n * n)
+    g, at = _carve(buf, at, n)
+    h, at = _carve(buf, at, n)
+    Lambda, at = _carve(buf, at, 36)
+    Jbar, at = _carve(buf, at, 6 * n)
+    Gamma, at = _carve(buf, at, 36)
+    eta, at = _carve(buf, at, 6)
+    xd, at = _carve(buf, at, 6)
+    if at != buf.shape[0]:
+        raise ValueError("terms buffer: wrong length (see terms_length)")
+    return (p, R.reshape((3, 3)), J.reshape((6, n)), Jdot.reshape((6, n)), M.reshape((n, n)),
+            Minv.reshape((n, n)), C.reshape((n, n)), g, h, Lambda.reshape((6, 6)), Jbar.reshape((n, 6)),
+            Gamma.reshape((6, 6)), eta, xd)
+
+
+@njit(cache=True)
+def arm_terms(chain, min_eig, q, qd, terms):
+    """Every term of ``dynamics.Terms`` at (q, qd), written into the flat buffer ``terms`` (the
+    layout of ``terms_views``); chain: the model's parameters in the layout of ``chain_views``.
+    Returns False if M is not positive definite (non-finite q)."""
+    n = q.shape[0]
+    return _arm_terms(*chain_views(chain, n), min_eig, q, qd, *terms_views(terms, n))
+
+
+@njit(cache=True)
+def _arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, qd,
+               p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
     """Every term of ``dynamics.Terms`` at (q, qd), written into the given arrays.
 
     Model (n joints, a serial chain; joint i's parent is joint i - 1, joint 0's the world):
@@ -400,11 +477,33 @@ def log3(R, out):
 
 
 @njit(cache=True)
-def osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
-               p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, zeta, h_ff,
-               gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
+def osc_torque(terms, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, h_ff,
+               params, stiffness_scale, dt, posture, force_integral, u):
     """``TaskSpaceController.compute`` (see there for the law and the arguments); writes u (7,)
-    and updates force_integral (3,) in place. gains = (kp, ki, damping [N s/m], integral limit [N])."""
+    and updates force_integral (3,) in place. terms: the flat buffer of ``terms_views``; params:
+    the controller's constants, see ``control_params``."""
+    n = q.shape[0]
+    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = terms_views(terms, n)
+    k = params[:6].copy()
+    if stiffness_scale != 1.0:
+        k[:3] *= stiffness_scale
+    _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                f_ext, k, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
+                params[13:13 + n], params[13 + n:13 + 2 * n], u)
+
+
+def control_params(stiffness, damping_ratio, gains, posture_k, posture_d, tau_low, tau_high):
+    """``osc_torque``'s params: (6,) stiffness, zeta, gains (kp, ki, damping, integral limit),
+    posture stiffness and damping, (n,) torque limits low and high, as one flat array."""
+    return np.concatenate([stiffness, [damping_ratio], gains, [posture_k, posture_d], tau_low, tau_high]).astype(float)
+
+
+@njit(cache=True)
+def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
+                p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, zeta, h_ff,
+                gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
+    """The law of ``osc_torque`` on separate arrays. gains = (kp, ki, damping [N s/m], integral
+    limit [N])."""
     w = np.empty(6)
     dx = np.empty(6)
     for i in range(3):
