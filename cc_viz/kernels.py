@@ -49,7 +49,9 @@ def _cache_dir_fallback() -> None:
 _cache_dir_fallback()
 
 import numpy as np  # noqa: E402
-from numba import njit  # noqa: E402
+from numba import carray, njit, types  # noqa: E402
+from numba.core import cgutils  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
 
 
 # ---------------------------------------------------------------------- small spatial helpers
@@ -185,54 +187,80 @@ def terms_length(n):
     return sum(_padded(s) for s in (3, 9, 6 * n, 6 * n, n * n, n * n, n * n, n, n, 36, 6 * n, 36, 6, 6))
 
 
+@intrinsic
+def _pointer(typingctx, address):
+    """The integer address as a raw pointer (numba's documented recipe for ``carray``)."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+    return types.voidptr(address), codegen
+
+
 @njit(cache=True, inline="always")
-def _carve(buf, at, size):
-    """buf[at:at + size] and the offset of the next array."""
-    return buf[at:at + size], at + (size + 7) // 8 * 8
+def _carve(buf, at, shape, owned):
+    """The array of the given shape at buf[at:], and the offset of the next one.
+
+    owned: a view that keeps buf alive (for Python). Otherwise a bare ``carray`` on buf's memory,
+    valid only while buf is (inside one kernel call): ~20 ns less than reshape's view, and the
+    kernels carve ~40 arrays a step.
+    """
+    size = 1
+    for d in shape:
+        size *= d
+    nxt = at + (size + 7) // 8 * 8
+    if owned:
+        return buf[at:at + size].reshape(shape), nxt
+    return carray(_pointer(buf.ctypes.data + 8 * at), shape, np.float64), nxt
+
+
+@njit(cache=True, inline="always")
+def _chain(buf, n, owned):
+    jR, at = _carve(buf, 0, (n, 3, 3), owned)
+    jp, at = _carve(buf, at, (n, 3), owned)
+    axis, at = _carve(buf, at, (n, 3), owned)
+    mass, at = _carve(buf, at, (n,), owned)
+    com, at = _carve(buf, at, (n, 3), owned)
+    inertia, at = _carve(buf, at, (n, 3, 3), owned)
+    eeR, at = _carve(buf, at, (3, 3), owned)
+    eep, at = _carve(buf, at, (3,), owned)
+    gravity, at = _carve(buf, at, (3,), owned)
+    if at != buf.shape[0]:
+        raise ValueError("chain buffer: wrong length (see chain_length)")
+    return jR, jp, axis, mass, com, inertia, eeR, eep, gravity
 
 
 @njit(cache=True)
 def chain_views(buf, n):
     """The chain parameters of ``arm_terms`` (jR, jp, axis, mass, com, inertia, eeR, eep,
     gravity; see there) as views of one flat buffer of ``chain_length(n)``."""
-    jR, at = _carve(buf, 0, 9 * n)
-    jp, at = _carve(buf, at, 3 * n)
-    axis, at = _carve(buf, at, 3 * n)
-    mass, at = _carve(buf, at, n)
-    com, at = _carve(buf, at, 3 * n)
-    inertia, at = _carve(buf, at, 9 * n)
-    eeR, at = _carve(buf, at, 9)
-    eep, at = _carve(buf, at, 3)
-    gravity, at = _carve(buf, at, 3)
+    return _chain(buf, n, True)
+
+
+@njit(cache=True, inline="always")
+def _terms(buf, n, owned):
+    p, at = _carve(buf, 0, (3,), owned)
+    R, at = _carve(buf, at, (3, 3), owned)
+    J, at = _carve(buf, at, (6, n), owned)
+    Jdot, at = _carve(buf, at, (6, n), owned)
+    M, at = _carve(buf, at, (n, n), owned)
+    Minv, at = _carve(buf, at, (n, n), owned)
+    C, at = _carve(buf, at, (n, n), owned)
+    g, at = _carve(buf, at, (n,), owned)
+    h, at = _carve(buf, at, (n,), owned)
+    Lambda, at = _carve(buf, at, (6, 6), owned)
+    Jbar, at = _carve(buf, at, (n, 6), owned)
+    Gamma, at = _carve(buf, at, (6, 6), owned)
+    eta, at = _carve(buf, at, (6,), owned)
+    xd, at = _carve(buf, at, (6,), owned)
     if at != buf.shape[0]:
-        raise ValueError("chain buffer: wrong length (see chain_length)")
-    return (jR.reshape((n, 3, 3)), jp.reshape((n, 3)), axis.reshape((n, 3)), mass, com.reshape((n, 3)),
-            inertia.reshape((n, 3, 3)), eeR.reshape((3, 3)), eep, gravity)
+        raise ValueError("terms buffer: wrong length (see terms_length)")
+    return p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd
 
 
 @njit(cache=True)
 def terms_views(buf, n):
     """The arrays of ``dynamics.Terms`` in field order (p, R, J, Jdot, M, Minv, C, g, h, Lambda,
     Jbar, Gamma, eta, xd) as views of one flat buffer of ``terms_length(n)``."""
-    p, at = _carve(buf, 0, 3)
-    R, at = _carve(buf, at, 9)
-    J, at = _carve(buf, at, 6 * n)
-    Jdot, at = _carve(buf, at, 6 * n)
-    M, at = _carve(buf, at, n * n)
-    Minv, at = _carve(buf, at, n * n)
-    C, at = _carve(buf, at, n * n)
-    g, at = _carve(buf, at, n)
-    h, at = _carve(buf, at, n)
-    Lambda, at = _carve(buf, at, 36)
-    Jbar, at = _carve(buf, at, 6 * n)
-    Gamma, at = _carve(buf, at, 36)
-    eta, at = _carve(buf, at, 6)
-    xd, at = _carve(buf, at, 6)
-    if at != buf.shape[0]:
-        raise ValueError("terms buffer: wrong length (see terms_length)")
-    return (p, R.reshape((3, 3)), J.reshape((6, n)), Jdot.reshape((6, n)), M.reshape((n, n)),
-            Minv.reshape((n, n)), C.reshape((n, n)), g, h, Lambda.reshape((6, 6)), Jbar.reshape((n, 6)),
-            Gamma.reshape((6, 6)), eta, xd)
+    return _terms(buf, n, True)
 
 
 @njit(cache=True)
@@ -241,7 +269,7 @@ def arm_terms(chain, min_eig, q, qd, terms):
     layout of ``terms_views``); chain: the model's parameters in the layout of ``chain_views``.
     Returns False if M is not positive definite (non-finite q)."""
     n = q.shape[0]
-    return _arm_terms(*chain_views(chain, n), min_eig, q, qd, *terms_views(terms, n))
+    return _arm_terms(*_chain(chain, n, False), min_eig, q, qd, *_terms(terms, n, False))
 
 
 @njit(cache=True)
@@ -483,7 +511,7 @@ def osc_torque(terms, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_e
     and updates force_integral (3,) in place. terms: the flat buffer of ``terms_views``; params:
     the controller's constants, see ``control_params``."""
     n = q.shape[0]
-    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = terms_views(terms, n)
+    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n, False)
     k = params[:6].copy()
     if stiffness_scale != 1.0:
         k[:3] *= stiffness_scale
