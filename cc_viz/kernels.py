@@ -118,10 +118,10 @@ def _cholesky_upper(A, U):
 
 
 @njit(cache=True)
-def _inverse_from_upper(U, Ainv):
-    """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U."""
+def _inverse_from_upper(U, Ainv, Ui):
+    """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U; Ui: (n, n) workspace."""
     n = U.shape[0]
-    Ui = np.zeros((n, n))
+    Ui[:, :] = 0.0
     for j in range(n):  # upper-triangular inverse, column by column
         Ui[j, j] = 1.0 / U[j, j]
         for i in range(j - 1, -1, -1):
@@ -207,6 +207,8 @@ def _carve(buf, at, shape, owned):
     for d in shape:
         size *= d
     nxt = at + (size + 7) // 8 * 8
+    if nxt > buf.shape[0]:  # a bare carray would write past the end
+        raise IndexError("flat buffer too short")
     if owned:
         return buf[at:at + size].reshape(shape), nxt
     return carray(_pointer(buf.ctypes.data + 8 * at), shape, np.float64), nxt
@@ -286,27 +288,40 @@ def _arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, 
     Outputs as named in ``Terms``. Returns False if M is not positive definite (non-finite q).
     """
     n = q.shape[0]
-    Rw = np.eye(3)            # the last joint's frame, world axes
-    pw = np.zeros(3)          # and its origin [m]
-    v = np.zeros(6)           # the last body's velocity
-    S = np.empty((n, 6))      # world motion axes at the origin
-    Sd = np.empty((n, 6))     # their time derivatives v_k x S_k
-    V = np.empty((n, 6))      # body velocities
+    # Every temporary of the step is carved from one allocation (~35 separate ones cost ~20 ns
+    # each): first this function's, then each helper's own from ``tmp`` (reused helper to helper:
+    # each writes its temporaries before reading them). The length bounds what the carves take;
+    # _carve checks it.
+    work = np.empty(2 * n * n + 61 * n + 243)
+    Rw, at = _carve(work, 0, (3, 3), False)   # the last joint's frame, world axes
+    pw, at = _carve(work, at, (3,), False)    # and its origin [m]
+    v, at = _carve(work, at, (6,), False)     # the last body's velocity
+    S, at = _carve(work, at, (n, 6), False)   # world motion axes at the origin
+    Sd, at = _carve(work, at, (n, 6), False)  # their time derivatives v_k x S_k
+    V, at = _carve(work, at, (n, 6), False)   # body velocities
     # Spatial inertias at the origin in 10 numbers: mass, h = m c (3,), Ibar = Ic - m [c]x [c]x
     # (3, 3); I (v, w) = (m v - h x w, h x v + Ibar w). Bodies' own, then composites (subtrees).
-    ms = np.empty(n)
-    hs = np.empty((n, 3))
-    Ib = np.empty((n, 3, 3))
-    _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib)
-    Hb = np.zeros((n, 6))
-    G = np.zeros((n, 6))
-    _body_coriolis(ms, hs, Ib, S, V, Hb, G)
-    _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g)
-    _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot)
+    ms, at = _carve(work, at, (n,), False)
+    hs, at = _carve(work, at, (n, 3), False)
+    Ib, at = _carve(work, at, (n, 3, 3), False)
+    Hb, at = _carve(work, at, (n, 6), False)
+    G, at = _carve(work, at, (n, 6), False)
+    tmp = work[at:]
+    Rw[:, :] = 0.0
+    for r in range(3):
+        Rw[r, r] = 1.0
+    pw[:] = 0.0
+    v[:] = 0.0
+    Hb[:, :] = 0.0
+    G[:, :] = 0.0
+    _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib, tmp)
+    _body_coriolis(ms, hs, Ib, S, V, Hb, G, tmp)
+    _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g, tmp)
+    _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot, tmp)
     _mv(C, qd, h)
     h += g
     _mv(J, qd, xd)
-    return _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta)
+    return _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta, tmp)
 
 
 @njit(cache=True, inline="always")  # one compiled function with arm_terms: no call overhead
@@ -325,15 +340,15 @@ def _rodrigues(a, qi, Rj):
 
 
 @njit(cache=True, inline="always")
-def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib):
+def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib, tmp):
     """Joint frames down the chain (Rw, pw end at the last joint's), motion axes S and their
     derivatives Sd, body velocities V (v ends as the last one's) and the bodies' own inertias."""
-    Rp = np.empty((3, 3))
-    Rj = np.empty((3, 3))
-    T33 = np.empty((3, 3))
-    z = np.empty(3)
-    t3 = np.empty(3)
-    c = np.empty(3)
+    Rp, at = _carve(tmp, 0, (3, 3), False)
+    Rj, at = _carve(tmp, at, (3, 3), False)
+    T33, at = _carve(tmp, at, (3, 3), False)
+    z, at = _carve(tmp, at, (3,), False)
+    t3, at = _carve(tmp, at, (3,), False)
+    c, at = _carve(tmp, at, (3,), False)
     for i in range(q.shape[0]):
         # oMi = oM_parent * placement * rot(axis, q_i)
         _mv(Rw, jp[i], t3)
@@ -364,15 +379,15 @@ def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, 
 
 
 @njit(cache=True, inline="always")
-def _body_coriolis(ms, hs, Ib, S, V, Hb, G):
+def _body_coriolis(ms, hs, Ib, S, V, Hb, G, tmp):
     """Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
     term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k."""
-    IS = np.empty(6)
-    vS = np.empty(6)
-    IvS = np.empty(6)
-    Iv = np.empty(6)
-    c1 = np.empty(6)
-    c2 = np.empty(6)
+    IS, at = _carve(tmp, 0, (6,), False)
+    vS, at = _carve(tmp, at, (6,), False)
+    IvS, at = _carve(tmp, at, (6,), False)
+    Iv, at = _carve(tmp, at, (6,), False)
+    c1, at = _carve(tmp, at, (6,), False)
+    c2, at = _carve(tmp, at, (6,), False)
     for i in range(ms.shape[0]):
         _inertia_apply(ms[i], hs[i], Ib[i], V[i], Iv)
         for k in range(i + 1):
@@ -388,18 +403,19 @@ def _body_coriolis(ms, hs, Ib, S, V, Hb, G):
 
 
 @njit(cache=True, inline="always")
-def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g):
+def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g, tmp):
     """The bodies' inertias made composite (in place), then M, C and g."""
     n = ms.shape[0]
     for i in range(n - 2, -1, -1):  # composite inertias
         ms[i] += ms[i + 1]
         hs[i] += hs[i + 1]
         Ib[i] += Ib[i + 1]
-    a0 = np.zeros(6)
+    a0, at = _carve(tmp, 0, (6,), False)
+    a0[:] = 0.0
     for r in range(3):
         a0[r] = -gravity[r]
-    F = np.empty(6)
-    c1 = np.empty(6)
+    F, at = _carve(tmp, at, (6,), False)
+    c1, at = _carve(tmp, at, (6,), False)
     for j in range(n):  # Ic symmetric: S_j^T Ic_j x = (Ic_j S_j) . x
         _inertia_apply(ms[j], hs[j], Ib[j], S[j], F)
         g[j] = _dot(F, a0)
@@ -414,16 +430,18 @@ def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g):
 
 
 @njit(cache=True, inline="always")
-def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot):
+def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot, tmp):
     """End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative."""
-    t3 = np.empty(3)
-    z = np.empty(3)
+    t3, at = _carve(tmp, 0, (3,), False)
+    z, at = _carve(tmp, at, (3,), False)
+    pe_dot, at = _carve(tmp, at, (3,), False)
     _mv(Rw, eep, t3)
     for r in range(3):
         p[r] = pw[r] + t3[r]
     _mm(Rw, eeR, R)
     _cross(v[3:], p, t3)
-    pe_dot = v[:3] + t3
+    for r in range(3):
+        pe_dot[r] = v[r] + t3[r]
     for k in range(S.shape[0]):
         _cross(S[k, 3:], p, t3)
         for r in range(3):
@@ -437,24 +455,28 @@ def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot):
 
 
 @njit(cache=True, inline="always")
-def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta):
+def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta, tmp):
     """M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off, Jbar, Gamma, eta.
     False if M is not positive definite."""
     n = M.shape[0]
-    U = np.empty((n, n))
+    U, at = _carve(tmp, 0, (n, n), False)
+    Ui, at = _carve(tmp, at, (n, n), False)
+    MinvJt, at = _carve(tmp, at, (n, 6), False)
+    A, at = _carve(tmp, at, (6, 6), False)
+    U6, at = _carve(tmp, at, (6, 6), False)
+    U6i, at = _carve(tmp, at, (6, 6), False)
+    T6, at = _carve(tmp, at, (6, n), False)
+    L6, at = _carve(tmp, at, (6, n), False)
     if not _cholesky_upper(M, U):
         return False
-    _inverse_from_upper(U, Minv)
-    MinvJt = np.empty((n, 6))
+    _inverse_from_upper(U, Minv, Ui)
     for r in range(n):
         for s_ in range(6):
             MinvJt[r, s_] = _dot(Minv[r], J[s_])
-    A = np.empty((6, 6))
     _mm(J, MinvJt, A)
-    U6 = np.empty((6, 6))
     ok = _cholesky_upper(A, U6)
     if ok:
-        _inverse_from_upper(U6, Lambda)
+        _inverse_from_upper(U6, Lambda, U6i)
         ok = Lambda[0, 0] + Lambda[1, 1] + Lambda[2, 2] + Lambda[3, 3] + Lambda[4, 4] + Lambda[5, 5] \
             <= (1.0 / min_eig if min_eig > 0 else np.inf)
     if not ok:  # near a singularity (or not positive definite): cut the eigenvalues off
@@ -462,9 +484,7 @@ def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta):
         X = Vv / np.sqrt(np.maximum(w, min_eig))
         Lambda[:, :] = X @ X.T
     _mm(MinvJt, Lambda, Jbar)
-    T6 = np.empty((6, n))
     _mm(Jbar.T, C, T6)  # a transposed view: the same loops, no copy
-    L6 = np.empty((6, n))
     _mm(Lambda, Jdot, L6)
     T6 -= L6
     _mm(T6, Jbar, Gamma)
