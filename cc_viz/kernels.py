@@ -55,14 +55,14 @@ from numba.extending import intrinsic  # noqa: E402
 
 
 # ---------------------------------------------------------------------- small spatial helpers
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _motion_cross(v, s, out):
     """out = v x s for spatial motion vectors [lin; ang]."""
     out[0] = v[4] * s[2] - v[5] * s[1] + v[1] * s[5] - v[2] * s[4]
@@ -73,7 +73,7 @@ def _motion_cross(v, s, out):
     out[5] = v[3] * s[4] - v[4] * s[3]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _force_cross(v, f, out):
     """out = v x* f for a motion v and a force f, both [lin; ang]."""
     out[0] = v[4] * f[2] - v[5] * f[1]
@@ -84,7 +84,7 @@ def _force_cross(v, f, out):
     out[5] = v[3] * f[4] - v[4] * f[3] + v[0] * f[1] - v[1] * f[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inertia_apply(m, h, Ibar, x, out):
     """out = I x for the spatial inertia (m, h = m c, Ibar) at the origin: (m v - h x w, h x v + Ibar w)."""
     out[0] = m * x[0] - (h[1] * x[5] - h[2] * x[4])
@@ -139,8 +139,11 @@ def _inverse_from_upper(U, Ainv, Ui):
 
 
 # ---------------------------------------------------------------------- arm dynamics
-# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes.
-@njit(cache=True)
+# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes. These and the
+# spatial helpers above are inlined (inline="always"): numba does not inline one compiled
+# function into another by itself, and in the innermost loops a call costs more than the work
+# (together ~1.5 us of arm_terms' ~6).
+@njit(cache=True, inline="always")
 def _mv(A, x, out):
     """out = A x."""
     for i in range(A.shape[0]):
@@ -150,7 +153,7 @@ def _mv(A, x, out):
         out[i] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mm(A, B, out):
     """out = A B."""
     for i in range(A.shape[0]):
@@ -161,7 +164,7 @@ def _mm(A, B, out):
             out[i, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dot(a, b):
     s = 0.0
     for i in range(a.shape[0]):
@@ -195,74 +198,74 @@ def _pointer(typingctx, address):
     return types.voidptr(address), codegen
 
 
-@njit(cache=True, inline="always")
-def _carve(buf, at, shape, owned):
-    """The array of the given shape at buf[at:], and the offset of the next one.
-
-    owned: a view that keeps buf alive (for Python). Otherwise a bare ``carray`` on buf's memory,
-    valid only while buf is (inside one kernel call): ~20 ns less than reshape's view, and the
-    kernels carve ~40 arrays a step.
-    """
+@njit(cache=True)
+def _carve(buf, at, shape):
+    """The array of the given shape at buf[at:], and the offset of the next one: a bare ``carray``
+    on buf's memory, valid only while buf is (inside one kernel call; ``_owned`` makes views for
+    Python). No reshape, no reference count: a few ns where reshape's view costs ~20, and the
+    kernels carve ~60 arrays a step. Not inlined: ~60 inlined copies double the compile time."""
     size = 1
     for d in shape:
         size *= d
     nxt = at + (size + 7) // 8 * 8
-    if nxt > buf.shape[0]:  # a bare carray would write past the end
+    if nxt > buf.shape[0]:  # a carray would write past the end
         raise IndexError("flat buffer too short")
-    if owned:
-        return buf[at:at + size].reshape(shape), nxt
     return carray(_pointer(buf.ctypes.data + 8 * at), shape, np.float64), nxt
 
 
-@njit(cache=True, inline="always")
-def _chain(buf, n, owned):
-    jR, at = _carve(buf, 0, (n, 3, 3), owned)
-    jp, at = _carve(buf, at, (n, 3), owned)
-    axis, at = _carve(buf, at, (n, 3), owned)
-    mass, at = _carve(buf, at, (n,), owned)
-    com, at = _carve(buf, at, (n, 3), owned)
-    inertia, at = _carve(buf, at, (n, 3, 3), owned)
-    eeR, at = _carve(buf, at, (3, 3), owned)
-    eep, at = _carve(buf, at, (3,), owned)
-    gravity, at = _carve(buf, at, (3,), owned)
+def _owned(buf, views):
+    """numpy views of buf (which keep it alive) where the bare views (from _carve, returned to
+    Python without an owner: only their addresses are read, while buf is alive) are."""
+    return tuple(buf[(v.ctypes.data - buf.ctypes.data) // 8:][:v.size].reshape(v.shape) for v in views)
+
+
+@njit(cache=True)
+def _chain(buf, n):
+    jR, at = _carve(buf, 0, (n, 3, 3))
+    jp, at = _carve(buf, at, (n, 3))
+    axis, at = _carve(buf, at, (n, 3))
+    mass, at = _carve(buf, at, (n,))
+    com, at = _carve(buf, at, (n, 3))
+    inertia, at = _carve(buf, at, (n, 3, 3))
+    eeR, at = _carve(buf, at, (3, 3))
+    eep, at = _carve(buf, at, (3,))
+    gravity, at = _carve(buf, at, (3,))
     if at != buf.shape[0]:
         raise ValueError("chain buffer: wrong length (see chain_length)")
     return jR, jp, axis, mass, com, inertia, eeR, eep, gravity
 
 
-@njit(cache=True)
 def chain_views(buf, n):
     """The chain parameters of ``arm_terms`` (jR, jp, axis, mass, com, inertia, eeR, eep,
     gravity; see there) as views of one flat buffer of ``chain_length(n)``."""
-    return _chain(buf, n, True)
+    return _owned(buf, _chain(buf, n))
 
 
-@njit(cache=True, inline="always")
-def _terms(buf, n, owned):
-    p, at = _carve(buf, 0, (3,), owned)
-    R, at = _carve(buf, at, (3, 3), owned)
-    J, at = _carve(buf, at, (6, n), owned)
-    Jdot, at = _carve(buf, at, (6, n), owned)
-    M, at = _carve(buf, at, (n, n), owned)
-    Minv, at = _carve(buf, at, (n, n), owned)
-    C, at = _carve(buf, at, (n, n), owned)
-    g, at = _carve(buf, at, (n,), owned)
-    h, at = _carve(buf, at, (n,), owned)
-    Lambda, at = _carve(buf, at, (6, 6), owned)
-    Jbar, at = _carve(buf, at, (n, 6), owned)
-    Gamma, at = _carve(buf, at, (6, 6), owned)
-    eta, at = _carve(buf, at, (6,), owned)
-    xd, at = _carve(buf, at, (6,), owned)
+@njit(cache=True)
+def _terms(buf, n):
+    p, at = _carve(buf, 0, (3,))
+    R, at = _carve(buf, at, (3, 3))
+    J, at = _carve(buf, at, (6, n))
+    Jdot, at = _carve(buf, at, (6, n))
+    M, at = _carve(buf, at, (n, n))
+    Minv, at = _carve(buf, at, (n, n))
+    C, at = _carve(buf, at, (n, n))
+    g, at = _carve(buf, at, (n,))
+    h, at = _carve(buf, at, (n,))
+    Lambda, at = _carve(buf, at, (6, 6))
+    Jbar, at = _carve(buf, at, (n, 6))
+    Gamma, at = _carve(buf, at, (6, 6))
+    eta, at = _carve(buf, at, (6,))
+    xd, at = _carve(buf, at, (6,))
     if at != buf.shape[0]:
         raise ValueError("terms buffer: wrong length (see terms_length)")
     return p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd
 
 
-@njit(cache=True)
 def terms_views(buf, n):
     """The arrays of ``dynamics.Terms`` in field order (p, R, J, Jdot, M, Minv, C, g, h, Lambda,
     Jbar, Gamma, eta, xd) as views of one flat buffer of ``terms_length(n)``."""
-    return _terms(buf, n, True)
+    return _owned(buf, _terms(buf, n))
 
 
 @njit(cache=True)
@@ -271,7 +274,7 @@ def arm_terms(chain, min_eig, q, qd, terms):
     layout of ``terms_views``); chain: the model's parameters in the layout of ``chain_views``.
     Returns False if M is not positive definite (non-finite q)."""
     n = q.shape[0]
-    return _arm_terms(*_chain(chain, n, False), min_eig, q, qd, *_terms(terms, n, False))
+    return _arm_terms(*_chain(chain, n), min_eig, q, qd, *_terms(terms, n))
 
 
 @njit(cache=True)
@@ -293,19 +296,19 @@ def _arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, 
     # each writes its temporaries before reading them). The length bounds what the carves take;
     # _carve checks it.
     work = np.empty(2 * n * n + 61 * n + 243)
-    Rw, at = _carve(work, 0, (3, 3), False)   # the last joint's frame, world axes
-    pw, at = _carve(work, at, (3,), False)    # and its origin [m]
-    v, at = _carve(work, at, (6,), False)     # the last body's velocity
-    S, at = _carve(work, at, (n, 6), False)   # world motion axes at the origin
-    Sd, at = _carve(work, at, (n, 6), False)  # their time derivatives v_k x S_k
-    V, at = _carve(work, at, (n, 6), False)   # body velocities
+    Rw, at = _carve(work, 0, (3, 3))   # the last joint's frame, world axes
+    pw, at = _carve(work, at, (3,))    # and its origin [m]
+    v, at = _carve(work, at, (6,))     # the last body's velocity
+    S, at = _carve(work, at, (n, 6))   # world motion axes at the origin
+    Sd, at = _carve(work, at, (n, 6))  # their time derivatives v_k x S_k
+    V, at = _carve(work, at, (n, 6))   # body velocities
     # Spatial inertias at the origin in 10 numbers: mass, h = m c (3,), Ibar = Ic - m [c]x [c]x
     # (3, 3); I (v, w) = (m v - h x w, h x v + Ibar w). Bodies' own, then composites (subtrees).
-    ms, at = _carve(work, at, (n,), False)
-    hs, at = _carve(work, at, (n, 3), False)
-    Ib, at = _carve(work, at, (n, 3, 3), False)
-    Hb, at = _carve(work, at, (n, 6), False)
-    G, at = _carve(work, at, (n, 6), False)
+    ms, at = _carve(work, at, (n,))
+    hs, at = _carve(work, at, (n, 3))
+    Ib, at = _carve(work, at, (n, 3, 3))
+    Hb, at = _carve(work, at, (n, 6))
+    G, at = _carve(work, at, (n, 6))
     tmp = work[at:]
     Rw[:, :] = 0.0
     for r in range(3):
@@ -343,12 +346,12 @@ def _rodrigues(a, qi, Rj):
 def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib, tmp):
     """Joint frames down the chain (Rw, pw end at the last joint's), motion axes S and their
     derivatives Sd, body velocities V (v ends as the last one's) and the bodies' own inertias."""
-    Rp, at = _carve(tmp, 0, (3, 3), False)
-    Rj, at = _carve(tmp, at, (3, 3), False)
-    T33, at = _carve(tmp, at, (3, 3), False)
-    z, at = _carve(tmp, at, (3,), False)
-    t3, at = _carve(tmp, at, (3,), False)
-    c, at = _carve(tmp, at, (3,), False)
+    Rp, at = _carve(tmp, 0, (3, 3))
+    Rj, at = _carve(tmp, at, (3, 3))
+    T33, at = _carve(tmp, at, (3, 3))
+    z, at = _carve(tmp, at, (3,))
+    t3, at = _carve(tmp, at, (3,))
+    c, at = _carve(tmp, at, (3,))
     for i in range(q.shape[0]):
         # oMi = oM_parent * placement * rot(axis, q_i)
         _mv(Rw, jp[i], t3)
@@ -382,12 +385,12 @@ def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, 
 def _body_coriolis(ms, hs, Ib, S, V, Hb, G, tmp):
     """Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
     term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k."""
-    IS, at = _carve(tmp, 0, (6,), False)
-    vS, at = _carve(tmp, at, (6,), False)
-    IvS, at = _carve(tmp, at, (6,), False)
-    Iv, at = _carve(tmp, at, (6,), False)
-    c1, at = _carve(tmp, at, (6,), False)
-    c2, at = _carve(tmp, at, (6,), False)
+    IS, at = _carve(tmp, 0, (6,))
+    vS, at = _carve(tmp, at, (6,))
+    IvS, at = _carve(tmp, at, (6,))
+    Iv, at = _carve(tmp, at, (6,))
+    c1, at = _carve(tmp, at, (6,))
+    c2, at = _carve(tmp, at, (6,))
     for i in range(ms.shape[0]):
         _inertia_apply(ms[i], hs[i], Ib[i], V[i], Iv)
         for k in range(i + 1):
@@ -410,12 +413,12 @@ def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g, tmp):
         ms[i] += ms[i + 1]
         hs[i] += hs[i + 1]
         Ib[i] += Ib[i + 1]
-    a0, at = _carve(tmp, 0, (6,), False)
+    a0, at = _carve(tmp, 0, (6,))
     a0[:] = 0.0
     for r in range(3):
         a0[r] = -gravity[r]
-    F, at = _carve(tmp, at, (6,), False)
-    c1, at = _carve(tmp, at, (6,), False)
+    F, at = _carve(tmp, at, (6,))
+    c1, at = _carve(tmp, at, (6,))
     for j in range(n):  # Ic symmetric: S_j^T Ic_j x = (Ic_j S_j) . x
         _inertia_apply(ms[j], hs[j], Ib[j], S[j], F)
         g[j] = _dot(F, a0)
@@ -432,9 +435,9 @@ def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g, tmp):
 @njit(cache=True, inline="always")
 def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot, tmp):
     """End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative."""
-    t3, at = _carve(tmp, 0, (3,), False)
-    z, at = _carve(tmp, at, (3,), False)
-    pe_dot, at = _carve(tmp, at, (3,), False)
+    t3, at = _carve(tmp, 0, (3,))
+    z, at = _carve(tmp, at, (3,))
+    pe_dot, at = _carve(tmp, at, (3,))
     _mv(Rw, eep, t3)
     for r in range(3):
         p[r] = pw[r] + t3[r]
@@ -459,14 +462,14 @@ def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta, tmp):
     """M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off, Jbar, Gamma, eta.
     False if M is not positive definite."""
     n = M.shape[0]
-    U, at = _carve(tmp, 0, (n, n), False)
-    Ui, at = _carve(tmp, at, (n, n), False)
-    MinvJt, at = _carve(tmp, at, (n, 6), False)
-    A, at = _carve(tmp, at, (6, 6), False)
-    U6, at = _carve(tmp, at, (6, 6), False)
-    U6i, at = _carve(tmp, at, (6, 6), False)
-    T6, at = _carve(tmp, at, (6, n), False)
-    L6, at = _carve(tmp, at, (6, n), False)
+    U, at = _carve(tmp, 0, (n, n))
+    Ui, at = _carve(tmp, at, (n, n))
+    MinvJt, at = _carve(tmp, at, (n, 6))
+    A, at = _carve(tmp, at, (6, 6))
+    U6, at = _carve(tmp, at, (6, 6))
+    U6i, at = _carve(tmp, at, (6, 6))
+    T6, at = _carve(tmp, at, (6, n))
+    L6, at = _carve(tmp, at, (6, n))
     if not _cholesky_upper(M, U):
         return False
     _inverse_from_upper(U, Minv, Ui)
@@ -531,7 +534,7 @@ def osc_torque(terms, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_e
     and updates force_integral (3,) in place. terms: the flat buffer of ``terms_views``; params:
     the controller's constants, see ``control_params``."""
     n = q.shape[0]
-    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n, False)
+    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
     k = params[:6].copy()
     if stiffness_scale != 1.0:
         k[:3] *= stiffness_scale
