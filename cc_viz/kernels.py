@@ -62,7 +62,7 @@ def _cross(a, b, out):
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _motion_cross(v, s, out):
     """out = v x s for spatial motion vectors [lin; ang]."""
     out[0] = v[4] * s[2] - v[5] * s[1] + v[1] * s[5] - v[2] * s[4]
@@ -73,7 +73,7 @@ def _motion_cross(v, s, out):
     out[5] = v[3] * s[4] - v[4] * s[3]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _force_cross(v, f, out):
     """out = v x* f for a motion v and a force f, both [lin; ang]."""
     out[0] = v[4] * f[2] - v[5] * f[1]
@@ -84,7 +84,7 @@ def _force_cross(v, f, out):
     out[5] = v[3] * f[4] - v[4] * f[3] + v[0] * f[1] - v[1] * f[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inertia_apply(m, h, Ibar, x, out):
     """out = I x for the spatial inertia (m, h = m c, Ibar) at the origin: (m v - h x w, h x v + Ibar w)."""
     out[0] = m * x[0] - (h[1] * x[5] - h[2] * x[4])
@@ -139,10 +139,10 @@ def _inverse_from_upper(U, Ainv, Ui):
 
 
 # ---------------------------------------------------------------------- arm dynamics
-# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes. These and the
-# spatial helpers above are inlined (inline="always"): numba does not inline one compiled
-# function into another by itself, and in the innermost loops a call costs more than the work
-# (together ~1.5 us of arm_terms' ~6).
+# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes. These three and
+# _cross are inlined (inline="always"): a call cost more than their work (together ~1.5 us of
+# arm_terms' ~6). Inlining the other spatial helpers too gained nothing measurable and cost
+# compile time.
 @njit(cache=True, inline="always")
 def _mv(A, x, out):
     """out = A x."""

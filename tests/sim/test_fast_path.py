@@ -142,3 +142,31 @@ def test_the_compiled_rls_step_equals_features_predict_and_update():
         np.testing.assert_allclose(fast.W, ref.W, rtol=0, atol=1e-9)
         np.testing.assert_allclose(fast.P, ref.P, rtol=1e-9, atol=1e-9)
     assert np.abs(ref.W).max() > 0.1   # it learned something: the comparison was not of zeros
+
+
+def test_compute_takes_terms_not_from_update_too(recorded):
+    """Terms without the flat buffer (here Pinocchio's) are packed for the kernel: same torques."""
+    ex, _, calls, _ = recorded
+    dyn = ex.dyn
+    for c in calls[::40]:
+        ctl = c["ctl"]
+        us = []
+        for terms in (dyn.update(c["q"], c["qd"]), dyn.update_reference(c["q"], c["qd"])):
+            ctl.force_integral = c["integral_before"].copy()
+            us.append(ctl.compute(terms, c["q"], c["qd"], c["ref"], c["f"], c["dt"], impedance=c["impedance"],
+                                  h_ff=c["h_ff"], stiffness_scale=c["scale"]))
+        assert dyn.update(c["q"], c["qd"]).flat is not None and dyn.update_reference(c["q"], c["qd"]).flat is None
+        np.testing.assert_allclose(us[1], us[0], rtol=0, atol=TORQUE_TOL_NM)
+        np.testing.assert_allclose(us[0], c["u"], rtol=0, atol=0)  # the fast path is deterministic
+
+
+def test_the_terms_are_views_of_one_buffer_and_a_short_buffer_is_refused():
+    from cc_viz.dynamics import ArmDynamics
+    dyn = ArmDynamics()
+    terms = dyn.update(robot.Q_READY, np.zeros(7))
+    for name in terms.__dataclass_fields__:
+        assert np.shares_memory(getattr(terms, name), terms.flat), name
+    assert terms.M.shape == (7, 7) and terms.Jbar.shape == (7, 6) and terms.J.shape == (6, 7)
+    short = np.zeros(kernels.terms_length(7) - 8)
+    with pytest.raises((IndexError, ValueError)):
+        kernels.arm_terms(dyn._chain, dyn.min_eig, robot.Q_READY, np.zeros(7), short)
