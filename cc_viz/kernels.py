@@ -49,11 +49,13 @@ def _cache_dir_fallback() -> None:
 _cache_dir_fallback()
 
 import numpy as np  # noqa: E402
-from numba import njit  # noqa: E402
+from numba import carray, njit, types  # noqa: E402
+from numba.core import cgutils  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
 
 
 # ---------------------------------------------------------------------- small spatial helpers
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
@@ -116,10 +118,10 @@ def _cholesky_upper(A, U):
 
 
 @njit(cache=True)
-def _inverse_from_upper(U, Ainv):
-    """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U."""
+def _inverse_from_upper(U, Ainv, Ui):
+    """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U; Ui: (n, n) workspace."""
     n = U.shape[0]
-    Ui = np.zeros((n, n))
+    Ui[:, :] = 0.0
     for j in range(n):  # upper-triangular inverse, column by column
         Ui[j, j] = 1.0 / U[j, j]
         for i in range(j - 1, -1, -1):
@@ -137,8 +139,11 @@ def _inverse_from_upper(U, Ainv):
 
 
 # ---------------------------------------------------------------------- arm dynamics
-# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes.
-@njit(cache=True)
+# Small products as loops: numba's ``@`` calls BLAS, ~1 us each at these sizes. These three and
+# _cross are inlined (inline="always"): a call cost more than their work (together ~1.5 us of
+# arm_terms' ~6). Inlining the other spatial helpers too gained nothing measurable and cost
+# compile time.
+@njit(cache=True, inline="always")
 def _mv(A, x, out):
     """out = A x."""
     for i in range(A.shape[0]):
@@ -148,7 +153,7 @@ def _mv(A, x, out):
         out[i] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mm(A, B, out):
     """out = A B."""
     for i in range(A.shape[0]):
@@ -159,7 +164,7 @@ def _mm(A, B, out):
             out[i, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dot(a, b):
     s = 0.0
     for i in range(a.shape[0]):
@@ -167,9 +172,114 @@ def _dot(a, b):
     return s
 
 
+# Flat buffers: a compiled call costs ~65 ns per array argument to unbox, so arm_terms and
+# osc_torque take the chain parameters and the dynamics terms as one array each and carve views.
+# Each array starts at a multiple of 8 doubles (64 bytes), as aligned as a separately allocated
+# one: BLAS kernels (the ``@`` in osc_torque) may take alignment-dependent paths.
+def _padded(size):
+    return (size + 7) // 8 * 8
+
+
+def chain_length(n):
+    """Length of the flat buffer ``chain_views`` carves (n joints)."""
+    return sum(_padded(s) for s in (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, 9, 3, 3))
+
+
+def terms_length(n):
+    """Length of the flat buffer ``terms_views`` carves (n joints)."""
+    return sum(_padded(s) for s in (3, 9, 6 * n, 6 * n, n * n, n * n, n * n, n, n, 36, 6 * n, 36, 6, 6))
+
+
+@intrinsic
+def _pointer(typingctx, address):
+    """The integer address as a raw pointer (numba's documented recipe for ``carray``)."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+    return types.voidptr(address), codegen
+
+
 @njit(cache=True)
-def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, qd,
-              p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
+def _carve(buf, at, shape):
+    """The array of the given shape at buf[at:], and the offset of the next one: a bare ``carray``
+    on buf's memory, valid only while buf is (inside one kernel call; ``_owned`` makes views for
+    Python). No reshape, no reference count: a few ns where reshape's view costs ~20, and the
+    kernels carve ~60 arrays a step. Not inlined: ~60 inlined copies double the compile time."""
+    size = 1
+    for d in shape:
+        size *= d
+    nxt = at + (size + 7) // 8 * 8
+    if nxt > buf.shape[0]:  # a carray would write past the end
+        raise IndexError("flat buffer too short")
+    return carray(_pointer(buf.ctypes.data + 8 * at), shape, np.float64), nxt
+
+
+def _owned(buf, views):
+    """numpy views of buf (which keep it alive) where the bare views (from _carve, returned to
+    Python without an owner: only their addresses are read, while buf is alive) are."""
+    return tuple(buf[(v.ctypes.data - buf.ctypes.data) // 8:][:v.size].reshape(v.shape) for v in views)
+
+
+@njit(cache=True)
+def _chain(buf, n):
+    jR, at = _carve(buf, 0, (n, 3, 3))
+    jp, at = _carve(buf, at, (n, 3))
+    axis, at = _carve(buf, at, (n, 3))
+    mass, at = _carve(buf, at, (n,))
+    com, at = _carve(buf, at, (n, 3))
+    inertia, at = _carve(buf, at, (n, 3, 3))
+    eeR, at = _carve(buf, at, (3, 3))
+    eep, at = _carve(buf, at, (3,))
+    gravity, at = _carve(buf, at, (3,))
+    if at != buf.shape[0]:
+        raise ValueError("chain buffer: wrong length (see chain_length)")
+    return jR, jp, axis, mass, com, inertia, eeR, eep, gravity
+
+
+def chain_views(buf, n):
+    """The chain parameters of ``arm_terms`` (jR, jp, axis, mass, com, inertia, eeR, eep,
+    gravity; see there) as views of one flat buffer of ``chain_length(n)``."""
+    return _owned(buf, _chain(buf, n))
+
+
+@njit(cache=True)
+def _terms(buf, n):
+    p, at = _carve(buf, 0, (3,))
+    R, at = _carve(buf, at, (3, 3))
+    J, at = _carve(buf, at, (6, n))
+    Jdot, at = _carve(buf, at, (6, n))
+    M, at = _carve(buf, at, (n, n))
+    Minv, at = _carve(buf, at, (n, n))
+    C, at = _carve(buf, at, (n, n))
+    g, at = _carve(buf, at, (n,))
+    h, at = _carve(buf, at, (n,))
+    Lambda, at = _carve(buf, at, (6, 6))
+    Jbar, at = _carve(buf, at, (n, 6))
+    Gamma, at = _carve(buf, at, (6, 6))
+    eta, at = _carve(buf, at, (6,))
+    xd, at = _carve(buf, at, (6,))
+    if at != buf.shape[0]:
+        raise ValueError("terms buffer: wrong length (see terms_length)")
+    return p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd
+
+
+def terms_views(buf, n):
+    """The arrays of ``dynamics.Terms`` in field order (p, R, J, Jdot, M, Minv, C, g, h, Lambda,
+    Jbar, Gamma, eta, xd) as views of one flat buffer of ``terms_length(n)``."""
+    return _owned(buf, _terms(buf, n))
+
+
+@njit(cache=True)
+def arm_terms(chain, min_eig, q, qd, terms):
+    """Every term of ``dynamics.Terms`` at (q, qd), written into the flat buffer ``terms`` (the
+    layout of ``terms_views``); chain: the model's parameters in the layout of ``chain_views``.
+    Returns False if M is not positive definite (non-finite q)."""
+    n = q.shape[0]
+    return _arm_terms(*_chain(chain, n), min_eig, q, qd, *_terms(terms, n))
+
+
+@njit(cache=True)
+def _arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, qd,
+               p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
     """Every term of ``dynamics.Terms`` at (q, qd), written into the given arrays.
 
     Model (n joints, a serial chain; joint i's parent is joint i - 1, joint 0's the world):
@@ -181,27 +291,40 @@ def arm_terms(jR, jp, axis, mass, com, inertia, eeR, eep, gravity, min_eig, q, q
     Outputs as named in ``Terms``. Returns False if M is not positive definite (non-finite q).
     """
     n = q.shape[0]
-    Rw = np.eye(3)            # the last joint's frame, world axes
-    pw = np.zeros(3)          # and its origin [m]
-    v = np.zeros(6)           # the last body's velocity
-    S = np.empty((n, 6))      # world motion axes at the origin
-    Sd = np.empty((n, 6))     # their time derivatives v_k x S_k
-    V = np.empty((n, 6))      # body velocities
+    # Every temporary of the step is carved from one allocation (~35 separate ones cost ~20 ns
+    # each): first this function's, then each helper's own from ``tmp`` (reused helper to helper:
+    # each writes its temporaries before reading them). The length bounds what the carves take;
+    # _carve checks it.
+    work = np.empty(2 * n * n + 61 * n + 243)
+    Rw, at = _carve(work, 0, (3, 3))   # the last joint's frame, world axes
+    pw, at = _carve(work, at, (3,))    # and its origin [m]
+    v, at = _carve(work, at, (6,))     # the last body's velocity
+    S, at = _carve(work, at, (n, 6))   # world motion axes at the origin
+    Sd, at = _carve(work, at, (n, 6))  # their time derivatives v_k x S_k
+    V, at = _carve(work, at, (n, 6))   # body velocities
     # Spatial inertias at the origin in 10 numbers: mass, h = m c (3,), Ibar = Ic - m [c]x [c]x
     # (3, 3); I (v, w) = (m v - h x w, h x v + Ibar w). Bodies' own, then composites (subtrees).
-    ms = np.empty(n)
-    hs = np.empty((n, 3))
-    Ib = np.empty((n, 3, 3))
-    _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib)
-    Hb = np.zeros((n, 6))
-    G = np.zeros((n, 6))
-    _body_coriolis(ms, hs, Ib, S, V, Hb, G)
-    _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g)
-    _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot)
+    ms, at = _carve(work, at, (n,))
+    hs, at = _carve(work, at, (n, 3))
+    Ib, at = _carve(work, at, (n, 3, 3))
+    Hb, at = _carve(work, at, (n, 6))
+    G, at = _carve(work, at, (n, 6))
+    tmp = work[at:]
+    Rw[:, :] = 0.0
+    for r in range(3):
+        Rw[r, r] = 1.0
+    pw[:] = 0.0
+    v[:] = 0.0
+    Hb[:, :] = 0.0
+    G[:, :] = 0.0
+    _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib, tmp)
+    _body_coriolis(ms, hs, Ib, S, V, Hb, G, tmp)
+    _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g, tmp)
+    _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot, tmp)
     _mv(C, qd, h)
     h += g
     _mv(J, qd, xd)
-    return _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta)
+    return _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta, tmp)
 
 
 @njit(cache=True, inline="always")  # one compiled function with arm_terms: no call overhead
@@ -220,15 +343,15 @@ def _rodrigues(a, qi, Rj):
 
 
 @njit(cache=True, inline="always")
-def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib):
+def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, ms, hs, Ib, tmp):
     """Joint frames down the chain (Rw, pw end at the last joint's), motion axes S and their
     derivatives Sd, body velocities V (v ends as the last one's) and the bodies' own inertias."""
-    Rp = np.empty((3, 3))
-    Rj = np.empty((3, 3))
-    T33 = np.empty((3, 3))
-    z = np.empty(3)
-    t3 = np.empty(3)
-    c = np.empty(3)
+    Rp, at = _carve(tmp, 0, (3, 3))
+    Rj, at = _carve(tmp, at, (3, 3))
+    T33, at = _carve(tmp, at, (3, 3))
+    z, at = _carve(tmp, at, (3,))
+    t3, at = _carve(tmp, at, (3,))
+    c, at = _carve(tmp, at, (3,))
     for i in range(q.shape[0]):
         # oMi = oM_parent * placement * rot(axis, q_i)
         _mv(Rw, jp[i], t3)
@@ -259,15 +382,15 @@ def _forward_pass(jR, jp, axis, mass, com, inertia, q, qd, Rw, pw, v, S, Sd, V, 
 
 
 @njit(cache=True, inline="always")
-def _body_coriolis(ms, hs, Ib, S, V, Hb, G):
+def _body_coriolis(ms, hs, Ib, S, V, Hb, G, tmp):
     """Body Coriolis terms B_i(v_i) w = 1/2 (v x* I w - I (v x w) + w x* I v) and B_i^T w (the last
     term's sign flipped), summed over the subtree: Hb_k = sum_{i>=k} B_i S_k, G_k = sum B_i^T S_k."""
-    IS = np.empty(6)
-    vS = np.empty(6)
-    IvS = np.empty(6)
-    Iv = np.empty(6)
-    c1 = np.empty(6)
-    c2 = np.empty(6)
+    IS, at = _carve(tmp, 0, (6,))
+    vS, at = _carve(tmp, at, (6,))
+    IvS, at = _carve(tmp, at, (6,))
+    Iv, at = _carve(tmp, at, (6,))
+    c1, at = _carve(tmp, at, (6,))
+    c2, at = _carve(tmp, at, (6,))
     for i in range(ms.shape[0]):
         _inertia_apply(ms[i], hs[i], Ib[i], V[i], Iv)
         for k in range(i + 1):
@@ -283,18 +406,19 @@ def _body_coriolis(ms, hs, Ib, S, V, Hb, G):
 
 
 @njit(cache=True, inline="always")
-def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g):
+def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g, tmp):
     """The bodies' inertias made composite (in place), then M, C and g."""
     n = ms.shape[0]
     for i in range(n - 2, -1, -1):  # composite inertias
         ms[i] += ms[i + 1]
         hs[i] += hs[i + 1]
         Ib[i] += Ib[i + 1]
-    a0 = np.zeros(6)
+    a0, at = _carve(tmp, 0, (6,))
+    a0[:] = 0.0
     for r in range(3):
         a0[r] = -gravity[r]
-    F = np.empty(6)
-    c1 = np.empty(6)
+    F, at = _carve(tmp, at, (6,))
+    c1, at = _carve(tmp, at, (6,))
     for j in range(n):  # Ic symmetric: S_j^T Ic_j x = (Ic_j S_j) . x
         _inertia_apply(ms[j], hs[j], Ib[j], S[j], F)
         g[j] = _dot(F, a0)
@@ -309,16 +433,18 @@ def _joint_space(ms, hs, Ib, S, Sd, Hb, G, gravity, M, C, g):
 
 
 @njit(cache=True, inline="always")
-def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot):
+def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot, tmp):
     """End-effector: pose, LOCAL_WORLD_ALIGNED Jacobian and its time derivative."""
-    t3 = np.empty(3)
-    z = np.empty(3)
+    t3, at = _carve(tmp, 0, (3,))
+    z, at = _carve(tmp, at, (3,))
+    pe_dot, at = _carve(tmp, at, (3,))
     _mv(Rw, eep, t3)
     for r in range(3):
         p[r] = pw[r] + t3[r]
     _mm(Rw, eeR, R)
     _cross(v[3:], p, t3)
-    pe_dot = v[:3] + t3
+    for r in range(3):
+        pe_dot[r] = v[r] + t3[r]
     for k in range(S.shape[0]):
         _cross(S[k, 3:], p, t3)
         for r in range(3):
@@ -332,24 +458,28 @@ def _end_effector(Rw, pw, v, S, Sd, eeR, eep, p, R, J, Jdot):
 
 
 @njit(cache=True, inline="always")
-def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta):
+def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta, tmp):
     """M^-1 by Cholesky, Lambda = (J M^-1 J^T)^-1 with the eigenvalue cut-off, Jbar, Gamma, eta.
     False if M is not positive definite."""
     n = M.shape[0]
-    U = np.empty((n, n))
+    U, at = _carve(tmp, 0, (n, n))
+    Ui, at = _carve(tmp, at, (n, n))
+    MinvJt, at = _carve(tmp, at, (n, 6))
+    A, at = _carve(tmp, at, (6, 6))
+    U6, at = _carve(tmp, at, (6, 6))
+    U6i, at = _carve(tmp, at, (6, 6))
+    T6, at = _carve(tmp, at, (6, n))
+    L6, at = _carve(tmp, at, (6, n))
     if not _cholesky_upper(M, U):
         return False
-    _inverse_from_upper(U, Minv)
-    MinvJt = np.empty((n, 6))
+    _inverse_from_upper(U, Minv, Ui)
     for r in range(n):
         for s_ in range(6):
             MinvJt[r, s_] = _dot(Minv[r], J[s_])
-    A = np.empty((6, 6))
     _mm(J, MinvJt, A)
-    U6 = np.empty((6, 6))
     ok = _cholesky_upper(A, U6)
     if ok:
-        _inverse_from_upper(U6, Lambda)
+        _inverse_from_upper(U6, Lambda, U6i)
         ok = Lambda[0, 0] + Lambda[1, 1] + Lambda[2, 2] + Lambda[3, 3] + Lambda[4, 4] + Lambda[5, 5] \
             <= (1.0 / min_eig if min_eig > 0 else np.inf)
     if not ok:  # near a singularity (or not positive definite): cut the eigenvalues off
@@ -357,9 +487,7 @@ def _task_space(M, Minv, J, C, g, Jdot, min_eig, Lambda, Jbar, Gamma, eta):
         X = Vv / np.sqrt(np.maximum(w, min_eig))
         Lambda[:, :] = X @ X.T
     _mm(MinvJt, Lambda, Jbar)
-    T6 = np.empty((6, n))
     _mm(Jbar.T, C, T6)  # a transposed view: the same loops, no copy
-    L6 = np.empty((6, n))
     _mm(Lambda, Jdot, L6)
     T6 -= L6
     _mm(T6, Jbar, Gamma)
@@ -400,11 +528,33 @@ def log3(R, out):
 
 
 @njit(cache=True)
-def osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
-               p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, zeta, h_ff,
-               gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
+def osc_torque(terms, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, h_ff,
+               params, stiffness_scale, dt, posture, force_integral, u):
     """``TaskSpaceController.compute`` (see there for the law and the arguments); writes u (7,)
-    and updates force_integral (3,) in place. gains = (kp, ki, damping [N s/m], integral limit [N])."""
+    and updates force_integral (3,) in place. terms: the flat buffer of ``terms_views``; params:
+    the controller's constants, see ``control_params``."""
+    n = q.shape[0]
+    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
+    k = params[:6].copy()
+    if stiffness_scale != 1.0:
+        k[:3] *= stiffness_scale
+    _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                f_ext, k, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
+                params[13:13 + n], params[13 + n:13 + 2 * n], u)
+
+
+def control_params(stiffness, damping_ratio, gains, posture_k, posture_d, tau_low, tau_high):
+    """``osc_torque``'s params: (6,) stiffness, zeta, gains (kp, ki, damping, integral limit),
+    posture stiffness and damping, (n,) torque limits low and high, as one flat array."""
+    return np.concatenate([stiffness, [damping_ratio], gains, [posture_k, posture_d], tau_low, tau_high]).astype(float)
+
+
+@njit(cache=True)
+def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
+                p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, zeta, h_ff,
+                gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
+    """The law of ``osc_torque`` on separate arrays. gains = (kp, ki, damping [N s/m], integral
+    limit [N])."""
     w = np.empty(6)
     dx = np.empty(6)
     for i in range(3):
