@@ -4,6 +4,8 @@
 
 1. Closed loop, headless: ``Experiment(load_task("three_contacts")).run(trials)``; real-time
    factor = simulated seconds / wall seconds (per-trial planning and record building included).
+   One untimed trial of another Experiment runs first: a process's first control step loads the
+   compiled kernels from numba's on-disk cache (~0.3 s once per process: start-up, not loop).
 2. Bare physics: ``mj_step`` alone on the same model for the same number of steps, replaying the
    states (qpos, qvel, ctrl, warm start) one instrumented trial went through, so it meets the same
    contacts; only the ``mj_step`` calls are timed.
@@ -400,6 +402,7 @@ def main() -> None:
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = ap.parse_args()
 
+    Experiment(load_task(TASK), controller="framework").run(1)  # warm-up: the kernels' cache load
     ex = Experiment(load_task(TASK), controller="framework")
     sim_s, wall_s = closed_loop(ex, args.trials)
     statuses = [r.status for r in ex.records]
