@@ -90,7 +90,9 @@ class Trial:
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
-        self._nom_t, self._nom_speed = self.nominal.t.tolist(), self.nominal.speed.tolist()  # read every step
+        # Read every step, as Python floats.
+        self._nom_t, self._nom_speed, self._nom_p = (self.nominal.t.tolist(), self.nominal.speed.tolist(),
+                                                     [tuple(p) for p in self.nominal.position.tolist()])
         self._nom_i = 0
         self.order = [s.contact for s in segments if s.contact]
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
@@ -354,7 +356,7 @@ class Trial:
         step). They are uniform only within a segment (step D_k / round(D_k / dt)), so the
         sample is searched for, not computed from t / dt.
         """
-        nom, ts, speed = self.nominal, self._nom_t, self._nom_speed
+        ts, speed, pos = self._nom_t, self._nom_speed, self._nom_p
         # t only grows (one step a call): walk on from the last index instead of searching; the
         # index is searchsorted's (the first sample at or after t).
         i, n = self._nom_i, len(ts)
@@ -362,11 +364,12 @@ class Trial:
             i += 1
         self._nom_i = i
         if i <= 0:
-            return nom.position[0], speed[0]
+            return pos[0], speed[0]
         if i >= n:
-            return nom.position[-1], speed[-1]
+            return pos[-1], speed[-1]
         w = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
-        return (1 - w) * nom.position[i - 1] + w * nom.position[i], (1 - w) * speed[i - 1] + w * speed[i]
+        (x0, y0, z0), (x1, y1, z1), u = pos[i - 1], pos[i], 1 - w  # floats: numpy's arithmetic, no temporaries
+        return (u * x0 + w * x1, u * y0 + w * y1, u * z0 + w * z1), u * speed[i - 1] + w * speed[i]
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
