@@ -111,6 +111,7 @@ class Session(TaskChoices, SimLoop):
         self._trial_index = len(self.experiment.trials)
         self._sim_time = 0.0
         self._paused = False
+        self._preparing = False                # loading the control kernels (SimLoop._warm_up)
         self._step_budget = 0
         self._pacer = Pacer(speed)
         self._run_total = 0

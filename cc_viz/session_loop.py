@@ -23,7 +23,7 @@ from cc_viz.session_commands import (
     SetController, SetSpeed, Step, Wake, refuse_bad,
 )
 from cc_viz.session_views import ContactForce, Notice, Snapshot, row_of, true_points, view_of_record, view_of_trial
-from cc_viz.trial import Trial
+from cc_viz.trial import Trial, warm_up
 
 log = logging.getLogger("cc_viz.session")  # one logger for the session, whichever part logs
 
@@ -65,6 +65,7 @@ class SimLoop:
 
     # ------------------------------------------------------------------ the simulation thread
     def _loop(self) -> None:
+        self._warm_up()
         while not self._stop.is_set():
             try:
                 self._drain()
@@ -79,6 +80,17 @@ class SimLoop:
                     self._apply(self._queue.get())
             except Exception as e:  # noqa: BLE001 - the thread must survive anything
                 self._fail(e)
+
+    def _warm_up(self) -> None:
+        """Load the control kernels before the first trial, the status saying so: after an install
+        they compile (~20 s), and a trial started meanwhile would seem to hang at t = 0."""
+        self._preparing = True
+        self._publish(force=True)
+        try:
+            warm_up(self.experiment.sim, self.experiment.dyn)
+        except Exception:  # noqa: BLE001 - the first trial will load them (and report what fails)
+            log.exception("loading the control kernels failed")
+        self._preparing = False
 
     def _drain(self) -> None:
         while True:
@@ -313,6 +325,6 @@ class SimLoop:
             controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,
             run_done=self._run_done, run_total=self._run_total, pending=tuple(k for k, _ in self._pending),
             sim_rate=self._rate, applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir,
-            choices=tuple(self.choices))
+            choices=tuple(self.choices), preparing=self._preparing)
         with self._snap_lock:
             self._snap = snap

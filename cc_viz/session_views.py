@@ -103,6 +103,7 @@ class Snapshot:
     sim_time_s: float             # simulated time stepped since the session started, all trials [s]
     save_dir: pathlib.Path | None  # where finished trials are saved (None: not saved)
     choices: tuple[str, ...] = ()  # the task labels a client may choose (uploads add to them)
+    preparing: bool = False        # the control kernels are being loaded (compiled after an install)
 
 
 def row_of(t: TrialEntry) -> Row:

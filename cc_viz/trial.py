@@ -429,3 +429,18 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
+
+
+def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
+    """Load the compiled kernels one control step calls (the first time after an install or an
+    edit of ``kernels``: compile them, ~20 s), with the argument types a trial passes, so that a
+    trial does not stall at its first step. Touches no state a trial reads (no noise drawn, fresh
+    controller and forward model)."""
+    q, qd = sim.joint_state()
+    terms = dyn.update(q, qd)
+    ref = Reference(position=terms.p.copy(), rotation=terms.R.copy())
+    f = np.zeros(3)
+    h_ff = ForwardModel().feed_forward(ForwardModel().step("free", terms.xd[:3], 0.0, f, sim.dt), np.ones(3, bool))
+    u = TaskSpaceController(posture=q).compute(terms, q, qd, ref, f, sim.dt, h_ff=h_ff)
+    clip_torque(blend(u, u, 0.5))
+

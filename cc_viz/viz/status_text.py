@@ -52,6 +52,9 @@ def status_markdown(snap: Snapshot) -> str:
             parts.append(f"run {snap.run_done + 1}/{snap.run_total}")
     else:
         parts.append(f"idle · {len(snap.rows)} trial{'s' * (len(snap.rows) != 1)} done")
+    if snap.preparing:
+        parts.append("preparing the controller (its compiled kernels load; the first start after an "
+                     "install compiles them, ~20 s): trials start after it")
     if snap.paused:
         parts.append("**paused**")
     if snap.pending:

@@ -5,6 +5,11 @@ speed; waits are on conditions (``wait_idle``), never on fixed sleeps.
 """
 
 import math
+import pathlib
+import subprocess
+import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -227,3 +232,55 @@ def test_selecting_another_task_builds_a_new_experiment(session):
     assert s.task_gen == gen + 1 and s.task_label == "three_contacts" and s.rows == ()
     assert s.task.contact_names == ("table", "wall", "obstacle") and set(s.beliefs) == set(s.task.contact_names)
     assert s.scene is session.experiment.scene and "wall" in s.scene.env_geoms
+
+
+def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monkeypatch):
+    from cc_viz import session_loop
+    from cc_viz.viz.status_text import status_markdown
+
+    loading, release = threading.Event(), threading.Event()
+    calls = []
+
+    def slow_warm_up(sim, dyn):  # as after an install, when the kernels compile (~20 s)
+        calls.append(dyn)
+        loading.set()
+        release.wait(WAIT_S)
+    monkeypatch.setattr(session_loop, "warm_up", slow_warm_up)
+    s = Session("approach", speed=math.inf).start()
+    try:
+        assert loading.wait(WAIT_S) and s.wait_until(lambda snap: snap.preparing, WAIT_S)
+        s.run(1)
+        time.sleep(0.3)  # a negative check: time for a wrong loop to start the trial anyway
+        snap = s.snapshot()
+        assert snap.preparing and snap.trial is None and not snap.rows  # the run waits
+        assert "preparing the controller" in status_markdown(snap)
+        release.set()
+        assert s.wait_idle(WAIT_S)
+        snap = s.snapshot()
+        assert not snap.preparing and [r.status for r in snap.rows] == ["ok"]
+        assert "preparing" not in status_markdown(snap) and calls == [s.experiment.dyn]
+    finally:
+        release.set()
+        s.stop()
+
+
+_WARM_CHECK = """
+from cc_viz import kernels, trial
+from cc_viz.experiment import Experiment
+from cc_viz.task import load_task
+names = ("arm_terms", "osc_torque", "rls_step", "clip")
+ex = Experiment(load_task("approach"))
+trial.warm_up(ex.sim, ex.dyn)
+before = [len(getattr(kernels, n).signatures) for n in names]
+ex.run_trial()
+print(before, [len(getattr(kernels, n).signatures) for n in names])
+"""
+
+
+def test_warm_up_loads_every_kernel_a_trial_calls_with_its_types():
+    # In a fresh process (here every kernel has run already): after warm_up, a trial adds no
+    # signature, so nothing is left to compile at its first step.
+    out = subprocess.run([sys.executable, "-c", _WARM_CHECK], capture_output=True, text=True, timeout=300,
+                         cwd=pathlib.Path(__file__).resolve().parents[2])
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[0] == "[1, 1, 1, 1] [1, 1, 1, 1]"
