@@ -53,8 +53,8 @@ def status_markdown(snap: Snapshot) -> str:
     else:
         parts.append(f"idle · {len(snap.rows)} trial{'s' * (len(snap.rows) != 1)} done")
     if snap.preparing:
-        parts.append("preparing the controller (its compiled kernels load; the first start after an "
-                     "install compiles them, ~20 s): trials start after it")
+        parts.append("**preparing the controller**: loading its compiled kernels (the first start after an "
+                     "install compiles them, ~20 s); trials start when it is ready")
     if snap.paused:
         parts.append("**paused**")
     if snap.pending:

@@ -253,7 +253,7 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
         time.sleep(0.3)  # a negative check: time for a wrong loop to start the trial anyway
         snap = s.snapshot()
         assert snap.preparing and snap.trial is None and not snap.rows  # the run waits
-        assert "preparing the controller" in status_markdown(snap)
+        assert "**preparing the controller**: loading its compiled kernels" in status_markdown(snap)
         release.set()
         assert s.wait_idle(WAIT_S)
         snap = s.snapshot()
