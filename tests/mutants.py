@@ -94,8 +94,8 @@ MUTANTS = [
            (f"{TT}::test_the_tool_arrives_at_the_approach_velocity",),
            "freeze the retiming: P's own timeline, windows kept"),
     Mutant("ignored_force_axis", "cc_viz/controller.py",
-           "                           q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.force_axes,\n",
-           "                           q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration,"
+           "        kernels.osc_torque(flat, q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.force_axes,\n",
+           "        kernels.osc_torque(flat, q, qd, ref.position, ref.rotation, ref.velocity, ref.acceleration,"
            " ref.force_axes & np.array([True, True, False]),\n",
            ("tests/sim/test_controller.py::test_pressing_on_the_table_at_10_n",),
            "ignore the z force axis"),
@@ -172,8 +172,8 @@ MUTANTS = [
            (f"{T3}::test_baselines_learn_nothing_and_plan_every_trial_like_the_first",),
            "reactive and cautious learn"),
     Mutant("ft_noise_off", "cc_viz/sim.py",
-           "        if self.ft_noise_n > 0:\n",
-           "        if False:\n",
+           "        return f + self.rng.normal(0.0, self.ft_noise_n, 3) if self.ft_noise_n > 0 else f.copy()\n",
+           "        return f.copy()\n",
            (f"{TT}::test_same_seed_same_numbers_other_seed_other_noise",
             f"{TT}::test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed"),
            "F/T noise off"),
@@ -264,6 +264,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))  # clean up on kill
     mutants = [m for m in MUTANTS if args.k in m.name]
+    if not mutants:  # (no selection would make the baseline run the whole suite)
+        print(f"no mutant's name contains {args.k!r}; --list shows them")
+        return 2
     if args.list:
         for m in mutants:
             print(f"{m.name:<38s} {m.file:<22s} {m.why}\n{'':<38s} tests: {' '.join(m.tests)}")

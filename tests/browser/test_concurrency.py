@@ -131,9 +131,15 @@ def test_five_clients_steering_at_once(browser, app, caplog):
     typed = set()
     t0 = time.monotonic()
     j = 0
+
+    def from_pages():
+        return [e for e in list(s.applied_log) if not e.origin.startswith("client-") and e.origin != "MainThread"]
     try:
         # At least three rounds, the first a pause: on a loaded machine one round can take seconds.
-        while (s.snapshot().sim_time_s < SIM_S or j < 3) and time.monotonic() - t0 < DEADLINE_S:
+        # Go on until both pages' kinds have been applied too: a typed value can be refused (the
+        # clients' conflicting commands) or still be on its way when 30 s are simulated.
+        while ((s.snapshot().sim_time_s < SIM_S or j < 3 or not {"edit", "pause"} <= {e.kind for e in from_pages()})
+               and time.monotonic() - t0 < DEADLINE_S):
             if j % 3:
                 runner.get_by_role("button", name="Run one trial").click()
             else:
@@ -162,9 +168,9 @@ def test_five_clients_steering_at_once(browser, app, caplog):
         assert [e.kind for e in mine] == [kind for kind, _ in c.posted], c.name
         assert all(check is None or check(e.arg) for e, (_, check) in zip(mine, c.posted)), c.name
         assert len(c.posted) > 50 and c.refused > 0   # it really steered, and met conflicts
-    from_pages = [e for e in log if not e.origin.startswith("client-") and e.origin != "MainThread"]
-    assert {e.kind for e in from_pages} >= {"edit", "pause"}  # both pages' clicks and typing arrived
-    page_confidences = {e.arg.controller.confidence for e in from_pages if e.kind == "edit"}
+    paged = [e for e in log if not e.origin.startswith("client-") and e.origin != "MainThread"]
+    assert {e.kind for e in paged} >= {"edit", "pause"}  # both pages' clicks and typing arrived
+    page_confidences = {e.arg.controller.confidence for e in paged if e.kind == "edit"}
     assert page_confidences & typed
 
     # The final state is consistent with the last applied commands.
