@@ -318,7 +318,7 @@ class SimLoop:
             approach_velocity=dict(ex.learned.approach_velocity),
             xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), ee_position_m=ex.sim.ee_position(),
             # noise-free: the noisy reading would draw from the trial's noise stream
-            wrist_force_n=ex.sim.scene.external_force_world(ex.sim.data),
+            wrist_force_n=ex.sim.true_force().copy(),
             contacts=tuple(ContactForce(*c) for c in ex.sim.contact_forces()), trial=view, last_trial=self._last_view,
             scene=ex.scene, rows=tuple(self._rows),
             geom_positions={g: ex.scene.model.geom_pos[i].copy() for g, i in ex.scene.env_geoms.items()},
