@@ -332,7 +332,8 @@ class Trial:
             wp = self.segments[self.seg_index].waypoint
             axes = wp.force_axes | self.contact_axes
             self._cstate = _ContactState(
-                axes=axes, axis_index=tuple(int(i) for i in np.flatnonzero(axes)), motion_axes=~axes, in_contact=bool(self.contact_axes.any()),
+                axes=axes, axis_index=tuple(int(i) for i in np.flatnonzero(axes)), motion_axes=~axes,
+                in_contact=bool(self.contact_axes.any()),
                 force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
                 mode="+".join(sorted(self._surfaces_in_contact())) or "free")
         return self._cstate
@@ -354,7 +355,7 @@ class Trial:
 
         Interpolates P's own samples (its closed-form ``sample`` costs more than a control
         step). They are uniform only within a segment (step D_k / round(D_k / dt)), so the
-        sample is searched for, not computed from t / dt.
+        sample is looked up (walked to: t only grows), not computed from t / dt.
         """
         ts, speed, pos = self._nom_t, self._nom_speed, self._nom_p
         # t only grows (one step a call): walk on from the last index instead of searching; the
@@ -439,8 +440,7 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     q, qd = sim.joint_state()
     terms = dyn.update(q, qd)
     ref = Reference(position=terms.p.copy(), rotation=terms.R.copy())
-    f = np.zeros(3)
-    h_ff = ForwardModel().feed_forward(ForwardModel().step("free", terms.xd[:3], 0.0, f, sim.dt), np.ones(3, bool))
+    f, fm = np.zeros(3), ForwardModel()
+    h_ff = fm.feed_forward(fm.step("free", terms.xd[:3], 0.0, f, sim.dt), np.ones(3, bool))
     u = TaskSpaceController(posture=q).compute(terms, q, qd, ref, f, sim.dt, h_ff=h_ff)
     clip_torque(blend(u, u, 0.5))
-
