@@ -7,8 +7,7 @@ steps a recording draws (``fps`` frames per simulated second, the last step alwa
 :func:`Kinematics` turns joint angles into link poses (MuJoCo ``mj_kinematics`` on the task's
 compiled model: the bodies the simulator simulated), and :func:`file_stem` names a trial's files.
 :class:`Shelf` holds the finished trials the app can replay (older ones thinned like
-``Experiment.records``); :func:`trace_steps` and :func:`contact_time` work on full (1 kHz) and
-thinned series alike.
+``Experiment.records``); :func:`trace_steps` works on full (1 kHz) and thinned series alike.
 """
 
 from __future__ import annotations
@@ -111,11 +110,11 @@ class Finished:
     series: dict[str, np.ndarray]
     detected: dict[str, np.ndarray]
     target_forces: dict[str, float]
+    detected_at_s: dict[str, float]
+    region_entries: tuple
     planned: tuple | None = None
     scene: Scene | None = None
     stride: int = 1
-    detected_at_s: dict[str, float] = field(default_factory=dict)
-    region_entries: tuple = ()
 
 
 def thinned(series: dict[str, np.ndarray], every: int) -> dict[str, np.ndarray]:
@@ -172,15 +171,6 @@ def trace_steps(t: np.ndarray, k: int, stride: int | None = None) -> list[int]:
     """The steps up to ``k`` the trace draws (every ``stride``-th, default :func:`trace_stride`), ``k`` last."""
     stride = trace_stride(t) if stride is None else stride
     return list(range(0, k + 1, stride)) + ([k] if k % stride else [])
-
-
-def contact_time(series: dict[str, np.ndarray], p: np.ndarray, tol_m: float = 1e-3) -> float:
-    """When the tool first came within ``tol_m`` of its closest approach to ``p`` [s] (the contact
-    point a trial detected; a thinned series may not hold the touching step itself)."""
-    d = np.linalg.norm(series["p"] - np.asarray(p, float), axis=1)
-    if not len(d):
-        return 0.0
-    return float(series["t"][np.flatnonzero(d <= d.min() + tol_m)[0]])
 
 
 def beliefs_of(ex) -> tuple[dict[str, prediction.Belief], dict[str, float]]:

@@ -4,7 +4,7 @@ afterwards), so any thread may read them without locks."""
 from __future__ import annotations
 
 import pathlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -50,8 +50,8 @@ class TrialView:
     alpha: float
     detected: dict[str, np.ndarray]   # contact name -> true end-effector position at contact [m]
     target_forces: dict[str, float]   # contact name -> the target force this trial ran with [N]
-    detected_at_s: dict[str, float] = field(default_factory=dict)  # contact name -> when detected [s]
-    region_entries: tuple = ()        # (contact, time [s]) each region was entered, so far
+    detected_at_s: dict[str, float]   # contact name -> when it was detected [s]
+    region_entries: tuple             # (contact, time [s]) each region was entered, so far
 
 
 @dataclass(frozen=True)

@@ -176,10 +176,7 @@ class ReplayPanel:
         if task is None or task.contact_names != snap.task.contact_names:   # unseen: the learned ones
             task, beliefs, velocity, lam = snap.task, snap.beliefs, snap.approach_velocity, snap.lam
         s = f.series
-        # The detection times the trial measured (estimated from the path only for a trial seen
-        # without them).
-        detected = {n: (f.detected_at_s[n] if n in f.detected_at_s else replay.contact_time(s, p),
-                        np.asarray(p, float)) for n, p in f.detected.items()}
+        detected = {n: (f.detected_at_s[n], np.asarray(p, float)) for n, p in f.detected.items()}
         return replay.Tape(task=task, index=f.index, status=f.status, series=s, beliefs=dict(beliefs), lam=lam,
                            approach_velocity=dict(velocity), detected=detected, target_forces=dict(f.target_forces),
                            region_entries=f.region_entries)

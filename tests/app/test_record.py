@@ -148,9 +148,6 @@ def test_a_thinned_trial_records_like_the_full_one(trial):
     assert rec.duration_s == full.duration_s and abs(rec.frames - full.frames) <= 1
     meta = record.read_viser(rec.viser)
     assert meta["durationSeconds"] == pytest.approx(record.read_viser(full.viser)["durationSeconds"], abs=0.03)
-    for name, (t_hit, _p) in small.detected.items():   # the kept step nearest the contact, not the end
-        assert abs(replay.contact_time(thin, tape.detected[name][1]) - t_hit) <= 0.02 + 1e-9
-        assert replay.contact_time(thin, tape.detected[name][1]) < thin["t"][-1] - 0.1
 
 
 def test_the_shelf_keeps_the_first_and_latest_in_full_and_thins_the_others():
@@ -159,11 +156,12 @@ def test_the_shelf_keeps_the_first_and_latest_in_full_and_thins_the_others():
     shelf = replay.Shelf(keep_full=2, thin=20, cap=4)
     for i in range(1, 6):
         shelf.add(replay.Finished(index=i, status="ok", duration_s=0.999, series=series, detected={},
-                                  target_forces={}))
+                                  target_forces={}, detected_at_s={}, region_entries=()))
     assert shelf.indices() == [1, 3, 4, 5]                     # the cap drops the oldest after the first
     assert [shelf.get(i).stride for i in shelf.indices()] == [1, 20, 1, 1]
     assert len(shelf.get(3).series["t"]) == 51 and shelf.get(3).series["t"][-1] == t[-1]
+    # a number reused after a reset replaces it
     shelf.add(replay.Finished(index=5, status="aborted: x", duration_s=0.5, series=series, detected={},
-                              target_forces={}))             # a number reused after a reset replaces it
+                              target_forces={}, detected_at_s={}, region_entries=()))
     assert shelf.get(5).status == "aborted: x" and len(shelf.indices()) == 4
     assert shelf.get(2) is None
