@@ -123,9 +123,9 @@ def evaluate(summary: dict, gen: Generated) -> dict:
         force_err[c["name"]] = c["force_error_n"]
         if c["force_error_n"] is None or abs(c["force_error_n"]) > FORCE_TOL_N:
             causes.add(f"last impact force > 2 N off ({_role(c['name'])})")
-    # Time: >= 25 % faster from trial 1 to the last. After a move the first trial's slow start is
-    # not repeated (the beliefs are tight by then), so "counted from the move" is judged as: from
-    # the first trial after the move to the last, no slower by more than 5 % (it re-converges).
+    # Time (point 5 of the module docstring): >= 25 % faster from trial 1 to the last trial in trial
+    # 1's world (with a move: the last before it); after a move, the last trial no slower than the
+    # first after it by more than 5 % (mark_attainable may clear that against reactive).
     first = MOVE_AFTER_TRIAL + 1 if gen.moved and n > MOVE_AFTER_TRIAL else 1
     drop_to = MOVE_AFTER_TRIAL if first > 1 else n  # the last trial in trial 1's world
     drop = None
@@ -163,9 +163,9 @@ def mark_attainable(tasks: list[dict], reactive: list[dict]) -> None:
         t["time_drop_floor"] = 1.0 - rt[t["time_drop_to_trial"] - 1] / times[0]
         t["time_drop_attainable"] = t["time_drop_floor"] >= TIME_DROP
         if "slower after the move" in t["causes"]:
-            before = times[MOVE_AFTER_TRIAL - 1] / rt[MOVE_AFTER_TRIAL - 1]
-            t["overhead_before_after_move"] = (before, times[-1] / rt[len(times) - 1])
-            if times[-1] / rt[len(times) - 1] <= 1.05 * before:
+            before, after = times[MOVE_AFTER_TRIAL - 1] / rt[MOVE_AFTER_TRIAL - 1], times[-1] / rt[len(times) - 1]
+            t["overhead_before_after_move"] = (before, after)
+            if after <= 1.05 * before:
                 t["causes"].remove("slower after the move")
                 t["success"] = not t["causes"]
 

@@ -1,8 +1,8 @@
 """The paper's experiments over seeds: ``python app.py --experiment h3 --seeds 20``.
 
 One run per seed (``cc_viz.runner``), its files in ``<out>/seed=<s>/`` (summary.json last, so a
-re-run skips the seeds already finished; ``run.json`` says what each was run as); then every scalar result as mean +- 95 % CI over the
-seeds (``sweep.ci95``) in ``table.txt`` and ``sweep.json``.
+re-run skips the seeds already finished; ``run.json`` says what each was run as); then every
+scalar result as mean +- 95 % CI over the seeds (``sweep.ci95``) in ``table.txt`` and ``sweep.json``.
 """
 
 from __future__ import annotations
@@ -108,8 +108,9 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
     runs = [Run(experiment=name, seed=s, options=dict(options or {}), files=True, figures=True) for s in seeds]
     per_seed: dict[int, dict] = {}
     todo = []
+    identity = {r.seed: {"experiment": r.experiment, "seed": r.seed, "options": r.options} for r in runs}
     for r in runs:  # resume: a seed whose run.json is this run and whose summary.json exists is done
-        if _done_as(out / f"seed={r.seed}", _identity(r)):
+        if _done_as(out / f"seed={r.seed}", identity[r.seed]):
             per_seed[r.seed] = json.loads((out / f"seed={r.seed}" / "summary.json").read_text())
         else:
             todo.append(r)
@@ -122,7 +123,7 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
             log(f"  [{done}/{total}] seed {info['run']['seed']}: FAILED {info['error']}", file=sys.stderr)
             return
         files = info.pop("files")
-        files["run.json"] = json.dumps(_identity(info["run"])).encode()
+        files["run.json"] = json.dumps(identity[result["seed"]]).encode()
         write_run_files(out / f"seed={result['seed']}", files, files["summary.json"].decode())
         per_seed[result["seed"]] = result["data"]
         log(f"  [{done}/{total}] seed {result['seed']}: {info['wall_s']:.1f} s", file=sys.stderr)
@@ -134,12 +135,6 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
     write_atomic(out / "table.txt", text)
     write_atomic(out / "sweep.json", json.dumps({"experiment": name, "seeds": seeds, "rows": stats}, indent=1))
     return text
-
-
-def _identity(run) -> dict:
-    """What a seed's directory must have been run as to count as done (a Run or its dict)."""
-    get = run.get if isinstance(run, dict) else lambda k: getattr(run, k)
-    return {"experiment": get("experiment"), "seed": get("seed"), "options": get("options") or {}}
 
 
 def _done_as(run_dir: pathlib.Path, identity: dict) -> bool:
