@@ -58,6 +58,11 @@ class Detector:
         """Whether a first touch is being measured (its impact window may be running)."""
         return self._touch_q is not None
 
+    def at_slide_start(self, in_contact: bool) -> bool:
+        """Whether the tool, held by earlier contacts, has not yet slid ``slide_start_m`` along the
+        segment (breaking away from static friction jolts the force there)."""
+        return in_contact and self._p0 is not None and self._p - self._p0 < self.st.slide_start_m
+
     def step(self, t: float, p_along: float, f_touch: np.ndarray, f_corrected: np.ndarray, v_along: float,
              v_path: float, in_contact: bool) -> bool:
         """One control step at time t [s]; True when the contact is detected in it.
@@ -133,7 +138,7 @@ class Detector:
         # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
         # included, where a tool held by friction also looks stopped).
         blocked = along > HIGH_FORCE_FACTOR * st.contact_threshold_n
-        at_start = in_contact and self._p - self._p0 < st.slide_start_m
+        at_start = self.at_slide_start(in_contact)
         if at_start and not blocked:
             self._above_since = None
             return False

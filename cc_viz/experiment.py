@@ -229,13 +229,16 @@ class Experiment:
                 belief = learning.belief_step(f, res.measured_position_m, r_std, False, lam)
                 v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
                     else res.approach_velocity_mps
-                # A tool already (nearly) at rest when it touched made no impact: no pair to learn.
-                impact = v_touch >= learning.MIN_IMPACT_SPEED_RATIO * v_cmd
+                # A tool already (nearly) at rest when it touched made no impact, and one the touch
+                # reflex took over (met before slowing, stiff gains) not the approach's: no pair.
+                impact = v_touch >= learning.MIN_IMPACT_SPEED_RATIO * v_cmd and not res.reflex
                 if impact:
                     model.add(v_touch, res.impact_force_n)
                     vel = learning.next_velocity(model, v_cmd, res.touch_velocity_mps, res.impact_force_n,
                                                  c.target_force_n, c.impact_limit_n, c.beta, ctrl.v_min_mps,
                                                  ctrl.v_max_mps, self.velocity_rule)
+                elif res.reflex:
+                    vel = learning.VelocityOutcome(v_cmd, "kept (met before slowing: the touch reflex took over)")
                 else:
                     vel = learning.VelocityOutcome(v_cmd, "kept (the tool was at rest when it touched)")
                 measured = {"measurement_std_m": belief.measurement_std_m,

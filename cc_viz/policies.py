@@ -23,6 +23,7 @@ class Policy:
     learns = True              # beliefs and approach velocities are updated after the trial
     initial_alpha = 0.0        # controller activation at the start (1: the transition controller)
     approaches_past_end = True  # a contact believed past P's end is approached at v2 from P's end
+    touch_reflex = True        # a touch met before slowing for it: low gains, approach velocity
 
     def events_and_intervals(self, one, belief, v2: float, lam: float, axes, T: float, settle_s: float):
         """(retiming events, region intervals, whether alpha follows the plan's windows) of one
@@ -51,7 +52,7 @@ class Framework(Policy):
 
 
 class Reactive(Policy):
-    approaches_past_end = False
+    approaches_past_end = touch_reflex = False
     name = "reactive"
     uses_forward_model = learns = False
 
@@ -69,7 +70,7 @@ class Reactive(Policy):
 
 
 class Cautious(Policy):
-    approaches_past_end = False  # (at the approach velocity throughout anyway)
+    approaches_past_end = touch_reflex = False  # (at the approach velocity throughout anyway)
     name = "cautious"
     uses_forward_model = learns = False
     initial_alpha = 1.0  # the transition controller throughout

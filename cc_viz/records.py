@@ -27,6 +27,8 @@ class ContactResult:
     touch_time_s: float = float("nan")             # first touch (filtered force > touch level)
     touch_velocity_mps: float = float("nan")       # measured speed along the approach at first touch
     outside_gate: bool = False                     # detected, but far outside the belief's gate
+    reflex: bool = False                           # its first touch came before the path slowed for it
+                                                   # (the touch reflex took over): no approach's impact
     peak_force_n: float = 0.0                      # highest filtered force along its approach [N]
     rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
 

@@ -44,6 +44,13 @@ from cc_viz.trajectory import build_trajectory
 # controller has lost the arm).
 MAX_JOINT_SPEED_RADPS = 10.0
 MAX_SATURATION_S = 0.05
+# An unforeseen touch (before the plan's blend into the low gains is complete) is met faster than
+# the approach velocity with stiff gains, which push on until detection confirms it (tens of ms):
+# the collision reflex blends into the low gains in REFLEX_S [s] and goes on at the approach
+# velocity instead. While sliding on earlier contacts friction can look like a touch, so there
+# the tool must also lag the path (below REFLEX_LAG x its speed): an obstacle slows it at once.
+REFLEX_S = 0.01
+REFLEX_LAG = 0.85
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _SATURATED = SATURATED.tolist()
 _ZERO3 = np.zeros(3)
@@ -117,6 +124,9 @@ class Trial:
         self._f_before = np.zeros(3)       # the correction of the force before this contact [N]
         self._ext_s = self._ext_v = 0.0    # late-contact extension: distance [m], speed [m/s]
         self._ext_started = False
+        self._reflex_s: float | None = None  # path position [m] of the touch reflex, once started
+        self._reflex_touch_s = float("nan")   # the first touch that started it [s]
+        self._s = 0.0                         # the reference's path position this step [m]
         self._cstate: _ContactState | None = None
         self._ref = Reference(position=self.p_target, rotation=self.R_target)  # updated in place each step
         self._ref_v, self._ref_a = self._ref.velocity[:3], self._ref.acceleration[:3]
@@ -140,6 +150,7 @@ class Trial:
         self.seg_contact_t: float | None = None
         self._ext_s = self._ext_v = 0.0
         self._ext_started = False
+        self._reflex_s = None
         self.seg_plan = p = plan.plan_segment(self.p_target.copy(), seg.waypoint, quat_to_matrix(seg.waypoint.quat_wxyz),
                                           self.seg_expects, self._events, self.settings.transition_time_s, self.sim.dt)
         # Read every step: plain attributes, not lookups through the plan.
@@ -175,6 +186,10 @@ class Trial:
         if self.seg_contact_t is not None or self.seg_length <= 1e-9:
             return self.p_target, 0.0, 0.0
         timing = self.seg_timing
+        if self._reflex_s is not None:  # the touch reflex: on at the approach velocity
+            v = self.v_approach[self.seg_expects]
+            self._reflex_s += v * self._dt
+            return self.seg_start_p + self.seg_dir * self._reflex_s, v, 0.0
         if tau <= timing.t_end:
             # The plan is sampled on the control grid (step dt from the segment's start): read the
             # sample, no interpolation.
@@ -184,6 +199,7 @@ class Trial:
             s, v, a = self._extend(tau - timing.t_end)
         else:
             s, v, a = timing.s_total, 0.0, 0.0
+        self._s = s
         return self.seg_start_p + self.seg_dir * s, v, a
 
     def _extend(self, t_ext: float) -> tuple[float, float, float]:
@@ -246,7 +262,7 @@ class Trial:
         f_meas = self.sim.measured_force()
         alpha = self.alpha.value(self.t)
         f_hat = self._control(terms, q, qd, c, f_meas, alpha)
-        self._detect(terms, c, f_meas, f_hat, v_path)
+        self._detect(terms, c, f_meas, f_hat, v_path, alpha)
         self._advance_segment()
         self._record(terms, p_ref, v_path, alpha, q)
         return True
@@ -260,7 +276,8 @@ class Trial:
             missing = [n for n in self.order if not self.results[n].detected]
             return (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
                     else f"timeout after {st.timeout_s:.1f} s")
-        if self._ext_s > st.late_limit_m:
+        if self._ext_s > st.late_limit_m or (
+                self._reflex_s is not None and self._reflex_s > self.seg_timing.s_total + st.late_limit_m):
             return (f"missed: contact {self.seg_expects!r} not found within {st.late_limit_m:.2f} m "
                     "past its segment's end")
         return None
@@ -297,7 +314,8 @@ class Trial:
         self.t += self._dt
         return f_hat
 
-    def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float) -> None:
+    def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float,
+                alpha: float) -> None:
         """Contact detection along the motion, with the force predicted for existing contacts removed."""
         if self.detector is None:  # a segment expecting no contact (a detector's first step sets _f_before)
             return
@@ -306,11 +324,22 @@ class Trial:
         # after it the tool slows, and a velocity-dependent friction prediction would skew it.
         if self.seg_contact_t is None and not self.detector.touched:
             self._f_before = self._f_corrected - f_meas
-        xd = terms.xd[:3]
+        v_along = float(terms.xd[:3].dot(self.seg_dir))
         if self.detector.step(
                 self.t, float(terms.p.dot(self.seg_dir)), f_meas + self._f_before, self._f_corrected,
-                float(xd.dot(self.seg_dir)), v_path, c.in_contact):
+                v_along, v_path, c.in_contact):
             self._on_contact()
+        elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
+              and (not c.in_contact or (v_along < REFLEX_LAG * v_path and not self.detector.at_slide_start(True)))):
+            self._start_reflex()
+
+    def _start_reflex(self) -> None:
+        """A touch before the path slowed for it: blend into the low gains at once and go on at the
+        approach velocity (the region's windows no longer apply) until detection decides."""
+        self._reflex_s = self._s
+        self._reflex_touch_s = self.results[self.seg_expects].touch_time_s
+        self._windows = []
+        self.alpha.ramp(self.t, 1.0, REFLEX_S)
 
     def _record(self, terms, p_ref: np.ndarray, v_path: float, alpha: float, q: np.ndarray) -> None:
         """This step's row of the time series (and the time spent in transition); q: the joint angles."""
@@ -380,6 +409,8 @@ class Trial:
         cuts the segment short) and press along the new normal from now on."""
         self.detector.record_surface(set(self._surfaces_in_contact()))
         sim = self.sim
+        res = self.results[self.seg_expects]
+        res.reflex = self._reflex_s is not None and res.touch_time_s == self._reflex_touch_s
         self.seg_contact_t = self.t
         self._cstate = None  # a new surface and force axis
         self.p_target = sim.ee_position()

@@ -207,6 +207,16 @@ MUTANTS = [
            "        self.learn_from = len(self.trials)\n",
            ("tests/app/test_app.py",),
            "'Reset learning' keeps the forward model"),
+    Mutant("no_touch_reflex", "cc_viz/policies.py",
+           "    touch_reflex = True ",
+           "    touch_reflex = False ",
+           ("tests/sim/test_moved_surface.py",),
+           "no touch reflex: an unforeseen contact is pushed on with the stiff gains until detection"),
+    Mutant("reflex_pair_learned", "cc_viz/experiment.py",
+           "learning.MIN_IMPACT_SPEED_RATIO * v_cmd and not res.reflex",
+           "learning.MIN_IMPACT_SPEED_RATIO * v_cmd",
+           ("tests/sim/test_moved_surface.py",),
+           "a touch the reflex took over feeds the force-velocity fit"),
 ]
 
 

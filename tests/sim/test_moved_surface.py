@@ -39,3 +39,31 @@ def test_a_moved_wall_is_relearned_within_three_trials(dy):
     assert abs(last.belief_mean_m[1] - face) < 0.01
     assert np.linalg.norm(np.subtract(last.belief_mean_m, last.true_position_m)) < 0.01
     assert abs(last.impact_force_n - target) < 2.0
+
+
+@pytest.mark.parametrize("dy", [-0.035, -0.05])
+def test_a_wall_moved_towards_the_tool_is_met_with_the_touch_reflex(dy):
+    """Moved 3.5-5 cm towards the tool, the wall is met before the plan slows for it, at P's speed
+    (~0.15 m/s, 1.5x the approach velocity) with the stiff gains. Without a reflex they push on
+    through the ~30 ms detection takes (17 N at 5 cm for an 8 N target); the reflex drops to the
+    low gains and the approach velocity at first touch."""
+    ex = Experiment(paper.with_seed(load_task("three_contacts"), 0))
+    ex.run(3)
+    pos = ex.scene.model.geom_pos[ex.scene.env_geoms["wall"]].copy()
+    ex.move_geom_to("wall", pos + [0.0, dy, 0.0])
+    rec = ex.run_trial()
+    wall = _wall(ex.trials[-1])
+    assert rec.status == "ok" and wall.detected and wall.surface == "wall"
+    s = rec.series
+    touch = int(np.searchsorted(s["t"], wall.touch_at_s))
+    detect = int(np.searchsorted(s["t"], wall.detected_at_s))
+    assert s["alpha"][touch - 1] < 1.0 and wall.touch_velocity_mps > 1.3 * wall.approach_velocity_mps
+    # From the step after first touch until detection the path runs at the approach velocity...
+    np.testing.assert_allclose(s["v_plan"][touch + 1:detect], wall.approach_velocity_mps, rtol=1e-12)
+    # ... in the low gains within the reflex's 10 ms.
+    assert s["alpha"][touch + 12] == 1.0
+    assert wall.impact_force_n < 1.5 * wall.target_force_n
+    # Met at P's speed with stiff gains, its force says nothing about the approach at v2: no pair,
+    # the velocity kept (the belief still learns where the wall is).
+    assert wall.learned.pair is None and wall.learned.next_approach_velocity_mps == wall.approach_velocity_mps
+    assert wall.learned.belief_update in ("fused", "widened")
