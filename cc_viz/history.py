@@ -82,11 +82,12 @@ class ContactEntry:
     peak_force_n: float | None
     rejected_detections: tuple[tuple[float, str], ...]  # (time [s], reason) of refused detections
     learned: ContactOutcome | None = None   # None: the trial taught this contact nothing
+    reflex: bool = False                    # met before the plan slowed for it (the touch reflex)
 
     _SCALARS = ("name", "detected", "surface", "true_position_m", "measured_position_m", "contact_point_m",
                 "prediction_error_m", "belief_mean_m", "belief_std_m", "impact_force_n", "target_force_n",
                 "force_error_n", "approach_velocity_mps", "entered_region", "detected_at_s", "touch_at_s",
-                "touch_velocity_mps", "outside_gate", "peak_force_n")
+                "touch_velocity_mps", "outside_gate", "peak_force_n", "reflex")
     _VECTORS = ("true_position_m", "measured_position_m", "contact_point_m", "belief_mean_m", "belief_std_m")
 
     @classmethod
@@ -102,7 +103,8 @@ class ContactEntry:
                    approach_velocity_mps=res.approach_velocity_mps, entered_region=res.entered_region,
                    detected_at_s=_num(res.time_s), touch_at_s=_num(res.touch_time_s),
                    touch_velocity_mps=_num(res.touch_velocity_mps), outside_gate=res.outside_gate,
-                   peak_force_n=_num(res.peak_force_n), rejected_detections=tuple(res.rejected), learned=learned)
+                   peak_force_n=_num(res.peak_force_n), rejected_detections=tuple(res.rejected), learned=learned,
+                   reflex=res.reflex)
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self._SCALARS}
@@ -113,7 +115,8 @@ class ContactEntry:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ContactEntry":
-        values = {k: d[k] for k in cls._SCALARS}
+        values = {k: d[k] for k in cls._SCALARS if k != "reflex"}
+        values["reflex"] = bool(d.get("reflex", False))  # files saved before the reflex have none
         for k in cls._VECTORS:
             values[k] = None if values[k] is None else tuple(values[k])
         rejected = tuple((r["time_s"], r["reason"]) for r in d["rejected_detections"])

@@ -114,7 +114,7 @@ def row_of(t: TrialEntry) -> Row:
                       "target_force_n": c.target_force_n, "approach_velocity_mps": c.approach_velocity_mps,
                       "belief_std_m": max(c.belief_std_m),
                       "prediction_error_m": nan if c.prediction_error_m is None else c.prediction_error_m,
-                      "rejected": c.rejected_detections,
+                      "rejected": c.rejected_detections, "reflex": c.reflex,
                       "belief_update": "" if c.learned is None else c.learned.belief_update}
                      for c in t.contacts)
     return Row(index=t.index, status=t.status, controller=t.controller,

@@ -217,8 +217,9 @@ def expected_velocities(summary: dict, update_rule_only: bool = False) -> list[d
                 continue
             if c["detected"]:
                 vs, fs = pairs[name]
-                if velocity_of_pair(c) < MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"]:
-                    continue   # the tool was (nearly) at rest when it touched: no impact, no pair, v kept
+                if velocity_of_pair(c) < MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"] or c["reflex"]:
+                    continue   # the tool was (nearly) at rest when it touched, or met before slowing
+                    # (the touch reflex took over): no approach's impact, no pair, v kept
                 vs.append(velocity_of_pair(c))
                 fs.append(float(c["impact_force_n"]))
                 v[name] = velocity_rule(vs, fs, c["approach_velocity_mps"], c.get("touch_velocity_mps"),

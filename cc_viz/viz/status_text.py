@@ -24,6 +24,8 @@ def results_markdown(snap: Snapshot, last: int = 25) -> str:
                              f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
             else:
                 cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
+            if c.get("reflex"):  # met before the path slowed for it: a surface not where it was believed
+                cells[-1] += ", met early (reflex)"
             if c.get("rejected"):
                 cells[-1] += f", {len(c['rejected'])} rejected"
         status = r.status if len(r.status) < 40 else r.status[:37] + "..."

@@ -2,12 +2,17 @@
 (towards and away from the robot); within 3 trials the framework has re-learned it (issue 16:
 belief within 1 cm of the new face, impact force within 2 N of the target)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from cc_viz import paper
 from cc_viz.experiment import Experiment
+from cc_viz.history import ContactEntry
+from cc_viz.session_views import row_of
 from cc_viz.task import load_task
+from cc_viz.viz.status_text import results_markdown
 
 WALL_TIP_Y = 0.235   # tip centre on the wall's face: face y 0.25 minus the 1.5 cm tip radius (scene file)
 
@@ -58,12 +63,20 @@ def test_a_wall_moved_towards_the_tool_is_met_with_the_touch_reflex(dy):
     touch = int(np.searchsorted(s["t"], wall.touch_at_s))
     detect = int(np.searchsorted(s["t"], wall.detected_at_s))
     assert s["alpha"][touch - 1] < 1.0 and wall.touch_velocity_mps > 1.3 * wall.approach_velocity_mps
-    # From the step after first touch until detection the path runs at the approach velocity...
-    np.testing.assert_allclose(s["v_plan"][touch + 1:detect], wall.approach_velocity_mps, rtol=1e-12)
+    # Within 10 ms of first touch (sliding on the table, the tool must lag the path first) and
+    # until detection the path runs at the approach velocity...
+    start = touch + int(np.argmax(s["v_plan"][touch:] == wall.approach_velocity_mps))
+    assert touch < start <= touch + 10
+    np.testing.assert_allclose(s["v_plan"][start:detect], wall.approach_velocity_mps, rtol=1e-12)
     # ... in the low gains within the reflex's 10 ms.
-    assert s["alpha"][touch + 12] == 1.0
+    assert s["alpha"][start + 11] == 1.0
     assert wall.impact_force_n < 1.5 * wall.target_force_n
     # Met at P's speed with stiff gains, its force says nothing about the approach at v2: no pair,
     # the velocity kept (the belief still learns where the wall is).
     assert wall.learned.pair is None and wall.learned.next_approach_velocity_mps == wall.approach_velocity_mps
     assert wall.learned.belief_update in ("fused", "widened")
+    # Recorded (summary, saved state) and shown in the app's results table.
+    assert wall.reflex and not any(c.reflex for c in ex.trials[-2].contacts)
+    assert ContactEntry.from_dict(wall.to_dict()) == wall
+    snap = SimpleNamespace(rows=[row_of(ex.trials[-1])], task=ex.task, save_dir=None)
+    assert results_markdown(snap).count("met early (reflex)") == 1

@@ -15,7 +15,7 @@ def contact(name, detected, learned):
          "belief_std_m": [0.01, 0.02, 0.03], "impact_force_n": 11.5 if detected else None, "target_force_n": 10,
          "force_error_n": 1.5 if detected else None, "approach_velocity_mps": 0.05, "entered_region": detected,
          "detected_at_s": 1.25 if detected else None, "touch_at_s": None, "touch_velocity_mps": None,
-         "outside_gate": False, "peak_force_n": 12.0,
+         "outside_gate": False, "peak_force_n": 12.0, "reflex": name == "wall",
          "rejected_detections": [{"time_s": 0.5, "reason": "outside the gate"}]}
     return {**d, **learned}
 
@@ -47,6 +47,15 @@ def test_an_entry_read_back_writes_the_same_json_text():
     assert not obstacle.learned.measured and obstacle.learned.belief_update == "missed"
     assert shelf.learned is None and entry.contact("shelf") is shelf and entry.contact("nope") is None
     assert table.true_position_m == (0.4, 0.0, 0.02) and table.rejected_detections == ((0.5, "outside the gate"),)
+
+
+def test_an_entry_saved_before_the_touch_reflex_reads_as_met_without_it():
+    d = json.loads(json.dumps(SUMMARY))
+    for c in d["contacts"]:
+        del c["reflex"]
+    entry = TrialEntry.from_dict(d, "framework")
+    assert not any(c.reflex for c in entry.contacts)
+    assert TrialEntry.from_dict(SUMMARY, "framework").contact("wall").reflex
 
 
 def test_an_entry_saved_without_its_controller_takes_the_runs():
