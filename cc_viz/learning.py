@@ -21,6 +21,7 @@ Approach velocity (paper Eq. 4 and Table 1, made safe):
     Eq. 4, and Eq. 4 only when the contact was met at the approach velocity. Its slope gives a
     Newton step from this trial's own (velocity, force) point, so a stale intercept (a surface
     that moved, a curved relation) cannot pull the velocity away from a force already on target.
+    A step up beyond every velocity tried is damped (``EXTRAPOLATION_STEP``).
   - An impact above the contact's maximum lowers the velocity (also in a failed trial).
   - Each trial changes the velocity by at most ``MAX_STEP_RATIO`` of itself, and never to one
     whose predicted impact exceeds the maximum (:func:`safe_velocity`).
@@ -52,6 +53,10 @@ MIN_IMPACT_SPEED_RATIO = 0.3
 """A touch slower than this fraction of the commanded approach velocity made no impact."""
 SAME_SPEED_TOL = 0.35
 """Met at the approach velocity: measured touch speed within this fraction of the command."""
+EXTRAPOLATION_STEP = 0.75
+"""A fit's step up to a velocity above every one tried is taken at this fraction of it: there the
+line is extrapolated, and where a low-speed force floor flattened it, impacts rise faster than it
+says (seen on walls: 40 N/(m/s) at 0.05 m/s, 120 at 0.15). An impact over target is the costly side."""
 
 
 class BeliefOutcome(NamedTuple):
@@ -171,6 +176,8 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         v, how = v_cmd + beta * (target_n - impact_n), "update"
     else:  # met early at another speed: the force says nothing about v_cmd (the pair feeds the fit)
         v, how = v_cmd, "kept (met off the approach speed)"
+    if fit is not None and v > v_cmd and v > max(model.velocities):
+        v, how = v_cmd + EXTRAPOLATION_STEP * (v - v_cmd), how + ", damped (beyond the velocities tried)"
     if impact_n > limit_n and at_speed:  # (met faster, off the approach speed, it says where, not how fast)
         v, how = min(v, v_cmd * max(target_n / impact_n, 1.0 - MAX_STEP_RATIO)), "lowered (impact over the limit)"
     v = min(max(v, v_cmd * (1.0 - MAX_STEP_RATIO)), v_cmd * (1.0 + MAX_STEP_RATIO))

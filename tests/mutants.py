@@ -217,6 +217,11 @@ MUTANTS = [
            "learning.MIN_IMPACT_SPEED_RATIO * v_cmd",
            ("tests/sim/test_moved_surface.py",),
            "a touch the reflex took over feeds the force-velocity fit"),
+    Mutant("undamped_extrapolation", "cc_viz/learning.py",
+           "    if fit is not None and v > v_cmd and v > max(model.velocities):\n",
+           "    if False:\n",
+           ("tests/unit/test_learning.py", f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial"),
+           "a fit's step beyond the velocities tried is taken in full"),
 ]
 
 

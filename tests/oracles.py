@@ -179,7 +179,8 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
     """RULE: the next approach velocity [m/s] after a detected contact, from the (v, F) pairs so far
     (this trial's included), written independently of cc_viz.learning: with a trusted line, a
     Newton step with its slope (met at the approach speed) or its inverse (met off it); else Eq. 4 if the contact was met at the approach velocity, else unchanged; lowered if the
-    impact, met at the approach speed, was over the limit; a step of at most 50 %; the safe range; capped where the predicted
+    impact, met at the approach speed, was over the limit; a line's step up beyond every velocity tried
+    taken at 3/4; a step of at most 50 %; the safe range; capped where the predicted
     impact would exceed the limit."""
     at_speed = touch is not None and np.isfinite(touch) and abs(touch - v_cmd) <= SAME_SPEED_TOL * v_cmd
     line = None if update_only else trusted_line(vs, fs)
@@ -192,6 +193,8 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
         v = v_cmd + beta * (target - impact)
     else:
         v = v_cmd
+    if line is not None and v > v_cmd and v > max(vs):  # a step up beyond every velocity tried: 3/4 of it
+        v = v_cmd + 0.75 * (v - v_cmd)
     if impact > limit and at_speed:  # an impact met faster, off the approach speed, says where, not how fast
         v = min(v, v_cmd * max(target / impact, 1.0 - MAX_STEP_RATIO))
     v = float(np.clip(v, v_cmd * (1.0 - MAX_STEP_RATIO), v_cmd * (1.0 + MAX_STEP_RATIO)))
@@ -260,7 +263,7 @@ def assert_learning_matches_oracles(summary: dict, rtol: float = 1e-9, velocitie
     if velocities:
         for name, model in summary["learned"]["impact"].items():
             pairs = [(velocity_of_pair(c), c["impact_force_n"]) for t in summary["trials"] for c in t["contacts"]
-                     if c["name"] == name and learns_from(t) and c["detected"]
+                     if c["name"] == name and learns_from(t) and c["detected"] and not c["reflex"]
                      and velocity_of_pair(c) >= MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"]]
             pairs = [(float(a), float(b)) for a, b in pairs]
             assert list(zip(model["velocities"], model["forces"])) == pairs, f"{name}: (v, F) pairs"

@@ -98,6 +98,25 @@ def test_a_trusted_fit_takes_a_newton_step_from_the_trials_own_point():
     assert out.rule == "fit (slope)" and out.velocity_mps == pytest.approx(0.07 + (12.0 - f_est) / fit.slope)
 
 
+def test_a_fits_step_beyond_the_velocities_tried_is_damped():
+    """Up past every velocity tried the line is extrapolated: 3/4 of the Newton step. Down, or up
+    within the tried range, the full step."""
+    m = line_model([(0.03, 3.1), (0.05, 6.0), (0.07, 9.0), (0.10, 13.5)])
+    fit = m.trusted_fit()
+
+    def newton(v, f, target):
+        return v + (target - 0.5 * (f + fit.force_at(v))) / fit.slope
+
+    up = learning.next_velocity(m, 0.10, 0.10, 13.5, 16.0, 30.0, 0.003, 0.005, 0.25)
+    assert newton(0.10, 13.5, 16.0) > 0.10
+    assert up.velocity_mps == pytest.approx(0.10 + 0.75 * (newton(0.10, 13.5, 16.0) - 0.10))
+    assert up.rule == "fit (slope), damped (beyond the velocities tried)"
+    inside = learning.next_velocity(m, 0.05, 0.05, 6.0, 8.0, 30.0, 0.003, 0.005, 0.25)
+    assert inside.rule == "fit (slope)" and inside.velocity_mps == pytest.approx(newton(0.05, 6.0, 8.0))
+    down = learning.next_velocity(m, 0.10, 0.10, 13.5, 11.0, 30.0, 0.003, 0.005, 0.25)
+    assert down.rule == "fit (slope)" and down.velocity_mps == pytest.approx(newton(0.10, 13.5, 11.0))
+
+
 def test_failure_lowers_the_velocity():
     assert learning.after_failure(0.1, 120.0, 8.0, 16.0, 0.005).velocity_mps == pytest.approx(0.05)
     assert learning.after_failure(0.1, 5.0, 8.0, 16.0, 0.005).velocity_mps == pytest.approx(0.05)
