@@ -49,8 +49,11 @@ MAX_SATURATION_S = 0.05
 # the collision reflex blends into the low gains in REFLEX_S [s] and goes on at the approach
 # velocity instead. While sliding on earlier contacts friction can look like a touch, so there
 # the tool must also lag the path (below REFLEX_LAG x its speed): an obstacle slows it at once.
+# Only a fresh touch (at most REFLEX_FRESH_S old) starts it: a slow touch in the region that has
+# not yet been detected when the plan blends back out is no unforeseen contact.
 REFLEX_S = 0.01
 REFLEX_LAG = 0.85
+REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _SATURATED = SATURATED.tolist()
 _ZERO3 = np.zeros(3)
@@ -330,6 +333,7 @@ class Trial:
                 v_along, v_path, c.in_contact):
             self._on_contact()
         elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
+              and self.t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
               and (not c.in_contact or (v_along < REFLEX_LAG * v_path and not self.detector.at_slide_start(True)))):
             self._start_reflex()
 

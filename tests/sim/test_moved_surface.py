@@ -80,3 +80,21 @@ def test_a_wall_moved_towards_the_tool_is_met_with_the_touch_reflex(dy):
     assert ContactEntry.from_dict(wall.to_dict()) == wall
     snap = SimpleNamespace(rows=[row_of(ex.trials[-1])], task=ex.task, save_dir=None)
     assert results_markdown(snap).count("met early (reflex)") == 1
+
+
+def test_a_slow_touch_detected_after_the_plan_blends_out_is_no_reflex():
+    """At 14 mm/s the table's force builds so slowly that detection comes ~0.5 s after first touch,
+    after the plan has begun blending out of the (tight) region. That touch was met in the region,
+    in the low gains, at the approach velocity: the reflex must not take it over (it did once, and
+    then the velocity was kept trial after trial, 1.7 N for an 8 N target)."""
+    ex = Experiment(paper.with_seed(load_task("three_contacts"), 0))
+    ex.run(2)
+    ex.learned.approach_velocity["table"] = 0.014
+    rec = ex.run_trial()
+    table = ex.trials[-1].contact("table")
+    assert rec.status == "ok" and table.detected and table.surface == "table"
+    assert table.detected_at_s - table.touch_at_s > 0.3   # the slow case: detected long after touch
+    touch = int(np.searchsorted(rec.series["t"], table.touch_at_s))
+    assert rec.series["alpha"][touch] == 1.0               # touched in the low gains
+    assert not table.reflex and table.learned.pair is not None
+    assert table.learned.next_approach_velocity_mps > 0.014  # 1.7 N for 8 N: faster next time
