@@ -2,7 +2,8 @@
 
 * **framework**: plans the pending contact's region (``plan``), blends into the transition
   controller before p_c and back out after stable contact or on leaving the region, uses the
-  forward model and learns between trials.
+  forward model and learns between trials; a touch before its blend is complete starts the touch
+  reflex (``trial``).
 * **reactive**: no prediction, nominal speed, a hard switch to the low gains on detection and
   back after stable contact (a real Panda's impedance controller with collision reflexes).
 * **cautious**: the whole trajectory at the approach velocity in the transition phase.

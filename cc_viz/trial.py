@@ -10,7 +10,9 @@ into the low-gain transition controller over the same window (Eq. 6). Then, per 
 
 An early contact cuts its segment short (the next segment starts where the tool stopped); a late
 one extends the segment along its direction at the approach velocity until contact; leaving the
-region without contact blends back out. A trial that exceeds its timeout (simulated time) ends
+region without contact blends back out. A touch before the blend into the low gains is complete
+(a contact the plan did not expect there) starts the framework's touch reflex: the low gains at
+once, and on at the approach velocity until detection. A trial that exceeds its timeout (simulated time) ends
 with a status saying which contact never came; one whose simulation diverges (non-finite or
 exploding joint state) or whose torques stay saturated ends at once with status "aborted: why".
 
