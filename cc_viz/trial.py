@@ -336,7 +336,7 @@ class Trial:
             self._on_contact()
         elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
               and self.t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
-              and (not c.in_contact or (v_along < REFLEX_LAG * v_path and not self.detector.at_slide_start(True)))):
+              and (not c.in_contact or (v_along < REFLEX_LAG * v_path and not self.detector.at_slide_start(c.in_contact)))):
             self._start_reflex()
 
     def _start_reflex(self) -> None:

@@ -76,6 +76,13 @@ def velocity_of_pair(c: dict) -> float:
     return float(c["approach_velocity_mps"])
 
 
+def gives_pair(c: dict) -> bool:
+    """RULE: whether detected contact entry ``c`` adds a (v, F) pair: not if the tool was (nearly)
+    at rest when it touched (no impact), nor if the touch reflex met it (met before slowing: no
+    approach's impact)."""
+    return velocity_of_pair(c) >= MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"] and not c["reflex"]
+
+
 # ---------------------------------------------------------------------------- the oracles
 
 
@@ -220,9 +227,8 @@ def expected_velocities(summary: dict, update_rule_only: bool = False) -> list[d
                 continue
             if c["detected"]:
                 vs, fs = pairs[name]
-                if velocity_of_pair(c) < MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"] or c["reflex"]:
-                    continue   # the tool was (nearly) at rest when it touched, or met before slowing
-                    # (the touch reflex took over): no approach's impact, no pair, v kept
+                if not gives_pair(c):
+                    continue   # no pair, v kept
                 vs.append(velocity_of_pair(c))
                 fs.append(float(c["impact_force_n"]))
                 v[name] = velocity_rule(vs, fs, c["approach_velocity_mps"], c.get("touch_velocity_mps"),
@@ -263,8 +269,7 @@ def assert_learning_matches_oracles(summary: dict, rtol: float = 1e-9, velocitie
     if velocities:
         for name, model in summary["learned"]["impact"].items():
             pairs = [(velocity_of_pair(c), c["impact_force_n"]) for t in summary["trials"] for c in t["contacts"]
-                     if c["name"] == name and learns_from(t) and c["detected"] and not c["reflex"]
-                     and velocity_of_pair(c) >= MIN_IMPACT_SPEED_RATIO * c["approach_velocity_mps"]]
+                     if c["name"] == name and learns_from(t) and c["detected"] and gives_pair(c)]
             pairs = [(float(a), float(b)) for a, b in pairs]
             assert list(zip(model["velocities"], model["forces"])) == pairs, f"{name}: (v, F) pairs"
         for name, v in summary["learned"]["approach_velocity_mps"].items():
