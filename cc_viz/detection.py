@@ -54,6 +54,15 @@ class Detector:
         return float(self._v_recent.max())
 
     @property
+    def impact_window_end(self) -> float:
+        """When the impact force's window after first touch ends [s]: the long median lags by
+        half its length, so the window is extended by that much (-inf before a first touch)."""
+        r, st = self.r, self.st
+        if self._touch_q is None:
+            return -np.inf
+        return r.touch_time_s + st.impact_window_s + IMPACT_MEDIAN_N // 2 * self.sim.dt
+
+    @property
     def touched(self) -> bool:
         """Whether a first touch is being measured (its impact window may be running)."""
         return self._touch_q is not None
@@ -87,8 +96,10 @@ class Detector:
         slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
         where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
         is the peak over ``impact_window_s`` from first touch of the rise of a longer running
-        median (IMPACT_MEDIAN_N samples: no solver transient). A touch after which the
-        tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction)."""
+        median (IMPACT_MEDIAN_N samples: no solver transient); the trial's press along the new
+        contact waits for that window (``impact_window_end``), so it is no part of the impact. A
+        touch after which the tool moves on by more than TOUCH_TRAVEL_M was not one (noise,
+        friction)."""
         st, r, dt = self.st, self.r, self.sim.dt
         # Median of the last MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
         # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
@@ -118,8 +129,7 @@ class Detector:
                 r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
         if rise > r.peak_force_n:
             r.peak_force_n = rise
-        # The long median lags by half its length: the window is extended by that much.
-        if self._touch_q is not None and t - r.touch_time_s <= st.impact_window_s + IMPACT_MEDIAN_N // 2 * dt:
+        if self._touch_q is not None and t <= self.impact_window_end:
             r.impact_force_n = max(r.impact_force_n, self._impact_rise())
 
     def _impact_rise(self) -> float:

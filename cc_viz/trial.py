@@ -6,7 +6,8 @@ the path speed reaches the approach velocity exactly at p_c while the controller
 into the low-gain transition controller over the same window (Eq. 6). Then, per contact:
 
     default -> blending in -> transition (approach velocity) -> contact detected (F/T, debounced)
-    -> impact force measured -> stable contact -> blending out, force control on the contact normal
+    -> impact force measured (then the press on the contact normal) -> stable contact
+    -> blending out, force control on the contact normal
 
 An early contact cuts its segment short (the next segment starts where the tool stopped); a late
 one extends the segment along its direction at the approach velocity until contact; leaving the
@@ -116,6 +117,8 @@ class Trial:
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
         self.contact_force = np.zeros(3)              # force applied along them [N]
+        # A new contact's press (axis, force [N], from [s]): it waits for the impact window to end.
+        self._press: tuple[int, float, float] | None = None
         self.region_entries: list[tuple[str, float]] = []
         self.status: str | None = None
         self.t = 0.0
@@ -254,6 +257,8 @@ class Trial:
             self.status = f"aborted: {fault}"
             return False
         self._update_alpha_from_plan()
+        if self._press is not None and self.t >= self._press[2]:
+            self._apply_press()
         p_ref, v_path, a_path = self._reference()
         c = self._contact_state()
         ref = self._ref
@@ -412,7 +417,7 @@ class Trial:
 
     def _on_contact(self) -> None:
         """The detector accepted the expected contact: hold where the tool stopped (an early contact
-        cuts the segment short) and press along the new normal from now on."""
+        cuts the segment short) and, once the impact window has ended, press along the new normal."""
         self.detector.record_surface(set(self._surfaces_in_contact()))
         sim = self.sim
         res = self.results[self.seg_expects]
@@ -424,8 +429,18 @@ class Trial:
         self.contact_axes[ax] = True
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
         push = np.sign(self.seg_dir[ax]) * self.settings.hold_force_n
-        self.contact_force[ax] = nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push
+        # The press along the new normal starts when the impact window ends: pressed at once, its
+        # rise would be measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N:
+        # no target under the press force could be learned).
+        self.contact_force[ax] = 0.0
+        self._press = (ax, float(nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push),
+                       self.detector.impact_window_end)
         self.policy.on_contact(self.alpha, self.t)
+
+    def _apply_press(self) -> None:
+        ax, force, _ = self._press
+        self.contact_force[ax] = force
+        self._press, self._cstate = None, None  # the contact state caches the force
 
     def _advance_segment(self) -> None:
         st = self.settings

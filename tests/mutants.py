@@ -227,6 +227,11 @@ MUTANTS = [
            "    if False:\n",
            ("tests/unit/test_learning.py", f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial"),
            "a fit's step beyond the velocities tried is taken in full"),
+    Mutant("press_during_impact", "cc_viz/trial.py",
+           "                       self.detector.impact_window_end)\n",
+           "                       self.t)\n",
+           ("tests/sim/test_impact_measurement.py",),
+           "the press after a contact starts at detection, inside the impact window, and is measured as impact"),
 ]
 
 

@@ -68,15 +68,22 @@ def test_contact_positions_are_measured_where_the_table_is(zigzag_runs):
     assert abs(mean[2] - 0.015) < 0.003
 
 
-def test_framework_beats_reactive_impact_and_cautious_time(zigzag_runs):
-    fw = zigzag_runs.records[-1]
-    reactive = Experiment(zigzag_setup(), "reactive").run(1)[0]
-    cautious = Experiment(zigzag_setup(), "cautious").run(1)[0]
+def test_framework_beats_reactive_impact_and_cautious_time():
+    """Asked for a softer impact than reactive's at P's speed (5 N; reactive meets the table with
+    ~8.6 N), the framework makes it, with less jerk, and is still faster than cautious. (At
+    zigzag's own 8 N the framework must hit about as hard as reactive does.)"""
+    d = zigzag_setup().to_dict()
+    d["contact"][0]["target_force_n"] = 5.0
+    task = task_from_dict(d, "zigzag(5 N)")
+    fw = Experiment(task).run(2)[-1]
+    reactive = Experiment(task, "reactive").run(1)[0]
+    cautious = Experiment(task, "cautious").run(1)[0]
     print(f"impact force framework {fw.contacts[0].impact_force_n:.1f} N, reactive {reactive.contacts[0].impact_force_n:.1f} N; "
           f"jerk {fw.peak_jerk_mps3:.0f} vs {reactive.peak_jerk_mps3:.0f} m/s^3; "
           f"time {fw.completion_time_s:.2f} s vs cautious {cautious.completion_time_s:.2f} s")
-    assert fw.contacts[0].impact_force_n <= 0.8 * reactive.contacts[0].impact_force_n  # seed 0: 8.2 vs 11.7 N
-    assert fw.peak_jerk_mps3 <= 0.8 * reactive.peak_jerk_mps3
+    assert abs(fw.contacts[0].impact_force_n - 5.0) < 1.0  # seed 0: 4.9 N
+    assert fw.contacts[0].impact_force_n <= 0.8 * reactive.contacts[0].impact_force_n  # 4.9 vs 8.6 N
+    assert fw.peak_jerk_mps3 <= 0.8 * reactive.peak_jerk_mps3  # 123 vs 181 m/s^3
     assert fw.completion_time_s <= 0.8 * cautious.completion_time_s
 
 

@@ -1,0 +1,46 @@
+"""The impact force is what the approach made, not the press that follows it.
+
+After a contact is detected the controller presses along its normal (the next segment's force, or
+the hold force). That press waits until the impact window has ended: pressed at once, its rise was
+measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N), and no target below
+the press force could be learned.
+"""
+
+import numpy as np
+import pytest
+
+from cc_viz.experiment import Experiment
+from cc_viz.task import load_task, task_from_dict
+
+
+def approach_pressing(press_n: float):
+    d = load_task("approach").to_dict()
+    d["segment"][1]["force_n"] = [0.0, 0.0, -press_n]
+    return task_from_dict(d, f"approach(press {press_n} N)")
+
+
+@pytest.fixture(scope="module")
+def trials():
+    return {press: Experiment(approach_pressing(press)).run_trial(approach_velocity={"table": 0.04})
+            for press in (2.0, 5.0, 10.0)}
+
+
+def test_the_press_is_not_measured_as_impact(trials):
+    forces = {press: r.contacts[0].impact_force_n for press, r in trials.items()}
+    print("impact force by press:", forces)
+    assert all(r.status == "ok" and r.contacts[0].detected for r in trials.values())
+    # Same seed, same noise, the same motion until the window ends: the same impact, to the bit.
+    assert forces[2.0] == forces[5.0] == forces[10.0]
+    assert 3.0 < forces[2.0] < 10.0   # a real impact at 0.04 m/s (the contact threshold is 3 N)
+
+
+def test_the_press_starts_when_the_impact_window_ends(trials):
+    for press, r in trials.items():
+        c, s = r.contacts[0], r.series
+        t, fz = s["t"], -s["force"][:, 2]
+        window_end = c.touch_time_s + 0.08 + 0.010   # impact_window_s and the long median's lag
+        same = t <= window_end
+        np.testing.assert_array_equal(fz[same], -trials[2.0].series["force"][: same.sum(), 2])
+        # The press did come: 0.35-0.55 s after detection the tool presses with the segment's force.
+        hold = (t > c.time_s + 0.35) & (t < c.time_s + 0.55)
+        assert abs(np.median(fz[hold]) - press) < 0.1 * press + 0.3, (press, np.median(fz[hold]))
