@@ -10,7 +10,9 @@ into the low-gain transition controller over the same window (Eq. 6). Then, per 
     -> blending out, force control on the contact normal
 
 An early contact cuts its segment short (the next segment starts where the tool stopped); a late
-one extends the segment along its direction at the approach velocity until contact; leaving the
+one extends the segment along its direction at the approach velocity until contact (at most
+``late_limit_m``, and not where the stretched arm's task-space inertia passes
+MAX_SEARCH_INERTIA_KG: then the contact is missed); leaving the
 region without contact blends back out. A touch before the blend into the low gains is complete
 (a contact the plan did not expect there) starts the framework's touch reflex: the low gains at
 once, and on at the approach velocity until detection. A trial that exceeds its timeout (simulated time) ends
@@ -54,6 +56,11 @@ MAX_SATURATION_S = 0.05
 # the tool must also lag the path (below REFLEX_LAG x its speed): an obstacle slows it at once.
 # Only a fresh touch (at most REFLEX_FRESH_S old) starts it: a slow touch in the region that has
 # not yet been detected when the plan blends back out is no unforeseen contact.
+# Past its segment's end (the late-contact search, the reflex going on) the path is no part of
+# P, which the task checks for reach: there the search stops where the arm's task-space inertia
+# exceeds this [kg] (the arm stretched towards a singular pose: ~12 kg in the middle of the
+# workspace; three_contacts' search past its obstacle diverged as it passed 1000).
+MAX_SEARCH_INERTIA_KG = 100.0
 REFLEX_S = 0.01
 REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
@@ -269,6 +276,11 @@ class Trial:
         ref.force_axes, ref.force_n = c.axes, c.force
 
         terms = self.dyn.update(q, qd)
+        if self._past_end() and np.linalg.eigvalsh(terms.Lambda)[-1] > MAX_SEARCH_INERTIA_KG:
+            past = self._ext_s if self._reflex_s is None else self._reflex_s - self.seg_timing.s_total
+            self.status = (f"missed: contact {self.seg_expects!r} not found within {past:.2f} m past its "
+                           "segment's end, where the arm's reach ends")
+            return False
         f_meas = self.sim.measured_force()
         alpha = self.alpha.value(self.t)
         f_hat = self._control(terms, q, qd, c, f_meas, alpha)
@@ -291,6 +303,12 @@ class Trial:
             return (f"missed: contact {self.seg_expects!r} not found within {st.late_limit_m:.2f} m "
                     "past its segment's end")
         return None
+
+    def _past_end(self) -> bool:
+        """Whether the reference has gone on past the segment's end looking for its contact."""
+        if self.seg_contact_t is not None:
+            return False
+        return self._ext_s > 0.0 or (self._reflex_s is not None and self._reflex_s > self.seg_timing.s_total)
 
     def _control(self, terms, q, qd, c: "_ContactState", f_meas: np.ndarray, alpha: float) -> np.ndarray:
         """Compute and apply this step's torques (one simulator step); the force the forward

@@ -31,10 +31,15 @@ def test_a_moved_wall_is_relearned_within_three_trials(dy):
     ex.move_geom_to("wall", pos + [0.0, dy, 0.0])
     face = WALL_TIP_Y + dy
     target = ex.task.contact("wall").target_force_n
-    after = []
+    after, statuses = [], []
     for _ in range(3):
-        ex.run_trial()
+        statuses.append(ex.run_trial().status)
         after.append(_wall(ex.trials[-1]))   # belief_mean_m: the belief this trial planned with
+    # Moved 3 cm away, the wall leaves the obstacle (y <= 0.25) 2 mm short of the tool sliding
+    # along it: the search past the segment's end stops where the arm's reach ends (it used to
+    # stretch the arm into a singular pose until the simulation diverged).
+    for st in statuses:
+        assert st == "ok" or (dy > 0 and st.startswith("missed: contact 'obstacle'") and "reach ends" in st), st
     for c in after:   # met on the wall, at the moved face (the simulator agrees with the geometry)
         assert c.detected and c.surface == "wall"
         assert c.true_position_m[1] == pytest.approx(face, abs=0.004)   # + soft-contact penetration
