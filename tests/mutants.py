@@ -140,7 +140,8 @@ MUTANTS = [
            (f"{T3}::test_every_contact_is_found_in_every_trial_on_its_own_surface",
             f"{T3}::test_no_impact_exceeds_twice_its_target",
             f"{T3}::test_sticky_surfaces_slide_to_their_contacts_without_false_detections"),
-           "impact/detection forces without the existing contact's predicted friction removed"),
+           "impact/detection forces without the existing contact's predicted friction removed "
+           "(not caught: the detector's sliding baseline and lag test cover friction on their own)"),
     Mutant("no_late_extension", "cc_viz/trial.py",
            "        return timing.s_total + self._ext_s, v, a\n",
            "        return timing.s_total, 0.0, 0.0\n",

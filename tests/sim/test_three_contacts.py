@@ -167,8 +167,11 @@ def test_resume_after_trial_2_equals_the_uninterrupted_run(tmp_path, five_trials
 
 def test_sticky_surfaces_slide_to_their_contacts_without_false_detections(tmp_path):
     # Friction 0.5 on table and wall: sliding on both resists with ~5 N, above the 3 N contact
-    # threshold. The forward model's friction prediction (learned while no contact change is
-    # expected) is what keeps that from reading as the next contact later in the run.
+    # threshold. What keeps that from reading as the next contact: a detection needs the tool to
+    # lag the path (friction lets it follow), none is taken in a slide's first cm, and the force is
+    # measured against what sliding leaves (the forward model's friction prediction and the
+    # detector's baseline; either alone suffices here: without the prediction, at friction 0.5 and
+    # 0.8, the same surfaces are found and impacts differ by < 1 N).
     from cc_viz.scene import SCENES_DIR
     from cc_viz.task import task_from_dict
 
