@@ -276,10 +276,9 @@ class Trial:
         ref.force_axes, ref.force_n = c.axes, c.force
 
         terms = self.dyn.update(q, qd)
-        if self._past_end() and np.linalg.eigvalsh(terms.Lambda)[-1] > MAX_SEARCH_INERTIA_KG:
-            past = self._ext_s if self._reflex_s is None else self._reflex_s - self.seg_timing.s_total
-            self.status = (f"missed: contact {self.seg_expects!r} not found within {past:.2f} m past its "
-                           "segment's end, where the arm's reach ends")
+        if (self.seg_contact_t is None and self._past_end_m() > 0.0
+                and np.linalg.eigvalsh(terms.Lambda)[-1] > MAX_SEARCH_INERTIA_KG):
+            self.status = self._missed(self._past_end_m(), ", where the arm's reach ends")
             return False
         f_meas = self.sim.measured_force()
         alpha = self.alpha.value(self.t)
@@ -298,17 +297,20 @@ class Trial:
             missing = [n for n in self.order if not self.results[n].detected]
             return (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
                     else f"timeout after {st.timeout_s:.1f} s")
-        if self._ext_s > st.late_limit_m or (
-                self._reflex_s is not None and self._reflex_s > self.seg_timing.s_total + st.late_limit_m):
-            return (f"missed: contact {self.seg_expects!r} not found within {st.late_limit_m:.2f} m "
-                    "past its segment's end")
+        if self._past_end_m() > st.late_limit_m:
+            return self._missed(st.late_limit_m)
         return None
 
-    def _past_end(self) -> bool:
-        """Whether the reference has gone on past the segment's end looking for its contact."""
-        if self.seg_contact_t is not None:
-            return False
-        return self._ext_s > 0.0 or (self._reflex_s is not None and self._reflex_s > self.seg_timing.s_total)
+    def _past_end_m(self) -> float:
+        """How far [m] the reference has gone on past the segment's end looking for its contact
+        (the late-contact extension, or the touch reflex going on past it); <= 0 if not past."""
+        if self._reflex_s is None:
+            return self._ext_s
+        return max(self._ext_s, self._reflex_s - self.seg_timing.s_total)
+
+    def _missed(self, within_m: float, why: str = "") -> str:
+        """The status of a trial whose pending contact was not found within_m [m] past its end."""
+        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
 
     def _control(self, terms, q, qd, c: "_ContactState", f_meas: np.ndarray, alpha: float) -> np.ndarray:
         """Compute and apply this step's torques (one simulator step); the force the forward

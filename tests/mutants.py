@@ -234,8 +234,8 @@ MUTANTS = [
            ("tests/sim/test_impact_measurement.py",),
            "the press after a contact starts at detection, inside the impact window, and is measured as impact"),
     Mutant("search_past_reach", "cc_viz/trial.py",
-           "        if self._past_end() and np.linalg.eigvalsh(terms.Lambda)[-1] > MAX_SEARCH_INERTIA_KG:\n",
-           "        if False:\n",
+           "                and np.linalg.eigvalsh(terms.Lambda)[-1] > MAX_SEARCH_INERTIA_KG):\n",
+           "                and False):\n",
            ("tests/sim/test_moved_surface.py",),
            "the search past a segment's end goes on into a singular pose"),
 ]

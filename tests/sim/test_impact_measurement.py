@@ -9,8 +9,10 @@ the press force could be learned.
 import numpy as np
 import pytest
 
+from cc_viz.detection import IMPACT_MEDIAN_N
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task, task_from_dict
+from cc_viz.trial_config import trial_settings
 
 
 def approach_pressing(press_n: float):
@@ -38,7 +40,8 @@ def test_the_press_starts_when_the_impact_window_ends(trials):
     for press, r in trials.items():
         c, s = r.contacts[0], r.series
         t, fz = s["t"], -s["force"][:, 2]
-        window_end = c.touch_time_s + 0.08 + 0.010   # impact_window_s and the long median's lag
+        # impact_window_s, and the lag of the impact peak's running median
+        window_end = c.touch_time_s + trial_settings(approach_pressing(press)).impact_window_s + IMPACT_MEDIAN_N // 2 * 0.001
         same = t <= window_end
         np.testing.assert_array_equal(fz[same], -trials[2.0].series["force"][: same.sum(), 2])
         # The press did come: 0.35-0.55 s after detection the tool presses with the segment's force.

@@ -128,6 +128,18 @@ def test_a_trial_that_never_meets_its_contact_times_out():
     assert not rec.contacts[0].detected
 
 
+def test_a_contact_not_found_within_the_late_limit_is_missed():
+    """P ends 18.5 cm above the table, believed to be there: the search goes on down at the
+    approach velocity for late_limit_m (15 cm) and stops, 3.5 cm short of the table."""
+    d = load_task("zigzag").to_dict()
+    d["segment"] = [{"position_m": [0.45, 0, 0.2], "duration_s": 1.0, "contact": "table"}]
+    d["contact"][0]["guess_m"] = [0.45, 0.0, 0.2]
+    rec = Experiment(task_from_dict(d, "short")).run(1)[0]
+    assert rec.status == "missed: contact 'table' not found within 0.15 m past its segment's end", rec.status
+    assert not rec.contacts[0].detected
+    assert 0.2 - 0.15 - 0.005 < rec.series["p"][-1][2] < 0.2 - 0.15 + 0.005   # the search's end
+
+
 @pytest.mark.parametrize("guess_z, entered", [(-0.04, False), (0.09, True)])
 def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_them(guess_z, entered):
     # (P here runs on to z = -0.09, so the guess below the table is not past P's end: a contact
