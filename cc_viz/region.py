@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy import linalg, stats
+from scipy import linalg, special
 
 from cc_viz import rotations
 from cc_viz.checks import finite_array, finite_float, symmetric_pd
@@ -80,7 +80,9 @@ def confidence_to_lambda(confidence: float) -> float:
         raise ValueError(f"confidence must be a number strictly in (0, 1), got {confidence!r}") from exc
     if not (0.0 < c < 1.0):  # also rejects NaN
         raise ValueError(f"confidence must be strictly in (0, 1), got {confidence!r}")
-    return float(stats.chi2.ppf(c, DIM))
+    # chi2.ppf(c, DIM) as scipy.stats computes it (the same number), without importing
+    # scipy.stats: ~0.3 s of every process's start (the app, each sweep worker).
+    return float(2.0 * special.gammaincinv(DIM / 2.0, c))
 
 
 def _belief(belief: Any) -> Belief:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import stats  # the reference cc_viz does not import (its start-up time)
 
 from cc_viz.prediction import (
     Belief,
@@ -212,6 +213,11 @@ def test_belief_is_immutable_and_validated():
 
 
 # ----------------------------------------------------------------------------- region
+@given(st.floats(1e-6, 1.0 - 1e-9))
+def test_lambda_is_the_chi2_quantile_with_three_degrees_of_freedom(c):
+    assert confidence_to_lambda(c) == float(stats.chi2.ppf(c, 3))
+
+
 def test_lambda_values():
     assert confidence_to_lambda(0.95) == pytest.approx(7.8147, abs=1e-4)
     assert confidence_to_lambda(0.5) == pytest.approx(2.3660, abs=1e-4)
