@@ -9,8 +9,9 @@
 2. Bare physics: ``mj_step`` alone on the same model for the same number of steps, replaying the
    states (qpos, qvel, ctrl, warm start) one instrumented trial went through, so it meets the same
    contacts; only the ``mj_step`` calls are timed.
-3. Their ratio, and the controller step (``ArmDynamics.update`` plus every
-   ``TaskSpaceController.compute`` of one control step) median and p99 from the instrumented trial.
+3. Their ratio, and the controller step (``BlendedLaw.step``: the arm's dynamics, the forward
+   model's step, both control laws and their blend, one compiled call a control step) median and
+   p99 from the instrumented trial.
 4. Peak RSS after the first run, and RSS growth over ``--trials-for-growth`` more trials (0 skips).
    The Experiment keeps every TrialRecord with its time series, so part of the growth is by design;
    the size of those series is printed beside it.
@@ -136,20 +137,14 @@ def instrumented_trial(ex: Experiment) -> tuple[np.ndarray, dict[str, np.ndarray
     """
     steps_us: list[float] = []
     states: dict[str, list] = {"qpos": [], "qvel": [], "ctrl": [], "warm": []}
-    dyn, sim, data = ex.dyn, ex.sim, ex.sim.data
-    update, compute, step = dyn.update, controller_mod.TaskSpaceController.compute, sim.step
+    sim, data = ex.sim, ex.sim.data
+    law_step, step = controller_mod.BlendedLaw.step, sim.step
 
-    def timed_update(q, qd):
+    def timed_law(self, *args, **kwargs):
         t0 = time.perf_counter()
-        terms = update(q, qd)
-        steps_us.append((time.perf_counter() - t0) * 1e6)  # a new control step starts here
-        return terms
-
-    def timed_compute(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        u = compute(self, *args, **kwargs)
-        steps_us[-1] += (time.perf_counter() - t0) * 1e6
-        return u
+        saturated = law_step(self, *args, **kwargs)
+        steps_us.append((time.perf_counter() - t0) * 1e6)
+        return saturated
 
     def recording_step(torque):
         for key, arr in (("qpos", data.qpos), ("qvel", data.qvel), ("warm", data.qacc_warmstart)):
@@ -157,13 +152,13 @@ def instrumented_trial(ex: Experiment) -> tuple[np.ndarray, dict[str, np.ndarray
         step(torque)
         states["ctrl"].append(data.ctrl.copy())
 
-    dyn.update, sim.step = timed_update, recording_step
-    controller_mod.TaskSpaceController.compute = timed_compute
+    sim.step = recording_step
+    controller_mod.BlendedLaw.step = timed_law
     try:
         ex.new_trial().run()
     finally:
-        del dyn.update, sim.step  # back to the class methods
-        controller_mod.TaskSpaceController.compute = compute
+        del sim.step  # back to the class method
+        controller_mod.BlendedLaw.step = law_step
     return np.array(steps_us), {k: np.array(v) for k, v in states.items()}
 
 
@@ -455,7 +450,7 @@ def main() -> None:
     print(f"  closed loop, headless         RTF {closed_rtf:8.1f}   {res['closed_loop_step_us']:7.1f} us/step")
     print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics "
           f"(fraction of bare: {res['fraction_of_bare']:.3f}, target >= 0.25)")
-    print(f"  controller step (dynamics + control law): median {res['controller_us_median']:.1f} us, "
+    print(f"  controller step (dynamics, forward model, both laws): median {res['controller_us_median']:.1f} us, "
           f"p99 {res['controller_us_p99']:.1f} us ({len(ctrl_us)} steps), "
           f"{res['controller_us_median'] / res['mj_step_us']:.2f}x a bare mj_step (target <= 2)")
     print(f"  peak RSS after {args.trials} trials: {rss_peak:.1f} MB")

@@ -224,6 +224,69 @@ def _flat_terms(terms: Terms) -> np.ndarray:
     return flat
 
 
+class BlendedLaw:
+    """A trial's control step as one compiled call (``kernels.control_step``): the arm's terms
+    (``ArmDynamics.update``), the forward model's step and feed-forward (``ForwardModel.step``,
+    ``feed_forward``), the default and the transition law (``TaskSpaceController.compute``, each
+    only where its weight is not zero), blended by alpha (Eq. 6) and clipped (``blend``,
+    ``clip_torque``). The same arithmetic in the same order as those, one after another (tests
+    hold it to their references), without their ~15 calls' overhead. The controllers' force
+    integrals become views of this law's buffer (their state, kept in one place).
+
+    Args:
+        dyn: the arm's dynamics (the terms are written into its buffers: ``terms`` after a step).
+        default, transition: the two controllers (their gains and posture are read once, here).
+        saturated_at: (7,) |torque| [Nm] at or above which a joint counts as saturated.
+    """
+
+    def __init__(self, dyn, default: TaskSpaceController, transition: TaskSpaceController,
+                 saturated_at: np.ndarray):
+        self.min_eig = float(dyn.min_eig)
+        self._chain, self._terms_flat, self.terms = dyn.buffers()
+        n = self.terms.M.shape[0]
+        self._buf = np.zeros(kernels.law_length(n))
+        (self._R, self._dir, self._axes, self._force, self._motion, frame, p1, p2, posture1, posture2, i1, i2,
+         self.v_d, self.a_d, self.h_ff, self.f_hat, _, saturated) = kernels.law_views(self._buf, n)
+        frame[...] = np.eye(3)
+        for ctl, params, posture, integral in ((default, p1, posture1, i1), (transition, p2, posture2, i2)):
+            params[...] = ctl._pack_params(ctl.impedance, ctl.force_gains, ctl.posture_stiffness,
+                                           ctl.posture_damping)
+            posture[...] = ctl.posture
+            integral[...] = ctl.force_integral
+            ctl.force_integral = integral
+        saturated[...] = saturated_at
+        self.u = np.zeros(n)  # this step's torques (overwritten by the next step)
+        self._no_fm = (np.zeros((3, 1)), np.zeros((1, 1)), 1.0, np.zeros(6), False)  # typed as a model's
+
+    def set_target(self, rotation: np.ndarray, direction: np.ndarray, force_axes: np.ndarray,
+                   force_n: np.ndarray) -> None:
+        """What holds for a segment and the contacts made: the orientation, the unit direction
+        the path moves along, the force-controlled axes (bool (3,)) and their forces [N]."""
+        self._R[...] = rotation
+        self._dir[...] = direction
+        self._axes[...] = force_axes
+        self._motion[...] = ~np.asarray(force_axes, bool)
+        self._force[...] = force_n
+
+    def step(self, q: np.ndarray, qd: np.ndarray, p_d: np.ndarray, v_path: float, a_path: float,
+             f_meas: np.ndarray, alpha: float, dt: float, fm: tuple | None = None, learn: bool = False,
+             in_contact: bool = False) -> bool:
+        """This step's torques into ``u``; True if one is saturated.
+
+        Args:
+            p_d: target position [m]; v_path, a_path: path speed [m/s] and acceleration
+                [m/s^2] along the target's direction.
+            f_meas: (3,) measured external force [N]; alpha: the transition law's weight.
+            fm: ``ForwardModel.begin_step``'s tuple (None: no forward model, as the baselines).
+            learn: whether the forward model learns this step; in_contact: whether earlier
+                contacts are held (their predicted force is cancelled along the motion axes).
+        """
+        W, P, forgetting, adapt, trusted = self._no_fm if fm is None else fm
+        return kernels.control_step(self._chain, self.min_eig, q, qd, self._terms_flat, self._buf, p_d,
+                                    float(v_path), float(a_path), f_meas, float(alpha), float(dt), W, P, forgetting,
+                                    adapt, fm is not None, bool(learn), bool(trusted), bool(in_contact), self.u)
+
+
 def clip_torque(u: np.ndarray) -> np.ndarray:
     """Torques clipped to the Panda's limits [Nm]; non-finite values become zero (fail safe)."""
     out = np.empty(7)
@@ -251,7 +314,8 @@ class Activation:
         self.a0, self.a1, self.t0, self.T = 0.0, 0.0, 0.0, 1.0
 
     def value(self, t: float) -> float:
-        u = blend_alpha(t - self.t0, self.T, True)
+        T = self.T  # blend_alpha(t - t0, T, True), written out: this runs every step
+        u = min(max((t - self.t0) / T, 0.0), 1.0) if T > 0 else 1.0
         return self.a0 + (self.a1 - self.a0) * u
 
     def ramp(self, t: float, target: float, duration: float) -> None:

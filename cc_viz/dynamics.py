@@ -97,6 +97,13 @@ class ArmDynamics:
         self._terms = Terms(*kernels.terms_views(self._flat, nv))
         self._terms.flat = self._flat
 
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, Terms]:
+        """(chain parameters, flat terms buffer, the Terms viewing it): for a compiled step that
+        computes the terms itself (``kernels.control_step``); ``update`` writes the same arrays."""
+        if self._flat is None:
+            self._make_buffers()
+        return self._chain, self._flat, self._terms
+
     def update(self, q: np.ndarray, qd: np.ndarray) -> Terms:
         """All terms at joint angles q [rad] and velocities qd [rad/s], both (7,).
 

@@ -94,8 +94,26 @@ class ForwardModel:
     def __init__(self, config: AdaptationConfig = AdaptationConfig()):
         self.config = config
         self.models: dict[str, WrenchModel] = {}
-        self.filtered_error_n = 0.0
-        self.stiffness_scale = 1.0
+        # The filtered error and the stiffness scale with the constants that update them, as the
+        # one array ``kernels.fm_step`` takes (the properties below read and write it).
+        self.adapt = np.array([0.0, 1.0, config.time_constant_s, config.error_low_n, config.error_high_n,
+                               config.max_scale])
+
+    @property
+    def filtered_error_n(self) -> float:
+        return float(self.adapt[0])
+
+    @filtered_error_n.setter
+    def filtered_error_n(self, value: float) -> None:
+        self.adapt[0] = value
+
+    @property
+    def stiffness_scale(self) -> float:
+        return float(self.adapt[1])
+
+    @stiffness_scale.setter
+    def stiffness_scale(self, value: float) -> None:
+        self.adapt[1] = value
 
     def to_dict(self) -> dict:
         """Full state as plain lists (JSON; floats round-trip exactly)."""
@@ -131,22 +149,22 @@ class ForwardModel:
              dt: float, learn: bool = True) -> np.ndarray:
         """Predict, learn (if allowed), adapt the stiffness scale; returns the prediction (3,) [N].
 
-        Features, prediction and the RLS step are one compiled call (``kernels.rls_step``, the
-        same arithmetic as ``features``, ``predict`` and ``update``) that updates W and P in place.
+        Features, prediction, the RLS step and the adaptation are one compiled call
+        (``kernels.fm_step``; its RLS part is the arithmetic of ``features``, ``predict`` and
+        ``update``) that updates W, P and ``adapt`` in place.
         """
-        m = self.models.get(mode) or self.model(mode)
         f_hat = np.empty(3)
-        err = kernels.rls_step(m.W, m.P, float(m.forgetting), velocity, float(normal_force_n), f_measured,
-                               bool(learn), f_hat)
+        kernels.fm_step(*self.begin_step(mode, learn), velocity, float(normal_force_n), f_measured, bool(learn),
+                        float(dt), f_hat)
+        return f_hat
+
+    def begin_step(self, mode: str, learn: bool) -> tuple:
+        """Count this step's update of the mode (if learn); ``kernels.fm_step``'s first arguments
+        and whether the mode is trusted: (W, P, forgetting, adapt, trusted)."""
+        m = self.models.get(mode) or self.model(mode)
         if learn:
             m.n_updates += 1
-        c = self.config
-        a = min(dt / c.time_constant_s, 1.0)
-        self.filtered_error_n += a * (err - self.filtered_error_n)
-        ramp = min(max((self.filtered_error_n - c.error_low_n) / (c.error_high_n - c.error_low_n), 0.0), 1.0)
-        target = 1.0 + (c.max_scale - 1.0) * ramp
-        self.stiffness_scale += a * (target - self.stiffness_scale)
-        return f_hat if m.n_updates >= c.min_updates else np.zeros(3)
+        return m.W, m.P, float(m.forgetting), self.adapt, m.n_updates >= self.config.min_updates
 
     def feed_forward(self, f_hat: np.ndarray, motion_axes: np.ndarray) -> np.ndarray:
         """h_ff (6,): cancel the predicted external force along the motion axes (bool (3,))."""

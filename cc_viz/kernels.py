@@ -533,14 +533,9 @@ def osc_torque(terms, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_e
     """``TaskSpaceController.compute`` (see there for the law and the arguments); writes u (7,)
     and updates force_integral (3,) in place. terms: the flat buffer of ``terms_views``; params:
     the controller's constants, see ``control_params``."""
-    n = q.shape[0]
-    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
-    k = params[:6].copy()
-    if stiffness_scale != 1.0:
-        k[:3] *= stiffness_scale
-    _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
-                f_ext, k, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
-                params[13:13 + n], params[13 + n:13 + 2 * n], u)
+    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, q.shape[0])
+    _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                f_ext, h_ff, params, stiffness_scale, dt, posture, force_integral, u)
 
 
 def control_params(stiffness, damping_ratio, gains, posture_k, posture_d, tau_low, tau_high):
@@ -600,6 +595,114 @@ def clip(tau, low, high, out):
         out[i] = 0.0 if not math.isfinite(x) else min(max(x, low[i]), high[i])
 
 
+# ---------------------------------------------------------------------- one whole control step
+def law_length(n):
+    """Length of the flat buffer ``law_views`` carves (n joints)."""
+    return sum(_padded(s) for s in (9, 3, 3, 3, 3, 9, 13 + 2 * n, 13 + 2 * n, n, n, 3, 3, 6, 6, 6, 3, n, n))
+
+
+@njit(cache=True)
+def _law(buf, n):
+    R_d, at = _carve(buf, 0, (3, 3))        # target orientation (the segment's)
+    direction, at = _carve(buf, at, (3,))   # the segment's unit direction: v_d = direction v_path
+    force_axes, at = _carve(buf, at, (3,))  # 1.0 on force-controlled world axes
+    force_n, at = _carve(buf, at, (3,))     # force to apply along them [N]
+    motion_axes, at = _carve(buf, at, (3,))  # 1.0 on the others
+    frame, at = _carve(buf, at, (3, 3))
+    params1, at = _carve(buf, at, (13 + 2 * n,))  # the default law's (control_params)
+    params2, at = _carve(buf, at, (13 + 2 * n,))  # the transition law's
+    posture1, at = _carve(buf, at, (n,))
+    posture2, at = _carve(buf, at, (n,))
+    integral1, at = _carve(buf, at, (3,))   # their force integrals (state)
+    integral2, at = _carve(buf, at, (3,))
+    v_d, at = _carve(buf, at, (6,))         # outputs: the reference twist and acceleration,
+    a_d, at = _carve(buf, at, (6,))
+    h_ff, at = _carve(buf, at, (6,))        # the feed-forward wrench,
+    f_hat, at = _carve(buf, at, (3,))       # the forward model's prediction (zero if none),
+    u2, at = _carve(buf, at, (n,))          # scratch: the transition law's torques
+    saturated, at = _carve(buf, at, (n,))   # |u| at or above these [Nm] counts as saturated
+    if at != buf.shape[0]:
+        raise ValueError("law buffer: wrong length (see law_length)")
+    return (R_d, direction, force_axes, force_n, motion_axes, frame, params1, params2, posture1, posture2,
+            integral1, integral2, v_d, a_d, h_ff, f_hat, u2, saturated)
+
+
+def law_views(buf, n):
+    """The arrays ``control_step`` reads and writes besides its arguments, in the order of
+    ``_law`` (R_d, direction, force_axes, force_n, motion_axes, frame, params1, params2, posture1,
+    posture2, integral1, integral2, v_d, a_d, h_ff, f_hat, u2, saturated), as views of one flat
+    buffer of ``law_length(n)``."""
+    return _owned(buf, _law(buf, n))
+
+
+@njit(cache=True)
+def control_step(chain, min_eig, q, qd, terms, law, p_d, v_path, a_path, f_meas, alpha, dt,
+                 W, P, forgetting, adapt, use_fm, learn, trusted, in_contact, u):
+    """One control step's numbers in one call (``controller.BlendedLaw.step``): the arm's terms
+    at (q, qd) into ``terms`` (``arm_terms``); the forward model's step (``fm_step``, if use_fm)
+    on the measured force f_meas, its prediction cancelled along the motion axes while in
+    contact (h_ff) and its stiffness scale on the default law; the default law (``osc_torque``,
+    if alpha < 1) and the transition law (if alpha > 0) towards p_d, moving along the segment
+    at v_path [m/s] and a_path [m/s^2]; blended (Eq. 6) and clipped into u. Everything else in
+    the layout of ``law_views``. Returns True if a torque is saturated."""
+    n = q.shape[0]
+    (R_d, direction, force_axes, force_n, motion_axes, frame, params1, params2, posture1, posture2,
+     integral1, integral2, v_d, a_d, h_ff, f_hat, u2, sat) = _law(law, n)
+    p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
+    if not _arm_terms(*_chain(chain, n), min_eig, q, qd, p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar,
+                      Gamma, eta, xd):
+        for a in (M.ravel(), Minv.ravel(), C.ravel(), g, h, Lambda.ravel(), Jbar.ravel(), Gamma.ravel(),
+                  eta, xd):
+            a[:] = np.nan  # as ArmDynamics.update: NaN terms, which the law turns into zero torque
+    for i in range(3):
+        v_d[i] = direction[i] * v_path
+        a_d[i] = direction[i] * a_path
+    scale = 1.0
+    if use_fm:
+        normal = 0.0  # |force| summed over the force axes
+        for i in range(3):
+            if force_axes[i] != 0.0:
+                normal += abs(f_meas[i])
+        fm_step(W, P, forgetting, adapt, trusted, xd[:3], normal, f_meas, learn, dt, f_hat)
+        scale = adapt[1]
+        for i in range(3):
+            h_ff[i] = -f_hat[i] if (in_contact and motion_axes[i] != 0.0) else (-0.0 if in_contact else 0.0)
+    else:
+        f_hat[:] = 0.0
+        h_ff[:3] = 0.0
+    if alpha < 1.0:
+        _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                    f_meas, h_ff, params1, scale, dt, posture1, integral1, u)
+    if alpha > 0.0:
+        _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                    f_meas, h_ff, params2, 1.0, dt, posture2, integral2, u2)
+        if alpha == 1.0:
+            u[:] = u2
+        else:
+            a = min(max(alpha, 0.0), 1.0)
+            for i in range(n):
+                u[i] = (1.0 - a) * u[i] + a * u2[i]
+            clip(u, params1[13:13 + n], params1[13 + n:13 + 2 * n], u)
+    saturated = False
+    for i in range(n):
+        if abs(u[i]) >= sat[i]:
+            saturated = True
+    return saturated
+
+
+@njit(cache=True)
+def _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                f_ext, h_ff, params, stiffness_scale, dt, posture, force_integral, u):
+    """``osc_torque`` on carved terms and one controller's params."""
+    n = q.shape[0]
+    k = params[:6].copy()
+    if stiffness_scale != 1.0:
+        k[:3] *= stiffness_scale
+    _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
+                f_ext, k, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
+                params[13:13 + n], params[13 + n:13 + 2 * n], u)
+
+
 # ---------------------------------------------------------------------- forward model
 @njit(cache=True)
 def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_hat):
@@ -636,3 +739,19 @@ def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_ha
             for j in range(n):
                 P[i, j] = 0.5 * (A[i, j] + A[j, i])
     return math.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
+
+
+@njit(cache=True)
+def fm_step(W, P, forgetting, adapt, trusted, velocity, normal_force_n, f_measured, learn, dt, f_hat):
+    """``ForwardModel.step``'s arithmetic: ``rls_step``, then the filtered prediction error and
+    the stiffness scale it sets. adapt = [filtered error [N], stiffness scale, time constant [s],
+    error low [N], error high [N], max scale], the first two updated in place; f_hat: the
+    prediction before the update, zero unless the mode is trusted (enough updates)."""
+    err = rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_hat)
+    a = min(dt / adapt[2], 1.0)
+    adapt[0] += a * (err - adapt[0])
+    ramp = min(max((adapt[0] - adapt[3]) / (adapt[4] - adapt[3]), 0.0), 1.0)
+    target = 1.0 + (adapt[5] - 1.0) * ramp
+    adapt[1] += a * (target - adapt[1])
+    if not trusted:
+        f_hat[:] = 0.0

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz import detection, plan, policies, prediction, retiming, robot
-from cc_viz.controller import Activation, Reference, TaskSpaceController, blend, clip_torque
+from cc_viz.controller import Activation, BlendedLaw, TaskSpaceController
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
@@ -65,8 +65,6 @@ REFLEX_S = 0.01
 REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
-_SATURATED = SATURATED.tolist()
-_ZERO3 = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -107,6 +105,7 @@ class Trial:
         posture = sim.joint_state()[0] if posture is None else posture
         self.ctl_default = TaskSpaceController(settings.impedance, posture=posture)
         self.ctl_transition = TaskSpaceController(settings.transition_impedance, posture=posture)
+        self.law = BlendedLaw(dyn, self.ctl_default, self.ctl_transition, SATURATED)
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
@@ -143,8 +142,6 @@ class Trial:
         self._reflex_touch_s = float("nan")   # the first touch that started it [s]
         self._s = 0.0                         # the reference's path position this step [m]
         self._cstate: _ContactState | None = None
-        self._ref = Reference(position=self.p_target, rotation=self.R_target)  # updated in place each step
-        self._ref_v, self._ref_a = self._ref.velocity[:3], self._ref.acceleration[:3]
         self._start_segment(0)
 
     # ------------------------------------------------------------------ planning
@@ -268,21 +265,14 @@ class Trial:
             self._apply_press()
         p_ref, v_path, a_path = self._reference()
         c = self._contact_state()
-        ref = self._ref
-        ref.position = p_ref
-        ref.rotation = self.seg_R
-        np.multiply(self.seg_dir, v_path, out=self._ref_v)  # into ref's arrays: no temporaries
-        np.multiply(self.seg_dir, a_path, out=self._ref_a)
-        ref.force_axes, ref.force_n = c.axes, c.force
-
-        terms = self.dyn.update(q, qd)
         if (self.seg_contact_t is None and self._past_end_m() > 0.0
-                and np.linalg.eigvalsh(terms.Lambda)[-1] > MAX_SEARCH_INERTIA_KG):
+                and np.linalg.eigvalsh(self.dyn.update(q, qd).Lambda)[-1] > MAX_SEARCH_INERTIA_KG):
             self.status = self._missed(self._past_end_m(), ", where the arm's reach ends")
             return False
         f_meas = self.sim.measured_force()
         alpha = self.alpha.value(self.t)
-        f_hat = self._control(terms, q, qd, c, f_meas, alpha)
+        f_hat = self._control(q, qd, p_ref, v_path, a_path, c, f_meas, alpha)
+        terms = self.law.terms  # this step's, computed by the law
         self._detect(terms, c, f_meas, f_hat, v_path, alpha)
         self._advance_segment()
         self._record(terms, p_ref, v_path, alpha, q)
@@ -312,37 +302,22 @@ class Trial:
         """The status of a trial whose pending contact was not found within_m [m] past its end."""
         return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
 
-    def _control(self, terms, q, qd, c: "_ContactState", f_meas: np.ndarray, alpha: float) -> np.ndarray:
+    def _control(self, q, qd, p_ref: np.ndarray, v_path: float, a_path: float, c: "_ContactState",
+                 f_meas: np.ndarray, alpha: float) -> np.ndarray:
         """Compute and apply this step's torques (one simulator step); the force the forward
         model predicts for the existing contacts (f_hat)."""
-        sim, ref = self.sim, self._ref
         # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
         # tool may be pushing on the very surface it is looking for, and the model would absorb it.
         # The forward model is the framework's (Sec. 5): the baselines are plain impedance control.
+        fm = learn = None
         if self._uses_fm:
             learn = self.seg_contact_t is None and alpha == 0.0
-            normal = 0.0  # |force| summed over the force axes, in numpy's order
-            for i in c.axis_index:
-                normal += abs(f_meas[i])
-            f_hat = self.fm.step(c.mode, terms.xd[:3], float(normal), f_meas, self._dt, learn)
-            h_ff = self.fm.feed_forward(f_hat, c.motion_axes) if c.in_contact else None
-        else:
-            f_hat, h_ff = _ZERO3, None
-        if alpha < 1.0:
-            u1 = self.ctl_default.compute(terms, q, qd, ref, f_meas, self._dt, h_ff=h_ff,
-                                          stiffness_scale=self.fm.stiffness_scale if self._uses_fm else 1.0)
-        if alpha > 0.0:
-            u2 = self.ctl_transition.compute(terms, q, qd, ref, f_meas, self._dt, h_ff=h_ff)
-        u = u1 if alpha == 0.0 else u2 if alpha == 1.0 else clip_torque(blend(u1, u2, alpha))
-        saturated = False
-        for x, limit in zip(u.tolist(), _SATURATED):  # 7 floats: cheaper than three numpy calls
-            if abs(x) >= limit:
-                saturated = True
-                break
+            fm = self.fm.begin_step(c.mode, learn)
+        saturated = self.law.step(q, qd, p_ref, v_path, a_path, f_meas, alpha, self._dt, fm, learn, c.in_contact)
         self._saturated_steps = self._saturated_steps + 1 if saturated else 0
-        sim.step(u)
+        self.sim.step(self.law.u)
         self.t += self._dt
-        return f_hat
+        return self.law.f_hat
 
     def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float,
                 alpha: float) -> None:
@@ -396,6 +371,7 @@ class Trial:
                 in_contact=bool(self.contact_axes.any()),
                 force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
                 mode="+".join(sorted(self._surfaces_in_contact())) or "free")
+            self.law.set_target(self.seg_R, self.seg_dir, self._cstate.axes, self._cstate.force)
         return self._cstate
 
     def _fault(self, q: np.ndarray, qd: np.ndarray) -> str | None:
@@ -506,13 +482,12 @@ class Trial:
 
 def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     """Load the compiled kernels one control step calls (the first time after an install or an
-    edit of ``kernels``: compile them, ~20 s), with the argument types a trial passes, so that a
+    edit of ``kernels``: compile them, ~30 s), with the argument types a trial passes, so that a
     trial does not stall at its first step. Touches no state a trial reads (no noise drawn, fresh
-    controller and forward model)."""
+    controllers and forward model; the dynamics' terms are overwritten by every step)."""
     q, qd = sim.joint_state()
-    terms = dyn.update(q, qd)
-    ref = Reference(position=terms.p.copy(), rotation=terms.R.copy())
-    f, fm = np.zeros(3), ForwardModel()
-    h_ff = fm.feed_forward(fm.step("free", terms.xd[:3], 0.0, f, sim.dt), np.ones(3, bool))
-    u = TaskSpaceController(posture=q).compute(terms, q, qd, ref, f, sim.dt, h_ff=h_ff)
-    clip_torque(blend(u, u, 0.5))
+    terms = dyn.update(q, qd)  # the search past a segment's end checks the arm's inertia with it
+    law = BlendedLaw(dyn, TaskSpaceController(posture=q), TaskSpaceController(posture=q), SATURATED)
+    law.set_target(terms.R.copy(), np.array([1.0, 0.0, 0.0]), np.zeros(3, bool), np.zeros(3))
+    for fm in (ForwardModel().begin_step("free", True), None):
+        law.step(q, qd, terms.p.copy(), 0.0, 0.0, np.zeros(3), 0.5, sim.dt, fm, fm is not None, False)

@@ -88,11 +88,14 @@ def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
         # From now on the controllers ask for twice the limits, alternating in sign every step:
         # saturated throughout, yet the arm barely moves (so it is not a speed fault).
         sign = [1.0]
+        law_step = trial.law.step
 
         def flip(*a, **k):
             sign[0] = -sign[0]
-            return 2 * sign[0] * trial_mod.robot.TORQUE_LIMITS_NM
-        trial.ctl_default.compute = trial.ctl_transition.compute = flip
+            law_step(*a, **k)
+            trial.law.u[:] = 2 * sign[0] * trial_mod.robot.TORQUE_LIMITS_NM
+            return True  # saturated, as the law reports it
+        trial.law.step = flip
     rec = _run_with(ex, saturate, at_s=0.5)
     assert rec.status == "aborted: torques saturated for 50 ms"
     assert 0.549 <= rec.completion_time_s <= 0.56
@@ -104,7 +107,7 @@ def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, m
     before = _state(ex)
     calls = {"n": 0}
     import cc_viz.controller as controller_mod
-    original = controller_mod.TaskSpaceController.compute
+    original = controller_mod.BlendedLaw.step
 
     def failing(self, *args, **kwargs):
         calls["n"] += 1
@@ -112,10 +115,10 @@ def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, m
             raise RuntimeError("forced controller failure")
         return original(self, *args, **kwargs)
 
-    monkeypatch.setattr(controller_mod.TaskSpaceController, "compute", failing)
+    monkeypatch.setattr(controller_mod.BlendedLaw, "step", failing)
     rec = ex.run_trial()
     assert rec.status == "error: RuntimeError: forced controller failure"
     assert "forced controller failure" in caplog.text  # logged with its traceback
     assert _state(ex) == before
-    monkeypatch.setattr(controller_mod.TaskSpaceController, "compute", original)
+    monkeypatch.setattr(controller_mod.BlendedLaw, "step", original)
     assert ex.run_trial().status == "ok"

@@ -265,15 +265,17 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
 
 
 _WARM_CHECK = """
+from numba.core.registry import CPUDispatcher
 from cc_viz import kernels, trial
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
-names = ("arm_terms", "osc_torque", "rls_step", "clip")
 ex = Experiment(load_task("approach"))
 trial.warm_up(ex.sim, ex.dyn)
-before = [len(getattr(kernels, n).signatures) for n in names]
+dispatchers = {n: f for n, f in vars(kernels).items() if isinstance(f, CPUDispatcher)}
+before = {n: len(f.signatures) for n, f in dispatchers.items()}
 ex.run_trial()
-print(before, [len(getattr(kernels, n).signatures) for n in names])
+print(before["control_step"], before["arm_terms"], {n: len(f.signatures) - before[n] for n, f in dispatchers.items()
+                                                     if len(f.signatures) != before[n]})
 """
 
 
@@ -283,4 +285,4 @@ def test_warm_up_loads_every_kernel_a_trial_calls_with_its_types():
     out = subprocess.run([sys.executable, "-c", _WARM_CHECK], capture_output=True, text=True, timeout=300,
                          cwd=pathlib.Path(__file__).resolve().parents[2])
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split("\n")[0] == "[1, 1, 1, 1] [1, 1, 1, 1]"
+    assert out.stdout.split("\n")[0] == "1 1 {}"  # the step and the reach check loaded; none added

@@ -262,23 +262,40 @@ def test_detection_waits_out_the_debounce():
 
 
 def test_the_forward_models_stiffness_scale_reaches_the_control_law(monkeypatch):
-    # Variable impedance: the default law is given the forward model's current stiffness scale.
-    seen = []  # (scale passed to the default law, the forward model's scale at that step)
-    real = controller_mod.TaskSpaceController.compute
+    # Variable impedance: the default law runs with the forward model's current stiffness scale.
+    # Where the scale is up, the applied torque is the default law's at that scale, not at 1.
+    from cc_viz.controller import Reference, TaskSpaceController
+    seen = []  # (the scale, |u - law at the scale|, |u - law at scale 1|) on default-only steps
+    real = controller_mod.BlendedLaw.step
     trial = None
 
-    def spy(self, *args, stiffness_scale=1.0, **kwargs):
-        if self is trial.ctl_default:
-            seen.append((stiffness_scale, trial.fm.stiffness_scale))
-        return real(self, *args, stiffness_scale=stiffness_scale, **kwargs)
+    def spy(self, q, qd, p_d, v_path, a_path, f_meas, alpha, dt, fm=None, learn=False, in_contact=False):
+        integral = trial.ctl_default.force_integral.copy()
+        saturated = real(self, q, qd, p_d, v_path, a_path, f_meas, alpha, dt, fm, learn, in_contact)
+        scale = trial.fm.stiffness_scale
+        if alpha == 0.0 and (scale > 1.05 or len(seen) % 50 == 0):
+            ref = Reference(position=np.array(p_d), rotation=self._R.copy(),
+                            velocity=np.r_[self._dir * v_path, np.zeros(3)],
+                            acceleration=np.r_[self._dir * a_path, np.zeros(3)],
+                            force_axes=self._axes.astype(bool), force_n=self._force.copy())
+            d = []
+            for k in (scale, 1.0):
+                ctl = TaskSpaceController(trial.ctl_default.impedance, posture=trial.ctl_default.posture)
+                ctl.force_integral = integral.copy()
+                h_ff = self.h_ff.copy() if in_contact else None
+                d.append(np.abs(self.u - ctl.compute(self.terms, q, qd, ref, f_meas, dt, h_ff=h_ff,
+                                                     stiffness_scale=k)).max())
+            seen.append((scale, *d))
+        return saturated
 
-    monkeypatch.setattr(controller_mod.TaskSpaceController, "compute", spy)
+    monkeypatch.setattr(controller_mod.BlendedLaw, "step", spy)
     trial = Experiment(load_task("approach")).new_trial()
     trial.run()
-    passed, model = np.array(seen).T
-    assert len(passed) > 1000
-    np.testing.assert_array_equal(passed, model)
-    assert model.max() > 1.05, "the impact's prediction error must stiffen the default controller"
+    scale, at_scale, at_one = np.array(seen).T
+    assert len(seen) > 100
+    assert at_scale.max() <= 1e-9
+    assert scale.max() > 1.05, "the impact's prediction error must stiffen the default controller"
+    assert np.all(at_one[scale > 1.05] > 1e-6)
 
 
 def test_impact_pairs_record_the_velocity_each_trial_used():
