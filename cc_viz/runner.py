@@ -206,35 +206,35 @@ def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[
 
 def start_ray(address: str, jobs: int | None = None) -> bool:
     """Start ("local": a local instance with ``jobs`` CPUs, None: every core) or join (a cluster's
-    address) Ray, unless it is running already; True if this call started it."""
+    address) Ray, unless it is running already; True if this call started it.
+
+    A local instance's workers get their environment (one BLAS thread each, this very cc_viz
+    first on the path: a checkout run from its root need not be the installed one) by inheriting
+    it from the processes ``ray.init`` starts, not from a runtime environment: Ray starts a
+    worker for a runtime environment only when its first task arrives (~1 s of a sweep's time),
+    while plain workers are started with the instance. A cluster's nodes have their own install;
+    they get the thread limits as a runtime environment."""
     import ray
 
     if ray.is_initialized():
         return False
     if address == "local":
-        ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False,
-                 runtime_env=ray_runtime_env(local=True), log_to_driver=False)
+        here = str(pathlib.Path(__file__).resolve().parents[1])
+        path = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
+        with _worker_env({"PYTHONPATH": path}):
+            ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
     else:
-        ray.init(address=address, runtime_env=ray_runtime_env(local=False), log_to_driver=False)
+        ray.init(address=address, runtime_env={"env_vars": dict(WORKER_ENV)}, log_to_driver=False)
     return True
 
 
-def ray_runtime_env(local: bool) -> dict:
-    """Ray workers' environment: one BLAS thread each, and on a local instance this very cc_viz
-    first on the path (a checkout run from its root need not be the installed one). A cluster's
-    nodes have their own install."""
-    env = dict(WORKER_ENV)
-    if local:
-        here = str(pathlib.Path(__file__).resolve().parents[1])
-        env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
-    return {"env_vars": env}
-
-
 @contextlib.contextmanager
-def _worker_env() -> Iterator[None]:
-    """Spawned workers inherit os.environ: set the thread limits before they start, then restore."""
-    old = {k: os.environ.get(k) for k in WORKER_ENV}
-    os.environ.update(WORKER_ENV)
+def _worker_env(extra: dict[str, str] | None = None) -> Iterator[None]:
+    """Spawned workers inherit os.environ: set the thread limits (and ``extra``) before they
+    start, then restore."""
+    env = {**WORKER_ENV, **(extra or {})}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         yield
     finally:

@@ -53,11 +53,32 @@ def test_2x2_sweep_in_local_workers_is_the_in_process_result(tmp_path, in_proces
 def test_2x2_sweep_through_local_ray_is_the_in_process_result(tmp_path, in_process):
     import ray  # in the test extra: a missing Ray fails here, never skips
 
-    # The runner starts the local instance itself (its runtime env and PYTHONPATH for the workers),
-    # as `--ray local` does, and shuts it down again.
+    # The runner starts the local instance itself (its workers' environment: one BLAS thread,
+    # this checkout first on the path), as `--ray local` does, and shuts it down again.
     sweep.run_sweep(_plan(), tmp_path, jobs=2, ray_address="local")
     assert not ray.is_initialized()
     _check_same(tmp_path, in_process)
+
+
+def test_local_ray_workers_run_this_checkout_with_one_blas_thread(monkeypatch):
+    import ray
+
+    from cc_viz import runner
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    assert runner.start_ray("local", jobs=1)
+    try:
+        def worker_env():
+            import os
+
+            import cc_viz
+            return cc_viz.__file__, {k: os.environ.get(k) for k in runner.WORKER_ENV}
+        path, env = ray.get(ray.remote(worker_env).remote())
+    finally:
+        ray.shutdown()
+    assert pathlib.Path(path).resolve() == (ROOT / "cc_viz" / "__init__.py").resolve()
+    assert env == runner.WORKER_ENV
+    assert "OPENBLAS_NUM_THREADS" not in os.environ  # the driver's own environment is restored
 
 
 def test_an_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
