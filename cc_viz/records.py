@@ -73,32 +73,32 @@ class Recorder:
                         "replay poses the robot from (56 bytes a step; older trials keep every 20th)"),
     }
     INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
+    #: Columns known before the trial runs (the clock, P's original timeline): given whole.
+    KNOWN = ("t", "p_nominal", "v_nominal")
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, known: dict[str, np.ndarray]):
+        """n: most steps; known: the KNOWN columns for all n steps (filled in, never added)."""
         self.n, self.k = n, 0
         size = min(n, self.INITIAL_STEPS)
-        self.data = {k: np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
+        self.data = {k: np.asarray(known[k], float)[:n].copy() if k in self.KNOWN else
+                     np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
         self._size = size
-        self._columns = tuple(self.data.values())  # read every step, unpacked in add()
+        self._columns = tuple(self.data[key] for key in self.FIELDS if key not in self.KNOWN)  # for add()
 
-    def add(self, t, p_cmd, p, p_nominal, v_plan, v_nominal, v, a, force, alpha, phase, q) -> None:
+    def add(self, p_cmd, p, v_plan, v, a, force, alpha, phase, q) -> None:
         """One step's values (positional: this runs every step)."""
         k = self.k
         if k >= self.n:
             return
         if k == self._size:
             self._size = size = min(2 * k, self.n)
-            self.data = {key: np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
+            self.data = {key: arr if key in self.KNOWN else np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
                          for key, arr in self.data.items()}
-            self._columns = tuple(self.data[key] for key in self.FIELDS)
-        (c_t, c_p_cmd, c_p, c_p_nominal, c_v_cmd, c_v_plan, c_v_nominal, c_v, c_a, c_force, c_alpha, c_phase,
-         c_q) = self._columns  # FIELDS' order
-        c_t[k] = t
+            self._columns = tuple(self.data[key] for key in self.FIELDS if key not in self.KNOWN)
+        c_p_cmd, c_p, c_v_cmd, c_v_plan, c_v, c_a, c_force, c_alpha, c_phase, c_q = self._columns  # FIELDS' order
         c_p_cmd[k] = p_cmd
         c_p[k] = p
-        c_p_nominal[k] = p_nominal
         c_v_cmd[k] = c_v_plan[k] = v_plan  # the command is the plan (kept for readers of both)
-        c_v_nominal[k] = v_nominal
         c_v[k] = v
         c_a[k] = a
         c_force[k] = force

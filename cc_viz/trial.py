@@ -109,15 +109,16 @@ class Trial:
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
-        # Read every step, as Python floats.
-        self._nom_t, self._nom_speed, self._nom_p = (self.nominal.t.tolist(), self.nominal.speed.tolist(),
-                                                     [tuple(p) for p in self.nominal.position.tolist()])
-        self._nom_i = 0
         self.order = [s.contact for s in segments if s.contact]
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
-        self.rec = Recorder(int(settings.timeout_s / sim.dt) + 2)
+        # The clock only adds dt a step (the same additions: cumsum accumulates in order), so the
+        # time and P's original timeline are known for every step before the trial runs.
+        n = int(settings.timeout_s / sim.dt) + 2
+        t = np.cumsum(np.full(n, sim.dt))
+        p_nominal, v_nominal = _nominal_at(self.nominal, t)
+        self.rec = Recorder(n, {"t": t, "p_nominal": p_nominal, "v_nominal": v_nominal})
         self._dt = sim.dt  # read several times a step
         self.alpha = Activation()
         self.alpha.set(self.policy.initial_alpha)
@@ -354,9 +355,8 @@ class Trial:
                  TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
         if alpha > 0.0:
             self._time_in_transition += self._dt
-        p_nominal, v_nominal = self._nominal_at(self.t)
         dv = xd - self._prev_v
-        self.rec.add(self.t, p_ref, terms.p, p_nominal, v_path, v_nominal, math.sqrt(xd.dot(xd)),
+        self.rec.add(p_ref, terms.p, v_path, math.sqrt(xd.dot(xd)),
                      math.sqrt(dv.dot(dv)) / self._dt if self.rec.k else 0.0,
                      -sim.true_force(), alpha, phase, q)
         self._prev_v = xd.copy()
@@ -385,28 +385,6 @@ class Trial:
         if self._saturated_steps * self._dt >= MAX_SATURATION_S:
             return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
         return None
-
-    def _nominal_at(self, t: float) -> tuple[np.ndarray, float]:
-        """P's position [m] and speed [m/s] on its original timeline at t [s].
-
-        Interpolates P's own samples (its closed-form ``sample`` costs more than a control
-        step). They are uniform only within a segment (step D_k / round(D_k / dt)), so the
-        sample is looked up (walked to: t only grows), not computed from t / dt.
-        """
-        ts, speed, pos = self._nom_t, self._nom_speed, self._nom_p
-        # t only grows (one step a call): walk on from the last index instead of searching; the
-        # index is searchsorted's (the first sample at or after t).
-        i, n = self._nom_i, len(ts)
-        while i < n and ts[i] < t:
-            i += 1
-        self._nom_i = i
-        if i <= 0:
-            return pos[0], speed[0]
-        if i >= n:
-            return pos[-1], speed[-1]
-        w = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
-        (x0, y0, z0), (x1, y1, z1), u = pos[i - 1], pos[i], 1 - w  # floats: numpy's arithmetic, no temporaries
-        return (u * x0 + w * x1, u * y0 + w * y1, u * z0 + w * z1), u * speed[i - 1] + w * speed[i]
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
@@ -478,6 +456,24 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
+
+
+def _nominal_at(nominal, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """P's position (n, 3) [m] and speed (n,) [m/s] on its original timeline at the times t [s]:
+    its own samples interpolated (its closed-form ``sample`` is slower). They are uniform only
+    within a segment (step D_k / round(D_k / dt)), so each time's sample is searched for."""
+    ts, speed, pos = nominal.t, nominal.speed, nominal.position
+    i = np.searchsorted(ts, t, side="left")  # the first sample at or after t
+    j = np.clip(i, 1, len(ts) - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # before the first / after the last: replaced
+        w = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
+    u = 1 - w
+    p = u[:, None] * pos[j - 1] + w[:, None] * pos[j]
+    v = u * speed[j - 1] + w * speed[j]
+    before, after = i <= 0, i >= len(ts)
+    p[before], v[before] = pos[0], speed[0]
+    p[after], v[after] = pos[-1], speed[-1]
+    return p, v
 
 
 def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
