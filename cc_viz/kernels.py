@@ -180,14 +180,46 @@ def _padded(size):
     return (size + 7) // 8 * 8
 
 
+# The three buffers' layouts: the shapes the compiled _chain, _terms and _law carve, in order.
+def _chain_shapes(n):
+    return ((n, 3, 3), (n, 3), (n, 3), (n,), (n, 3), (n, 3, 3), (3, 3), (3,), (3,))
+
+
+def _terms_shapes(n):
+    return ((3,), (3, 3), (6, n), (6, n), (n, n), (n, n), (n, n), (n,), (n,), (6, 6), (n, 6), (6, 6), (6,), (6,))
+
+
+def _law_shapes(n):
+    return ((3, 3), (3,), (3,), (3,), (3,), (3, 3), (13 + 2 * n,), (13 + 2 * n,), (n,), (n,), (3,), (3,), (6,),
+            (6,), (6,), (3,), (n,), (n,))
+
+
+def _length(shapes):
+    return sum(_padded(math.prod(s)) for s in shapes)
+
+
+def _views(buf, shapes):
+    """numpy views of buf in the layout ``_carve`` makes (each at a multiple of 8 doubles), made
+    in Python: asking the compiled carving for them would load it from numba's cache (~0.1 s
+    each, in every process)."""
+    if buf.shape[0] != _length(shapes):
+        raise ValueError(f"flat buffer of {buf.shape[0]} doubles, the layout needs {_length(shapes)}")
+    out, at = [], 0
+    for shape in shapes:
+        size = math.prod(shape)
+        out.append(buf[at:at + size].reshape(shape))
+        at += _padded(size)
+    return tuple(out)
+
+
 def chain_length(n):
     """Length of the flat buffer ``chain_views`` carves (n joints)."""
-    return sum(_padded(s) for s in (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, 9, 3, 3))
+    return _length(_chain_shapes(n))
 
 
 def terms_length(n):
     """Length of the flat buffer ``terms_views`` carves (n joints)."""
-    return sum(_padded(s) for s in (3, 9, 6 * n, 6 * n, n * n, n * n, n * n, n, n, 36, 6 * n, 36, 6, 6))
+    return _length(_terms_shapes(n))
 
 
 @intrinsic
@@ -201,7 +233,7 @@ def _pointer(typingctx, address):
 @njit(cache=True)
 def _carve(buf, at, shape):
     """The array of the given shape at buf[at:], and the offset of the next one: a bare ``carray``
-    on buf's memory, valid only while buf is (inside one kernel call; ``_owned`` makes views for
+    on buf's memory, valid only while buf is (inside one kernel call; ``_views`` makes views for
     Python). No reshape, no reference count: a few ns where reshape's view costs ~20, and the
     kernels carve ~60 arrays a step. Not inlined: ~60 inlined copies double the compile time."""
     size = 1
@@ -211,12 +243,6 @@ def _carve(buf, at, shape):
     if nxt > buf.shape[0]:  # a carray would write past the end
         raise IndexError("flat buffer too short")
     return carray(_pointer(buf.ctypes.data + 8 * at), shape, np.float64), nxt
-
-
-def _owned(buf, views):
-    """numpy views of buf (which keep it alive) where the bare views (from _carve, returned to
-    Python without an owner: only their addresses are read, while buf is alive) are."""
-    return tuple(buf[(v.ctypes.data - buf.ctypes.data) // 8:][:v.size].reshape(v.shape) for v in views)
 
 
 @njit(cache=True)
@@ -238,7 +264,7 @@ def _chain(buf, n):
 def chain_views(buf, n):
     """The chain parameters of ``arm_terms`` (jR, jp, axis, mass, com, inertia, eeR, eep,
     gravity; see there) as views of one flat buffer of ``chain_length(n)``."""
-    return _owned(buf, _chain(buf, n))
+    return _views(buf, _chain_shapes(n))
 
 
 @njit(cache=True)
@@ -265,7 +291,7 @@ def _terms(buf, n):
 def terms_views(buf, n):
     """The arrays of ``dynamics.Terms`` in field order (p, R, J, Jdot, M, Minv, C, g, h, Lambda,
     Jbar, Gamma, eta, xd) as views of one flat buffer of ``terms_length(n)``."""
-    return _owned(buf, _terms(buf, n))
+    return _views(buf, _terms_shapes(n))
 
 
 @njit(cache=True)
@@ -598,7 +624,7 @@ def clip(tau, low, high, out):
 # ---------------------------------------------------------------------- one whole control step
 def law_length(n):
     """Length of the flat buffer ``law_views`` carves (n joints)."""
-    return sum(_padded(s) for s in (9, 3, 3, 3, 3, 9, 13 + 2 * n, 13 + 2 * n, n, n, 3, 3, 6, 6, 6, 3, n, n))
+    return _length(_law_shapes(n))
 
 
 @njit(cache=True)
@@ -632,7 +658,7 @@ def law_views(buf, n):
     ``_law`` (R_d, direction, force_axes, force_n, motion_axes, frame, params1, params2, posture1,
     posture2, integral1, integral2, v_d, a_d, h_ff, f_hat, u2, saturated), as views of one flat
     buffer of ``law_length(n)``."""
-    return _owned(buf, _law(buf, n))
+    return _views(buf, _law_shapes(n))
 
 
 @njit(cache=True)

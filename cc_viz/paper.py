@@ -23,7 +23,7 @@ import numpy as np
 from cc_viz import figures
 from cc_viz.experiment import Experiment
 from cc_viz.impact import ImpactModel
-from cc_viz.task import Task, load_task, task_from_dict
+from cc_viz.task import Task, load_task, task_from_dict, with_seed  # noqa: F401 (with_seed: re-exported)
 
 # The paper's reported numbers (Sec. 6.1-6.3).
 PAPER_H1 = {"tracking_error_cm": (1.3, 0.16), "completion_time_s": (7.9, 7.2), "nominal_time_s": 7.0}
@@ -50,15 +50,6 @@ class Report:
     @property
     def text(self) -> str:
         return "\n".join(self.lines) + "\n"
-
-
-def with_seed(task: Task, seed: int | None) -> Task:
-    """The task with another noise seed (validated again)."""
-    if seed is None or seed == task.seed:
-        return task
-    d = task.to_dict()
-    d["seed"] = seed
-    return task_from_dict(d, f"{task.source} (seed {seed})")
 
 
 def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:

@@ -98,8 +98,7 @@ def _run_task(run: Run, info: dict) -> dict:
     if (run.task is None) == (run.generated is None):
         raise ValueError("give exactly one of task and generated")
     from cc_viz.experiment import Experiment  # imported in the worker (spawned processes start bare)
-    from cc_viz.paper import with_seed
-    from cc_viz.task import load_task
+    from cc_viz.task import load_task, with_seed  # not cc_viz.paper: it imports matplotlib (~0.3 s)
 
     if run.generated is not None:
         from cc_viz.generate import generate

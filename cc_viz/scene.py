@@ -73,8 +73,17 @@ class Scene:
         The sensor reports the force the tool exerts on its parent, in the site frame; with a
         massless tool that is minus the contact force on the tool.
         """
-        R = data.site_xmat[self.ft_site].reshape(3, 3)
-        return R.dot(-data.sensordata[self.ft_force_adr:self.ft_force_adr + 3])  # .dot: less overhead than @
+        return sensor_force_world(*self.ft_views(data))
+
+    def ft_views(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """(the F/T site's orientation (3, 3), the sensor's force reading (3,)): views of data,
+        which MuJoCo updates in place each step (a simulator keeps them)."""
+        return data.site_xmat[self.ft_site].reshape(3, 3), data.sensordata[self.ft_force_adr:self.ft_force_adr + 3]
+
+
+def sensor_force_world(R: np.ndarray, f_sensor: np.ndarray) -> np.ndarray:
+    """``Scene.external_force_world`` from its ``ft_views``."""
+    return R.dot(-f_sensor)  # .dot: less overhead than @
 
 
 def resolve_env_path(env: str | pathlib.Path, relative_to: pathlib.Path | None = None) -> pathlib.Path:

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from cc_viz import robot
-from cc_viz.scene import Scene
+from cc_viz.scene import Scene, sensor_force_world
 
 
 class Simulator:
@@ -32,6 +32,7 @@ class Simulator:
         self.scene = scene
         self.model = scene.model
         self.data = mujoco.MjData(self.model)
+        self._ft = scene.ft_views(self.data)  # read every step (views: MuJoCo writes in place)
         self.ft_noise_n = float(ft_noise_n)
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.rng = np.random.default_rng(seed)
@@ -60,6 +61,7 @@ class Simulator:
     def use_scene(self, scene: Scene, data: mujoco.MjData) -> None:
         """Continue on a recompiled scene (same structure and ids, e.g. an environment geom moved)."""
         self.scene, self.model, self.data = scene, scene.model, data
+        self._ft = scene.ft_views(data)
         self._force = None
 
     @property
@@ -99,7 +101,7 @@ class Simulator:
         computed once per state (the trial records it after a step and reads it before the next).
         Do not modify the returned array."""
         if self._force is None:
-            self._force = self.scene.external_force_world(self.data)
+            self._force = sensor_force_world(*self._ft)
         return self._force
 
     # Ground truth, for metrics only.

@@ -78,6 +78,7 @@ __all__ = [
     "task_from_dict",
     "with_confidence",
     "with_contact",
+    "with_seed",
 ]
 
 
@@ -136,6 +137,15 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
     label = p.name if task_file is not None else str(source)
     task = _build(data, label=label, task_file=task_file)
     return dataclasses.replace(task, source=str(source))
+
+
+def with_seed(task: Task, seed: int | None) -> Task:
+    """The task with another noise seed (validated again); None: the task's own."""
+    if seed is None or seed == task.seed:
+        return task
+    d = task.to_dict()
+    d["seed"] = seed
+    return task_from_dict(d, f"{task.source} (seed {seed})")
 
 
 def with_confidence(task: Task, confidence: float) -> Task:

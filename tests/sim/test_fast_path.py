@@ -240,3 +240,19 @@ def test_the_terms_are_views_of_one_buffer_and_a_short_buffer_is_refused():
     short = np.zeros(kernels.terms_length(7) - 8)
     with pytest.raises((IndexError, ValueError)):
         kernels.arm_terms(dyn._chain, dyn.min_eig, robot.Q_READY, np.zeros(7), short)
+
+
+@pytest.mark.parametrize("name", ["chain", "terms", "law"])
+def test_the_python_views_are_the_compiled_carving(name):
+    """chain_views, terms_views and law_views (numpy, for Python) view the same memory, in the
+    same shapes, as the carving the kernels do (_chain, _terms, _law)."""
+    n = 7
+    buf = np.zeros(getattr(kernels, f"{name}_length")(n))
+    python = getattr(kernels, f"{name}_views")(buf, n)
+    compiled = getattr(kernels, f"_{name}")(buf, n)  # bare views: only their addresses are read
+    assert len(python) == len(compiled)
+    for a, b in zip(python, compiled):
+        assert np.shares_memory(a, buf) and a.shape == b.shape
+        assert a.ctypes.data == b.ctypes.data
+    with pytest.raises(ValueError, match="layout needs"):
+        getattr(kernels, f"{name}_views")(np.zeros(buf.shape[0] + 8), n)
