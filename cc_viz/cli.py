@@ -3,12 +3,22 @@ and headless runs."""
 
 from __future__ import annotations
 
+import os
 import pathlib
 import sys
 from dataclasses import dataclass
 from typing import Annotated, Literal, Optional
 
-import tyro
+from cc_viz.runner import WORKER_ENV
+
+# One BLAS thread in the command's own process too, as in a sweep's workers, set before numpy and
+# scipy load (unless the user set it): every matrix here is small, and OpenBLAS's threads, left
+# spinning after a large call (the region test over a whole path), take the other core from any
+# other busy process (two headless runs at once: each ~40 % slower).
+for _key, _value in WORKER_ENV.items():
+    os.environ.setdefault(_key, _value)
+
+import tyro  # noqa: E402
 
 
 DEFAULT_TASK = "three_contacts"

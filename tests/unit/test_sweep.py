@@ -84,3 +84,19 @@ def test_bad_sweep_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, ar
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cc-viz: error: ") and message in err[0]
     assert not out.exists()
+
+
+def test_the_command_runs_with_one_blas_thread_unless_the_user_chose(monkeypatch):
+    """cc_viz.cli sets the thread limits before numpy loads (OpenBLAS reads them once, at load)."""
+    import subprocess
+    import sys
+
+    from cc_viz.runner import WORKER_ENV
+    check = ("import sys, os, cc_viz.cli; print('numpy' in sys.modules or os.environ['OPENBLAS_NUM_THREADS'])")
+    for key in WORKER_ENV:
+        monkeypatch.delenv(key, raising=False)
+    out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "1", out.stderr
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "2", out.stderr
