@@ -81,6 +81,7 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # this checkout's cc_viz
 
+import cc_viz.cli  # noqa: E402,F401 (first: one BLAS thread, as the command runs; see there)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
