@@ -72,8 +72,6 @@ class _ContactState:
     """Force axes and contact mode of the current segment and the contacts made so far."""
 
     axes: np.ndarray         # (3,) bool: force-controlled world axes
-    axis_index: tuple        # their indices
-    motion_axes: np.ndarray  # (3,) bool: the others
     in_contact: bool         # any earlier contact made (its friction is predicted and cancelled)
     force: np.ndarray        # (3,) force to apply along the axes [N]
     mode: str                # forward-model mode: the surfaces touched, e.g. "table+wall"
@@ -362,12 +360,13 @@ class Trial:
         self._prev_v = xd.copy()
 
     def _contact_state(self) -> "_ContactState":
-        """What changes only when a segment starts or a contact is made (both reset the cache)."""
+        """What changes only when a segment starts or a contact is made (both reset the cache); the
+        law is given it (and the segment's orientation and direction) when it changes."""
         if self._cstate is None:
             wp = self.segments[self.seg_index].waypoint
             axes = wp.force_axes | self.contact_axes
             self._cstate = _ContactState(
-                axes=axes, axis_index=tuple(int(i) for i in np.flatnonzero(axes)), motion_axes=~axes,
+                axes=axes,
                 in_contact=bool(self.contact_axes.any()),
                 force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
                 mode="+".join(sorted(self._surfaces_in_contact())) or "free")
