@@ -113,10 +113,7 @@ class ArmDynamics:
         """
         if self._flat is None:
             self._make_buffers()
-        if not kernels.arm_terms(self._chain, self.min_eig, q, qd, self._flat):
-            t = self._terms
-            for a in (t.M, t.Minv, t.C, t.g, t.h, t.Lambda, t.Jbar, t.Gamma, t.eta, t.xd):
-                a.fill(np.nan)
+        kernels.arm_terms(self._chain, self.min_eig, q, qd, self._flat)  # NaN terms if M is not PD
         return self._terms
 
     def update_reference(self, q: np.ndarray, qd: np.ndarray) -> Terms:

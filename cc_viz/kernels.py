@@ -298,9 +298,15 @@ def terms_views(buf, n):
 def arm_terms(chain, min_eig, q, qd, terms):
     """Every term of ``dynamics.Terms`` at (q, qd), written into the flat buffer ``terms`` (the
     layout of ``terms_views``); chain: the model's parameters in the layout of ``chain_views``.
-    Returns False if M is not positive definite (non-finite q)."""
+    Returns False if M is not positive definite (non-finite q); then every term but p, R, J and
+    Jdot is NaN, which the control law turns into zero torque."""
     n = q.shape[0]
-    return _arm_terms(*_chain(chain, n), min_eig, q, qd, *_terms(terms, n))
+    p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
+    if _arm_terms(*_chain(chain, n), min_eig, q, qd, p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd):
+        return True
+    for a in (M.ravel(), Minv.ravel(), C.ravel(), g, h, Lambda.ravel(), Jbar.ravel(), Gamma.ravel(), eta, xd):
+        a[:] = np.nan
+    return False
 
 
 @njit(cache=True)
@@ -674,12 +680,8 @@ def control_step(chain, min_eig, q, qd, terms, law, p_d, v_path, a_path, f_meas,
     n = q.shape[0]
     (R_d, direction, force_axes, force_n, motion_axes, frame, params1, params2, posture1, posture2,
      integral1, integral2, v_d, a_d, h_ff, f_hat, u2, sat) = _law(law, n)
-    p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
-    if not _arm_terms(*_chain(chain, n), min_eig, q, qd, p, R, J, Jdot, M, Minv, C, g, h, Lambda, Jbar,
-                      Gamma, eta, xd):
-        for a in (M.ravel(), Minv.ravel(), C.ravel(), g, h, Lambda.ravel(), Jbar.ravel(), Gamma.ravel(),
-                  eta, xd):
-            a[:] = np.nan  # as ArmDynamics.update: NaN terms, which the law turns into zero torque
+    arm_terms(chain, min_eig, q, qd, terms)  # NaN terms for a non-finite state: zero torque below
+    p, R, J, _, _, _, _, _, _, Lambda, Jbar, Gamma, eta, xd = _terms(terms, n)
     for i in range(3):
         v_d[i] = direction[i] * v_path
         a_d[i] = direction[i] * a_path
