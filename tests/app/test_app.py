@@ -36,10 +36,22 @@ class FakeClient:
         self.downloads[filename] = content
 
 
+def on_viser_loop(handle, coro_fn):
+    """Run ``coro_fn()`` on the server's event loop, where viser handles a client's messages: the
+    app sets controls there too, so a value stored here cannot be overwritten by the app's sync
+    before the callback reads it (run in a loop of our own, it could be)."""
+    loop = handle._impl.gui_api._event_loop
+    if loop.is_running():
+        return asyncio.run_coroutine_threadsafe(coro_fn(), loop).result(timeout=WAIT_S)
+    return asyncio.run(coro_fn())
+
+
 def person_sets(handle, value, client):
-    handle._impl.value = value  # what viser does with a client's GuiUpdateMessage
-    for cb in handle._impl.update_cb:
-        asyncio.run(cb(viser.GuiEvent(client, client.client_id, handle)))
+    async def deliver():
+        handle._impl.value = value  # what viser does with a client's GuiUpdateMessage
+        for cb in handle._impl.update_cb:
+            await cb(viser.GuiEvent(client, client.client_id, handle))
+    on_viser_loop(handle, deliver)
 
 
 def person_clicks(button, client):
@@ -47,7 +59,7 @@ def person_clicks(button, client):
     for cb in button._impl.click_cb if hasattr(button._impl, "click_cb") else button._impl.update_cb:
         out = cb(viser.GuiEvent(client, client.client_id, button))
         if asyncio.iscoroutine(out):
-            asyncio.run(out)
+            on_viser_loop(button, lambda out=out: out)
 
 
 @pytest.fixture

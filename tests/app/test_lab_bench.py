@@ -1,7 +1,6 @@
 """Issue 16 in-process: force arrows and contact markers, keyboard commands, camera presets, and
 the F_d line of the "This trial" force chart after a target-force edit."""
 
-import asyncio
 import math
 
 import numpy as np
@@ -11,7 +10,7 @@ import viser
 from cc_viz import cli
 from cc_viz.viz import app as app_mod, gui as gui_mod, page_view
 
-from test_app import WAIT_S, FakeClient, person_clicks, person_sets  # noqa: E402 - same directory
+from test_app import WAIT_S, FakeClient, on_viser_loop, person_clicks, person_sets  # noqa: E402 - same directory
 
 
 @pytest.fixture
@@ -25,7 +24,7 @@ def press(app, label, client):
     """What viser does when a page's hotkey fires the command ``label``."""
     handle = app.controls.view.commands[label]
     for cb in handle._impl.trigger_cb:
-        asyncio.run(cb(viser.CommandEvent(client, client.client_id, handle)))
+        on_viser_loop(handle, lambda cb=cb: cb(viser.CommandEvent(client, client.client_id, handle)))
 
 
 def test_the_force_line_shows_the_edited_target_after_the_next_trial(app):

@@ -2,7 +2,6 @@
 an accepted task joins every page's Task list and runs; a refused one is one notification per
 problem to the page that uploaded, and nothing changes."""
 
-import asyncio
 import math
 
 import pytest
@@ -12,7 +11,7 @@ from cc_viz import cli, generate, rundir, scene, upload
 from cc_viz.viz import app as app_mod
 
 from uploads import zip_bytes as _zip  # tests/uploads.py (tests/ is on sys.path: conftest)
-from test_app import WAIT_S, FakeClient, _wait_frame, person_sets  # noqa: E402 - same directory
+from test_app import WAIT_S, FakeClient, _wait_frame, on_viser_loop, person_sets  # noqa: E402 - same directory
 
 ZIGZAG = (scene.SCENES_DIR / "zigzag.toml").read_text()
 MINE = ZIGZAG.replace('name = "zigzag"', 'name = "my zigzag"').encode()
@@ -28,7 +27,7 @@ def person_uploads(app, page, name: str, content: bytes) -> None:
     button = app.controls.upload.button
     button._impl.value = viser.UploadedFile(name, content)  # what viser does when a transfer completes
     for cb in button._impl.update_cb:
-        asyncio.run(cb(viser.GuiEvent(page, page.client_id, button)))
+        on_viser_loop(button, lambda cb=cb: cb(viser.GuiEvent(page, page.client_id, button)))
 
 
 @pytest.fixture
