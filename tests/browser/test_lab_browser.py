@@ -85,6 +85,30 @@ def test_shortcuts_run_pause_step_reset_and_camera(page, app):
     assert s.snapshot().rows[-1].status == "ok"
 
 
+def _changed_and_settled(page, app, ref: np.ndarray, min_px: int = 300) -> np.ndarray:
+    """The canvas once it differs from ``ref`` in ``min_px`` pixels or more and two screenshots 1 s
+    apart agree (software WebGL takes seconds per frame on a loaded machine)."""
+    t0, nudged = time.monotonic(), False
+    prev = _canvas(page)
+    while time.monotonic() - t0 < TIMEOUT_S:
+        time.sleep(1.0)
+        now = _canvas(page)
+        if changed(ref, now).sum() >= min_px and not changed(prev, now).any():
+            return now
+        if not nudged and time.monotonic() - t0 > 20 and not changed(ref, now).any():
+            # Not one pixel redrawn: under heavy load the client can miss a redraw of an unchanged
+            # view (seen twice in 5 loaded runs, never on a quiet machine). Moving the camera by
+            # 0.1 mm and back makes it draw the scene as it now is, from the same viewpoint.
+            cam = _client(app).camera
+            pos = np.array(cam.position)
+            cam.position = pos + np.array([1e-4, 0.0, 0.0])
+            cam.position = pos
+            nudged = True
+        prev = now
+    raise AssertionError(f"the canvas did not change in {min_px} pixels and settle in {TIMEOUT_S} s "
+                         f"(last: {changed(ref, prev).sum()} pixels changed)")
+
+
 def test_force_arrows_toggled_on_the_page(page, app):
     s = app.session
     page.get_by_role("tab", name="View").click()
@@ -107,31 +131,23 @@ def test_force_arrows_toggled_on_the_page(page, app):
     f = app.forces
     assert s.wait_until(lambda _: f.wrist.visible and f.contact_forces.visible and f.contact_points.visible,
                         TIMEOUT_S)
-    t0 = time.monotonic()
-    while changed(before, _canvas(page)).sum() < 300 and time.monotonic() - t0 < TIMEOUT_S:  # seconds per frame
-        time.sleep(0.5)
-        if time.monotonic() - t0 > 20 and not changed(before, _canvas(page)).any():
-            # Not one pixel redrawn: under heavy load the client can miss a redraw of an unchanged
-            # view (seen twice in 5 loaded runs, never on a quiet machine); a camera nudge of
-            # 0.1 mm makes it draw the scene as it now is.
-            cam = _client(app).camera
-            cam.position = cam.position + np.array([1e-4, 0.0, 0.0])
-            t0 -= 10.0
-    time.sleep(1.0)
-    after = _canvas(page)
     page.mouse.move(5, 715)  # no tooltip over the toggles in the picture
-    time.sleep(0.5)
+    shown = _changed_and_settled(page, app, before)
     path = _save("app_forces.png", page.screenshot())
     if os.environ.get("CC_VIZ_SAVE_SCREENSHOT") == "1":  # the README's picture
         shutil.copy(path, ROOT / "static" / "app_forces.png")
-    diff = changed(before, after)
-    assert diff.sum() >= 300, f"only {diff.sum()} pixels changed when the arrows were shown"
-    rows, cols = np.nonzero(diff)         # what changed is at the tool: a small part of the canvas
-    assert np.ptp(rows) < 0.6 * diff.shape[0] and np.ptp(cols) < 0.6 * diff.shape[1], (np.ptp(rows), np.ptp(cols))
     page.get_by_label("Wrist force arrow").uncheck()
     page.get_by_label("Contact forces and points").uncheck()
     assert s.wait_until(lambda _: not (f.wrist.visible or f.contact_forces.visible or f.contact_points.visible),
                         TIMEOUT_S)
+    page.mouse.move(5, 715)  # where it was when ``shown`` was taken
+    # Compared with the same paused scene without them: ``before`` may still be a frame from
+    # before the pause on a loaded machine, while both of these were drawn after the arrows came.
+    hidden = _changed_and_settled(page, app, shown)
+    diff = changed(shown, hidden)
+    assert diff.sum() >= 300, f"only {diff.sum()} pixels changed when the arrows were hidden"
+    rows, cols = np.nonzero(diff)         # what changed is at the tool: a small part of the canvas
+    assert np.ptp(rows) < 0.6 * diff.shape[0] and np.ptp(cols) < 0.6 * diff.shape[1], (np.ptp(rows), np.ptp(cols))
     s.set_speed(math.inf)
     s.pause(False)
     assert s.wait_idle(TIMEOUT_S)
