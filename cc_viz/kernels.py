@@ -2,7 +2,11 @@
 
 Why: at these sizes (7 joints, 6x6 task space) numpy and Pinocchio's Python bindings cost ~1 us per
 call in overhead alone, and a control step made ~100 such calls. Here each of ``arm_terms``,
-``osc_torque`` and ``rls_step`` is one call of plain loops over preallocated arrays.
+``osc_torque`` and ``rls_step`` is one call of plain loops over preallocated arrays, and a
+trial's step makes three compiled calls: the control law (``control_step``), contact detection
+(``detect_step``, ``detection.Detector``'s numbers) and the record's row (``record_row``).
+Where the Python code they replaced used numpy's ``dot`` they call ``np.dot`` (BLAS, the same
+bits), so a trial's results stay identical to it; tests hold each to a Python reference.
 
 ``arm_terms`` is a rigid-body algorithm for the Panda's serial chain of revolute joints, with the
 model's numbers (joint placements, axes, inertias, end-effector frame) read from the Pinocchio
@@ -729,6 +733,136 @@ def _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d
     _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
                 f_ext, k, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
                 params[13:13 + n], params[13 + n:13 + 2 * n], u)
+
+
+# ---------------------------------------------------------------------- contact detection
+# ``detection.Detector``'s state, one flat array (indices below): the filter's numbers, flags
+# (1.0 / 0.0), the settings it reads, the direction of the segment and two ring buffers.
+D_F_FILT, D_F_BASE, D_P, D_P0, D_HAS_P0, D_TOUCH_P, D_ABOVE, D_F_K, D_V_K, D_TOUCHED, D_CONTACT, D_CAND = range(12)
+D_PEAK, D_IMPACT, D_TOUCH_T, D_TOUCH_V, D_HELD, D_BLOCKED, D_V_ALONG = range(12, 19)
+D_K_FILT, D_K_BASE, D_TOUCH_LEVEL, D_THRESHOLD, D_HIGH, D_SLIDE, D_CONFIRM, D_DEBOUNCE, D_WINDOW, D_DT, \
+    D_TRAVEL = range(19, 30)
+D_DIR = 30                # (3,) the segment's unit direction
+D_RAW = 33                # (IMPACT_MEDIAN_N,) the last raw forces along the motion [N]
+D_MEDIAN_N, D_IMPACT_N, D_LOOKBACK = 7, 21, 150  # detection's MEDIAN_N, IMPACT_MEDIAN_N, TOUCH_LOOKBACK
+D_V = D_RAW + D_IMPACT_N  # (D_LOOKBACK,) the last speeds along the motion [m/s]
+D_LENGTH = D_V + D_LOOKBACK
+# What a step did that the Detector must act on (bits of detect_step's result).
+EV_TOUCH, EV_UNTOUCH, EV_PEAK, EV_IMPACT, EV_CANDIDATE, EV_REJECT, EV_CLEAR = 1, 2, 4, 8, 16, 32, 64
+
+
+@njit(cache=True)
+def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
+    """One step of ``detection.Detector`` (its ``_measure`` and ``_detect``, the same arithmetic in
+    the same order), and the trial's forces for it: the force tested is f_meas - f_hat while in
+    contact (else f_meas); f_before (the correction before this contact, (3,), the trial's) is
+    updated while ``free`` (no contact made in the segment) and nothing touched; the impact is
+    measured on f_meas + f_before. Numbers a Python step needs are left in S (touch time, speed,
+    impact, peak, held time, whether blocked, the speed along the motion); returns the EV_ bits
+    of the events the Detector completes in Python (noise draws, the gate, the logs)."""
+    events = 0
+    fc = np.empty(3)
+    for i in range(3):
+        fc[i] = f_meas[i] - f_hat[i] if in_contact else f_meas[i]
+    if free and S[D_TOUCHED] == 0.0:
+        for i in range(3):
+            f_before[i] = fc[i] - f_meas[i]
+    d = S[D_DIR:D_DIR + 3]
+    v_along = np.dot(xd[:3], d)  # BLAS, as numpy's dot: the same bits
+    S[D_V_ALONG] = v_along
+    p_along = np.dot(p, d)
+    ft = np.empty(3)
+    for i in range(3):
+        ft[i] = f_meas[i] + f_before[i]
+    S[D_P] = p_along
+    if S[D_HAS_P0] == 0.0:
+        S[D_P0], S[D_HAS_P0] = p_along, 1.0
+    # _measure
+    raw = S[D_RAW:D_RAW + D_IMPACT_N]
+    k = int(S[D_F_K]) % D_IMPACT_N
+    raw[k] = -np.dot(ft, d)
+    S[D_F_K] += 1.0
+    last = np.empty(D_MEDIAN_N)
+    for j in range(D_MEDIAN_N):
+        last[j] = raw[(k - D_MEDIAN_N + 1 + j) % D_IMPACT_N]
+    along = np.sort(last)[D_MEDIAN_N // 2]
+    S[D_F_FILT] += (along - S[D_F_FILT]) * S[D_K_FILT]
+    rise = S[D_F_FILT] - S[D_F_BASE]
+    if S[D_CONTACT] == 0.0:
+        if S[D_TOUCHED] == 0.0:
+            S[D_V + int(S[D_V_K]) % D_LOOKBACK] = v_along
+            S[D_V_K] += 1.0
+            if rise > S[D_TOUCH_LEVEL]:
+                S[D_TOUCH_T], S[D_TOUCH_V] = t, np.max(S[D_V:D_V + D_LOOKBACK])
+                S[D_IMPACT] = np.sort(raw)[D_IMPACT_N // 2] - S[D_F_BASE]
+                S[D_TOUCHED], S[D_TOUCH_P] = 1.0, S[D_P]
+                events |= EV_TOUCH
+            elif in_contact and v_along >= 0.5 * v_path:
+                S[D_F_BASE] += (S[D_F_FILT] - S[D_F_BASE]) * S[D_K_BASE]
+        elif math.isnan(S[D_ABOVE]) and S[D_P] - S[D_TOUCH_P] > S[D_TRAVEL]:
+            S[D_TOUCHED] = 0.0
+            b = S[D_F_BASE] + rise
+            S[D_F_BASE] = b if b < S[D_F_FILT] else S[D_F_FILT]  # Python's min(f_filt, b)
+            S[D_TOUCH_T] = S[D_TOUCH_V] = S[D_IMPACT] = np.nan
+            events |= EV_UNTOUCH
+    if rise > S[D_PEAK]:
+        S[D_PEAK] = rise
+        events |= EV_PEAK
+    if S[D_TOUCHED] != 0.0 and t <= S[D_TOUCH_T] + S[D_WINDOW] + D_IMPACT_N // 2 * S[D_DT]:
+        r = np.sort(raw)[D_IMPACT_N // 2] - S[D_F_BASE]
+        if r > S[D_IMPACT]:  # Python's max(impact, r)
+            S[D_IMPACT] = r
+        events |= EV_IMPACT
+    if S[D_CONTACT] != 0.0:
+        return events
+    # _detect
+    along = -np.dot(fc, d)
+    stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
+    blocked = along > S[D_HIGH] * S[D_THRESHOLD]
+    at_start = in_contact and S[D_HAS_P0] != 0.0 and S[D_P] - S[D_P0] < S[D_SLIDE]
+    if at_start and not blocked:
+        S[D_ABOVE] = np.nan
+        return events
+    if along > S[D_THRESHOLD] and stopped:
+        if math.isnan(S[D_ABOVE]):
+            S[D_ABOVE] = t
+        held = t - S[D_ABOVE]
+        if held >= (S[D_CONFIRM] if at_start else S[D_DEBOUNCE]):
+            S[D_HELD], S[D_BLOCKED] = held, 1.0 if blocked else 0.0
+            events |= EV_CANDIDATE
+        return events
+    if not math.isnan(S[D_ABOVE]) and t - S[D_ABOVE] >= S[D_DEBOUNCE]:
+        events |= EV_REJECT
+    S[D_ABOVE] = np.nan
+    if S[D_CAND] != 0.0:
+        S[D_CAND] = 0.0
+        events |= EV_CLEAR
+    return events
+
+
+# ---------------------------------------------------------------------- the record
+@njit(cache=True)
+def record_row(rows, k, p_cmd, p, v_plan, xd, prev_v, sensor_force, alpha, phase, q, dt):
+    """Row k of ``records.Recorder``'s per-step columns (FIELDS' order without the known ones:
+    p_cmd 3, p 3, v_cmd, v_plan, v, a, force 3, alpha, phase, q 7): v = |xd[:3]|, a = |xd[:3] -
+    prev_v| / dt (0 in the first row), force = -sensor_force; prev_v becomes xd[:3]."""
+    row = rows[k]
+    row[0:3] = p_cmd
+    row[3:6] = p
+    row[6] = row[7] = v_plan
+    v = xd[:3]
+    row[8] = math.sqrt(np.dot(v, v))  # BLAS, as numpy's dot: the same bits
+    if k:
+        dv = v - prev_v
+        row[9] = math.sqrt(np.dot(dv, dv)) / dt
+    else:
+        row[9] = 0.0
+    for i in range(3):
+        row[10 + i] = -sensor_force[i]
+    row[13] = alpha
+    row[14] = phase
+    row[15:15 + q.shape[0]] = q
+    prev_v[:] = v
 
 
 # ---------------------------------------------------------------------- forward model

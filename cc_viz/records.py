@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cc_viz.fast import kernels
+
 
 @dataclass
 class ContactResult:
@@ -76,35 +78,39 @@ class Recorder:
     #: Columns known before the trial runs (the clock, P's original timeline): given whole.
     KNOWN = ("t", "p_nominal", "v_nominal")
 
-    def __init__(self, n: int, known: dict[str, np.ndarray]):
-        """n: most steps; known: the KNOWN columns for all n steps (filled in, never added)."""
-        self.n, self.k = n, 0
-        size = min(n, self.INITIAL_STEPS)
-        self.data = {k: np.asarray(known[k], float)[:n].copy() if k in self.KNOWN else
-                     np.zeros((size, d)) if d > 1 else np.zeros(size) for k, (d, _, _) in self.FIELDS.items()}
-        self._size = size
-        self._columns = tuple(self.data[key] for key in self.FIELDS if key not in self.KNOWN)  # for add()
+    def __init__(self, n: int, known: dict[str, np.ndarray], dt: float):
+        """n: most steps; known: the KNOWN columns for all n steps (filled in, never added);
+        dt: the step [s] (the acceleration is a difference of speeds over it)."""
+        self.n, self.k, self.dt = n, 0, float(dt)
+        self._known = {k: np.asarray(known[k], float)[:n].copy() for k in self.KNOWN}
+        # The other columns are one row per step of one array, which one compiled call fills.
+        self._rows = np.zeros((min(n, self.INITIAL_STEPS), sum(d for key, (d, _, _) in self.FIELDS.items()
+                                                                if key not in self.KNOWN)))
+        self._prev_v = np.zeros(3)  # the last step's velocity [m/s]
+        self._views()
 
-    def add(self, p_cmd, p, v_plan, v, a, force, alpha, phase, q) -> None:
-        """One step's values (positional: this runs every step)."""
+    def _views(self) -> None:
+        self.data, at = {}, 0
+        for key, (d, _, _) in self.FIELDS.items():
+            if key in self.KNOWN:
+                self.data[key] = self._known[key]
+            else:
+                self.data[key] = self._rows[:, at] if d == 1 else self._rows[:, at:at + d]
+                at += d
+
+    def add(self, p_cmd, p, v_plan, xd, sensor_force, alpha, phase, q) -> None:
+        """One step's values (positional: this runs every step): the plan's target p_cmd and
+        path speed v_plan, the tool's position p and twist xd (its speed and acceleration are
+        recorded), the F/T sensor's force on the tool (recorded negated: the tool's on the
+        environment), alpha, the phase id and the joint angles q."""
         k = self.k
         if k >= self.n:
             return
-        if k == self._size:
-            self._size = size = min(2 * k, self.n)
-            self.data = {key: arr if key in self.KNOWN else np.concatenate([arr, np.zeros((size - k,) + arr.shape[1:])])
-                         for key, arr in self.data.items()}
-            self._columns = tuple(self.data[key] for key in self.FIELDS if key not in self.KNOWN)
-        c_p_cmd, c_p, c_v_cmd, c_v_plan, c_v, c_a, c_force, c_alpha, c_phase, c_q = self._columns  # FIELDS' order
-        c_p_cmd[k] = p_cmd
-        c_p[k] = p
-        c_v_cmd[k] = c_v_plan[k] = v_plan  # the command is the plan (kept for readers of both)
-        c_v[k] = v
-        c_a[k] = a
-        c_force[k] = force
-        c_alpha[k] = alpha
-        c_phase[k] = phase
-        c_q[k] = q
+        if k == self._rows.shape[0]:
+            self._rows = np.concatenate([self._rows, np.zeros((min(2 * k, self.n) - k, self._rows.shape[1]))])
+            self._views()
+        kernels.record_row(self._rows, k, p_cmd, p, float(v_plan), xd, self._prev_v, sensor_force, float(alpha),
+                           phase, q, self.dt)
         self.k = k + 1
 
     def trimmed(self) -> dict[str, np.ndarray]:

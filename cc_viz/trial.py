@@ -35,6 +35,7 @@ import numpy as np
 from cc_viz import detection, plan, policies, prediction, retiming, robot
 from cc_viz.controller import Activation, BlendedLaw, TaskSpaceController
 from cc_viz.dynamics import ArmDynamics
+from cc_viz.fast import kernels
 from cc_viz.forward_model import ForwardModel
 from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
 from cc_viz.records import ContactResult, Recorder, TrialRecord, motion_peaks  # noqa: F401 (re-exported)
@@ -116,8 +117,8 @@ class Trial:
         n = int(settings.timeout_s / sim.dt) + 2
         t = np.cumsum(np.full(n, sim.dt))
         p_nominal, v_nominal = _nominal_at(self.nominal, t)
-        self.rec = Recorder(n, {"t": t, "p_nominal": p_nominal, "v_nominal": v_nominal})
         self._dt = sim.dt  # read several times a step
+        self.rec = Recorder(n, {"t": t, "p_nominal": p_nominal, "v_nominal": v_nominal}, self._dt)
         self.alpha = Activation()
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
@@ -130,8 +131,6 @@ class Trial:
         self.seg_index = -1
         self.p_target = np.asarray(start_position, float).copy()
         self.R_target = quat_to_matrix(np.asarray(start_quat_wxyz, float))
-        self._prev_v = np.zeros(3)
-        self._prev_a = None
         self._time_in_transition = 0.0
         self._saturated_steps = 0
         self._f_before = np.zeros(3)       # the correction of the force before this contact [N]
@@ -320,22 +319,19 @@ class Trial:
 
     def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float,
                 alpha: float) -> None:
-        """Contact detection along the motion, with the force predicted for existing contacts removed."""
+        """Contact detection along the motion, with the force predicted for existing contacts
+        removed. The impact is measured against the existing contacts' prediction as it was at
+        first touch (``_f_before``): after it the tool slows, and a velocity-dependent friction
+        prediction would skew it."""
         if self.detector is None:  # a segment expecting no contact (a detector's first step sets _f_before)
             return
-        self._f_corrected = f_meas - f_hat if c.in_contact else f_meas
-        # The impact is measured against the existing contacts' prediction as it was at first touch:
-        # after it the tool slows, and a velocity-dependent friction prediction would skew it.
-        if self.seg_contact_t is None and not self.detector.touched:
-            self._f_before = self._f_corrected - f_meas
-        v_along = float(terms.xd[:3].dot(self.seg_dir))
-        if self.detector.step(
-                self.t, float(terms.p.dot(self.seg_dir)), f_meas + self._f_before, self._f_corrected,
-                v_along, v_path, c.in_contact):
+        if self.detector.step(self.t, self._f_before, f_meas, f_hat, terms.xd, terms.p, v_path, c.in_contact,
+                              self.seg_contact_t is None):
             self._on_contact()
         elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
               and self.t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
-              and (not c.in_contact or (v_along < REFLEX_LAG * v_path and not self.detector.at_slide_start(c.in_contact)))):
+              and (not c.in_contact or (self.detector.v_along < REFLEX_LAG * v_path
+                                        and not self.detector.at_slide_start(c.in_contact)))):
             self._start_reflex()
 
     def _start_reflex(self) -> None:
@@ -348,16 +344,11 @@ class Trial:
 
     def _record(self, terms, p_ref: np.ndarray, v_path: float, alpha: float, q: np.ndarray) -> None:
         """This step's row of the time series (and the time spent in transition); q: the joint angles."""
-        sim, xd = self.sim, terms.xd[:3]
         phase = (CONTACT if self.seg_contact_t is not None else
                  TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
         if alpha > 0.0:
             self._time_in_transition += self._dt
-        dv = xd - self._prev_v
-        self.rec.add(p_ref, terms.p, v_path, math.sqrt(xd.dot(xd)),
-                     math.sqrt(dv.dot(dv)) / self._dt if self.rec.k else 0.0,
-                     -sim.true_force(), alpha, phase, q)
-        self._prev_v = xd.copy()
+        self.rec.add(p_ref, terms.p, v_path, terms.xd, self.sim.true_force(), alpha, phase, q)
 
     def _contact_state(self) -> "_ContactState":
         """What changes only when a segment starts or a contact is made (both reset the cache); the
@@ -486,3 +477,8 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     law.set_target(terms.R.copy(), np.array([1.0, 0.0, 0.0]), np.zeros(3, bool), np.zeros(3))
     for fm in (ForwardModel().begin_step("free", True), None):
         law.step(q, qd, terms.p.copy(), 0.0, 0.0, np.zeros(3), 0.5, sim.dt, fm, fm is not None, False)
+    # Contact detection, on a throwaway state (the buffers a trial passes: the law's and the terms').
+    kernels.detect_step(np.zeros(kernels.D_LENGTH), np.zeros(3), np.zeros(3), law.f_hat, law.terms.xd,
+                        law.terms.p, 0.0, 0.0, False, True)
+    Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).add(terms.p.copy(), law.terms.p, 0.0, law.terms.xd,
+                                                                      sim.true_force(), 0.0, DEFAULT, q)

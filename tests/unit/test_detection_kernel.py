@@ -1,0 +1,374 @@
+"""The compiled detection step (``kernels.detect_step``, through ``detection.Detector``) against
+the Python detector it replaced, kept here as the reference together with the trial's glue of that
+time (the forces it passed): bit for bit, step by step, on generated input sequences that pass
+through every branch (first touch, a touch the tool moves on from, the impact window, debounced
+candidates the gate accepts or refuses, refused ones logged, the slide start's longer
+confirmation, a force that blocks the tool). A test below checks that the sequences do reach
+every branch; the closed-loop runs of the built-in tasks are compared in tests/sim."""
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from cc_viz import detection
+from cc_viz.fast import kernels
+from cc_viz.records import ContactResult
+from cc_viz.trial_config import Settings
+
+DT = 0.001
+
+
+class FakeSim:
+    """What a detector reads of the simulator: dt, noisy encoders (the tool's position in the
+    first three, seeded) and the true position."""
+
+    def __init__(self, seed):
+        self.dt, self.rng, self.p = DT, np.random.default_rng(seed), np.zeros(3)
+
+    def measured_joint_angles(self):
+        return np.concatenate([self.p, np.zeros(4)]) + self.rng.normal(0.0, 0.002, 7)
+
+    def ee_position(self):
+        return self.p.copy()
+
+    def tool_contacts(self):
+        return []
+
+
+class FakeDyn:
+    def forward(self, q):
+        return q[:3].copy(), None
+
+
+def reference_glue(det, f_before, t, f_meas, f_hat, xd, p, direction, v_path, in_contact, free):
+    """``Trial._detect``'s forces before the compiled step (returns (detected, f_before))."""
+    f_corrected = f_meas - f_hat if in_contact else f_meas
+    if free and not det.touched:
+        f_before = f_corrected - f_meas
+    v_along = float(xd[:3].dot(direction))
+    return det.step(t, float(p.dot(direction)), f_meas + f_before, f_corrected, v_along, v_path, in_contact), f_before
+
+
+class ReferenceDetector:
+    """Watches one segment for its expected contact; writes what it measures into ``result``.
+
+    Args:
+        sim: the simulator (dt, noisy encoders; ground truth for the record).
+        dyn: the arm's dynamics (forward kinematics of the measured joint angles).
+        settings: the trial's ``Settings``.
+        result: the contact's ``ContactResult`` (updated in place).
+        belief: the belief the trial planned with (the innovation gate).
+        direction: (3,) unit direction of the segment.
+    """
+
+    def __init__(self, sim, dyn, settings, result, belief, direction: np.ndarray):
+        self.sim, self.dyn, self.st, self.r, self.belief, self.dir = sim, dyn, settings, result, belief, direction
+        self.contact_t: float | None = None    # when the contact was detected [s]
+        self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
+        self._f_raw = [0.0] * detection.IMPACT_MEDIAN_N  # the last raw samples along the motion [N]
+        self._f_k = 0
+        self._p0: float | None = None          # tool position along the segment at its start [m]
+        self._p = self._touch_p = 0.0          # ... now and at first touch [m]
+        self._v_recent = np.zeros(detection.TOUCH_LOOKBACK)
+        self._v_k = 0
+        self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
+        self._above_since: float | None = None   # the force has been above the threshold since [s]
+        self._candidate_rejected: str | None = None
+
+    def _v_in(self) -> float:
+        """The speed it comes in with [m/s]: the fastest of the last detection.TOUCH_LOOKBACK steps (taken
+        only when needed: a max over the ring every step would cost more than the rest)."""
+        return float(self._v_recent.max())
+
+    @property
+    def impact_window_end(self) -> float:
+        """When the impact force's window after first touch ends [s]: the long median lags by
+        half its length, so the window is extended by that much (-inf before a first touch)."""
+        r, st = self.r, self.st
+        if self._touch_q is None:
+            return -np.inf
+        return r.touch_time_s + st.impact_window_s + detection.IMPACT_MEDIAN_N // 2 * self.sim.dt
+
+    @property
+    def touched(self) -> bool:
+        """Whether a first touch is being measured (its impact window may be running)."""
+        return self._touch_q is not None
+
+    def at_slide_start(self, in_contact: bool) -> bool:
+        """Whether the tool, held by earlier contacts, has not yet slid ``slide_start_m`` along the
+        segment (breaking away from static friction jolts the force there)."""
+        return in_contact and self._p0 is not None and self._p - self._p0 < self.st.slide_start_m
+
+    def step(self, t: float, p_along: float, f_touch: np.ndarray, f_corrected: np.ndarray, v_along: float,
+             v_path: float, in_contact: bool) -> bool:
+        """One control step at time t [s]; True when the contact is detected in it.
+
+        Args:
+            p_along: tool position along the segment's direction [m].
+            f_touch: force the impact is measured from (existing contacts' prediction before this
+                contact removed) [N]. f_corrected: force detection tests (prediction removed) [N].
+            v_along: measured speed along the direction [m/s]. v_path: the plan's path speed [m/s].
+            in_contact: whether earlier contacts are held (their friction opposes the motion too).
+        """
+        self._p = p_along
+        if self._p0 is None:
+            self._p0 = p_along
+        self._measure(t, f_touch, v_along, v_path, in_contact)
+        return self.contact_t is None and self._detect(t, f_corrected, v_path, v_along, in_contact)
+
+    def _measure(self, t: float, f: np.ndarray, v_along: float, v_path: float, in_contact: bool) -> None:
+        """The one impact-force measurement. The force along the motion (existing contacts'
+        prediction removed) is median (detection.MEDIAN_N samples) and low-pass filtered; a slow baseline of it follows what sliding on the
+        existing contacts leaves (friction the forward model has not learned yet) while the tool
+        slides freely (in free space it is zero: the sensor is bias-corrected). First touch is
+        where the filtered force first rises ``touch_level_n`` above the baseline; the impact force
+        is the peak over ``impact_window_s`` from first touch of the rise of a longer running
+        median (detection.IMPACT_MEDIAN_N samples: no solver transient); the trial's press along the new
+        contact waits for that window (``impact_window_end``), so it is no part of the impact. A
+        touch after which the tool moves on by more than detection.TOUCH_TRAVEL_M was not one (noise,
+        friction)."""
+        st, r, dt = self.st, self.r, self.sim.dt
+        # Median of the last detection.MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
+        # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
+        k = self._f_k % detection.IMPACT_MEDIAN_N
+        self._f_raw[k] = -float(f.dot(self.dir))
+        self._f_k += 1
+        last = self._f_raw[k - detection.MEDIAN_N + 1:k + 1] if k >= detection.MEDIAN_N - 1 else \
+            self._f_raw[k - detection.MEDIAN_N + 1:] + self._f_raw[:k + 1]
+        along = sorted(last)[detection.MEDIAN_N // 2]
+        self._f_filt += (along - self._f_filt) * min(dt / st.force_filter_s, 1.0)
+        rise = self._f_filt - self._f_base
+        if self.contact_t is None:
+            if self._touch_q is None:
+                # The speed it comes in with: the fastest of the last detection.TOUCH_LOOKBACK steps (a
+                # slow touch may stop the tool before the force reaches the touch level).
+                self._v_recent[self._v_k % detection.TOUCH_LOOKBACK] = v_along
+                self._v_k += 1
+                if rise > st.touch_level_n:
+                    r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = t, self._v_in(), self._impact_rise()
+                    self._touch_q = self.sim.measured_joint_angles()
+                    self._touch_p = self._p
+                elif in_contact and v_along >= 0.5 * v_path:
+                    self._f_base += (self._f_filt - self._f_base) * min(dt / detection.BASELINE_S, 1.0)
+            elif self._above_since is None and self._p - self._touch_p > detection.TOUCH_TRAVEL_M:
+                self._touch_q = None
+                self._f_base = min(self._f_filt, self._f_base + rise)
+                r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
+        if rise > r.peak_force_n:
+            r.peak_force_n = rise
+        if self._touch_q is not None and t <= self.impact_window_end:
+            r.impact_force_n = max(r.impact_force_n, self._impact_rise())
+
+    def _impact_rise(self) -> float:
+        """The rise above the baseline of the detection.IMPACT_MEDIAN_N-sample running median [N]."""
+        return sorted(self._f_raw)[detection.IMPACT_MEDIAN_N // 2] - self._f_base
+
+    def _detect(self, t: float, f: np.ndarray, v_path: float, v_along: float, in_contact: bool) -> bool:
+        """Contact = a force along the motion above the threshold (debounced) that existing
+        contacts do not explain, with the tool stopped by it, near where the belief expects it;
+        one far from the belief must block the tool for ``confirm_s`` to count."""
+        st = self.st
+        # The environment's reaction opposes the motion. While already in contact friction does
+        # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
+        along = -float(f.dot(self.dir))
+        stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
+        # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
+        # included, where a tool held by friction also looks stopped).
+        blocked = along > detection.HIGH_FORCE_FACTOR * st.contact_threshold_n
+        at_start = self.at_slide_start(in_contact)
+        if at_start and not blocked:
+            self._above_since = None
+            return False
+        if along > st.contact_threshold_n and stopped:
+            if self._above_since is None:
+                self._above_since = t
+            held = t - self._above_since
+            if at_start:  # breaking away can jolt too: only a block that lasts is a contact here
+                return held >= st.confirm_s and self._accept(t, held, blocked)
+            return held >= st.debounce_s and self._accept(t, held, blocked)
+        if self._above_since is not None and t - self._above_since >= st.debounce_s:
+            self._reject(t, self._candidate_rejected or "force without the tool stopped")
+        self._above_since = None
+        self._candidate_rejected = None
+        return False
+
+    def _accept(self, t: float, held: float, blocked: bool) -> bool:
+        """Whether a debounced detection held ``held`` [s] is the expected contact."""
+        st, r = self.st, self.r
+        d2 = self._innovation()
+        if blocked and d2 > st.gate_chi2:
+            r.outside_gate = True
+        elif d2 <= st.lam or blocked:  # where the belief expects it
+            pass
+        elif d2 <= st.gate_chi2 and held >= 0.5 * st.confirm_s:  # away from it: held longer
+            pass
+        elif held >= st.confirm_s:  # far outside the gate: only a tool blocked this long
+            r.outside_gate = True
+        else:
+            self._candidate_rejected = ("outside the belief's gate, and the tool moved on" if d2 > st.gate_chi2
+                                        else "outside the region, and the tool moved on")
+            return False
+        self._record_contact(t)
+        return True
+
+    def _reject(self, t: float, reason: str) -> None:
+        if len(self.r.rejected) < detection.MAX_REJECTED:
+            self.r.rejected.append((round(t, 4), reason))
+
+    def _innovation(self) -> float:
+        """Squared Mahalanobis distance of the measured tool position from the belief the trial
+        planned with, its covariance widened by the gate's slack."""
+        b = self.belief
+        y = self.dyn.forward(self.sim.measured_joint_angles())[0]
+        v = y - b.mean
+        S = b.cov + self.st.gate_slack_m**2 * np.eye(3)
+        return float(v @ np.linalg.solve(S, v))
+
+    def _record_contact(self, t: float) -> None:
+        """What the detection measured: first touch (its encoders: the Kalman measurement), and
+        for evaluation the true position and the surface hit."""
+        sim, r = self.sim, self.r
+        r.detected, r.time_s = True, t
+        if self._touch_q is None:  # the filtered force had not reached the touch level yet
+            r.touch_time_s, r.impact_force_n = t, max(self._f_filt - self._f_base, 0.0)
+            r.touch_velocity_mps = self._v_in()
+            self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
+        r.measured_position_m = self.dyn.forward(self._touch_q)[0]  # where it first touched
+        r.true_position_m = sim.ee_position()
+        self.contact_t = t
+
+    def record_surface(self, known: set[str]) -> None:
+        """The surface just hit: the first tool contact with one not touched before (ground truth)."""
+        for surface, point in self.sim.tool_contacts():
+            if surface not in known:
+                self.r.surface, self.r.contact_point_m = surface, point
+                break
+
+
+def scenario(seed: int, steps: int = 700):
+    """A detector's inputs for ``steps`` steps: phases of 5-150 ms, each with a force along the
+    motion (none, about the touch level, above the threshold, blocking), a path speed the tool
+    keeps or lags, earlier contacts held or not, a predicted force, and now and then a jump of the
+    tool 6 mm on along the segment (a touch it moves on from)."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=3)
+    d /= np.linalg.norm(d)
+    p = rng.uniform(-0.3, 0.3, 3)
+    out, k = [], 0
+    while k < steps:
+        n = int(rng.integers(5, 40) if rng.random() < 0.5 else rng.integers(40, 150))
+        level = rng.choice([0.0, rng.uniform(0.5, 2.5), rng.uniform(3.2, 8.0), rng.uniform(10.0, 25.0)])
+        v_path = float(rng.choice([0.0, 0.0005, 0.02, 0.05]))
+        lag = float(rng.choice([1.0, 0.8, 0.3, 0.0]))
+        in_contact = bool(rng.random() < 0.4)
+        free = bool(rng.random() < 0.85)
+        f_hat = rng.normal(0.0, 1.0, 3) if rng.random() < 0.5 else np.zeros(3)
+        jump = rng.random() < 0.2
+        for _ in range(n):
+            xd = np.concatenate([v_path * lag * d + rng.normal(0.0, 0.002, 3), rng.normal(0.0, 0.1, 3)])
+            p = p + xd[:3] * DT + (0.006 * d if jump and rng.random() < 0.05 else 0.0)
+            f = -level * d + rng.normal(0.0, 0.3, 3) + (f_hat if in_contact else 0.0)
+            out.append((f, f_hat.copy(), xd, p.copy(), v_path, in_contact, free))
+            k += 1
+    return d, out[:steps]
+
+
+def _settings(rng):
+    return Settings(impedance=None, transition_impedance=None, transition_time_s=0.4, lam=float(rng.uniform(2.0, 12.0)),
+                    contact_threshold_n=3.0, debounce_s=float(rng.choice([0.002, 0.004, 0.01])), stable_contact_s=0.15,
+                    timeout_s=30.0, impact_window_s=float(rng.choice([0.02, 0.08])),
+                    confirm_s=float(rng.choice([0.02, 0.1])), slide_start_m=float(rng.choice([0.002, 0.01])))
+
+
+def _pair(seed):
+    """A reference and a compiled detector on the same settings, belief and result, with
+    separate simulators seeded alike."""
+    rng = np.random.default_rng([seed, 1])
+    st_ = _settings(rng)
+    d, steps = scenario(seed)
+    far = rng.choice([0.0, 0.05, 0.2])  # the tool's path near the belief, off it, far outside its gate
+    belief = SimpleNamespace(mean=steps[0][3] + d * rng.uniform(0.0, 0.06) + rng.normal(0.0, 0.01 + far, 3),
+                             cov=np.diag(rng.uniform(0.002, 0.03, 3) ** 2))
+    made = []
+    for cls in (ReferenceDetector, detection.Detector):
+        sim = FakeSim(seed)
+        made.append((cls(sim, FakeDyn(), st_, ContactResult(name="c"), belief, d), sim))
+    return d, steps, made
+
+
+def _same(a, b):
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return a is not None and b is not None and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return type(a) is type(b) and a == b
+
+
+def _compare(ref, new, k):
+    s = new._s
+    none_nan = lambda x: float("nan") if x is None else x  # noqa: E731
+    pairs = {"f_filt": (ref._f_filt, s[kernels.D_F_FILT]), "f_base": (ref._f_base, s[kernels.D_F_BASE]),
+             "p": (ref._p, s[kernels.D_P]), "p0": (ref._p0, s[kernels.D_P0] if s[kernels.D_HAS_P0] else None),
+             "touch_p": (ref._touch_p, s[kernels.D_TOUCH_P]), "above": (none_nan(ref._above_since), s[kernels.D_ABOVE]),
+             "f_k": (ref._f_k, s[kernels.D_F_K]), "v_k": (ref._v_k, s[kernels.D_V_K]),
+             "raw": (np.array(ref._f_raw), s[kernels.D_RAW:kernels.D_RAW + detection.IMPACT_MEDIAN_N]),
+             "v_ring": (ref._v_recent, s[kernels.D_V:kernels.D_V + detection.TOUCH_LOOKBACK])}
+    for name, (a, b) in pairs.items():
+        ok = np.array_equal(np.asarray(a, float), np.asarray(b, float), equal_nan=True) if a is not None else b is None
+        assert ok, f"step {k}: {name} {a!r} != {b!r}"
+    assert (ref._touch_q is None) == (new._touch_q is None) and _same(ref._touch_q, new._touch_q) or \
+        ref._touch_q is None and new._touch_q is None, f"step {k}: touch_q"
+    assert ref._candidate_rejected == new._candidate_rejected, f"step {k}: candidate"
+    assert ref.contact_t == new.contact_t, f"step {k}: contact_t"
+    for f in dataclasses.fields(ContactResult):
+        a, b = getattr(ref.r, f.name), getattr(new.r, f.name)
+        assert _same(a, b), f"step {k}: result.{f.name} {a!r} != {b!r}"
+
+
+def run_pair(seed):
+    """Both detectors through one scenario, compared after every step; the compiled one's event
+    bits of every step (for the coverage test)."""
+    d, steps, ((ref, ref_sim), (new, new_sim)) = _pair(seed)
+    fb_ref, fb_new, events = np.zeros(3), np.zeros(3), []
+    record = new._events
+
+    def spy(ev, t):
+        out = record(ev, t)
+        events.append((ev, out))
+        return out
+    new._events = spy
+    t = 0.0
+    for k, (f, f_hat, xd, p, v_path, in_contact, free) in enumerate(steps):
+        t += DT  # the trial's clock
+        ref_sim.p = new_sim.p = p
+        got_ref, fb_ref = reference_glue(ref, fb_ref, t, f, f_hat, xd, p, d, v_path, in_contact, free)
+        got_new = new.step(t, fb_new, f, f_hat, xd, p, v_path, in_contact, free)
+        assert got_ref == got_new, f"step {k}: detected {got_ref} != {got_new}"
+        assert np.array_equal(fb_ref, fb_new), f"step {k}: f_before"
+        assert new.v_along == float(xd[:3].dot(d))
+        assert new.at_slide_start(in_contact) == ref.at_slide_start(in_contact)
+        _compare(ref, new, k)
+        assert ref_sim.rng.bit_generator.state == new_sim.rng.bit_generator.state, f"step {k}: encoder draws differ"
+    return events
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31))
+def test_the_compiled_detector_equals_the_python_one_bit_for_bit(seed):
+    run_pair(seed)
+
+
+def test_the_sequences_reach_every_branch():
+    seen = {name: 0 for name in ("EV_TOUCH", "EV_UNTOUCH", "EV_PEAK", "EV_IMPACT", "EV_REJECT", "EV_CLEAR")}
+    accepted = refused = 0
+    for seed in range(40):
+        for ev, detected in run_pair(seed):
+            for name in seen:
+                seen[name] += bool(ev & getattr(kernels, name))
+            if ev & kernels.EV_CANDIDATE:
+                accepted += detected
+                refused += not detected
+    assert min(seen.values()) > 0 and accepted > 0 and refused > 0, (seen, accepted, refused)
