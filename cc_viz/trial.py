@@ -166,6 +166,11 @@ class Trial:
         # Read every step: plain attributes, not lookups through the plan.
         self.seg_start_p, self.seg_R, self.seg_dir, self.seg_length = p.start_m, p.rotation, p.direction, p.length_m
         self.seg_timing, self._windows = p.timing, list(p.windows)
+        # The plan's samples as the reference reads them each step: the target positions of the
+        # whole segment at once (the same products and sums), the rest as Python floats.
+        tm = p.timing
+        self._plan_p = self.seg_start_p + self.seg_dir * tm.s[:, None] if tm is not None and len(tm.s) else None
+        self._plan_sva = (tm.s.tolist(), tm.v.tolist(), tm.a.tolist(), len(tm.t) - 1) if tm is not None else None
         e = self.seg_expects
         self.detector = None if e is None else detection.Detector(self.sim, self.dyn, self.settings, self.results[e],
                                                                    self.beliefs[e], p.direction)
@@ -203,8 +208,10 @@ class Trial:
         if tau <= timing.t_end:
             # The plan is sampled on the control grid (step dt from the segment's start): read the
             # sample, no interpolation.
-            k = min(int(round(tau / timing.dt)), len(timing.t) - 1)
-            s, v, a = float(timing.s[k]), float(timing.v[k]), float(timing.a[k])
+            ss, vs, as_, last = self._plan_sva
+            k = min(int(round(tau / timing.dt)), last)
+            self._s = ss[k]
+            return self._plan_p[k], vs[k], as_[k]
         elif self.seg_expects is not None:
             s, v, a = self._extend(tau - timing.t_end)
         else:
