@@ -36,6 +36,7 @@ class Simulator:
         self.ft_noise_n = float(ft_noise_n)
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.rng = np.random.default_rng(seed)
+        self._ft_block, self._ft_i, self._ft_state = _NO_BLOCK, 0, None  # F/T noise drawn ahead
         self._qa, self._va = scene.qpos_adr, scene.dof_adr
         self._dt = float(self.model.opt.timestep)
         # The arm's joints in qpos / qvel as slices when contiguous (as in every scene here): read
@@ -57,6 +58,7 @@ class Simulator:
         self._force = None
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+            self._ft_block, self._ft_i = _NO_BLOCK, 0
 
     def use_scene(self, scene: Scene, data: mujoco.MjData) -> None:
         """Continue on a recompiled scene (same structure and ids, e.g. an environment geom moved)."""
@@ -88,13 +90,32 @@ class Simulator:
         """Encoder reading: true angles plus seeded Gaussian noise [rad]."""
         q = self.data.qpos[self._qi].copy()
         if self.encoder_noise_rad > 0:
+            self._end_ft_block()
             q += self.rng.normal(0.0, self.encoder_noise_rad, 7)
         return q
 
     def measured_force(self) -> np.ndarray:
         """External force on the tool in world frame [N], from the F/T sensor, with seeded noise."""
         f = self.true_force()
-        return f + self.rng.normal(0.0, self.ft_noise_n, 3) if self.ft_noise_n > 0 else f.copy()
+        if self.ft_noise_n <= 0:
+            return f.copy()
+        i = self._ft_i
+        if i == len(self._ft_block):
+            # Drawn FT_BLOCK steps at a time (one call instead of one per step): a block is the
+            # stream one draw a step would give. Another draw ends the block (_end_ft_block).
+            self._ft_state = self.rng.bit_generator.state
+            self._ft_block, i = self.rng.normal(0.0, self.ft_noise_n, (FT_BLOCK, 3)), 0
+        self._ft_i = i + 1
+        return f + self._ft_block[i]
+
+    def _end_ft_block(self) -> None:
+        """Before any other draw from the stream: put it where one draw a step would have left it
+        (back to the block's start, the used part drawn again), so the noise does not depend on
+        the block size."""
+        if self._ft_i < len(self._ft_block):
+            self.rng.bit_generator.state = self._ft_state
+            self.rng.normal(0.0, self.ft_noise_n, (self._ft_i, 3))
+        self._ft_block, self._ft_i = _NO_BLOCK, 0
 
     def true_force(self) -> np.ndarray:
         """The F/T sensor's noise-free reading (``Scene.external_force_world``) [N], world frame:
@@ -145,6 +166,10 @@ class Simulator:
         if math.isfinite(qpos.sum() + qvel.sum()):  # cheap test; a NaN or inf makes the sum non-finite
             return True
         return bool(np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)))  # overflow or really not finite
+
+
+FT_BLOCK = 1024  # F/T noise samples drawn at once
+_NO_BLOCK = np.zeros((0, 3))
 
 
 def _as_index(adr: np.ndarray) -> slice | np.ndarray:

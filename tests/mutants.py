@@ -173,7 +173,7 @@ MUTANTS = [
            (f"{T3}::test_baselines_learn_nothing_and_plan_every_trial_like_the_first",),
            "reactive and cautious learn"),
     Mutant("ft_noise_off", "cc_viz/sim.py",
-           "        return f + self.rng.normal(0.0, self.ft_noise_n, 3) if self.ft_noise_n > 0 else f.copy()\n",
+           "        return f + self._ft_block[i]\n",
            "        return f.copy()\n",
            (f"{TT}::test_same_seed_same_numbers_other_seed_other_noise",
             f"{TT}::test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed"),

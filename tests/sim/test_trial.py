@@ -119,6 +119,27 @@ def test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed(tabl
     assert not np.allclose(forces[0], forces[2])
 
 
+def test_noise_drawn_ahead_is_the_stream_one_draw_a_step_gives(table_scene):
+    """The F/T noise is drawn a block at a time; encoder draws in between (first touch, the gate)
+    and a reseed must leave every number as one draw per reading in reading order gives."""
+    from cc_viz import sim as sim_mod
+
+    s = Simulator(table_scene, ft_noise_n=0.3, encoder_noise_rad=0.002, seed=7)
+    ref = np.random.default_rng(7)
+    true_f, q_true = s.true_force().copy(), s.joint_state()[0]
+    rng = np.random.default_rng(1)
+    for k in range(3 * sim_mod.FT_BLOCK + 5):  # crosses block ends, with and without encoder draws
+        if k == 2 * sim_mod.FT_BLOCK + 2:
+            s.reset(s.joint_state()[0], seed=(7, 1))
+            ref = np.random.default_rng((7, 1))
+        if rng.random() < 0.01 or k == sim_mod.FT_BLOCK - 1:
+            np.testing.assert_array_equal(s.measured_joint_angles(), q_true + ref.normal(0.0, 0.002, 7))
+        np.testing.assert_array_equal(s.measured_force(), true_f + ref.normal(0.0, 0.3, 3))
+    s.measured_joint_angles()
+    ref.normal(0.0, 0.002, 7)
+    assert s.rng.bit_generator.state == ref.bit_generator.state  # an encoder draw ends the block
+
+
 def test_a_trial_that_never_meets_its_contact_times_out():
     d = load_task("zigzag").to_dict()
     d["segment"] = [{"position_m": [0.45, 0, 0.25], "duration_s": 1.0, "contact": "table"}]  # never reaches it
