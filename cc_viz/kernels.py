@@ -5,8 +5,11 @@ call in overhead alone, and a control step made ~100 such calls. Here each of ``
 ``osc_torque`` and ``rls_step`` is one call of plain loops over preallocated arrays, and a
 trial's step makes three compiled calls: the control law (``control_step``), contact detection
 (``detect_step``, ``detection.Detector``'s numbers) and the record's row (``record_row``).
-Where the Python code they replaced used numpy's ``dot`` they call ``np.dot`` (BLAS, the same
-bits), so a trial's results stay identical to it; tests hold each to a Python reference.
+Detection and the record call ``np.dot`` where the Python code they replaced used numpy's
+``dot`` (BLAS, the same bits). The control law's small products are loops (a BLAS call costs
+~0.2 us at these sizes): its torques differ from numpy's in the last bits (tests hold them to
+the reference within 1e-9 Nm), and a whole run's summary by up to ~1e-8 relative. Tests hold
+each kernel to a Python reference.
 
 ``arm_terms`` is a rigid-body algorithm for the Panda's serial chain of revolute joints, with the
 model's numbers (joint placements, axes, inertias, end-effector frame) read from the Pinocchio
@@ -590,16 +593,22 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
     dx = np.empty(6)
     for i in range(3):
         dx[i] = p_d[i] - p[i]
-    log3(R_d @ R.T, dx[3:])
+    E = np.empty((3, 3))
+    _mm(R_d, R.T, E)  # loops, not BLAS (~1 us a law at these sizes)
+    log3(E, dx[3:])
     for i in range(6):
         kd = 2.0 * zeta * math.sqrt(k[i] * max(Lambda[i, i], 1e-6))
         w[i] = k[i] * dx[i] + kd * (v_d[i] - xd[i]) + h_ff[i]
     nf = 0
     for i in range(3):
         nf += force_axes[i]
+    hc, la, gv = np.empty(6), np.empty(6), np.empty(6)
     if nf == 0:
         force_integral[:] = 0.0
-        hc = Lambda @ a_d + Gamma @ v_d + eta + w
+        _mv(Lambda, a_d, la)
+        _mv(Gamma, v_d, gv)
+        for i in range(6):
+            hc[i] = la[i] + gv[i] + eta[i] + w[i]
     else:
         Sm = np.zeros((3, 3))  # F diag(axes) F^T: projection on the force-controlled axes
         for i in range(3):
@@ -610,16 +619,33 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
                         s += frame[i, a] * frame[j, a]
                 Sm[i, j] = s
         Pa, Pv = a_d.copy(), v_d.copy()  # motion-subspace targets
-        Pa[:3] -= Sm @ a_d[:3]
-        Pv[:3] -= Sm @ v_d[:3]
-        hc = Lambda @ Pa + Gamma @ Pv + eta + w
+        t3 = np.empty(3)
+        _mv(Sm, a_d[:3], t3)
+        Pa[:3] -= t3
+        _mv(Sm, v_d[:3], t3)
+        Pv[:3] -= t3
+        _mv(Lambda, Pa, la)
+        _mv(Gamma, Pv, gv)
+        for i in range(6):
+            hc[i] = la[i] + gv[i] + eta[i] + w[i]
         kp, ki, damp, lim = gains[0], gains[1], gains[2], gains[3]
-        err = Sm @ (force_n + f_ext)
+        err = np.empty(3)
+        _mv(Sm, force_n + f_ext, err)
         fi = np.minimum(np.maximum(force_integral + (ki * dt) * err, -lim), lim)
-        force_integral[:] = Sm @ fi
-        hc[:3] += Sm @ (force_n - damp * xd[:3] - w[:3]) + kp * err + force_integral
+        _mv(Sm, fi, force_integral)
+        _mv(Sm, force_n - damp * xd[:3] - w[:3], t3)
+        for i in range(3):
+            hc[i] += t3[i] + kp * err[i] + force_integral[i]
+    n = q.shape[0]
     tau0 = posture_k * (posture - q) - posture_d * qd
-    tau = J.T @ (hc - Jbar.T @ tau0) + tau0
+    y = np.empty(6)
+    _mv(Jbar.T, tau0, y)
+    for i in range(6):
+        y[i] = hc[i] - y[i]
+    tau = np.empty(n)
+    _mv(J.T, y, tau)
+    for i in range(n):
+        tau[i] += tau0[i]
     clip(tau, tau_low, tau_high, u)
 
 
