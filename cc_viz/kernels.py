@@ -866,6 +866,29 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     return events
 
 
+# ---------------------------------------------------------------------- the simulator's readings
+@njit(cache=True)
+def sensor_force_world(R, f_sensor):
+    """The external force on the tool in world axes [N]: -R f_sensor (``scene.sensor_force_world``)."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = -(R[i, 0] * f_sensor[0] + R[i, 1] * f_sensor[1] + R[i, 2] * f_sensor[2])
+    return out
+
+
+@njit(cache=True)
+def joint_fault(q, qd, max_speed2):
+    """A trial's check of the joint state every step: 1 if an angle or speed is not finite, 2 if
+    |qd|^2 > max_speed2, else 0; and |qd|^2."""
+    qq, speed2 = 0.0, 0.0
+    for i in range(q.shape[0]):
+        qq += q[i] * q[i]
+        speed2 += qd[i] * qd[i]
+    if not (math.isfinite(qq) and math.isfinite(speed2)):
+        return 1, speed2
+    return (2 if speed2 > max_speed2 else 0), speed2
+
+
 # ---------------------------------------------------------------------- the record
 @njit(cache=True)
 def record_row(rows, k, p_cmd, p, v_plan, xd, prev_v, sensor_force, alpha, phase, q, dt):

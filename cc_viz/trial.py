@@ -373,10 +373,10 @@ class Trial:
 
     def _fault(self, q: np.ndarray, qd: np.ndarray) -> str | None:
         """Why the simulation cannot go on (checked every step), or None."""
-        speed2 = qd.dot(qd)
-        if not (math.isfinite(q.dot(q)) and math.isfinite(speed2)):  # a NaN or inf anywhere
+        bad, speed2 = kernels.joint_fault(q, qd, MAX_JOINT_SPEED_RADPS**2)
+        if bad == 1:  # a NaN or inf anywhere
             return "simulation diverged (non-finite joint state)"
-        if speed2 > MAX_JOINT_SPEED_RADPS**2:
+        if bad == 2:
             return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
                     f"{MAX_JOINT_SPEED_RADPS:g})")
         if self._saturated_steps * self._dt >= MAX_SATURATION_S:
@@ -479,6 +479,7 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     trial does not stall at its first step. Touches no state a trial reads (no noise drawn, fresh
     controllers and forward model; the dynamics' terms are overwritten by every step)."""
     q, qd = sim.joint_state()
+    kernels.joint_fault(q, qd, MAX_JOINT_SPEED_RADPS**2)
     terms = dyn.update(q, qd)  # the search past a segment's end checks the arm's inertia with it
     law = BlendedLaw(dyn, TaskSpaceController(posture=q), TaskSpaceController(posture=q), SATURATED)
     law.set_target(terms.R.copy(), np.array([1.0, 0.0, 0.0]), np.zeros(3, bool), np.zeros(3))
