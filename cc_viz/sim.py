@@ -32,7 +32,7 @@ class Simulator:
         self.scene = scene
         self.model = scene.model
         self.data = mujoco.MjData(self.model)
-        self._ft = scene.ft_views(self.data)  # read every step (views: MuJoCo writes in place)
+        self._views()
         self.ft_noise_n = float(ft_noise_n)
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.rng = np.random.default_rng(seed)
@@ -63,8 +63,14 @@ class Simulator:
     def use_scene(self, scene: Scene, data: mujoco.MjData) -> None:
         """Continue on a recompiled scene (same structure and ids, e.g. an environment geom moved)."""
         self.scene, self.model, self.data = scene, scene.model, data
-        self._ft = scene.ft_views(data)
+        self._views()
         self._force = None
+
+    def _views(self) -> None:
+        """What every step reads and writes of the data, as views kept (MuJoCo writes in place;
+        each ``data.qpos`` makes a new view)."""
+        self._ft = self.scene.ft_views(self.data)
+        self._ctrl, self._qpos, self._qvel = self.data.ctrl, self.data.qpos, self.data.qvel
 
     @property
     def time(self) -> float:
@@ -77,14 +83,14 @@ class Simulator:
 
     def step(self, torque: np.ndarray) -> None:
         """Apply joint torques [Nm] (the motors clip them to the Panda's limits) for one step."""
-        self.data.ctrl[:] = torque
+        self._ctrl[:] = torque
         mujoco.mj_step(self.model, self.data)
         self._force = None
 
     # What the controller sees.
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """True joint angles [rad] and velocities [rad/s] (7,) each (copies)."""
-        return self.data.qpos[self._qi].copy(), self.data.qvel[self._vi].copy()
+        return self._qpos[self._qi].copy(), self._qvel[self._vi].copy()
 
     def measured_joint_angles(self) -> np.ndarray:
         """Encoder reading: true angles plus seeded Gaussian noise [rad]."""
