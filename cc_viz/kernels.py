@@ -762,6 +762,9 @@ def _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d
 
 
 # ---------------------------------------------------------------------- contact detection
+from cc_viz.detection import IMPACT_MEDIAN_N as D_IMPACT_N, MEDIAN_N as D_MEDIAN_N, \
+    TOUCH_LOOKBACK as D_LOOKBACK  # noqa: E402 - the detector's window lengths, one source
+
 # ``detection.Detector``'s state, one flat array (indices below): the filter's numbers, flags
 # (1.0 / 0.0), the settings it reads, the direction of the segment and two ring buffers.
 D_F_FILT, D_F_BASE, D_P, D_P0, D_HAS_P0, D_TOUCH_P, D_ABOVE, D_F_K, D_V_K, D_TOUCHED, D_CONTACT, D_CAND = range(12)
@@ -769,8 +772,7 @@ D_PEAK, D_IMPACT, D_TOUCH_T, D_TOUCH_V, D_HELD, D_BLOCKED, D_V_ALONG = range(12,
 D_K_FILT, D_K_BASE, D_TOUCH_LEVEL, D_THRESHOLD, D_HIGH, D_SLIDE, D_CONFIRM, D_DEBOUNCE, D_WINDOW, D_DT, \
     D_TRAVEL = range(19, 30)
 D_DIR = 30                # (3,) the segment's unit direction
-D_RAW = 33                # (IMPACT_MEDIAN_N,) the last raw forces along the motion [N]
-D_MEDIAN_N, D_IMPACT_N, D_LOOKBACK = 7, 21, 150  # detection's MEDIAN_N, IMPACT_MEDIAN_N, TOUCH_LOOKBACK
+D_RAW = 33                # (D_IMPACT_N,) the last raw forces along the motion [N]
 D_V = D_RAW + D_IMPACT_N  # (D_LOOKBACK,) the last speeds along the motion [m/s]
 D_LENGTH = D_V + D_LOOKBACK
 # What a step did that the Detector must act on (bits of detect_step's result).
