@@ -52,21 +52,13 @@ def reference_glue(det, f_before, t, f_meas, f_hat, xd, p, direction, v_path, in
     return det.step(t, float(p.dot(direction)), f_meas + f_before, f_corrected, v_along, v_path, in_contact), f_before
 
 
-class ReferenceDetector:
-    """Watches one segment for its expected contact; writes what it measures into ``result``.
-
-    Args:
-        sim: the simulator (dt, noisy encoders; ground truth for the record).
-        dyn: the arm's dynamics (forward kinematics of the measured joint angles).
-        settings: the trial's ``Settings``.
-        result: the contact's ``ContactResult`` (updated in place).
-        belief: the belief the trial planned with (the innovation gate).
-        direction: (3,) unit direction of the segment.
-    """
+class ReferenceDetector(detection.Detector):
+    """The Python detector the compiled step replaced (its per-step methods and state, as they
+    were); the gate, the logs and the surface it shares with ``detection.Detector``, which did
+    not change."""
 
     def __init__(self, sim, dyn, settings, result, belief, direction: np.ndarray):
-        self.sim, self.dyn, self.st, self.r, self.belief, self.dir = sim, dyn, settings, result, belief, direction
-        self.contact_t: float | None = None    # when the contact was detected [s]
+        super().__init__(sim, dyn, settings, result, belief, direction)  # (its compiled state unused)
         self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
         self._f_raw = [0.0] * detection.IMPACT_MEDIAN_N  # the last raw samples along the motion [N]
         self._f_k = 0
@@ -82,20 +74,6 @@ class ReferenceDetector:
         """The speed it comes in with [m/s]: the fastest of the last detection.TOUCH_LOOKBACK steps (taken
         only when needed: a max over the ring every step would cost more than the rest)."""
         return float(self._v_recent.max())
-
-    @property
-    def impact_window_end(self) -> float:
-        """When the impact force's window after first touch ends [s]: the long median lags by
-        half its length, so the window is extended by that much (-inf before a first touch)."""
-        r, st = self.r, self.st
-        if self._touch_q is None:
-            return -np.inf
-        return r.touch_time_s + st.impact_window_s + detection.IMPACT_MEDIAN_N // 2 * self.sim.dt
-
-    @property
-    def touched(self) -> bool:
-        """Whether a first touch is being measured (its impact window may be running)."""
-        return self._touch_q is not None
 
     def at_slide_start(self, in_contact: bool) -> bool:
         """Whether the tool, held by earlier contacts, has not yet slid ``slide_start_m`` along the
@@ -195,38 +173,6 @@ class ReferenceDetector:
         self._candidate_rejected = None
         return False
 
-    def _accept(self, t: float, held: float, blocked: bool) -> bool:
-        """Whether a debounced detection held ``held`` [s] is the expected contact."""
-        st, r = self.st, self.r
-        d2 = self._innovation()
-        if blocked and d2 > st.gate_chi2:
-            r.outside_gate = True
-        elif d2 <= st.lam or blocked:  # where the belief expects it
-            pass
-        elif d2 <= st.gate_chi2 and held >= 0.5 * st.confirm_s:  # away from it: held longer
-            pass
-        elif held >= st.confirm_s:  # far outside the gate: only a tool blocked this long
-            r.outside_gate = True
-        else:
-            self._candidate_rejected = ("outside the belief's gate, and the tool moved on" if d2 > st.gate_chi2
-                                        else "outside the region, and the tool moved on")
-            return False
-        self._record_contact(t)
-        return True
-
-    def _reject(self, t: float, reason: str) -> None:
-        if len(self.r.rejected) < detection.MAX_REJECTED:
-            self.r.rejected.append((round(t, 4), reason))
-
-    def _innovation(self) -> float:
-        """Squared Mahalanobis distance of the measured tool position from the belief the trial
-        planned with, its covariance widened by the gate's slack."""
-        b = self.belief
-        y = self.dyn.forward(self.sim.measured_joint_angles())[0]
-        v = y - b.mean
-        S = b.cov + self.st.gate_slack_m**2 * np.eye(3)
-        return float(v @ np.linalg.solve(S, v))
-
     def _record_contact(self, t: float) -> None:
         """What the detection measured: first touch (its encoders: the Kalman measurement), and
         for evaluation the true position and the surface hit."""
@@ -239,13 +185,6 @@ class ReferenceDetector:
         r.measured_position_m = self.dyn.forward(self._touch_q)[0]  # where it first touched
         r.true_position_m = sim.ee_position()
         self.contact_t = t
-
-    def record_surface(self, known: set[str]) -> None:
-        """The surface just hit: the first tool contact with one not touched before (ground truth)."""
-        for surface, point in self.sim.tool_contacts():
-            if surface not in known:
-                self.r.surface, self.r.contact_point_m = surface, point
-                break
 
 
 def scenario(seed: int, steps: int = 700):
