@@ -868,16 +868,7 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     return events
 
 
-# ---------------------------------------------------------------------- the simulator's readings
-@njit(cache=True)
-def sensor_force_world(R, f_sensor):
-    """The external force on the tool in world axes [N]: -R f_sensor (``scene.sensor_force_world``)."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = -(R[i, 0] * f_sensor[0] + R[i, 1] * f_sensor[1] + R[i, 2] * f_sensor[2])
-    return out
-
-
+# ---------------------------------------------------------------------- the trial's joint check
 @njit(cache=True)
 def joint_fault(q, qd, max_speed2):
     """A trial's check of the joint state every step: 1 if an angle or speed is not finite, 2 if

@@ -14,7 +14,6 @@ import mujoco
 import numpy as np
 
 from cc_viz import robot
-from cc_viz.fast import kernels
 
 SCENES_DIR = pathlib.Path(__file__).resolve().parent / "scenes"  # package data: ships in the wheel
 TIMESTEP_S = 0.001
@@ -83,8 +82,8 @@ class Scene:
 
 
 def sensor_force_world(R: np.ndarray, f_sensor: np.ndarray) -> np.ndarray:
-    """``Scene.external_force_world`` from its ``ft_views``: -R f_sensor (compiled: read every step)."""
-    return kernels.sensor_force_world(R, f_sensor)
+    """``Scene.external_force_world`` from its ``ft_views``."""
+    return R.dot(-f_sensor)  # .dot: less overhead than @
 
 
 def resolve_env_path(env: str | pathlib.Path, relative_to: pathlib.Path | None = None) -> pathlib.Path:
