@@ -762,21 +762,27 @@ def _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d
 
 
 # ---------------------------------------------------------------------- contact detection
-from cc_viz.detection import IMPACT_MEDIAN_N as D_IMPACT_N, MEDIAN_N as D_MEDIAN_N, \
-    TOUCH_LOOKBACK as D_LOOKBACK  # noqa: E402 - the detector's window lengths, one source
-
 # ``detection.Detector``'s state, one flat array (indices below): the filter's numbers, flags
-# (1.0 / 0.0), the settings it reads, the direction of the segment and two ring buffers.
+# (1.0 / 0.0), the settings it reads, its window lengths, the direction of the segment and two
+# ring buffers. The lengths are data, not globals: numba's cache keeps a global's value from
+# compile time and would not see an edit of detection's constants (another file).
 D_F_FILT, D_F_BASE, D_P, D_P0, D_HAS_P0, D_TOUCH_P, D_ABOVE, D_F_K, D_V_K, D_TOUCHED, D_CONTACT, D_CAND = range(12)
 D_PEAK, D_IMPACT, D_TOUCH_T, D_TOUCH_V, D_HELD, D_BLOCKED, D_V_ALONG = range(12, 19)
 D_K_FILT, D_K_BASE, D_TOUCH_LEVEL, D_THRESHOLD, D_HIGH, D_SLIDE, D_CONFIRM, D_DEBOUNCE, D_WINDOW, D_DT, \
     D_TRAVEL = range(19, 30)
-D_DIR = 30                # (3,) the segment's unit direction
-D_RAW = 33                # (D_IMPACT_N,) the last raw forces along the motion [N]
-D_V = D_RAW + D_IMPACT_N  # (D_LOOKBACK,) the last speeds along the motion [m/s]
-D_LENGTH = D_V + D_LOOKBACK
+D_N_MEDIAN, D_N_IMPACT, D_N_LOOKBACK = range(30, 33)  # detection's MEDIAN_N, IMPACT_MEDIAN_N, TOUCH_LOOKBACK
+D_DIR = 33   # (3,) the segment's unit direction
+D_RAW = 36   # (n_impact,) the last raw forces along the motion [N], then (n_lookback,) speeds [m/s]
 # What a step did that the Detector must act on (bits of detect_step's result).
 EV_TOUCH, EV_UNTOUCH, EV_PEAK, EV_IMPACT, EV_CANDIDATE, EV_REJECT, EV_CLEAR = 1, 2, 4, 8, 16, 32, 64
+
+
+def detect_state(n_median: int, n_impact: int, n_lookback: int) -> np.ndarray:
+    """A zeroed state for ``detect_step`` with these window lengths (the speeds' ring starts at
+    D_RAW + n_impact)."""
+    S = np.zeros(D_RAW + n_impact + n_lookback)
+    S[D_N_MEDIAN], S[D_N_IMPACT], S[D_N_LOOKBACK] = n_median, n_impact, n_lookback
+    return S
 
 
 @njit(cache=True)
@@ -796,6 +802,8 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
         for i in range(3):
             f_before[i] = fc[i] - f_meas[i]
     d = S[D_DIR:D_DIR + 3]
+    n_med, n_imp, n_look = int(S[D_N_MEDIAN]), int(S[D_N_IMPACT]), int(S[D_N_LOOKBACK])
+    v0 = D_RAW + n_imp
     v_along = np.dot(xd[:3], d)  # BLAS, as numpy's dot: the same bits
     S[D_V_ALONG] = v_along
     p_along = np.dot(p, d)
@@ -806,23 +814,23 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     if S[D_HAS_P0] == 0.0:
         S[D_P0], S[D_HAS_P0] = p_along, 1.0
     # _measure
-    raw = S[D_RAW:D_RAW + D_IMPACT_N]
-    k = int(S[D_F_K]) % D_IMPACT_N
+    raw = S[D_RAW:v0]
+    k = int(S[D_F_K]) % n_imp
     raw[k] = -np.dot(ft, d)
     S[D_F_K] += 1.0
-    last = np.empty(D_MEDIAN_N)
-    for j in range(D_MEDIAN_N):
-        last[j] = raw[(k - D_MEDIAN_N + 1 + j) % D_IMPACT_N]
-    along = np.sort(last)[D_MEDIAN_N // 2]
+    last = np.empty(n_med)
+    for j in range(n_med):
+        last[j] = raw[(k - n_med + 1 + j) % n_imp]
+    along = np.sort(last)[n_med // 2]
     S[D_F_FILT] += (along - S[D_F_FILT]) * S[D_K_FILT]
     rise = S[D_F_FILT] - S[D_F_BASE]
     if S[D_CONTACT] == 0.0:
         if S[D_TOUCHED] == 0.0:
-            S[D_V + int(S[D_V_K]) % D_LOOKBACK] = v_along
+            S[v0 + int(S[D_V_K]) % n_look] = v_along
             S[D_V_K] += 1.0
             if rise > S[D_TOUCH_LEVEL]:
-                S[D_TOUCH_T], S[D_TOUCH_V] = t, np.max(S[D_V:D_V + D_LOOKBACK])
-                S[D_IMPACT] = np.sort(raw)[D_IMPACT_N // 2] - S[D_F_BASE]
+                S[D_TOUCH_T], S[D_TOUCH_V] = t, np.max(S[v0:v0 + n_look])
+                S[D_IMPACT] = np.sort(raw)[n_imp // 2] - S[D_F_BASE]
                 S[D_TOUCHED], S[D_TOUCH_P] = 1.0, S[D_P]
                 events |= EV_TOUCH
             elif in_contact and v_along >= 0.5 * v_path:
@@ -836,8 +844,8 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     if rise > S[D_PEAK]:
         S[D_PEAK] = rise
         events |= EV_PEAK
-    if S[D_TOUCHED] != 0.0 and t <= S[D_TOUCH_T] + S[D_WINDOW] + D_IMPACT_N // 2 * S[D_DT]:
-        r = np.sort(raw)[D_IMPACT_N // 2] - S[D_F_BASE]
+    if S[D_TOUCHED] != 0.0 and t <= S[D_TOUCH_T] + S[D_WINDOW] + n_imp // 2 * S[D_DT]:
+        r = np.sort(raw)[n_imp // 2] - S[D_F_BASE]
         if r > S[D_IMPACT]:  # Python's max(impact, r)
             S[D_IMPACT] = r
         events |= EV_IMPACT

@@ -486,7 +486,8 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     for fm in (ForwardModel().begin_step("free", True), None):
         law.step(q, qd, terms.p.copy(), 0.0, 0.0, np.zeros(3), 0.5, sim.dt, fm, fm is not None, False)
     # Contact detection, on a throwaway state (the buffers a trial passes: the law's and the terms').
-    kernels.detect_step(np.zeros(kernels.D_LENGTH), np.zeros(3), np.zeros(3), law.f_hat, law.terms.xd,
+    kernels.detect_step(kernels.detect_state(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK),
+                        np.zeros(3), np.zeros(3), law.f_hat, law.terms.xd,
                         law.terms.p, 0.0, 0.0, False, True)
     Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).add(terms.p.copy(), law.terms.p, 0.0, law.terms.xd,
                                                                       sim.true_force(), 0.0, DEFAULT, q)

@@ -254,7 +254,7 @@ def _compare(ref, new, k):
              "touch_p": (ref._touch_p, s[kernels.D_TOUCH_P]), "above": (none_nan(ref._above_since), s[kernels.D_ABOVE]),
              "f_k": (ref._f_k, s[kernels.D_F_K]), "v_k": (ref._v_k, s[kernels.D_V_K]),
              "raw": (np.array(ref._f_raw), s[kernels.D_RAW:kernels.D_RAW + detection.IMPACT_MEDIAN_N]),
-             "v_ring": (ref._v_recent, s[kernels.D_V:kernels.D_V + detection.TOUCH_LOOKBACK])}
+             "v_ring": (ref._v_recent, s[new._v0:new._v0 + detection.TOUCH_LOOKBACK])}
     for name, (a, b) in pairs.items():
         ok = np.array_equal(np.asarray(a, float), np.asarray(b, float), equal_nan=True) if a is not None else b is None
         assert ok, f"step {k}: {name} {a!r} != {b!r}"
@@ -311,3 +311,17 @@ def test_the_sequences_reach_every_branch():
                 accepted += detected
                 refused += not detected
     assert min(seen.values()) > 0 and accepted > 0 and refused > 0, (seen, accepted, refused)
+
+
+def test_the_window_lengths_are_the_states_not_compiled_in():
+    """numba's cache would keep a global's compile-time value: the lengths travel in the state."""
+    S = kernels.detect_state(9, 25, 200)
+    S[kernels.D_ABOVE], S[kernels.D_K_FILT], S[kernels.D_DIR] = np.nan, 1.0, 1.0
+    S[kernels.D_TOUCH_LEVEL] = S[kernels.D_THRESHOLD] = 1e9
+    t = 0.0
+    for i in range(30):  # raw force along the motion: 0, 1, ..., 29 N
+        t += DT
+        kernels.detect_step(S, np.zeros(3), np.array([-float(i), 0.0, 0.0]), np.zeros(3), np.zeros(6), np.zeros(3),
+                            t, 0.0, False, True)
+    assert S[kernels.D_F_FILT] == 25.0  # the median of the last 9 (21..29), unfiltered (gain 1)
+    assert len(S) == kernels.D_RAW + 25 + 200
