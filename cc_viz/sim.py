@@ -94,7 +94,7 @@ class Simulator:
 
     def measured_joint_angles(self) -> np.ndarray:
         """Encoder reading: true angles plus seeded Gaussian noise [rad]."""
-        q = self.data.qpos[self._qi].copy()
+        q = self._qpos[self._qi].copy()
         if self.encoder_noise_rad > 0:
             self._end_ft_block()
             q += self.rng.normal(0.0, self.encoder_noise_rad, 7)
