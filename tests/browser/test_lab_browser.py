@@ -98,10 +98,13 @@ def _changed_and_settled(page, app, ref: np.ndarray, min_px: int = 300) -> np.nd
         if not nudged and time.monotonic() - t0 > 20 and not changed(ref, now).any():
             # Not one pixel redrawn: under heavy load the client can miss a redraw of an unchanged
             # view (seen twice in 5 loaded runs, never on a quiet machine). Moving the camera by
-            # 0.1 mm and back makes it draw the scene as it now is, from the same viewpoint.
+            # 0.1 mm and back makes it draw the scene as it now is, from the same viewpoint. The
+            # two moves are sent 2 s apart: viser merges unsent updates of one property, and
+            # merged into one they are no move at all (seen in CI: nothing redrawn in 90 s).
             cam = _client(app).camera
             pos = np.array(cam.position)
             cam.position = pos + np.array([1e-4, 0.0, 0.0])
+            time.sleep(2.0)
             cam.position = pos
             nudged = True
         prev = now
