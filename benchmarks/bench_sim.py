@@ -53,8 +53,12 @@
    sweeps' runner) with 1 and with 2 local worker processes (``sweep_1_worker_s``,
    ``sweep_2_workers_s``) and through a local Ray instance with 2 CPUs (``sweep_ray_s``; the
    instance is started before the clock starts, its start-up is ``ray_start_s``; skipped with a
-   note if Ray is not installed). Each pool's worker start-up (imports, model load) is inside
-   its time, as a user's sweep pays it.
+   note if Ray is not installed). Likewise the local pool's fork server, which loads the framework
+   once for every worker forked from it, is started before its clock (``pool_start_s``), and
+   Ray's workers are warmed by ``start_ray``: these times are the runs on started workers, what a
+   long sweep's runs cost. What a fresh sweep command pays, all start-up included, is
+   ``sweep_cold_1_worker_s`` / ``sweep_cold_2_workers_s``: the same runs in a new Python process,
+   from its launch to its exit.
 
 ``fraction_of_bare`` = closed-loop RTF / bare-physics RTF of the same run (1 = the closed loop
 costs nothing beyond the physics); ``closed_loop_vs_bare`` is its inverse.
@@ -359,10 +363,10 @@ def app_measurements(low_poly: bool) -> dict:
 
 def sweep_times() -> dict:
     """Part 6: the same 8 runs with 1 and 2 local workers and through a local Ray instance."""
-    from cc_viz.runner import Run, run_many, start_ray
+    from cc_viz.runner import Run, run_many, start_pool, start_ray
 
     runs = [Run(task=TASK, trials=SWEEP_TRIALS, seed=s) for s in range(SWEEP_RUNS)]
-    res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS}
+    res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS, "pool_start_s": start_pool()}
     for key, jobs in (("sweep_1_worker_s", 1), ("sweep_2_workers_s", 2)):
         t0 = time.perf_counter()
         # jobs=1 alone would run in this process, already warm: a pool of one is a fair comparison
@@ -370,6 +374,14 @@ def sweep_times() -> dict:
         res[key] = time.perf_counter() - t0
         print(f"  ({key} = {res[key]:.1f})", flush=True)
         res[key.replace("_s", "_errors")] = sum("error" in o["runner"] for o in out)
+    for key, jobs in (("sweep_cold_1_worker_s", 1), ("sweep_cold_2_workers_s", 2)):
+        code = (f"from cc_viz.runner import Run, run_many\nif __name__ == '__main__':\n"
+                f"    out = run_many([Run(task={TASK!r}, trials={SWEEP_TRIALS}, seed=s) for s in range({SWEEP_RUNS})], "
+                f"jobs={jobs}, pool=True)\n    assert not any('error' in o['runner'] for o in out)")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True)
+        res[key] = time.perf_counter() - t0
+        print(f"  ({key} = {res[key]:.1f})", flush=True)
     try:
         import ray
     except ImportError:
@@ -489,8 +501,12 @@ def main() -> None:
         ray_s = "n/a (" + r.get("sweep_ray_note", "") + ")" if r.get("sweep_ray_s") is None else \
             f"{r['sweep_ray_s']:.1f} s (+ {r['ray_start_s']:.1f} s to start the instance)"
         print(f"  sweep, {SWEEP_RUNS} runs x {SWEEP_TRIALS} trials of {TASK}: 1 worker {r['sweep_1_worker_s']:.1f} s, "
-              f"2 workers {r['sweep_2_workers_s']:.1f} s ({r['sweep_1_worker_s'] / r['sweep_2_workers_s']:.2f}x), "
+              f"2 workers {r['sweep_2_workers_s']:.1f} s ({r['sweep_1_worker_s'] / r['sweep_2_workers_s']:.2f}x; "
+              f"target >= 1.7) on started workers (the pool's start: {r['pool_start_s']:.1f} s), "
               f"local Ray (2 CPUs) {ray_s}")
+        print(f"  the same as a fresh command, start-up included: 1 worker {r['sweep_cold_1_worker_s']:.1f} s, "
+              f"2 workers {r['sweep_cold_2_workers_s']:.1f} s "
+              f"({r['sweep_cold_1_worker_s'] / r['sweep_cold_2_workers_s']:.2f}x)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)

@@ -2,9 +2,14 @@
 
 A run is the unit of work (never a step or a trial): it builds its own Experiment in a worker
 process, runs its trials and returns ``Experiment.summary()`` (what summary.json holds) plus a
-``"runner"`` entry (the run, its wall time, or the error that stopped it). Workers are spawned
-processes with BLAS/OpenMP threads set to 1: each run is one Python control loop, so more
-threads per process only fight over the cores.
+``"runner"`` entry (the run, its wall time, or the error that stopped it). Workers are forked from
+a fork server that has imported :mod:`cc_viz.worker` (the framework and its compiled kernels), so
+they start warm: a spawned worker spent ~1.1 s on that before its first run, which on 2 cores and
+8 runs of ~1 s was most of what kept 2 workers from being twice as fast as one. The server is
+started once per process (its first pool, or :func:`start_pool`) and serves every later pool.
+BLAS/OpenMP threads are set to 1 in it and so in every worker: each run is one Python control
+loop, so more threads per process only fight over the cores. (Where the platform has no fork
+server, workers are spawned.)
 
     runs = [Run(generated=s, controller=c, trials=6) for s in range(50) for c in CONTROLLERS]
     summaries = run_many(runs, jobs=2)                      # in the order given
@@ -33,7 +38,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
 
-__all__ = ["Run", "run_many", "run_one"]
+__all__ = ["Run", "run_many", "run_one", "start_pool", "start_ray"]
 
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -164,8 +169,7 @@ def run_many(runs: list[Run], jobs: int | None = None,
             if progress:
                 progress(i + 1, len(runs), out[i])
         return out  # type: ignore[return-value]
-    with _worker_env(), cf.ProcessPoolExecutor(max_workers=min(jobs, len(runs)),
-                                               mp_context=multiprocessing.get_context("spawn")) as pool:
+    with _worker_env(), cf.ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=_context()) as pool:
         futures = {pool.submit(run_one, r): i for i, r in enumerate(runs)}
         try:
             for done, fut in enumerate(cf.as_completed(futures), 1):
@@ -177,6 +181,27 @@ def run_many(runs: list[Run], jobs: int | None = None,
             pool.shutdown(wait=False, cancel_futures=True)
             raise
     return out  # type: ignore[return-value]
+
+
+def start_pool() -> float:
+    """Start the local pool's fork server (if not running) and wait until it has loaded the
+    framework; the seconds that took (~1.2 s the first time, ~0 after). Pools start it themselves:
+    call this to pay that before a timed sweep, as a Ray instance is started before its sweep."""
+    t0 = time.perf_counter()
+    with _worker_env(), cf.ProcessPoolExecutor(max_workers=1, mp_context=_context()) as pool:
+        pool.submit(os.getpid).result()  # the server forks a worker only after its preload
+    return time.perf_counter() - t0
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    """The fork server's context, with cc_viz.worker preloaded (set before the server's first
+    start; later calls do nothing). Forking from it is safe where forking this process is not:
+    the server is a fresh single-threaded process (threads do not survive a fork)."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["cc_viz.worker"])
+    return ctx
 
 
 def _run_ray(runs: list[Run], jobs: int | None, progress, address: str) -> list[dict]:
@@ -212,7 +237,11 @@ def start_ray(address: str, jobs: int | None = None) -> bool:
     it from the processes ``ray.init`` starts, not from a runtime environment: Ray starts a
     worker for a runtime environment only when its first task arrives (~1 s of a sweep's time),
     while plain workers are started with the instance. A cluster's nodes have their own install;
-    they get the thread limits as a runtime environment."""
+    they get the thread limits as a runtime environment.
+
+    A local instance's workers are then warmed, one warm-up task each (:mod:`cc_viz.worker`), as
+    the local pool's are by its fork server, so that the start-up is paid here and not by the
+    first run of each worker. A cluster's workers warm up in their first run."""
     import ray
 
     if ray.is_initialized():
@@ -220,16 +249,25 @@ def start_ray(address: str, jobs: int | None = None) -> bool:
     if address == "local":
         here = str(pathlib.Path(__file__).resolve().parents[1])
         path = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
+        cpus = jobs or os.cpu_count() or 1
         with _worker_env({"PYTHONPATH": path}):
-            ray.init(num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False)
+        # one task per CPU, each ~1 s long: they run at once, so each lands on its own worker
+        ray.get([ray.remote(num_cpus=1, max_retries=0)(_warm).remote() for _ in range(cpus)])
     else:
         ray.init(address=address, runtime_env={"env_vars": dict(WORKER_ENV)}, log_to_driver=False)
     return True
 
 
+def _warm() -> int:
+    import cc_viz.worker  # noqa: F401 - importing it is the warm-up
+
+    return os.getpid()
+
+
 @contextlib.contextmanager
 def _worker_env(extra: dict[str, str] | None = None) -> Iterator[None]:
-    """Spawned workers inherit os.environ: set the thread limits (and ``extra``) before they
+    """Workers (the fork server's, Ray's) inherit os.environ: set the thread limits (and ``extra``) before they
     start, then restore."""
     env = {**WORKER_ENV, **(extra or {})}
     old = {k: os.environ.get(k) for k in env}

@@ -60,6 +60,33 @@ def test_2x2_sweep_through_local_ray_is_the_in_process_result(tmp_path, in_proce
     _check_same(tmp_path, in_process)
 
 
+def _worker_state():
+    """What a worker has before its first run: the thread limits, the framework, loaded kernels."""
+    import sys
+
+    from cc_viz import kernels, runner
+
+    loaded = [k for k in ("detect_step", "record_row", "joint_fault") if getattr(kernels, k).signatures]
+    return ({k: os.environ.get(k) for k in runner.WORKER_ENV}, "pinocchio" in sys.modules, loaded, os.getpid())
+
+
+def test_local_workers_start_warm_with_one_blas_thread(monkeypatch):
+    """Forked from the fork server that imported cc_viz.worker: a worker's first run pays no
+    imports and no kernel loading (a spawned worker paid ~1.1 s)."""
+    import concurrent.futures as cf
+
+    from cc_viz import runner
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    runner.start_pool()
+    with runner._worker_env(), cf.ProcessPoolExecutor(max_workers=2, mp_context=runner._context()) as pool:
+        states = [f.result() for f in [pool.submit(_worker_state) for _ in range(2)]]
+    for env, framework, loaded, pid in states:
+        assert env == runner.WORKER_ENV and framework and pid != os.getpid()
+        assert loaded == ["detect_step", "record_row", "joint_fault"]
+    assert "OPENBLAS_NUM_THREADS" not in os.environ  # this process's own environment is restored
+
+
 def test_local_ray_workers_run_this_checkout_with_one_blas_thread(monkeypatch):
     import ray
 
@@ -71,13 +98,16 @@ def test_local_ray_workers_run_this_checkout_with_one_blas_thread(monkeypatch):
         def worker_env():
             import os
 
+            import sys
+
             import cc_viz
-            return cc_viz.__file__, {k: os.environ.get(k) for k in runner.WORKER_ENV}
-        path, env = ray.get(ray.remote(worker_env).remote())
+            return cc_viz.__file__, {k: os.environ.get(k) for k in runner.WORKER_ENV}, "cc_viz.worker" in sys.modules
+        path, env, warm = ray.get(ray.remote(worker_env).remote())
     finally:
         ray.shutdown()
     assert pathlib.Path(path).resolve() == (ROOT / "cc_viz" / "__init__.py").resolve()
     assert env == runner.WORKER_ENV
+    assert warm  # start_ray warmed the instance's one worker, and the task ran in it
     assert "OPENBLAS_NUM_THREADS" not in os.environ  # the driver's own environment is restored
 
 

@@ -1,0 +1,22 @@
+"""What a worker process loads before its first run, so that its first run costs what the others do.
+
+Importing this module is the warm-up (multiprocessing's preload names modules, not functions): the
+framework's imports (~0.65 s: Pinocchio, scipy, MuJoCo, numba) and its compiled kernels (~0.2 s
+from numba's disk cache; a trial's first step otherwise loads them). The local pool's fork server
+imports it once (cc_viz.runner), so that every worker forked from it starts warm; a spawned worker
+paid ~1.1 s of its own first. Ray workers import it once each (cc_viz.runner.start_ray).
+
+Nothing a run reads is changed: the throwaway experiment draws no noise of any later run, and
+warm_up touches no state a trial reads.
+"""
+
+from __future__ import annotations
+
+from cc_viz import rundir  # noqa: F401 - a sweep's run writes its files with it
+from cc_viz.experiment import Experiment
+from cc_viz.task import load_task
+from cc_viz.trial import warm_up
+
+_ex = Experiment(load_task("three_contacts"))
+warm_up(_ex.sim, _ex.dyn)
+del _ex
