@@ -238,6 +238,11 @@ MUTANTS = [
            "                and False):\n",
            ("tests/sim/test_moved_surface.py",),
            "the search past a segment's end goes on into a singular pose"),
+    Mutant("cold_pool_workers", "cc_viz/runner.py",
+           '    ctx.set_forkserver_preload(["cc_viz.worker"])\n',
+           "    pass\n",
+           ("tests/sim/test_sweeps.py::test_local_workers_start_warm_with_one_blas_thread",),
+           "a sweep's workers start without the framework and its kernels loaded (~1.1 s each)"),
 ]
 
 
