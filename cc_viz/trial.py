@@ -28,6 +28,7 @@ metrics, time series) and ``experiment`` updates the beliefs and approach veloci
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,18 +108,14 @@ class Trial:
         self.law = BlendedLaw(dyn, self.ctl_default, self.ctl_transition, SATURATED)
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
-        self.nominal = build_trajectory(start_position, start_quat_wxyz, [s.waypoint for s in segments], dt=sim.dt)
         self.order = [s.contact for s in segments if s.contact]
         self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
-        # The clock only adds dt a step (the same additions: cumsum accumulates in order), so the
-        # time and P's original timeline are known for every step before the trial runs.
         n = int(settings.timeout_s / sim.dt) + 2
-        t = np.cumsum(np.full(n, sim.dt))
-        p_nominal, v_nominal = _nominal_at(self.nominal, t)
         self._dt = sim.dt  # read several times a step
-        self.rec = Recorder(n, {"t": t, "p_nominal": p_nominal, "v_nominal": v_nominal}, self._dt)
+        self.rec = Recorder(n, _known_columns(start_position, start_quat_wxyz, [s.waypoint for s in segments],
+                                              self._dt, n), self._dt)
         self.alpha = Activation()
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
@@ -453,6 +450,30 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
+
+
+_KNOWN: OrderedDict = OrderedDict()  # _known_columns' last few results
+_KNOWN_KEPT = 4
+
+
+def _known_columns(start_position, start_quat_wxyz, waypoints, dt: float, n: int) -> dict[str, np.ndarray]:
+    """The record's columns known before a trial runs, for n steps: the clock (it only adds dt a
+    step, the same additions as cumsum's, in order) and P's original timeline. The same for
+    every trial of a task (P's start and waypoints), so the last few are kept (read-only; the
+    recorder copies them): computing them took ~5 ms a trial, 0.6 us a step."""
+    key = (np.asarray(start_position, float).tobytes(), np.asarray(start_quat_wxyz, float).tobytes(), dt, n,
+           tuple((w.position.tobytes(), w.quat_wxyz.tobytes(), w.duration_s) for w in waypoints))
+    known = _KNOWN.get(key)
+    if known is None:
+        t = np.cumsum(np.full(n, dt))
+        p, v = _nominal_at(build_trajectory(start_position, start_quat_wxyz, waypoints, dt=dt), t)
+        known = {"t": t, "p_nominal": p, "v_nominal": v}
+        for a in known.values():
+            a.flags.writeable = False
+        _KNOWN[key] = known
+        while len(_KNOWN) > _KNOWN_KEPT:
+            _KNOWN.popitem(last=False)
+    return known
 
 
 def _nominal_at(nominal, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

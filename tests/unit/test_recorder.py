@@ -44,3 +44,33 @@ def test_a_full_recorder_ignores_further_steps():
     for i in range(5):
         rec.add(np.full(3, i), np.zeros(3), 0.0, np.zeros(6), np.zeros(3), 0.0, 0, np.zeros(7))
     assert rec.k == 3 and rec.trimmed()["p_cmd"][:, 0].tolist() == [0.0, 1.0, 2.0]
+
+
+def test_the_known_columns_are_each_tasks_own_and_kept_read_only():
+    """trial._known_columns keeps its last results: a kept one must be exactly what computing it
+    gives, and a task that differs in any waypoint's position, orientation or duration, or in
+    the step count, gets its own."""
+    from cc_viz import trial
+    from cc_viz.trajectory import Waypoint, build_trajectory
+
+    down = np.array([0.0, 1.0, 0.0, 0.0])
+    start = np.array([0.4, 0.0, 0.4])
+    base = [Waypoint([0.5, 0.0, 0.3], down, 0.5), Waypoint([0.5, 0.1, 0.3], down, 0.4)]
+    variants = {
+        "base": (base, 900),
+        "position": ([base[0], Waypoint([0.5, 0.12, 0.3], down, 0.4)], 900),
+        "orientation": ([base[0], Waypoint([0.5, 0.1, 0.3], [0.0, 0.0, 1.0, 0.0], 0.4)], 900),
+        "duration": ([base[0], Waypoint([0.5, 0.1, 0.3], down, 0.45)], 900),
+        "steps": (base, 950),
+    }
+    for name, (wps, n) in variants.items():
+        got = trial._known_columns(start, down, wps, 1e-3, n)
+        t = np.cumsum(np.full(n, 1e-3))
+        p, v = trial._nominal_at(build_trajectory(start, down, wps, dt=1e-3), t)
+        assert np.array_equal(got["t"], t) and np.array_equal(got["p_nominal"], p), name
+        assert np.array_equal(got["v_nominal"], v), name
+        assert not any(a.flags.writeable for a in got.values())
+        assert trial._known_columns(start, down, wps, 1e-3, n) is got  # kept
+    # the moved waypoint's path differs where it differs: the cache did not hand back the base's
+    a, b = (trial._known_columns(start, down, variants[k][0], 1e-3, 900)["p_nominal"] for k in ("base", "position"))
+    assert np.abs(a - b).max() > 0.01
