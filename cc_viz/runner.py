@@ -2,7 +2,7 @@
 
 A run is the unit of work (never a step or a trial): it builds its own Experiment in a worker
 process, runs its trials and returns ``Experiment.summary()`` (what summary.json holds) plus a
-``"runner"`` entry (the run, its wall time, or the error that stopped it). Workers are forked from
+``"runner"`` entry (the run, its wall and CPU seconds, or the error that stopped it). Workers are forked from
 a fork server that has imported :mod:`cc_viz.worker` (the framework and its compiled kernels), so
 they start warm: a spawned worker spent ~1.1 s on that before its first run, which on 2 cores and
 8 runs of ~1 s was most of what kept 2 workers from being twice as fast as one. The server is
@@ -83,7 +83,7 @@ class Run:
 
 def run_one(run: Run) -> dict:
     """Run it here, in this process; an exception becomes ``summary["runner"]["error"]``."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     info: dict[str, Any] = {"run": dataclasses.asdict(run), "label": run.label(), "pid": os.getpid()}
     try:
         if run.experiment is not None:
@@ -95,6 +95,7 @@ def run_one(run: Run) -> dict:
         info["error"] = f"{type(exc).__name__}: {exc}"
         info["traceback"] = traceback.format_exc()
     info["wall_s"] = time.perf_counter() - t0
+    info["cpu_s"] = time.process_time() - c0  # below wall_s: the run waited for a core
     summary["runner"] = info
     return summary
 

@@ -82,6 +82,7 @@ def test_runner_in_two_processes_gives_the_in_process_summaries():
     for a, b in zip(here, there):
         assert "error" not in b["runner"], b["runner"].get("traceback")
         assert a["runner"]["label"] == b["runner"]["label"]
+        assert 0.0 < b["runner"]["cpu_s"] <= b["runner"]["wall_s"] + 0.01  # one thread: never above its wall
         a, b = dict(a), dict(b)
         a.pop("runner"), b.pop("runner")
         assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
