@@ -12,11 +12,18 @@ warm_up touches no state a trial reads.
 
 from __future__ import annotations
 
-from cc_viz import rundir  # noqa: F401 - a sweep's run writes its files with it
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task
-from cc_viz.trial import warm_up
 
-_ex = Experiment(load_task("three_contacts"))
-warm_up(_ex.sim, _ex.dyn)
-del _ex
+def _warm() -> None:
+    from cc_viz import rundir  # noqa: F401 - a sweep's run writes its files with it
+    from cc_viz.experiment import Experiment
+    from cc_viz.task import load_task
+    from cc_viz.trial import warm_up
+
+    ex = Experiment(load_task("three_contacts"))
+    warm_up(ex.sim, ex.dyn)
+
+
+try:
+    _warm()
+except Exception:  # noqa: BLE001 - the fork server ignores only an ImportError of its preload and
+    pass  # would die of anything else, and the pool with it; a run that fails the same way says why

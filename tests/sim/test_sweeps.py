@@ -87,6 +87,20 @@ def test_local_workers_start_warm_with_one_blas_thread(monkeypatch):
     assert "OPENBLAS_NUM_THREADS" not in os.environ  # this process's own environment is restored
 
 
+def test_a_failed_warm_up_does_not_stop_the_workers_or_hide_the_error():
+    """The fork server would die of any exception its preload raises but an ImportError, and every
+    pool with it: cc_viz.worker's warm-up failing leaves the import working, and the run reports it."""
+    code = ("import cc_viz.task as t\n"
+            "def broken(*a, **k): raise RuntimeError('no task today')\n"
+            "t.load_task = broken\n"
+            "import cc_viz.worker\n"
+            "from cc_viz.runner import Run, run_one\n"
+            "print(run_one(Run(task='approach', trials=1))['runner']['error'])")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "RuntimeError: no task today"
+
+
 def test_local_ray_workers_run_this_checkout_with_one_blas_thread(monkeypatch):
     import ray
 
