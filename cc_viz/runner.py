@@ -2,9 +2,9 @@
 
 A run is the unit of work (never a step or a trial): it builds its own Experiment in a worker
 process, runs its trials and returns ``Experiment.summary()`` (what summary.json holds) plus a
-``"runner"`` entry (the run, its wall and CPU seconds, or the error that stopped it). Workers are forked from
-a fork server that has imported :mod:`cc_viz.worker` (the framework and its compiled kernels), so
-they start warm: a spawned worker spent ~1.1 s on that before its first run, which on 2 cores and
+``"runner"`` entry (the run, its wall and CPU seconds, or the error that stopped it). Workers are
+forked from a fork server that has imported :mod:`cc_viz.worker` (the framework and its compiled
+kernels), so they start warm: a spawned worker spent ~1.1 s on that before its first run, which on 2 cores and
 8 runs of ~1 s was most of what kept 2 workers from being twice as fast as one. The server is
 started once per process (its first pool, or :func:`start_pool`) and serves every later pool.
 BLAS/OpenMP threads are set to 1 in it and so in every worker: each run is one Python control
@@ -268,8 +268,8 @@ def _warm() -> int:
 
 @contextlib.contextmanager
 def _worker_env(extra: dict[str, str] | None = None) -> Iterator[None]:
-    """Workers (the fork server's, Ray's) inherit os.environ: set the thread limits (and ``extra``) before they
-    start, then restore."""
+    """Workers (the fork server's, Ray's) inherit os.environ: set the thread limits (and
+    ``extra``) before they start, then restore."""
     env = {**WORKER_ENV, **(extra or {})}
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
