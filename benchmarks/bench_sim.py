@@ -58,7 +58,10 @@
    Ray's workers are warmed by ``start_ray``: these times are the runs on started workers, what a
    long sweep's runs cost. What a fresh sweep command pays, all start-up included, is
    ``sweep_cold_1_worker_s`` / ``sweep_cold_2_workers_s``: the same runs in a new Python process,
-   from its launch to its exit.
+   from its launch to its exit (once each). The warm times are medians of :data:`SWEEP_REPEATS`
+   (every one in ``*_runs_s``), 1 and 2 workers alternating, and then Ray alternating with the
+   2-worker pool while the instance runs (``sweep_2_workers_beside_ray_s``): ``ray_vs_pool`` is the
+   median of those pairs' ratios, so a slow stretch of the shared machine hits both sides.
 
 ``fraction_of_bare`` = closed-loop RTF / bare-physics RTF of the same run (1 = the closed loop
 costs nothing beyond the physics); ``closed_loop_vs_bare`` is its inverse.
@@ -96,6 +99,7 @@ from cc_viz.task import load_task
 TASK = "three_contacts"
 SWEEP_RUNS = 8
 SWEEP_TRIALS = 3
+SWEEP_REPEATS = 3  # each sweep timing is the median of this many, 1 and 2 workers (and Ray and pool) alternating
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: Launches measured after the warm-up one; their median is app_startup_s.
 STARTUP_LAUNCHES = 3
@@ -366,14 +370,23 @@ def sweep_times() -> dict:
     from cc_viz.runner import Run, run_many, start_pool, start_ray
 
     runs = [Run(task=TASK, trials=SWEEP_TRIALS, seed=s) for s in range(SWEEP_RUNS)]
-    res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS, "pool_start_s": start_pool()}
-    for key, jobs in (("sweep_1_worker_s", 1), ("sweep_2_workers_s", 2)):
+    res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS, "sweep_repeats": SWEEP_REPEATS,
+                 "pool_start_s": start_pool()}
+
+    def timed(key: str, **how) -> None:
         t0 = time.perf_counter()
+        out = run_many(runs, **how)
+        res.setdefault(key.replace("_s", "_runs_s"), []).append(time.perf_counter() - t0)
+        res[key.replace("_s", "_errors")] = res.get(key.replace("_s", "_errors"), 0) + sum(
+            "error" in o["runner"] for o in out)
+        print(f"  ({key} = {res[key.replace('_s', '_runs_s')][-1]:.1f})", flush=True)
+
+    for _ in range(SWEEP_REPEATS):  # alternating: a slow stretch of the shared machine hits both
         # jobs=1 alone would run in this process, already warm: a pool of one is a fair comparison
-        out = run_many(runs, jobs=jobs, pool=True)
-        res[key] = time.perf_counter() - t0
-        print(f"  ({key} = {res[key]:.1f})", flush=True)
-        res[key.replace("_s", "_errors")] = sum("error" in o["runner"] for o in out)
+        timed("sweep_1_worker_s", jobs=1, pool=True)
+        timed("sweep_2_workers_s", jobs=2, pool=True)
+    for key in ("sweep_1_worker_s", "sweep_2_workers_s"):
+        res[key] = float(np.median(res[key.replace("_s", "_runs_s")]))
     for key, jobs in (("sweep_cold_1_worker_s", 1), ("sweep_cold_2_workers_s", 2)):
         code = (f"from cc_viz.runner import Run, run_many\nif __name__ == '__main__':\n"
                 f"    out = run_many([Run(task={TASK!r}, trials={SWEEP_TRIALS}, seed=s) for s in range({SWEEP_RUNS})], "
@@ -391,12 +404,14 @@ def sweep_times() -> dict:
     start_ray("local", jobs=2)
     res["ray_start_s"] = time.perf_counter() - t0
     try:
-        t0 = time.perf_counter()
-        out = run_many(runs, ray_address="local")  # joins the instance just started
-        res["sweep_ray_s"] = time.perf_counter() - t0
-        res["sweep_ray_errors"] = sum("error" in o["runner"] for o in out)
+        for _ in range(SWEEP_REPEATS):  # Ray and the pool alternating, both beside the running instance
+            timed("sweep_ray_s", ray_address="local")  # joins the instance just started
+            timed("sweep_2_workers_beside_ray_s", jobs=2, pool=True)
     finally:
         ray.shutdown()
+    res["sweep_ray_s"] = float(np.median(res["sweep_ray_runs_s"]))
+    res["sweep_2_workers_beside_ray_s"] = float(np.median(res["sweep_2_workers_beside_ray_runs_s"]))
+    res["ray_vs_pool"] = float(np.median(np.divide(res["sweep_ray_runs_s"], res["sweep_2_workers_beside_ray_runs_s"])))
     return res
 
 
@@ -499,8 +514,10 @@ def main() -> None:
     else:
         r = sweep_res
         ray_s = "n/a (" + r.get("sweep_ray_note", "") + ")" if r.get("sweep_ray_s") is None else \
-            f"{r['sweep_ray_s']:.1f} s (+ {r['ray_start_s']:.1f} s to start the instance)"
-        print(f"  sweep, {SWEEP_RUNS} runs x {SWEEP_TRIALS} trials of {TASK}: 1 worker {r['sweep_1_worker_s']:.1f} s, "
+            (f"{r['sweep_ray_s']:.1f} s, {100 * (r['ray_vs_pool'] - 1):+.0f} % against the pool alternating with it "
+             f"(median of the pairs; target within 15 %; + {r['ray_start_s']:.1f} s to start the instance)")
+        print(f"  sweep, {SWEEP_RUNS} runs x {SWEEP_TRIALS} trials of {TASK}, medians of {SWEEP_REPEATS}: "
+              f"1 worker {r['sweep_1_worker_s']:.1f} s, "
               f"2 workers {r['sweep_2_workers_s']:.1f} s ({r['sweep_1_worker_s'] / r['sweep_2_workers_s']:.2f}x; "
               f"target >= 1.7) on started workers (the pool's start: {r['pool_start_s']:.1f} s), "
               f"local Ray (2 CPUs) {ray_s}")
