@@ -45,7 +45,6 @@ class Detector:
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
         self._candidate_rejected: str | None = None
         s = self._s = kernels.detect_state(MEDIAN_N, IMPACT_MEDIAN_N, TOUCH_LOOKBACK)
-        self._v0 = kernels.D_RAW + IMPACT_MEDIAN_N  # where the speeds' ring starts in it
         s[kernels.D_ABOVE] = np.nan            # the force has been above the threshold since [s]
         s[kernels.D_PEAK], s[kernels.D_IMPACT], s[kernels.D_TOUCH_T], s[kernels.D_TOUCH_V] = (
             result.peak_force_n, result.impact_force_n, result.touch_time_s, result.touch_velocity_mps)
@@ -59,7 +58,7 @@ class Detector:
 
     def _v_in(self) -> float:
         """The speed it comes in with [m/s]: the fastest of the last TOUCH_LOOKBACK steps."""
-        return float(self._s[self._v0:self._v0 + TOUCH_LOOKBACK].max())
+        return float(kernels.detect_speeds(self._s).max())
 
     @property
     def v_along(self) -> float:

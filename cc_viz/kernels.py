@@ -778,11 +778,16 @@ EV_TOUCH, EV_UNTOUCH, EV_PEAK, EV_IMPACT, EV_CANDIDATE, EV_REJECT, EV_CLEAR = 1,
 
 
 def detect_state(n_median: int, n_impact: int, n_lookback: int) -> np.ndarray:
-    """A zeroed state for ``detect_step`` with these window lengths (the speeds' ring starts at
-    D_RAW + n_impact)."""
+    """A zeroed state for ``detect_step`` with these window lengths."""
     S = np.zeros(D_RAW + n_impact + n_lookback)
     S[D_N_MEDIAN], S[D_N_IMPACT], S[D_N_LOOKBACK] = n_median, n_impact, n_lookback
     return S
+
+
+def detect_speeds(S: np.ndarray) -> np.ndarray:
+    """The ring of the last n_lookback speeds along the motion in a ``detect_state`` (a view)."""
+    v0 = D_RAW + int(S[D_N_IMPACT])
+    return S[v0:v0 + int(S[D_N_LOOKBACK])]
 
 
 @njit(cache=True)

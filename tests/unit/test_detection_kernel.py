@@ -254,7 +254,7 @@ def _compare(ref, new, k):
              "touch_p": (ref._touch_p, s[kernels.D_TOUCH_P]), "above": (none_nan(ref._above_since), s[kernels.D_ABOVE]),
              "f_k": (ref._f_k, s[kernels.D_F_K]), "v_k": (ref._v_k, s[kernels.D_V_K]),
              "raw": (np.array(ref._f_raw), s[kernels.D_RAW:kernels.D_RAW + detection.IMPACT_MEDIAN_N]),
-             "v_ring": (ref._v_recent, s[new._v0:new._v0 + detection.TOUCH_LOOKBACK])}
+             "v_ring": (ref._v_recent, kernels.detect_speeds(s))}
     for name, (a, b) in pairs.items():
         ok = np.array_equal(np.asarray(a, float), np.asarray(b, float), equal_nan=True) if a is not None else b is None
         assert ok, f"step {k}: {name} {a!r} != {b!r}"
