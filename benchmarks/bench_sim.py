@@ -373,20 +373,23 @@ def sweep_times() -> dict:
     res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS, "sweep_repeats": SWEEP_REPEATS,
                  "pool_start_s": start_pool()}
 
-    def timed(key: str, **how) -> None:
+    def timed(name: str, **how) -> None:
+        """One timing of the runs into ``<name>_runs_s``; its errors added to ``<name>_errors``."""
         t0 = time.perf_counter()
         out = run_many(runs, **how)
-        res.setdefault(key.replace("_s", "_runs_s"), []).append(time.perf_counter() - t0)
-        res[key.replace("_s", "_errors")] = res.get(key.replace("_s", "_errors"), 0) + sum(
-            "error" in o["runner"] for o in out)
-        print(f"  ({key} = {res[key.replace('_s', '_runs_s')][-1]:.1f})", flush=True)
+        res.setdefault(f"{name}_runs_s", []).append(time.perf_counter() - t0)
+        res[f"{name}_errors"] = res.get(f"{name}_errors", 0) + sum("error" in o["runner"] for o in out)
+        print(f"  ({name}_s = {res[f'{name}_runs_s'][-1]:.1f})", flush=True)
+
+    def medians(*names: str) -> None:
+        for name in names:
+            res[f"{name}_s"] = float(np.median(res[f"{name}_runs_s"]))
 
     for _ in range(SWEEP_REPEATS):  # alternating: a slow stretch of the shared machine hits both
         # jobs=1 alone would run in this process, already warm: a pool of one is a fair comparison
-        timed("sweep_1_worker_s", jobs=1, pool=True)
-        timed("sweep_2_workers_s", jobs=2, pool=True)
-    for key in ("sweep_1_worker_s", "sweep_2_workers_s"):
-        res[key] = float(np.median(res[key.replace("_s", "_runs_s")]))
+        timed("sweep_1_worker", jobs=1, pool=True)
+        timed("sweep_2_workers", jobs=2, pool=True)
+    medians("sweep_1_worker", "sweep_2_workers")
     for key, jobs in (("sweep_cold_1_worker_s", 1), ("sweep_cold_2_workers_s", 2)):
         code = (f"from cc_viz.runner import Run, run_many\nif __name__ == '__main__':\n"
                 f"    out = run_many([Run(task={TASK!r}, trials={SWEEP_TRIALS}, seed=s) for s in range({SWEEP_RUNS})], "
@@ -405,12 +408,11 @@ def sweep_times() -> dict:
     res["ray_start_s"] = time.perf_counter() - t0
     try:
         for _ in range(SWEEP_REPEATS):  # Ray and the pool alternating, both beside the running instance
-            timed("sweep_ray_s", ray_address="local")  # joins the instance just started
-            timed("sweep_2_workers_beside_ray_s", jobs=2, pool=True)
+            timed("sweep_ray", ray_address="local")  # joins the instance just started
+            timed("sweep_2_workers_beside_ray", jobs=2, pool=True)
     finally:
         ray.shutdown()
-    res["sweep_ray_s"] = float(np.median(res["sweep_ray_runs_s"]))
-    res["sweep_2_workers_beside_ray_s"] = float(np.median(res["sweep_2_workers_beside_ray_runs_s"]))
+    medians("sweep_ray", "sweep_2_workers_beside_ray")
     res["ray_vs_pool"] = float(np.median(np.divide(res["sweep_ray_runs_s"], res["sweep_2_workers_beside_ray_runs_s"])))
     return res
 
