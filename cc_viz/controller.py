@@ -314,8 +314,12 @@ class Activation:
         self.a0, self.a1, self.t0, self.T = 0.0, 0.0, 0.0, 1.0
 
     def value(self, t: float) -> float:
-        T = self.T  # blend_alpha(t - t0, T, True), written out: this runs every step
-        u = min(max((t - self.t0) / T, 0.0), 1.0) if T > 0 else 1.0
+        # blend_alpha(t - t0, T, True) written out, comparisons instead of min/max (the same floats,
+        # NaN and -0.0 too): this runs every step.
+        T, u = self.T, 1.0
+        if T > 0:
+            u = (t - self.t0) / T
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
         return self.a0 + (self.a1 - self.a0) * u
 
     def ramp(self, t: float, target: float, duration: float) -> None:

@@ -589,11 +589,27 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
                 gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
     """The law of ``osc_torque`` on separate arrays. gains = (kp, ki, damping [N s/m], integral
     limit [N])."""
-    w = np.empty(6)
-    dx = np.empty(6)
+    n = q.shape[0]
+    # The temporaries carved from one allocation, as in _arm_terms; elementwise loops do each
+    # array expression's arithmetic in its order (the same numbers).
+    work = np.empty(136 + 2 * ((n + 7) // 8 * 8))  # 13 arrays of <= 8 (padded) and two of n
+    w, at = _carve(work, 0, (6,))
+    dx, at = _carve(work, at, (6,))
+    E, at = _carve(work, at, (3, 3))
+    hc, at = _carve(work, at, (6,))
+    la, at = _carve(work, at, (6,))
+    gv, at = _carve(work, at, (6,))
+    Sm, at = _carve(work, at, (3, 3))
+    Pa, at = _carve(work, at, (6,))
+    Pv, at = _carve(work, at, (6,))
+    t3, at = _carve(work, at, (3,))
+    err, at = _carve(work, at, (3,))
+    fi, at = _carve(work, at, (3,))
+    y, at = _carve(work, at, (6,))
+    tau0, at = _carve(work, at, (n,))
+    tau, at = _carve(work, at, (n,))
     for i in range(3):
         dx[i] = p_d[i] - p[i]
-    E = np.empty((3, 3))
     _mm(R_d, R.T, E)  # loops, not BLAS (~1 us a law at these sizes)
     log3(E, dx[3:])
     for i in range(6):
@@ -602,7 +618,6 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
     nf = 0
     for i in range(3):
         nf += force_axes[i]
-    hc, la, gv = np.empty(6), np.empty(6), np.empty(6)
     if nf == 0:
         force_integral[:] = 0.0
         _mv(Lambda, a_d, la)
@@ -610,39 +625,43 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
         for i in range(6):
             hc[i] = la[i] + gv[i] + eta[i] + w[i]
     else:
-        Sm = np.zeros((3, 3))  # F diag(axes) F^T: projection on the force-controlled axes
-        for i in range(3):
+        for i in range(3):  # F diag(axes) F^T: projection on the force-controlled axes
             for j in range(3):
                 s = 0.0
                 for a in range(3):
                     if force_axes[a]:
                         s += frame[i, a] * frame[j, a]
                 Sm[i, j] = s
-        Pa, Pv = a_d.copy(), v_d.copy()  # motion-subspace targets
-        t3 = np.empty(3)
+        Pa[:] = a_d  # motion-subspace targets
+        Pv[:] = v_d
         _mv(Sm, a_d[:3], t3)
-        Pa[:3] -= t3
+        for i in range(3):
+            Pa[i] -= t3[i]
         _mv(Sm, v_d[:3], t3)
-        Pv[:3] -= t3
+        for i in range(3):
+            Pv[i] -= t3[i]
         _mv(Lambda, Pa, la)
         _mv(Gamma, Pv, gv)
         for i in range(6):
             hc[i] = la[i] + gv[i] + eta[i] + w[i]
         kp, ki, damp, lim = gains[0], gains[1], gains[2], gains[3]
-        err = np.empty(3)
-        _mv(Sm, force_n + f_ext, err)
-        fi = np.minimum(np.maximum(force_integral + (ki * dt) * err, -lim), lim)
+        for i in range(3):
+            t3[i] = force_n[i] + f_ext[i]
+        _mv(Sm, t3, err)
+        c = ki * dt
+        for i in range(3):  # np.minimum / np.maximum: NaN stays NaN
+            fi[i] = np.minimum(np.maximum(force_integral[i] + c * err[i], -lim), lim)
         _mv(Sm, fi, force_integral)
-        _mv(Sm, force_n - damp * xd[:3] - w[:3], t3)
+        for i in range(3):
+            fi[i] = force_n[i] - damp * xd[i] - w[i]
+        _mv(Sm, fi, t3)
         for i in range(3):
             hc[i] += t3[i] + kp * err[i] + force_integral[i]
-    n = q.shape[0]
-    tau0 = posture_k * (posture - q) - posture_d * qd
-    y = np.empty(6)
+    for i in range(n):
+        tau0[i] = posture_k * (posture[i] - q[i]) - posture_d * qd[i]
     _mv(Jbar.T, tau0, y)
     for i in range(6):
         y[i] = hc[i] - y[i]
-    tau = np.empty(n)
     _mv(J.T, y, tau)
     for i in range(n):
         tau[i] += tau0[i]
@@ -790,6 +809,27 @@ def detect_speeds(S: np.ndarray) -> np.ndarray:
     return S[v0:v0 + int(S[D_N_LOOKBACK])]
 
 
+@njit(cache=True, inline="always")
+def _median(a):
+    """a[len(a) // 2] once a is sorted in place (ascending, NaN last, as numpy sorts); an insertion
+    sort: for these few samples ~10x faster than np.sort, and the same element at every index."""
+    for i in range(1, a.shape[0]):
+        x = a[i]
+        j = i - 1
+        while j >= 0 and (x < a[j] or (a[j] != a[j] and x == x)):
+            a[j + 1] = a[j]
+            j -= 1
+        a[j + 1] = x
+    return a[a.shape[0] // 2]
+
+
+@njit(cache=True, inline="always")
+def _median_of(a, work):
+    """The median (``_median``) of a, sorted in work (a unchanged)."""
+    work[:] = a
+    return _median(work)
+
+
 @njit(cache=True)
 def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     """One step of ``detection.Detector`` (its ``_measure`` and ``_detect``, the same arithmetic in
@@ -800,19 +840,22 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     impact, peak, held time, whether blocked, the speed along the motion); returns the EV_ bits
     of the events the Detector completes in Python (noise draws, the gate, the logs)."""
     events = 0
-    fc = np.empty(3)
+    n_med, n_imp, n_look = int(S[D_N_MEDIAN]), int(S[D_N_IMPACT]), int(S[D_N_LOOKBACK])
+    work = np.empty(16 + (n_med + 7) // 8 * 8 + (n_imp + 7) // 8 * 8)  # the temporaries, one allocation
+    fc, at = _carve(work, 0, (3,))
+    ft, at = _carve(work, at, (3,))
+    last, at = _carve(work, at, (n_med,))
+    ordered, at = _carve(work, at, (n_imp,))
     for i in range(3):
         fc[i] = f_meas[i] - f_hat[i] if in_contact else f_meas[i]
     if free and S[D_TOUCHED] == 0.0:
         for i in range(3):
             f_before[i] = fc[i] - f_meas[i]
     d = S[D_DIR:D_DIR + 3]
-    n_med, n_imp, n_look = int(S[D_N_MEDIAN]), int(S[D_N_IMPACT]), int(S[D_N_LOOKBACK])
     v0 = D_RAW + n_imp
     v_along = np.dot(xd[:3], d)  # BLAS, as numpy's dot: the same bits
     S[D_V_ALONG] = v_along
     p_along = np.dot(p, d)
-    ft = np.empty(3)
     for i in range(3):
         ft[i] = f_meas[i] + f_before[i]
     S[D_P] = p_along
@@ -823,10 +866,9 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     k = int(S[D_F_K]) % n_imp
     raw[k] = -np.dot(ft, d)
     S[D_F_K] += 1.0
-    last = np.empty(n_med)
     for j in range(n_med):
         last[j] = raw[(k - n_med + 1 + j) % n_imp]
-    along = np.sort(last)[n_med // 2]
+    along = _median(last)
     S[D_F_FILT] += (along - S[D_F_FILT]) * S[D_K_FILT]
     rise = S[D_F_FILT] - S[D_F_BASE]
     if S[D_CONTACT] == 0.0:
@@ -835,7 +877,7 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
             S[D_V_K] += 1.0
             if rise > S[D_TOUCH_LEVEL]:
                 S[D_TOUCH_T], S[D_TOUCH_V] = t, np.max(S[v0:v0 + n_look])
-                S[D_IMPACT] = np.sort(raw)[n_imp // 2] - S[D_F_BASE]
+                S[D_IMPACT] = _median_of(raw, ordered) - S[D_F_BASE]
                 S[D_TOUCHED], S[D_TOUCH_P] = 1.0, S[D_P]
                 events |= EV_TOUCH
             elif in_contact and v_along >= 0.5 * v_path:
@@ -850,7 +892,7 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
         S[D_PEAK] = rise
         events |= EV_PEAK
     if S[D_TOUCHED] != 0.0 and t <= S[D_TOUCH_T] + S[D_WINDOW] + n_imp // 2 * S[D_DT]:
-        r = np.sort(raw)[n_imp // 2] - S[D_F_BASE]
+        r = _median_of(raw, ordered) - S[D_F_BASE]
         if r > S[D_IMPACT]:  # Python's max(impact, r)
             S[D_IMPACT] = r
         events |= EV_IMPACT
@@ -908,8 +950,9 @@ def record_row(rows, k, p_cmd, p, v_plan, xd, prev_v, sensor_force, alpha, phase
     v = xd[:3]
     row[8] = math.sqrt(np.dot(v, v))  # BLAS, as numpy's dot: the same bits
     if k:
-        dv = v - prev_v
-        row[9] = math.sqrt(np.dot(dv, dv)) / dt
+        for i in range(3):  # prev_v becomes v - prev_v: no temporary
+            prev_v[i] = v[i] - prev_v[i]
+        row[9] = math.sqrt(np.dot(prev_v, prev_v)) / dt
     else:
         row[9] = 0.0
     for i in range(3):

@@ -67,6 +67,7 @@ REFLEX_S = 0.01
 REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
+_MAX_SPEED2 = MAX_JOINT_SPEED_RADPS**2
 
 
 @dataclass(frozen=True)
@@ -258,9 +259,9 @@ class Trial:
         if self.status is not None:
             return False
         q, qd = self.sim.joint_state()
-        fault = self._fault(q, qd)
-        if fault:
-            self.status = f"aborted: {fault}"
+        bad, speed2 = kernels.joint_fault(q, qd, _MAX_SPEED2)  # here, not in a method: it runs every step
+        if bad or self._saturated_steps * self._dt >= MAX_SATURATION_S:
+            self.status = f"aborted: {self._fault(bad, speed2)}"
             return False
         self._update_alpha_from_plan()
         if self._press is not None and self.t >= self._press[2]:
@@ -368,17 +369,14 @@ class Trial:
             self.law.set_target(self.seg_R, self.seg_dir, self._cstate.axes, self._cstate.force)
         return self._cstate
 
-    def _fault(self, q: np.ndarray, qd: np.ndarray) -> str | None:
-        """Why the simulation cannot go on (checked every step), or None."""
-        bad, speed2 = kernels.joint_fault(q, qd, MAX_JOINT_SPEED_RADPS**2)
+    def _fault(self, bad: int, speed2: float) -> str:
+        """Why the simulation cannot go on, from the step's ``kernels.joint_fault`` (bad, |qd|^2)."""
         if bad == 1:  # a NaN or inf anywhere
             return "simulation diverged (non-finite joint state)"
         if bad == 2:
             return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
                     f"{MAX_JOINT_SPEED_RADPS:g})")
-        if self._saturated_steps * self._dt >= MAX_SATURATION_S:
-            return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
-        return None
+        return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
@@ -500,7 +498,7 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     trial does not stall at its first step. Touches no state a trial reads (no noise drawn, fresh
     controllers and forward model; the dynamics' terms are overwritten by every step)."""
     q, qd = sim.joint_state()
-    kernels.joint_fault(q, qd, MAX_JOINT_SPEED_RADPS**2)
+    kernels.joint_fault(q, qd, _MAX_SPEED2)
     terms = dyn.update(q, qd)  # the search past a segment's end checks the arm's inertia with it
     law = BlendedLaw(dyn, TaskSpaceController(posture=q), TaskSpaceController(posture=q), SATURATED)
     law.set_target(terms.R.copy(), np.array([1.0, 0.0, 0.0]), np.zeros(3, bool), np.zeros(3))
