@@ -585,10 +585,10 @@ def control_params(stiffness, damping_ratio, gains, posture_k, posture_d, tau_lo
 
 @njit(cache=True)
 def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
-                p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, zeta, h_ff,
+                p_d, R_d, v_d, a_d, force_axes, force_n, frame, f_ext, k, k_scale, zeta, h_ff,
                 gains, dt, posture, posture_k, posture_d, force_integral, tau_low, tau_high, u):
-    """The law of ``osc_torque`` on separate arrays. gains = (kp, ki, damping [N s/m], integral
-    limit [N])."""
+    """The law of ``osc_torque`` on separate arrays: stiffness k (6,), its translation scaled by
+    k_scale; gains = (kp, ki, damping [N s/m], integral limit [N])."""
     n = q.shape[0]
     # The temporaries carved from one allocation, as in _arm_terms; elementwise loops do each
     # array expression's arithmetic in its order (the same numbers).
@@ -613,8 +613,9 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
     _mm(R_d, R.T, E)  # loops, not BLAS (~1 us a law at these sizes)
     log3(E, dx[3:])
     for i in range(6):
-        kd = 2.0 * zeta * math.sqrt(k[i] * max(Lambda[i, i], 1e-6))
-        w[i] = k[i] * dx[i] + kd * (v_d[i] - xd[i]) + h_ff[i]
+        stiff = k[i] * k_scale if i < 3 and k_scale != 1.0 else k[i]
+        kd = 2.0 * zeta * math.sqrt(stiff * max(Lambda[i, i], 1e-6))
+        w[i] = stiff * dx[i] + kd * (v_d[i] - xd[i]) + h_ff[i]
     nf = 0
     for i in range(3):
         nf += force_axes[i]
@@ -772,11 +773,8 @@ def _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d
                 f_ext, h_ff, params, stiffness_scale, dt, posture, force_integral, u):
     """``osc_torque`` on carved terms and one controller's params."""
     n = q.shape[0]
-    k = params[:6].copy()
-    if stiffness_scale != 1.0:
-        k[:3] *= stiffness_scale
     _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
-                f_ext, k, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
+                f_ext, params[:6], stiffness_scale, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
                 params[13:13 + n], params[13 + n:13 + 2 * n], u)
 
 
@@ -971,14 +969,19 @@ def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_ha
     Writes the prediction before the update into f_hat (3,); returns |f_measured - f_hat| [N].
     """
     n = W.shape[1]
-    phi = np.empty(n)
+    pad = (n + 7) // 8 * 8
+    work = np.empty(8 + 3 * pad + (n * n + 7) // 8 * 8)  # the temporaries, one allocation (as _arm_terms)
+    phi, at = _carve(work, 0, (n,))
+    err, at = _carve(work, at, (3,))
+    Pphi, at = _carve(work, at, (n,))
+    gain, at = _carve(work, at, (n,))
+    A, at = _carve(work, at, (n, n))
     speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
     fn, sp = abs(normal_force_n), max(speed, 1e-3)
     for i in range(3):
         phi[i] = fn * (velocity[i] / sp)
         phi[3 + i] = velocity[i]
     phi[6] = 1.0
-    err = np.empty(3)
     for r in range(3):
         s = 0.0
         for j in range(n):
@@ -986,12 +989,13 @@ def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_ha
         f_hat[r] = s
         err[r] = f_measured[r] - s
     if learn:
-        Pphi = P @ phi
-        gain = Pphi / (forgetting + phi @ Pphi)
+        np.dot(P, phi, Pphi)  # BLAS, as P @ phi
+        denominator = forgetting + phi @ Pphi
+        for j in range(n):
+            gain[j] = Pphi[j] / denominator
         for r in range(3):
             for j in range(n):
                 W[r, j] += err[r] * gain[j]
-        A = np.empty((n, n))
         for i in range(n):
             for j in range(n):
                 A[i, j] = (P[i, j] - gain[i] * Pphi[j]) / forgetting
