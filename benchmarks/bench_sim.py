@@ -2,13 +2,15 @@
 
     python benchmarks/bench_sim.py [--trials 5] [--trials-for-growth 100] [--no-app] [--app-low-poly] [--json FILE]
 
-1. Closed loop, headless: ``Experiment(load_task("three_contacts")).run(trials)``; real-time
-   factor = simulated seconds / wall seconds (per-trial planning and record building included).
-   One untimed trial of another Experiment runs first: a process's first control step loads the
-   compiled kernels from numba's on-disk cache (~0.3 s once per process: start-up, not loop).
-2. Bare physics: ``mj_step`` alone on the same model for the same number of steps, replaying the
-   states (qpos, qvel, ctrl, warm start) one instrumented trial went through, so it meets the same
-   contacts; only the ``mj_step`` calls are timed.
+1. Closed loop, headless: ``trials`` trials of ``Experiment(load_task("three_contacts"))``
+   (``run(1)`` each); real-time factor = simulated seconds / wall seconds (per-trial planning and
+   record building included). Two untimed trials of another Experiment run first: a process's
+   first control step loads the compiled kernels from numba's on-disk cache (~0.3 s once per
+   process: start-up, not loop), and the second is the instrumented trial of 2 and 3.
+2. Bare physics: ``mj_step`` alone on the same model, replaying the states (qpos, qvel, ctrl,
+   warm start) the instrumented trial went through, so it meets the same contacts; only the
+   ``mj_step`` calls are timed. After each closed-loop trial as many steps as it took: the two
+   alternate, so a slow stretch of the shared machine hits both sides of their ratio.
 3. Their ratio, and the controller step (``BlendedLaw.step``: the arm's dynamics, the forward
    model's step, both control laws and their blend, one compiled call a control step) median and
    p99 from the instrumented trial.
@@ -427,16 +429,20 @@ def main() -> None:
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = ap.parse_args()
 
-    Experiment(load_task(TASK), controller="framework").run(1)  # warm-up: the kernels' cache load
+    warm = Experiment(load_task(TASK), controller="framework")
+    warm.run(1)  # warm-up: the kernels' cache load
+    ctrl_us, states = instrumented_trial(warm)  # the states the bare physics replays
     ex = Experiment(load_task(TASK), controller="framework")
-    sim_s, wall_s = closed_loop(ex, args.trials)
+    dt = ex.sim.dt
+    sim_s = wall_s = bare_s = 0.0
+    n_steps = 0
+    for _ in range(args.trials):  # trial by trial, each beside as many bare steps: a slow stretch hits both
+        s, w = closed_loop(ex, 1)
+        n = int(round(s / dt))
+        sim_s, wall_s, n_steps = sim_s + s, wall_s + w, n_steps + n
+        bare_s += bare_physics(ex.scene.model, states, n)
     statuses = [r.status for r in ex.records]
     rss_peak = peak_rss_mb()
-    dt = ex.sim.dt
-    n_steps = int(round(sim_s / dt))
-
-    ctrl_us, states = instrumented_trial(ex)
-    bare_s = bare_physics(ex.scene.model, states, n_steps)
 
     growth = None
     if args.trials_for_growth > 0:
