@@ -31,8 +31,11 @@ def _scalar_or_array(a: np.ndarray) -> np.ndarray | float:
 
 def _sigma(t: np.ndarray) -> np.ndarray:
     """Smooth step of a float array without validation and without floating-point warnings."""
-    out = np.where(t >= 1.0, 1.0, 0.0)
     inside = (t > 0.0) & (t < 1.0)
+    if t.ndim and inside.all():  # as on a blend's quadrature nodes: no masks (the same numbers)
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            return special.expit(1.0 / (1.0 - t) - 1.0 / t)
+    out = np.where(t >= 1.0, 1.0, 0.0)
     if np.any(inside):
         ti = t[inside]
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):

@@ -168,6 +168,16 @@ class _Nominal:
         self.h = float(np.median(np.diff(t_nom)))
 
     def _eval(self, fn, u: np.ndarray, before: float, after: float) -> np.ndarray:
+        lo, hi = (u.min(), u.max()) if u.ndim and u.size else (-np.inf, np.inf)
+        if self.u0 <= lo and hi <= self.u_end:
+            # All in the domain (as a blend's nodes are): the clip changes nothing, nan_to_num
+            # nothing on a finite result, each end's where nothing unless u reaches it: the same
+            # numbers, ~15 us of ~35 saved.
+            out = fn(u)
+            if np.isfinite(out).all():
+                if lo == self.u0:
+                    out = np.where(u <= self.u0, before, out)
+                return np.where(u >= self.u_end, after, out) if hi == self.u_end else out
         uc = np.clip(u, self.u0, self.u_end)
         out = np.nan_to_num(fn(uc), nan=0.0)
         out = np.where(u <= self.u0, before, out)
