@@ -14,6 +14,9 @@
 3. Their ratio, and the controller step (``BlendedLaw.step``: the arm's dynamics, the forward
    model's step, both control laws and their blend, one compiled call a control step) median and
    p99 from the instrumented trial.
+   Parts 1-3 run pinned to one CPU (``pinned_cpu``): otherwise the scheduler may move the process
+   between cores mid-run, and it loses its caches each time (both sides of the ratio alike; in
+   four alternating runs pinned gave 0.266-0.275, unpinned 0.255-0.264).
 4. Peak RSS after the first run, and RSS growth over ``--trials-for-growth`` more trials (0 skips).
    The Experiment keeps every TrialRecord with its time series, so part of the growth is by design;
    the size of those series is printed beside it.
@@ -429,6 +432,9 @@ def main() -> None:
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = ap.parse_args()
 
+    cpus = os.sched_getaffinity(0)
+    pinned = max(cpus)
+    os.sched_setaffinity(0, {pinned})  # parts 1-3 on one CPU (see the module docstring)
     warm = Experiment(load_task(TASK), controller="framework")
     warm.run(1)  # warm-up: the kernels' cache load
     ctrl_us, states = instrumented_trial(warm)  # the states the bare physics replays
@@ -441,6 +447,7 @@ def main() -> None:
         n = int(round(s / dt))
         sim_s, wall_s, n_steps = sim_s + s, wall_s + w, n_steps + n
         bare_s += bare_physics(ex.scene.model, states, n)
+    os.sched_setaffinity(0, cpus)  # the app and the sweeps' workers inherit it
     statuses = [r.status for r in ex.records]
     rss_peak = peak_rss_mb()
 
@@ -475,6 +482,7 @@ def main() -> None:
         "app_updates_per_s": app_res.get("app_updates_per_s"),
         # context for the numbers above
         "task": TASK, "trials": args.trials, "steps": n_steps, "trials_for_growth": args.trials_for_growth,
+        "pinned_cpu": pinned,
         "closed_loop_step_us": wall_s / n_steps * 1e6, "mj_step_us": bare_s / n_steps * 1e6,
         **{k: v for k, v in app_res.items() if k not in ("app_startup_s", "app_cpu_percent", "app_updates_per_s")},
         "app_error": app_error,
