@@ -325,3 +325,23 @@ def test_the_window_lengths_are_the_states_not_compiled_in():
                             t, 0.0, False, True)
     assert S[kernels.D_F_FILT] == 25.0  # the median of the last 9 (21..29), unfiltered (gain 1)
     assert len(S) == kernels.D_RAW + 25 + 200
+
+
+_SAMPLES = st.lists(st.sampled_from([0.0, -0.0, 1.0, -1.0, 2.5, np.nan, np.inf, -np.inf]) | st.floats(-50, 50),
+                    min_size=1, max_size=25)
+
+
+@settings(deadline=None)  # the first example compiles the kernel for Python's call
+@given(_SAMPLES)
+def test_the_medians_insertion_sort_takes_the_element_np_sort_would(samples):
+    """The detector's medians (kernels._median) sort in place by insertion: at every index the
+    element numpy's sort puts there (NaN last, duplicates and signed zeros included)."""
+    a = np.array(samples)
+    expected = np.sort(a)
+    got = a.copy()
+    median = kernels._median(got)
+    np.testing.assert_array_equal(got, expected)
+    assert np.array_equal([median], [expected[len(a) // 2]], equal_nan=True)
+    work, original = np.empty(len(a)), a.copy()
+    assert np.array_equal([kernels._median_of(a, work)], [median], equal_nan=True)
+    assert np.array_equal(a, original, equal_nan=True)  # _median_of sorts a copy

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
 
+from cc_viz import smooth_step as smooth_step_mod, timeline
 from cc_viz.retiming import (
     Approach,
     Release,
@@ -435,3 +436,39 @@ def test_slerp_row_wise():
     np.testing.assert_allclose(slerp(q0, q1[0], 0.25)[3], slerp(q0[3], q1[0], 0.25), atol=1e-15)
     with pytest.raises(ValueError, match="do not broadcast"):
         slerp(q0, q1, np.zeros(5))
+
+
+def _masked_sigma(t):
+    """smooth_step._sigma's general (masked) path, for any t."""
+    out = np.where(t >= 1.0, 1.0, 0.0)
+    inside = (t > 0.0) & (t < 1.0)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        out[inside] = smooth_step_mod.special.expit(1.0 / (1.0 - t[inside]) - 1.0 / t[inside])
+    return out
+
+
+def _clipped_eval(nom, fn, u, before, after):
+    """timeline._Nominal._eval's general path (clip, nan_to_num, both ends), for any u."""
+    out = np.nan_to_num(fn(np.clip(u, nom.u0, nom.u_end)), nan=0.0)
+    return np.where(u >= nom.u_end, after, np.where(u <= nom.u0, before, out))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-0.5, 2.5), st.floats(0.0, 2.5), st.integers(1, 40), st.booleans(), st.booleans())
+def test_the_unmasked_fast_paths_give_the_general_paths_numbers(a, width, n, from_u0, to_end):
+    """_sigma without masks when every tau is inside (0, 1), and _Nominal._eval without clip,
+    nan_to_num and the ends' where when every u is in the domain: bit for bit the general path,
+    for points inside, outside and exactly on the ends."""
+    t_nom, s_nom, v_nom = min_jerk()
+    nom = timeline._Nominal(t_nom, s_nom, v_nom)
+    u = a + width * np.linspace(0.0, 1.0, n)
+    if from_u0:
+        u[0] = nom.u0
+    if to_end:
+        u[-1] = nom.u_end
+    for fn, before, after in ((nom.spline, nom.s0, nom.s_end), (nom.d1, 0.0, 0.0), (nom.d2, 0.0, 0.0)):
+        np.testing.assert_array_equal(nom._eval(fn, u, before, after), _clipped_eval(nom, fn, u, before, after))
+    tau = u / 2.5
+    np.testing.assert_array_equal(smooth_step_mod._sigma(tau), _masked_sigma(tau))
+    inside = np.linspace(1e-9, 1.0 - 1e-9, n)
+    np.testing.assert_array_equal(smooth_step_mod._sigma(inside), _masked_sigma(inside))
