@@ -207,7 +207,9 @@ class Trial:
             # The plan is sampled on the control grid (step dt from the segment's start): read the
             # sample, no interpolation.
             ss, vs, as_, last = self._plan_sva
-            k = min(int(round(tau / timing.dt)), last)
+            k = round(tau / timing.dt)  # an int
+            if k > last:
+                k = last
             self._s = ss[k]
             return self._plan_p[k], vs[k], as_[k]
         elif self.seg_expects is not None:
@@ -263,7 +265,8 @@ class Trial:
         if bad or self._saturated_steps * self._dt >= MAX_SATURATION_S:
             self.status = f"aborted: {self._fault(bad, speed2)}"
             return False
-        self._update_alpha_from_plan()
+        if self._windows:  # (only then can a window start)
+            self._update_alpha_from_plan()
         if self._press is not None and self.t >= self._press[2]:
             self._apply_press()
         p_ref, v_path, a_path = self._reference()
