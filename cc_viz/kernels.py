@@ -774,8 +774,8 @@ def _law_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d
     """``osc_torque`` on carved terms and one controller's params."""
     n = q.shape[0]
     _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd, p_d, R_d, v_d, a_d, force_axes, force_n, frame,
-                f_ext, params[:6], stiffness_scale, params[6], h_ff, params[7:11], dt, posture, params[11], params[12], force_integral,
-                params[13:13 + n], params[13 + n:13 + 2 * n], u)
+                f_ext, params[:6], stiffness_scale, params[6], h_ff, params[7:11], dt, posture, params[11], params[12],
+                force_integral, params[13:13 + n], params[13 + n:13 + 2 * n], u)
 
 
 # ---------------------------------------------------------------------- contact detection
