@@ -182,8 +182,11 @@ def _dot(a, b):
 # Flat buffers: a compiled call costs ~65 ns per array argument to unbox, so arm_terms and
 # osc_torque take the chain parameters and the dynamics terms as one array each and carve views.
 # Each array starts at a multiple of 8 doubles (64 bytes), as aligned as a separately allocated
-# one: BLAS kernels (the ``@`` in osc_torque) may take alignment-dependent paths.
+# one: BLAS kernels (the ``@`` in osc_torque) may take alignment-dependent paths. _padded is
+# compiled so that the kernels sizing their temporaries use the rule _carve and _views use.
+@njit(cache=True, inline="always")
 def _padded(size):
+    """The doubles an array of ``size`` takes in a flat buffer (a multiple of 8)."""
     return (size + 7) // 8 * 8
 
 
@@ -246,7 +249,7 @@ def _carve(buf, at, shape):
     size = 1
     for d in shape:
         size *= d
-    nxt = at + (size + 7) // 8 * 8
+    nxt = at + _padded(size)
     if nxt > buf.shape[0]:  # a carray would write past the end
         raise IndexError("flat buffer too short")
     return carray(_pointer(buf.ctypes.data + 8 * at), shape, np.float64), nxt
@@ -592,7 +595,7 @@ def _osc_torque(p, R, J, Lambda, Gamma, eta, Jbar, xd, q, qd,
     n = q.shape[0]
     # The temporaries carved from one allocation, as in _arm_terms; elementwise loops do each
     # array expression's arithmetic in its order (the same numbers).
-    work = np.empty(136 + 2 * ((n + 7) // 8 * 8))  # 13 arrays of <= 8 (padded) and two of n
+    work = np.empty(11 * _padded(6) + 2 * _padded(9) + 2 * _padded(n))  # 11 arrays of <= 6, two 3x3, two of n
     w, at = _carve(work, 0, (6,))
     dx, at = _carve(work, at, (6,))
     E, at = _carve(work, at, (3, 3))
@@ -839,7 +842,7 @@ def detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free):
     of the events the Detector completes in Python (noise draws, the gate, the logs)."""
     events = 0
     n_med, n_imp, n_look = int(S[D_N_MEDIAN]), int(S[D_N_IMPACT]), int(S[D_N_LOOKBACK])
-    work = np.empty(16 + (n_med + 7) // 8 * 8 + (n_imp + 7) // 8 * 8)  # the temporaries, one allocation
+    work = np.empty(2 * _padded(3) + _padded(n_med) + _padded(n_imp))  # the temporaries, one allocation
     fc, at = _carve(work, 0, (3,))
     ft, at = _carve(work, at, (3,))
     last, at = _carve(work, at, (n_med,))
@@ -969,8 +972,7 @@ def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_ha
     Writes the prediction before the update into f_hat (3,); returns |f_measured - f_hat| [N].
     """
     n = W.shape[1]
-    pad = (n + 7) // 8 * 8
-    work = np.empty(8 + 3 * pad + (n * n + 7) // 8 * 8)  # the temporaries, one allocation (as _arm_terms)
+    work = np.empty(_padded(3) + 3 * _padded(n) + _padded(n * n))  # the temporaries, one allocation
     phi, at = _carve(work, 0, (n,))
     err, at = _carve(work, at, (3,))
     Pphi, at = _carve(work, at, (n,))
