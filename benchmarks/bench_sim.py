@@ -169,7 +169,9 @@ def instrumented_trial(ex: Experiment) -> tuple[np.ndarray, dict[str, np.ndarray
     sim.step = recording_step
     controller_mod.BlendedLaw.step = timed_law
     try:
-        ex.new_trial().run()
+        trial = ex.new_trial()
+        while trial.step():  # Trial.step, where the law's call and the states can be seen: run()'s
+            pass             # compiled loop (Trial.advance) does the same steps to the bit
     finally:
         del sim.step  # back to the class method
         controller_mod.BlendedLaw.step = law_step

@@ -268,6 +268,11 @@ class BlendedLaw:
         self._motion[...] = ~np.asarray(force_axes, bool)
         self._force[...] = force_n
 
+    def buffers(self) -> tuple:
+        """(chain, min_eig, terms, law buffer, u, the no-forward-model tuple) as ``step`` passes
+        them to ``kernels.control_step``: for a compiled loop that calls it itself."""
+        return self._chain, self.min_eig, self._terms_flat, self._buf, self.u, self._no_fm
+
     def step(self, q: np.ndarray, qd: np.ndarray, p_d: np.ndarray, v_path: float, a_path: float,
              f_meas: np.ndarray, alpha: float, dt: float, fm: tuple | None = None, learn: bool = False,
              in_contact: bool = False) -> bool:

@@ -117,10 +117,23 @@ class Detector:
         wherever the belief says; at a slide's start only a block lasting ``confirm_s`` counts.
         """
         ev = kernels.detect_step(self._s, f_before, f_meas, f_hat, xd, p, t, float(v_path), in_contact, free)
-        return self._events(ev, t) if ev else False
+        return self.events(ev, t) if ev else False
 
-    def _events(self, ev: int, t: float) -> bool:
-        """Complete what the compiled step found, in the order it found it."""
+    @property
+    def state(self) -> np.ndarray:
+        """The compiled step's state (``kernels.detect_state``), for a loop that calls
+        ``kernels.detect_step`` itself and hands its events to ``events``."""
+        return self._s
+
+    @staticmethod
+    def deferrable() -> int:
+        """The events whose completion (``events``) copies numbers of the state into the result
+        and nothing else: a compiled loop may go on through them and complete them at once after."""
+        return kernels.EV_PEAK | kernels.EV_IMPACT
+
+    def events(self, ev: int, t: float) -> bool:
+        """Complete what the compiled step at time t [s] found (its EV_ bits ev, not 0), in the
+        order it found it; True when the contact is detected."""
         s, r = self._s, self.r
         if ev & kernels.EV_TOUCH:
             r.touch_time_s, r.touch_velocity_mps = float(s[kernels.D_TOUCH_T]), float(s[kernels.D_TOUCH_V])

@@ -1021,3 +1021,164 @@ def fm_step(W, P, forgetting, adapt, trusted, velocity, normal_force_n, f_measur
     adapt[1] += a * (target - adapt[1])
     if not trusted:
         f_hat[:] = 0.0
+
+
+# ---------------------------------------------------------------------- a trial's plain steps
+# ``trial.Trial.advance``'s loop: most steps of a trial change nothing but numbers (the plan's
+# sample read, the law computed, the physics stepped, the detector fed, the row recorded).
+# Trial.step does them in Python around the calls above, ~20 us a step of interpreter time, more
+# than the physics; plain_steps runs them in one call, stepping MuJoCo through its C mj_step
+# (``sim.Simulator.compiled``), with the same calls in the same order and the rest the same float
+# operations as Trial.step's Python: the record is the same to the bit (tests run trials both
+# ways). It is here, not in a module of its own, because numba's cache of a function is
+# invalidated by edits of its own file only: in another file it would keep running the old
+# control_step after an edit of this one. It stops at anything else:
+# - before a step that Python must do whole (a window of the plan or the press is due, the plan
+#   runs out, the timeout, a fault, the F/T noise block or the record's rows are used up):
+#   nothing of that step is done (PLAIN_BEFORE);
+# - in a step whose detector reports an event other than PI_DEFERRABLE's, or that ends its
+#   segment: the step is done up to there, its values in the scratch arrays, and Trial
+#   completes it (PLAIN_MID).
+# The state it reads and writes: two arrays in the layouts of the PI_ and PF_ indices.
+# Ints (int64 array): in, or in/out where marked.
+(PI_MAX_STEPS, PI_SAT_STEPS, PI_NOISE_I, PI_REC_K, PI_N_UPDATES, PI_MIN_UPDATES, PI_USE_FM, PI_IN_CONTACT,
+ PI_DETECTOR, PI_FREE, PI_HOLD, PI_LAST, PI_ADVANCE, PI_USE_NOISE, PI_QI, PI_VI, PI_PHASE_DEFAULT, PI_PHASE_BLENDING,
+ PI_PHASE_TRANSITION, PI_PHASE_CONTACT, PI_STEPS, PI_CODE, PI_EV, PI_PLANNED, PI_DEFERRABLE, PI_DEFERRED) = range(26)
+PI_LENGTH = 26
+# PI_SAT_STEPS (saturated steps in a row), PI_NOISE_I (the next noise row), PI_REC_K (the next record
+# row), PI_N_UPDATES (the forward model's mode's updates): in/out. PI_STEPS (steps done whole),
+# PI_CODE, PI_EV (the detector's events in a MID step), PI_PLANNED (a step read the plan), PI_DEFERRED
+# (the events of PI_DEFERRABLE's bits the loop went on through, or-ed: Python completes them after): out.
+# PI_ADVANCE: when a step ends its segment (ADVANCE_ below).
+ADVANCE_NONE, ADVANCE_CONTACT, ADVANCE_DURATION, ADVANCE_PLAN_END = 0, 1, 2, 3
+PLAIN_BEFORE, PLAIN_MID = 0, 1
+
+# Floats (float64 array).
+(PF_T, PF_DT, PF_SEG_START, PF_TIMEOUT, PF_WINDOW, PF_PRESS, PF_T_END, PF_PLAN_DT, PF_A0, PF_A1, PF_T0, PF_RAMP,
+ PF_CONTACT_T, PF_STABLE, PF_DURATION, PF_TRANSITION, PF_S, PF_MAX_SAT, PF_MAX_SPEED2, PF_MIN_EIG, PF_FORGETTING,
+ PF_V, PF_ALPHA) = range(23)
+PF_LENGTH = 23
+# PF_T (time), PF_TRANSITION (time spent in transition), PF_S (the plan's path position): in/out;
+# PF_V, PF_ALPHA: out, the last step's path speed and alpha. PF_WINDOW, PF_PRESS: when the next window
+# of the plan starts (segment time) and the press is due (trial time), inf if none.
+
+
+@njit(cache=True)
+def plain_steps(mj_step, model, data, qpos, qvel, ctrl, ft_R, ft_f, noise, ints, fl, chain, terms, law, W, P,
+                adapt, u, plan_p, plan_s, plan_v, plan_a, p_hold, S, f_before, rows, prev_v, q, qd, p_ref, f_meas):
+    """Up to ints[PI_MAX_STEPS] plain steps of a trial (see above); q, qd, p_ref, f_meas:
+    (7,), (7,), (3,), (3,) scratch, which after a MID stop hold that step's values."""
+    n = q.shape[0]
+    p, _, _, _, _, _, _, _, _, _, _, _, _, xd = _terms(terms, n)
+    f_hat = _law(law, n)[15]
+    f_true = np.empty(3)
+    f_neg = np.empty(3)
+    t, dt, seg_start, timeout = fl[PF_T], fl[PF_DT], fl[PF_SEG_START], fl[PF_TIMEOUT]
+    t_window, t_press, t_end, plan_dt = fl[PF_WINDOW], fl[PF_PRESS], fl[PF_T_END], fl[PF_PLAN_DT]
+    a0, a1, t0, ramp_T = fl[PF_A0], fl[PF_A1], fl[PF_T0], fl[PF_RAMP]
+    contact_t, stable, duration, max_sat, max_speed2 = (fl[PF_CONTACT_T], fl[PF_STABLE], fl[PF_DURATION],
+                                                         fl[PF_MAX_SAT], fl[PF_MAX_SPEED2])
+    in_transition, s_path, min_eig, forgetting = fl[PF_TRANSITION], fl[PF_S], fl[PF_MIN_EIG], fl[PF_FORGETTING]
+    sat_steps, noise_i, rec_k, n_updates = ints[PI_SAT_STEPS], ints[PI_NOISE_I], ints[PI_REC_K], ints[PI_N_UPDATES]
+    min_updates, use_fm, in_contact = ints[PI_MIN_UPDATES], ints[PI_USE_FM] != 0, ints[PI_IN_CONTACT] != 0
+    detector, free, hold, last = ints[PI_DETECTOR] != 0, ints[PI_FREE] != 0, ints[PI_HOLD] != 0, ints[PI_LAST]
+    advance, use_noise, qi, vi = ints[PI_ADVANCE], ints[PI_USE_NOISE] != 0, ints[PI_QI], ints[PI_VI]
+    code, ev, steps, planned, deferred, deferrable = PLAIN_BEFORE, 0, 0, 0, 0, ints[PI_DEFERRABLE]
+    v_path, alpha, s_k = 0.0, 0.0, s_path
+    have_force = False  # the noise-free F/T force of this state is in f_true (Simulator.true_force)
+    for _ in range(ints[PI_MAX_STEPS]):
+        # --- what ends the run before the step (Trial.step's checks, in its order)
+        if rec_k >= rows.shape[0] or t > timeout:
+            break
+        for i in range(n):
+            q[i] = qpos[qi + i]
+            qd[i] = qvel[vi + i]
+        bad, _ = joint_fault(q, qd, max_speed2)
+        if bad or sat_steps * dt >= max_sat:
+            break
+        tau = t - seg_start
+        if t_window <= tau + 1e-12 or t >= t_press:
+            break
+        # --- the reference (Trial._reference)
+        if hold:
+            a_path = 0.0
+            v = 0.0
+            for i in range(3):
+                p_ref[i] = p_hold[i]
+        else:
+            if not tau <= t_end:
+                break
+            k = round(tau / plan_dt)
+            if k > last:
+                k = last
+            s_k, v, a_path = plan_s[k], plan_v[k], plan_a[k]
+            for i in range(3):
+                p_ref[i] = plan_p[k, i]
+        if use_noise and noise_i >= noise.shape[0]:
+            break
+        # --- the step: nothing above changed the trial
+        if not hold:
+            s_path = s_k
+            planned = 1
+        v_path = v
+        if not have_force:
+            for i in range(3):
+                f_neg[i] = -ft_f[i]
+            np.dot(ft_R, f_neg, f_true)  # BLAS, as Simulator.true_force's: the same bits
+        if use_noise:
+            for i in range(3):
+                f_meas[i] = f_true[i] + noise[noise_i, i]
+            noise_i += 1
+        else:
+            f_meas[:] = f_true
+        uu = 1.0  # Activation.value
+        if ramp_T > 0:
+            uu = (t - t0) / ramp_T
+            uu = 0.0 if uu < 0.0 else (1.0 if uu > 1.0 else uu)
+        alpha = a0 + (a1 - a0) * uu
+        learn = use_fm and free and alpha == 0.0  # ForwardModel.begin_step
+        if learn:
+            n_updates += 1
+        trusted = use_fm and n_updates >= min_updates
+        saturated = control_step(chain, min_eig, q, qd, terms, law, p_ref, v_path, a_path, f_meas, alpha, dt, W, P,
+                                 forgetting, adapt, use_fm, learn, trusted, in_contact, u)
+        sat_steps = sat_steps + 1 if saturated else 0
+        for i in range(n):
+            ctrl[i] = u[i]
+        mj_step(model, data)
+        t += dt
+        for i in range(3):
+            f_neg[i] = -ft_f[i]
+        np.dot(ft_R, f_neg, f_true)
+        have_force = True
+        # --- detection; the segment's end (Trial._detect, _advance_segment)
+        if detector:
+            ev = detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free)
+            if ev & ~deferrable:
+                code = PLAIN_MID
+                break
+            deferred |= ev
+            ev = 0
+        tau = t - seg_start
+        if ((advance == ADVANCE_CONTACT and t - contact_t >= stable) or (advance == ADVANCE_DURATION and tau >= duration)
+                or (advance == ADVANCE_PLAN_END and tau >= t_end)):
+            code = PLAIN_MID
+            break
+        # --- the record (Trial._record)
+        if not free:
+            phase = ints[PI_PHASE_CONTACT]
+        elif alpha >= 1.0:
+            phase = ints[PI_PHASE_TRANSITION]
+        elif alpha > 0.0:
+            phase = ints[PI_PHASE_BLENDING]
+        else:
+            phase = ints[PI_PHASE_DEFAULT]
+        if alpha > 0.0:
+            in_transition += dt
+        record_row(rows, rec_k, p_ref, p, v_path, xd, prev_v, f_true, alpha, phase, q, dt)
+        rec_k += 1
+        steps += 1
+    fl[PF_T], fl[PF_TRANSITION], fl[PF_S], fl[PF_V], fl[PF_ALPHA] = t, in_transition, s_path, v_path, alpha
+    ints[PI_SAT_STEPS], ints[PI_NOISE_I], ints[PI_REC_K], ints[PI_N_UPDATES] = sat_steps, noise_i, rec_k, n_updates
+    ints[PI_STEPS], ints[PI_CODE], ints[PI_EV], ints[PI_PLANNED], ints[PI_DEFERRED] = steps, code, ev, planned, deferred
+    return steps

@@ -113,6 +113,11 @@ class Recorder:
                            phase, q, self.dt)
         self.k = k + 1
 
+    def buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the rows ``add`` fills, the last step's velocity), for a compiled loop that adds rows
+        k, k + 1, ... below the rows' length as ``add`` does (``kernels.record_row``), then sets k."""
+        return self._rows, self._prev_v
+
     def trimmed(self) -> dict[str, np.ndarray]:
         return {key: arr[: self.k].copy() for key, arr in self.data.items()}
 

@@ -228,18 +228,17 @@ class SimLoop:
             n = self._steps_due()
         trial = self._trial
         w0, t0 = time.monotonic(), trial.t
-        for _ in range(n):
-            try:
-                alive = trial.step()
-            except Exception as e:  # noqa: BLE001
-                self._fail(e, trial=trial)
-                return
-            self._sim_time += self.experiment.sim.dt
-            if self._step_budget > 0:
-                self._step_budget -= 1
-            if not alive:
-                self._finish(trial)
-                return
+        try:
+            done = trial.advance(n)
+        except Exception as e:  # noqa: BLE001
+            self._fail(e, trial=trial)
+            return
+        self._sim_time += done * self.experiment.sim.dt
+        if self._step_budget > 0:
+            self._step_budget -= min(done, self._step_budget)
+        if done < n:  # the trial is over
+            self._finish(trial)
+            return
         wall = time.monotonic() - w0
         if wall > 0:
             self._rate = 0.8 * self._rate + 0.2 * (trial.t - t0) / max(wall, 1e-6) if n else self._rate

@@ -1,5 +1,9 @@
 """The one place physics is stepped: a MuJoCo scene with seeded sensor noise.
 
+``Simulator.step`` steps it from Python; ``Simulator.compiled`` hands a compiled loop
+(``kernels.plain_steps``) MuJoCo's C ``mj_step`` and the views of the data a step reads and writes,
+``Simulator.after_compiled`` takes back what it changed.
+
 The controller sees what a real robot would: joint encoders (optionally noisy) and the wrist F/T
 sensor (optionally noisy, world frame). Ground truth (true end-effector position, the tool's
 contacts) is available separately for metrics, never to the controller.
@@ -7,7 +11,11 @@ contacts) is available separately for metrics, never to the controller.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import math
+import pathlib
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -167,11 +175,64 @@ class Simulator:
             out.append((model.geom(env).name or f"geom{env}", c.pos.copy(), f_on_geom2 if world1 else -f_on_geom2))
         return out
 
+    def compiled(self) -> "CompiledStep | None":
+        """What a compiled loop needs to run steps as ``step`` and the readings do (None if
+        MuJoCo's C library is not found or the arm's joints are not contiguous in qpos/qvel)."""
+        fn = _c_mj_step()
+        if fn is None or not isinstance(self._qi, slice) or not isinstance(self._vi, slice):
+            return None
+        use_noise = self.ft_noise_n > 0
+        return CompiledStep(fn, self.model._address, self.data._address, self._qpos, self._qvel, self._qi.start,
+                            self._vi.start, self._ctrl, self._ft[0], self._ft[1],
+                            self._ft_block if use_noise else _NO_BLOCK, self._ft_i, use_noise)
+
+    def after_compiled(self, noise_i: int) -> None:
+        """After a compiled loop: the next F/T noise row it left (``CompiledStep.noise_i``)."""
+        if self.ft_noise_n > 0:
+            self._ft_i = noise_i
+        self._force = None  # the state moved on (true_force computes it again, the same bits)
+
     def is_finite(self) -> bool:
         qpos, qvel = self.data.qpos, self.data.qvel
         if math.isfinite(qpos.sum() + qvel.sum()):  # cheap test; a NaN or inf makes the sum non-finite
             return True
         return bool(np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)))  # overflow or really not finite
+
+
+class CompiledStep(NamedTuple):
+    """``Simulator.compiled``: mj_step (C, (model, data) addresses), the model's and data's
+    addresses, the views qpos, qvel (the arm's joints from qi, vi), ctrl, the F/T site's
+    orientation and the sensor's force (``Scene.ft_views``), and the F/T noise: the block drawn
+    ahead, its next row and whether there is noise."""
+    mj_step: object
+    model: int
+    data: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    qi: int
+    vi: int
+    ctrl: np.ndarray
+    ft_R: np.ndarray
+    ft_f: np.ndarray
+    noise: np.ndarray
+    noise_i: int
+    use_noise: bool
+
+
+@functools.cache
+def _c_mj_step():
+    """MuJoCo's ``mj_step`` from the library its Python bindings load (the same one: dlopen of
+    the same file), as a ctypes function; None if not found."""
+    here = pathlib.Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        for path in sorted(here.glob(pattern)):
+            try:
+                fn = ctypes.CDLL(str(path)).mj_step
+            except (OSError, AttributeError):
+                continue
+            fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_void_p], None
+            return fn
+    return None
 
 
 FT_BLOCK = 1024  # F/T noise samples drawn at once

@@ -68,6 +68,17 @@ REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _MAX_SPEED2 = MAX_JOINT_SPEED_RADPS**2
+# Placeholders for what a plain-steps call does not read (typed as what it reads when it does).
+_NO_PLAN_P, _NO_PLAN, _NO_DETECTOR = np.zeros((1, 3)), np.zeros(1), np.zeros(1)
+_NO_PLAN.flags.writeable = False  # as the plan's samples are passed: one compiled signature
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of a (a plan's samples are read-only or not, as they were made: a
+    compiled call types the two apart)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 @dataclass(frozen=True)
@@ -95,6 +106,10 @@ class Trial:
         posture: null-space posture [rad] (the start configuration).
         forward_model: carried across trials (it is learned online, per contact mode).
     """
+
+    #: Whether ``advance`` (and so ``run``) runs the plain steps compiled (``kernels.plain_steps``);
+    #: False: every step by ``step``, whose Python calls a test can intercept (the same record).
+    compiled_steps = True
 
     def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
                  beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
@@ -333,8 +348,12 @@ class Trial:
         prediction would skew it."""
         if self.detector is None:  # a segment expecting no contact (a detector's first step sets _f_before)
             return
-        if self.detector.step(self.t, self._f_before, f_meas, f_hat, terms.xd, terms.p, v_path, c.in_contact,
-                              self.seg_contact_t is None):
+        self._detected(self.detector.step(self.t, self._f_before, f_meas, f_hat, terms.xd, terms.p, v_path,
+                                          c.in_contact, self.seg_contact_t is None), c, v_path, alpha)
+
+    def _detected(self, contact: bool, c: "_ContactState", v_path: float, alpha: float) -> None:
+        """After the detector's step: the contact it accepted, or a touch that starts the reflex."""
+        if contact:
             self._on_contact()
         elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
               and self.t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
@@ -429,9 +448,106 @@ class Trial:
             self._start_segment(self.seg_index + 1)
 
     def run(self) -> TrialRecord:
-        while self.step():
+        while self.advance(1 << 30):
             pass
         return self.record()
+
+    def advance(self, max_steps: int) -> int:
+        """Up to max_steps control steps, as that many ``step`` calls would do them (the same record
+        to the bit): the plain ones in compiled calls (``kernels.plain_steps``), the others by
+        ``step``. Returns how many it did: fewer than max_steps only when the trial is over."""
+        done = 0
+        while done < max_steps:
+            k = self._plain_steps(max_steps - done)
+            if k == 0:
+                if not self.step():
+                    break
+                k = 1
+            done += k
+        return done
+
+    def _plain_steps(self, max_steps: int) -> int:
+        """Steps in ``kernels.plain_steps`` from here (0 if this one is not plain): how many it
+        did, a step it stopped in (MID) completed here."""
+        d, sim = self.detector, self.sim
+        if (not self.compiled_steps or self.status is not None or self._cstate is None or self._reflex_s is not None
+                or self.seg_index >= len(self.segments)):
+            return 0
+        hold = self.seg_contact_t is not None or self.seg_length <= 1e-9
+        past = self._past_end_m()
+        if ((not hold and self._plan_p is None) or past > self.settings.late_limit_m
+                or (self.seg_contact_t is None and past > 0.0)
+                or (d is not None and self.policy.touch_reflex and d.touched
+                    and (self.t + self._dt) - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S)):
+            # Trial.step's other branches: the reflex (a fresh touch: later steps' times are later
+            # still, so one too old at this step's end stays too old), the late search, its ends.
+            return 0
+        cs = sim.compiled()
+        if cs is None:
+            return 0
+        tk = kernels
+        c, st, tm = self._cstate, self.settings, self.seg_timing
+        chain, min_eig, terms, buf, u, no_fm = self.law.buffers()
+        if self._uses_fm:
+            m = self.fm.model(c.mode)
+            W, P, forgetting, adapt, n_updates = m.W, m.P, float(m.forgetting), self.fm.adapt, m.n_updates
+        else:
+            m, (W, P, forgetting, adapt, _), n_updates = None, no_fm, 0
+        rows, prev_v = self.rec.buffers()
+        ints = np.zeros(tk.PI_LENGTH, dtype=np.int64)
+        fl = np.zeros(tk.PF_LENGTH)
+        ints[tk.PI_MAX_STEPS], ints[tk.PI_SAT_STEPS], ints[tk.PI_NOISE_I] = max_steps, self._saturated_steps, cs.noise_i
+        ints[tk.PI_REC_K], ints[tk.PI_N_UPDATES], ints[tk.PI_MIN_UPDATES] = self.rec.k, n_updates, self.fm.config.min_updates
+        ints[tk.PI_USE_FM], ints[tk.PI_IN_CONTACT], ints[tk.PI_DETECTOR] = self._uses_fm, c.in_contact, d is not None
+        ints[tk.PI_FREE], ints[tk.PI_HOLD], ints[tk.PI_USE_NOISE] = self.seg_contact_t is None, hold, cs.use_noise
+        ints[tk.PI_LAST] = self._plan_sva[3] if self._plan_sva is not None else 0
+        ints[tk.PI_ADVANCE] = (tk.ADVANCE_CONTACT if self.seg_contact_t is not None else tk.ADVANCE_DURATION
+                              if self.seg_length <= 1e-9 else tk.ADVANCE_PLAN_END if self.seg_expects is None
+                              else tk.ADVANCE_NONE)
+        ints[tk.PI_QI], ints[tk.PI_VI] = cs.qi, cs.vi
+        ints[tk.PI_PHASE_DEFAULT:tk.PI_PHASE_CONTACT + 1] = DEFAULT, BLENDING, TRANSITION, CONTACT
+        ints[tk.PI_DEFERRABLE] = detection.Detector.deferrable()
+        windows = self._windows and tm is not None and self.seg_contact_t is None
+        fl[tk.PF_T], fl[tk.PF_DT], fl[tk.PF_SEG_START], fl[tk.PF_TIMEOUT] = self.t, self._dt, self.seg_start_t, st.timeout_s
+        fl[tk.PF_WINDOW] = self._windows[0].t_start if windows else math.inf
+        fl[tk.PF_PRESS] = self._press[2] if self._press is not None else math.inf
+        fl[tk.PF_T_END], fl[tk.PF_PLAN_DT] = (tm.t_end, tm.dt) if tm is not None else (math.inf, 1.0)
+        a = self.alpha
+        fl[tk.PF_A0], fl[tk.PF_A1], fl[tk.PF_T0], fl[tk.PF_RAMP] = a.a0, a.a1, a.t0, a.T
+        fl[tk.PF_CONTACT_T] = self.seg_contact_t if self.seg_contact_t is not None else math.nan
+        fl[tk.PF_STABLE], fl[tk.PF_TRANSITION], fl[tk.PF_S] = st.stable_contact_s, self._time_in_transition, self._s
+        fl[tk.PF_DURATION] = self.segments[self.seg_index].waypoint.duration_s
+        fl[tk.PF_MAX_SAT], fl[tk.PF_MAX_SPEED2], fl[tk.PF_MIN_EIG] = MAX_SATURATION_S, _MAX_SPEED2, min_eig
+        fl[tk.PF_FORGETTING] = forgetting
+        plan_p = self._plan_p if not hold else _NO_PLAN_P
+        s_, v_, a_ = (_read_only(tm.s), _read_only(tm.v), _read_only(tm.a)) if not hold else (_NO_PLAN,) * 3
+        q, qd, p_ref, f_meas = np.empty(7), np.empty(7), np.empty(3), np.empty(3)
+        tk.plain_steps(cs.mj_step, cs.model, cs.data, cs.qpos, cs.qvel, cs.ctrl, cs.ft_R, cs.ft_f, cs.noise, ints, fl,
+                       chain, terms, buf, W, P, adapt, u, plan_p, s_, v_, a_, self.p_target,
+                       d.state if d is not None else _NO_DETECTOR, self._f_before, rows, prev_v, q, qd, p_ref, f_meas)
+        # What the loop changed, back where Trial.step keeps it.
+        steps, mid = int(ints[tk.PI_STEPS]), ints[tk.PI_CODE] == tk.PLAIN_MID
+        if steps == 0 and not mid:
+            return 0
+        self.t, self._time_in_transition = float(fl[tk.PF_T]), float(fl[tk.PF_TRANSITION])
+        if ints[tk.PI_PLANNED]:
+            self._s = float(fl[tk.PF_S])
+        self._saturated_steps, self.rec.k = int(ints[tk.PI_SAT_STEPS]), int(ints[tk.PI_REC_K])
+        if m is not None:
+            m.n_updates = int(ints[tk.PI_N_UPDATES])
+        sim.after_compiled(int(ints[tk.PI_NOISE_I]))
+        if ints[tk.PI_DEFERRED]:
+            d.events(int(ints[tk.PI_DEFERRED]), self.t)
+        if not mid:
+            return steps
+        # The step it stopped in, from the detector's events on (Trial.step's order).
+        v_path, alpha = float(fl[tk.PF_V]), float(fl[tk.PF_ALPHA])
+        if d is not None:
+            ev = int(ints[tk.PI_EV])
+            self._detected(d.events(ev, self.t) if ev else False, c, v_path, alpha)
+        self._advance_segment()
+        self._record(self.law.terms, p_ref, v_path, alpha, q)
+        return steps + 1
 
     def record(self) -> TrialRecord:
         s = self.rec.trimmed()
@@ -511,5 +627,14 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     kernels.detect_step(kernels.detect_state(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK),
                         np.zeros(3), np.zeros(3), law.f_hat, law.terms.xd,
                         law.terms.p, 0.0, 0.0, False, True)
-    Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).add(terms.p.copy(), law.terms.p, 0.0, law.terms.xd,
-                                                                      sim.true_force(), 0.0, DEFAULT, q)
+    rec = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt)
+    rec.add(terms.p.copy(), law.terms.p, 0.0, law.terms.xd, sim.true_force(), 0.0, DEFAULT, q)
+    # The plain steps' loop, for no step (max_steps 0: it reads nothing and steps nothing).
+    cs = sim.compiled()
+    if cs is not None:
+        chain, min_eig, terms_flat, buf, u, (W, P, _, adapt, _) = law.buffers()
+        kernels.plain_steps(cs.mj_step, cs.model, cs.data, cs.qpos, cs.qvel, cs.ctrl, cs.ft_R, cs.ft_f, cs.noise,
+                            np.zeros(kernels.PI_LENGTH, dtype=np.int64), np.zeros(kernels.PF_LENGTH), chain,
+                            terms_flat, buf, W, P, adapt, u, _NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN,
+                            np.zeros(3), _NO_DETECTOR, np.zeros(3), *rec.buffers(), np.empty(7), np.empty(7),
+                            np.empty(3), np.empty(3))

@@ -147,20 +147,20 @@ def test_invalid_gui_values_are_refused_with_a_notification(app):
 
 
 def test_an_exception_in_a_trial_is_shown_and_the_server_keeps_serving(app, monkeypatch):
-    real = trial_mod.Trial.step
+    real = trial_mod.Trial.advance  # what the session calls to step a trial
 
-    def broken(self):
+    def broken(self, n):
         if self.t > 0.1:
             raise RuntimeError("forced failure")
-        return real(self)
+        return real(self, n)
 
-    monkeypatch.setattr(trial_mod.Trial, "step", broken)
+    monkeypatch.setattr(trial_mod.Trial, "advance", broken)
     person_clicks(app.controls.run_one, FakeClient())
     assert app.session.wait_idle(WAIT_S)
     assert _wait_frame(app, lambda: any("forced failure" in n.body for n in app.notices_shown))
     assert app.notices_shown[-1].level == "error"
     assert urllib.request.urlopen(f"http://127.0.0.1:{app.port}", timeout=10).status == 200
-    monkeypatch.setattr(trial_mod.Trial, "step", real)
+    monkeypatch.setattr(trial_mod.Trial, "advance", real)
     person_clicks(app.controls.run_one, FakeClient())
     assert app.session.wait_idle(WAIT_S)
     assert [r.status for r in app.session.snapshot().rows] == ["error: RuntimeError: forced failure", "ok"]

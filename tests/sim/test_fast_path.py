@@ -42,7 +42,9 @@ def recorded():
         calls.append(c)
         return c["saturated"]
     law.step = step
-    record = trial.run()
+    while trial.step():  # every step through law.step (run() would do the plain ones compiled)
+        pass
+    record = trial.record()
     return ex, trial, record, calls
 
 

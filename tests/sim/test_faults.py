@@ -11,6 +11,7 @@ import pytest
 import oracles
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
+from cc_viz.trial import Trial
 
 
 @pytest.fixture()
@@ -116,6 +117,7 @@ def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, m
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(controller_mod.BlendedLaw, "step", failing)
+    monkeypatch.setattr(Trial, "compiled_steps", False)  # every step through BlendedLaw.step
     rec = ex.run_trial()
     assert rec.status == "error: RuntimeError: forced controller failure"
     assert "forced controller failure" in caplog.text  # logged with its traceback

@@ -188,14 +188,14 @@ def test_a_diverging_trial_is_reported_the_robot_reset_and_learning_kept(session
 
 
 def test_an_exception_in_a_trial_is_reported_and_the_session_keeps_serving(session, monkeypatch):
-    real = trial_mod.Trial.step
+    real = trial_mod.Trial.advance  # what the session calls to step a trial
 
-    def broken(self):
+    def broken(self, n):
         if self.t > 0.2:
             raise RuntimeError("forced failure")
-        return real(self)
+        return real(self, n)
 
-    monkeypatch.setattr(trial_mod.Trial, "step", broken)
+    monkeypatch.setattr(trial_mod.Trial, "advance", broken)
     session.run(2)
     assert session.wait_idle(WAIT_S)
     s = session.snapshot()
@@ -203,7 +203,7 @@ def test_an_exception_in_a_trial_is_reported_and_the_session_keeps_serving(sessi
     errors = [n for n in session.notices_since(0) if n.level == "error"]
     assert errors and "forced failure" in errors[-1].body and "trial 1" in errors[-1].title
     np.testing.assert_array_equal(s.beliefs["table"].mean, load_task("approach").contact("table").guess_m)
-    monkeypatch.setattr(trial_mod.Trial, "step", real)
+    monkeypatch.setattr(trial_mod.Trial, "advance", real)
     session.run(1)
     assert session.wait_idle(WAIT_S)
     assert session.snapshot().rows[-1].status == "ok" and session.snapshot().rows[-1].index == 2

@@ -12,6 +12,7 @@ from cc_viz import controller as controller_mod, prediction
 from cc_viz.experiment import Experiment
 from cc_viz.sim import Simulator
 from cc_viz.task import load_task, task_from_dict
+from cc_viz.trial import Trial
 
 
 def zigzag_setup(seed=0):
@@ -310,6 +311,7 @@ def test_the_forward_models_stiffness_scale_reaches_the_control_law(monkeypatch)
         return saturated
 
     monkeypatch.setattr(controller_mod.BlendedLaw, "step", spy)
+    monkeypatch.setattr(Trial, "compiled_steps", False)  # every step through BlendedLaw.step
     trial = Experiment(load_task("approach")).new_trial()
     trial.run()
     scale, at_scale, at_one = np.array(seen).T
@@ -382,6 +384,7 @@ def test_blending_is_smooth_in_the_closed_loop(monkeypatch):
         real(self, u)
 
     monkeypatch.setattr(Simulator, "step", spy)
+    monkeypatch.setattr(Trial, "compiled_steps", False)  # every step through Simulator.step
     rec = Experiment(zigzag_setup()).run_trial()
     assert rec.status == "ok"
     jumps = np.abs(np.diff(np.array(torques), axis=0)).max(1)   # per step [Nm]

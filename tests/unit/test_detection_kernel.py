@@ -272,13 +272,13 @@ def run_pair(seed):
     bits of every step (for the coverage test)."""
     d, steps, ((ref, ref_sim), (new, new_sim)) = _pair(seed)
     fb_ref, fb_new, events = np.zeros(3), np.zeros(3), []
-    record = new._events
+    record = new.events
 
     def spy(ev, t):
         out = record(ev, t)
         events.append((ev, out))
         return out
-    new._events = spy
+    new.events = spy
     t = 0.0
     for k, (f, f_hat, xd, p, v_path, in_contact, free) in enumerate(steps):
         t += DT  # the trial's clock
