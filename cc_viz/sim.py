@@ -177,7 +177,12 @@ class Simulator:
 
     def compiled(self) -> "CompiledStep | None":
         """What a compiled loop needs to run steps as ``step`` and the readings do (None if
-        MuJoCo's C library is not found or the arm's joints are not contiguous in qpos/qvel)."""
+        MuJoCo's C library is not found or the arm's joints are not contiguous in qpos/qvel).
+
+        Through the C call, a MuJoCo error (``mju_error``) would end the process where the
+        bindings raise it as an exception; mj_step reports what can go wrong in a step (a bad
+        state, a full arena) as warnings and goes on, alike on both paths (checked with a scene
+        whose arena overflows every step)."""
         fn = _c_mj_step()
         if fn is None or not isinstance(self._qi, slice) or not isinstance(self._vi, slice):
             return None

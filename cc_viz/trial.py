@@ -356,10 +356,14 @@ class Trial:
         if contact:
             self._on_contact()
         elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
-              and self.t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
+              and self._fresh_touch(self.t)
               and (not c.in_contact or (self.detector.v_along < REFLEX_LAG * v_path
                                         and not self.detector.at_slide_start(c.in_contact)))):
             self._start_reflex()
+
+    def _fresh_touch(self, t: float) -> bool:
+        """Whether the segment's first touch is recent enough at time t [s] to start the reflex."""
+        return t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
 
     def _start_reflex(self) -> None:
         """A touch before the path slowed for it: blend into the low gains at once and go on at the
@@ -468,74 +472,26 @@ class Trial:
 
     def _plain_steps(self, max_steps: int) -> int:
         """Steps in ``kernels.plain_steps`` from here (0 if this one is not plain): how many it
-        did, a step it stopped in (MID) completed here."""
-        d, sim = self.detector, self.sim
-        if (not self.compiled_steps or self.status is not None or self._cstate is None or self._reflex_s is not None
-                or self.seg_index >= len(self.segments)):
-            return 0
-        hold = self.seg_contact_t is not None or self.seg_length <= 1e-9
-        past = self._past_end_m()
-        if ((not hold and self._plan_p is None) or past > self.settings.late_limit_m
-                or (self.seg_contact_t is None and past > 0.0)
-                or (d is not None and self.policy.touch_reflex and d.touched
-                    and (self.t + self._dt) - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S)):
-            # Trial.step's other branches: the reflex (a fresh touch: later steps' times are later
-            # still, so one too old at this step's end stays too old), the late search, its ends.
-            return 0
-        cs = sim.compiled()
+        did, a step it stopped in (PLAIN_MID) completed here as ``step`` would."""
+        cs = self.sim.compiled() if self._plain() else None
         if cs is None:
             return 0
-        tk = kernels
-        c, st, tm = self._cstate, self.settings, self.seg_timing
-        chain, min_eig, terms, buf, u, no_fm = self.law.buffers()
-        if self._uses_fm:
-            m = self.fm.model(c.mode)
-            W, P, forgetting, adapt, n_updates = m.W, m.P, float(m.forgetting), self.fm.adapt, m.n_updates
-        else:
-            m, (W, P, forgetting, adapt, _), n_updates = None, no_fm, 0
-        rows, prev_v = self.rec.buffers()
-        ints = np.zeros(tk.PI_LENGTH, dtype=np.int64)
-        fl = np.zeros(tk.PF_LENGTH)
-        ints[tk.PI_MAX_STEPS], ints[tk.PI_SAT_STEPS], ints[tk.PI_NOISE_I] = max_steps, self._saturated_steps, cs.noise_i
-        ints[tk.PI_REC_K], ints[tk.PI_N_UPDATES], ints[tk.PI_MIN_UPDATES] = self.rec.k, n_updates, self.fm.config.min_updates
-        ints[tk.PI_USE_FM], ints[tk.PI_IN_CONTACT], ints[tk.PI_DETECTOR] = self._uses_fm, c.in_contact, d is not None
-        ints[tk.PI_FREE], ints[tk.PI_HOLD], ints[tk.PI_USE_NOISE] = self.seg_contact_t is None, hold, cs.use_noise
-        ints[tk.PI_LAST] = self._plan_sva[3] if self._plan_sva is not None else 0
-        ints[tk.PI_ADVANCE] = (tk.ADVANCE_CONTACT if self.seg_contact_t is not None else tk.ADVANCE_DURATION
-                              if self.seg_length <= 1e-9 else tk.ADVANCE_PLAN_END if self.seg_expects is None
-                              else tk.ADVANCE_NONE)
-        ints[tk.PI_QI], ints[tk.PI_VI] = cs.qi, cs.vi
-        ints[tk.PI_PHASE_DEFAULT:tk.PI_PHASE_CONTACT + 1] = DEFAULT, BLENDING, TRANSITION, CONTACT
-        ints[tk.PI_DEFERRABLE] = detection.Detector.deferrable()
-        windows = self._windows and tm is not None and self.seg_contact_t is None
-        fl[tk.PF_T], fl[tk.PF_DT], fl[tk.PF_SEG_START], fl[tk.PF_TIMEOUT] = self.t, self._dt, self.seg_start_t, st.timeout_s
-        fl[tk.PF_WINDOW] = self._windows[0].t_start if windows else math.inf
-        fl[tk.PF_PRESS] = self._press[2] if self._press is not None else math.inf
-        fl[tk.PF_T_END], fl[tk.PF_PLAN_DT] = (tm.t_end, tm.dt) if tm is not None else (math.inf, 1.0)
-        a = self.alpha
-        fl[tk.PF_A0], fl[tk.PF_A1], fl[tk.PF_T0], fl[tk.PF_RAMP] = a.a0, a.a1, a.t0, a.T
-        fl[tk.PF_CONTACT_T] = self.seg_contact_t if self.seg_contact_t is not None else math.nan
-        fl[tk.PF_STABLE], fl[tk.PF_TRANSITION], fl[tk.PF_S] = st.stable_contact_s, self._time_in_transition, self._s
-        fl[tk.PF_DURATION] = self.segments[self.seg_index].waypoint.duration_s
-        fl[tk.PF_MAX_SAT], fl[tk.PF_MAX_SPEED2], fl[tk.PF_MIN_EIG] = MAX_SATURATION_S, _MAX_SPEED2, min_eig
-        fl[tk.PF_FORGETTING] = forgetting
-        plan_p = self._plan_p if not hold else _NO_PLAN_P
-        s_, v_, a_ = (_read_only(tm.s), _read_only(tm.v), _read_only(tm.a)) if not hold else (_NO_PLAN,) * 3
+        tk, d, c = kernels, self.detector, self._cstate
+        ints, fl, arrays, m = self._plain_inputs(max_steps, cs)
         q, qd, p_ref, f_meas = np.empty(7), np.empty(7), np.empty(3), np.empty(3)
         tk.plain_steps(cs.mj_step, cs.model, cs.data, cs.qpos, cs.qvel, cs.ctrl, cs.ft_R, cs.ft_f, cs.noise, ints, fl,
-                       chain, terms, buf, W, P, adapt, u, plan_p, s_, v_, a_, self.p_target,
-                       d.state if d is not None else _NO_DETECTOR, self._f_before, rows, prev_v, q, qd, p_ref, f_meas)
-        # What the loop changed, back where Trial.step keeps it.
+                       *arrays, q, qd, p_ref, f_meas)
         steps, mid = int(ints[tk.PI_STEPS]), ints[tk.PI_CODE] == tk.PLAIN_MID
         if steps == 0 and not mid:
             return 0
+        # What the loop changed, back where Trial.step keeps it (the rest it changed in place).
         self.t, self._time_in_transition = float(fl[tk.PF_T]), float(fl[tk.PF_TRANSITION])
         if ints[tk.PI_PLANNED]:
             self._s = float(fl[tk.PF_S])
         self._saturated_steps, self.rec.k = int(ints[tk.PI_SAT_STEPS]), int(ints[tk.PI_REC_K])
         if m is not None:
             m.n_updates = int(ints[tk.PI_N_UPDATES])
-        sim.after_compiled(int(ints[tk.PI_NOISE_I]))
+        self.sim.after_compiled(int(ints[tk.PI_NOISE_I]))
         if ints[tk.PI_DEFERRED]:
             d.events(int(ints[tk.PI_DEFERRED]), self.t)
         if not mid:
@@ -548,6 +504,62 @@ class Trial:
         self._advance_segment()
         self._record(self.law.terms, p_ref, v_path, alpha, q)
         return steps + 1
+
+    def _plain(self) -> bool:
+        """Whether this step takes none of ``step``'s branches that ``kernels.plain_steps`` leaves
+        to Python: the first of a segment (the law's target is set), the touch reflex (a fresh
+        touch: later steps end later still, so a touch too old at this one's end stays so), the
+        late-contact search and its ends."""
+        if (not self.compiled_steps or self.status is not None or self._cstate is None or self._reflex_s is not None
+                or self.seg_index >= len(self.segments)):
+            return False
+        hold = self.seg_contact_t is not None or self.seg_length <= 1e-9
+        past, d = self._past_end_m(), self.detector
+        return not ((not hold and self._plan_p is None) or past > self.settings.late_limit_m
+                    or (self.seg_contact_t is None and past > 0.0)
+                    or (d is not None and self.policy.touch_reflex and d.touched and self._fresh_touch(self.t + self._dt)))
+
+    def _plain_inputs(self, max_steps: int, cs) -> tuple:
+        """``kernels.plain_steps``' ints, floats and arrays (after the simulator's) from this
+        trial's state, and the forward model's mode model whose updates it counts (or None)."""
+        tk, d, c, st, tm = kernels, self.detector, self._cstate, self.settings, self.seg_timing
+        hold = self.seg_contact_t is not None or self.seg_length <= 1e-9
+        chain, min_eig, terms, buf, u, no_fm = self.law.buffers()
+        if self._uses_fm:
+            m = self.fm.model(c.mode)
+            W, P, forgetting, adapt, n_updates = m.W, m.P, float(m.forgetting), self.fm.adapt, m.n_updates
+        else:
+            m, (W, P, forgetting, adapt, _), n_updates = None, no_fm, 0
+        ints = np.zeros(tk.PI_LENGTH, dtype=np.int64)
+        ints[tk.PI_MAX_STEPS], ints[tk.PI_SAT_STEPS], ints[tk.PI_NOISE_I] = max_steps, self._saturated_steps, cs.noise_i
+        ints[tk.PI_REC_K], ints[tk.PI_N_UPDATES], ints[tk.PI_MIN_UPDATES] = self.rec.k, n_updates, self.fm.config.min_updates
+        ints[tk.PI_USE_FM], ints[tk.PI_IN_CONTACT], ints[tk.PI_DETECTOR] = self._uses_fm, c.in_contact, d is not None
+        ints[tk.PI_FREE], ints[tk.PI_HOLD], ints[tk.PI_USE_NOISE] = self.seg_contact_t is None, hold, cs.use_noise
+        ints[tk.PI_LAST] = self._plan_sva[3] if self._plan_sva is not None else 0
+        ints[tk.PI_ADVANCE] = (tk.ADVANCE_CONTACT if self.seg_contact_t is not None else tk.ADVANCE_DURATION
+                               if self.seg_length <= 1e-9 else tk.ADVANCE_PLAN_END if self.seg_expects is None
+                               else tk.ADVANCE_NONE)
+        ints[tk.PI_QI], ints[tk.PI_VI] = cs.qi, cs.vi
+        ints[tk.PI_PHASE_DEFAULT:tk.PI_PHASE_CONTACT + 1] = DEFAULT, BLENDING, TRANSITION, CONTACT
+        ints[tk.PI_DEFERRABLE] = detection.Detector.deferrable()
+        fl = np.zeros(tk.PF_LENGTH)
+        windows = self._windows and tm is not None and self.seg_contact_t is None  # (_update_alpha_from_plan's)
+        fl[tk.PF_T], fl[tk.PF_DT], fl[tk.PF_SEG_START], fl[tk.PF_TIMEOUT] = self.t, self._dt, self.seg_start_t, st.timeout_s
+        fl[tk.PF_WINDOW] = self._windows[0].t_start if windows else math.inf
+        fl[tk.PF_PRESS] = self._press[2] if self._press is not None else math.inf
+        fl[tk.PF_T_END], fl[tk.PF_PLAN_DT] = (tm.t_end, tm.dt) if tm is not None else (math.inf, 1.0)
+        a = self.alpha
+        fl[tk.PF_A0], fl[tk.PF_A1], fl[tk.PF_T0], fl[tk.PF_RAMP] = a.a0, a.a1, a.t0, a.T
+        fl[tk.PF_CONTACT_T] = self.seg_contact_t if self.seg_contact_t is not None else math.nan
+        fl[tk.PF_STABLE], fl[tk.PF_TRANSITION], fl[tk.PF_S] = st.stable_contact_s, self._time_in_transition, self._s
+        fl[tk.PF_DURATION] = self.segments[self.seg_index].waypoint.duration_s
+        fl[tk.PF_MAX_SAT], fl[tk.PF_MAX_SPEED2], fl[tk.PF_MIN_EIG] = MAX_SATURATION_S, _MAX_SPEED2, min_eig
+        fl[tk.PF_FORGETTING] = forgetting
+        plan = ((_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN) if hold else
+                (self._plan_p, _read_only(tm.s), _read_only(tm.v), _read_only(tm.a)))
+        arrays = (chain, terms, buf, W, P, adapt, u, *plan, self.p_target, d.state if d is not None else _NO_DETECTOR,
+                  self._f_before, *self.rec.buffers())
+        return ints, fl, arrays, m
 
     def record(self) -> TrialRecord:
         s = self.rec.trimmed()

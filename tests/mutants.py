@@ -48,6 +48,8 @@ class Mutant:
 
 T3 = "tests/sim/test_three_contacts.py"
 TT = "tests/sim/test_trial.py"
+TP = "tests/sim/test_plain_steps.py"
+TP_APPROACH = f"{TP}::test_compiled_steps_give_the_trial_of_python_steps_to_the_bit[approach-framework-3]"
 
 MUTANTS = [
     Mutant("kalman_half_gain", "cc_viz/prediction.py",
@@ -132,8 +134,13 @@ MUTANTS = [
     Mutant("forward_model_never_learns", "cc_viz/trial.py",
            "learn = self.seg_contact_t is None and alpha == 0.0",
            "learn = False",
-           (f"{T3}::test_resume_after_trial_2_equals_the_uninterrupted_run",),
-           "forward model never learns"),
+           (f"{T3}::test_resume_after_trial_2_equals_the_uninterrupted_run", TP_APPROACH),
+           "forward model never learns (in Trial.step)"),
+    Mutant("forward_model_never_learns_compiled", "cc_viz/kernels.py",
+           "learn = use_fm and free and alpha == 0.0",
+           "learn = False",
+           (f"{T3}::test_resume_after_trial_2_equals_the_uninterrupted_run", TP_APPROACH),
+           "forward model never learns (in the compiled plain steps)"),
     Mutant("no_friction_cancel", "cc_viz/kernels.py",
            "fc[i] = f_meas[i] - f_hat[i] if in_contact else f_meas[i]",
            "fc[i] = f_meas[i]",
@@ -219,8 +226,8 @@ MUTANTS = [
            ("tests/sim/test_moved_surface.py",),
            "a touch the reflex took over feeds the force-velocity fit"),
     Mutant("reflex_on_stale_touch", "cc_viz/trial.py",
-           "              and self.t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S\n",
-           "",
+           "        return t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S\n",
+           "        return True\n",
            ("tests/sim/test_moved_surface.py",),
            "a touch the plan is already blending out of starts the reflex"),
     Mutant("undamped_extrapolation", "cc_viz/learning.py",
@@ -243,6 +250,16 @@ MUTANTS = [
            "    pass\n",
            ("tests/sim/test_sweeps.py::test_local_workers_start_warm_with_one_blas_thread",),
            "a sweep's workers start without the framework and its kernels loaded (~1.1 s each)"),
+    Mutant("plain_steps_without_noise", "cc_viz/kernels.py",
+           "                f_meas[i] = f_true[i] + noise[noise_i, i]\n",
+           "                f_meas[i] = f_true[i]\n",
+           (TP_APPROACH,),
+           "the compiled loop's steps measure the F/T force without its noise"),
+    Mutant("plain_steps_drop_deferred_events", "cc_viz/trial.py",
+           "            d.events(int(ints[tk.PI_DEFERRED]), self.t)\n",
+           "            pass\n",
+           (TP_APPROACH,),
+           "the impact and peak forces the compiled loop went on through are not written into the result"),
 ]
 
 
