@@ -5,7 +5,7 @@
 1. Closed loop, headless: ``trials`` trials of ``Experiment(load_task("three_contacts"))``
    (``run(1)`` each); real-time factor = simulated seconds / wall seconds (per-trial planning and
    record building included). Two untimed trials of another Experiment run first: a process's
-   first control step loads the compiled kernels from numba's on-disk cache (~0.3 s once per
+   first control step loads the compiled kernels from numba's on-disk cache (~0.5 s once per
    process: start-up, not loop), and the second is the instrumented trial of 2 and 3.
 2. Bare physics: ``mj_step`` alone on the same model, replaying the states (qpos, qvel, ctrl,
    warm start) the instrumented trial went through, so it meets the same contacts; only the

@@ -5,6 +5,7 @@ call in overhead alone, and a control step made ~100 such calls. Here each of ``
 ``osc_torque`` and ``rls_step`` is one call of plain loops over preallocated arrays, and a
 trial's step makes three compiled calls: the control law (``control_step``), contact detection
 (``detect_step``, ``detection.Detector``'s numbers) and the record's row (``record_row``).
+``plain_steps`` (at the end) runs most of a trial's steps, those calls and the physics, in one.
 Detection and the record call ``np.dot`` where the Python code they replaced used numpy's
 ``dot`` (BLAS, the same bits). The control law's small products are loops (a BLAS call costs
 ~0.2 us at these sizes): its torques differ from numpy's in the last bits (tests hold them to
