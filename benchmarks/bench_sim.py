@@ -71,8 +71,9 @@
    ``sweep_cold_1_worker_s`` / ``sweep_cold_2_workers_s``: the same runs in a new Python process,
    from its launch to its exit (once each). The warm times are medians of :data:`SWEEP_REPEATS`
    (every one in ``*_runs_s``), 1 and 2 workers alternating, and then Ray alternating with the
-   2-worker pool while the instance runs (``sweep_2_workers_beside_ray_s``): ``ray_vs_pool`` is the
-   median of those pairs' ratios, so a slow stretch of the shared machine hits both sides.
+   2-worker pool while the instance runs (``sweep_2_workers_beside_ray_s``), each of the two first
+   in every other pair: ``ray_vs_pool`` is the median of those pairs' ratios, so a slow stretch of
+   the shared machine hits both sides.
 
 ``fraction_of_bare`` = closed-loop RTF / bare-physics RTF of the same run (1 = the closed loop
 costs nothing beyond the physics); ``closed_loop_vs_bare`` is its inverse.
@@ -110,7 +111,7 @@ from cc_viz.task import load_task
 TASK = "three_contacts"
 SWEEP_RUNS = 8
 SWEEP_TRIALS = 3
-SWEEP_REPEATS = 3  # each sweep timing is the median of this many, 1 and 2 workers (and Ray and pool) alternating
+SWEEP_REPEATS = 5  # each sweep timing is the median of this many, 1 and 2 workers (and Ray and pool) alternating
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: Launches measured after the warm-up one; their median is app_startup_s.
 STARTUP_LAUNCHES = 3
@@ -438,9 +439,11 @@ def sweep_times() -> dict:
     start_ray("local", jobs=2)
     res["ray_start_s"] = time.perf_counter() - t0
     try:
-        for _ in range(SWEEP_REPEATS):  # Ray and the pool alternating, both beside the running instance
-            timed("sweep_ray", ray_address="local")  # joins the instance just started
-            timed("sweep_2_workers_beside_ray", jobs=2, pool=True)
+        for i in range(SWEEP_REPEATS):  # Ray and the pool alternating, both beside the running instance
+            pair = [("sweep_ray", dict(ray_address="local")),  # joins the instance just started
+                    ("sweep_2_workers_beside_ray", dict(jobs=2, pool=True))]
+            for name, how in pair[::1 if i % 2 == 0 else -1]:  # each first in every other pair: what one
+                timed(name, **how)                              # leaves running does not hit the other only
     finally:
         ray.shutdown()
     medians("sweep_ray", "sweep_2_workers_beside_ray")
