@@ -125,6 +125,19 @@ def test_generated_tasks_give_the_same_trials(seed):
     assert _learned(ex_slow) == _learned(ex_fast)
 
 
+def test_a_task_whose_surfaces_move_gives_the_same_trials():
+    # Generated task 7 moves its platform and its wall after trial 3: the scene is compiled again
+    # (new MjData), and the compiled loop must step the new one.
+    task = generate.generate(7).task
+    assert {m.after_trial for m in task.moves} == {3}
+    slow, ex_slow = _trials(task, "framework", 5, _by_step)
+    fast, ex_fast = _trials(task, "framework", 5, lambda t: t.run() and None)
+    assert _differences(slow, fast) == []
+    assert _learned(ex_slow) == _learned(ex_fast)
+    moved = ex_fast.scene.model.geom("wall").pos - Experiment(task).scene.model.geom("wall").pos
+    assert np.abs(moved).max() > 0.005  # the trials after the move ran on the moved scene
+
+
 def _approach(edit) -> object:
     """The approach task with its dict edited by edit(d) (validated again)."""
     d = load_task("approach").to_dict()
