@@ -227,13 +227,18 @@ class CompiledStep(NamedTuple):
 @functools.cache
 def _c_mj_step():
     """MuJoCo's ``mj_step`` from the library its Python bindings load (the same one: dlopen of
-    the same file), as a ctypes function; None if not found."""
+    the same file), as a ctypes function; None if not found. A library of another version (a
+    file left by an upgrade) is passed over: its structs would not be the bindings'."""
     here = pathlib.Path(mujoco.__file__).parent
     for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
         for path in sorted(here.glob(pattern)):
             try:
-                fn = ctypes.CDLL(str(path)).mj_step
+                lib = ctypes.CDLL(str(path))
+                fn, version = lib.mj_step, lib.mj_versionString
             except (OSError, AttributeError):
+                continue
+            version.restype = ctypes.c_char_p
+            if version().decode() != mujoco.mj_versionString():
                 continue
             fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_void_p], None
             return fn

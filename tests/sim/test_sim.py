@@ -1,6 +1,7 @@
 """Simulator: what the controller reads is a copy of the state, and the checks see every NaN."""
 
 import numpy as np
+import pytest
 
 from cc_viz import robot
 from cc_viz.sim import Simulator, _as_index
@@ -40,3 +41,38 @@ def test_same_seed_same_noise(table_scene):
     for _ in range(20):
         np.testing.assert_array_equal(a.measured_force(), b.measured_force())
         np.testing.assert_array_equal(a.measured_joint_angles(), b.measured_joint_angles())
+
+
+def test_the_c_mj_step_is_the_bindings_step_to_the_bit(table_scene):
+    # The compiled loop steps MuJoCo through this function: one step of it and one of
+    # mujoco.mj_step, from the same state with the same torques, must give the same state.
+    import mujoco
+
+    a, b = Simulator(table_scene), Simulator(table_scene)
+    cs = a.compiled()
+    assert cs is not None and cs.data == a.data._address
+    torque = np.array([5.0, -3.0, 2.0, -4.0, 1.0, 0.5, -0.2])
+    for _ in range(20):
+        a.data.ctrl[:] = torque
+        cs.mj_step(cs.model, cs.data)
+        b.step(torque)
+    assert a.data.time == b.data.time == pytest.approx(20 * a.dt)
+    for field in ("qpos", "qvel", "qacc_warmstart", "sensordata"):
+        assert np.array_equal(getattr(a.data, field), getattr(b.data, field)), field
+    assert not np.array_equal(a.data.qpos, Simulator(table_scene).data.qpos)  # it did move
+
+
+def test_a_mujoco_library_of_another_version_is_not_used(monkeypatch, table_scene):
+    import mujoco
+
+    from cc_viz import sim as sim_mod
+
+    sim_mod._c_mj_step.cache_clear()
+    monkeypatch.setattr(mujoco, "mj_versionString", lambda: "0.0.0")
+    try:
+        assert sim_mod._c_mj_step() is None
+        assert Simulator(table_scene).compiled() is None  # then every step runs in Python
+    finally:
+        monkeypatch.undo()
+        sim_mod._c_mj_step.cache_clear()
+    assert sim_mod._c_mj_step() is not None
