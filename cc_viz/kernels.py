@@ -1064,6 +1064,14 @@ PF_LENGTH = 23
 # of the plan starts (segment time) and the press is due (trial time), inf if none.
 
 
+@njit(cache=True, inline="always")
+def _ft_world(ft_R, ft_f, f_neg, out):
+    """``sensor_force_world``: out = ft_R (-ft_f), by BLAS as numpy's ``dot`` (the same bits)."""
+    for i in range(3):
+        f_neg[i] = -ft_f[i]
+    np.dot(ft_R, f_neg, out)
+
+
 @njit(cache=True)
 def plain_steps(mj_step, model, data, qpos, qvel, ctrl, ft_R, ft_f, noise, ints, fl, chain, terms, law, W, P,
                 adapt, u, plan_p, plan_s, plan_v, plan_a, p_hold, S, f_before, rows, prev_v, q, qd, p_ref, f_meas):
@@ -1072,8 +1080,8 @@ def plain_steps(mj_step, model, data, qpos, qvel, ctrl, ft_R, ft_f, noise, ints,
     n = q.shape[0]
     p, _, _, _, _, _, _, _, _, _, _, _, _, xd = _terms(terms, n)
     f_hat = _law(law, n)[15]
-    f_true = np.empty(3)
-    f_neg = np.empty(3)
+    f_true, f_neg = np.empty(3), np.empty(3)
+    _ft_world(ft_R, ft_f, f_neg, f_true)  # this state's noise-free F/T force (Simulator.true_force)
     t, dt, seg_start, timeout = fl[PF_T], fl[PF_DT], fl[PF_SEG_START], fl[PF_TIMEOUT]
     t_window, t_press, t_end, plan_dt = fl[PF_WINDOW], fl[PF_PRESS], fl[PF_T_END], fl[PF_PLAN_DT]
     a0, a1, t0, ramp_T = fl[PF_A0], fl[PF_A1], fl[PF_T0], fl[PF_RAMP]
@@ -1086,7 +1094,6 @@ def plain_steps(mj_step, model, data, qpos, qvel, ctrl, ft_R, ft_f, noise, ints,
     advance, use_noise, qi, vi = ints[PI_ADVANCE], ints[PI_USE_NOISE] != 0, ints[PI_QI], ints[PI_VI]
     code, ev, steps, planned, deferred, deferrable = PLAIN_BEFORE, 0, 0, 0, 0, ints[PI_DEFERRABLE]
     v_path, alpha, s_k = 0.0, 0.0, s_path
-    have_force = False  # the noise-free F/T force of this state is in f_true (Simulator.true_force)
     for _ in range(ints[PI_MAX_STEPS]):
         # --- what ends the run before the step (Trial.step's checks, in its order)
         if rec_k >= rows.shape[0] or t > timeout:
@@ -1122,10 +1129,6 @@ def plain_steps(mj_step, model, data, qpos, qvel, ctrl, ft_R, ft_f, noise, ints,
             s_path = s_k
             planned = 1
         v_path = v
-        if not have_force:
-            for i in range(3):
-                f_neg[i] = -ft_f[i]
-            np.dot(ft_R, f_neg, f_true)  # BLAS, as Simulator.true_force's: the same bits
         if use_noise:
             for i in range(3):
                 f_meas[i] = f_true[i] + noise[noise_i, i]
@@ -1148,10 +1151,7 @@ def plain_steps(mj_step, model, data, qpos, qvel, ctrl, ft_R, ft_f, noise, ints,
             ctrl[i] = u[i]
         mj_step(model, data)
         t += dt
-        for i in range(3):
-            f_neg[i] = -ft_f[i]
-        np.dot(ft_R, f_neg, f_true)
-        have_force = True
+        _ft_world(ft_R, ft_f, f_neg, f_true)  # the new state's: the record's, and the next step's reading
         # --- detection; the segment's end (Trial._detect, _advance_segment)
         if detector:
             ev = detect_step(S, f_before, f_meas, f_hat, xd, p, t, v_path, in_contact, free)

@@ -211,7 +211,7 @@ class Trial:
     def _reference(self) -> tuple[np.ndarray, float, float]:
         """Target position [m], path speed [m/s] and path acceleration [m/s^2] from the plan."""
         tau = self.t - self.seg_start_t
-        if self.seg_contact_t is not None or self.seg_length <= 1e-9:
+        if self._holding():
             return self.p_target, 0.0, 0.0
         timing = self.seg_timing
         if self._reflex_s is not None:  # the touch reflex: on at the approach velocity
@@ -233,6 +233,10 @@ class Trial:
             s, v, a = timing.s_total, 0.0, 0.0
         self._s = s
         return self.seg_start_p + self.seg_dir * s, v, a
+
+    def _holding(self) -> bool:
+        """Whether the reference holds p_target (a contact made in the segment, or no length)."""
+        return self.seg_contact_t is not None or self.seg_length <= 1e-9
 
     def _extend(self, t_ext: float) -> tuple[float, float, float]:
         """Late contact: past the segment's end, go on along it, the speed changing smoothly
@@ -513,7 +517,7 @@ class Trial:
         if (not self.compiled_steps or self.status is not None or self._cstate is None or self._reflex_s is not None
                 or self.seg_index >= len(self.segments)):
             return False
-        hold = self.seg_contact_t is not None or self.seg_length <= 1e-9
+        hold = self._holding()
         past, d = self._past_end_m(), self.detector
         return not ((not hold and self._plan_p is None) or past > self.settings.late_limit_m
                     or (self.seg_contact_t is None and past > 0.0)
@@ -523,7 +527,7 @@ class Trial:
         """``kernels.plain_steps``' ints, floats and arrays (after the simulator's) from this
         trial's state, and the forward model's mode model whose updates it counts (or None)."""
         tk, d, c, st, tm = kernels, self.detector, self._cstate, self.settings, self.seg_timing
-        hold = self.seg_contact_t is not None or self.seg_length <= 1e-9
+        hold = self._holding()
         chain, min_eig, terms, buf, u, no_fm = self.law.buffers()
         if self._uses_fm:
             m = self.fm.model(c.mode)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from cc_viz import generate, kernels
+from cc_viz import generate
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task, task_from_dict
 from cc_viz.trial import Trial
@@ -21,6 +21,10 @@ from cc_viz.trial import Trial
 def _by_step(trial: Trial) -> None:
     while trial.step():
         pass
+
+
+def _by_run(trial: Trial) -> None:
+    trial.run()  # Trial.advance: the plain steps compiled
 
 
 def _by_advance(chunk: int):
@@ -32,7 +36,7 @@ def _by_advance(chunk: int):
 
 def _trials(task, controller: str, n: int, runner):
     """n trials of an Experiment, each run by runner(trial) and learned from; the records and the
-    experiment's state after them."""
+    Experiment."""
     ex = Experiment(task, controller=controller)
     records = []
     for _ in range(n):
@@ -84,7 +88,7 @@ def test_compiled_steps_give_the_trial_of_python_steps_to_the_bit(name, controll
     task = load_task(name)
     slow, ex_slow = _trials(task, controller, n, _by_step)
     calls = _count_python_steps(monkeypatch)
-    fast, ex_fast = _trials(task, controller, n, lambda t: t.run() and None)
+    fast, ex_fast = _trials(task, controller, n, _by_run)
     steps = sum(len(r.series["t"]) for r in fast)
     assert [r.status for r in fast] == ["ok"] * n
     assert _differences(slow, fast) == []
@@ -120,7 +124,7 @@ def test_generated_tasks_give_the_same_trials(seed):
     # Other scenes, contact counts, surfaces and moving geoms than the built-ins.
     task = generate.generate(seed).task
     slow, ex_slow = _trials(task, "framework", 2, _by_step)
-    fast, ex_fast = _trials(task, "framework", 2, lambda t: t.run() and None)
+    fast, ex_fast = _trials(task, "framework", 2, _by_run)
     assert _differences(slow, fast) == []
     assert _learned(ex_slow) == _learned(ex_fast)
 
@@ -131,7 +135,7 @@ def test_a_task_whose_surfaces_move_gives_the_same_trials():
     task = generate.generate(7).task
     assert {m.after_trial for m in task.moves} == {3}
     slow, ex_slow = _trials(task, "framework", 5, _by_step)
-    fast, ex_fast = _trials(task, "framework", 5, lambda t: t.run() and None)
+    fast, ex_fast = _trials(task, "framework", 5, _by_run)
     assert _differences(slow, fast) == []
     assert _learned(ex_slow) == _learned(ex_fast)
     moved = ex_fast.scene.model.geom("wall").pos - Experiment(task).scene.model.geom("wall").pos
@@ -178,7 +182,7 @@ def _hard(d):  # another target force and transition time
 def test_edited_tasks_give_the_same_trials(edit):
     task = _approach(edit)
     slow, ex_slow = _trials(task, "framework", 2, _by_step)
-    fast, ex_fast = _trials(task, "framework", 2, lambda t: t.run() and None)
+    fast, ex_fast = _trials(task, "framework", 2, _by_run)
     print([r.status for r in fast], [c.reflex for r in fast for c in r.contacts])
     assert _differences(slow, fast) == []
     assert _learned(ex_slow) == _learned(ex_fast)

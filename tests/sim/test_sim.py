@@ -46,8 +46,6 @@ def test_same_seed_same_noise(table_scene):
 def test_the_c_mj_step_is_the_bindings_step_to_the_bit(table_scene):
     # The compiled loop steps MuJoCo through this function: one step of it and one of
     # mujoco.mj_step, from the same state with the same torques, must give the same state.
-    import mujoco
-
     a, b = Simulator(table_scene), Simulator(table_scene)
     cs = a.compiled()
     assert cs is not None and cs.data == a.data._address
