@@ -11,15 +11,11 @@
    warm start) the instrumented trial went through, so it meets the same contacts; only the
    ``mj_step`` calls are timed. After each closed-loop trial as many steps as it took: the two
    alternate, so a slow stretch of the shared machine hits both sides of their ratio.
-   The closed loop runs as ``run()`` runs it: most steps in the compiled loop
-   (``kernels.plain_steps``), which steps MuJoCo itself; the instrumented trial is stepped by
-   ``Trial.step`` (the same steps to the bit), where the law's calls and the states can be seen.
-3. Their ratio, and the controller step (``BlendedLaw.step``: the arm's dynamics, the forward
-   model's step, both control laws and their blend, one compiled call a control step) median and
-   p99, measured as the bare physics is: the instrumented trial's calls replayed one after
-   another with their inputs (``replayed_controller``), as they run in the compiled loop. Timed
-   inside the Python-stepped trial instead (``controller_in_trial_us_median``) each call also
-   pays for the Python between them, which evicts its code and data from the caches.
+   The closed loop runs as ``run()`` runs it: the compiled step (``kernels.run_steps``), which steps
+   MuJoCo itself (mj_step1, the control, mj_step2); the instrumented trial is stepped one step a call.
+3. Their ratio, and the step's cost beside the physics (closed-loop time per step minus mj_step's:
+   the arm's terms, the forward model, both laws, detection, the record, Python between the compiled
+   calls and planning) in units of a bare mj_step (``controller_vs_mj_step``; target <= 1).
    Parts 1-3 run pinned to one CPU (``pinned_cpu``): otherwise the scheduler may move the process
    between cores mid-run, and it loses its caches each time (both sides of the ratio alike; in
    four alternating runs pinned gave 0.266-0.275, unpinned 0.255-0.264).
@@ -104,7 +100,6 @@ import cc_viz.cli  # noqa: E402,F401 (first: one BLAS thread, as the command run
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cc_viz import controller as controller_mod
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
 
@@ -150,57 +145,20 @@ def closed_loop(ex: Experiment, n_trials: int) -> tuple[float, float]:
     return sum(r.completion_time_s for r in ex.records[n0:]), wall
 
 
-def instrumented_trial(ex: Experiment) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """One trial with the controller step timed and the physics states recorded.
-
-    Returns:
-        (controller step durations [us] per control step, recorded states per step).
-    """
-    steps_us: list[float] = []
-    states: dict[str, list] = {"qpos": [], "qvel": [], "ctrl": [], "warm": [], "law": []}
-    sim, data = ex.sim, ex.sim.data
-    law_step, step = controller_mod.BlendedLaw.step, sim.step
-
-    def timed_law(self, *args):
-        t0 = time.perf_counter()
-        saturated = law_step(self, *args)
-        steps_us.append((time.perf_counter() - t0) * 1e6)
-        states["law"].append((self, *(a.copy() if isinstance(a, np.ndarray) else a for a in args)))
-        return saturated
-
-    def recording_step(torque):
-        for key, arr in (("qpos", data.qpos), ("qvel", data.qvel), ("warm", data.qacc_warmstart)):
-            states[key].append(arr.copy())
-        step(torque)
+def instrumented_trial(ex: Experiment) -> dict[str, np.ndarray]:
+    """One trial stepped one step a call, recording the physics state before each step (qpos, qvel,
+    warm start) and the torques it applied (ctrl): what the bare physics replays."""
+    states: dict[str, list] = {"qpos": [], "qvel": [], "ctrl": [], "warm": []}
+    data = ex.sim.data
+    trial = ex.new_trial()
+    while True:
+        before = [arr.copy() for arr in (data.qpos, data.qvel, data.qacc_warmstart)]
+        if not trial.step():
+            break
+        for key, arr in zip(("qpos", "qvel", "warm"), before):
+            states[key].append(arr)
         states["ctrl"].append(data.ctrl.copy())
-
-    sim.step = recording_step
-    controller_mod.BlendedLaw.step = timed_law
-    try:
-        trial = ex.new_trial()
-        while trial.step():  # Trial.step, where the law's call and the states can be seen: run()'s
-            pass             # compiled loop (Trial.advance) does the same steps to the bit
-    finally:
-        del sim.step  # back to the class method
-        controller_mod.BlendedLaw.step = law_step
-    law_calls = states.pop("law")
-    return np.array(steps_us), {k: np.array(v) for k, v in states.items()}, law_calls
-
-
-def replayed_controller(law_calls: list) -> np.ndarray:
-    """Each control step's ``BlendedLaw.step`` call of the instrumented trial again, with the
-    inputs it had, timed one by one [us]: the controller measured as the bare physics is (its
-    calls one after another, its call from Python included), as it runs in the trial's compiled
-    loop (no Python between the calls to evict its code and data from the caches). The laws'
-    state (force integrals, the forward model) goes on from the trial's end: the arithmetic is
-    the same whatever the numbers."""
-    step = controller_mod.BlendedLaw.step
-    out = np.empty(len(law_calls))
-    for i, (law, *args) in enumerate(law_calls):
-        t0 = time.perf_counter()
-        step(law, *args)
-        out[i] = (time.perf_counter() - t0) * 1e6
-    return out
+    return {k: np.array(v) for k, v in states.items()}
 
 
 def bare_physics(model: mujoco.MjModel, states: dict[str, np.ndarray], n_steps: int) -> float:
@@ -466,8 +424,7 @@ def main() -> None:
     os.sched_setaffinity(0, {pinned})  # parts 1-3 on one CPU (see the module docstring)
     warm = Experiment(load_task(TASK), controller="framework")
     warm.run(1)  # warm-up: the kernels' cache load
-    ctrl_in_trial_us, states, law_calls = instrumented_trial(warm)  # the states the bare physics replays
-    ctrl_us = replayed_controller(law_calls)
+    states = instrumented_trial(warm)  # the states the bare physics replays
     ex = Experiment(load_task(TASK), controller="framework")
     dt = ex.sim.dt
     sim_s = wall_s = bare_s = 0.0
@@ -503,9 +460,10 @@ def main() -> None:
         "closed_loop_rtf": closed_rtf,
         "closed_loop_vs_bare": bare_rtf / closed_rtf,
         "fraction_of_bare": closed_rtf / bare_rtf,  # issue 15's target: >= 0.25
-        "controller_us_median": float(np.median(ctrl_us)),
-        "controller_us_p99": float(np.percentile(ctrl_us, 99)),
-        "controller_in_trial_us_median": float(np.median(ctrl_in_trial_us)),
+        # the step's cost beside the physics: all but mj_step (the arm's terms, the forward model,
+        # both laws, detection, the record, Python between the compiled calls, planning)
+        "controller_us": (wall_s - bare_s) / n_steps * 1e6,
+        "controller_vs_mj_step": (wall_s - bare_s) / bare_s,
         "rss_peak_mb": rss_peak,
         "rss_growth_100_trials_mb": growth,
         "app_startup_s": app_res.get("app_startup_s"),
@@ -525,11 +483,8 @@ def main() -> None:
     print(f"  closed loop, headless         RTF {closed_rtf:8.1f}   {res['closed_loop_step_us']:7.1f} us/step")
     print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics "
           f"(fraction of bare: {res['fraction_of_bare']:.3f}, target >= 0.25)")
-    print(f"  controller step (dynamics, forward model, both laws): median {res['controller_us_median']:.1f} us, "
-          f"p99 {res['controller_us_p99']:.1f} us ({len(ctrl_us)} steps), "
-          f"{res['controller_us_median'] / res['mj_step_us']:.2f}x a bare mj_step (target <= 2); "
-          f"timed inside a trial stepped by Python: {res['controller_in_trial_us_median']:.1f} us "
-          f"({res['controller_in_trial_us_median'] / res['mj_step_us']:.2f}x)")
+    print(f"  the step beside the physics (terms, forward model, both laws, detection, record, planning): "
+          f"{res['controller_us']:.1f} us/step, {res['controller_vs_mj_step']:.2f}x a bare mj_step (target <= 1)")
     print(f"  peak RSS after {args.trials} trials: {rss_peak:.1f} MB")
     if growth is None:
         print("  RSS growth: skipped (--trials-for-growth 0)")

@@ -27,8 +27,26 @@ MAX_REJECTED = 20  # a bounded log of refused detections: sliding friction can m
 class Detector:
     """Watches one segment for its expected contact; writes what it measures into ``result``.
 
-    The per-step numbers run compiled (``kernels.detect_step``, its state one array ``_s``):
-    this class completes what a step found (first touch and its encoders, the gate, the logs).
+    The per-step rules run in the compiled step (``kernels.detect_step``, its state ``state``, a
+    record of named fields); this class completes what a step found (first touch and its
+    encoders, the gate, the logs).
+
+    The measurement: the force along the motion is median (MEDIAN_N samples) and low-pass
+    filtered; a slow baseline of it follows what sliding on the existing contacts leaves
+    (friction the forward model has not learned yet) while the tool slides freely (in free
+    space it is zero: the sensor is bias-corrected). First touch is where the filtered force
+    first rises ``touch_level_n`` above the baseline; the impact force is the peak over
+    ``impact_window_s`` from first touch of the rise of a longer running median
+    (IMPACT_MEDIAN_N samples: no solver transient); the trial's press along the new contact
+    waits for that window (``impact_window_end``), so it is no part of the impact. A touch
+    after which the tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction).
+
+    Detection: a force along the motion above the threshold (debounced) that existing
+    contacts do not explain, with the tool stopped by it (while in contact friction opposes
+    the motion too: an obstacle, unlike friction, makes the tool lag the path speed by half),
+    near where the belief expects it; one far from the belief must block the tool for
+    ``confirm_s`` to count. A force HIGH_FORCE_FACTOR times the threshold blocks the tool
+    wherever the belief says; at a slide's start only a block lasting ``confirm_s`` counts.
 
     Args:
         sim: the simulator (dt, noisy encoders; ground truth for the record).
@@ -44,26 +62,25 @@ class Detector:
         self.contact_t: float | None = None    # when the contact was detected [s]
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
         self._candidate_rejected: str | None = None
-        s = self._s = kernels.detect_state(MEDIAN_N, IMPACT_MEDIAN_N, TOUCH_LOOKBACK)
-        s[kernels.D_ABOVE] = np.nan            # the force has been above the threshold since [s]
-        s[kernels.D_PEAK], s[kernels.D_IMPACT], s[kernels.D_TOUCH_T], s[kernels.D_TOUCH_V] = (
+        self.state = np.zeros(1, kernels.detect_dtype(MEDIAN_N, IMPACT_MEDIAN_N, TOUCH_LOOKBACK))
+        s = self._s = self.state[0]  # named fields, a view of the one record the compiled step writes
+        s["above"] = np.nan            # the force has been above the threshold since [s]
+        s["peak"], s["impact"], s["touch_t"], s["touch_v"] = (
             result.peak_force_n, result.impact_force_n, result.touch_time_s, result.touch_velocity_mps)
         st, dt = settings, sim.dt
-        s[kernels.D_K_FILT], s[kernels.D_K_BASE] = min(dt / st.force_filter_s, 1.0), min(dt / BASELINE_S, 1.0)
-        s[kernels.D_TOUCH_LEVEL], s[kernels.D_THRESHOLD], s[kernels.D_HIGH] = (
-            st.touch_level_n, st.contact_threshold_n, HIGH_FORCE_FACTOR)
-        s[kernels.D_SLIDE], s[kernels.D_CONFIRM], s[kernels.D_DEBOUNCE] = st.slide_start_m, st.confirm_s, st.debounce_s
-        s[kernels.D_WINDOW], s[kernels.D_DT], s[kernels.D_TRAVEL] = st.impact_window_s, dt, TOUCH_TRAVEL_M
-        s[kernels.D_DIR:kernels.D_DIR + 3] = direction
+        s["k_filt"], s["k_base"] = min(dt / st.force_filter_s, 1.0), min(dt / BASELINE_S, 1.0)
+        s["touch_level"], s["threshold"], s["high"] = st.touch_level_n, st.contact_threshold_n, HIGH_FORCE_FACTOR
+        s["slide"], s["confirm"], s["debounce"] = st.slide_start_m, st.confirm_s, st.debounce_s
+        s["window"], s["travel"], s["n_median"], s["dir"] = st.impact_window_s, TOUCH_TRAVEL_M, MEDIAN_N, direction
 
     def _v_in(self) -> float:
         """The speed it comes in with [m/s]: the fastest of the last TOUCH_LOOKBACK steps."""
-        return float(kernels.detect_speeds(self._s).max())
+        return float(self._s["speeds"].max())
 
     @property
     def v_along(self) -> float:
         """The measured speed along the segment's direction in the last step [m/s]."""
-        return float(self._s[kernels.D_V_ALONG])
+        return float(self._s["v_along"])
 
     @property
     def impact_window_end(self) -> float:
@@ -79,52 +96,6 @@ class Detector:
         """Whether a first touch is being measured (its impact window may be running)."""
         return self._touch_q is not None
 
-    def at_slide_start(self, in_contact: bool) -> bool:
-        """Whether the tool, held by earlier contacts, has not yet slid ``slide_start_m`` along the
-        segment (breaking away from static friction jolts the force there)."""
-        s = self._s
-        return in_contact and s[kernels.D_HAS_P0] != 0.0 and s[kernels.D_P] - s[kernels.D_P0] < self.st.slide_start_m
-
-    def step(self, t: float, f_before: np.ndarray, f_meas: np.ndarray, f_hat: np.ndarray, xd: np.ndarray,
-             p: np.ndarray, v_path: float, in_contact: bool, free: bool) -> bool:
-        """One control step at time t [s]; True when the contact is detected in it.
-
-        Args:
-            f_before: (3,) the trial's correction of the force before this contact [N]: updated
-                here while ``free`` (no contact made in the segment) and nothing is touched.
-            f_meas: measured force [N]; f_hat: the force predicted for existing contacts [N].
-                Detection tests f_meas - f_hat while in contact (else f_meas); the impact is
-                measured from f_meas + f_before (as the prediction was before this contact).
-            xd, p: the tool's measured twist (6,) and position (3,) (the controller's state).
-            v_path: the plan's path speed [m/s]. in_contact: whether earlier contacts are held
-                (their friction opposes the motion too).
-
-        The measurement: the force along the motion is median (MEDIAN_N samples) and low-pass
-        filtered; a slow baseline of it follows what sliding on the existing contacts leaves
-        (friction the forward model has not learned yet) while the tool slides freely (in free
-        space it is zero: the sensor is bias-corrected). First touch is where the filtered force
-        first rises ``touch_level_n`` above the baseline; the impact force is the peak over
-        ``impact_window_s`` from first touch of the rise of a longer running median
-        (IMPACT_MEDIAN_N samples: no solver transient); the trial's press along the new contact
-        waits for that window (``impact_window_end``), so it is no part of the impact. A touch
-        after which the tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction).
-
-        Detection: a force along the motion above the threshold (debounced) that existing
-        contacts do not explain, with the tool stopped by it (while in contact friction opposes
-        the motion too: an obstacle, unlike friction, makes the tool lag the path speed by half),
-        near where the belief expects it; one far from the belief must block the tool for
-        ``confirm_s`` to count. A force HIGH_FORCE_FACTOR times the threshold blocks the tool
-        wherever the belief says; at a slide's start only a block lasting ``confirm_s`` counts.
-        """
-        ev = kernels.detect_step(self._s, f_before, f_meas, f_hat, xd, p, t, float(v_path), in_contact, free)
-        return self.events(ev, t) if ev else False
-
-    @property
-    def state(self) -> np.ndarray:
-        """The compiled step's state (``kernels.detect_state``), for a loop that calls
-        ``kernels.detect_step`` itself and hands its events to ``events``."""
-        return self._s
-
     @staticmethod
     def deferrable() -> int:
         """The events whose completion (``events``) copies numbers of the state into the result
@@ -136,17 +107,17 @@ class Detector:
         order it found it; True when the contact is detected."""
         s, r = self._s, self.r
         if ev & kernels.EV_TOUCH:
-            r.touch_time_s, r.touch_velocity_mps = float(s[kernels.D_TOUCH_T]), float(s[kernels.D_TOUCH_V])
+            r.touch_time_s, r.touch_velocity_mps = float(s["touch_t"]), float(s["touch_v"])
             self._touch_q = self.sim.measured_joint_angles()
         if ev & kernels.EV_UNTOUCH:
             self._touch_q = None
             r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
         if ev & kernels.EV_PEAK:
-            r.peak_force_n = float(s[kernels.D_PEAK])
+            r.peak_force_n = float(s["peak"])
         if ev & (kernels.EV_TOUCH | kernels.EV_IMPACT):
-            r.impact_force_n = float(s[kernels.D_IMPACT])
+            r.impact_force_n = float(s["impact"])
         if ev & kernels.EV_CANDIDATE:
-            return self._accept(t, float(s[kernels.D_HELD]), s[kernels.D_BLOCKED] != 0.0)
+            return self._accept(t, float(s["held"]), bool(s["blocked"]))
         if ev & kernels.EV_REJECT:
             self._reject(t, self._candidate_rejected or "force without the tool stopped")
         if ev & kernels.EV_CLEAR:
@@ -168,7 +139,7 @@ class Detector:
         else:
             self._candidate_rejected = ("outside the belief's gate, and the tool moved on" if d2 > st.gate_chi2
                                         else "outside the region, and the tool moved on")
-            self._s[kernels.D_CAND] = 1.0
+            self._s["cand"] = True
             return False
         self._record_contact(t)
         return True
@@ -193,14 +164,14 @@ class Detector:
         r.detected, r.time_s = True, t
         s = self._s
         if self._touch_q is None:  # the filtered force had not reached the touch level yet
-            r.touch_time_s, r.impact_force_n = t, max(float(s[kernels.D_F_FILT] - s[kernels.D_F_BASE]), 0.0)
+            r.touch_time_s, r.impact_force_n = t, max(float(s["f_filt"] - s["f_base"]), 0.0)
             r.touch_velocity_mps = self._v_in()
             self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
-            s[kernels.D_TOUCHED], s[kernels.D_TOUCH_T], s[kernels.D_IMPACT] = 1.0, t, r.impact_force_n
+            s["touched"], s["touch_t"], s["impact"] = True, t, r.impact_force_n
         r.measured_position_m = self.dyn.forward(self._touch_q)[0]  # where it first touched
         r.true_position_m = sim.ee_position()
         self.contact_t = t
-        s[kernels.D_CONTACT] = 1.0
+        s["contact"] = True
 
     def record_surface(self, known: set[str]) -> None:
         """The surface just hit: the first tool contact with one not touched before (ground truth)."""

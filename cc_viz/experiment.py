@@ -22,7 +22,8 @@ from cc_viz.history import ContactOutcome, TrialEntry, trials_csv
 from cc_viz.impact import ImpactModel
 from cc_viz.sim import Simulator
 from cc_viz.task import Task, task_from_dict, with_confidence, with_contact
-from cc_viz.trial import Trial, TrialRecord
+from cc_viz.records import TrialRecord
+from cc_viz.trial import Trial
 from cc_viz.trial_config import trial_segments, trial_settings  # noqa: F401 (trial_segments: the viewer's too)
 
 

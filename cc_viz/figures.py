@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cc_viz.phases import PHASE_NAMES, PHASE_RGB  # noqa: E402
-from cc_viz.trial import TrialRecord  # noqa: E402
+from cc_viz.records import TrialRecord  # noqa: E402
 
 
 def trial_figure(record: TrialRecord, target_forces_n: dict[str, float], title: str,

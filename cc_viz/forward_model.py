@@ -3,7 +3,7 @@
 While no contact change is expected, the default controller predicts the external force on the
 tool from the motion (paper Sec. 5, after Sidhik et al.'s variable impedance controller):
 
-    f_hat = W phi,   phi = [|f_n| v_hat (3), v (3), 1]
+    f_hat = W phi,   phi = [|f_n| v_hat (3), v (3), 1]   (computed in the step: ``kernels.rls_step``)
 
 with v the end-effector velocity [m/s], v_hat its direction and |f_n| the magnitude of the force
 along the force-controlled axes [N] (Coulomb friction is |f_n| mu along -v_hat; the v terms
@@ -17,24 +17,11 @@ per contact mode (free space, on the table, on table and wall, ...).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz.fast import kernels
-
 N_FEATURES = 7
-
-
-def features(velocity: np.ndarray, normal_force_n: float) -> np.ndarray:
-    """phi (7,) from the end-effector linear velocity (3,) [m/s] and normal force magnitude [N]."""
-    speed = math.sqrt(velocity.dot(velocity))  # what np.linalg.norm computes, without its overhead
-    phi = np.empty(N_FEATURES)
-    phi[:3] = abs(normal_force_n) * (velocity / max(speed, 1e-3))  # smooth through zero speed
-    phi[3:6] = velocity
-    phi[6] = 1.0
-    return phi
 
 
 class WrenchModel:
@@ -52,21 +39,6 @@ class WrenchModel:
         self.W = np.zeros((3, N_FEATURES))
         self.P = np.eye(N_FEATURES) * prior_variance
         self.n_updates = 0
-
-    def predict(self, phi: np.ndarray) -> np.ndarray:
-        return self.W.dot(phi)
-
-    def update(self, phi: np.ndarray, f_measured: np.ndarray) -> np.ndarray:
-        """One RLS step; returns the prediction error before the update (3,) [N]. (The trial's
-        step runs the same arithmetic compiled: ``kernels.rls_step``, held to this by a test.)"""
-        err = f_measured - self.W.dot(phi)
-        Pphi = self.P.dot(phi)
-        gain = Pphi / (self.forgetting + phi.dot(Pphi))
-        self.W += err[:, None] * gain  # outer products by broadcasting: np.outer costs 3x more
-        self.P = (self.P - gain[:, None] * Pphi) / self.forgetting
-        self.P = 0.5 * (self.P + self.P.T)
-        self.n_updates += 1
-        return err
 
 
 @dataclass(frozen=True)
@@ -94,10 +66,8 @@ class ForwardModel:
     def __init__(self, config: AdaptationConfig = AdaptationConfig()):
         self.config = config
         self.models: dict[str, WrenchModel] = {}
-        # The filtered error and the stiffness scale with the constants that update them, as the
-        # one array ``kernels.fm_step`` takes (the properties below read and write it).
-        self.adapt = np.array([0.0, 1.0, config.time_constant_s, config.error_low_n, config.error_high_n,
-                               config.max_scale])
+        # The filtered error [N] and the stiffness scale, which the compiled step updates.
+        self.adapt = np.array([0.0, 1.0])
 
     @property
     def filtered_error_n(self) -> float:
@@ -144,33 +114,3 @@ class ForwardModel:
         if mode not in self.models:
             self.models[mode] = WrenchModel()
         return self.models[mode]
-
-    def step(self, mode: str, velocity: np.ndarray, normal_force_n: float, f_measured: np.ndarray,
-             dt: float, learn: bool = True) -> np.ndarray:
-        """Predict, learn (if allowed), adapt the stiffness scale; returns the prediction (3,) [N].
-
-        Features, prediction, the RLS step and the adaptation are one compiled call
-        (``kernels.fm_step``; its RLS part is the arithmetic of ``features``, ``predict`` and
-        ``update``) that updates W, P and ``adapt`` in place.
-        """
-        f_hat = np.empty(3)
-        kernels.fm_step(*self.begin_step(mode, learn), velocity, float(normal_force_n), f_measured, bool(learn),
-                        float(dt), f_hat)
-        return f_hat
-
-    def begin_step(self, mode: str, learn: bool) -> tuple:
-        """Count this step's update of the mode (if learn); ``kernels.fm_step``'s first arguments
-        and whether the mode is trusted: (W, P, forgetting, adapt, trusted)."""
-        m = self.models.get(mode) or self.model(mode)
-        if learn:
-            m.n_updates += 1
-        return m.W, m.P, float(m.forgetting), self.adapt, m.n_updates >= self.config.min_updates
-
-    def feed_forward(self, f_hat: np.ndarray, motion_axes: np.ndarray) -> np.ndarray:
-        """h_ff (6,): cancel the predicted external force along the motion axes (bool (3,))."""
-        h = _FF_ZERO.copy()
-        np.negative(f_hat, out=h[:3], where=motion_axes)  # as -where(motion_axes, f_hat, 0): -0.0 elsewhere
-        return h
-
-
-_FF_ZERO = np.array([-0.0, -0.0, -0.0, 0.0, 0.0, 0.0])

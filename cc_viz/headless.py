@@ -15,6 +15,7 @@ import json
 import pathlib
 import signal
 import sys
+import time
 
 from cc_viz import paper, replay
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
@@ -23,6 +24,7 @@ from cc_viz.figures import run_figures
 from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa: F401 - also this module's API
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
+from cc_viz.trial import warm_up
 
 BAR_WIDTH = 30
 EXIT_BAD_INPUT = 2
@@ -63,6 +65,16 @@ def resume(args: Args) -> tuple[Experiment, int]:
     return ex, requested
 
 
+def _load_step(ex: Experiment) -> None:
+    """Load the compiled control step before the first trial, saying so: the first start after an
+    install compiles it (~20 s), which would otherwise look like a hang."""
+    t0 = time.perf_counter()
+    print("cc-viz: loading the compiled control step (the first start after an install compiles it, ~20 s) ...",
+          end="", file=sys.stderr, flush=True)
+    warm_up(ex.sim, ex.dyn)
+    print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+
+
 def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False) -> int:
     """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
     with ``record`` each trial's replay files, :func:`write_recording`)."""
@@ -73,6 +85,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
           f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
+    _load_step(ex)
     previous = signal.signal(signal.SIGTERM, raise_interrupt)
     try:
         for i in range(start, requested):

@@ -7,8 +7,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cc_viz.fast import kernels
-
 
 @dataclass
 class ContactResult:
@@ -98,24 +96,16 @@ class Recorder:
                 self.data[key] = self._rows[:, at] if d == 1 else self._rows[:, at:at + d]
                 at += d
 
-    def add(self, p_cmd, p, v_plan, xd, sensor_force, alpha, phase, q) -> None:
-        """One step's values (positional: this runs every step): the plan's target p_cmd and
-        path speed v_plan, the tool's position p and twist xd (its speed and acceleration are
-        recorded), the F/T sensor's force on the tool (recorded negated: the tool's on the
-        environment), alpha, the phase id and the joint angles q."""
-        k = self.k
-        if k >= self.n:
-            return
-        if k == self._rows.shape[0]:
+    def grow(self) -> None:
+        """Room for more rows (doubled, up to n): the compiled step stops when they are used up."""
+        k = self._rows.shape[0]
+        if k < self.n:
             self._rows = np.concatenate([self._rows, np.zeros((min(2 * k, self.n) - k, self._rows.shape[1]))])
             self._views()
-        kernels.record_row(self._rows, k, p_cmd, p, float(v_plan), xd, self._prev_v, sensor_force, float(alpha),
-                           phase, q, self.dt)
-        self.k = k + 1
 
     def buffers(self) -> tuple[np.ndarray, np.ndarray]:
-        """(the rows ``add`` fills, the last step's velocity), for a compiled loop that adds rows
-        k, k + 1, ... below the rows' length as ``add`` does (``kernels.record_row``), then sets k."""
+        """(the rows, the last step's velocity) for the compiled step, which adds rows k, k + 1, ...
+        (``kernels.record_row``); then k is set."""
         return self._rows, self._prev_v
 
     def trimmed(self) -> dict[str, np.ndarray]:

@@ -51,7 +51,8 @@ from cc_viz.session_loop import SimLoop
 from cc_viz.session_tasks import TaskChoices
 from cc_viz.session_views import Notice, Row, Snapshot, TrialView, row_of  # noqa: F401 (the app reads them here)
 from cc_viz.task import Task, with_confidence, with_contact
-from cc_viz.trial import CONTROLLERS, Trial
+from cc_viz.policies import CONTROLLERS
+from cc_viz.trial import Trial
 
 #: Simulation speed factors a client may choose; math.inf runs as fast as the CPU allows.
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0, math.inf)

@@ -13,7 +13,8 @@ from cc_viz import prediction, scene as scene_mod
 from cc_viz.history import TrialEntry
 from cc_viz.phases import PHASE_NAMES
 from cc_viz.task import Task
-from cc_viz.trial import Trial, TrialRecord
+from cc_viz.records import TrialRecord
+from cc_viz.trial import Trial
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,9 @@
 """The one place physics is stepped: a MuJoCo scene with seeded sensor noise.
 
-``Simulator.step`` steps it from Python; ``Simulator.compiled`` hands a compiled loop
-(``kernels.plain_steps``) MuJoCo's C ``mj_step`` and the views of the data a step reads and writes,
-``Simulator.after_compiled`` takes back what it changed.
+A trial's steps run compiled (``kernels.run_steps``): ``Simulator.compiled`` hands the loop MuJoCo's
+C ``mj_step1``/``mj_step2`` and the views of the data a step reads and writes, and
+``Simulator.after_compiled`` takes back what it changed. ``Simulator.step`` steps it from Python
+(no controller: tests, the scene's own checks).
 
 The controller sees what a real robot would: joint encoders (optionally noisy) and the wrist F/T
 sensor (optionally noisy, world frame). Ground truth (true end-effector position, the tool's
@@ -15,8 +16,6 @@ import ctypes
 import functools
 import math
 import pathlib
-from typing import NamedTuple
-
 import mujoco
 import numpy as np
 
@@ -64,6 +63,7 @@ class Simulator:
         self.data.qpos[self._qa] = q0
         mujoco.mj_forward(self.model, self.data)
         self._force = None
+        self._compiled = None
         if seed is not None:
             self.rng = np.random.default_rng(seed)
             self._ft_block, self._ft_i = _NO_BLOCK, 0
@@ -73,6 +73,7 @@ class Simulator:
         self.scene, self.model, self.data = scene, scene.model, data
         self._views()
         self._force = None
+        self._compiled = None
 
     def _views(self) -> None:
         """What every step reads and writes of the data, as views kept (MuJoCo writes in place;
@@ -175,27 +176,43 @@ class Simulator:
             out.append((model.geom(env).name or f"geom{env}", c.pos.copy(), f_on_geom2 if world1 else -f_on_geom2))
         return out
 
-    def compiled(self) -> "CompiledStep | None":
-        """What a compiled loop needs to run steps as ``step`` and the readings do (None if
-        MuJoCo's C library is not found or the arm's joints are not contiguous in qpos/qvel).
+    def compiled(self) -> tuple:
+        """(MuJoCo's C functions and ids, views of the data) as ``kernels.run_steps`` takes them: the
+        one place a trial's physics is stepped (``mj_step1``, the control, ``mj_step2``).
 
-        Through the C call, a MuJoCo error (``mju_error``) would end the process where the
-        bindings raise it as an exception; mj_step reports what can go wrong in a step (a bad
-        state, a full arena) as warnings and goes on, alike on both paths (checked with a scene
-        whose arena overflows every step)."""
-        fn = _c_mj_step()
-        if fn is None or not isinstance(self._qi, slice) or not isinstance(self._vi, slice):
-            return None
-        use_noise = self.ft_noise_n > 0
-        return CompiledStep(fn, self.model._address, self.data._address, self._qpos, self._qvel, self._qi.start,
-                            self._vi.start, self._ctrl, self._ft[0], self._ft[1],
-                            self._ft_block if use_noise else _NO_BLOCK, self._ft_i, use_noise)
+        Through the C call a MuJoCo error (``mju_error``) would end the process where the bindings
+        raise it as an exception; a step reports what can go wrong (a bad state, a full arena) as
+        warnings and goes on."""
+        if self._compiled is None or self._compiled[1][0] is not self._qpos:
+            fns = _c_functions()
+            if fns is None:
+                raise RuntimeError(f"MuJoCo's C library (version {mujoco.mj_versionString()}) was not found beside "
+                                   f"its Python bindings in {pathlib.Path(mujoco.__file__).parent}")
+            m, d, sc = self.model, self.data, self.scene
+            if m.nq != 7 or m.nv != 7 or not (isinstance(self._qi, slice) and self._qi.start == 0):
+                raise ValueError(f"the scene must have the arm's 7 joints as its only degrees of freedom "
+                                 f"(nq {m.nq}, nv {m.nv}): environments are static")
+            jacs = (np.zeros((6, m.nv)), np.zeros((6, m.nv)))
+            self._compiled = (fns + (m._address, d._address, int(sc.ee_site), int(m.site_bodyid[sc.ee_site])),
+                              (self._qpos, self._qvel, self._ctrl, d.qfrc_bias, d.site_xpos, d.site_xmat,
+                               self._ft[0], self._ft[1]) + jacs)
+        return self._compiled
+
+    def noise_block(self) -> tuple[np.ndarray, int]:
+        """(the F/T noise drawn ahead (k, 3) [N], its next row) for a compiled loop, with at least
+        one row left; after the loop, ``after_compiled`` takes back the next row."""
+        if self.ft_noise_n <= 0:
+            return _NO_BLOCK, 0
+        if self._ft_i == len(self._ft_block):
+            self._ft_state = self.rng.bit_generator.state
+            self._ft_block, self._ft_i = self.rng.normal(0.0, self.ft_noise_n, (FT_BLOCK, 3)), 0
+        return self._ft_block, self._ft_i
 
     def after_compiled(self, noise_i: int) -> None:
-        """After a compiled loop: the next F/T noise row it left (``CompiledStep.noise_i``)."""
+        """After a compiled loop: the next F/T noise row it left."""
         if self.ft_noise_n > 0:
             self._ft_i = noise_i
-        self._force = None  # the state moved on (true_force computes it again, the same bits)
+        self._force = None  # the state moved on (true_force computes it again)
 
     def is_finite(self) -> bool:
         qpos, qvel = self.data.qpos, self.data.qvel
@@ -204,44 +221,29 @@ class Simulator:
         return bool(np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)))  # overflow or really not finite
 
 
-class CompiledStep(NamedTuple):
-    """``Simulator.compiled``: mj_step (C, (model, data) addresses), the model's and data's
-    addresses, the views qpos, qvel (the arm's joints from qi, vi), ctrl, the F/T site's
-    orientation and the sensor's force (``Scene.ft_views``), and the F/T noise: the block drawn
-    ahead, its next row and whether there is noise."""
-    mj_step: object
-    model: int
-    data: int
-    qpos: np.ndarray
-    qvel: np.ndarray
-    qi: int
-    vi: int
-    ctrl: np.ndarray
-    ft_R: np.ndarray
-    ft_f: np.ndarray
-    noise: np.ndarray
-    noise_i: int
-    use_noise: bool
-
-
 @functools.cache
-def _c_mj_step():
-    """MuJoCo's ``mj_step`` from the library its Python bindings load (the same one: dlopen of
-    the same file), as a ctypes function; None if not found. A library of another version (a
-    file left by an upgrade) is passed over: its structs would not be the bindings'."""
+def _c_functions():
+    """MuJoCo's mj_step1, mj_step2, mj_jacSite, mj_jacDot and mj_solveM from the library its Python
+    bindings load (the same file), as ctypes functions; None if not found. A library of another
+    version (a file left by an upgrade) is passed over: its structs would not be the bindings'."""
     here = pathlib.Path(mujoco.__file__).parent
+    p, i = ctypes.c_void_p, ctypes.c_int
+    signatures = {"mj_step1": [p, p], "mj_step2": [p, p], "mj_jacSite": [p, p, p, p, i],
+                  "mj_jacDot": [p, p, p, p, p, i], "mj_solveM": [p, p, p, p, i]}
     for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
         for path in sorted(here.glob(pattern)):
             try:
                 lib = ctypes.CDLL(str(path))
-                fn, version = lib.mj_step, lib.mj_versionString
+                version = lib.mj_versionString
+                fns = tuple(getattr(lib, name) for name in signatures)
             except (OSError, AttributeError):
                 continue
             version.restype = ctypes.c_char_p
             if version().decode() != mujoco.mj_versionString():
                 continue
-            fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_void_p], None
-            return fn
+            for fn, argtypes in zip(fns, signatures.values()):
+                fn.argtypes, fn.restype = argtypes, None
+            return fns
     return None
 
 

@@ -29,21 +29,19 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass
 
 import numpy as np
 
 from cc_viz import detection, plan, policies, prediction, retiming, robot
-from cc_viz.controller import Activation, BlendedLaw, TaskSpaceController
+from cc_viz.controller import Activation, law_record
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.fast import kernels
 from cc_viz.forward_model import ForwardModel
-from cc_viz.policies import CONTROLLERS  # noqa: F401 (re-exported)
-from cc_viz.records import ContactResult, Recorder, TrialRecord, motion_peaks  # noqa: F401 (re-exported)
-from cc_viz.phases import BLENDING, CONTACT, DEFAULT, PHASE_NAMES, TRANSITION  # noqa: F401 (re-exported)
+from cc_viz.phases import BLENDING, CONTACT, DEFAULT, TRANSITION
+from cc_viz.records import ContactResult, Recorder, TrialRecord, motion_peaks
 from cc_viz.rotations import quat_to_matrix
 from cc_viz.sim import Simulator
-from cc_viz.trial_config import Segment, Settings  # noqa: F401 (re-exported)
+from cc_viz.trial_config import Segment, Settings
 from cc_viz.trajectory import build_trajectory
 
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
@@ -61,42 +59,40 @@ MAX_SATURATION_S = 0.05
 # Past its segment's end (the late-contact search, the reflex going on) the path is no part of
 # P, which the task checks for reach: there the search stops where the arm's task-space inertia
 # exceeds this [kg] (the arm stretched towards a singular pose: ~12 kg in the middle of the
-# workspace; three_contacts' search past its obstacle diverged as it passed 1000).
+# workspace; three_contacts' search past its obstacle diverged as it passed 1000). Anywhere else
+# (a press on a contact that is not there pushing the tool away) the trial ends there, aborted.
 MAX_SEARCH_INERTIA_KG = 100.0
 REFLEX_S = 0.01
 REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _MAX_SPEED2 = MAX_JOINT_SPEED_RADPS**2
-# Placeholders for what a plain-steps call does not read (typed as what it reads when it does).
-_NO_PLAN_P, _NO_PLAN, _NO_DETECTOR = np.zeros((1, 3)), np.zeros(1), np.zeros(1)
+# Placeholders for what a compiled call does not read (typed as what it reads when it does).
+_NO_PLAN_P, _NO_PLAN = np.zeros((1, 3)), np.zeros(1)
 _NO_PLAN.flags.writeable = False  # as the plan's samples are passed: one compiled signature
+_NO_SEARCH = np.zeros(1)
+_NO_SEARCH.flags.writeable = False
+_NO_FM = (np.zeros((3, 7)), np.eye(7))
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
-    """A read-only view of a (a plan's samples are read-only or not, as they were made: a
-    compiled call types the two apart)."""
+    """A read-only view of a (a compiled call types read-only and writable arrays apart)."""
     v = a.view()
     v.flags.writeable = False
     return v
 
 
-@dataclass(frozen=True)
-class _ContactState:
-    """Force axes and contact mode of the current segment and the contacts made so far."""
-
-    axes: np.ndarray         # (3,) bool: force-controlled world axes
-    in_contact: bool         # any earlier contact made (its friction is predicted and cancelled)
-    force: np.ndarray        # (3,) force to apply along the axes [N]
-    mode: str                # forward-model mode: the surfaces touched, e.g. "table+wall"
-
-
 class Trial:
-    """Runs one trial on a simulator. Construct, then ``run()`` (or ``step()`` repeatedly).
+    """Runs one trial on a simulator. Construct, then ``run()`` (or ``advance(n)``, ``step()``).
+
+    The steps run compiled (``kernels.run_steps``, state in the named fields of ``self.st``);
+    this class does what happens between them: planning a segment, the plan's windows, the press
+    on a new contact, the late-contact search and the touch reflex starting, the detector's
+    events, the segment's end, the trial's end.
 
     Args:
         sim: the simulator, reset to the start configuration by the caller.
-        dyn: Pinocchio dynamics of the arm.
+        dyn: the arm's Pinocchio model (forward kinematics of the encoders).
         segments: the target trajectory P as segments.
         start_position, start_quat_wxyz: the pose P starts from.
         beliefs: contact name -> Belief the trial plans with.
@@ -107,10 +103,6 @@ class Trial:
         forward_model: carried across trials (it is learned online, per contact mode).
     """
 
-    #: Whether ``advance`` (and so ``run``) runs the plain steps compiled (``kernels.plain_steps``);
-    #: False: every step by ``step``, whose Python calls a test can intercept (the same record).
-    compiled_steps = True
-
     def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
                  beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
                  settings: Settings, controller: str = "framework", posture=None,
@@ -119,9 +111,6 @@ class Trial:
         self.sim, self.dyn, self.segments, self.settings = sim, dyn, segments, settings
         self.beliefs, self.v_approach = beliefs, approach_velocity
         posture = sim.joint_state()[0] if posture is None else posture
-        self.ctl_default = TaskSpaceController(settings.impedance, posture=posture)
-        self.ctl_transition = TaskSpaceController(settings.transition_impedance, posture=posture)
-        self.law = BlendedLaw(dyn, self.ctl_default, self.ctl_transition, SATURATED)
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.order = [s.contact for s in segments if s.contact]
@@ -129,10 +118,25 @@ class Trial:
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
         n = int(settings.timeout_s / sim.dt) + 2
-        self._dt = sim.dt  # read several times a step
         self.rec = Recorder(n, _known_columns(start_position, start_quat_wxyz, [s.waypoint for s in segments],
-                                              self._dt, n), self._dt)
-        self.alpha = Activation()
+                                              sim.dt, n), sim.dt)
+        self.law = np.zeros(2, kernels.LAW)  # the default and the transition law
+        self.law[0] = law_record(settings.impedance, posture)
+        self.law[1] = law_record(settings.transition_impedance, posture)
+        self.terms = np.zeros(1, kernels.TERMS)  # the arm's terms at the last step's state
+        self.st = np.zeros(1, kernels.STEP)
+        s = self.s = self.st[0]
+        s["dt"], s["timeout"], s["max_sat"], s["max_speed2"] = sim.dt, settings.timeout_s, MAX_SATURATION_S, _MAX_SPEED2
+        s["min_eig"], s["max_inertia"], s["late_limit"] = dyn.min_eig, MAX_SEARCH_INERTIA_KG, settings.late_limit_m
+        s["reflex_armed"], s["reflex_lag"], s["reflex_fresh"] = self.policy.touch_reflex, REFLEX_LAG, REFLEX_FRESH_S
+        s["ph_default"], s["ph_blending"], s["ph_transition"], s["ph_contact"] = DEFAULT, BLENDING, TRANSITION, CONTACT
+        s["saturated_at"], s["deferrable"], s["frame"] = SATURATED, detection.Detector.deferrable(), np.eye(3)
+        s["press_t"] = math.inf
+        s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.ft_noise_n > 0, sim.true_force()
+        c = self.fm.config
+        s["fm_tau"], s["err_low"], s["err_high"], s["max_scale"], s["min_updates"] = (
+            c.time_constant_s, c.error_low_n, c.error_high_n, c.max_scale, c.min_updates)
+        self.alpha = Activation(s)
         self.alpha.set(self.policy.initial_alpha)
         self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
         self.contact_force = np.zeros(3)              # force applied along them [N]
@@ -140,20 +144,28 @@ class Trial:
         self._press: tuple[int, float, float] | None = None
         self.region_entries: list[tuple[str, float]] = []
         self.status: str | None = None
-        self.t = 0.0
         self.seg_index = -1
         self.p_target = np.asarray(start_position, float).copy()
-        self.R_target = quat_to_matrix(np.asarray(start_quat_wxyz, float))
-        self._time_in_transition = 0.0
-        self._saturated_steps = 0
-        self._f_before = np.zeros(3)       # the correction of the force before this contact [N]
-        self._ext_s = self._ext_v = 0.0    # late-contact extension: distance [m], speed [m/s]
-        self._ext_started = False
-        self._reflex_s: float | None = None  # path position [m] of the touch reflex, once started
-        self._reflex_touch_s = float("nan")   # the first touch that started it [s]
-        self._s = 0.0                         # the reference's path position this step [m]
-        self._cstate: _ContactState | None = None
+        self._reflex_touch_s = float("nan")   # the first touch that started the reflex [s]
+        self._search_v = _NO_SEARCH
+        self._mode: str | None = None         # the forward model's mode the step runs in
+        self._no_detector = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N,
+                                                             detection.TOUCH_LOOKBACK))
         self._start_segment(0)
+
+    @property
+    def t(self) -> float:
+        """Simulated time [s]."""
+        return float(self.s["t"])
+
+    @property
+    def p_target(self) -> np.ndarray:
+        """Where the reference holds (the last contact, or the last segment's end) [m] (a view)."""
+        return self.s["p_hold"]
+
+    @p_target.setter
+    def p_target(self, p) -> None:
+        self.s["p_hold"] = p
 
     # ------------------------------------------------------------------ planning
     def _pending(self) -> str | None:
@@ -164,29 +176,37 @@ class Trial:
 
     def _start_segment(self, i: int) -> None:
         self.seg_index = i
-        self._cstate = None
+        self._cstate_key = None
         if i >= len(self.segments):
             return
-        seg = self.segments[i]
+        seg, s = self.segments[i], self.s
         self.seg_start_t = self.t
         self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
         self.seg_contact_t: float | None = None
-        self._ext_s = self._ext_v = 0.0
-        self._ext_started = False
-        self._reflex_s = None
         self.seg_plan = p = plan.plan_segment(self.p_target.copy(), seg.waypoint, quat_to_matrix(seg.waypoint.quat_wxyz),
-                                          self.seg_expects, self._events, self.settings.transition_time_s, self.sim.dt)
-        # Read every step: plain attributes, not lookups through the plan.
+                                              self.seg_expects, self._events, self.settings.transition_time_s,
+                                              self.sim.dt)
         self.seg_start_p, self.seg_R, self.seg_dir, self.seg_length = p.start_m, p.rotation, p.direction, p.length_m
-        self.seg_timing, self._windows = p.timing, list(p.windows)
-        # The plan's samples as the reference reads them each step: the target positions of the
-        # whole segment at once (the same products and sums), the rest as Python floats.
-        tm = p.timing
+        tm = self.seg_timing = p.timing
+        self._windows = list(p.windows)
+        # The target positions of the whole segment at once (the reference reads one a step).
         self._plan_p = self.seg_start_p + self.seg_dir * tm.s[:, None] if tm is not None and len(tm.s) else None
-        self._plan_sva = (tm.s.tolist(), tm.v.tolist(), tm.a.tolist(), len(tm.t) - 1) if tm is not None else None
+        hold = self.seg_length <= 1e-9 or self._plan_p is None
+        s["seg_start"], s["ref"], s["free"], s["contact_t"] = self.t, kernels.REF_HOLD if hold else kernels.REF_PLAN, \
+            True, math.nan
+        s["ext_s"] = s["ext_v"] = s["reflex_s"] = 0.0
+        s["reflex_armed"] = self.policy.touch_reflex
+        s["t_end"], s["plan_dt"], s["plan_last"], s["s_total"] = ((tm.t_end, tm.dt, len(tm.t) - 1, tm.s_total)
+                                                                  if tm is not None else (math.inf, 1.0, 0, 0.0))
+        s["duration"] = seg.waypoint.duration_s
+        s["advance"] = (kernels.ADVANCE_DURATION if self.seg_length <= 1e-9 else kernels.ADVANCE_PLAN_END
+                        if self.seg_expects is None else kernels.ADVANCE_NONE)
+        s["stable"] = self.settings.stable_contact_s
+        self._next_window()
         e = self.seg_expects
         self.detector = None if e is None else detection.Detector(self.sim, self.dyn, self.settings, self.results[e],
                                                                    self.beliefs[e], p.direction)
+        s["detector"] = e is not None
 
     def _events(self, one) -> tuple[list, list, bool]:
         """The controller's retiming events and region intervals for the pending contact."""
@@ -207,58 +227,111 @@ class Trial:
                                                      T=st.transition_time_s)]
         return events, intervals, follow
 
-    # ------------------------------------------------------------------ one control step
-    def _reference(self) -> tuple[np.ndarray, float, float]:
-        """Target position [m], path speed [m/s] and path acceleration [m/s^2] from the plan."""
-        tau = self.t - self.seg_start_t
-        if self._holding():
-            return self.p_target, 0.0, 0.0
-        timing = self.seg_timing
-        if self._reflex_s is not None:  # the touch reflex: on at the approach velocity
-            v = self.v_approach[self.seg_expects]
-            self._reflex_s += v * self._dt
-            return self.seg_start_p + self.seg_dir * self._reflex_s, v, 0.0
-        if tau <= timing.t_end:
-            # The plan is sampled on the control grid (step dt from the segment's start): read the
-            # sample, no interpolation.
-            ss, vs, as_, last = self._plan_sva
-            k = round(tau / timing.dt)  # an int
-            if k > last:
-                k = last
-            self._s = ss[k]
-            return self._plan_p[k], vs[k], as_[k]
-        elif self.seg_expects is not None:
-            s, v, a = self._extend(tau - timing.t_end)
+    # ------------------------------------------------------------------ stepping
+    def run(self) -> TrialRecord:
+        while self.advance(1 << 30):
+            pass
+        return self.record()
+
+    def step(self) -> bool:
+        """One 1 ms control step; returns False when the trial is over."""
+        return self.advance(1) == 1
+
+    def advance(self, max_steps: int) -> int:
+        """Up to max_steps control steps; returns how many were done (fewer only when the trial
+        is over). The compiled step runs them; between its calls, what it stopped for."""
+        done = 0
+        while done < max_steps and self.status is None:
+            if self.seg_index >= len(self.segments):
+                self.status = "ok"
+                break
+            s = self.s
+            s["max_steps"] = max_steps - done
+            self._run_compiled()
+            done += int(s["steps"])
+            self._handle(int(s["reason"]))
+        return done
+
+    def _run_compiled(self) -> None:
+        """One call of ``kernels.run_steps`` with this trial's state."""
+        s, sim, d, tm = self.s, self.sim, self.detector, self.seg_timing
+        self._contact_state()
+        noise, s["noise_i"] = sim.noise_block()
+        if self._uses_fm:
+            m, adapt = self.fm.model(self._mode), self.fm.adapt
+            s["n_updates"], s["forgetting"], s["err_f"], s["scale"] = m.n_updates, m.forgetting, adapt[0], adapt[1]
+            fm = (m.W, m.P)
         else:
-            s, v, a = timing.s_total, 0.0, 0.0
-        self._s = s
-        return self.seg_start_p + self.seg_dir * s, v, a
+            fm = _NO_FM
+        hold = s["ref"] == kernels.REF_HOLD or tm is None
+        plan_ = ((_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN) if hold else
+                 (self._plan_p, _read_only(tm.s), _read_only(tm.v), _read_only(tm.a)))
+        rows, prev_v = self.rec.buffers()
+        s["rec_k"] = self.rec.k
+        kernels.run_steps(sim.compiled(), self.st, self.law, self.terms, d.state if d is not None else self._no_detector,
+                          fm, (*plan_, self._search_v), (rows, prev_v, noise))
+        self.rec.k = int(s["rec_k"])
+        sim.after_compiled(int(s["noise_i"]))
+        if self._uses_fm:
+            m.n_updates = int(s["n_updates"])
+            adapt[0], adapt[1] = s["err_f"], s["scale"]
+        if s["deferred"]:
+            d.events(int(s["deferred"]), self.t)
 
-    def _holding(self) -> bool:
-        """Whether the reference holds p_target (a contact made in the segment, or no length)."""
-        return self.seg_contact_t is not None or self.seg_length <= 1e-9
+    def _handle(self, reason: int) -> None:
+        """What the compiled step stopped for (``kernels.R_*``)."""
+        k, s = kernels, self.s
+        if reason == k.R_EVENTS:
+            self._detected(int(s["events"]))
+        elif reason == k.R_SEGMENT_END:
+            self._advance_segment()
+        elif reason == k.R_ROWS:
+            self.rec.grow()
+        elif reason == k.R_TIMEOUT:
+            missing = [n for n in self.order if not self.results[n].detected]
+            self.status = (f"timeout after {self.settings.timeout_s:.1f} s: contact {missing[0]!r} never detected"
+                           if missing else f"timeout after {self.settings.timeout_s:.1f} s")
+        elif reason == k.R_LATE:
+            self.status = self._missed(self.settings.late_limit_m)
+        elif reason == k.R_REACH:
+            self.status = (self._missed(self._past_end_m(), ", where the arm's reach ends")
+                           if self.seg_contact_t is None and self._past_end_m() > 0.0 else
+                           f"aborted: the arm reached the edge of its workspace (task-space inertia above "
+                           f"{MAX_SEARCH_INERTIA_KG:g} kg)")
+        elif reason in (k.R_FAULT, k.R_SATURATED):
+            self.status = f"aborted: {self._fault(int(s['fault']) if reason == k.R_FAULT else 0, float(s['speed2']))}"
+        elif reason == k.R_WINDOW:
+            self._update_alpha_from_plan()
+        elif reason == k.R_PRESS:
+            self._apply_press()
+        elif reason == k.R_PLAN_END:
+            self._plan_ended()
+        # R_NOISE: the next call takes a new block; R_MAX_STEPS: done
 
-    def _extend(self, t_ext: float) -> tuple[float, float, float]:
-        """Late contact: past the segment's end, go on along it, the speed changing smoothly
-        (Eq. 7) from the plan's last to the approach velocity over T, in the transition phase."""
-        st, timing = self.settings, self.seg_timing
-        v_end, v2 = float(timing.v[-1]), self.v_approach[self.seg_expects]
-        if not self._ext_started:
-            self._ext_started = True
-            self._ext_v = v_end
-            if self.policy.on_late(self.alpha, self.t, st.transition_time_s):
-                self.results[self.seg_expects].entered_region = True
-        u = min(t_ext / st.transition_time_s, 1.0)
-        v = float(retiming.velocity_profile(u, v_end, v2)) if 0.0 < u < 1.0 else (v_end if u <= 0.0 else v2)
-        a = (v - self._ext_v) / self._dt
-        self._ext_v = v
-        self._ext_s += v * self._dt
-        return timing.s_total + self._ext_s, v, a
+    def _past_end_m(self) -> float:
+        """How far [m] the reference has gone on past the segment's end looking for its contact
+        (the late-contact search, or the touch reflex going on past it); <= 0 if not past."""
+        s = self.s
+        if s["ref"] != kernels.REF_REFLEX:
+            return float(s["ext_s"])
+        return max(float(s["ext_s"]), float(s["reflex_s"] - s["s_total"]))
 
+    def _missed(self, within_m: float, why: str = "") -> str:
+        """The status of a trial whose pending contact was not found within_m [m] past its end."""
+        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
+
+    def _fault(self, bad: int, speed2: float) -> str:
+        """Why the simulation cannot go on (``kernels.joint_fault``'s code and |qd|^2)."""
+        if bad == 1:  # a NaN or inf anywhere
+            return "simulation diverged (non-finite joint state)"
+        if bad == 2:
+            return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
+                    f"{MAX_JOINT_SPEED_RADPS:g})")
+        return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
+
+    # ------------------------------------------------------------------ between steps
     def _update_alpha_from_plan(self) -> None:
-        """Start the ramps of the plan's windows when their time comes (only the framework has any)."""
-        if self.seg_timing is None or self.seg_contact_t is not None:
-            return
+        """Start the ramps of the plan's windows whose time has come (only the framework has any)."""
         tau = self.t - self.seg_start_t
         while self._windows and self._windows[0].t_start <= tau + 1e-12:
             w = self._windows.pop(0)
@@ -271,142 +344,49 @@ class Trial:
                     self.results[self._pending()].entered_region = True
             elif w.kind == "release":
                 self.alpha.ramp(self.t, 0.0, w.t_end - w.t_start)
+        self._next_window()
 
-    def step(self) -> bool:
-        """One 1 ms control step; returns False when the trial is over."""
-        if self.status is not None:
-            return False
-        self.status = self._end_status()
-        if self.status is not None:
-            return False
-        q, qd = self.sim.joint_state()
-        bad, speed2 = kernels.joint_fault(q, qd, _MAX_SPEED2)  # here, not in a method: it runs every step
-        if bad or self._saturated_steps * self._dt >= MAX_SATURATION_S:
-            self.status = f"aborted: {self._fault(bad, speed2)}"
-            return False
-        if self._windows:  # (only then can a window start)
-            self._update_alpha_from_plan()
-        if self._press is not None and self.t >= self._press[2]:
-            self._apply_press()
-        p_ref, v_path, a_path = self._reference()
-        c = self._contact_state()
-        if (self.seg_contact_t is None and self._past_end_m() > 0.0
-                and np.linalg.eigvalsh(self.dyn.update(q, qd).Lambda)[-1] > MAX_SEARCH_INERTIA_KG):
-            self.status = self._missed(self._past_end_m(), ", where the arm's reach ends")
-            return False
-        f_meas = self.sim.measured_force()
-        alpha = self.alpha.value(self.t)
-        f_hat = self._control(q, qd, p_ref, v_path, a_path, c, f_meas, alpha)
-        terms = self.law.terms  # this step's, computed by the law
-        self._detect(terms, c, f_meas, f_hat, v_path, alpha)
-        self._advance_segment()
-        self._record(terms, p_ref, v_path, alpha, q)
-        return True
+    def _next_window(self) -> None:
+        """When the compiled step must stop for the plan's next window (segment time [s])."""
+        live = self._windows and self.seg_timing is not None and self.seg_contact_t is None
+        self.s["window_t"] = self._windows[0].t_start if live else math.inf
 
-    def _end_status(self) -> str | None:
-        """Why the trial ends before this step (done, timed out, missed), or None."""
-        st = self.settings
-        if self.seg_index >= len(self.segments):
-            return "ok"
-        if self.t > st.timeout_s:
-            missing = [n for n in self.order if not self.results[n].detected]
-            return (f"timeout after {st.timeout_s:.1f} s: contact {missing[0]!r} never detected" if missing
-                    else f"timeout after {st.timeout_s:.1f} s")
-        if self._past_end_m() > st.late_limit_m:
-            return self._missed(st.late_limit_m)
-        return None
-
-    def _past_end_m(self) -> float:
-        """How far [m] the reference has gone on past the segment's end looking for its contact
-        (the late-contact extension, or the touch reflex going on past it); <= 0 if not past."""
-        if self._reflex_s is None:
-            return self._ext_s
-        return max(self._ext_s, self._reflex_s - self.seg_timing.s_total)
-
-    def _missed(self, within_m: float, why: str = "") -> str:
-        """The status of a trial whose pending contact was not found within_m [m] past its end."""
-        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
-
-    def _control(self, q, qd, p_ref: np.ndarray, v_path: float, a_path: float, c: "_ContactState",
-                 f_meas: np.ndarray, alpha: float) -> np.ndarray:
-        """Compute and apply this step's torques (one simulator step); the force the forward
-        model predicts for the existing contacts (f_hat)."""
-        # Learn only while no contact change is expected (paper Sec. 5): in the transition phase the
-        # tool may be pushing on the very surface it is looking for, and the model would absorb it.
-        # The forward model is the framework's (Sec. 5): the baselines are plain impedance control.
-        fm = learn = None
-        if self._uses_fm:
-            learn = self.seg_contact_t is None and alpha == 0.0
-            fm = self.fm.begin_step(c.mode, learn)
-        saturated = self.law.step(q, qd, p_ref, v_path, a_path, f_meas, alpha, self._dt, fm, learn, c.in_contact)
-        self._saturated_steps = self._saturated_steps + 1 if saturated else 0
-        self.sim.step(self.law.u)
-        self.t += self._dt
-        return self.law.f_hat
-
-    def _detect(self, terms, c: "_ContactState", f_meas: np.ndarray, f_hat: np.ndarray, v_path: float,
-                alpha: float) -> None:
-        """Contact detection along the motion, with the force predicted for existing contacts
-        removed. The impact is measured against the existing contacts' prediction as it was at
-        first touch (``_f_before``): after it the tool slows, and a velocity-dependent friction
-        prediction would skew it."""
-        if self.detector is None:  # a segment expecting no contact (a detector's first step sets _f_before)
+    def _plan_ended(self) -> None:
+        """The plan's end without its contact: the late-contact search goes on along the segment,
+        the speed changing smoothly (Eq. 7) from the plan's last to the approach velocity over T,
+        in the transition phase. A segment expecting nothing holds its end."""
+        s, st, timing = self.s, self.settings, self.seg_timing
+        if self.seg_expects is None:
+            s["ref"], self.p_target = kernels.REF_HOLD, self.seg_start_p + self.seg_dir * timing.s_total
             return
-        self._detected(self.detector.step(self.t, self._f_before, f_meas, f_hat, terms.xd, terms.p, v_path,
-                                          c.in_contact, self.seg_contact_t is None), c, v_path, alpha)
+        v_end, v2 = float(timing.v[-1]), self.v_approach[self.seg_expects]
+        u = np.arange(int(math.ceil(st.transition_time_s / self.sim.dt)) + 1) * self.sim.dt / st.transition_time_s
+        v = np.where(u < 1.0, retiming.velocity_profile(np.clip(u, 1e-12, 1.0 - 1e-12), v_end, v2), v2)
+        v[0] = v_end
+        self._search_v = _read_only(v)
+        s["ref"], s["ext_t0"], s["ext_v"], s["ext_s"], s["v_approach"] = (kernels.REF_SEARCH, self.seg_start_t
+                                                                           + timing.t_end, v_end, 0.0, v2)
+        if self.policy.on_late(self.alpha, self.t, st.transition_time_s):
+            self.results[self.seg_expects].entered_region = True
 
-    def _detected(self, contact: bool, c: "_ContactState", v_path: float, alpha: float) -> None:
-        """After the detector's step: the contact it accepted, or a touch that starts the reflex."""
-        if contact:
+    def _detected(self, ev: int) -> None:
+        """After a step whose detector found something: complete it; the contact it accepted, or a
+        touch that starts the reflex."""
+        if self.detector.events(ev & ~kernels.EV_REFLEX, self.t):
             self._on_contact()
-        elif (self._reflex_s is None and alpha < 1.0 and self.policy.touch_reflex and self.detector.touched
-              and self._fresh_touch(self.t)
-              and (not c.in_contact or (self.detector.v_along < REFLEX_LAG * v_path
-                                        and not self.detector.at_slide_start(c.in_contact)))):
+        elif ev & kernels.EV_REFLEX:
             self._start_reflex()
-
-    def _fresh_touch(self, t: float) -> bool:
-        """Whether the segment's first touch is recent enough at time t [s] to start the reflex."""
-        return t - self.results[self.seg_expects].touch_time_s <= REFLEX_FRESH_S
 
     def _start_reflex(self) -> None:
         """A touch before the path slowed for it: blend into the low gains at once and go on at the
         approach velocity (the region's windows no longer apply) until detection decides."""
-        self._reflex_s = self._s
+        s = self.s
+        s["ref"], s["reflex_s"], s["reflex_armed"] = kernels.REF_REFLEX, s["s"], False
+        s["v_approach"] = self.v_approach[self.seg_expects]
         self._reflex_touch_s = self.results[self.seg_expects].touch_time_s
         self._windows = []
+        self._next_window()
         self.alpha.ramp(self.t, 1.0, REFLEX_S)
-
-    def _record(self, terms, p_ref: np.ndarray, v_path: float, alpha: float, q: np.ndarray) -> None:
-        """This step's row of the time series (and the time spent in transition); q: the joint angles."""
-        phase = (CONTACT if self.seg_contact_t is not None else
-                 TRANSITION if alpha >= 1.0 else BLENDING if alpha > 0.0 else DEFAULT)
-        if alpha > 0.0:
-            self._time_in_transition += self._dt
-        self.rec.add(p_ref, terms.p, v_path, terms.xd, self.sim.true_force(), alpha, phase, q)
-
-    def _contact_state(self) -> "_ContactState":
-        """What changes only when a segment starts or a contact is made (both reset the cache); the
-        law is given it (and the segment's orientation and direction) when it changes."""
-        if self._cstate is None:
-            wp = self.segments[self.seg_index].waypoint
-            axes = wp.force_axes | self.contact_axes
-            self._cstate = _ContactState(
-                axes=axes,
-                in_contact=bool(self.contact_axes.any()),
-                force=np.where(wp.force_axes, wp.target_force_n, self.contact_force),
-                mode="+".join(sorted(self._surfaces_in_contact())) or "free")
-            self.law.set_target(self.seg_R, self.seg_dir, self._cstate.axes, self._cstate.force)
-        return self._cstate
-
-    def _fault(self, bad: int, speed2: float) -> str:
-        """Why the simulation cannot go on, from the step's ``kernels.joint_fault`` (bad, |qd|^2)."""
-        if bad == 1:  # a NaN or inf anywhere
-            return "simulation diverged (non-finite joint state)"
-        if bad == 2:
-            return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
-                    f"{MAX_JOINT_SPEED_RADPS:g})")
-        return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
 
     def _surfaces_in_contact(self) -> list[str]:
         return [r.surface for r in self.results.values() if r.detected and r.surface]
@@ -415,12 +395,15 @@ class Trial:
         """The detector accepted the expected contact: hold where the tool stopped (an early contact
         cuts the segment short) and, once the impact window has ended, press along the new normal."""
         self.detector.record_surface(set(self._surfaces_in_contact()))
-        sim = self.sim
+        s = self.s
         res = self.results[self.seg_expects]
-        res.reflex = self._reflex_s is not None and res.touch_time_s == self._reflex_touch_s
+        res.reflex = bool(s["ref"] == kernels.REF_REFLEX and res.touch_time_s == self._reflex_touch_s)
         self.seg_contact_t = self.t
-        self._cstate = None  # a new surface and force axis
-        self.p_target = sim.ee_position()
+        s["contact_t"], s["free"], s["advance"] = self.t, False, kernels.ADVANCE_CONTACT
+        self._cstate_key = None  # a new surface and force axis
+        self.p_target = self.sim.ee_position()
+        s["ref"] = kernels.REF_HOLD
+        self._next_window()
         ax = self.seg_plan.normal_axis
         self.contact_axes[ax] = True
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
@@ -431,139 +414,36 @@ class Trial:
         self.contact_force[ax] = 0.0
         self._press = (ax, float(nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push),
                        self.detector.impact_window_end)
+        s["press_t"] = self._press[2]
         self.policy.on_contact(self.alpha, self.t)
 
     def _apply_press(self) -> None:
         ax, force, _ = self._press
         self.contact_force[ax] = force
-        self._press, self._cstate = None, None  # the contact state caches the force
+        self._press, self._cstate_key = None, None
+        self.s["press_t"] = math.inf
 
     def _advance_segment(self) -> None:
-        st = self.settings
-        tau = self.t - self.seg_start_t
+        """The step ended its segment (``kernels``' ADVANCE_ rule): start the next one."""
         if self.seg_contact_t is not None:
-            dt_c = self.t - self.seg_contact_t
-            if dt_c >= st.stable_contact_s:
-                self.policy.after_stable_contact(self.alpha, self.t, st.transition_time_s)
-                self._start_segment(self.seg_index + 1)
-            return
-        if self.seg_length <= 1e-9:
-            if tau >= self.segments[self.seg_index].waypoint.duration_s:
-                self._start_segment(self.seg_index + 1)
-            return
-        if self.seg_expects is None and tau >= self.seg_timing.t_end:
+            self.policy.after_stable_contact(self.alpha, self.t, self.settings.transition_time_s)
+        elif self.seg_length > 1e-9:  # the plan's end of a segment expecting nothing
             self.p_target = self.segments[self.seg_index].waypoint.position.copy()
-            self._start_segment(self.seg_index + 1)
+        self._start_segment(self.seg_index + 1)
 
-    def run(self) -> TrialRecord:
-        while self.advance(1 << 30):
-            pass
-        return self.record()
-
-    def advance(self, max_steps: int) -> int:
-        """Up to max_steps control steps, as that many ``step`` calls would do them (the same record
-        to the bit): the plain ones in compiled calls (``kernels.plain_steps``), the others by
-        ``step``. Returns how many it did: fewer than max_steps only when the trial is over."""
-        done = 0
-        while done < max_steps:
-            k = self._plain_steps(max_steps - done)
-            if k == 0:
-                if not self.step():
-                    break
-                k = 1
-            done += k
-        return done
-
-    def _plain_steps(self, max_steps: int) -> int:
-        """Steps in ``kernels.plain_steps`` from here (0 if this one is not plain): how many it
-        did, a step it stopped in (PLAIN_MID) completed here as ``step`` would."""
-        cs = self.sim.compiled() if self._plain() else None
-        if cs is None:
-            return 0
-        tk, d, c = kernels, self.detector, self._cstate
-        ints, fl, arrays, m = self._plain_inputs(max_steps, cs)
-        q, qd, p_ref, f_meas = np.empty(7), np.empty(7), np.empty(3), np.empty(3)
-        tk.plain_steps(cs.mj_step, cs.model, cs.data, cs.qpos, cs.qvel, cs.ctrl, cs.ft_R, cs.ft_f, cs.noise, ints, fl,
-                       *arrays, q, qd, p_ref, f_meas)
-        steps, mid = int(ints[tk.PI_STEPS]), ints[tk.PI_CODE] == tk.PLAIN_MID
-        if steps == 0 and not mid:
-            return 0
-        # What the loop changed, back where Trial.step keeps it (the rest it changed in place).
-        self.t, self._time_in_transition = float(fl[tk.PF_T]), float(fl[tk.PF_TRANSITION])
-        if ints[tk.PI_PLANNED]:
-            self._s = float(fl[tk.PF_S])
-        self._saturated_steps, self.rec.k = int(ints[tk.PI_SAT_STEPS]), int(ints[tk.PI_REC_K])
-        if m is not None:
-            m.n_updates = int(ints[tk.PI_N_UPDATES])
-        self.sim.after_compiled(int(ints[tk.PI_NOISE_I]))
-        if ints[tk.PI_DEFERRED]:
-            d.events(int(ints[tk.PI_DEFERRED]), self.t)
-        if not mid:
-            return steps
-        # The step it stopped in, from the detector's events on (Trial.step's order).
-        v_path, alpha = float(fl[tk.PF_V]), float(fl[tk.PF_ALPHA])
-        if d is not None:
-            ev = int(ints[tk.PI_EV])
-            self._detected(d.events(ev, self.t) if ev else False, c, v_path, alpha)
-        self._advance_segment()
-        self._record(self.law.terms, p_ref, v_path, alpha, q)
-        return steps + 1
-
-    def _plain(self) -> bool:
-        """Whether this step takes none of ``step``'s branches that ``kernels.plain_steps`` leaves
-        to Python: the first of a segment (the law's target is set), the touch reflex (a fresh
-        touch: later steps end later still, so a touch too old at this one's end stays so), the
-        late-contact search and its ends."""
-        if (not self.compiled_steps or self.status is not None or self._cstate is None or self._reflex_s is not None
-                or self.seg_index >= len(self.segments)):
-            return False
-        hold = self._holding()
-        past, d = self._past_end_m(), self.detector
-        return not ((not hold and self._plan_p is None) or past > self.settings.late_limit_m
-                    or (self.seg_contact_t is None and past > 0.0)
-                    or (d is not None and self.policy.touch_reflex and d.touched and self._fresh_touch(self.t + self._dt)))
-
-    def _plain_inputs(self, max_steps: int, cs) -> tuple:
-        """``kernels.plain_steps``' ints, floats and arrays (after the simulator's) from this
-        trial's state, and the forward model's mode model whose updates it counts (or None)."""
-        tk, d, c, st, tm = kernels, self.detector, self._cstate, self.settings, self.seg_timing
-        hold = self._holding()
-        chain, min_eig, terms, buf, u, no_fm = self.law.buffers()
-        if self._uses_fm:
-            m = self.fm.model(c.mode)
-            W, P, forgetting, adapt, n_updates = m.W, m.P, float(m.forgetting), self.fm.adapt, m.n_updates
-        else:
-            m, (W, P, forgetting, adapt, _), n_updates = None, no_fm, 0
-        ints = np.zeros(tk.PI_LENGTH, dtype=np.int64)
-        ints[tk.PI_MAX_STEPS], ints[tk.PI_SAT_STEPS], ints[tk.PI_NOISE_I] = max_steps, self._saturated_steps, cs.noise_i
-        ints[tk.PI_REC_K], ints[tk.PI_N_UPDATES], ints[tk.PI_MIN_UPDATES] = self.rec.k, n_updates, self.fm.config.min_updates
-        ints[tk.PI_USE_FM], ints[tk.PI_IN_CONTACT], ints[tk.PI_DETECTOR] = self._uses_fm, c.in_contact, d is not None
-        ints[tk.PI_FREE], ints[tk.PI_HOLD], ints[tk.PI_USE_NOISE] = self.seg_contact_t is None, hold, cs.use_noise
-        ints[tk.PI_LAST] = self._plan_sva[3] if self._plan_sva is not None else 0
-        ints[tk.PI_ADVANCE] = (tk.ADVANCE_CONTACT if self.seg_contact_t is not None else tk.ADVANCE_DURATION
-                               if self.seg_length <= 1e-9 else tk.ADVANCE_PLAN_END if self.seg_expects is None
-                               else tk.ADVANCE_NONE)
-        ints[tk.PI_QI], ints[tk.PI_VI] = cs.qi, cs.vi
-        ints[tk.PI_PHASE_DEFAULT:tk.PI_PHASE_CONTACT + 1] = DEFAULT, BLENDING, TRANSITION, CONTACT
-        ints[tk.PI_DEFERRABLE] = detection.Detector.deferrable()
-        fl = np.zeros(tk.PF_LENGTH)
-        windows = self._windows and tm is not None and self.seg_contact_t is None  # (_update_alpha_from_plan's)
-        fl[tk.PF_T], fl[tk.PF_DT], fl[tk.PF_SEG_START], fl[tk.PF_TIMEOUT] = self.t, self._dt, self.seg_start_t, st.timeout_s
-        fl[tk.PF_WINDOW] = self._windows[0].t_start if windows else math.inf
-        fl[tk.PF_PRESS] = self._press[2] if self._press is not None else math.inf
-        fl[tk.PF_T_END], fl[tk.PF_PLAN_DT] = (tm.t_end, tm.dt) if tm is not None else (math.inf, 1.0)
-        a = self.alpha
-        fl[tk.PF_A0], fl[tk.PF_A1], fl[tk.PF_T0], fl[tk.PF_RAMP] = a.a0, a.a1, a.t0, a.T
-        fl[tk.PF_CONTACT_T] = self.seg_contact_t if self.seg_contact_t is not None else math.nan
-        fl[tk.PF_STABLE], fl[tk.PF_TRANSITION], fl[tk.PF_S] = st.stable_contact_s, self._time_in_transition, self._s
-        fl[tk.PF_DURATION] = self.segments[self.seg_index].waypoint.duration_s
-        fl[tk.PF_MAX_SAT], fl[tk.PF_MAX_SPEED2], fl[tk.PF_MIN_EIG] = MAX_SATURATION_S, _MAX_SPEED2, min_eig
-        fl[tk.PF_FORGETTING] = forgetting
-        plan = ((_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN) if hold else
-                (self._plan_p, _read_only(tm.s), _read_only(tm.v), _read_only(tm.a)))
-        arrays = (chain, terms, buf, W, P, adapt, u, *plan, self.p_target, d.state if d is not None else _NO_DETECTOR,
-                  self._f_before, *self.rec.buffers())
-        return ints, fl, arrays, m
+    def _contact_state(self) -> None:
+        """The law's force axes and forces, the contact mode (the forward model's) and the segment's
+        target, written into the step's state when they change (a segment starts, a contact is
+        made, its press starts)."""
+        if self._cstate_key is not None:
+            return
+        wp, s = self.segments[self.seg_index].waypoint, self.s
+        axes = wp.force_axes | self.contact_axes
+        s["force_axes"], s["force_n"] = axes, np.where(wp.force_axes, wp.target_force_n, self.contact_force)
+        s["in_contact"] = bool(self.contact_axes.any())
+        s["R_d"], s["seg_dir"], s["seg_p0"] = self.seg_R, self.seg_dir, self.seg_start_p
+        self._mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
+        self._cstate_key = True
 
     def record(self) -> TrialRecord:
         s = self.rec.trimmed()
@@ -573,7 +453,7 @@ class Trial:
             status=self.status or "running",
             controller=self.policy.name,
             completion_time_s=self.t,
-            transition_time_s=self._time_in_transition,
+            transition_time_s=float(self.s["in_transition"]),
             tracking_error_m=float(np.mean(np.linalg.norm(s["p_cmd"] - s["p"], axis=1))) if steps else 0.0,
             timeline_error_m=float(np.mean(np.linalg.norm(s["p_nominal"] - s["p"], axis=1))) if steps else 0.0,
             peak_acceleration_mps2=peak_a,
@@ -628,29 +508,13 @@ def _nominal_at(nominal, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
-    """Load the compiled kernels one control step calls (the first time after an install or an
-    edit of ``kernels``: compile them, ~30 s), with the argument types a trial passes, so that a
-    trial does not stall at its first step. Touches no state a trial reads (no noise drawn, fresh
-    controllers and forward model; the dynamics' terms are overwritten by every step)."""
-    q, qd = sim.joint_state()
-    kernels.joint_fault(q, qd, _MAX_SPEED2)
-    terms = dyn.update(q, qd)  # the search past a segment's end checks the arm's inertia with it
-    law = BlendedLaw(dyn, TaskSpaceController(posture=q), TaskSpaceController(posture=q), SATURATED)
-    law.set_target(terms.R.copy(), np.array([1.0, 0.0, 0.0]), np.zeros(3, bool), np.zeros(3))
-    for fm in (ForwardModel().begin_step("free", True), None):
-        law.step(q, qd, terms.p.copy(), 0.0, 0.0, np.zeros(3), 0.5, sim.dt, fm, fm is not None, False)
-    # Contact detection, on a throwaway state (the buffers a trial passes: the law's and the terms').
-    kernels.detect_step(kernels.detect_state(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK),
-                        np.zeros(3), np.zeros(3), law.f_hat, law.terms.xd,
-                        law.terms.p, 0.0, 0.0, False, True)
-    rec = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt)
-    rec.add(terms.p.copy(), law.terms.p, 0.0, law.terms.xd, sim.true_force(), 0.0, DEFAULT, q)
-    # The plain steps' loop, for no step (max_steps 0: it reads nothing and steps nothing).
-    cs = sim.compiled()
-    if cs is not None:
-        chain, min_eig, terms_flat, buf, u, (W, P, _, adapt, _) = law.buffers()
-        kernels.plain_steps(cs.mj_step, cs.model, cs.data, cs.qpos, cs.qvel, cs.ctrl, cs.ft_R, cs.ft_f, cs.noise,
-                            np.zeros(kernels.PI_LENGTH, dtype=np.int64), np.zeros(kernels.PF_LENGTH), chain,
-                            terms_flat, buf, W, P, adapt, u, _NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN,
-                            np.zeros(3), _NO_DETECTOR, np.zeros(3), *rec.buffers(), np.empty(7), np.empty(7),
-                            np.empty(3), np.empty(3))
+    """Load the compiled step (the first time after an install or an edit of ``kernels``: compile
+    it) with the argument types a trial passes, so that a trial does not stall at its first step:
+    a call that runs no step (max_steps 0) and touches no state a trial reads."""
+    st = np.zeros(1, kernels.STEP)
+    det = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK))
+    rows, prev_v = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).buffers()
+    kernels.run_steps(sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
+                      (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v,
+                                                                                           np.zeros((0, 3))))
+    kernels.ramp_value(0.0, 0.0, 0.0, 0.0, 0.0)  # Activation.value's, called from Python

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import viser
 
-from cc_viz import cli, prediction, trial as trial_mod
+from cc_viz import cli, policies, prediction, trial as trial_mod
 from cc_viz.viz import app as app_mod
 
 WAIT_S = 120.0
@@ -82,7 +82,7 @@ def test_every_control_exists(app):
         assert getattr(c, name) is not None, name
     assert set(c.task.options) >= {"approach", "zigzag", "three_contacts"}
     assert c.task.value == "approach"
-    assert set(c.controller.options) == set(trial_mod.CONTROLLERS)
+    assert set(c.controller.options) == set(policies.CONTROLLERS)
     assert "1x" in c.speed.options and "max" in c.speed.options
     assert list(c.contacts) == ["table"] and list(app.gizmos) == ["table"] and list(app.beliefs) == ["table"]
     guess = app.session.accepted_task.contact("table").guess_m

@@ -149,7 +149,7 @@ def test_a_second_browser_leaving_mid_trial_changes_nothing(browser, page, app):
 
 
 def test_an_exception_in_a_trial_is_shown_on_every_page(browser, page, app, monkeypatch):
-    real = trial_mod.Trial.step
+    real = trial_mod.Trial._run_compiled  # each call of the compiled step
 
     def broken(self):
         if self.t > 0.1:
@@ -159,14 +159,15 @@ def test_an_exception_in_a_trial_is_shown_on_every_page(browser, page, app, monk
     other = browser.new_page(viewport={"width": 640, "height": 480})
     other.goto(f"http://127.0.0.1:{app.port}")
     assert app.session.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S)
-    monkeypatch.setattr(trial_mod.Trial, "step", broken)
+    monkeypatch.setattr(trial_mod.Trial, "_run_compiled", broken)
     page.get_by_role("button", name="Run one trial").click()
     for pg in (page, other):  # the error reaches the page that ran the trial and the one watching
         pg.get_by_text("forced failure in the browser test", exact=False).first.wait_for(timeout=TIMEOUT_S * 1000)
     other.close()
-    monkeypatch.setattr(trial_mod.Trial, "step", real)
+    monkeypatch.setattr(trial_mod.Trial, "_run_compiled", real)
     page.get_by_role("button", name="Run one trial").click()   # the server keeps serving
-    assert app.session.wait_until(lambda snap: len(snap.rows) == 4, TIMEOUT_S)
+    assert app.session.wait_until(lambda snap: len(snap.rows) == 4, TIMEOUT_S), \
+        [r.status for r in app.session.snapshot().rows]
     assert app.session.wait_idle(TIMEOUT_S)
     assert [r.status for r in app.session.snapshot().rows][-2:] == [
         "error: RuntimeError: forced failure in the browser test", "ok"]

@@ -1,14 +1,17 @@
-"""Closed-loop tests of the hybrid force-motion impedance controller on the MuJoCo Panda."""
+"""Closed-loop tests of the hybrid force-motion impedance controller on the MuJoCo Panda: the
+compiled step (``kernels.run_steps``) driven with references step by step (tests/rig.py)."""
 
 import numpy as np
 import pytest
 
-from cc_viz import robot
-from cc_viz.controller import (TRANSITION_IMPEDANCE, Impedance, Reference, TaskSpaceController, blend,
-                               blend_alpha, clip_torque, pose_error)
+import pinocchio as pin
+
+from cc_viz import kernels, robot
+from cc_viz.controller import TRANSITION_IMPEDANCE, Impedance, law_record
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.forward_model import ForwardModel
 from cc_viz.sim import Simulator
+from rig import Rig, mujoco_terms, pinocchio_terms, reference_law
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool pointing down
 Z_FORCE = np.array([False, False, True])
@@ -20,56 +23,52 @@ def dyn():
 
 
 def min_jerk(p0, p1, duration, t):
-    """Position, velocity, acceleration of a rest-to-rest minimum-jerk segment at time t."""
+    """Position, unit direction, path speed and acceleration of a rest-to-rest minimum-jerk segment."""
     u = min(max(t / duration, 0.0), 1.0)
     s = 10 * u**3 - 15 * u**4 + 6 * u**5
     sd = (30 * u**2 - 60 * u**3 + 30 * u**4) / duration
     sdd = (60 * u - 180 * u**2 + 120 * u**3) / duration**2
     d = p1 - p0
-    return p0 + d * s, np.r_[d * sd, 0, 0, 0], np.r_[d * sdd, 0, 0, 0]
+    L = np.linalg.norm(d)
+    return p0 + d * s, d / L, L * sd, L * sdd
 
 
-def start(scene, dyn, p, noise=0.0, seed=0):
+def start(scene, dyn, p, noise=0.0, seed=0, **kw):
     q0, err = dyn.solve_ik(np.asarray(p, float), R_DOWN)
     assert err < 1e-6
-    return Simulator(scene, q0, ft_noise_n=noise, seed=seed), q0
+    sim = Simulator(scene, q0, ft_noise_n=noise, seed=seed)
+    return sim, Rig(sim, q0, **kw)
 
 
-def step(sim, dyn, ctl, ref, **kw):
-    q, qd = sim.joint_state()
-    terms = dyn.update(q, qd)
-    u = ctl.compute(terms, q, qd, ref, sim.measured_force(), sim.dt, **kw)
-    sim.step(u)
-    return terms, u
+def rot_err(R_d, R):
+    return np.linalg.norm(pin.log3(R_d @ R.T))
 
 
 def test_free_space_min_jerk_tracking(table_scene, dyn):
-    sim, q0 = start(table_scene, dyn, [0.4, -0.15, 0.3])
-    ctl = TaskSpaceController(posture=q0)
+    sim, rig = start(table_scene, dyn, [0.4, -0.15, 0.3])
     p0 = sim.ee_position()
     p1 = p0 + np.array([0.1, 0.25, -0.12])  # 0.29 m
-    pos_err, rot_err, saturated = [], [], 0
+    pos_err, rot_errs, saturated = [], [], 0
     for k in range(2300):
-        p, v, a = min_jerk(p0, p1, 2.0, k * sim.dt)
-        terms, u = step(sim, dyn, ctl, Reference(position=p, rotation=R_DOWN, velocity=v, acceleration=a))
+        p, d, v, a = min_jerk(p0, p1, 2.0, k * sim.dt)
+        terms, u = rig.step(p, R_DOWN, d, v, a)
         saturated += np.any(np.abs(u) >= robot.TORQUE_LIMITS_NM - 1e-9)
         pos_err.append(np.linalg.norm(p - sim.ee_position()))
-        rot_err.append(np.linalg.norm(pose_error(p, R_DOWN, terms.p, terms.R)[3:]))
+        rot_errs.append(rot_err(R_DOWN, terms["R"]))
     rms_mm = 1e3 * np.sqrt(np.mean(np.square(pos_err)))
-    print(f"free space: RMS {rms_mm:.3f} mm, max orientation error {np.degrees(max(rot_err)):.4f} deg")
+    print(f"free space: RMS {rms_mm:.3f} mm, max orientation error {np.degrees(max(rot_errs)):.4f} deg")
     assert rms_mm < 2.0
-    assert np.degrees(max(rot_err)) < 1.0
+    assert np.degrees(max(rot_errs)) < 1.0
     assert saturated == 0
     assert np.linalg.norm(sim.ee_position() - p1) < 1e-3
 
 
 def test_pressing_on_the_table_at_10_n(table_scene, dyn):
-    sim, q0 = start(table_scene, dyn, [0.45, 0.0, robot.TIP_RADIUS_M + 0.003], noise=0.3, seed=1)
-    ctl = TaskSpaceController(posture=q0)
-    ref = Reference(position=sim.ee_position(), rotation=R_DOWN, force_axes=Z_FORCE, force_n=np.array([0, 0, -10.0]))
+    sim, rig = start(table_scene, dyn, [0.45, 0.0, robot.TIP_RADIUS_M + 0.003], noise=0.3, seed=1)
+    p = sim.ee_position()
     fz = []
     for _ in range(3000):
-        step(sim, dyn, ctl, ref)
+        rig.step(p, R_DOWN, force_axes=Z_FORCE, force_n=[0, 0, -10.0])
         fz.append(table_scene.external_force_world(sim.data)[2])  # true force, not the noisy reading
     steady = np.array(fz[-1000:])
     print(f"pressing: steady-state force {steady.mean():.3f} N (std {steady.std():.3f})")
@@ -78,25 +77,19 @@ def test_pressing_on_the_table_at_10_n(table_scene, dyn):
 
 
 def _slide(scene, dyn, use_feed_forward, passes=3):
-    sim, q0 = start(scene, dyn, [0.45, -0.15, robot.TIP_RADIUS_M - 0.004], noise=0.3, seed=2)
-    ctl, fm = TaskSpaceController(posture=q0), ForwardModel()
+    sim, rig = start(scene, dyn, [0.45, -0.15, robot.TIP_RADIUS_M - 0.004], noise=0.3, seed=2,
+                     fm=ForwardModel() if use_feed_forward else None)
     fd = np.array([0, 0, -10.0])
     p0 = sim.ee_position()
     for _ in range(500):  # settle into contact
-        step(sim, dyn, ctl, Reference(position=p0, rotation=R_DOWN, force_axes=Z_FORCE, force_n=fd))
+        rig.step(p0, R_DOWN, force_axes=Z_FORCE, force_n=fd, in_contact=True)
     results = []
     for i in range(passes):  # back and forth along y; the model learns throughout
         a, b = (p0, p0 + [0, 0.3, 0]) if i % 2 == 0 else (p0 + [0, 0.3, 0], p0)
         along, force = [], []
         for k in range(2300):
-            p, v, acc = min_jerk(a, b, 2.0, k * sim.dt)
-            q, qd = sim.joint_state()
-            terms = dyn.update(q, qd)
-            f = sim.measured_force()
-            f_hat = fm.step("table", terms.xd[:3], abs(f[2]), f, sim.dt)
-            h_ff = fm.feed_forward(f_hat, ~Z_FORCE) if use_feed_forward else None
-            ref = Reference(position=p, rotation=R_DOWN, velocity=v, acceleration=acc, force_axes=Z_FORCE, force_n=fd)
-            sim.step(ctl.compute(terms, q, qd, ref, f, sim.dt, h_ff=h_ff))
+            p, d, v, acc = min_jerk(a, b, 2.0, k * sim.dt)
+            rig.step(p, R_DOWN, d, v, acc, force_axes=Z_FORCE, force_n=fd, in_contact=True)
             along.append(p[1] - sim.ee_position()[1])
             force.append(scene.external_force_world(sim.data)[2] - 10.0)
         results.append((np.sqrt(np.mean(np.square(along))), np.sqrt(np.mean(np.square(force)))))
@@ -115,10 +108,9 @@ def test_sliding_under_force_control_and_learned_feed_forward(table_scene, dyn):
 
 def test_blend_has_no_jump_at_start_or_end(table_scene, dyn):
     """Blending default -> transition -> default over T: every torque step is bounded by how much
-    the two controllers' outputs themselves change in one millisecond."""
-    sim, q0 = start(table_scene, dyn, [0.4, -0.1, 0.3])
-    c1 = TaskSpaceController(posture=q0)
-    c2 = TaskSpaceController(impedance=TRANSITION_IMPEDANCE, posture=q0)
+    the two laws' own outputs change in one millisecond (each recomputed from the step's state by
+    the reference law) plus the alpha increment times their difference."""
+    sim, rig = start(table_scene, dyn, [0.4, -0.1, 0.3])
     p0 = sim.ee_position()
     p1 = p0 + np.array([0.05, 0.15, -0.1])
     T = 0.3
@@ -126,41 +118,22 @@ def test_blend_has_no_jump_at_start_or_end(table_scene, dyn):
     worst_ratio = 0.0
     for k in range(1500):
         t = k * sim.dt
-        p, v, a = min_jerk(p0, p1, 1.5, t)
-        ref = Reference(position=p, rotation=R_DOWN, velocity=v, acceleration=a)
-        q, qd = sim.joint_state()
-        terms = dyn.update(q, qd)
-        f = sim.measured_force()
-        u1 = c1.compute(terms, q, qd, ref, f, sim.dt)
-        u2 = c2.compute(terms, q, qd, ref, f, sim.dt)
-        if t < 0.4:
-            alpha = 0.0
-        elif t < 0.4 + T:
-            alpha = blend_alpha(t - 0.4, T, towards_transition=True)
-        elif t < 0.9:
-            alpha = 1.0
-        else:
-            alpha = blend_alpha(t - 0.9, T, towards_transition=False)
-        u = blend(u1, u2, alpha)
+        alpha = (0.0 if t < 0.4 else (t - 0.4) / T if t < 0.4 + T else 1.0 if t < 0.9 else
+                 max(1.0 - (t - 0.9) / T, 0.0))
+        p, d, v, a = min_jerk(p0, p1, 1.5, t)
+        _, u = rig.step(p, R_DOWN, d, v, a, alpha=alpha)
+        terms = {k: rig.terms[0][k] for k in kernels.TERMS.names}
+        u1 = reference_law(rig.law[0], rig.s, terms)[0]
+        u2 = reference_law(rig.law[1], rig.s, terms)[0]
+        np.testing.assert_allclose(u, (1 - alpha) * u1 + alpha * u2, atol=1e-8)  # Eq. 6
         if u_prev is not None:
             step_u = np.abs(u - u_prev).max()
-            # bound: change of each output plus the alpha increment times their difference
             bound = max(np.abs(u1 - u1_prev).max(), np.abs(u2 - u2_prev).max()) + (sim.dt / T) * np.abs(u1 - u2).max()
             worst_ratio = max(worst_ratio, step_u / (bound + 1e-12))
         u_prev, u1_prev, u2_prev = u, u1, u2
-        sim.step(u)
     print(f"blend: worst torque step / bound = {worst_ratio:.3f}")
-    assert worst_ratio <= 1.0 + 1e-9
+    assert worst_ratio <= 1.0 + 1e-6
     assert np.linalg.norm(sim.ee_position() - p1) < 5e-3
-
-
-def test_blend_endpoints():
-    u1, u2 = np.arange(7.0), -np.arange(7.0)
-    np.testing.assert_array_equal(blend(u1, u2, 0.0), u1)
-    np.testing.assert_array_equal(blend(u1, u2, 1.0), u2)
-    np.testing.assert_allclose(blend(u1, u2, 0.25), 0.75 * u1 + 0.25 * u2)
-    assert blend_alpha(0.0, 0.5, True) == 0.0 and blend_alpha(0.5, 0.5, True) == 1.0
-    assert blend_alpha(0.0, 0.5, False) == 1.0 and blend_alpha(0.5, 0.5, False) == 0.0
 
 
 def impact_force(scene, dyn, v, detect_n=2.0, window_s=0.1):
@@ -168,25 +141,23 @@ def impact_force(scene, dyn, v, detect_n=2.0, window_s=0.1):
 
     Returns the peak force along the motion direction within window_s of the detection [N]."""
     height = 0.02 + 0.6 * v  # ramp 0.2 s + cruise ~0.6 s before contact
-    sim, q0 = start(scene, dyn, [0.45, 0.0, robot.TIP_RADIUS_M + height])
-    ctl = TaskSpaceController(impedance=TRANSITION_IMPEDANCE, posture=q0)
+    sim, rig = start(scene, dyn, [0.45, 0.0, robot.TIP_RADIUS_M + height])
     pos = sim.ee_position()
     detected_at, peak = None, 0.0
     for k in range(3000):
         t = k * sim.dt
-        f = sim.measured_force()
+        f = sim.true_force()
         if detected_at is None and f[2] > detect_n:
             detected_at, hold = t, sim.ee_position()
         if detected_at is None:
             speed = v * min(t / 0.2, 1.0)
             pos = pos + np.array([0, 0, -speed * sim.dt])
-            ref = Reference(position=pos.copy(), rotation=R_DOWN, velocity=np.r_[0, 0, -speed, 0, 0, 0])
+            rig.step(pos.copy(), R_DOWN, (0.0, 0.0, -1.0), speed, alpha=1.0)
         else:
-            ref = Reference(position=hold, rotation=R_DOWN)
             peak = max(peak, f[2])
             if t - detected_at > window_s:
                 break
-        step(sim, dyn, ctl, ref)
+            rig.step(hold, R_DOWN, alpha=1.0)
     assert detected_at is not None, f"no contact at {v} m/s"
     return peak
 
@@ -208,66 +179,55 @@ def test_impact_force_grows_linearly_with_approach_speed(table_scene, dyn):
 
 def test_near_singular_pose_gives_finite_torques(table_scene, dyn):
     q = np.array([0.0, 0.0, 0.0, -0.0698, 0.0, 0.0, 0.0])  # arm stretched straight up: singular
-    ctl = TaskSpaceController()
+    sim = Simulator(table_scene, q)
     rng = np.random.default_rng(3)
+    s = np.zeros(1, kernels.STEP)[0]
+    L = law_record(Impedance(), robot.Q_READY)
     for _ in range(50):
-        qi = q + rng.normal(0, 1e-4, 7)
-        qd = rng.normal(0, 0.5, 7)
-        terms = dyn.update(qi, qd)
-        assert np.all(np.isfinite(terms.Lambda)) and np.abs(terms.Lambda).max() <= 1.0 / dyn.min_eig + 1e-9
-        ref = Reference(position=terms.p + [0.1, 0.1, -0.2], rotation=R_DOWN, velocity=np.r_[0.2, 0, 0, 0, 0, 0])
-        u = ctl.compute(terms, qi, qd, ref, np.zeros(3), 0.001)
+        qi, qd = q + rng.normal(0, 1e-4, 7), rng.normal(0, 0.5, 7)
+        T = mujoco_terms(sim, qi, qd)
+        assert T["ok"] and np.all(np.isfinite(T["Lambda"])) and np.abs(T["Lambda"]).max() <= 1.0 / dyn.min_eig + 1e-9
+        s["p_ref"], s["R_d"], s["v_d"], s["q"], s["qd"], s["dt"] = T["p"] + [0.1, 0.1, -0.2], R_DOWN, \
+            [0.2, 0, 0, 0, 0, 0], qi, qd, 0.001
+        u = np.empty(7)
+        T_rec = np.zeros(1, kernels.TERMS)[0]
+        for k in kernels.TERMS.names:
+            T_rec[k] = T[k]
+        kernels.law_torque(s, T_rec, L, 1.0, u)
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= robot.TORQUE_LIMITS_NM)
 
 
-def _matrix_form_law(ctl, integral, terms, q, qd, ref, f_ext, dt, imp, h_ff):
-    """The law of Eqs. 2-3 written with the full 6x6 projection, as the module docstring states it."""
-    k = np.asarray(imp.stiffness)
-    kd = 2.0 * imp.damping_ratio * np.sqrt(k * np.clip(np.diag(terms.Lambda), 1e-6, None))
-    S = ref.frame @ np.diag(ref.force_axes.astype(float)) @ ref.frame.T
-    P = np.eye(6)
-    P[:3, :3] -= S
-    dx = pose_error(ref.position, ref.rotation, terms.p, terms.R)
-    h = terms.Lambda @ (P @ ref.acceleration) + terms.Gamma @ (P @ ref.velocity) + terms.eta
-    h += P @ (k * dx + kd * (ref.velocity - terms.xd))
-    if ref.force_axes.any():
-        g = ctl.force_gains
-        err = S @ (ref.force_n + f_ext)
-        integral = S @ np.clip(integral + g.ki * err * dt, -g.integral_limit_n, g.integral_limit_n)
-        h[:3] += S @ ref.force_n + g.kp * err + integral - g.damping_ns_per_m * (S @ terms.xd[:3])
-    else:
-        integral = np.zeros(3)
-    if h_ff is not None:
-        h += P @ h_ff
-    tau0 = ctl.posture_stiffness * (ctl.posture - q) - ctl.posture_damping * qd
-    u = terms.J.T @ h + tau0 - terms.J.T @ (terms.Jbar.T @ tau0)
-    return np.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM), integral
-
-
-def test_compute_equals_the_matrix_form_of_the_law(dyn):
-    """Random states, references, force axes in world and rotated frames, feed-forward, gains."""
+def test_the_compiled_law_equals_the_matrix_form_of_the_law(table_scene, dyn):
+    """Random states (terms from MuJoCo), references, force axes in world and rotated frames,
+    feed-forward, scaled gains: ``kernels.law_torque`` against tests/rig.py's reference_law."""
     rng = np.random.default_rng(7)
     lo, hi = dyn.model.lowerPositionLimit, dyn.model.upperPositionLimit
-    ctl = TaskSpaceController(posture=robot.Q_READY)
-    integral = np.zeros(3)
+    sim = Simulator(table_scene, robot.Q_READY)
+    s = np.zeros(1, kernels.STEP)[0]
+    T_rec = np.zeros(1, kernels.TERMS)[0]
     for i in range(300):
         q, qd = rng.uniform(lo, hi), rng.normal(0, 0.3, 7)
-        terms = dyn.update(q, qd)
-        frame = np.linalg.qr(rng.normal(size=(3, 3)))[0] if i % 3 == 2 else None
-        axes = rng.random(3) < 0.4 if i % 5 else np.zeros(3, dtype=bool)
-        kw = {} if frame is None else {"frame": frame}
-        ref = Reference(position=terms.p + rng.normal(0, 0.01, 3), rotation=R_DOWN, velocity=rng.normal(0, 0.1, 6),
-                        acceleration=rng.normal(0, 0.5, 6), force_axes=axes, force_n=rng.normal(0, 10, 3), **kw)
-        imp = Impedance().scaled(rng.uniform(1, 2)) if i % 2 else TRANSITION_IMPEDANCE
-        h_ff = rng.normal(0, 2, 6) if i % 4 == 1 else None
-        f_ext = rng.normal(0, 10, 3)
-        u_ref, integral = _matrix_form_law(ctl, integral, terms, q, qd, ref, f_ext, 0.001, imp, h_ff)
-        u = ctl.compute(terms, q, qd, ref, f_ext, 0.001, impedance=imp, h_ff=h_ff)
+        T = mujoco_terms(sim, q, qd)
+        for k in kernels.TERMS.names:
+            T_rec[k] = T[k]
+        L = law_record(Impedance() if i % 2 else TRANSITION_IMPEDANCE, robot.Q_READY)
+        L["integral"] = rng.normal(0, 3, 3)
+        s["frame"] = np.linalg.qr(rng.normal(size=(3, 3)))[0] if i % 3 == 2 else np.eye(3)
+        s["force_axes"] = (rng.random(3) < 0.4) if i % 5 else np.zeros(3)
+        s["p_ref"], s["R_d"] = T["p"] + rng.normal(0, 0.01, 3), R_DOWN
+        s["v_d"], s["a_d"], s["force_n"] = rng.normal(0, 0.1, 6), rng.normal(0, 0.5, 6), rng.normal(0, 10, 3)
+        s["h_ff"] = rng.normal(0, 2, 6) if i % 4 == 1 else np.zeros(6)
+        s["f_meas"], s["q"], s["qd"], s["dt"] = rng.normal(0, 10, 3), q, qd, 0.001
+        scale = rng.uniform(1, 2)
+        u_ref, integral = reference_law(L, s, T, scale)
+        u = np.empty(7)
+        kernels.law_torque(s, T_rec, L, scale, u)
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * max(1.0, np.abs(u_ref).max()))
-        np.testing.assert_allclose(ctl.force_integral, integral, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(L["integral"], integral, rtol=0, atol=1e-12)
 
 
-def test_clip_torque_bounds_and_zeroes_non_finite():
+def test_clip_bounds_and_zeroes_non_finite():
     u = np.array([100.0, -100.0, np.nan, np.inf, -np.inf, 5.0, -13.0])
-    np.testing.assert_array_equal(clip_torque(u), [87.0, -87.0, 0.0, 0.0, 0.0, 5.0, -12.0])
-    np.testing.assert_array_equal(clip_torque(np.full(7, 1e200)), robot.TORQUE_LIMITS_NM)
+    out = np.empty(7)
+    kernels.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM, out)
+    np.testing.assert_array_equal(out, [87.0, -87.0, 0.0, 0.0, 0.0, 5.0, -12.0])

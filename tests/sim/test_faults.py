@@ -11,7 +11,6 @@ import pytest
 import oracles
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
-from cc_viz.trial import Trial
 
 
 @pytest.fixture()
@@ -80,24 +79,21 @@ def test_exploding_joint_speed_aborts(learned_once):
     _assert_the_failure_taught_safely(ex, before)
 
 
-def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
+def test_persistent_torque_saturation_aborts(learned_once):
     ex = learned_once
     before = _state(ex)
     import cc_viz.trial as trial_mod
 
-    def saturate(trial):
-        # From now on the controllers ask for twice the limits, alternating in sign every step:
-        # saturated throughout, yet the arm barely moves (so it is not a speed fault).
-        sign = [1.0]
-        law_step = trial.law.step
-
-        def flip(*a, **k):
-            sign[0] = -sign[0]
-            law_step(*a, **k)
-            trial.law.u[:] = 2 * sign[0] * trial_mod.robot.TORQUE_LIMITS_NM
-            return True  # saturated, as the law reports it
-        trial.law.step = flip
-    rec = _run_with(ex, saturate, at_s=0.5)
+    # From 0.5 s on both laws' torque limits pin their output to the Panda's limits, the sign
+    # flipped every step: saturated throughout, yet the arm barely moves (so it is no speed fault).
+    limits, sign = trial_mod.robot.TORQUE_LIMITS_NM, 1.0
+    trial = ex.new_trial()
+    while trial.step():
+        if trial.t >= 0.5:
+            sign = -sign
+            trial.law["tau_low"] = trial.law["tau_high"] = sign * limits
+    rec = trial.record()
+    ex.learn(rec)
     assert rec.status == "aborted: torques saturated for 50 ms"
     assert 0.549 <= rec.completion_time_s <= 0.56
     _assert_the_failure_taught_safely(ex, before)
@@ -106,21 +102,19 @@ def test_persistent_torque_saturation_aborts(learned_once, monkeypatch):
 def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, monkeypatch, caplog):
     ex = learned_once
     before = _state(ex)
-    calls = {"n": 0}
-    import cc_viz.controller as controller_mod
-    original = controller_mod.BlendedLaw.step
+    from cc_viz.fast import kernels
 
-    def failing(self, *args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 700:
+    original = kernels.run_steps  # the compiled step, as the trial calls it
+
+    def failing(sim, st, *args):
+        original(sim, st, *args)
+        if st[0]["t"] >= 0.7:  # after it ran the controller's steps up to 0.7 s and on
             raise RuntimeError("forced controller failure")
-        return original(self, *args, **kwargs)
 
-    monkeypatch.setattr(controller_mod.BlendedLaw, "step", failing)
-    monkeypatch.setattr(Trial, "compiled_steps", False)  # every step through BlendedLaw.step
+    monkeypatch.setattr(kernels, "run_steps", failing)
     rec = ex.run_trial()
     assert rec.status == "error: RuntimeError: forced controller failure"
     assert "forced controller failure" in caplog.text  # logged with its traceback
     assert _state(ex) == before
-    monkeypatch.setattr(controller_mod.BlendedLaw, "step", original)
+    monkeypatch.setattr(kernels, "run_steps", original)
     assert ex.run_trial().status == "ok"

@@ -37,9 +37,13 @@ def test_a_moved_wall_is_relearned_within_three_trials(dy):
         after.append(_wall(ex.trials[-1]))   # belief_mean_m: the belief this trial planned with
     # Moved 3 cm away, the wall leaves the obstacle (y <= 0.25) 2 mm short of the tool sliding
     # along it: the search past the segment's end stops where the arm's reach ends (it used to
-    # stretch the arm into a singular pose until the simulation diverged).
+    # stretch the arm into a singular pose until the simulation diverged). Or the tool jams on the
+    # obstacle's edge and that is taken for the obstacle (no tool contact with it): the final hold's
+    # press on it then pushes the tool away along x until the arm's reach ends, which aborts the
+    # trial (it used to end "ok", the hold not judged, or diverge).
     for st in statuses:
-        assert st == "ok" or (dy > 0 and st.startswith("missed: contact 'obstacle'") and "reach ends" in st), st
+        assert st == "ok" or (dy > 0 and ((st.startswith("missed: contact 'obstacle'") and "reach ends" in st)
+                                          or st.startswith("aborted: the arm reached the edge of its workspace"))), st
     for c in after:   # met on the wall, at the moved face (the simulator agrees with the geometry)
         assert c.detected and c.surface == "wall"
         assert c.true_position_m[1] == pytest.approx(face, abs=0.004)   # + soft-contact penetration

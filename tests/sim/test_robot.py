@@ -2,10 +2,12 @@
 
 import mujoco
 import numpy as np
+from types import SimpleNamespace
 import pytest
 
 from cc_viz import robot, scene
 from cc_viz.dynamics import ArmDynamics
+from rig import pinocchio_terms
 
 SCENE_FILES = sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
 
@@ -33,7 +35,7 @@ def test_pinocchio_matches_mujoco_over_random_states(table_scene):
         q, qd = rng.uniform(lo, hi), rng.uniform(-2.0, 2.0, 7)
         data.qpos[sc.qpos_adr], data.qvel[sc.dof_adr] = q, qd
         mj = _mujoco_terms(sc, data)
-        pt = dyn.update(q, qd)
+        pt = SimpleNamespace(**pinocchio_terms(dyn, q, qd))
         Lambda_mj = np.linalg.inv(mj["J"] @ np.linalg.inv(mj["M"]) @ mj["J"].T)
         pairs = dict(p=(pt.p, mj["p"]), R=(pt.R, mj["R"]), J=(pt.J, mj["J"]), Jdot=(pt.Jdot, mj["Jdot"]),
                      M=(pt.M, mj["M"]), h=(pt.h, mj["h"]))
@@ -90,7 +92,7 @@ def test_every_scene_steps_one_second_without_warnings(env, mode):
     p0 = data.site_xpos[sc.ee_site].copy()
     for _ in range(1000):
         if mode == "gravity_compensation":
-            data.ctrl[:] = dyn.update(data.qpos[sc.qpos_adr], data.qvel[sc.dof_adr]).g
+            data.ctrl[:] = pinocchio_terms(dyn, data.qpos[sc.qpos_adr], data.qvel[sc.dof_adr])["g"]
         mujoco.mj_step(sc.model, data)
     assert [w.number for w in data.warning] == [0] * len(data.warning)
     assert np.all(np.isfinite(data.qpos))
@@ -109,8 +111,8 @@ def test_ft_sensor_equals_contact_forces_while_pressing(table_scene):
     data = sc.make_data(q)
     push = np.array([0.0, 0.0, -10.0, 0, 0, 0])
     for _ in range(600):  # gravity compensation + a 10 N downward push, joint damping for rest
-        t = dyn.update(data.qpos[sc.qpos_adr], data.qvel[sc.dof_adr])
-        data.ctrl[:] = t.g + t.J.T @ push - 2.0 * data.qvel[sc.dof_adr]
+        t = pinocchio_terms(dyn, data.qpos[sc.qpos_adr], data.qvel[sc.dof_adr])
+        data.ctrl[:] = t["g"] + t["J"].T @ push - 2.0 * data.qvel[sc.dof_adr]
         mujoco.mj_step(sc.model, data)
     mujoco.mj_forward(sc.model, data)  # sensor and contacts of the same state
     total = np.zeros(3)

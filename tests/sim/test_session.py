@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from cc_viz import prediction, sim as sim_mod, trial as trial_mod
+from cc_viz import prediction, trial as trial_mod
 from cc_viz.experiment import Experiment
 from cc_viz.session import STEP_STEPS, Refused, Session
 from cc_viz.session_tasks import task_choices
@@ -167,12 +167,13 @@ def test_a_diverging_trial_is_reported_the_robot_reset_and_learning_kept(session
     session.run(1)
     assert session.wait_idle(WAIT_S)
     belief1 = session.snapshot().beliefs["table"]
-    real = sim_mod.Simulator.joint_state
+    real = trial_mod.Trial._run_compiled
 
-    def diverging(self):
-        q, qd = real(self)
-        return (q, qd) if self.time < 0.3 else (q, qd * np.nan)
-    monkeypatch.setattr(sim_mod.Simulator, "joint_state", diverging)
+    def diverging(self):  # the state goes non-finite from 0.3 s (the step's joint check sees it)
+        if self.t >= 0.3:
+            self.sim.data.qvel[:] = np.nan
+        return real(self)
+    monkeypatch.setattr(trial_mod.Trial, "_run_compiled", diverging)
     session.run(3)
     assert session.wait_idle(WAIT_S)
     s = session.snapshot()
@@ -181,7 +182,7 @@ def test_a_diverging_trial_is_reported_the_robot_reset_and_learning_kept(session
     assert any(n.level == "error" and "aborted" in n.title for n in session.notices_since(0))
     np.testing.assert_array_equal(s.beliefs["table"].mean, belief1.mean)  # widened (missed), not moved
     assert session.experiment.sim.time == 0.0                               # robot reset
-    monkeypatch.setattr(sim_mod.Simulator, "joint_state", real)
+    monkeypatch.setattr(trial_mod.Trial, "_run_compiled", real)
     session.run(1)                                                          # still serving
     assert session.wait_idle(WAIT_S)
     assert session.snapshot().rows[-1].status == "ok"
@@ -274,8 +275,8 @@ trial.warm_up(ex.sim, ex.dyn)
 dispatchers = {n: f for n, f in vars(kernels).items() if isinstance(f, CPUDispatcher)}
 before = {n: len(f.signatures) for n, f in dispatchers.items()}
 ex.run_trial()
-print(before["control_step"], before["arm_terms"], {n: len(f.signatures) - before[n] for n, f in dispatchers.items()
-                                                     if len(f.signatures) != before[n]})
+print(before["run_steps"], {n: len(f.signatures) - before[n] for n, f in dispatchers.items()
+                            if len(f.signatures) != before[n]})
 """
 
 
@@ -285,4 +286,4 @@ def test_warm_up_loads_every_kernel_a_trial_calls_with_its_types():
     out = subprocess.run([sys.executable, "-c", _WARM_CHECK], capture_output=True, text=True, timeout=300,
                          cwd=pathlib.Path(__file__).resolve().parents[2])
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split("\n")[0] == "1 1 {}"  # the step and the reach check loaded; none added
+    assert out.stdout.split("\n")[0] == "1 {}"  # the compiled step loaded; no kernel added by the trial

@@ -43,16 +43,18 @@ def test_same_seed_same_noise(table_scene):
         np.testing.assert_array_equal(a.measured_joint_angles(), b.measured_joint_angles())
 
 
-def test_the_c_mj_step_is_the_bindings_step_to_the_bit(table_scene):
-    # The compiled loop steps MuJoCo through this function: one step of it and one of
-    # mujoco.mj_step, from the same state with the same torques, must give the same state.
+def test_the_c_step_halves_are_the_bindings_step_to_the_bit(table_scene):
+    # The compiled step steps MuJoCo through these: mj_step1, the control, mj_step2 from the same
+    # state with the same torques must give the state mujoco.mj_step gives.
     a, b = Simulator(table_scene), Simulator(table_scene)
-    cs = a.compiled()
-    assert cs is not None and cs.data == a.data._address
+    fns, views = a.compiled()
+    step1, step2, m, d = fns[0], fns[1], fns[5], fns[6]
+    assert d == a.data._address and views[0] is a.data.qpos or np.shares_memory(views[0], a.data.qpos)
     torque = np.array([5.0, -3.0, 2.0, -4.0, 1.0, 0.5, -0.2])
     for _ in range(20):
+        step1(m, d)
         a.data.ctrl[:] = torque
-        cs.mj_step(cs.model, cs.data)
+        step2(m, d)
         b.step(torque)
     assert a.data.time == b.data.time == pytest.approx(20 * a.dt)
     for field in ("qpos", "qvel", "qacc_warmstart", "sensordata"):
@@ -65,12 +67,13 @@ def test_a_mujoco_library_of_another_version_is_not_used(monkeypatch, table_scen
 
     from cc_viz import sim as sim_mod
 
-    sim_mod._c_mj_step.cache_clear()
+    sim_mod._c_functions.cache_clear()
     monkeypatch.setattr(mujoco, "mj_versionString", lambda: "0.0.0")
     try:
-        assert sim_mod._c_mj_step() is None
-        assert Simulator(table_scene).compiled() is None  # then every step runs in Python
+        assert sim_mod._c_functions() is None
+        with pytest.raises(RuntimeError, match="C library"):
+            Simulator(table_scene).compiled()
     finally:
         monkeypatch.undo()
-        sim_mod._c_mj_step.cache_clear()
-    assert sim_mod._c_mj_step() is not None
+        sim_mod._c_functions.cache_clear()
+    assert sim_mod._c_functions() is not None

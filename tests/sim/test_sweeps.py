@@ -66,7 +66,7 @@ def _worker_state():
 
     from cc_viz import kernels, runner
 
-    loaded = [k for k in ("detect_step", "record_row", "joint_fault") if getattr(kernels, k).signatures]
+    loaded = [k for k in ("run_steps",) if getattr(kernels, k).signatures]  # the step (its callees inside)
     return ({k: os.environ.get(k) for k in runner.WORKER_ENV}, "pinocchio" in sys.modules, loaded, os.getpid())
 
 
@@ -83,7 +83,7 @@ def test_local_workers_start_warm_with_one_blas_thread(monkeypatch):
         states = [f.result() for f in [pool.submit(_worker_state) for _ in range(2)]]
     for env, framework, loaded, pid in states:
         assert env == runner.WORKER_ENV and framework and pid != os.getpid()
-        assert loaded == ["detect_step", "record_row", "joint_fault"]
+        assert loaded == ["run_steps"]
     assert "OPENBLAS_NUM_THREADS" not in os.environ  # this process's own environment is restored
 
 

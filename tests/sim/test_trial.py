@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import oracles
-from cc_viz import controller as controller_mod, prediction
+from cc_viz import prediction
 from cc_viz.experiment import Experiment
 from cc_viz.sim import Simulator
 from cc_viz.task import load_task, task_from_dict
@@ -283,42 +283,51 @@ def test_detection_waits_out_the_debounce():
         assert c.time_s <= first + debounce + 0.004
 
 
-def test_the_forward_models_stiffness_scale_reaches_the_control_law(monkeypatch):
+def test_the_forward_models_stiffness_scale_reaches_the_control_law():
     # Variable impedance: the default law runs with the forward model's current stiffness scale.
-    # Where the scale is up, the applied torque is the default law's at that scale, not at 1.
-    from cc_viz.controller import Reference, TaskSpaceController
+    # Where the scale is up, the applied torque is the default law's at that scale, not at 1:
+    # after each step (one at a time) its torque is compared with the default law at the
+    # step's state (its record and terms) from the law's state before the step.
+    from cc_viz.fast import kernels
     seen = []  # (the scale, |u - law at the scale|, |u - law at scale 1|) on default-only steps
-    real = controller_mod.BlendedLaw.step
-    trial = None
-
-    def spy(self, q, qd, p_d, v_path, a_path, f_meas, alpha, dt, fm=None, learn=False, in_contact=False):
-        integral = trial.ctl_default.force_integral.copy()
-        saturated = real(self, q, qd, p_d, v_path, a_path, f_meas, alpha, dt, fm, learn, in_contact)
-        scale = trial.fm.stiffness_scale
-        if alpha == 0.0 and (scale > 1.05 or len(seen) % 50 == 0):
-            ref = Reference(position=np.array(p_d), rotation=self._R.copy(),
-                            velocity=np.r_[self._dir * v_path, np.zeros(3)],
-                            acceleration=np.r_[self._dir * a_path, np.zeros(3)],
-                            force_axes=self._axes.astype(bool), force_n=self._force.copy())
+    trial = Experiment(load_task("approach")).new_trial()
+    law_before, u = trial.law.copy(), np.empty(7)
+    while trial.advance(1):
+        s = trial.s
+        scale = float(s["scale"])
+        assert scale == trial.fm.stiffness_scale  # the forward model's, handed back after the call
+        if s["alpha"] == 0.0 and (scale > 1.05 or len(seen) % 50 == 0):
             d = []
             for k in (scale, 1.0):
-                ctl = TaskSpaceController(trial.ctl_default.impedance, posture=trial.ctl_default.posture)
-                ctl.force_integral = integral.copy()
-                h_ff = self.h_ff.copy() if in_contact else None
-                d.append(np.abs(self.u - ctl.compute(self.terms, q, qd, ref, f_meas, dt, h_ff=h_ff,
-                                                     stiffness_scale=k)).max())
+                law = law_before.copy()
+                kernels.law_torque(s, trial.terms[0], law[0], k, u)
+                d.append(np.abs(s["u"] - u).max())
             seen.append((scale, *d))
-        return saturated
-
-    monkeypatch.setattr(controller_mod.BlendedLaw, "step", spy)
-    monkeypatch.setattr(Trial, "compiled_steps", False)  # every step through BlendedLaw.step
-    trial = Experiment(load_task("approach")).new_trial()
-    trial.run()
+        law_before = trial.law.copy()
     scale, at_scale, at_one = np.array(seen).T
-    assert len(seen) > 100
+    assert trial.status == "ok" and len(seen) > 100
     assert at_scale.max() <= 1e-9
     assert scale.max() > 1.05, "the impact's prediction error must stiffen the default controller"
     assert np.all(at_one[scale > 1.05] > 1e-6)
+
+
+def test_the_result_holds_the_detectors_numbers_after_every_call():
+    # The compiled step goes on through the peak and impact events (deferrable) and the trial
+    # completes them after the call: after each call the contact's result holds the detector's
+    # peak and impact, in runs of one step and of many.
+    for chunk in (1, 37):
+        trial = Experiment(load_task("approach")).new_trial()
+        checked = 0
+        while trial.advance(chunk):
+            d = trial.detector
+            if d is not None:
+                D, r = d.state[0], d.r
+                assert r.peak_force_n == D["peak"]
+                assert np.array_equal([r.impact_force_n], [D["impact"]], equal_nan=True)
+                checked += bool(D["touched"])
+        assert trial.status == "ok" and checked >= 100 // chunk  # calls in the touch's 150 ms
+        c = trial.record().contacts[0]
+        assert c.detected and c.peak_force_n > 0 and c.impact_force_n > 0
 
 
 def test_impact_pairs_record_the_velocity_each_trial_used():
@@ -372,24 +381,89 @@ def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():
     assert ex.trials[1].completion_time_s == old.completion_time_s  # the metrics are all kept
 
 
-def test_blending_is_smooth_in_the_closed_loop(monkeypatch):
+def test_blending_is_smooth_in_the_closed_loop():
     # Eq. 6 mixes the two laws continuously: while blending (and when the blend starts or ends)
     # no joint torque jumps. The two laws' outputs differ by ~1 Nm; a blend with alpha and
     # 1 - alpha swapped jumps by that much at each end of every window (measured: 1.5 Nm).
-    torques = []
-    real = Simulator.step
-
-    def spy(self, u):
-        torques.append(np.array(u))
-        real(self, u)
-
-    monkeypatch.setattr(Simulator, "step", spy)
-    monkeypatch.setattr(Trial, "compiled_steps", False)  # every step through Simulator.step
-    rec = Experiment(zigzag_setup()).run_trial()
-    assert rec.status == "ok"
+    torques = []  # the torque of each step (the step's record after it)
+    trial = Experiment(zigzag_setup()).new_trial()
+    while trial.advance(1):
+        torques.append(trial.s["u"].copy())
+    rec = trial.record()
+    assert rec.status == "ok" and len(torques) == len(rec.series["t"])
     jumps = np.abs(np.diff(np.array(torques), axis=0)).max(1)   # per step [Nm]
     phase = rec.series["phase"][1:]
     assert np.count_nonzero(phase == 1) > 500                     # it did blend (several windows)
     free = phase <= 1                                             # default and blending, no contact
     print("largest torque step while blending", jumps[phase == 1].max(), "default", jumps[phase == 0].max())
     assert jumps[free].max() < 0.5
+
+
+# ---------------------------------------------------------------------- running in chunks
+def _trials(task, controller: str, n: int, runner):
+    """n trials of an Experiment, each run by runner(trial) and learned from; the records and the
+    Experiment."""
+    ex = Experiment(task, controller=controller)
+    records = []
+    for _ in range(n):
+        trial = ex.new_trial()
+        runner(trial)
+        records.append(trial.record())
+        ex.learn(records[-1])
+    return records, ex
+
+
+def _by_step(trial: Trial) -> None:
+    while trial.step():
+        pass
+
+
+def _by_advance(chunk: int):
+    def run(trial: Trial) -> None:
+        while trial.advance(chunk) == chunk:
+            pass
+    return run
+
+
+def _differences(a, b) -> list:
+    """Where two lists of TrialRecords differ (empty: the same to the bit)."""
+    import dataclasses
+
+    out = []
+    for i, (x, y) in enumerate(zip(a, b, strict=True)):
+        for f in dataclasses.fields(x):
+            if f.name == "series":
+                for k in x.series:
+                    if not np.array_equal(x.series[k], y.series[k], equal_nan=True):
+                        out.append((i, k))
+            elif f.name == "contacts":
+                for cx, cy in zip(x.contacts, y.contacts, strict=True):
+                    if repr(cx) != repr(cy):  # every field, NaN included (repr of floats is exact)
+                        out.append((i, cx.name, repr(cx), repr(cy)))
+            elif repr(getattr(x, f.name)) != repr(getattr(y, f.name)):
+                out.append((i, f.name, getattr(x, f.name), getattr(y, f.name)))
+    return out
+
+
+@pytest.mark.parametrize("chunk", [7, 250, 1 << 30])
+def test_advance_in_chunks_is_the_same_trial(chunk):
+    # A chunk ends a compiled call anywhere (before a window, inside the impact window, ...): the
+    # trial is the one of single steps (Trial.step) to the bit, and so is what is learned from it.
+    task = load_task("approach")
+    slow, ex_slow = _trials(task, "framework", 2, _by_step)
+    fast, ex_fast = _trials(task, "framework", 2, _by_advance(chunk))
+    assert [r.status for r in fast] == ["ok", "ok"]
+    assert _differences(slow, fast) == []
+    assert repr(ex_slow.state()) == repr(ex_fast.state())
+
+
+def test_advance_does_fewer_steps_than_asked_only_when_the_trial_is_over():
+    trial = Experiment(load_task("approach")).new_trial()
+    counts = []
+    while True:
+        counts.append(trial.advance(500))
+        if counts[-1] < 500:
+            break
+        assert trial.status is None or trial.status == "ok"
+    assert trial.status == "ok" and trial.advance(10) == 0 and not trial.step()
+    assert sum(counts) == len(trial.record().series["t"])  # every step it did, recorded once

@@ -1,10 +1,11 @@
-"""The compiled detection step (``kernels.detect_step``, through ``detection.Detector``) against
-the Python detector it replaced, kept here as the reference together with the trial's glue of that
-time (the forces it passed): bit for bit, step by step, on generated input sequences that pass
-through every branch (first touch, a touch the tool moves on from, the impact window, debounced
-candidates the gate accepts or refuses, refused ones logged, the slide start's longer
-confirmation, a force that blocks the tool). A test below checks that the sequences do reach
-every branch; the closed-loop runs of the built-in tasks are compared in tests/sim."""
+"""The compiled detection step (``kernels.detect_step(D, s, T)`` on the detector's, the step's and
+the terms' records, its events completed by ``detection.Detector.events``) against a Python
+reference detector, kept here together with the trial's glue (the forces it passes, the touch
+reflex's rule): bit for bit, step by step, on generated input sequences that pass through every
+branch (first touch, a touch the tool moves on from, the impact window, debounced candidates the
+gate accepts or refuses, refused ones logged, the slide start's longer confirmation, a force
+that blocks the tool, the touch reflex). A test below checks that the sequences do reach every
+branch; the closed-loop runs of the built-in tasks are compared in tests/sim."""
 
 import dataclasses
 import math
@@ -43,13 +44,27 @@ class FakeDyn:
         return q[:3].copy(), None
 
 
-def reference_glue(det, f_before, t, f_meas, f_hat, xd, p, direction, v_path, in_contact, free):
-    """``Trial._detect``'s forces before the compiled step (returns (detected, f_before))."""
+def dot3(a, b) -> float:
+    """a . b summed in index order (what the compiled step's loop computes; numpy's dot may
+    round differently)."""
+    s = 0.0
+    for i in range(len(a)):
+        s += float(a[i]) * float(b[i])
+    return s
+
+
+def reference_glue(det, f_before, t, f_meas, f_hat, xd, p, direction, v_path, in_contact, free, alpha, armed):
+    """The trial's forces before the detector's step and the touch reflex's rule after it
+    (returns (detected, reflex, f_before)).
+
+    The reflex's rule is ``ReferenceDetector.reflex``."""
     f_corrected = f_meas - f_hat if in_contact else f_meas
     if free and not det.touched:
         f_before = f_corrected - f_meas
-    v_along = float(xd[:3].dot(direction))
-    return det.step(t, float(p.dot(direction)), f_meas + f_before, f_corrected, v_along, v_path, in_contact), f_before
+    v_along = dot3(xd[:3], direction)
+    detected, reflex = det.step(t, dot3(p, direction), f_meas + f_before, f_corrected, v_along, v_path, in_contact,
+                                alpha, armed)
+    return detected, reflex, f_before
 
 
 class ReferenceDetector(detection.Detector):
@@ -81,8 +96,9 @@ class ReferenceDetector(detection.Detector):
         return in_contact and self._p0 is not None and self._p - self._p0 < self.st.slide_start_m
 
     def step(self, t: float, p_along: float, f_touch: np.ndarray, f_corrected: np.ndarray, v_along: float,
-             v_path: float, in_contact: bool) -> bool:
-        """One control step at time t [s]; True when the contact is detected in it.
+             v_path: float, in_contact: bool, alpha: float = 0.0, armed: bool = False) -> tuple[bool, bool]:
+        """One control step at time t [s]; (whether the contact is detected in it, whether the
+        touch reflex starts).
 
         Args:
             p_along: tool position along the segment's direction [m].
@@ -90,12 +106,26 @@ class ReferenceDetector(detection.Detector):
                 contact removed) [N]. f_corrected: force detection tests (prediction removed) [N].
             v_along: measured speed along the direction [m/s]. v_path: the plan's path speed [m/s].
             in_contact: whether earlier contacts are held (their friction opposes the motion too).
+            alpha: the controller activation of the step; armed: whether the reflex may start.
         """
         self._p = p_along
         if self._p0 is None:
             self._p0 = p_along
         self._measure(t, f_touch, v_along, v_path, in_contact)
-        return self.contact_t is None and self._detect(t, f_corrected, v_path, v_along, in_contact)
+        if self.contact_t is not None:
+            return False, False
+        reflex = self.reflex(t, v_along, v_path, in_contact, alpha, armed)  # before the gate decides
+        return self._detect(t, f_corrected, v_path, v_along, in_contact), reflex
+
+    def reflex(self, t, v_along, v_path, in_contact, alpha, armed) -> bool:
+        """The touch reflex (``trial.Trial._start_reflex``): a fresh touch (at most REFLEX_FRESH_S
+        old) before the blend into the low gains is complete (alpha < 1), while armed; while
+        sliding on earlier contacts the tool must also lag the path (below REFLEX_LAG x its
+        speed) and be past the slide's start."""
+        from cc_viz.trial import REFLEX_FRESH_S, REFLEX_LAG
+
+        return (armed and alpha < 1.0 and self._touch_q is not None and t - self.r.touch_time_s <= REFLEX_FRESH_S
+                and (not in_contact or (v_along < REFLEX_LAG * v_path and not self.at_slide_start(in_contact))))
 
     def _measure(self, t: float, f: np.ndarray, v_along: float, v_path: float, in_contact: bool) -> None:
         """The one impact-force measurement. The force along the motion (existing contacts'
@@ -112,7 +142,7 @@ class ReferenceDetector(detection.Detector):
         # Median of the last detection.MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
         # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
         k = self._f_k % detection.IMPACT_MEDIAN_N
-        self._f_raw[k] = -float(f.dot(self.dir))
+        self._f_raw[k] = -dot3(f, self.dir)
         self._f_k += 1
         last = self._f_raw[k - detection.MEDIAN_N + 1:k + 1] if k >= detection.MEDIAN_N - 1 else \
             self._f_raw[k - detection.MEDIAN_N + 1:] + self._f_raw[:k + 1]
@@ -151,7 +181,7 @@ class ReferenceDetector(detection.Detector):
         st = self.st
         # The environment's reaction opposes the motion. While already in contact friction does
         # too; an obstacle, unlike friction, stops the tool: it must lag the path speed by half.
-        along = -float(f.dot(self.dir))
+        along = -dot3(f, self.dir)
         stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
         # A force no friction makes: the tool is blocked, wherever the belief says (a slide's start
         # included, where a tool held by friction also looks stopped).
@@ -190,8 +220,9 @@ class ReferenceDetector(detection.Detector):
 def scenario(seed: int, steps: int = 700):
     """A detector's inputs for ``steps`` steps: phases of 5-150 ms, each with a force along the
     motion (none, about the touch level, above the threshold, blocking), a path speed the tool
-    keeps or lags, earlier contacts held or not, a predicted force, and now and then a jump of the
-    tool 6 mm on along the segment (a touch it moves on from)."""
+    keeps or lags, earlier contacts held or not, a predicted force, alpha (before, in, after the
+    blend) and whether the reflex is armed, and now and then a jump of the tool 6 mm on along the
+    segment (a touch it moves on from)."""
     rng = np.random.default_rng(seed)
     d = rng.normal(size=3)
     d /= np.linalg.norm(d)
@@ -206,11 +237,13 @@ def scenario(seed: int, steps: int = 700):
         free = bool(rng.random() < 0.85)
         f_hat = rng.normal(0.0, 1.0, 3) if rng.random() < 0.5 else np.zeros(3)
         jump = rng.random() < 0.2
+        alpha = float(rng.choice([0.0, 0.0, 0.5, 1.0]))
+        armed = bool(rng.random() < 0.7)
         for _ in range(n):
             xd = np.concatenate([v_path * lag * d + rng.normal(0.0, 0.002, 3), rng.normal(0.0, 0.1, 3)])
             p = p + xd[:3] * DT + (0.006 * d if jump and rng.random() < 0.05 else 0.0)
             f = -level * d + rng.normal(0.0, 0.3, 3) + (f_hat if in_contact else 0.0)
-            out.append((f, f_hat.copy(), xd, p.copy(), v_path, in_contact, free))
+            out.append((f, f_hat.copy(), xd, p.copy(), v_path, in_contact, free, alpha, armed))
             k += 1
     return d, out[:steps]
 
@@ -247,14 +280,14 @@ def _same(a, b):
 
 
 def _compare(ref, new, k):
-    s = new._s
+    D = new._s  # the compiled state's record
     none_nan = lambda x: float("nan") if x is None else x  # noqa: E731
-    pairs = {"f_filt": (ref._f_filt, s[kernels.D_F_FILT]), "f_base": (ref._f_base, s[kernels.D_F_BASE]),
-             "p": (ref._p, s[kernels.D_P]), "p0": (ref._p0, s[kernels.D_P0] if s[kernels.D_HAS_P0] else None),
-             "touch_p": (ref._touch_p, s[kernels.D_TOUCH_P]), "above": (none_nan(ref._above_since), s[kernels.D_ABOVE]),
-             "f_k": (ref._f_k, s[kernels.D_F_K]), "v_k": (ref._v_k, s[kernels.D_V_K]),
-             "raw": (np.array(ref._f_raw), s[kernels.D_RAW:kernels.D_RAW + detection.IMPACT_MEDIAN_N]),
-             "v_ring": (ref._v_recent, kernels.detect_speeds(s))}
+    pairs = {"f_filt": (ref._f_filt, D["f_filt"]), "f_base": (ref._f_base, D["f_base"]),
+             "p": (ref._p, D["p"]), "p0": (ref._p0, D["p0"] if D["has_p0"] else None),
+             "touch_p": (ref._touch_p, D["touch_p"]), "above": (none_nan(ref._above_since), D["above"]),
+             "f_k": (ref._f_k, D["f_k"]), "v_k": (ref._v_k, D["v_k"]),
+             "touched": (ref._touch_q is not None, D["touched"]), "contact": (ref.contact_t is not None, D["contact"]),
+             "raw": (np.array(ref._f_raw), D["raw"]), "v_ring": (ref._v_recent, D["speeds"])}
     for name, (a, b) in pairs.items():
         ok = np.array_equal(np.asarray(a, float), np.asarray(b, float), equal_nan=True) if a is not None else b is None
         assert ok, f"step {k}: {name} {a!r} != {b!r}"
@@ -267,28 +300,41 @@ def _compare(ref, new, k):
         assert _same(a, b), f"step {k}: result.{f.name} {a!r} != {b!r}"
 
 
+def compiled_step(new, s, T, t, f, f_hat, xd, p, v_path, in_contact, free, alpha, armed):
+    """One step of the compiled detector as ``kernels.run_steps`` does it: the step's record s and
+    the terms' T filled (T.p, T.xd the tool's position and twist), ``detect_step`` on the records,
+    what it found completed by the Detector (``Trial._detected``: all but the reflex's bit).
+    Returns (detected, reflex, the event bits)."""
+    from cc_viz.trial import REFLEX_FRESH_S, REFLEX_LAG
+
+    s["t"], s["dt"], s["f_meas"], s["f_hat"], s["v"] = t, DT, f, f_hat, v_path
+    s["in_contact"], s["free"], s["alpha"], s["reflex_armed"] = in_contact, free, alpha, armed
+    s["reflex_lag"], s["reflex_fresh"] = REFLEX_LAG, REFLEX_FRESH_S
+    T["xd"], T["p"] = xd, p
+    ev = int(kernels.detect_step(new.state[0], s, T))
+    rest = ev & ~kernels.EV_REFLEX
+    return (new.events(rest, t) if rest else False), bool(ev & kernels.EV_REFLEX), ev
+
+
 def run_pair(seed):
     """Both detectors through one scenario, compared after every step; the compiled one's event
-    bits of every step (for the coverage test)."""
+    bits of every step and what the Detector made of them (for the coverage test)."""
     d, steps, ((ref, ref_sim), (new, new_sim)) = _pair(seed)
-    fb_ref, fb_new, events = np.zeros(3), np.zeros(3), []
-    record = new.events
-
-    def spy(ev, t):
-        out = record(ev, t)
-        events.append((ev, out))
-        return out
-    new.events = spy
+    fb_ref, events = np.zeros(3), []
+    st_, terms = np.zeros(1, kernels.STEP), np.zeros(1, kernels.TERMS)  # the step's fields persist (f_before)
+    s, T = st_[0], terms[0]
     t = 0.0
-    for k, (f, f_hat, xd, p, v_path, in_contact, free) in enumerate(steps):
+    for k, (f, f_hat, xd, p, v_path, in_contact, free, alpha, armed) in enumerate(steps):
         t += DT  # the trial's clock
         ref_sim.p = new_sim.p = p
-        got_ref, fb_ref = reference_glue(ref, fb_ref, t, f, f_hat, xd, p, d, v_path, in_contact, free)
-        got_new = new.step(t, fb_new, f, f_hat, xd, p, v_path, in_contact, free)
+        got_ref, reflex_ref, fb_ref = reference_glue(ref, fb_ref, t, f, f_hat, xd, p, d, v_path, in_contact, free,
+                                                     alpha, armed)
+        got_new, reflex_new, ev = compiled_step(new, s, T, t, f, f_hat, xd, p, v_path, in_contact, free, alpha, armed)
+        events.append((ev, got_new))
         assert got_ref == got_new, f"step {k}: detected {got_ref} != {got_new}"
-        assert np.array_equal(fb_ref, fb_new), f"step {k}: f_before"
-        assert new.v_along == float(xd[:3].dot(d))
-        assert new.at_slide_start(in_contact) == ref.at_slide_start(in_contact)
+        assert reflex_ref == reflex_new, f"step {k}: reflex {reflex_ref} != {reflex_new}"
+        assert np.array_equal(fb_ref, s["f_before"]), f"step {k}: f_before"
+        assert new.v_along == dot3(xd[:3], d)
         _compare(ref, new, k)
         assert ref_sim.rng.bit_generator.state == new_sim.rng.bit_generator.state, f"step {k}: encoder draws differ"
     return events
@@ -301,7 +347,8 @@ def test_the_compiled_detector_equals_the_python_one_bit_for_bit(seed):
 
 
 def test_the_sequences_reach_every_branch():
-    seen = {name: 0 for name in ("EV_TOUCH", "EV_UNTOUCH", "EV_PEAK", "EV_IMPACT", "EV_REJECT", "EV_CLEAR")}
+    seen = {name: 0 for name in ("EV_TOUCH", "EV_UNTOUCH", "EV_PEAK", "EV_IMPACT", "EV_REJECT", "EV_CLEAR",
+                                 "EV_REFLEX")}
     accepted = refused = 0
     for seed in range(40):
         for ev, detected in run_pair(seed):
@@ -313,18 +360,29 @@ def test_the_sequences_reach_every_branch():
     assert min(seen.values()) > 0 and accepted > 0 and refused > 0, (seen, accepted, refused)
 
 
-def test_the_window_lengths_are_the_states_not_compiled_in():
-    """numba's cache would keep a global's compile-time value: the lengths travel in the state."""
-    S = kernels.detect_state(9, 25, 200)
-    S[kernels.D_ABOVE], S[kernels.D_K_FILT], S[kernels.D_DIR] = np.nan, 1.0, 1.0
-    S[kernels.D_TOUCH_LEVEL] = S[kernels.D_THRESHOLD] = 1e9
-    t = 0.0
-    for i in range(30):  # raw force along the motion: 0, 1, ..., 29 N
-        t += DT
-        kernels.detect_step(S, np.zeros(3), np.array([-float(i), 0.0, 0.0]), np.zeros(3), np.zeros(6), np.zeros(3),
-                            t, 0.0, False, True)
-    assert S[kernels.D_F_FILT] == 25.0  # the median of the last 9 (21..29), unfiltered (gain 1)
-    assert len(S) == kernels.D_RAW + 25 + 200
+def test_the_window_lengths_are_the_records_not_compiled_in():
+    """numba's cache would keep a global's compile-time value: the lengths are the shapes of the
+    detector record's arrays (``kernels.detect_dtype``), and each record type compiles its own."""
+    for n_median, n_impact, n_lookback in ((9, 25, 200), (5, 21, 150)):
+        D_arr = np.zeros(1, kernels.detect_dtype(n_median, n_impact, n_lookback))
+        D = D_arr[0]
+        D["n_median"], D["above"], D["k_filt"], D["dir"] = n_median, np.nan, 1.0, [1.0, 0.0, 0.0]
+        D["touch_level"] = D["threshold"] = 1e9
+        st_, terms = np.zeros(1, kernels.STEP), np.zeros(1, kernels.TERMS)
+        s = st_[0]
+        s["dt"], s["free"] = DT, True
+        for i in range(30):  # raw force along the motion: 0, 1, ..., 29 N
+            s["t"] += DT
+            s["f_meas"] = [-float(i), 0.0, 0.0]
+            kernels.detect_step(D, s, terms[0])
+        # the median of the last n_median (29 - n_median + 1 .. 29), unfiltered (gain 1)
+        assert D["f_filt"] == 29 - n_median // 2
+        assert D["raw"].shape == (n_impact,) and D["speeds"].shape == (n_lookback,) and D["last"].shape == (n_median,)
+        assert D["f_k"] == 30 and D["v_k"] == 30
+        ring = np.zeros(n_impact)
+        for i in range(30):
+            ring[i % n_impact] = i
+        assert np.array_equal(D["raw"], ring)
 
 
 _SAMPLES = st.lists(st.sampled_from([0.0, -0.0, 1.0, -1.0, 2.5, np.nan, np.inf, -np.inf]) | st.floats(-50, 50),
@@ -342,6 +400,3 @@ def test_the_medians_insertion_sort_takes_the_element_np_sort_would(samples):
     median = kernels._median(got)
     np.testing.assert_array_equal(got, expected)
     assert np.array_equal([median], [expected[len(a) // 2]], equal_nan=True)
-    work, original = np.empty(len(a)), a.copy()
-    assert np.array_equal([kernels._median_of(a, work)], [median], equal_nan=True)
-    assert np.array_equal(a, original, equal_nan=True)  # _median_of sorts a copy

@@ -16,7 +16,7 @@ start = threading.Barrier(4)
 def ask():
     start.wait()
     try:
-        got.append(kernels.terms_length(7) + kernels.chain_length(7))
+        got.append(kernels.STEP.itemsize + kernels.detect_dtype(7, 21, 150).itemsize + kernels.R_EVENTS)
     except Exception as e:
         errors.append(repr(e))
 threads = [threading.Thread(target=ask) for _ in range(4)]

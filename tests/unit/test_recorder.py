@@ -1,13 +1,43 @@
-"""records.Recorder: each step's row (compiled, ``kernels.record_row``) holds what the numpy
-formulas give, bit for bit, also after the buffer grows; the known columns are the given ones."""
+"""records.Recorder: each step's row (compiled, ``kernels.record_row`` from the step's and the
+terms' records) holds what the numpy formulas below give, bit for bit, also after the buffer
+grows (``Recorder.grow``); the known columns are the given ones; the phase is the one the step's
+contact mode and alpha name, and the time in transition adds up while alpha > 0."""
 
 import math
 
 import numpy as np
 
+from cc_viz.fast import kernels
 from cc_viz.records import Recorder
 
 DT = 0.001
+PHASES = dict(ph_default=10, ph_blending=11, ph_transition=12, ph_contact=13)  # ids unlike their order
+
+
+def reference_phase(free: bool, alpha: float) -> int:
+    """The record's phase id: contact once a contact is made in the segment, else by alpha."""
+    if not free:
+        return PHASES["ph_contact"]
+    return PHASES["ph_transition"] if alpha >= 1.0 else PHASES["ph_blending"] if alpha > 0.0 else PHASES["ph_default"]
+
+
+def _records():
+    st_, terms = np.zeros(1, kernels.STEP), np.zeros(1, kernels.TERMS)
+    s = st_[0]
+    s["dt"] = DT
+    for k, v in PHASES.items():
+        s[k] = v
+    return s, terms[0]
+
+
+def _add(rec, s, T):
+    """One step's row, as ``Trial`` hands the recorder to the compiled step: grown when full."""
+    rows, prev_v = rec.buffers()
+    if s["rec_k"] >= rows.shape[0]:
+        rec.grow()
+        rows, prev_v = rec.buffers()
+    kernels.record_row(rows, prev_v, s, T)
+    rec.k = int(s["rec_k"])
 
 
 def test_rows_equal_the_formulas_and_survive_growth(monkeypatch):
@@ -18,31 +48,48 @@ def test_rows_equal_the_formulas_and_survive_growth(monkeypatch):
     known = {"t": t, "p_nominal": rng.normal(size=(n, 3)), "v_nominal": rng.normal(size=n)}
     rec = Recorder(n, known, DT)
     steps = [(rng.normal(size=3), rng.normal(size=3), float(rng.normal()), rng.normal(size=6), rng.normal(size=3),
-              float(rng.uniform()), int(rng.integers(0, 4)), rng.normal(size=7)) for _ in range(20)]
-    for s in steps:
-        rec.add(*s)
+              float(rng.choice([0.0, rng.uniform(), 1.0])), bool(rng.random() < 0.7), rng.normal(size=7))
+             for _ in range(20)]
+    s, T = _records()
+    sizes = []
+    for p_cmd, p, v_plan, xd, f, alpha, free, q in steps:
+        s["p_ref"], T["p"], s["v"], T["xd"], s["f_true"] = p_cmd, p, v_plan, xd, f
+        s["alpha"], s["free"], s["q"] = alpha, free, q
+        _add(rec, s, T)
+        sizes.append(rec.buffers()[0].shape[0])
+    assert sizes[0] == 8 and sizes[-1] == 25 and len(set(sizes)) == 3  # 8 -> 16 -> 25 (at most n)
     out = rec.trimmed()
     assert rec.k == 20 and all(len(v) == 20 for v in out.values())
     assert all(v.flags["C_CONTIGUOUS"] for v in out.values())
     prev = np.zeros(3)
-    for k, (p_cmd, p, v_plan, xd, f, alpha, phase, q) in enumerate(steps):
+    in_transition = 0.0
+    for k, (p_cmd, p, v_plan, xd, f, alpha, free, q) in enumerate(steps):
         v = xd[:3]
         assert np.array_equal(out["p_cmd"][k], p_cmd) and np.array_equal(out["p"][k], p)
         assert out["v_cmd"][k] == out["v_plan"][k] == v_plan
-        assert out["v"][k] == math.sqrt(v.dot(v))
+        assert out["v"][k] == math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         dv = v - prev
-        assert out["a"][k] == (math.sqrt(dv.dot(dv)) / DT if k else 0.0)
+        assert out["a"][k] == (math.sqrt(dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]) / DT if k else 0.0)
         assert np.array_equal(out["force"][k], -f)
-        assert out["alpha"][k] == alpha and out["phase"][k] == phase and np.array_equal(out["q"][k], q)
+        assert out["alpha"][k] == alpha and out["phase"][k] == reference_phase(free, alpha)
+        assert np.array_equal(out["q"][k], q)
         prev = v.copy()
+        if alpha > 0.0:
+            in_transition += DT
+    assert {reference_phase(fr, a) for *_, a, fr, _ in steps} == set(PHASES.values())  # every phase seen
+    assert s["in_transition"] == in_transition
     for key, col in known.items():
         assert np.array_equal(out[key], col[:20])
 
 
-def test_a_full_recorder_ignores_further_steps():
+def test_a_full_recorder_does_not_grow_past_its_steps():
     rec = Recorder(3, {"t": np.arange(3.0), "p_nominal": np.zeros((3, 3)), "v_nominal": np.zeros(3)}, DT)
-    for i in range(5):
-        rec.add(np.full(3, i), np.zeros(3), 0.0, np.zeros(6), np.zeros(3), 0.0, 0, np.zeros(7))
+    s, T = _records()
+    for i in range(3):
+        s["p_ref"] = np.full(3, i)
+        _add(rec, s, T)
+    rec.grow()  # no room beyond n: the compiled step stops at R_ROWS and the trial ends (timeout)
+    assert rec.buffers()[0].shape[0] == 3
     assert rec.k == 3 and rec.trimmed()["p_cmd"][:, 0].tolist() == [0.0, 1.0, 2.0]
 
 
