@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz import robot
+from cc_viz.atomic import write_atomic
 from cc_viz.task import Task, load_task
 
 __all__ = ["ContactTruth", "Generated", "generate", "write", "MOVE_AFTER_TRIAL"]
@@ -405,7 +406,5 @@ def _write_files(directory: pathlib.Path, name: str, toml: str, mjcf: str) -> pa
         path = directory / (name + suffix)
         if path.is_file() and path.read_text() == text:
             continue
-        tmp = directory / f".{name}{suffix}.{os.getpid()}.tmp"  # atomic: a parallel reader sees all or nothing
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        write_atomic(path, text)  # a parallel reader sees all or nothing
     return directory / (name + ".toml")

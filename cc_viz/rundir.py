@@ -7,9 +7,9 @@ Shared by headless runs and the app: both save after every trial and both ``--re
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 
+from cc_viz.atomic import write_atomic  # noqa: F401 - the run directory's writes (and this module's API)
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
 
@@ -32,17 +32,6 @@ def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bo
     summary["run"] = run
     write_atomic(out / "summary.json", json.dumps(summary, indent=1))
     write_atomic(out / "trials.csv", ex.trials_csv())
-
-
-def write_atomic(path: pathlib.Path, content: str | bytes) -> None:
-    """Write text or bytes via a temporary file and rename, so a reader (or a crash) never leaves
-    half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb" if isinstance(content, bytes) else "w") as f:
-        f.write(content)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "framework",
