@@ -16,7 +16,7 @@ import pathlib
 import signal
 import sys
 
-from cc_viz import paper, replay
+from cc_viz import mjlog, paper, replay
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
@@ -70,6 +70,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
           f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
@@ -119,6 +120,7 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
     report = paper.EXPERIMENTS[name](out, seed=seed, progress=lambda i, n, rec: _progress(
         i, n, f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s"))

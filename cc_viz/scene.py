@@ -13,12 +13,14 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from cc_viz import robot
+from cc_viz import mjlog, robot
 
 SCENES_DIR = pathlib.Path(__file__).resolve().parent / "scenes"  # package data: ships in the wheel
 TIMESTEP_S = 0.001
 REQUIRED_GEOMS = ("table",)
 ROBOT_PREFIX = "robot/"  # every robot element's name in the compiled model starts with this
+
+mjlog.ensure_routed()  # before any model is compiled: MuJoCo would log into the working directory
 
 
 class SceneError(ValueError):

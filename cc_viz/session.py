@@ -41,7 +41,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import checks, prediction
+from cc_viz import checks, mjlog, prediction
 from cc_viz.pacing import Pacer
 from cc_viz.session_commands import (
     STEP_STEPS, Applied, Command, EditTask, MoveGeom, Pause, Refused, ResetLearning, ResetRobot, Run, SelectTask,
@@ -96,6 +96,8 @@ class Session(TaskChoices, SimLoop):
         self.seed = seed
         self.publish_period_s = publish_period_s
         self.out = pathlib.Path(out) if out is not None else None
+        if self.out is not None:
+            mjlog.route(self.out)  # MuJoCo's warnings (a trial gone unstable) go with the runs, not into the cwd
         self._fixed_tasks: dict[str, Task] = {}  # labels loaded as validated tasks: the resumed one, uploads
         resumed, task = self._resolve(task, controller, choices, resume)
         self._init_threading()
