@@ -1,35 +1,43 @@
 """The app's autosave: after every finished trial, the loaded task's run directory
 ``<out>/<task label>/`` is rewritten (state.json, summary.json, trials.csv, atomically).
 
-A directory that already holds a state.json is never reused (``<label>-2``, ``-3``, ... instead),
-except a resumed one, which the session continues and keeps saving to.
+A directory that already holds a state.json, or that another process is writing (its lock,
+``rundir.lock_dir``), is never reused (``<label>-2``, ``-3``, ... instead), except a resumed
+one, which the session continues and keeps saving to (and which it must be able to lock).
 """
 
 from __future__ import annotations
 
 import pathlib
-import re
 
 from cc_viz import rundir
 from cc_viz.experiment import Experiment
 
 
-def free_dir(out: pathlib.Path | None, label: str) -> pathlib.Path | None:
-    """The first of out/<label>, out/<label>-2, ... without a state.json (None: nothing is saved).
+def claim_dir(out: pathlib.Path | None, label: str) -> tuple[pathlib.Path | None, rundir.DirLock | None]:
+    """The first of out/<label>, out/<label>-2, ... without a state.json that this process could
+    lock, and its lock (held until released: one writer per directory). (None, None): no ``out``.
 
     Raises:
-        ValueError: every candidate is taken.
+        ValueError: every candidate is taken, or ``out`` cannot be written.
     """
     if out is None:
-        return None
-    name = re.sub(r"[^\w.-]", "_", label)
+        return None, None
+    name = rundir.dir_name(label)
     for i in range(1, 10_000):
         d = out / (name if i == 1 else f"{name}-{i}")
+        if (d / rundir.STATE_FILE).exists():
+            continue
         try:
-            if not (d / rundir.STATE_FILE).exists():
-                return d
-        except OSError:  # unreadable: saving there will fail and say so
-            return d
+            lock = rundir.lock_dir(d)
+        except rundir.Busy:
+            continue
+        except OSError as e:
+            raise ValueError(f"{d}: cannot be used as a run directory ({e.strerror or e})") from None
+        if (d / rundir.STATE_FILE).exists():  # written by the lock's last holder meanwhile
+            lock.release()
+            continue
+        return d, lock
     raise ValueError(f"{out}: no free directory for task {label!r}")
 
 

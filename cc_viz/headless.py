@@ -20,7 +20,7 @@ from cc_viz import mjlog, paper, replay
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
-from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa: F401 - also this module's API
+from cc_viz.rundir import STATE_FILE, Busy, dir_name, load_run, lock_dir, write_atomic, write_run  # noqa: F401 - also this module's API
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
 
@@ -48,7 +48,7 @@ def main(args: Args) -> int:
             task = paper.with_seed(load_task(args.task or DEFAULT_TASK), args.seed)
             ex = Experiment(task, args.controller)
             requested = args.trials or DEFAULT_TRIALS
-            out = args.out or pathlib.Path("runs") / f"{task.name}-{args.controller}"
+            out = args.out or pathlib.Path("runs") / dir_name(f"{task.name}-{args.controller}")  # never a path of the file's
     except (TaskError, SceneError, ValueError) as exc:
         return _fail(str(exc))
     return run_trials(ex, requested, out, record=args.record)
@@ -67,9 +67,18 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
     with ``record`` each trial's replay files, :func:`write_recording`)."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        lock = lock_dir(out)  # one writer per run directory: a second run on it is refused
+    except Busy as exc:
+        return _fail(str(exc))
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    try:
+        return _run_locked(ex, requested, out, record)
+    finally:
+        lock.release()
+
+
+def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "

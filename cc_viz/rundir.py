@@ -6,14 +6,61 @@ Shared by headless runs and the app: both save after every trial and both ``--re
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import pathlib
+import re
 
 from cc_viz.atomic import write_atomic  # noqa: F401 - the run directory's writes (and this module's API)
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
 
 STATE_FILE = "state.json"
+#: Held (flock, exclusive) by the one process writing a run directory, for as long as it writes.
+LOCK_FILE = ".cc-viz.lock"
+MAX_DIR_NAME = 64
+
+
+class Busy(ValueError):
+    """Another process (an app or a headless run) holds the run directory's lock."""
+
+
+class DirLock:
+    """The exclusive lock on one run directory; released by :meth:`release` (or when collected)."""
+
+    def __init__(self, directory: pathlib.Path, file):
+        self.directory, self._file = directory, file
+
+    def release(self) -> None:
+        if not self._file.closed:
+            self._file.close()  # closing the descriptor drops the flock
+
+
+def lock_dir(directory: pathlib.Path) -> DirLock:
+    """Create ``directory`` if needed and take its lock (never blocks).
+
+    Raises:
+        Busy: one line naming the directory: another run is writing there.
+    """
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fd = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    f = os.fdopen(fd, "r+b")
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise Busy(f"{directory}: another cc-viz run (an app or a headless run) is writing there; give another "
+                   "--out, or stop that run first") from None
+    return DirLock(directory, f)
+
+
+def dir_name(label: str) -> str:
+    """A run directory's name for a task label: one path component of safe characters, never
+    '.', '..' or hidden, whatever the label (a task name from a file)."""
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", label).lstrip(".")[:MAX_DIR_NAME]
+    return name or "task"
 
 
 def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bool = False,

@@ -41,7 +41,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import checks, mjlog, prediction
+from cc_viz import checks, mjlog, prediction, rundir
 from cc_viz.pacing import Pacer
 from cc_viz.session_commands import (
     STEP_STEPS, Applied, Command, EditTask, MoveGeom, Pause, Refused, ResetLearning, ResetRobot, Run, SelectTask,
@@ -105,7 +105,11 @@ class Session(TaskChoices, SimLoop):
         # State owned by the simulation thread (read by others only through snapshots).
         self._label = task
         self.experiment = resumed if resumed is not None else self._make_experiment(self._load(task))
-        self._save_dir = pathlib.Path(resume) if resumed is not None else self._free_dir(task)
+        if resumed is not None:  # continued where it was saved, by this process alone
+            self._save_dir = pathlib.Path(resume)
+            self._save_lock = refuse_bad(rundir.lock_dir, self._save_dir)
+        else:
+            self._save_dir, self._save_lock = self._claim_dir(task)
         self._task_gen = 0
         self._params_gen = 0
         self._rows: list[Row] = [row_of(t) for t in self.experiment.trials]
@@ -170,6 +174,7 @@ class Session(TaskChoices, SimLoop):
                 self.experiment.discard_trial()  # its online learning is not saved
                 self._trial = None
                 self._save(interrupted=True)
+        self._release_dir()  # another app may write there now
 
     # ------------------------------------------------------------------ reading
     def snapshot(self) -> Snapshot:

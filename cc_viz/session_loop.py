@@ -47,8 +47,14 @@ class SimLoop:
             self._notice_seq += 1
             self._notices.append(Notice(self._notice_seq, level, title, body))
 
-    def _free_dir(self, label: str) -> pathlib.Path | None:
-        return refuse_bad(autosave.free_dir, self.out, label)
+    def _claim_dir(self, label: str) -> tuple[pathlib.Path | None, Any]:
+        """A run directory of its own for ``label`` and its lock (one writer per directory)."""
+        return refuse_bad(autosave.claim_dir, self.out, label)
+
+    def _release_dir(self) -> None:
+        if self._save_lock is not None:
+            self._save_lock.release()
+            self._save_lock = None
 
     def _save(self, interrupted: bool = False) -> None:
         """Rewrite the run directory (sim thread, after learning). A failure is reported, never raised."""
@@ -179,8 +185,10 @@ class SimLoop:
             with self._post_lock:  # back to the task still loaded (later edits were validated
                 self._accepted_task = self.experiment.task  # against the new one: they will fail)
             raise
-        save_dir = self._free_dir(cmd.label)
+        save_dir, lock = self._claim_dir(cmd.label)
         with self._state_lock:
+            self._release_dir()
+            self._save_lock = lock
             ex.set_controller(self.experiment.controller)
             self.experiment = ex
             self._label = cmd.label
