@@ -19,7 +19,7 @@ def claim_dir(out: pathlib.Path | None, label: str) -> tuple[pathlib.Path | None
     lock, and its lock (held until released: one writer per directory). (None, None): no ``out``.
 
     Raises:
-        ValueError: every candidate is taken, or ``out`` cannot be written.
+        ValueError: every candidate is taken.
     """
     if out is None:
         return None, None
@@ -32,8 +32,8 @@ def claim_dir(out: pathlib.Path | None, label: str) -> tuple[pathlib.Path | None
             lock = rundir.lock_dir(d)
         except rundir.Busy:
             continue
-        except OSError as e:
-            raise ValueError(f"{d}: cannot be used as a run directory ({e.strerror or e})") from None
+        except OSError:  # cannot be written: saving there will fail and say so, every trial
+            return d, None
         if (d / rundir.STATE_FILE).exists():  # written by the lock's last holder meanwhile
             lock.release()
             continue

@@ -20,12 +20,17 @@ def default_dir() -> pathlib.Path:
 
 def route(directory: str | os.PathLike | None = None) -> pathlib.Path:
     """Send MuJoCo's log to ``directory/MUJOCO_LOG.TXT`` (None: :func:`default_dir`); returns the file."""
-    d = pathlib.Path(directory) if directory is not None else default_dir()
-    d.mkdir(parents=True, exist_ok=True)
-    path = (d / LOG_NAME).resolve()
-    if len(str(path).encode()) >= 1024:  # mjLogConfig.logfile is a char[1024]
-        path = (default_dir() / LOG_NAME).resolve()
-        path.parent.mkdir(parents=True, exist_ok=True)
+    path = None
+    for d in ([pathlib.Path(directory)] if directory is not None else []) + [default_dir()]:
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError:  # not writable (saving there will say so): the private directory instead
+            continue
+        path = (d / LOG_NAME).resolve()
+        if len(str(path).encode()) < 1024:  # mjLogConfig.logfile is a char[1024]
+            break
+    if path is None:
+        raise OSError(f"no directory for MuJoCo's log: {default_dir()} cannot be created")
     config = mujoco.MjLogConfig.get()
     config.logfile = str(path)
     config.set()

@@ -10,11 +10,13 @@ import dataclasses
 import difflib
 import math
 import numbers
+import re
 from typing import Any, Callable
 
 import numpy as np
 
 MISSING = object()
+_SAFE_NAME = re.compile(r"[A-Za-z0-9_ .-]+")
 
 def field_defaults(cls) -> dict[str, Any]:
     return {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
@@ -131,6 +133,30 @@ class Checker:
             self.add(path, f"must be {n} {desc} numbers, got {fmt(v)}")
             return None
         return tuple(float(x) for x in items)
+
+
+    def bounded(self, path: str, v, lo: float, hi: float, unit: str = ""):
+        """v (a number or a tuple of them; None passes) if every number is in [lo, hi], else None
+        and the problem (the one range check of a task's numbers, after the type checks)."""
+        if v is None:
+            return None
+        xs = v if isinstance(v, tuple) else (v,)
+        if all(lo <= x <= hi for x in xs):
+            return v
+        shown = fmt(list(v)) if isinstance(v, tuple) else fmt(v)
+        self.add(path, f"must be {'all ' if isinstance(v, tuple) else ''}in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}, "
+                       f"got {shown}")
+        return None
+
+    def name(self, path: str, v: str | None, max_len: int, allowed: str) -> str | None:
+        """A name of safe characters (labels, files, run directories), else None and the problem."""
+        if v is None:
+            return None
+        if len(v) > max_len or not _SAFE_NAME.fullmatch(v) or v.startswith("."):
+            shown = fmt(v if len(v) <= max_len else v[:max_len] + "...")
+            self.add(path, f"must be at most {max_len} {allowed}, got {shown}")
+            return None
+        return v
 
 
 def positive(x: float) -> bool:

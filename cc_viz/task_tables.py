@@ -12,10 +12,11 @@ import math
 import numpy as np
 
 from cc_viz.task_checker import (
-    MISSING, Checker, as_list, field_defaults, fmt, is_finite, is_number, nonnegative, positive,
+    MISSING, Checker, as_list, field_defaults, fmt, is_finite, is_number, positive,
 )
 from cc_viz.task_schema import (
-    AXES, MAX_IMPACT_CEILING_N, MAX_MOVE_M, WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Segment,
+    AXES, MAX_AFTER_TRIAL, MAX_BETA, MAX_COORD_M, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_NAME_LEN, MAX_STD_M,
+    MAX_TIMEOUT_S, NAME_CHARS, WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Segment,
 )
 
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
@@ -57,13 +58,16 @@ def _each_table(c: Checker, items: list, section: str, keys, check, bad_name) ->
 
 def _segment(c: Checker, tbl: dict, p: str, d: dict) -> tuple[Segment | None, object]:
     """One [[segment]] table at path p (d: the defaults); (segment or None, its contact name)."""
-    pos = c.vector(tbl, "position_m", p + ".position_m", 3)
+    pos = c.bounded(p + ".position_m", c.vector(tbl, "position_m", p + ".position_m", 3), -MAX_COORD_M, MAX_COORD_M,
+                    "[m]")
     dur = c.number(tbl, "duration_s", p + ".duration_s", MISSING, positive, "> 0 [s]")
     if dur is not None and dur < MIN_SEGMENT_S:
         c.add(p + ".duration_s", f"must be at least {MIN_SEGMENT_S:g} s (ten control steps), got {fmt(dur)}")
         dur = None
+    dur = c.bounded(p + ".duration_s", dur, MIN_SEGMENT_S, MAX_TIMEOUT_S, "[s]")
     axes = _force_axes(c, tbl, p + ".force_axes")
-    force = c.vector(tbl, "force_n", p + ".force_n", 3, d["force_n"])
+    force = c.bounded(p + ".force_n", c.vector(tbl, "force_n", p + ".force_n", 3, d["force_n"]),
+                      -MAX_IMPACT_CEILING_N, MAX_IMPACT_CEILING_N, "[N]")
     if axes is not None and force is not None:
         bad = [a for a, f in zip(AXES, force) if f != 0.0 and a not in axes]
         if bad:
@@ -110,7 +114,7 @@ def check_contacts(c: Checker, top: dict, ctrl: ControllerSettings | None, geoms
 def _contact(c: Checker, tbl: dict, p: str, d: dict, ctrl: ControllerSettings | None,
              geoms: dict[str, bool] | None) -> tuple[ExpectedContact | None, str | None]:
     """One [[contact]] table at path p (d: the defaults); (contact or None, its name)."""
-    name = c.string(tbl, "name", p + ".name")
+    name = c.name(p + ".name", c.string(tbl, "name", p + ".name"), MAX_NAME_LEN, NAME_CHARS)
     surface = _surface(c, tbl, p, geoms)
     guess = c.vector(tbl, "guess_m", p + ".guess_m", 3)
     if guess is not None:
@@ -136,10 +140,12 @@ def _contact(c: Checker, tbl: dict, p: str, d: dict, ctrl: ControllerSettings | 
                                             f"controller.v_max_mps] = [{ctrl.v_min_mps}, {ctrl.v_max_mps}], "
                                             f"got {fmt(vel)}")
         vel = None
-    beta = c.number(tbl, "beta", p + ".beta", MISSING, positive, "> 0 [m/s per N]")
+    beta = c.number(tbl, "beta", p + ".beta", MISSING, lambda x: 0 < x <= MAX_BETA,
+                    f"> 0 and at most {MAX_BETA:g} [m/s per N]")
     r = c.number(tbl, "measurement_std_m", p + ".measurement_std_m", d["measurement_std_m"],
-                 lambda x: x >= MIN_STD_M, f">= {MIN_STD_M:g} [m]")
-    q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], nonnegative, ">= 0 [m]")
+                 lambda x: MIN_STD_M <= x <= MAX_STD_M, f">= {MIN_STD_M:g} and at most {MAX_STD_M:g} [m]")
+    q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], lambda x: 0 <= x <= MAX_STD_M,
+                 f">= 0 and at most {MAX_STD_M:g} [m]")
     if None in (name, surface, guess, cov, force, vel, beta, r, q) or f_max is MISSING:
         return None, name
     return ExpectedContact(name=name, surface=surface, guess_m=guess, cov_m2=cov, target_force_n=force,
@@ -179,6 +185,7 @@ def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | No
         if std is not None and min(std) < MIN_STD_M:  # its square would underflow to a singular covariance
             c.add(p + ".std_m", f"must be at least {MIN_STD_M:g} m on every axis, got {fmt(list(std))}")
             std = None
+        std = c.bounded(p + ".std_m", std, MIN_STD_M, MAX_STD_M, "[m]")
         if std is None:
             return None, None
         cov = tuple(tuple(s * s if i == j else 0.0 for j in range(3)) for i, s in enumerate(std))
@@ -190,6 +197,10 @@ def _covariance(c: Checker, tbl: dict, p: str) -> tuple[tuple | None, tuple | No
         c.add(p + ".cov_m2", f"must be a 3x3 matrix of finite numbers [m^2] (3 rows of 3), got {fmt(raw)}")
         return None, None
     cov = np.array([[float(x) for x in as_list(r)] for r in rows])
+    if not np.abs(cov).max() <= MAX_STD_M**2:
+        c.add(p + ".cov_m2", f"must be a 3x3 matrix with every entry in [-{MAX_STD_M**2:g}, {MAX_STD_M**2:g}] [m^2], "
+                             f"got {fmt(cov.tolist())}")
+        return None, None
     if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-15):
         c.add(p + ".cov_m2", f"must be symmetric, got {fmt(cov.tolist())}")
         return None, None
@@ -217,8 +228,9 @@ def check_moves(c: Checker, top: dict, geoms: dict[str, bool] | None) -> list[Mo
 def _move(c: Checker, tbl: dict, p: str, geoms: dict[str, bool] | None) -> Move | None:
     """One [[move]] table at path p (None: it had a problem)."""
     after = c.integer(tbl, "after_trial", p + ".after_trial")
-    if after is not None and after < 1:
-        c.add(p + ".after_trial", f"must be an integer >= 1 (moves happen between trials), got {after}")
+    if after is not None and not 1 <= after <= MAX_AFTER_TRIAL:
+        c.add(p + ".after_trial", f"must be an integer >= 1 and at most {MAX_AFTER_TRIAL} (moves happen between trials), "
+                                  f"got {after}")
         after = None
     geom = c.string(tbl, "geom", p + ".geom")
     if geom is not None and geoms is not None and geom not in geoms:

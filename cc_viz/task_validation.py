@@ -14,9 +14,11 @@ from typing import Any, Callable
 
 from cc_viz import scene
 from cc_viz.reach import reach_error
-from cc_viz.task_checker import MISSING, Checker, field_defaults, fmt, nonnegative, positive
+from cc_viz.task_checker import MISSING, Checker, field_defaults, fmt
 from cc_viz.task_schema import (
-    DOWN_WXYZ, MAX_TIMEOUT_S, MAX_TRANSITION_S, QUAT_NORM_TOL, REACH_TOL, ControllerSettings, Noise, Task, TaskError,
+    DOWN_WXYZ, MAX_COORD_M, MAX_DAMPING_RATIO, MAX_DEBOUNCE_S, MAX_ENCODER_NOISE_RAD, MAX_FT_NOISE_N,
+    MAX_IMPACT_CEILING_N, MAX_NAME_LEN, MAX_SEED, MAX_SPEED_MPS, MAX_STABLE_CONTACT_S, MAX_STIFFNESS, MAX_TIMEOUT_S,
+    MAX_TRANSITION_S, NAME_CHARS, QUAT_NORM_TOL, REACH_TOL, ControllerSettings, Noise, Task, TaskError,
 )
 from cc_viz.task_tables import check_contacts, check_moves, check_segments
 
@@ -32,15 +34,16 @@ def build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
             c.add("", "the task is empty")
         raise TaskError(label, c.problems)
 
-    name = c.string(top, "name", "name")
+    name = c.name("name", c.string(top, "name", "name"), MAX_NAME_LEN, NAME_CHARS)
     env_name = c.string(top, "environment", "environment")
-    seed = c.integer(top, "seed", "seed", default=0)
-    start = c.vector(top, "start_position_m", "start_position_m", 3)
+    seed = c.bounded("seed", c.integer(top, "seed", "seed", default=0), 0, MAX_SEED)
+    start = c.bounded("start_position_m", c.vector(top, "start_position_m", "start_position_m", 3),
+                      -MAX_COORD_M, MAX_COORD_M, "[m]")
     quat = _orientation(c, top)
 
     noise = _section(c, top, "noise", Noise, {
-        "ft_force_n": (nonnegative, ">= 0 [N]"),
-        "encoder_rad": (nonnegative, ">= 0 [rad]"),
+        "ft_force_n": (lambda x: 0 <= x <= MAX_FT_NOISE_N, f">= 0 and at most {MAX_FT_NOISE_N:g} [N]"),
+        "encoder_rad": (lambda x: 0 <= x <= MAX_ENCODER_NOISE_RAD, f">= 0 and at most {MAX_ENCODER_NOISE_RAD:g} [rad]"),
     })
     ctrl = _controller(c, top)
 
@@ -97,28 +100,35 @@ def _controller(c: Checker, top: dict) -> ControllerSettings | None:
     if tbl is None:
         return None
     p = "controller."
+    stiffness, stiffness_desc = (lambda x: x > 0), "positive finite (N/m x3, Nm/rad x3)"
+    damping, damping_desc = (lambda x: 0 < x <= MAX_DAMPING_RATIO), f"> 0 and at most {MAX_DAMPING_RATIO:g}"
+    speed, speed_desc = (lambda x: 0 < x <= MAX_SPEED_MPS), f"> 0 and at most {MAX_SPEED_MPS:g} [m/s]"
     v = {
-        "stiffness": c.vector(tbl, "stiffness", p + "stiffness", 6, d["stiffness"], positive,
-                              "positive finite (N/m x3, Nm/rad x3)"),
-        "damping_ratio": c.number(tbl, "damping_ratio", p + "damping_ratio", d["damping_ratio"], positive, "> 0"),
+        "stiffness": c.vector(tbl, "stiffness", p + "stiffness", 6, d["stiffness"], stiffness, stiffness_desc),
+        "damping_ratio": c.number(tbl, "damping_ratio", p + "damping_ratio", d["damping_ratio"], damping, damping_desc),
         "transition_stiffness": c.vector(tbl, "transition_stiffness", p + "transition_stiffness", 6,
-                                         d["transition_stiffness"], positive, "positive finite (N/m x3, Nm/rad x3)"),
+                                         d["transition_stiffness"], stiffness, stiffness_desc),
         "transition_damping_ratio": c.number(tbl, "transition_damping_ratio", p + "transition_damping_ratio",
-                                             d["transition_damping_ratio"], positive, "> 0"),
+                                             d["transition_damping_ratio"], damping, damping_desc),
         "transition_time_s": c.number(tbl, "transition_time_s", p + "transition_time_s", d["transition_time_s"],
                                       lambda x: 0 < x <= MAX_TRANSITION_S, f"> 0 and at most {MAX_TRANSITION_S:g} [s]"),
         "confidence": c.number(tbl, "confidence", p + "confidence", d["confidence"], lambda x: 0 < x < 1,
                                "strictly between 0 and 1"),
         "contact_threshold_n": c.number(tbl, "contact_threshold_n", p + "contact_threshold_n",
-                                        d["contact_threshold_n"], positive, "> 0 [N]"),
-        "debounce_s": c.number(tbl, "debounce_s", p + "debounce_s", d["debounce_s"], nonnegative, ">= 0 [s]"),
+                                        d["contact_threshold_n"], lambda x: 0 < x <= MAX_IMPACT_CEILING_N,
+                                        f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]"),
+        "debounce_s": c.number(tbl, "debounce_s", p + "debounce_s", d["debounce_s"],
+                               lambda x: 0 <= x <= MAX_DEBOUNCE_S, f">= 0 and at most {MAX_DEBOUNCE_S:g} [s]"),
         "timeout_s": c.number(tbl, "timeout_s", p + "timeout_s", d["timeout_s"], lambda x: 0 < x <= MAX_TIMEOUT_S,
                               f"> 0 and at most {MAX_TIMEOUT_S:g} [s]"),
-        "v_min_mps": c.number(tbl, "v_min_mps", p + "v_min_mps", d["v_min_mps"], positive, "> 0 [m/s]"),
-        "v_max_mps": c.number(tbl, "v_max_mps", p + "v_max_mps", d["v_max_mps"], positive, "> 0 [m/s]"),
+        "v_min_mps": c.number(tbl, "v_min_mps", p + "v_min_mps", d["v_min_mps"], speed, speed_desc),
+        "v_max_mps": c.number(tbl, "v_max_mps", p + "v_max_mps", d["v_max_mps"], speed, speed_desc),
         "stable_contact_s": c.number(tbl, "stable_contact_s", p + "stable_contact_s", d["stable_contact_s"],
-                                     positive, "> 0 [s]"),
+                                     lambda x: 0 < x <= MAX_STABLE_CONTACT_S,
+                                     f"> 0 and at most {MAX_STABLE_CONTACT_S:g} [s]"),
     }
+    for key in ("stiffness", "transition_stiffness"):
+        v[key] = c.bounded(p + key, v[key], 0, MAX_STIFFNESS, "(N/m x3, Nm/rad x3)")
     if v["v_min_mps"] is not None and v["v_max_mps"] is not None and not v["v_min_mps"] < v["v_max_mps"]:
         c.add(p + "v_max_mps", f"must be greater than controller.v_min_mps ({fmt(v['v_min_mps'])}), "
                                f"got {fmt(v['v_max_mps'])}")

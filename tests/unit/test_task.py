@@ -413,3 +413,49 @@ def _to_toml(data: dict) -> str:
                 out.append(f"[[{k}]]")
                 out += [f"{kk} = {val(vv)}" for kk, vv in item.items()]
     return "\n".join(out) + "\n"
+
+
+# ----------------------------------------------------------------------------- bounds and names
+BOUNDS = {  # every number finite and physically sensible (issue 30: 1e200 overflowed downstream)
+    "huge process noise": (_set("contact.0.process_std_m", 1e200), "contact[0].process_std_m",
+                           "must be a finite number >= 0 and at most 1 [m], got 1e+200"),
+    "huge std": (_set("contact.0.std_m", [1e150] * 3), "contact[0].std_m",
+                 "must be all in [1e-09, 1] [m], got [1e+150, 1e+150, 1e+150]"),
+    "huge cov": (_use_cov([[1e150, 0, 0], [0, 1e150, 0], [0, 0, 1e150]]), "contact[0].cov_m2", "every entry in [-1, 1]"),
+    "huge measurement std": (_set("contact.0.measurement_std_m", 5.0), "contact[0].measurement_std_m", "at most 1 [m]"),
+    "huge beta": (_set("contact.0.beta", 1e9), "contact[0].beta", "at most 1 [m/s per N], got 1000000000.0"),
+    "huge stiffness": (_set("controller.stiffness", [1e300] * 6), "controller.stiffness", "in [0, 100000] (N/m x3"),
+    "huge damping": (_set("controller.damping_ratio", 1e6), "controller.damping_ratio", "at most 10"),
+    "huge speed": (_set("controller.v_max_mps", 1e10), "controller.v_max_mps", "at most 2 [m/s]"),
+    "huge threshold": (_set("controller.contact_threshold_n", 1e9), "controller.contact_threshold_n", "at most 50 [N]"),
+    "huge debounce": (_set("controller.debounce_s", 1e5), "controller.debounce_s", "at most 1 [s]"),
+    "huge stable time": (_set("controller.stable_contact_s", 1e6), "controller.stable_contact_s", "at most 10 [s]"),
+    "huge force noise": (_set("noise.ft_force_n", 1e100), "noise.ft_force_n", "at most 10 [N]"),
+    "huge encoder noise": (_set("noise.encoder_rad", 1.0), "noise.encoder_rad", "at most 0.01 [rad]"),
+    "huge segment force": (_set("segment.3.force_n", [0.0, 0.0, -1e9]), "segment[3].force_n", "in [-50, 50] [N]"),
+    "huge start": (_set("start_position_m", [1e200, 0.0, 0.3]), "start_position_m", "in [-2, 2] [m], got [1e+200"),
+    "huge waypoint": (_set("segment.1.position_m", [0.5, 0.0, 1e300]), "segment[1].position_m", "in [-2, 2] [m]"),
+    "huge duration": (_set("segment.1.duration_s", 1e300), "segment[1].duration_s", "in [0.01, 600] [s]"),
+    "huge seed": (_set("seed", 2**64), "seed", "in [0, 9.22337e+18]"),
+    "absolute name": (_set("name", "/abs/path"), "name", 'at most 64 characters: letters, digits, \' \', \'_\', \'.\' or '
+                                                      '\'-\' (not starting with \'.\'), got "/abs/path"'),
+    "climbing name": (_set("name", "../../../../x"), "name", 'got "../../../../x"'),
+    "hidden name": (_set("name", ".x"), "name", "not starting with '.'"),
+    "long name": (_set("name", "x" * 65), "name", 'got "' + "x" * 64 + '..."'),
+    "markup name": (_set("name", "<b>x</b>"), "name", "at most 64 characters"),
+    "contact path name": (_set("contact.0.name", "a/b/../../x"), "contact[0].name", 'got "a/b/../../x"'),
+}
+
+
+@pytest.mark.parametrize("case", list(BOUNDS), ids=list(BOUNDS))
+def test_every_number_is_bounded_and_names_are_safe(zigzag_dict, case):
+    mutate, field_path, fragment = BOUNDS[case]
+    mutate(zigzag_dict)
+    lines = str(problems_of(zigzag_dict, source="zigzag.toml")).splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"zigzag.toml: {field_path}: must be "), lines
+    assert fragment in lines[0], lines
+
+
+def test_names_of_safe_characters_are_accepted(zigzag_dict):
+    zigzag_dict["name"] = "My task 2.v-1_a"
+    assert task_from_dict(zigzag_dict).name == "My task 2.v-1_a"
