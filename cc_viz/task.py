@@ -44,15 +44,12 @@ Public API: :func:`load_task`, :func:`builtin_tasks`, :func:`task_from_dict`, :c
 
 from __future__ import annotations
 
-from __future__ import annotations
-
 import dataclasses
 import difflib
 import pathlib
-import tomllib
 from typing import Any
 
-from cc_viz import scene
+from cc_viz import scene, toml_limits
 from cc_viz.reach import _arm, reach_error  # noqa: F401 (_arm: tests share the IK model)
 from cc_viz.task_checker import MISSING as _MISSING  # noqa: F401 (tests build mutations with it)
 from cc_viz.task_schema import (  # noqa: F401 (the public names of the task module)
@@ -113,11 +110,13 @@ def load_task(name_or_path: str | pathlib.Path) -> Task:
     if not path.is_file():
         raise TaskError(label, [("", f"task file not found: {path}")])
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise TaskError(label, [("", f"not valid TOML: {e}")]) from None
+        text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise TaskError(label, [("", f"cannot read the file: {e}")]) from None
+    try:
+        data = toml_limits.read(text)  # nesting and number sizes bounded before tomllib parses it
+    except ValueError as e:
+        raise TaskError(label, [("", str(e))]) from None
     return _build(data, label=label, task_file=path.resolve())
 
 

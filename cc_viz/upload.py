@@ -8,19 +8,29 @@ What is refused, each with one line naming the file and the problem (:class:`Upl
 
 - a file name that is not a plain name (``../``, ``/abs``, ``a\\b``, a leading dot) or not
   ``.toml``/``.xml``/``.zip``; a file over :data:`MAX_FILE_BYTES` (a zip over
-  :data:`MAX_ZIP_BYTES`, or a member larger than a file may be: read at most that far);
-- a zip holding folders, other files, or more than one TOML / XML;
+  :data:`MAX_ZIP_BYTES`);
+- a zip of more than :data:`MAX_MEMBERS` members or with a member neither stored nor deflated
+  (bz2 and LZMA inflate without an output bound), both before any member is read; a member
+  inflating past :data:`MAX_FILE_BYTES` or all of them past :data:`MAX_UNZIPPED_BYTES` (read
+  in chunks, whatever the headers say); folders, other files, or more than one TOML / XML;
+- text that is not UTF-8 (UTF-16/UTF-32, with or without a byte order mark: NUL bytes);
+- a TOML nested deeper, or with a longer number, than :mod:`cc_viz.toml_limits` allows
+  (checked on the text before ``tomllib`` parses it);
 - an ``environment`` that is not a plain ``.xml`` name of the upload or of a built-in scene;
 - an MJCF with a DOCTYPE or ENTITY (no entity expansion), an ``<include>``, any file reference
   (``file=``, ``fileright=``..., ``meshdir``/``texturedir``/``assetdir``: an upload holds no other
-  files), an element outside :data:`MJCF_ELEMENTS`, or more than :data:`MAX_GEOMS` geoms;
+  files), more than :data:`MAX_ELEMENTS` elements or nesting deeper than :data:`MAX_DEPTH`
+  (counted while streaming, before any tree or MuJoCo spec is built), an element outside
+  :data:`MJCF_ELEMENTS`, more than :data:`MAX_GEOMS` geoms, or a number (``rgba``, ``size``,
+  ``pos``, ``friction``, ...) that is not finite or outside :data:`WORLD_RANGES`;
 - a task with more segments, contacts or moves than an upload may have, or any problem
   ``--task`` would report (``cc_viz.task``), or an environment that does not compile with the robot.
 
-Files are parsed from memory; only after these checks are they written, into a fresh directory
-under the given root (the app's run directory), where the task is validated exactly as a
-``--task`` file. A refused upload's directory is removed; an accepted one stays (its runs resume
-from there). The environment is given to the validator as its absolute path in that directory,
+Files are parsed from memory, by the caller's thread and under no lock; only after these checks
+are they written, into a fresh directory under the given root (the app's run directory), where
+the task is validated exactly as a ``--task`` file. A refused upload's directory is removed (also
+when the session refuses to add it, :func:`accept_and_add`); an accepted one stays (its runs
+resume from there). The environment is given to the validator as its absolute path in that directory,
 so no name is ever looked up in the working directory.
 """
 
@@ -28,20 +38,45 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import math
 import pathlib
 import re
 import shutil
 import tempfile
-import tomllib
 import xml.etree.ElementTree as ET
 import zipfile
+from typing import Callable
 
-from cc_viz import scene
+from cc_viz import scene, toml_limits
 from cc_viz.task import Task, TaskError, task_from_dict
 
 MAX_FILE_BYTES = 1_000_000
 MAX_ZIP_BYTES = 2_000_000
 MAX_GEOMS = 100
+#: Zip members (the TOML, the XML, a folder and macOS's __MACOSX entries), checked before any is read.
+MAX_MEMBERS = 8
+#: Bytes all members of a zip may inflate to, together.
+MAX_UNZIPPED_BYTES = 2_000_000
+#: The only compressions read: deflate's output is bounded by each read, bz2's and LZMA's not.
+ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflated"}
+_CHUNK = 64 * 1024
+#: Elements and nesting of an uploaded MJCF (adding elements to a spec grows with their square).
+MAX_ELEMENTS = 1000
+MAX_DEPTH = 16
+#: Ranges of an uploaded world's numbers, by attribute; any other number: :data:`OTHER_RANGE`.
+WORLD_RANGES = {
+    "rgba": (0.0, 1.0), "diffuse": (0.0, 1.0), "specular": (0.0, 1.0), "ambient": (0.0, 1.0),
+    "emission": (0.0, 1.0), "reflectance": (0.0, 1.0), "shininess": (0.0, 1.0),
+    "size": (0.0, 10.0), "pos": (-10.0, 10.0), "fromto": (-10.0, 10.0), "friction": (0.0, 10.0),
+    "margin": (0.0, 1.0), "gap": (0.0, 1.0), "density": (0.0, 1e5),
+    "contype": (0, 2**32 - 1), "conaffinity": (0, 2**32 - 1),
+}
+OTHER_RANGE = (-1e4, 1e4)
+#: Attributes holding names or keywords, not numbers.
+_TEXT_ATTRIBUTES = frozenset({"name", "class", "childclass", "material", "texture", "target", "type", "mode",
+                              "mesh", "hfield", "fluidshape", "content_type"})
+_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+_NUMBERISH = re.compile(r"[+-]?(\.?\d|nan|inf)", re.IGNORECASE)
 #: Bounds on a task's tables (each segment end costs an inverse-kinematics solve to validate).
 MAX_ITEMS = {"segment": 100, "contact": 20, "move": 50}
 #: The MJCF elements an uploaded environment may use: a static world of primitive geoms.
@@ -113,9 +148,16 @@ def _unzip(name: str, content: bytes) -> dict[str, bytes]:
     try:
         zf = zipfile.ZipFile(io.BytesIO(content))
         infos = zf.infolist()
-    except (zipfile.BadZipFile, ValueError, OSError) as e:
+    except (zipfile.BadZipFile, ValueError, OSError, NotImplementedError) as e:
         raise UploadError([f"{name}: not a valid zip file ({e})"]) from None
-    files, problems = {}, []
+    if len(infos) > MAX_MEMBERS:  # before reading any: each member costs its inflation
+        raise UploadError([f"{name}: {len(infos):,} members; an uploaded zip holds the task TOML and at most one "
+                           f"environment XML (at most {MAX_MEMBERS} members)"])
+    odd = sorted({i.compress_type for i in infos} - set(ZIP_METHODS))
+    if odd:
+        raise UploadError([f"{name}: compression method(s) {odd} refused; an uploaded zip's members must be stored "
+                           "or deflated (a plain zip)"])
+    files, problems, total = {}, [], 0
     for info in infos:
         if info.is_dir() or info.filename.startswith("__MACOSX/"):  # folders and macOS metadata: nothing to read
             continue
@@ -129,13 +171,15 @@ def _unzip(name: str, content: bytes) -> dict[str, bytes]:
             problems.append(problem)
             continue
         try:
-            with zf.open(info) as f:
-                data = f.read(MAX_FILE_BYTES + 1)  # never trust the header's size: read at most this far
-        except (zipfile.BadZipFile, RuntimeError, NotImplementedError, OSError, EOFError) as e:
+            data = _inflate(zf, info, MAX_FILE_BYTES, MAX_UNZIPPED_BYTES - total)
+        except (zipfile.BadZipFile, RuntimeError, NotImplementedError, OSError, EOFError, ValueError) as e:
             problems.append(f"{member}: cannot be read ({e})")
             continue
-        if len(data) > MAX_FILE_BYTES:
-            problems.append(f"{member}: larger than {_mb(MAX_FILE_BYTES)}")
+        if data is None:
+            problems.append(f"{member}: inflates to more than {_mb(MAX_FILE_BYTES)} (a file's limit), or the zip to "
+                            f"more than {_mb(MAX_UNZIPPED_BYTES)} in all")
+            break  # the budget is spent: nothing more is read
+        total += len(data)
         files[info.filename] = data
     if problems:
         raise UploadError(problems)
@@ -144,11 +188,51 @@ def _unzip(name: str, content: bytes) -> dict[str, bytes]:
     return files
 
 
+def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, budget: int) -> bytes | None:
+    """A member's bytes, read in chunks (never trusting its header's size); None past ``limit``
+    bytes or the zip's remaining ``budget``."""
+    cap, chunks, n = min(limit, budget), [], 0
+    with zf.open(info) as f:
+        while True:
+            chunk = f.read(_CHUNK)  # deflate: at most this much is inflated per read
+            if not chunk:
+                return b"".join(chunks)
+            n += len(chunk)
+            if n > cap:
+                return None
+            chunks.append(chunk)
+
+
+def text_of(name: str, content: bytes) -> str:
+    """An uploaded file's text: UTF-8 only (UTF-16/32 would hide a DOCTYPE from a check on bytes).
+
+    Raises:
+        UploadError: the encoding, named.
+    """
+    if content[:4] in (b"\x00\x00\xfe\xff", b"\xff\xfe\x00\x00") or content[:2] in (b"\xff\xfe", b"\xfe\xff") \
+            or b"\x00" in content:
+        raise UploadError([f"{name}: UTF-16 or UTF-32 text (a byte order mark or NUL bytes) is refused; save the file "
+                           "as UTF-8"])
+    try:
+        return content.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise UploadError([f"{name}: not UTF-8 text ({e})"]) from None
+
+
+def read_toml(name: str, content: bytes) -> dict:
+    """An uploaded TOML's data (bounds scanned before ``tomllib``); UploadError naming the file."""
+    text = text_of(name, content)
+    try:
+        return toml_limits.read(text)
+    except ValueError as e:
+        raise UploadError([f"{name}: {e}"]) from None
+
+
 def environment_of(toml: bytes) -> str | None:
     """The ``environment`` a TOML names, or None when it cannot be read (:func:`accept` says why)."""
     try:
-        env = tomllib.loads(toml.decode("utf-8")).get("environment")
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError):
+        env = read_toml("toml", toml).get("environment")
+    except UploadError:
         return None
     return env if isinstance(env, str) else None
 
@@ -156,13 +240,15 @@ def environment_of(toml: bytes) -> str | None:
 def check_mjcf(name: str, content: bytes) -> list[str]:
     """Problems of an uploaded environment (empty: safe to hand to MuJoCo, which reads no other file)."""
     try:
-        text = content.decode("utf-8")
-    except UnicodeDecodeError as e:
-        return [f"{name}: not UTF-8 text ({e})"]
+        text = text_of(name, content)
+    except UploadError as e:
+        return e.problems
     if re.search(r"<!\s*(DOCTYPE|ENTITY)", text, re.IGNORECASE):
         return [f"{name}: a DOCTYPE or ENTITY declaration is refused (MJCF needs neither)"]
     try:
-        root = ET.fromstring(content)  # expat: no external entities fetched; none declared (checked above)
+        root = _bounded_tree(name, text)  # text, not bytes: expat reads it as UTF-8, whatever it declares
+    except UploadError as e:
+        return e.problems
     except ET.ParseError as e:
         return [f"{name}: not well-formed XML: {e}"]
     if root.tag != "mujoco":
@@ -180,6 +266,8 @@ def check_mjcf(name: str, content: bytes) -> list[str]:
                             "task TOML and this XML; use primitive geoms and rgba colours)")
         elif tag not in MJCF_ELEMENTS:
             others.add(tag)
+        else:
+            problems += _number_problems(name, tag, el.attrib)
         geoms += tag == "geom"
     if others:
         problems.append(f"{name}: element(s) {sorted(others)} are not allowed in an uploaded environment; allowed: "
@@ -189,39 +277,120 @@ def check_mjcf(name: str, content: bytes) -> list[str]:
     return problems
 
 
+def _bounded_tree(name: str, text: str) -> ET.Element:
+    """The XML's root, parsed in chunks that stop at :data:`MAX_ELEMENTS` elements or
+    :data:`MAX_DEPTH` levels (ET.ParseError if not well-formed; UploadError past the bounds)."""
+    parser = ET.XMLPullParser(events=("start", "end"))
+    root, count, depth = None, 0, 0
+
+    def events():
+        nonlocal root, count, depth
+        for event, el in parser.read_events():
+            if event == "end":
+                depth -= 1
+                continue
+            root = el if root is None else root
+            count, depth = count + 1, depth + 1
+            if count > MAX_ELEMENTS:
+                raise UploadError([f"{name}: more than {MAX_ELEMENTS} elements; an uploaded environment may have at "
+                                   f"most {MAX_ELEMENTS}"])
+            if depth > MAX_DEPTH:
+                raise UploadError([f"{name}: elements nested more than {MAX_DEPTH} deep are refused"])
+
+    for k in range(0, len(text), _CHUNK):
+        parser.feed(text[k:k + _CHUNK])
+        events()
+    parser.close()
+    events()
+    if root is None:
+        raise ET.ParseError("no element found")
+    return root
+
+
+def _number_problems(name: str, tag: str, attrib: dict[str, str]) -> list[str]:
+    """Every number of an element finite and in its range (:data:`WORLD_RANGES`): a NaN colour
+    would compile, then break every frame drawn of it."""
+    out = []
+    for key, value in attrib.items():
+        tokens = value.split()
+        if key in _TEXT_ATTRIBUTES or not any(_NUMBERISH.match(t) for t in tokens):
+            continue
+        lo, hi = WORLD_RANGES.get(key, OTHER_RANGE)
+        if not all(_DECIMAL.fullmatch(t) and math.isfinite(float(t)) and lo <= float(t) <= hi for t in tokens):
+            label = f'<{tag} name="{attrib["name"]}">' if "name" in attrib else f"<{tag}>"
+            shown = value if len(value) <= 80 else value[:80] + "..."
+            out.append(f'{name}: {label} {key}="{shown}": must be finite decimal numbers in [{lo:g}, {hi:g}]')
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Unpacked:
+    """One uploaded file, checked and unpacked (:func:`prepare`), ready for :meth:`Pending.hold`."""
+
+    name: str
+    files: dict[str, bytes]
+    environment: str | None  # what a lone TOML names (None: not a TOML, or unreadable)
+
+
+def prepare(name: str, content: bytes) -> Unpacked:
+    """Everything :class:`Pending` needs of a file that costs parsing (its caller holds no lock)."""
+    files = unpack(name, content)
+    env = environment_of(content) if name.lower().endswith(".toml") else None
+    return Unpacked(name, files, env)
+
+
 class Pending:
     """One page's files waiting for their partner (not thread-safe: one per page, under its lock).
 
-    :meth:`add` returns the complete upload (name -> bytes) to :func:`accept`, or None and a line
-    saying what is held and what to upload next.
+    :meth:`hold` (no parsing: cheap under a lock) returns the complete upload (name -> bytes) to
+    :func:`accept`, or None and a line saying what is held and what to upload next.
     """
 
     def __init__(self):
         self.files: dict[str, bytes] = {}
+        self.environment: str | None = None  # what the held TOML names
+
+    def clear(self) -> None:
+        self.files, self.environment = {}, None
 
     def add(self, name: str, content: bytes) -> tuple[dict[str, bytes] | None, str]:
+        """:func:`prepare` and :meth:`hold` in one (a refused file clears what was held)."""
         try:
-            files = unpack(name, content)
+            unpacked = prepare(name, content)
         except UploadError:
-            self.files = {}
+            self.clear()
             raise
-        if name.lower().endswith(".zip"):
-            self.files = {}
-            return files, ""
-        kind = pathlib.PurePath(name).suffix.lower()
+        return self.hold(unpacked)
+
+    def hold(self, u: Unpacked) -> tuple[dict[str, bytes] | None, str]:
+        if u.name.lower().endswith(".zip"):
+            self.clear()
+            return u.files, ""
+        kind = pathlib.PurePath(u.name).suffix.lower()
         held = {n: b for n, b in self.files.items() if pathlib.PurePath(n).suffix.lower() != kind}  # a newer one replaces it
-        held[name] = content
+        held[u.name] = u.files[u.name]
+        env = u.environment if kind == ".toml" else self.environment
         toml = next((n for n in held if n.lower().endswith(".toml")), None)
         if toml is None:
             self.files = held
-            return None, f"{name} is held: now upload the task TOML that names it as its environment"
-        env = environment_of(held[toml])
+            return None, f"{u.name} is held: now upload the task TOML that names it as its environment"
         unusable = env is None or check_name(env) is not None or not env.lower().endswith(".xml")
         if unusable or env in held or env in builtin_scenes():  # complete, or refused by accept(), which says why
-            self.files = {}
+            self.clear()
             return {n: b for n, b in held.items() if n == toml or n == env or unusable}, ""
-        self.files = held
+        self.files, self.environment = held, env
         return None, f"{toml} is held: now upload {env}, the environment it names (or one .zip with both)"
+
+
+def accept_and_add(files: dict[str, bytes], root: pathlib.Path, add: Callable[[Task, pathlib.Path], str]) -> str:
+    """:func:`accept`, then ``add(task, toml_path)`` (the session offering it); if ``add`` refuses
+    (e.g. its cap on uploads), the accepted directory is removed too. Returns what ``add`` returns."""
+    accepted = accept(files, root)
+    try:
+        return add(accepted.task, accepted.toml_path)
+    except BaseException:
+        shutil.rmtree(accepted.directory, ignore_errors=True)
+        raise
 
 
 def accept(files: dict[str, bytes], root: pathlib.Path) -> Accepted:
@@ -249,12 +418,7 @@ def _parse(files: dict[str, bytes]) -> tuple[dict, str, str]:
     if len(tomls) != 1 or len(xmls) > 1:
         raise UploadError([f"an upload is one task TOML and at most one environment XML; got {sorted(files)}"])
     toml_name = tomls[0]
-    try:
-        data = tomllib.loads(files[toml_name].decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise UploadError([f"{toml_name}: not UTF-8 text ({e})"]) from None
-    except tomllib.TOMLDecodeError as e:
-        raise UploadError([f"{toml_name}: not valid TOML: {e}"]) from None
+    data = read_toml(toml_name, files[toml_name])
     problems = [f"{toml_name}: {key}: at most {n} [[{key}]] tables in an upload, got {len(data[key])}"
                 for key, n in MAX_ITEMS.items() if isinstance(data.get(key), list) and len(data[key]) > n]
     env = data.get("environment")

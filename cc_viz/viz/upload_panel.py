@@ -60,15 +60,20 @@ class UploadPanel:
     def receive(self, client, name: str, content: bytes) -> str | None:
         """Handle one uploaded file from ``client``; returns the new task's label when one was added."""
         try:
+            try:
+                unpacked = upload.prepare(name, content)  # parsed outside the lock: other pages' uploads never wait
+            except upload.UploadError:
+                with self._lock:
+                    self._pending.pop(client.client_id, None)
+                raise
             with self._lock:
-                files, waiting = self._pending.setdefault(client.client_id, upload.Pending()).add(name, content)
+                files, waiting = self._pending.setdefault(client.client_id, upload.Pending()).hold(unpacked)
             if files is None:
                 notify(client, "Upload held", waiting)
                 return None
             if self.session.upload_dir is None:
                 raise Refused("this app keeps no run directory (--out), where uploads are checked and kept")
-            accepted = upload.accept(files, self.session.upload_dir)
-            label = self.session.add_task(accepted.task, accepted.toml_path)
+            label = upload.accept_and_add(files, self.session.upload_dir, self.session.add_task)
         except upload.UploadError as e:
             self._refused(client, name, e.problems)
             return None

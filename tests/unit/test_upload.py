@@ -1,6 +1,7 @@
 """Uploaded tasks (cc_viz.upload): a good upload is validated like --task; each kind of stranger's
 file is refused with a line naming the file and the problem, and a refusal leaves nothing behind."""
 
+import io
 import pathlib
 import zipfile
 
@@ -159,10 +160,11 @@ def test_a_doctype_or_entity_is_refused_before_parsing(tmp_path):
 @pytest.mark.parametrize("xml, says", [
     ("<mujoco><worldbody>", "not well-formed XML"),
     ("<robot name='x'/>", "the root element must be <mujoco>, got <robot>"),
-    ("\xff\xfe".encode("latin-1").decode("latin-1"), "not UTF-8 text"),
+    ("\xff\xfe", "UTF-16 or UTF-32 text"),             # a UTF-16 byte order mark
+    ("<mujoco>caf\xe9</mujoco>", "not UTF-8 text"),     # latin-1
 ])
 def test_bad_xml_is_refused(tmp_path, xml, says):
-    content = xml.encode("latin-1") if "\xff" in xml else xml.encode()
+    content = xml.encode("latin-1") if any(c in xml for c in "\xff\xe9") else xml.encode()
     problems = _refused({"generated_3.toml": GEN_TOML, XML_NAME: content}, tmp_path)
     assert len(problems) == 1 and problems[0].startswith(XML_NAME) and says in problems[0], problems
 
@@ -268,3 +270,175 @@ def test_the_limits_are_the_documented_ones():
     assert (upload.MAX_FILE_BYTES, upload.MAX_ZIP_BYTES) == (1_000_000, 2_000_000)
     assert upload.builtin_scenes() == sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
     assert "table.xml" in upload.builtin_scenes()
+
+
+# ----------------------------------------------------------------------------- issue 30: what an attacker tried
+def _never(what):
+    def fail(*a, **k):
+        raise AssertionError(f"{what} was called")
+    return fail
+
+
+def _one_member_zip(name: str, data: bytes, compression: int) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        info = zipfile.ZipInfo(name)
+        info.compress_type = compression
+        zf.writestr(info, data)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("method, number", [(zipfile.ZIP_BZIP2, 12), (zipfile.ZIP_LZMA, 14)])
+def test_a_bz2_or_lzma_zip_is_refused_before_any_member_is_inflated(monkeypatch, method, number):
+    bomb = _one_member_zip("t.toml", b"\0" * 3_000_000, method)
+    assert len(bomb) < 10_000                              # small on the wire, 3 MB (or 1 GB) inflated
+    monkeypatch.setattr(zipfile.ZipFile, "open", _never("ZipFile.open"))
+    with pytest.raises(UploadError) as info:
+        upload.unpack("bomb.zip", bomb)
+    assert info.value.problems == [f"bomb.zip: compression method(s) [{number}] refused; an uploaded zip's members "
+                                   "must be stored or deflated (a plain zip)"]
+
+
+def test_a_zip_of_many_members_is_refused_before_any_is_read(monkeypatch):
+    many = _zip({f"m{i}.xml": b"<mujoco/>" for i in range(1840)})
+    monkeypatch.setattr(zipfile.ZipFile, "open", _never("ZipFile.open"))
+    with pytest.raises(UploadError) as info:
+        upload.unpack("many.zip", many)
+    assert info.value.problems == ["many.zip: 1,840 members; an uploaded zip holds the task TOML and at most one "
+                                   f"environment XML (at most {upload.MAX_MEMBERS} members)"]
+
+
+def test_the_members_of_a_zip_are_bounded_in_all_and_reading_stops_there(monkeypatch):
+    reads = []
+    real = zipfile.ZipExtFile.read
+    monkeypatch.setattr(zipfile.ZipExtFile, "read", lambda self, n=-1: reads.append(n) or real(self, n))
+    three = _zip({"a.toml": b"#" * 900_000, "b.xml": b"#" * 900_000, "c.xml": b"#" * 900_000})
+    with pytest.raises(UploadError) as info:
+        upload.unpack("three.zip", three)
+    assert info.value.problems == ["three.zip: 'c.xml': inflates to more than 1 MB (a file's limit), or the zip to "
+                                   "more than 2 MB in all"]
+    assert reads and all(0 < n <= 65536 for n in reads)    # in chunks, never "all of it"
+    assert sum(reads) <= upload.MAX_UNZIPPED_BYTES + 4 * 65536  # the budget, and a chunk or so a member more
+
+
+def test_many_flat_frames_are_refused_before_any_tree_or_spec_is_built(tmp_path, monkeypatch):
+    import mujoco
+
+    monkeypatch.setattr(mujoco.MjSpec, "from_string", _never("MjSpec.from_string"))
+    monkeypatch.setattr(mujoco.MjSpec, "from_file", _never("MjSpec.from_file"))
+    frames = GEN.mjcf.replace("<worldbody>", "<worldbody>" + "<frame/>" * 120_000, 1).encode()
+    assert len(frames) < upload.MAX_FILE_BYTES
+    assert _refused({"generated_3.toml": GEN_TOML, XML_NAME: frames}, tmp_path) == [
+        f"{XML_NAME}: more than 1000 elements; an uploaded environment may have at most 1000"]
+    deep = _xml_with("<default>" * 20 + "</default>" * 20)
+    assert _refused({"generated_3.toml": GEN_TOML, XML_NAME: deep}, tmp_path) == [
+        f"{XML_NAME}: elements nested more than 16 deep are refused"]
+
+
+DEEP_TOML = {
+    "header 100,000 deep": ("[" + ".".join(["a"] * 100_000) + "]\n", "nested more than 16 deep"),
+    "inline arrays 300,000 deep": ("x = " + "[" * 300_000, "nested more than 16 deep"),
+    "inline tables 50,000 deep": ("x = " + "{a = " * 50_000, "nested more than 16 deep"),
+    "a 500,000-digit integer": ("x = " + "1" * 500_000, "a value of 500,000 characters; a number may have at most 100"),
+}
+
+
+@pytest.mark.parametrize("case", list(DEEP_TOML))
+def test_deep_or_huge_toml_is_refused_before_tomllib_sees_it(tmp_path, monkeypatch, case):
+    import tomllib
+
+    text, says = DEEP_TOML[case]
+    monkeypatch.setattr(tomllib, "loads", _never("tomllib.loads"))
+    problems = _refused({"mine.toml": (ZIGZAG + "\n" + text).encode()}, tmp_path)
+    assert len(problems) == 1 and problems[0].startswith("mine.toml: line ") and says in problems[0], problems
+    assert upload.environment_of((ZIGZAG + "\n" + text).encode()) is None  # nor when a page holds it
+
+
+@pytest.mark.parametrize("case", ["inline arrays 300,000 deep", "a 500,000-digit integer"])
+def test_what_tomllib_raises_beyond_the_scan_is_a_refusal_naming_the_file(tmp_path, monkeypatch, case):
+    from cc_viz import toml_limits
+
+    monkeypatch.setattr(toml_limits, "scan", lambda text: None)  # as if the scan missed it
+    problems = _refused({"mine.toml": (ZIGZAG + "\n" + DEEP_TOML[case][0]).encode()}, tmp_path)
+    assert len(problems) == 1 and problems[0].startswith("mine.toml: not valid TOML: "), problems
+
+
+@pytest.mark.parametrize("encoding", ["utf-16-le", "utf-16-be", "utf-16", "utf-32-le", "utf-32"])
+def test_a_doctype_in_utf16_or_utf32_is_refused_before_any_parse(tmp_path, encoding):
+    lol = '<!DOCTYPE m [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;">]><mujoco><worldbody>&b;</worldbody></mujoco>'
+    problems = _refused({"generated_3.toml": GEN_TOML, XML_NAME: lol.encode(encoding)}, tmp_path)
+    assert problems == [f"{XML_NAME}: UTF-16 or UTF-32 text (a byte order mark or NUL bytes) is refused; save the "
+                        "file as UTF-8"]
+    assert _refused({"mine.toml": ZIGZAG.encode(encoding)}, tmp_path) == [
+        "mine.toml: UTF-16 or UTF-32 text (a byte order mark or NUL bytes) is refused; save the file as UTF-8"]
+
+
+def test_a_utf8_byte_order_mark_is_read_as_utf8(tmp_path):
+    assert upload.accept({"mine.toml": b"\xef\xbb\xbf" + ZIGZAG.encode()}, tmp_path).task.name == "zigzag"
+
+
+@pytest.mark.parametrize("attr, value, range_", [
+    ("rgba", "nan 0.5 0.5 1", "[0, 1]"), ("rgba", "0.5 0.5 0.5 2", "[0, 1]"), ("pos", "1e999 0 0", "[-10, 10]"),
+    ("size", "0x1p5 0.1 0.1", "[0, 10]"), ("friction", "-1 0.005 0.0001", "[0, 10]"), ("size", "1e30 1 1", "[0, 10]"),
+    ("solref", "inf 1", "[-10000, 10000]"), ("quat", "1 0 0 NaN", "[-10000, 10000]"),
+])
+def test_every_number_of_the_world_is_finite_and_in_range(tmp_path, monkeypatch, attr, value, range_):
+    monkeypatch.chdir(tmp_path)
+    xml = _xml_with(f'<worldbody><geom name="evil" type="box" size="0.1 0.1 0.1" {attr}="{value}"/></worldbody>')
+    if attr == "size":
+        xml = _xml_with(f'<worldbody><geom name="evil" type="box" size="{value}"/></worldbody>')
+    problems = _refused({"generated_3.toml": GEN_TOML, XML_NAME: xml}, tmp_path / "uploads")
+    assert problems == [f'{XML_NAME}: <geom name="evil"> {attr}="{value}": must be finite decimal numbers in {range_}']
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo never saw it (and logs elsewhere if it had)
+
+
+@pytest.mark.parametrize("edit, says", [
+    (("process_std_m = 0.002", "process_std_m = 1e200"), "contact[0].process_std_m: must be a finite number >= 0 "
+                                                         "and at most 1 [m], got 1e+200"),
+    (('name = "zigzag"', 'name = "/abs/path"'), 'name: must be at most 64 characters'),
+    (('name = "zigzag"', 'name = "../../../../x"'), 'got "../../../../x"'),
+    (('name = "table"', 'name = "a/b/../../x"'), 'contact[0].name: must be at most 64 characters'),
+])
+def test_huge_numbers_and_path_names_in_an_uploaded_task_are_refused(tmp_path, edit, says):
+    assert edit[0] in ZIGZAG
+    problems = _refused({"mine.toml": ZIGZAG.replace(*edit, 1).encode()}, tmp_path)
+    assert len(problems) == 1 and problems[0].startswith("mine.toml: ") and says in problems[0], problems
+
+
+def test_an_upload_the_session_refuses_to_add_leaves_no_directory(tmp_path):
+    from cc_viz.session_commands import Refused
+
+    def full(task, path):
+        assert path.is_file()  # accepted and written...
+        raise Refused("this session already offers 50 uploaded tasks")
+    for _ in range(3):
+        with pytest.raises(Refused):
+            upload.accept_and_add({"mine.toml": ZIGZAG.encode()}, tmp_path, full)
+    assert list(tmp_path.iterdir()) == []  # ...and removed again: refusals never fill the disk
+    label = upload.accept_and_add({"mine.toml": ZIGZAG.encode()}, tmp_path, lambda task, path: f"upload: {task.name}")
+    assert label == "upload: zigzag" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_the_upload_lock_is_never_held_while_a_file_is_parsed(tmp_path, monkeypatch):
+    import threading
+
+    from cc_viz import toml_limits
+    from cc_viz.viz.upload_panel import UploadPanel
+
+    panel = object.__new__(UploadPanel)  # no GUI: only the receiving half
+    session = type("Session", (), {"upload_dir": tmp_path, "add_task": lambda self, task, path: "upload: x"})()
+    panel.session, panel._pending, panel._lock = session, {}, threading.Lock()
+    parsed = []
+    real_read, real_tree = toml_limits.read, upload._bounded_tree
+    monkeypatch.setattr(toml_limits, "read", lambda text: parsed.append(panel._lock.locked()) or real_read(text))
+    monkeypatch.setattr(upload, "_bounded_tree", lambda *a: parsed.append(panel._lock.locked()) or real_tree(*a))
+    notes = []
+    client = type("Client", (), {"client_id": 1, "add_notification": lambda self, t, b, **k: notes.append((t, b))})()
+    panel.receive(client, "generated_3.toml", GEN_TOML)                 # held: its environment is still to come
+    assert notes[-1][0] == "Upload held" and parsed == [False]
+    panel.receive(client, "deep.toml", b"x = " + b"[" * 300_000)      # refused, the held one replaced
+    assert notes[-1] == ("Upload refused: deep.toml", "deep.toml: line 1: tables, dotted keys and arrays nested more "
+                                                      "than 16 deep")
+    assert panel.receive(client, XML_NAME, GEN_XML) is None and notes[-1][0] == "Upload held"
+    assert panel.receive(client, "generated_3.toml", GEN_TOML) == "upload: x"   # complete: accepted and added
+    assert len(parsed) >= 5 and not any(parsed)                        # every parse ran with the lock free
