@@ -191,8 +191,21 @@ class Experiment:
             log.exception("trial %d of %s failed", len(self.trials) + 1, self.task.name)
             trial.status = f"error: {type(exc).__name__}: {exc}"
             record = trial.record()
-        self.learn(record)
+        self.learn_or_fail(record)
         return record
+
+    def learn_or_fail(self, record: TrialRecord) -> None:
+        """:meth:`learn`; an exception in the learning does not escape: the learning is put back
+        as it was before this trial, and the trial is kept in the history with status
+        ``error: learning: ...`` (teaching nothing). What the history itself cannot take raises."""
+        before = self.learned.to_dict()
+        try:
+            self.learn(record)
+        except Exception as exc:  # noqa: BLE001 - reported in the record and the log
+            log.exception("learning from trial %d of %s failed", len(self.trials) + 1, self.task.name)
+            self.learned = Learned.from_dict(before, self.task)
+            record.status = f"error: learning: {type(exc).__name__}: {exc}"
+            self.learn(record)
 
     def learn(self, record: TrialRecord) -> None:
         """Update beliefs and approach velocities from a finished trial (framework only).
@@ -297,6 +310,8 @@ class Experiment:
             raise ValueError(f"{source}: malformed ({exc})") from exc
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from exc
+        except Exception as exc:  # any other shape (deep nesting, numbers too large): refused all the same
+            raise ValueError(f"{source}: malformed ({type(exc).__name__}: {str(exc)[:200]})") from exc
         return ex
 
     # ------------------------------------------------------------------ reports

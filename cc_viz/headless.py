@@ -27,6 +27,7 @@ from cc_viz.task import TaskError, load_task
 BAR_WIDTH = 30
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+EXIT_FAILED = 1  # a trial could not be run or saved (the trials before it are kept)
 
 
 def main(args: Args) -> int:
@@ -51,6 +52,8 @@ def main(args: Args) -> int:
             out = args.out or pathlib.Path("runs") / dir_name(f"{task.name}-{args.controller}")  # never a path of the file's
     except (TaskError, SceneError, ValueError) as exc:
         return _fail(str(exc))
+    except Exception as exc:  # noqa: BLE001 - building the experiment: no input ends in a traceback
+        return _fail(f"{args.task or args.resume}: cannot be run ({type(exc).__name__}: {exc})")
     return run_trials(ex, requested, out, record=args.record)
 
 
@@ -98,6 +101,15 @@ def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool)
         print(f"\ncc-viz: interrupted; {len(ex.trials)} of {requested} trials saved in {out} "
               f"(continue with --resume {out})", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - planning or saving failed: keep what was learned, say so
+        ex.discard_trial()
+        try:
+            write_run(ex, out, requested)
+            kept = f"{len(ex.trials)} of {requested} trials saved in {out} (continue with --resume {out})"
+        except Exception as exc2:  # noqa: BLE001
+            kept = f"and saving failed too ({type(exc2).__name__}: {exc2})"
+        print(f"\ncc-viz: error: trial {len(ex.trials) + 1}: {type(exc).__name__}: {exc}; {kept}", file=sys.stderr)
+        return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)
     write_run(ex, out, requested)  # nothing ran (already complete): still mark it so

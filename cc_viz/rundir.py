@@ -100,11 +100,17 @@ def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "
         raise ValueError(f"--resume {run_dir}: no {STATE_FILE} in it (not a cc-viz run directory)")
     try:
         state = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot be read as JSON ({exc}); the file is corrupted") from exc
+    except RecursionError:
+        raise ValueError(f"{path}: cannot be read as JSON (nested too deeply); the file is corrupted") from None
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError, an int of 5000 digits
+        raise ValueError(f"{path}: cannot be read as JSON ({str(exc)[:200]}); the file is corrupted") from None
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a cc-viz state (expected a JSON object)")
-    ex = Experiment.from_state(state, str(path))
+    _check_bookkeeping(state, path)
+    try:
+        ex = Experiment.from_state(state, str(path))
+    except ValueError as exc:  # a task's problems are a line each: --resume says it in one
+        raise ValueError("; ".join(str(exc).splitlines())) from None
     if task is not None:
         wanted = load_task(task)
         if wanted.name != ex.task.name:
@@ -115,3 +121,14 @@ def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "
     if seed is not None and seed != ex.task.seed:
         raise ValueError(f"--resume {run_dir}: the run used seed {ex.task.seed}, not {seed}")
     return ex, state
+
+
+def _check_bookkeeping(state: dict, path: pathlib.Path) -> None:
+    """The run's and the app's own keys of state.json, which their readers use as they are."""
+    for key, field in (("run", "trials_requested"), ("app", "learn_from")):
+        value = state.get(key, {})
+        if not isinstance(value, dict):
+            raise ValueError(f"{path}: {key}: must be a JSON object, got {type(value).__name__}")
+        n = value.get(field, 0)
+        if not isinstance(n, int) or isinstance(n, bool) or not 0 <= n <= 10**9:
+            raise ValueError(f"{path}: {key}.{field}: must be an integer >= 0, got {repr(n)[:50]}")

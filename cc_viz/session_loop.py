@@ -258,7 +258,7 @@ class SimLoop:
         with self._state_lock:
             self._trial = None
             self._run_done += 1
-            self.experiment.learn(record)  # an aborted trial teaches what it can (Experiment.learn)
+            self.experiment.learn_or_fail(record)  # an aborted trial teaches what it can; failed learning: "error"
             if record.status.startswith(("aborted", "error")):
                 self._run_total = self._run_done        # stop the run: the person decides
                 self.experiment.reset_robot()
