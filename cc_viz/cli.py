@@ -52,7 +52,8 @@ class Args:
     out: Optional[pathlib.Path] = None
     """Output directory of a headless run (default: runs/<task>-<controller>; with --resume, the
     resumed directory). App: saves every task's trials in <out>/<task>/ (default runs/app), never
-    over an existing state.json (<task>-2, ... instead)."""
+    over an existing state.json or a directory another run is writing (<task>-2, ... instead); a
+    headless run on a directory another run is writing is refused."""
     resume: Optional[pathlib.Path] = None
     """Continue the run saved in this directory (its state.json) after its last completed trial
     (headless and app; the app keeps saving there)."""
