@@ -107,7 +107,12 @@ class Session(TaskChoices, SimLoop):
         self.experiment = resumed if resumed is not None else self._make_experiment(self._load(task))
         if resumed is not None:  # continued where it was saved, by this process alone
             self._save_dir = pathlib.Path(resume)
-            self._save_lock = refuse_bad(rundir.lock_dir, self._save_dir)
+            try:
+                self._save_lock = rundir.lock_dir(self._save_dir)
+            except rundir.Busy as e:
+                raise Refused(str(e)) from None
+            except OSError:  # not writable: each save will fail and say so, as for any --out
+                self._save_lock = None
         else:
             self._save_dir, self._save_lock = self._claim_dir(task)
         self._task_gen = 0

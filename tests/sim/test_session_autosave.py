@@ -94,3 +94,22 @@ def test_a_bad_resume_directory_is_refused(tmp_path):
     (tmp_path / "state.json").write_text('{"version": 1, "task"')
     with pytest.raises(Refused, match="cannot be read as JSON"):
         Session(resume=tmp_path)
+
+
+def test_two_apps_on_one_out_never_lose_a_trial_and_a_held_directory_is_not_resumed(tmp_path):
+    a = Session("approach", speed=math.inf, out=tmp_path).start()
+    b = Session("approach", speed=math.inf, out=tmp_path).start()   # started before a saved anything
+    try:
+        assert (a.snapshot().save_dir, b.snapshot().save_dir) == (tmp_path / "approach", tmp_path / "approach-2")
+        a.run(3)
+        b.run(2)
+        assert a.wait_idle(WAIT_S) and b.wait_idle(WAIT_S)
+        assert [len(_trials(tmp_path / d)) for d in ("approach", "approach-2")] == [3, 2]  # each its own, all kept
+        with pytest.raises(Refused, match="another cc-viz run"):
+            Session(None, out=tmp_path, resume=tmp_path / "approach")   # a is still writing there
+    finally:
+        a.stop()
+        b.stop()
+    r = Session(None, out=tmp_path, resume=tmp_path / "approach")     # a has stopped: free again
+    assert len(r.experiment.trials) == 3
+    r.stop()
