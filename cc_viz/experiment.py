@@ -198,12 +198,13 @@ class Experiment:
         """:meth:`learn`; an exception in the learning does not escape: the learning is put back
         as it was before this trial, and the trial is kept in the history with status
         ``error: learning: ...`` (teaching nothing). What the history itself cannot take raises."""
-        before = self.learned.to_dict()
+        before, forward_before = self.learned.to_dict(), self._forward_model_before
         try:
             self.learn(record)
         except Exception as exc:  # noqa: BLE001 - reported in the record and the log
             log.exception("learning from trial %d of %s failed", len(self.trials) + 1, self.task.name)
             self.learned = Learned.from_dict(before, self.task)
+            self._forward_model_before = forward_before  # so the error's learn() undoes the trial's online learning
             record.status = f"error: learning: {type(exc).__name__}: {exc}"
             self.learn(record)
 

@@ -29,7 +29,15 @@ def test_learning_that_raises_is_the_trials_error_status_and_learning_so_far_is_
             raise ValueError("math domain error")
         ex.trials.append(record.status)
 
-    ex = types.SimpleNamespace(task=task, learned=experiment.Learned.initial(task), trials=[], learn=learn)
+    ex = types.SimpleNamespace(task=task, learned=experiment.Learned.initial(task), trials=[], learn=learn,
+                               _forward_model_before={"before": "the trial"})
+
+    def learn_and_forget(record):  # what learn() does first: an "ok" trial's forward model is kept
+        ex._forward_model_before = None if record.status == "ok" else ex._forward_model_before
+        forward.append(ex._forward_model_before)
+        learn(record)
+    forward = []
+    ex.learn = learn_and_forget
     before = ex.learned.to_dict()
     record = _record()
     experiment.Experiment.learn_or_fail(ex, record)
@@ -37,6 +45,7 @@ def test_learning_that_raises_is_the_trials_error_status_and_learning_so_far_is_
     assert calls == ["ok", record.status] and ex.trials == [record.status]   # kept in the history
     assert ex.learned.to_dict() == before                                    # the half-done learning undone
     assert not experiment.learns_from(record)
+    assert forward == [None, {"before": "the trial"}]  # the error's learn() can undo the trial's online learning
 
 
 class _Ex:
