@@ -138,9 +138,18 @@ def write_recording(ex: Experiment, rec, index: int, planned, out: pathlib.Path)
 def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
     """One of the paper's experiments; prints its report and writes report.txt/summary.json."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        lock = lock_dir(out)  # as a run of trials: one writer per directory
+    except Busy as exc:
+        return _fail(str(exc))
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    try:
+        return _experiment_locked(name, out, seed)
+    finally:
+        lock.release()
+
+
+def _experiment_locked(name: str, out: pathlib.Path, seed: int | None) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
     report = paper.EXPERIMENTS[name](out, seed=seed, progress=lambda i, n, rec: _progress(

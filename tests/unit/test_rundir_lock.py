@@ -75,3 +75,14 @@ def test_a_headless_run_on_a_directory_another_run_writes_is_refused_with_one_li
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cc-viz: error: ") and "another cc-viz run" in err[0]
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [rundir.LOCK_FILE]
+
+
+def test_an_experiment_on_a_directory_another_run_writes_is_refused(tmp_path, capsys):
+    from cc_viz import headless
+
+    held = rundir.lock_dir(tmp_path / "h1")
+    try:
+        assert headless.run_experiment("h1", tmp_path / "h1", None) == headless.EXIT_BAD_INPUT
+    finally:
+        held.release()
+    assert "another cc-viz run" in capsys.readouterr().err
