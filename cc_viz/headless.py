@@ -17,11 +17,11 @@ import signal
 import sys
 import time
 
-from cc_viz import paper, replay
+from cc_viz import mjlog, paper, replay
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
-from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa: F401 - also this module's API
+from cc_viz.rundir import STATE_FILE, Busy, dir_name, load_run, lock_dir, write_atomic, write_run  # noqa: F401 - also this module's API
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
 from cc_viz.trial import warm_up
@@ -29,6 +29,7 @@ from cc_viz.trial import warm_up
 BAR_WIDTH = 30
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+EXIT_FAILED = 1  # a trial could not be run or saved (the trials before it are kept)
 
 
 def main(args: Args) -> int:
@@ -50,9 +51,11 @@ def main(args: Args) -> int:
             task = paper.with_seed(load_task(args.task or DEFAULT_TASK), args.seed)
             ex = Experiment(task, args.controller)
             requested = args.trials or DEFAULT_TRIALS
-            out = args.out or pathlib.Path("runs") / f"{task.name}-{args.controller}"
+            out = args.out or pathlib.Path("runs") / dir_name(f"{task.name}-{args.controller}")  # never a path of the file's
     except (TaskError, SceneError, ValueError) as exc:
         return _fail(str(exc))
+    except Exception as exc:  # noqa: BLE001 - building the experiment: no input ends in a traceback
+        return _fail(f"{args.task or args.resume}: cannot be run ({type(exc).__name__}: {exc})")
     return run_trials(ex, requested, out, record=args.record)
 
 
@@ -79,9 +82,19 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
     with ``record`` each trial's replay files, :func:`write_recording`)."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        lock = lock_dir(out)  # one writer per run directory: a second run on it is refused
+    except Busy as exc:
+        return _fail(str(exc))
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    try:
+        return _run_locked(ex, requested, out, record)
+    finally:
+        lock.release()
+
+
+def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool) -> int:
+    mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
           f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
@@ -101,6 +114,15 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
         print(f"\ncc-viz: interrupted; {len(ex.trials)} of {requested} trials saved in {out} "
               f"(continue with --resume {out})", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - planning or saving failed: keep what was learned, say so
+        ex.discard_trial()
+        try:
+            write_run(ex, out, requested)
+            kept = f"{len(ex.trials)} of {requested} trials saved in {out} (continue with --resume {out})"
+        except Exception as exc2:  # noqa: BLE001
+            kept = f"and saving failed too ({type(exc2).__name__}: {exc2})"
+        print(f"\ncc-viz: error: trial {len(ex.trials) + 1}: {type(exc).__name__}: {exc}; {kept}", file=sys.stderr)
+        return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)
     write_run(ex, out, requested)  # nothing ran (already complete): still mark it so
@@ -129,9 +151,19 @@ def write_recording(ex: Experiment, rec, index: int, planned, out: pathlib.Path)
 def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
     """One of the paper's experiments; prints its report and writes report.txt/summary.json."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        lock = lock_dir(out)  # as a run of trials: one writer per directory
+    except Busy as exc:
+        return _fail(str(exc))
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    try:
+        return _experiment_locked(name, out, seed)
+    finally:
+        lock.release()
+
+
+def _experiment_locked(name: str, out: pathlib.Path, seed: int | None) -> int:
+    mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
     report = paper.EXPERIMENTS[name](out, seed=seed, progress=lambda i, n, rec: _progress(
         i, n, f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s"))

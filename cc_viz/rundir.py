@@ -6,14 +6,61 @@ Shared by headless runs and the app: both save after every trial and both ``--re
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import pathlib
+import re
 
+from cc_viz.atomic import write_atomic  # noqa: F401 - the run directory's writes (and this module's API)
 from cc_viz.experiment import Experiment
 from cc_viz.task import load_task
 
 STATE_FILE = "state.json"
+#: Held (flock, exclusive) by the one process writing a run directory, for as long as it writes.
+LOCK_FILE = ".cc-viz.lock"
+MAX_DIR_NAME = 64
+
+
+class Busy(ValueError):
+    """Another process (an app or a headless run) holds the run directory's lock."""
+
+
+class DirLock:
+    """The exclusive lock on one run directory; released by :meth:`release` (or when collected)."""
+
+    def __init__(self, directory: pathlib.Path, file):
+        self.directory, self._file = directory, file
+
+    def release(self) -> None:
+        if not self._file.closed:
+            self._file.close()  # closing the descriptor drops the flock
+
+
+def lock_dir(directory: pathlib.Path) -> DirLock:
+    """Create ``directory`` if needed and take its lock (never blocks).
+
+    Raises:
+        Busy: one line naming the directory: another run is writing there.
+    """
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fd = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    f = os.fdopen(fd, "r+b")
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise Busy(f"{directory}: another cc-viz run (an app or a headless run) is writing there; give another "
+                   "--out, or stop that run first") from None
+    return DirLock(directory, f)
+
+
+def dir_name(label: str) -> str:
+    """A run directory's name for a task label: one path component of safe characters, never
+    '.', '..' or hidden, whatever the label (a task name from a file)."""
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", label).lstrip(".")[:MAX_DIR_NAME]
+    return name or "task"
 
 
 def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bool = False,
@@ -32,17 +79,6 @@ def write_run(ex: Experiment, out: pathlib.Path, requested: int, interrupted: bo
     summary["run"] = run
     write_atomic(out / "summary.json", json.dumps(summary, indent=1))
     write_atomic(out / "trials.csv", ex.trials_csv())
-
-
-def write_atomic(path: pathlib.Path, content: str | bytes) -> None:
-    """Write text or bytes via a temporary file and rename, so a reader (or a crash) never leaves
-    half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb" if isinstance(content, bytes) else "w") as f:
-        f.write(content)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "framework",
@@ -64,11 +100,17 @@ def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "
         raise ValueError(f"--resume {run_dir}: no {STATE_FILE} in it (not a cc-viz run directory)")
     try:
         state = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot be read as JSON ({exc}); the file is corrupted") from exc
+    except RecursionError:
+        raise ValueError(f"{path}: cannot be read as JSON (nested too deeply); the file is corrupted") from None
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError, an int of 5000 digits
+        raise ValueError(f"{path}: cannot be read as JSON ({str(exc)[:200]}); the file is corrupted") from None
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a cc-viz state (expected a JSON object)")
-    ex = Experiment.from_state(state, str(path))
+    _check_bookkeeping(state, path)
+    try:
+        ex = Experiment.from_state(state, str(path))
+    except ValueError as exc:  # a task's problems are a line each: --resume says it in one
+        raise ValueError("; ".join(str(exc).splitlines())) from None
     if task is not None:
         wanted = load_task(task)
         if wanted.name != ex.task.name:
@@ -79,3 +121,14 @@ def load_run(run_dir: pathlib.Path, task: str | None = None, controller: str = "
     if seed is not None and seed != ex.task.seed:
         raise ValueError(f"--resume {run_dir}: the run used seed {ex.task.seed}, not {seed}")
     return ex, state
+
+
+def _check_bookkeeping(state: dict, path: pathlib.Path) -> None:
+    """The run's and the app's own keys of state.json, which their readers use as they are."""
+    for key, field in (("run", "trials_requested"), ("app", "learn_from")):
+        value = state.get(key, {})
+        if not isinstance(value, dict):
+            raise ValueError(f"{path}: {key}: must be a JSON object, got {type(value).__name__}")
+        n = value.get(field, 0)
+        if not isinstance(n, int) or isinstance(n, bool) or not 0 <= n <= 10**9:
+            raise ValueError(f"{path}: {key}.{field}: must be an integer >= 0, got {repr(n)[:50]}")

@@ -41,7 +41,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz import checks, prediction
+from cc_viz import checks, mjlog, prediction, rundir
 from cc_viz.pacing import Pacer
 from cc_viz.session_commands import (
     STEP_STEPS, Applied, Command, EditTask, MoveGeom, Pause, Refused, ResetLearning, ResetRobot, Run, SelectTask,
@@ -97,6 +97,8 @@ class Session(TaskChoices, SimLoop):
         self.seed = seed
         self.publish_period_s = publish_period_s
         self.out = pathlib.Path(out) if out is not None else None
+        if self.out is not None:
+            mjlog.route(self.out)  # MuJoCo's warnings (a trial gone unstable) go with the runs, not into the cwd
         self._fixed_tasks: dict[str, Task] = {}  # labels loaded as validated tasks: the resumed one, uploads
         resumed, task = self._resolve(task, controller, choices, resume)
         self._init_threading()
@@ -104,7 +106,16 @@ class Session(TaskChoices, SimLoop):
         # State owned by the simulation thread (read by others only through snapshots).
         self._label = task
         self.experiment = resumed if resumed is not None else self._make_experiment(self._load(task))
-        self._save_dir = pathlib.Path(resume) if resumed is not None else self._free_dir(task)
+        if resumed is not None:  # continued where it was saved, by this process alone
+            self._save_dir = pathlib.Path(resume)
+            try:
+                self._save_lock = rundir.lock_dir(self._save_dir)
+            except rundir.Busy as e:
+                raise Refused(str(e)) from None
+            except OSError:  # not writable: each save will fail and say so, as for any --out
+                self._save_lock = None
+        else:
+            self._save_dir, self._save_lock = self._claim_dir(task)
         self._task_gen = 0
         self._params_gen = 0
         self._rows: list[Row] = [row_of(t) for t in self.experiment.trials]
@@ -169,6 +180,7 @@ class Session(TaskChoices, SimLoop):
                 self.experiment.discard_trial()  # its online learning is not saved
                 self._trial = None
                 self._save(interrupted=True)
+        self._release_dir()  # another app may write there now
 
     # ------------------------------------------------------------------ reading
     def snapshot(self) -> Snapshot:
