@@ -2,7 +2,8 @@
 
 After every trial a run rewrites, each atomically (temporary file, then rename), ``state.json``
 (everything learned: beliefs, approach velocities, force-velocity data, forward model, trial
-metrics), ``summary.json`` and ``trials.csv``; at the end the figures (PNG). ``--resume DIR``
+metrics), ``summary.json`` and ``trials.csv``, and writes the trial's 1 kHz series as
+``trial_001.npz``, ... (:mod:`cc_viz.series`); at the end the figures (PNG). ``--resume DIR``
 continues from DIR/state.json exactly as if the run had not stopped (a trial's sensor noise
 depends only on the seed and the trial's index). Ctrl-C or SIGTERM keeps the last completed
 trial's state and marks the run as partial. Bad input (task file, arguments, resume directory) is
@@ -16,7 +17,7 @@ import pathlib
 import signal
 import sys
 
-from cc_viz import paper, replay
+from cc_viz import paper, replay, series
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
@@ -79,6 +80,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
             planned = replay.beliefs_of(ex) if record else None  # what the trial plans with, before it learns
             rec = ex.run_trial()
             write_run(ex, out, requested)
+            series.save_latest(ex, out)
             if record:
                 write_recording(ex, rec, i + 1, planned, out)
             _progress(i + 1 - start, requested - start, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
@@ -131,23 +133,27 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
 
 
 def trial_table(summary: dict) -> str:
-    """One row per trial: status, times, tracking error, jerk, and per contact force/velocity/error."""
+    """One row per trial: status, times, tracking error, jerk, and per contact force/velocity/error.
+
+    Each column is a trials.csv column (named by its stem; lengths in cm here, in m there)."""
     trials = summary["trials"]
     names = [c["name"] for c in trials[0]["contacts"]] if trials else []
-    head = f"{'trial':>5} {'time s':>7} {'trans s':>7} {'track cm':>8} {'jerk':>6}"
+    head = f"{'trial':>5} {'completion s':>12} {'transition s':>12} {'timeline_error cm':>17} {'peak_jerk m/s^3':>15}"
     for n in names:
-        head += f" | {n[:10]:>10}: {'F N':>5} {'v m/s':>6} {'err cm':>6}"
+        head += f" | {n[:10]:>10}: {'impact N':>8} {'approach m/s':>12} {'prediction_error cm':>19}"
     rows = [head, "-" * len(head)]
     for t in trials:
-        row = (f"{t['index']:>5} {t['completion_time_s']:>7.2f} {t['transition_time_s']:>7.2f} "
-               f"{t['timeline_error_m'] * 100:>8.2f} {t['peak_jerk_mps3']:>6.0f}")
+        row = (f"{t['index']:>5} {t['completion_time_s']:>12.2f} {t['transition_time_s']:>12.2f} "
+               f"{t['timeline_error_m'] * 100:>17.2f} {t['peak_jerk_mps3']:>15.0f}")
         for c in t["contacts"]:
             f = "-" if c["impact_force_n"] is None else f"{c['impact_force_n']:.1f}"
             e = "-" if c["prediction_error_m"] is None else f"{c['prediction_error_m'] * 100:.2f}"
-            row += f" | {'detected' if c['detected'] else 'missed':>10}: {f:>5} {c['approach_velocity_mps']:>6.3f} {e:>6}"
+            row += f" | {'detected' if c['detected'] else 'missed':>10}: {f:>8} {c['approach_velocity_mps']:>12.3f} {e:>19}"
         if t["status"] != "ok":
             row += f"  [{t['status']}]"
         rows.append(row)
+    rows.append("trials.csv: completion_time_s, transition_time_s, timeline_error_m, peak_jerk_mps3; per contact "
+                "impact_force_n, approach_velocity_mps, prediction_error_m")
     return "\n".join(rows)
 
 

@@ -180,7 +180,8 @@ class TrialEntry:
 
 CSV_COLUMNS = ["trial", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
                "peak_acceleration_mps2", "peak_jerk_mps3", "contact", "detected", "prediction_error_m",
-               "belief_std_max_m", "impact_force_n", "target_force_n", "approach_velocity_mps"]
+               "belief_std_max_m", "impact_force_n", "target_force_n", "approach_velocity_mps",
+               "timeline_error_m"]  # added last: the printed table's error (vs P's original timeline)
 
 
 def trials_csv(trials) -> str:
@@ -193,7 +194,8 @@ def trials_csv(trials) -> str:
             w.writerow([t.index, t.status, f"{t.completion_time_s:.3f}", f"{t.transition_time_s:.3f}",
                         f"{t.tracking_error_m:.5f}", f"{t.peak_acceleration_mps2:.3f}", f"{t.peak_jerk_mps3:.2f}",
                         c.name, c.detected, _fmt(c.prediction_error_m, ".4f"), f"{max(c.belief_std_m):.4f}",
-                        _fmt(c.impact_force_n, ".2f"), c.target_force_n, f"{c.approach_velocity_mps:.4f}"])
+                        _fmt(c.impact_force_n, ".2f"), c.target_force_n, f"{c.approach_velocity_mps:.4f}",
+                        f"{t.timeline_error_m:.5f}"])
     return out.getvalue()
 
 

@@ -15,7 +15,7 @@ import queue
 import time
 from typing import Any, Callable
 
-from cc_viz import autosave
+from cc_viz import autosave, series
 from cc_viz.experiment import learns_from
 from cc_viz.pacing import MAX_BATCH
 from cc_viz.session_commands import (
@@ -58,6 +58,7 @@ class SimLoop:
         requested = len(ex.trials) + max(self._run_total - self._run_done, 0)
         try:
             autosave.save(ex, self._save_dir, requested, interrupted)
+            series.save_latest(ex, self._save_dir)  # the latest trial's 1 kHz series (trial_NNN.npz)
         except Exception as e:  # noqa: BLE001 - disk full, permissions, ...: keep serving
             log.exception("saving to %s failed", self._save_dir)
             self._notify("error", "Could not save", f"{self._save_dir}: {type(e).__name__}: {e}. The trial is "

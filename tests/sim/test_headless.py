@@ -8,6 +8,8 @@ import pytest
 
 import app
 from cc_viz import paper
+from cc_viz.records import Recorder
+from cc_viz.series import load_trial
 from cc_viz.task import load_task
 
 SUMMARY_TRIAL_KEYS = {"index", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
@@ -46,6 +48,20 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
     assert not list(out.glob("*.tmp"))
+    # Each trial's 1 kHz series: every recorded column, its units, and the trial's metrics from them.
+    assert sorted(p.name for p in out.glob("trial_*.npz")) == ["trial_001.npz", "trial_002.npz"]
+    for t, row in zip(s["trials"], rows):
+        ts = load_trial(out / f"trial_{t['index']:03d}.npz")
+        assert (ts.task, ts.seed, ts.controller, ts.trial, ts.status) == ("approach", 3, "framework", t["index"], "ok")
+        assert ts.dt_s == 0.001 and set(ts.columns) == set(Recorder.FIELDS)
+        assert ts.units["force"] == "N" and ts.units["q"] == "rad" and ts["q"].shape == (len(ts), 7)
+        np.testing.assert_allclose(np.diff(ts["t"]), ts.dt_s, atol=1e-9)
+        # the printed error is the CSV's timeline_error_m, the mean |P(t) - p| over the steps saved
+        err = np.linalg.norm(ts["p_nominal"] - ts["p"], axis=1).mean()
+        assert float(row["timeline_error_m"]) == pytest.approx(t["timeline_error_m"], abs=1e-5)
+        assert err == pytest.approx(t["timeline_error_m"], rel=0.02)
+        assert np.linalg.norm(ts["force"], axis=1).max() == pytest.approx(t["peak_force_n"], rel=0.05)
+    assert "timeline_error cm" in printed.out and "trials.csv: completion_time_s" in printed.out
 
 
 def test_a_malformed_task_file_exits_nonzero_and_writes_nothing(tmp_path, capsys):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import app
+from cc_viz.series import load_trial
 from cc_viz.session import Refused, Session
 
 WAIT_S = 120.0
@@ -19,6 +20,14 @@ def _run(session, n):
 
 def _trials(path):
     return json.loads((path / "summary.json").read_text())["trials"]
+
+
+def _same_series(a, b):
+    """Two trial_NNN.npz files hold the same columns to the bit."""
+    sa, sb = load_trial(a), load_trial(b)
+    assert (sa.task, sa.trial, sa.seed) == (sb.task, sb.trial, sb.seed) and sa.columns.keys() == sb.columns.keys()
+    for k in sa.columns:
+        np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +47,8 @@ def test_every_trial_is_saved_in_its_tasks_directory_and_resume_continues_exactl
         assert len(state["trials"]) == 2 and state["run"]["complete"] and state["app"] == {"learn_from": 0}
         assert _trials(d) == _trials(headless3)[:2]          # the app's trials are the headless ones
         assert (d / "trials.csv").read_text().count("\n") == 3
+        for name in ("trial_001.npz", "trial_002.npz"):            # the app saves each trial's series too
+            _same_series(d / name, headless3 / name)
         assert not list(d.glob("*.tmp"))
         s.select_task("zigzag")
         assert s.wait_idle(WAIT_S)
@@ -58,6 +69,7 @@ def test_every_trial_is_saved_in_its_tasks_directory_and_resume_continues_exactl
     finally:
         r.stop()
     assert _trials(d) == _trials(headless3)  # trial 3 after resuming == trial 3 of one run, to the bit
+    _same_series(d / "trial_003.npz", headless3 / "trial_003.npz")
 
 
 def test_stopping_mid_run_keeps_the_last_finished_trial_and_marks_the_run_interrupted(tmp_path):

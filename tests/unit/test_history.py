@@ -73,6 +73,6 @@ def test_a_malformed_entry_raises_naming_the_missing_key():
 def test_csv_rows_per_trial_and_contact():
     rows = trials_csv([TrialEntry.from_dict(SUMMARY, "framework")]).splitlines()
     assert rows[0].startswith("trial,status,completion_time_s")
-    assert rows[1] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,table,True,0.0030,0.0300,11.50,10,0.0500"
-    assert rows[3] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,obstacle,False,,0.0300,,10,0.0500"
+    assert rows[1] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,table,True,0.0030,0.0300,11.50,10,0.0500,nan"
+    assert rows[3] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,obstacle,False,,0.0300,,10,0.0500,nan"
     assert len(rows) == 5
