@@ -1,4 +1,9 @@
-"""The Franka Panda from example-robot-data: one 7-DoF URDF -> Pinocchio model + MuJoCo arm spec.
+"""The Franka Panda: one 7-DoF URDF -> Pinocchio model + MuJoCo arm spec.
+
+The description (URDF, meshes) ships in the package, ``cc_viz/model_data/panda`` (copied from
+example-robot-data's panda_description, Apache-2.0: see its NOTICE), so the 400 MB
+example-robot-data need not be installed. Its ``package://example-robot-data/...`` mesh URIs
+resolve to that folder.
 
 Both engines load the same URDF string (fingers removed), so their kinematics and dynamics agree by
 construction. The MuJoCo side adds what a URDF cannot say: torque motors, a massless tool carrying
@@ -11,7 +16,6 @@ tip's centre). Quaternions here are wxyz (MuJoCo order).
 from __future__ import annotations
 
 import functools
-import importlib.metadata
 import pathlib
 import re
 import xml.etree.ElementTree as ET
@@ -45,7 +49,8 @@ TIP_SOLREF_FRICTION = (0.1, 1.0)
 TIP_SOLIMP = (0.3, 0.99, 0.01, 0.5, 1.0)
 TIP_FRICTION = (0.3, 0.005, 0.0001)
 _TCP_OFFSET_M = 0.1034  # panda_hand -> panda_hand_tcp along the hand's z axis
-_PACKAGE_PREFIX = "package://example-robot-data/robots/panda_description/"
+_PACKAGE_PREFIX = "package://example-robot-data/robots/panda_description/"  # the URDF's mesh URIs
+PANDA_DIR = pathlib.Path(__file__).resolve().parent / "model_data" / "panda"  # package data: what they name
 
 
 @dataclass(frozen=True)
@@ -54,7 +59,7 @@ class PandaDescription:
 
     Attributes:
         urdf: URDF XML of the arm and hand, finger links and joints removed.
-        package_dir: the installed ``panda_description`` folder.
+        package_dir: the ``panda_description`` folder (:data:`PANDA_DIR`).
         collision_assets: ``package://`` mesh URI -> STL bytes, for MuJoCo's asset dict.
     """
 
@@ -75,22 +80,10 @@ class PandaDescription:
         return {u: (self.package_dir / u.removeprefix(_PACKAGE_PREFIX)).read_bytes() for u in uris}
 
 
-def _find_package_dir() -> pathlib.Path:
-    """Locate panda_description inside the installed example-robot-data distribution."""
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError as e:
-        raise RuntimeError("example-robot-data is not installed: pip install 'example-robot-data>=6'") from e
-    for f in dist.files or ():
-        if str(f).endswith("robots/panda_description/urdf/panda.urdf"):
-            return pathlib.Path(dist.locate_file(f)).parents[1]
-    raise RuntimeError("example-robot-data is installed but has no panda_description/urdf/panda.urdf")
-
-
 @functools.cache
 def panda_description() -> PandaDescription:
-    """Read the installed Panda URDF and drop the two fingers (7-DoF arm + hand)."""
-    package_dir = _find_package_dir()
+    """Read the packaged Panda URDF and drop the two fingers (7-DoF arm + hand)."""
+    package_dir = PANDA_DIR
     root = ET.parse(package_dir / "urdf" / "panda.urdf").getroot()
     for el in list(root):
         if "finger" in el.get("name", ""):

@@ -34,8 +34,13 @@ def test_wheel_installs_and_runs_headless(tmp_path):
           "--wheel-dir", str(dist), str(src)], cwd=tmp_path)
     (wheel,) = dist.glob("cc_viz-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    for f in ("cc_viz/scenes/three_contacts.toml", "cc_viz/scenes/table_wall_obstacle.xml", "cc_viz/__main__.py"):
+    for f in ("cc_viz/scenes/three_contacts.toml", "cc_viz/scenes/table_wall_obstacle.xml", "cc_viz/__main__.py",
+              "cc_viz/model_data/panda/urdf/panda.urdf", "cc_viz/model_data/panda/LICENSE",
+              "cc_viz/model_data/panda/meshes/collision/link4.stl", "cc_viz/model_data/panda/meshes/visual/hand.dae"):
         assert f in names
+    # the Panda's whole description ships (no example-robot-data needed), and only it: ~11 MB
+    assert sum(1 for n in names if n.startswith("cc_viz/model_data/panda/meshes/")) == 19
+    assert 8e6 < sum(i.file_size for i in zipfile.ZipFile(wheel).infolist()) < 13e6
 
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], cwd=tmp_path)

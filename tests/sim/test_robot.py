@@ -130,3 +130,37 @@ def test_ft_sensor_equals_contact_forces_while_pressing(table_scene):
     print("F/T:", f_sensor, "contacts:", total)
     assert abs(f_sensor[2] - 10.0) < 1.0  # the push is held by the table
     np.testing.assert_allclose(f_sensor, total, atol=1e-6)
+
+
+def test_the_panda_is_read_from_the_package_and_every_mesh_it_names_is_there():
+    desc = robot.panda_description()
+    assert desc.package_dir == robot.PANDA_DIR and desc.package_dir.is_relative_to(robot.pathlib.Path(robot.__file__).parent)
+    uris = set(__import__("re").findall(r'package://[^"]+\.(?:stl|dae)', desc.urdf))
+    assert len(uris) == 18  # 9 links (base, 7 arm links, hand): a collision STL and a visual .dae each
+    for u in uris:
+        assert (desc.package_dir / u.removeprefix(robot._PACKAGE_PREFIX)).is_file(), u
+    for link in robot.LINK_NAMES:  # what the app draws
+        assert desc.mesh_path(link, "visual").is_file() and desc.mesh_path(link, "collision").is_file()
+    assert "Apache License" in (desc.package_dir / "LICENSE").read_text()
+
+
+def test_no_file_of_an_installed_example_robot_data_is_opened(tmp_path):
+    # An audit hook in a fresh process sees every file opened while both engines load the Panda
+    # and the app's meshes are read: none may come from outside the package.
+    import subprocess
+    import sys
+
+    code = """
+import sys
+opened = []
+sys.addaudithook(lambda event, args: opened.append(str(args[0])) if event == "open" else None)
+from cc_viz import robot
+robot.pinocchio_model(); robot.arm_spec().compile()
+for link in robot.LINK_NAMES:
+    robot.panda_description().mesh_path(link, "visual").read_bytes()
+bad = [p for p in opened if "example-robot-data/" in p]  # its files (a scan of every dist-info aside)
+assert not bad, bad
+assert any("model_data/panda/meshes/visual" in p for p in opened)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -51,7 +51,7 @@ def test_2x2_sweep_in_local_workers_is_the_in_process_result(tmp_path, in_proces
 
 
 def test_2x2_sweep_through_local_ray_is_the_in_process_result(tmp_path, in_process):
-    import ray  # in the test extra: a missing Ray fails here, never skips
+    import ray  # the test command installs the ray extra: a missing Ray fails here, never skips
 
     # The runner starts the local instance itself (its workers' environment: one BLAS thread,
     # this checkout first on the path), as `--ray local` does, and shuts it down again.
