@@ -52,6 +52,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # this 
 import numpy as np  # noqa: E402
 
 from cc_viz.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
+from cc_viz.progress import Progress  # noqa: E402
 from cc_viz.runner import Run, run_many  # noqa: E402
 
 CONTROLLERS = ("framework", "reactive", "cautious")
@@ -239,10 +240,10 @@ def main(argv: list[str] | None = None) -> int:
 
     def progress(i, n, s):
         r = s["runner"]
-        print(f"[{i}/{n}] {r['label']} {r['wall_s']:.0f} s{' ERROR ' + r['error'] if 'error' in r else ''}",
-              file=sys.stderr, flush=True)
+        bar.done(f"{r['label']} {r['wall_s']:.0f} s{' ERROR ' + r['error'] if 'error' in r else ''}")
 
-    summaries = run_many(runs, jobs=a.jobs, progress=progress)
+    with Progress(len(runs), "runs") as bar:
+        summaries = run_many(runs, jobs=a.jobs, progress=progress)
     wall = time.perf_counter() - t0
     per = collections.defaultdict(list)
     for run, s in zip(runs, summaries):

@@ -18,6 +18,7 @@ import signal
 import sys
 
 from cc_viz import paper, replay, series
+from cc_viz.progress import Progress
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
 from cc_viz.figures import run_figures
@@ -25,7 +26,6 @@ from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa:
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
 
-BAR_WIDTH = 30
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 
@@ -75,6 +75,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
           f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
     previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    bar = Progress(requested, "trials", initial=start)
     try:
         for i in range(start, requested):
             planned = replay.beliefs_of(ex) if record else None  # what the trial plans with, before it learns
@@ -83,8 +84,9 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
             series.save_latest(ex, out)
             if record:
                 write_recording(ex, rec, i + 1, planned, out)
-            _progress(i + 1 - start, requested - start, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
+            bar.done(f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
     except KeyboardInterrupt:
+        bar.close()
         ex.discard_trial()  # the state saved is the last completed trial's, not half of the next
         write_run(ex, out, requested, interrupted=True)
         print(f"\ncc-viz: interrupted; {len(ex.trials)} of {requested} trials saved in {out} "
@@ -92,6 +94,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
         return EXIT_INTERRUPTED
     finally:
         signal.signal(signal.SIGTERM, previous)
+    bar.close()
     write_run(ex, out, requested)  # nothing ran (already complete): still mark it so
     summary = ex.summary()
     print(trial_table(summary))
@@ -122,8 +125,18 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
-    report = paper.EXPERIMENTS[name](out, seed=seed, progress=lambda i, n, rec: _progress(
-        i, n, f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s"))
+    bars: list[Progress] = []  # made at the first trial, when the experiment has said how many
+
+    def progress(i: int, n: int, rec) -> None:
+        if not bars:
+            bars.append(Progress(n, f"experiment {name}", initial=i - 1))
+        bars[0].done(f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s")
+
+    try:
+        report = paper.EXPERIMENTS[name](out, seed=seed, progress=progress)
+    finally:
+        for b in bars:
+            b.close()
     print(report.text)
     write_atomic(out / "report.txt", report.text)
     write_atomic(out / "summary.json", json.dumps(report.data, indent=1))
@@ -155,15 +168,6 @@ def trial_table(summary: dict) -> str:
     rows.append("trials.csv: completion_time_s, transition_time_s, timeline_error_m, peak_jerk_mps3; per contact "
                 "impact_force_n, approach_velocity_mps, prediction_error_m")
     return "\n".join(rows)
-
-
-def _progress(i: int, n: int, text: str) -> None:
-    filled = round(BAR_WIDTH * i / n) if n else BAR_WIDTH
-    line = f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {i}/{n} {text}"
-    if sys.stderr.isatty():
-        print("\r" + line.ljust(100), end="" if i < n else "\n", file=sys.stderr, flush=True)
-    else:
-        print(line, file=sys.stderr, flush=True)
 
 
 def _fail(message: str) -> int:

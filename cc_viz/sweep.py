@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cc_viz.progress import Progress
 from cc_viz.rundir import write_atomic
 from cc_viz.task import ControllerSettings, Noise, Task, TaskError, task_from_dict
 
@@ -190,14 +191,15 @@ def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_addres
         if files is None:  # the run failed: keep its error where the run would be
             (out / name).mkdir(exist_ok=True)
             write_atomic(out / name / "error.txt", info.get("traceback", info.get("error", "?")))
-            log(f"  [{done}/{total}] {name}: FAILED {info.get('error')}", file=sys.stderr)
+            bar.done(f"{name}: FAILED {info.get('error')}")
             return
         summary["sweep"] = identities[name]
         write_run_files(out / name, files, json.dumps(summary, indent=1))
-        log(f"  [{done}/{total}] {name}: {info['wall_s']:.1f} s", file=sys.stderr)
+        bar.done(f"{name}: {info['wall_s']:.1f} s")
 
     if todo:
-        run_many([r for _, r in todo], jobs=jobs, progress=save, ray_address=ray_address)
+        with Progress(len(todo), "runs") as bar:  # shown at once: the workers take a while to start
+            run_many([r for _, r in todo], jobs=jobs, progress=save, ray_address=ray_address)
     result = aggregate(plan, out)
     write_atomic(out / "sweep.json", json.dumps(result, indent=1))
     write_atomic(out / "sweep.csv", sweep_csv(result))

@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 
+from cc_viz.progress import Progress
 from cc_viz.rundir import write_atomic
 from cc_viz.sweep import SweepError, ci95, write_run_files
 
@@ -120,16 +121,17 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
     def save(done, total, result):
         info = result["runner"]
         if "error" in info:
-            log(f"  [{done}/{total}] seed {info['run']['seed']}: FAILED {info['error']}", file=sys.stderr)
+            bar.done(f"seed {info['run']['seed']}: FAILED {info['error']}")
             return
         files = info.pop("files")
         files["run.json"] = json.dumps(identity[result["seed"]]).encode()
         write_run_files(out / f"seed={result['seed']}", files, files["summary.json"].decode())
         per_seed[result["seed"]] = result["data"]
-        log(f"  [{done}/{total}] seed {result['seed']}: {info['wall_s']:.1f} s", file=sys.stderr)
+        bar.done(f"seed {result['seed']}: {info['wall_s']:.1f} s")
 
     if todo:
-        run_many(todo, jobs=jobs, progress=save, ray_address=ray_address)
+        with Progress(len(todo), f"experiment {name}, seeds") as bar:
+            run_many(todo, jobs=jobs, progress=save, ray_address=ray_address)
     rows = [experiment_rows(name, per_seed[s]) for s in seeds if s in per_seed]
     text, stats = experiment_table(name, rows)
     write_atomic(out / "table.txt", text)

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     assert app.main(["--headless", "--task", "approach", "--trials", "2", "--seed", "3", "--out", str(out)]) == 0
     printed = capsys.readouterr()
-    assert "[##############################] 2/2" in printed.err  # the progress bar finished
+    assert re.search(r"^\[2/2\] trial 2: ok, [0-9.]+ s \(elapsed \d\d:\d\d, eta 00:00\)$", printed.err, re.M)  # off a tty
     assert printed.out.count("detected") == 2                    # one table row per trial
     s = json.loads((out / "summary.json").read_text())
     assert (s["task"], s["controller"], s["seed"]) == ("approach", "framework", 3)
