@@ -81,6 +81,9 @@ class Args:
     """App: port (0 picks a free one)."""
     low_poly: bool = False
     """App: draw the Panda with its low-poly collision meshes."""
+    format: str = "png"
+    """Headless, experiments and sweeps: the figures' formats, comma-separated from png, pdf, svg
+    (e.g. png,pdf: each figure in both)."""
     record: bool = False
     """Headless: also write every trial as a replay into the run directory, <task>-trial-NNN.viser and
     <task>-trial-NNN.html (a standalone page that plays the trial with its charts; no server needed)."""
@@ -98,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.record and (not args.headless or args.experiment or args.seeds is not None or args.sweep):
         print("cc-viz: error: --record writes the replays of a --headless run of trials (not of --experiment or a "
               "sweep; in the app, use the Record and replay folder)", file=sys.stderr)
+        return 2
+    if args.format != "png" and not (args.headless or args.experiment or args.seeds is not None or args.sweep):
+        print("cc-viz: error: --format applies to the figures of --headless, --experiment and sweeps", file=sys.stderr)
         return 2
     if args.write_generated is not None or args.generated is not None:
         args = generated(args)

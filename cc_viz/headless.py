@@ -21,7 +21,7 @@ from cc_viz import paper, replay, series
 from cc_viz.progress import Progress
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
-from cc_viz.figures import run_figures
+from cc_viz.figures import parse_formats, run_figures
 from cc_viz.rundir import STATE_FILE, load_run, write_atomic, write_run  # noqa: F401 - also this module's API
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
@@ -36,11 +36,15 @@ def main(args: Args) -> int:
         return _fail("--trials must be at least 1, got %d" % args.trials)
     if args.seed is not None and args.seed < 0:
         return _fail("--seed must be >= 0, got %d" % args.seed)
+    try:
+        formats = parse_formats(args.format)
+    except ValueError as exc:
+        return _fail(str(exc))
     if args.experiment:
         if args.resume:
             return _fail("--resume continues a run of trials; it does not apply to --experiment")
         out = args.out or pathlib.Path("runs") / args.experiment
-        return run_experiment(args.experiment, out, args.seed)
+        return run_experiment(args.experiment, out, args.seed, formats)
     try:
         if args.resume:
             ex, requested = resume(args)
@@ -52,7 +56,7 @@ def main(args: Args) -> int:
             out = args.out or pathlib.Path("runs") / f"{task.name}-{args.controller}"
     except (TaskError, SceneError, ValueError) as exc:
         return _fail(str(exc))
-    return run_trials(ex, requested, out, record=args.record)
+    return run_trials(ex, requested, out, record=args.record, formats=formats)
 
 
 def resume(args: Args) -> tuple[Experiment, int]:
@@ -64,9 +68,10 @@ def resume(args: Args) -> tuple[Experiment, int]:
     return ex, requested
 
 
-def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False) -> int:
+def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False,
+               formats: tuple[str, ...] = ("png",)) -> int:
     """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
-    with ``record`` each trial's replay files, :func:`write_recording`)."""
+    with ``record`` each trial's replay files, :func:`write_recording`); figures in ``formats``."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -98,7 +103,7 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     write_run(ex, out, requested)  # nothing ran (already complete): still mark it so
     summary = ex.summary()
     print(trial_table(summary))
-    for path in run_figures(summary, ex.records, out):
+    for path in run_figures(summary, ex.records, out, formats):
         print(f"wrote {path}")
     print(f"wrote {out / 'summary.json'}, {out / 'trials.csv'} and {out / STATE_FILE}")
     return 0
@@ -118,7 +123,7 @@ def write_recording(ex: Experiment, rec, index: int, planned, out: pathlib.Path)
         return []
 
 
-def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
+def run_experiment(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...] = ("png",)) -> int:
     """One of the paper's experiments; prints its report and writes report.txt/summary.json."""
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -133,7 +138,7 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
         bars[0].done(f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s")
 
     try:
-        report = paper.EXPERIMENTS[name](out, seed=seed, progress=progress)
+        report = paper.EXPERIMENTS[name](out, seed=seed, progress=progress, formats=formats)
     finally:
         for b in bars:
             b.close()
@@ -148,25 +153,26 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
 def trial_table(summary: dict) -> str:
     """One row per trial: status, times, tracking error, jerk, and per contact force/velocity/error.
 
-    Each column is a trials.csv column (named by its stem; lengths in cm here, in m there)."""
+    Each column is a trials.csv column, which the last line names (lengths in cm here, m there)."""
     trials = summary["trials"]
     names = [c["name"] for c in trials[0]["contacts"]] if trials else []
-    head = f"{'trial':>5} {'completion s':>12} {'transition s':>12} {'timeline_error cm':>17} {'peak_jerk m/s^3':>15}"
+    head = f"{'trial':>5} {'time s':>7} {'trans s':>7} {'timeline_error cm':>17} {'jerk':>6}"
     for n in names:
-        head += f" | {n[:10]:>10}: {'impact N':>8} {'approach m/s':>12} {'prediction_error cm':>19}"
+        head += f" | {n[:10]:>10}: {'F N':>5} {'v m/s':>6} {'err cm':>6}"
     rows = [head, "-" * len(head)]
     for t in trials:
-        row = (f"{t['index']:>5} {t['completion_time_s']:>12.2f} {t['transition_time_s']:>12.2f} "
-               f"{t['timeline_error_m'] * 100:>17.2f} {t['peak_jerk_mps3']:>15.0f}")
+        row = (f"{t['index']:>5} {t['completion_time_s']:>7.2f} {t['transition_time_s']:>7.2f} "
+               f"{t['timeline_error_m'] * 100:>17.2f} {t['peak_jerk_mps3']:>6.0f}")
         for c in t["contacts"]:
             f = "-" if c["impact_force_n"] is None else f"{c['impact_force_n']:.1f}"
             e = "-" if c["prediction_error_m"] is None else f"{c['prediction_error_m'] * 100:.2f}"
-            row += f" | {'detected' if c['detected'] else 'missed':>10}: {f:>8} {c['approach_velocity_mps']:>12.3f} {e:>19}"
+            row += f" | {'detected' if c['detected'] else 'missed':>10}: {f:>5} {c['approach_velocity_mps']:>6.3f} {e:>6}"
         if t["status"] != "ok":
             row += f"  [{t['status']}]"
         rows.append(row)
-    rows.append("trials.csv: completion_time_s, transition_time_s, timeline_error_m, peak_jerk_mps3; per contact "
-                "impact_force_n, approach_velocity_mps, prediction_error_m")
+    rows.append("trials.csv: time = completion_time_s, trans = transition_time_s, timeline_error_m, jerk = "
+                "peak_jerk_mps3 [m/s^3]; per contact F = impact_force_n, v = approach_velocity_mps, "
+                "err = prediction_error_m")
     return "\n".join(rows)
 
 

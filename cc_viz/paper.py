@@ -43,6 +43,8 @@ class Report:
     lines: list[str] = field(default_factory=list)
     data: dict = field(default_factory=dict)
     figures: list[pathlib.Path] = field(default_factory=list)
+    formats: tuple[str, ...] = ("png",)  # what its figures are written as (figures.FORMATS)
+    stamp: str = ""                      # on each figure: task, seed, controller
 
     def add(self, line: str = "") -> None:
         self.lines.append(line)
@@ -52,7 +54,7 @@ class Report:
         return "\n".join(self.lines) + "\n"
 
 
-def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:
+def h1(out: pathlib.Path, seed: int | None = None, progress=None, formats=("png",)) -> Report:
     """H1 on zigzag: contact prediction over 3 trials."""
     task = with_seed(load_task("zigzag"), seed)
     ex = Experiment(task)
@@ -63,7 +65,7 @@ def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:
     in_valley = [any(e["time_s"] <= valley_end + task.controller.transition_time_s for e in t["region_entries"])
                  for t in s["trials"]]
     std = [max(t["contacts"][0]["belief_std_m"]) for t in s["trials"]]
-    r = Report("h1", data={"summary": s, "entered_region_in_first_valley": in_valley})
+    r = Report("h1", data={"summary": s, "entered_region_in_first_valley": in_valley}, formats=formats)
     r.add(f"H1 contact prediction on zigzag (seed {task.seed}), 3 trials    ours        paper")
     r.add(f"  belief std (largest axis) trial 1 -> 3 [m]  {std[0]:.4f} -> {std[-1]:.4f}   (covariance 0.175 -> 0.07)")
     r.add(f"  transition phase in the first valley          {'yes' if in_valley[0] else 'no'} -> "
@@ -81,7 +83,7 @@ def h1(out: pathlib.Path, seed: int | None = None, progress=None) -> Report:
           f"{_cm(p1['tracking_error_original_reachable_m'])} -> {_cm(p3['tracking_error_original_reachable_m'])}"
           f"   (P below the table: {100 * p3['tracking_error_original_unreachable_fraction']:.0f} % of trial 3's steps,"
           f" {_cm(p3['tracking_error_original_unreachable_m'])} cm there)")
-    r.figures = figures.run_figures(s, ex.records, out)
+    r.figures = figures.run_figures(s, ex.records, out, formats)
     return r
 
 
@@ -98,13 +100,14 @@ class _Progress:
 
 
 def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repeats: int = 4,
-       targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None, table1_repeats: int = 4) -> Report:
+       targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None, table1_repeats: int = 4,
+       formats=("png",)) -> Report:
     """H2 on approach: velocity sweep and fit, Table 1, and the update rule's convergence.
 
     Table 1 is ours (one trial per target) and the paper's way (``table1_repeats`` trials per
     target: the first is ours, the rest run after the whole of ours, so ours is unchanged)."""
     task = with_seed(load_task("approach"), seed)
-    r = Report("h2")
+    r = Report("h2", formats=formats, stamp=f"task approach, seed {task.seed}, framework controller")
     tick = _Progress(len(sweep_mps) * repeats + len(targets_n) * max(table1_repeats, 1) + convergence_trials,
                      progress)
     sweep = Experiment(task)
@@ -137,7 +140,7 @@ def _h2_sweep(r: Report, sweep: Experiment, sweep_mps, repeats: int, tick, out: 
     r.add(f"H2 approach velocity vs impact force on approach (seed {task.seed})")
     r.add(f"  sweep {sweep_mps[0]}-{sweep_mps[-1]} m/s x {repeats}: {len(pairs)} impacts; "
           f"fit F = {fit.slope:.1f} v {fit.intercept:+.2f} N (R^2 {fit.r2:.3f})")
-    r.figures.append(figures.impact_fit_figure(vs, fs, fit.slope, fit.intercept, out / "impact_fit.png"))
+    r.figures += figures.impact_fit_figure(vs, fs, fit.slope, fit.intercept, out / "impact_fit.png", r.formats, r.stamp)
     return pairs, fit
 
 
@@ -203,11 +206,11 @@ def _h2_convergence(r: Report, task: Task, convergence_trials: int, tick, out: p
     r.add(f"    force error first -> last: {abs(cf[0] - 10):.1f} -> {abs(cf[-1] - 10):.1f} N; "
           f"final velocity {cv[-1]:.3f} m/s   (paper: {PAPER_H2_CONVERGENCE['force_error_n'][0]} -> "
           f"{PAPER_H2_CONVERGENCE['force_error_n'][1]} N, ~{PAPER_H2_CONVERGENCE['velocity_mps']} m/s)")
-    r.figures.append(figures.convergence_figure(cv, cf, 10.0, out / "velocity_convergence.png"))
+    r.figures += figures.convergence_figure(cv, cf, 10.0, out / "velocity_convergence.png", r.formats, r.stamp)
     return cv, cf
 
 
-def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=None) -> Report:
+def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=None, formats=("png",)) -> Report:
     """H3 on three_contacts: the whole framework over 5 trials, and both baselines."""
     task = with_seed(load_task("three_contacts"), seed)
     ex = Experiment(task)
@@ -219,7 +222,7 @@ def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=Non
         b.run(1)
         base[kind] = b.summary()["trials"][0]
     first, last = s["trials"][0], s["trials"][-1]
-    r = Report("h3", data={"framework": s, "baselines": base})
+    r = Report("h3", data={"framework": s, "baselines": base}, formats=formats)
     r.add(f"H3 the whole framework on three_contacts (seed {task.seed}), {trials} trials")
     r.add("  prediction error of the belief mean [m]   trial 1          trial %d          paper: initial  final" % trials)
     for c1, cl in zip(first["contacts"], last["contacts"]):
@@ -242,7 +245,7 @@ def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=Non
         peak = max((c["impact_force_n"] or 0.0) for c in t["contacts"])
         r.add(f"    {label:<12s} {t['completion_time_s']:>8.2f} {t['transition_time_s']:>15.2f} {peak:>16.1f} "
               f"{t['peak_jerk_mps3']:>18.0f} {t['timeline_error_m'] * 100:>14.2f}   {t['status']}")
-    r.figures = figures.run_figures(s, ex.records, out)
+    r.figures = figures.run_figures(s, ex.records, out, formats)
     return r
 
 

@@ -62,7 +62,31 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
         assert float(row["timeline_error_m"]) == pytest.approx(t["timeline_error_m"], abs=1e-5)
         assert err == pytest.approx(t["timeline_error_m"], rel=0.02)
         assert np.linalg.norm(ts["force"], axis=1).max() == pytest.approx(t["peak_force_n"], rel=0.05)
-    assert "timeline_error cm" in printed.out and "trials.csv: completion_time_s" in printed.out
+    assert "timeline_error cm" in printed.out and "trials.csv: time = completion_time_s" in printed.out
+
+
+def test_figures_in_every_format_with_labelled_lines_and_the_run_stamped(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert app.main(["--headless", "--task", "three_contacts", "--trials", "1", "--seed", "2", "--out", str(out),
+                     "--format", "png,pdf,svg"]) == 0
+    for stem in ("trial_first", "belief_std", "approach_velocity", "impact_force"):
+        assert (out / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
+        svg = (out / f"{stem}.svg").read_text()
+        assert "task three_contacts, seed 2, framework controller" in svg, stem  # the stamp, as text
+    trial = (out / "trial_first.svg").read_text()
+    for label in ("region of table entered", "region of wall entered", "F_d table, wall, obstacle (8 N)",
+                  "|F|", "retimed plan", "alpha"):
+        assert label in trial, label
+    assert "F_d table, wall, obstacle (8 N)" in (out / "impact_force.svg").read_text()
+    assert "wrote " + str(out / "trial_first.pdf") in capsys.readouterr().out
+
+
+def test_an_unknown_figure_format_exits_2_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert app.main(["--headless", "--task", "approach", "--format", "png,jpg", "--out", str(out)]) == 2
+    assert "--format: jpg: choose from png, pdf, svg" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_a_malformed_task_file_exits_nonzero_and_writes_nothing(tmp_path, capsys):
