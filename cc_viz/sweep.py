@@ -170,8 +170,8 @@ def finished(run_dir: pathlib.Path, identity: dict) -> bool:
 
 
 def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_address: str | None = None,
-              log=print) -> dict:
-    """Run what is not finished yet, write each run as it ends, then sweep.json/.csv and plots."""
+              log=print, formats: tuple[str, ...] = ("png",)) -> dict:
+    """Run what is not finished yet, write each run as it ends, then sweep.json/.csv and plots (in ``formats``)."""
     from cc_viz.runner import run_many
 
     out.mkdir(parents=True, exist_ok=True)
@@ -203,8 +203,10 @@ def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_addres
     result = aggregate(plan, out)
     write_atomic(out / "sweep.json", json.dumps(result, indent=1))
     write_atomic(out / "sweep.csv", sweep_csv(result))
+    from cc_viz.sweep_plot import plot
+
     for key in plan.keys:
-        plot(result, key, out / f"sweep_{key.replace('*', 'all')}.png")
+        plot(result, key, out / f"sweep_{key.replace('*', 'all')}.png", PLOT_METRICS, formats)
     return result
 
 
@@ -295,39 +297,6 @@ def sweep_csv(result: dict) -> str:
     return f.getvalue()
 
 
-def plot(result: dict, key: str, path: pathlib.Path) -> pathlib.Path:
-    """The main metrics against one swept key (mean, 95 % CI bars), a line per value of the others."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    others = [k for k in result["parameters"] if k != key]
-    groups: dict[tuple, list] = {}
-    for p in result["points"]:
-        groups.setdefault(tuple(p["point"][k] for k in others), []).append(p)
-    fig, axes = plt.subplots(len(PLOT_METRICS), 1, figsize=(6, 2.2 * len(PLOT_METRICS)), sharex=True)
-    for ax, metric in zip(axes, PLOT_METRICS):
-        for other, pts in groups.items():
-            pts = sorted(pts, key=lambda p: p["point"][key])
-            x = [p["point"][key] for p in pts]
-            s = [p["metrics"].get(metric, {}) for p in pts]
-            y = [np.nan if not v or v.get("mean") is None else v["mean"] for v in s]
-            e = [0.0 if not v or v.get("half_width") is None else v["half_width"] for v in s]
-            label = ", ".join(f"{k}={v:g}" for k, v in zip(others, other)) or None
-            ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=label)
-        ax.set_ylabel(metric.replace("last.", ""), fontsize=8)
-        if others:
-            ax.legend(fontsize=6)
-    axes[-1].set_xlabel(key)
-    fig.suptitle(f"{result['task']}: last trial of {result['trials']}, mean and 95 % CI over "
-                 f"{len(result['seeds'])} seed(s)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 # ----------------------------------------------------------------------------- the command line
 def main(args) -> int:
     """``python app.py ... --seeds ... | --sweep ...`` (``cli.Args``); the exit status."""
@@ -335,6 +304,7 @@ def main(args) -> int:
 
     try:
         plan, seeds, out, ray_address = _what_to_run(args)
+        formats = _formats(args.format)
     except (SweepError, TaskError, SceneError) as exc:
         print(f"cc-viz: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -349,7 +319,7 @@ def main(args) -> int:
 
             print(run_experiment_seeds(args.experiment, seeds, out, args.jobs, ray_address))
         else:
-            result = run_sweep(plan, out, args.jobs, ray_address)
+            result = run_sweep(plan, out, args.jobs, ray_address, formats=formats)
             print(summary_text(result))
             print(f"wrote {out / 'sweep.json'}, {out / 'sweep.csv'} and a plot per swept key", file=sys.stderr)
     except SweepError as exc:  # e.g. --out holds another experiment's runs
@@ -395,16 +365,17 @@ def _what_to_run(args) -> tuple[Plan | None, list[int], pathlib.Path, str | None
     return plan, seeds, args.out or pathlib.Path("runs") / f"sweep-{task.name}", ray_address
 
 
+def _formats(text: str) -> tuple[str, ...]:
+    from cc_viz.figures import parse_formats
+
+    try:
+        return parse_formats(text)
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+
+
 def summary_text(result: dict) -> str:
-    """The main metrics per grid point, mean +- 95 % CI half width."""
-    head = [*result["parameters"], "runs"] + [m.replace("last.", "") for m in PLOT_METRICS]
-    lines = [f"{result['task']} ({result['controller']}), last of {result['trials']} trials, mean +- 95 % CI over "
-             f"{len(result['seeds'])} seed(s)", "  ".join(head)]
-    for p in result["points"]:
-        cells = [f"{p['point'][k]:g}" for k in result["parameters"]] + [str(p["runs"])]
-        for m in PLOT_METRICS:
-            s = p["metrics"].get(m)
-            cells.append("n/a" if not s or s["mean"] is None else
-                         f"{s['mean']:.4g}" + ("" if s["half_width"] is None else f" +- {s['half_width']:.2g}"))
-        lines.append("  ".join(cells))
-    return "\n".join(lines)
+    """The main metrics per grid point, mean +- 95 % CI half width, aligned (``sweep_plot.table``)."""
+    from cc_viz.sweep_plot import table
+
+    return table(result, PLOT_METRICS)
