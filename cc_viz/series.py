@@ -55,11 +55,12 @@ def file_name(index: int) -> str:
 
 def save_trial(path: pathlib.Path, series: dict[str, np.ndarray], *, task: str, seed: int, controller: str,
                trial: int, status: str, dt_s: float) -> pathlib.Path:
-    """Write one trial's series to ``path`` (atomically, compressed); returns the path."""
+    """Write one trial's series to ``path`` (atomically, compressed; its folder made if missing); returns the path."""
     fields = {k: Recorder.FIELDS.get(k, (None, "?", "?")) for k in series}
     meta = {"format": FORMAT, "task": task, "seed": int(seed), "controller": controller, "trial": int(trial),
             "status": status, "dt_s": float(dt_s), "units": {k: f[1] for k, f in fields.items()},
             "meanings": {k: f[2] for k, f in fields.items()}}
+    pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     np.savez_compressed(buf, meta=np.array(json.dumps(meta)), **{k: np.asarray(v) for k, v in series.items()})
     write_atomic(pathlib.Path(path), buf.getvalue())

@@ -10,9 +10,9 @@ def test_a_saved_series_loads_back_bit_for_bit_with_its_metadata(tmp_path):
     rng = np.random.default_rng(0)
     cols = {"t": np.arange(5) * 1e-3, "p": rng.normal(size=(5, 3)), "q": rng.normal(size=(5, 7)),
             "phase": np.array([0, 0, 1, 2, 3], float)}
-    path = save_trial(tmp_path / file_name(7), cols, task="zigzag", seed=4, controller="reactive", trial=7,
+    path = save_trial(tmp_path / "new" / file_name(7), cols, task="zigzag", seed=4, controller="reactive", trial=7,
                       status="ok", dt_s=0.001)
-    assert path.name == "trial_007.npz" and not list(tmp_path.glob("*.tmp"))
+    assert path.name == "trial_007.npz" and not list(path.parent.glob("*.tmp"))  # its folder made
     s = load_trial(path)
     assert (s.task, s.seed, s.controller, s.trial, s.status, s.dt_s, len(s)) == ("zigzag", 4, "reactive", 7, "ok",
                                                                                    0.001, 5)
