@@ -2,7 +2,8 @@
 
 After every trial a run rewrites, each atomically (temporary file, then rename), ``state.json``
 (everything learned: beliefs, approach velocities, force-velocity data, forward model, trial
-metrics), ``summary.json`` and ``trials.csv``; at the end the figures (PNG). ``--resume DIR``
+metrics), ``summary.json`` and ``trials.csv``, and writes the trial's 1 kHz series as
+``trial_001.npz``, ... (:mod:`cc_viz.series`); at the end the figures (PNG). ``--resume DIR``
 continues from DIR/state.json exactly as if the run had not stopped (a trial's sensor noise
 depends only on the seed and the trial's index). Ctrl-C or SIGTERM keeps the last completed
 trial's state and marks the run as partial. Bad input (task file, arguments, resume directory) is
@@ -17,16 +18,16 @@ import signal
 import sys
 import time
 
-from cc_viz import mjlog, paper, replay
+from cc_viz import mjlog, paper, replay, series
 from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.experiment import Experiment
-from cc_viz.figures import run_figures
+from cc_viz.figures import parse_formats, run_figures
+from cc_viz.progress import Progress
 from cc_viz.rundir import STATE_FILE, Busy, dir_name, load_run, lock_dir, write_atomic, write_run  # noqa: F401 - also this module's API
 from cc_viz.scene import SceneError
 from cc_viz.task import TaskError, load_task
 from cc_viz.trial import warm_up
 
-BAR_WIDTH = 30
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 EXIT_FAILED = 1  # a trial could not be run or saved (the trials before it are kept)
@@ -38,11 +39,15 @@ def main(args: Args) -> int:
         return _fail("--trials must be at least 1, got %d" % args.trials)
     if args.seed is not None and args.seed < 0:
         return _fail("--seed must be >= 0, got %d" % args.seed)
+    try:
+        formats = parse_formats(args.format)
+    except ValueError as exc:
+        return _fail(str(exc))
     if args.experiment:
         if args.resume:
             return _fail("--resume continues a run of trials; it does not apply to --experiment")
         out = args.out or pathlib.Path("runs") / args.experiment
-        return run_experiment(args.experiment, out, args.seed)
+        return run_experiment(args.experiment, out, args.seed, formats)
     try:
         if args.resume:
             ex, requested = resume(args)
@@ -56,7 +61,7 @@ def main(args: Args) -> int:
         return _fail(str(exc))
     except Exception as exc:  # noqa: BLE001 - building the experiment: no input ends in a traceback
         return _fail(f"{args.task or args.resume}: cannot be run ({type(exc).__name__}: {exc})")
-    return run_trials(ex, requested, out, record=args.record)
+    return run_trials(ex, requested, out, record=args.record, formats=formats)
 
 
 def resume(args: Args) -> tuple[Experiment, int]:
@@ -78,9 +83,10 @@ def _load_step(ex: Experiment) -> None:
     print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
 
 
-def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False) -> int:
+def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False,
+               formats: tuple[str, ...] = ("png",)) -> int:
     """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
-    with ``record`` each trial's replay files, :func:`write_recording`)."""
+    with ``record`` each trial's replay files, :func:`write_recording`); figures in ``formats``."""
     try:
         lock = lock_dir(out)  # one writer per run directory: a second run on it is refused
     except Busy as exc:
@@ -88,27 +94,30 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
     try:
-        return _run_locked(ex, requested, out, record)
+        return _run_locked(ex, requested, out, record, formats)
     finally:
         lock.release()
 
 
-def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool) -> int:
+def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool, formats: tuple[str, ...]) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
           f"{ex.controller} controller, seed {ex.task.seed} -> {out}", file=sys.stderr)
     _load_step(ex)
     previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    bar = Progress(requested, "trials", initial=start)
     try:
         for i in range(start, requested):
             planned = replay.beliefs_of(ex) if record else None  # what the trial plans with, before it learns
             rec = ex.run_trial()
             write_run(ex, out, requested)
+            series.save_latest(ex, out)
             if record:
                 write_recording(ex, rec, i + 1, planned, out)
-            _progress(i + 1 - start, requested - start, f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
+            bar.done(f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
     except KeyboardInterrupt:
+        bar.close()
         ex.discard_trial()  # the state saved is the last completed trial's, not half of the next
         write_run(ex, out, requested, interrupted=True)
         print(f"\ncc-viz: interrupted; {len(ex.trials)} of {requested} trials saved in {out} "
@@ -125,10 +134,11 @@ def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool)
         return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)
+    bar.close()
     write_run(ex, out, requested)  # nothing ran (already complete): still mark it so
     summary = ex.summary()
     print(trial_table(summary))
-    for path in run_figures(summary, ex.records, out):
+    for path in run_figures(summary, ex.records, out, formats):
         print(f"wrote {path}")
     print(f"wrote {out / 'summary.json'}, {out / 'trials.csv'} and {out / STATE_FILE}")
     return 0
@@ -148,7 +158,7 @@ def write_recording(ex: Experiment, rec, index: int, planned, out: pathlib.Path)
         return []
 
 
-def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
+def run_experiment(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...] = ("png",)) -> int:
     """One of the paper's experiments; prints its report and writes report.txt/summary.json."""
     try:
         lock = lock_dir(out)  # as a run of trials: one writer per directory
@@ -157,16 +167,26 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None) -> int:
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
     try:
-        return _experiment_locked(name, out, seed)
+        return _experiment_locked(name, out, seed, formats)
     finally:
         lock.release()
 
 
-def _experiment_locked(name: str, out: pathlib.Path, seed: int | None) -> int:
+def _experiment_locked(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...]) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
-    report = paper.EXPERIMENTS[name](out, seed=seed, progress=lambda i, n, rec: _progress(
-        i, n, f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s"))
+    bars: list[Progress] = []  # made at the first trial, when the experiment has said how many
+
+    def progress(i: int, n: int, rec) -> None:
+        if not bars:
+            bars.append(Progress(n, f"experiment {name}", initial=i - 1))
+        bars[0].done(f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s")
+
+    try:
+        report = paper.EXPERIMENTS[name](out, seed=seed, progress=progress, formats=formats)
+    finally:
+        for b in bars:
+            b.close()
     print(report.text)
     write_atomic(out / "report.txt", report.text)
     write_atomic(out / "summary.json", json.dumps(report.data, indent=1))
@@ -176,16 +196,18 @@ def _experiment_locked(name: str, out: pathlib.Path, seed: int | None) -> int:
 
 
 def trial_table(summary: dict) -> str:
-    """One row per trial: status, times, tracking error, jerk, and per contact force/velocity/error."""
+    """One row per trial: status, times, tracking error, jerk, and per contact force/velocity/error.
+
+    Each column is a trials.csv column, which the last line names (lengths in cm here, m there)."""
     trials = summary["trials"]
     names = [c["name"] for c in trials[0]["contacts"]] if trials else []
-    head = f"{'trial':>5} {'time s':>7} {'trans s':>7} {'track cm':>8} {'jerk':>6}"
+    head = f"{'trial':>5} {'time s':>7} {'trans s':>7} {'timeline_error cm':>17} {'jerk':>6}"
     for n in names:
         head += f" | {n[:10]:>10}: {'F N':>5} {'v m/s':>6} {'err cm':>6}"
     rows = [head, "-" * len(head)]
     for t in trials:
         row = (f"{t['index']:>5} {t['completion_time_s']:>7.2f} {t['transition_time_s']:>7.2f} "
-               f"{t['timeline_error_m'] * 100:>8.2f} {t['peak_jerk_mps3']:>6.0f}")
+               f"{t['timeline_error_m'] * 100:>17.2f} {t['peak_jerk_mps3']:>6.0f}")
         for c in t["contacts"]:
             f = "-" if c["impact_force_n"] is None else f"{c['impact_force_n']:.1f}"
             e = "-" if c["prediction_error_m"] is None else f"{c['prediction_error_m'] * 100:.2f}"
@@ -193,16 +215,10 @@ def trial_table(summary: dict) -> str:
         if t["status"] != "ok":
             row += f"  [{t['status']}]"
         rows.append(row)
+    rows.append("trials.csv: time = completion_time_s, trans = transition_time_s, timeline_error_m, jerk = "
+                "peak_jerk_mps3 [m/s^3]; per contact F = impact_force_n, v = approach_velocity_mps, "
+                "err = prediction_error_m")
     return "\n".join(rows)
-
-
-def _progress(i: int, n: int, text: str) -> None:
-    filled = round(BAR_WIDTH * i / n) if n else BAR_WIDTH
-    line = f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {i}/{n} {text}"
-    if sys.stderr.isatty():
-        print("\r" + line.ljust(100), end="" if i < n else "\n", file=sys.stderr, flush=True)
-    else:
-        print(line, file=sys.stderr, flush=True)
 
 
 def _fail(message: str) -> int:

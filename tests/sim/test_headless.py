@@ -2,12 +2,15 @@
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
 
 import app
 from cc_viz import paper
+from cc_viz.records import Recorder
+from cc_viz.series import load_trial
 from cc_viz.task import load_task
 
 SUMMARY_TRIAL_KEYS = {"index", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
@@ -20,7 +23,7 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     assert app.main(["--headless", "--task", "approach", "--trials", "2", "--seed", "3", "--out", str(out)]) == 0
     printed = capsys.readouterr()
-    assert "[##############################] 2/2" in printed.err  # the progress bar finished
+    assert re.search(r"^\[2/2\] trial 2: ok, [0-9.]+ s \(elapsed \d\d:\d\d, eta 00:00\)$", printed.err, re.M)  # off a tty
     assert printed.out.count("detected") == 2                    # one table row per trial
     s = json.loads((out / "summary.json").read_text())
     assert (s["task"], s["controller"], s["seed"]) == ("approach", "framework", 3)
@@ -46,6 +49,44 @@ def test_two_trials_write_summary_csv_and_figures(tmp_path, capsys):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
     assert not list(out.glob("*.tmp"))
+    # Each trial's 1 kHz series: every recorded column, its units, and the trial's metrics from them.
+    assert sorted(p.name for p in out.glob("trial_*.npz")) == ["trial_001.npz", "trial_002.npz"]
+    for t, row in zip(s["trials"], rows):
+        ts = load_trial(out / f"trial_{t['index']:03d}.npz")
+        assert (ts.task, ts.seed, ts.controller, ts.trial, ts.status) == ("approach", 3, "framework", t["index"], "ok")
+        assert ts.dt_s == 0.001 and set(ts.columns) == set(Recorder.FIELDS)
+        assert ts.units["force"] == "N" and ts.units["q"] == "rad" and ts["q"].shape == (len(ts), 7)
+        np.testing.assert_allclose(np.diff(ts["t"]), ts.dt_s, atol=1e-9)
+        # the printed error is the CSV's timeline_error_m, the mean |P(t) - p| over the steps saved
+        err = np.linalg.norm(ts["p_nominal"] - ts["p"], axis=1).mean()
+        assert float(row["timeline_error_m"]) == pytest.approx(t["timeline_error_m"], abs=1e-5)
+        assert err == pytest.approx(t["timeline_error_m"], rel=0.02)
+        assert np.linalg.norm(ts["force"], axis=1).max() == pytest.approx(t["peak_force_n"], rel=0.05)
+    assert "timeline_error cm" in printed.out and "trials.csv: time = completion_time_s" in printed.out
+
+
+def test_figures_in_every_format_with_labelled_lines_and_the_run_stamped(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert app.main(["--headless", "--task", "three_contacts", "--trials", "1", "--seed", "2", "--out", str(out),
+                     "--format", "png,pdf,svg"]) == 0
+    for stem in ("trial_first", "belief_std", "approach_velocity", "impact_force"):
+        assert (out / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
+        svg = (out / f"{stem}.svg").read_text()
+        assert "task three_contacts, seed 2, framework controller" in svg, stem  # the stamp, as text
+    trial = (out / "trial_first.svg").read_text()
+    for label in ("region of table entered", "region of wall entered", "F_d table, wall, obstacle (8 N)",
+                  "|F|", "retimed plan", "alpha"):
+        assert label in trial, label
+    assert "F_d table, wall, obstacle (8 N)" in (out / "impact_force.svg").read_text()
+    assert "wrote " + str(out / "trial_first.pdf") in capsys.readouterr().out
+
+
+def test_an_unknown_figure_format_exits_2_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert app.main(["--headless", "--task", "approach", "--format", "png,jpg", "--out", str(out)]) == 2
+    assert "--format: jpg: choose from png, pdf, svg" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_a_malformed_task_file_exits_nonzero_and_writes_nothing(tmp_path, capsys):
