@@ -467,25 +467,32 @@ def detect_step(D, s, T):
     The force tested is f_meas - f_hat while in contact (else f_meas); s.f_before (the
     correction before this contact) follows while the segment is free and nothing touched;
     the impact is measured on f_meas + f_before."""
-    events = 0
-    n_imp, n_look, n_med = D.raw.shape[0], D.speeds.shape[0], D.n_median
     fc, ft = np.empty(3), np.empty(3)
-    t, v_path, in_contact = s.t, s.v, s.in_contact
     for i in range(3):
-        fc[i] = s.f_meas[i] - s.f_hat[i] if in_contact else s.f_meas[i]
+        fc[i] = s.f_meas[i] - s.f_hat[i] if s.in_contact else s.f_meas[i]
     if s.free and not D.touched:
         for i in range(3):
             s.f_before[i] = fc[i] - s.f_meas[i]
-    v_along = _dot(T.xd[:3], D.dir)
-    D.v_along = v_along
+    D.v_along = _dot(T.xd[:3], D.dir)
     D.p = _dot(T.p, D.dir)
     for i in range(3):
         ft[i] = s.f_meas[i] + s.f_before[i]
     if not D.has_p0:
         D.p0, D.has_p0 = D.p, True
-    # the measurement
+    events = _measure(D, s, -_dot(ft, D.dir))
+    if D.contact:
+        return events
+    return events | _detect(D, s, -_dot(fc, D.dir))
+
+
+@njit(cache=True, inline="always")
+def _measure(D, s, f_along):
+    """The force along the motion f_along [N] into the filters; first touch (and a touch that was
+    none), the peak and the impact force."""
+    events = 0
+    n_imp, n_look, n_med = D.raw.shape[0], D.speeds.shape[0], D.n_median
     k = D.f_k % n_imp
-    D.raw[k] = -_dot(ft, D.dir)
+    D.raw[k] = f_along
     D.f_k += 1
     for j in range(n_med):
         D.last[j] = D.raw[(k - n_med + 1 + j) % n_imp]
@@ -493,15 +500,15 @@ def detect_step(D, s, T):
     rise = D.f_filt - D.f_base
     if not D.contact:
         if not D.touched:
-            D.speeds[D.v_k % n_look] = v_along
+            D.speeds[D.v_k % n_look] = D.v_along
             D.v_k += 1
             if rise > D.touch_level:
-                D.touch_t, D.touch_v = t, np.max(D.speeds)
+                D.touch_t, D.touch_v = s.t, np.max(D.speeds)
                 D.ordered[:] = D.raw
                 D.impact = _median(D.ordered) - D.f_base
                 D.touched, D.touch_p = True, D.p
                 events |= EV_TOUCH
-            elif in_contact and v_along >= 0.5 * v_path:
+            elif s.in_contact and D.v_along >= 0.5 * s.v:
                 D.f_base += (D.f_filt - D.f_base) * D.k_base
         elif math.isnan(D.above) and D.p - D.touch_p > D.travel:
             D.touched = False
@@ -512,22 +519,26 @@ def detect_step(D, s, T):
     if rise > D.peak:
         D.peak = rise
         events |= EV_PEAK
-    if D.touched and t <= D.touch_t + D.window + n_imp // 2 * s.dt:
+    if D.touched and s.t <= D.touch_t + D.window + n_imp // 2 * s.dt:
         D.ordered[:] = D.raw
         r = _median(D.ordered) - D.f_base
         if r > D.impact:
             D.impact = r
         events |= EV_IMPACT
-    if D.contact:
-        return events
-    # detection
-    along = -_dot(fc, D.dir)
-    stopped = not in_contact or (v_path > 1e-3 and v_along < 0.5 * v_path)
+    return events
+
+
+@njit(cache=True, inline="always")
+def _detect(D, s, along):
+    """A debounced force along the motion [N] (existing contacts' prediction removed) that stops
+    the tool: a candidate for Python's gate; a refused one; the reflex."""
+    events, t = 0, s.t
+    stopped = not s.in_contact or (s.v > 1e-3 and D.v_along < 0.5 * s.v)
     blocked = along > D.high * D.threshold
-    at_start = in_contact and D.has_p0 and D.p - D.p0 < D.slide
+    at_start = s.in_contact and D.has_p0 and D.p - D.p0 < D.slide
     if at_start and not blocked:
         D.above = np.nan
-        return events | _reflex(D, s, at_start)
+        return _reflex(D, s, at_start)
     if along > D.threshold and stopped:
         if math.isnan(D.above):
             D.above = t

@@ -140,8 +140,10 @@ def test_a_second_browser_leaving_mid_trial_changes_nothing(browser, page, app):
     assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k > 200, TIMEOUT_S)
     other.close()
     assert s.wait_until(lambda snap: len(app.server.get_clients()) == 1, TIMEOUT_S)
-    k = s.snapshot().trial.k
-    assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k > k + 200, TIMEOUT_S)
+    snap0 = s.snapshot()
+    k = snap0.trial.k if snap0.trial is not None else 0
+    # it goes on (on a loaded machine it may even have finished meanwhile: then the rows say so)
+    assert s.wait_until(lambda snap: snap.trial is None or snap.trial.k > k + 200, TIMEOUT_S)
     s.set_speed(math.inf)
     assert s.wait_idle(TIMEOUT_S)
     assert s.snapshot().rows[-1].status == "ok" and len(s.snapshot().rows) == 2
