@@ -84,8 +84,8 @@ def update_belief(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None,
     b = f.belief
     if y is None:
         std = np.sqrt(np.diag(b.cov))
-        factor = np.minimum(2.0, MAX_STD_M / std)  # per axis, never shrinking below 1
-        f.widen(b.cov * np.outer(factor, factor) - b.cov)
+        factor = np.maximum(np.minimum(2.0, MAX_STD_M / std), 1.0)  # per axis, never shrinking
+        f.scale(factor)
         return BeliefOutcome("missed")
     R = r_std_m**2 * np.eye(3)
     v = np.asarray(y, float) - b.mean

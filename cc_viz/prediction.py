@@ -200,6 +200,20 @@ class ContactFilter:
         self._cov = cov
         return self.belief
 
+    def scale(self, factors: Any) -> Belief:
+        """Sigma <- D Sigma D, D = diag(factors): each axis' std times its factor (>= 1), the
+        correlations kept. Positive definite by construction (a widening Sigma + (D Sigma D - Sigma)
+        would not be: that difference is indefinite once the factors differ and Sigma has
+        correlations)."""
+        d = finite_array(factors, "factors", (DIM,))
+        if np.any(d < 1.0):
+            raise ValueError(f"factors must be >= 1 (a widening), got {d.tolist()}")
+        cov = self._cov * np.outer(d, d)
+        cov = 0.5 * (cov + cov.T)
+        _check_result(self._mean, cov, "scale")
+        self._cov = cov
+        return self.belief
+
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
         """Full filter state as plain lists (JSON-serialisable; floats round-trip exactly)."""

@@ -138,3 +138,25 @@ def test_every_velocity_step_is_bounded_and_safe(pairs, v_cmd, f, target, touch_
     assert v >= min(lo, learning.safe_velocity(m, lo, limit, 0.005)) - 1e-12 or v == 0.005
     if v > 0.005 + 1e-9:
         assert learning.predicted_impact(m, v) <= limit + 1e-6
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-0.2, 0.2), min_size=9, max_size=9), st.floats(1e-6, 1e-2),
+       st.lists(st.floats(1e-4, 0.5), min_size=3, max_size=3))
+def test_a_missed_contact_widens_any_correlated_belief_keeping_it_positive_definite(L, eps, scale):
+    """Widening a missed contact must never raise (it used to add cov * outer(f, f) - cov, which is
+    indefinite once the per-axis factors differ and the covariance has correlations): the result is
+    D Sigma D, each axis' std doubled (at most MAX_STD_M, never shrunk), the correlations kept."""
+    A = np.array(L).reshape(3, 3) * np.array(scale)[:, None]
+    cov = A @ A.T + eps**2 * np.eye(3)
+    f = ContactFilter(np.zeros(3), cov=cov)
+    std0 = np.sqrt(np.diag(f.belief.cov))
+    corr0 = f.belief.cov / np.outer(std0, std0)
+    out = learning.update_belief(f, None, None, lam=7.8)
+    assert out.kind == "missed"
+    cov1 = f.belief.cov
+    assert np.all(np.linalg.eigvalsh(cov1) > 0)
+    std1 = np.sqrt(np.diag(cov1))
+    expected = std0 * np.maximum(np.minimum(2.0, learning.MAX_STD_M / std0), 1.0)
+    np.testing.assert_allclose(std1, expected, rtol=1e-9)
+    np.testing.assert_allclose(cov1 / np.outer(std1, std1), corr0, atol=1e-9)
