@@ -380,10 +380,10 @@ def control(s, law, T, W, P):
         learn = s.free and s.alpha == 0.0  # learn only while no contact change is expected
         if learn:
             s.n_updates += 1
-        normal = 0.0  # |force| summed over the force axes
-        for i in range(3):
-            if s.force_axes[i] != 0.0:
-                normal += abs(s.f_meas[i])
+        normal = 0.0  # |force| summed over the force-controlled directions (the contact normals)
+        for a in range(3):
+            if s.force_axes[a] != 0.0:
+                normal += abs(s.frame[0, a] * s.f_meas[0] + s.frame[1, a] * s.f_meas[1] + s.frame[2, a] * s.f_meas[2])
         err = rls_step(W, P, s.forgetting, T.xd[:3], normal, s.f_meas, learn, s.f_hat)
         a = min(s.dt / s.fm_tau, 1.0)
         s.err_f += a * (err - s.err_f)
@@ -392,8 +392,14 @@ def control(s, law, T, W, P):
         scale = s.scale
         if s.n_updates < s.min_updates:
             s.f_hat[:] = 0.0
-        for i in range(3):  # cancel the existing contacts' predicted friction along the motion
-            s.h_ff[i] = -s.f_hat[i] if (s.in_contact and s.force_axes[i] == 0.0) else 0.0
+        for i in range(3):  # cancel the existing contacts' predicted friction along the motion:
+            s.h_ff[i] = 0.0  # -(I - S) f_hat, S the projection on the force-controlled directions
+        if s.in_contact:
+            for a in range(3):
+                if s.force_axes[a] == 0.0:
+                    c = s.frame[0, a] * s.f_hat[0] + s.frame[1, a] * s.f_hat[1] + s.frame[2, a] * s.f_hat[2]
+                    for i in range(3):
+                        s.h_ff[i] -= c * s.frame[i, a]
     else:
         s.f_hat[:] = 0.0
         s.h_ff[:] = 0.0

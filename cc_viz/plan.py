@@ -35,9 +35,51 @@ def normal_axis(direction: np.ndarray) -> int:
     return int(np.argmax(np.abs(direction)))
 
 
-def force_axes(waypoint: Waypoint, contact_axes: np.ndarray) -> np.ndarray:
-    """(3,) bool: the segment's own force axes and the normals of the contacts made so far."""
-    return waypoint.force_axes | contact_axes
+def default_normal(direction: np.ndarray) -> np.ndarray:
+    """The surface normal (unit, from the surface towards the tool) a contact made moving along
+    ``direction`` has when its task gives none: against the motion's main world axis."""
+    n = np.zeros(3)
+    ax = normal_axis(direction)
+    n[ax] = -np.sign(direction[ax]) or 1.0
+    return n
+
+
+class ForceFrame(NamedTuple):
+    """The force-controlled subspace of a step: ``frame`` (3, 3) orthonormal columns, the first
+    ``axes.sum()`` of which (``axes`` (3,) bool) span it; ``force_n`` (3,) the force the tool
+    applies on the environment there [N], world frame; ``projector`` S = F diag(axes) F^T."""
+
+    frame: np.ndarray
+    axes: np.ndarray
+    force_n: np.ndarray
+
+    @property
+    def projector(self) -> np.ndarray:
+        return (self.frame * self.axes) @ self.frame.T
+
+
+def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]]) -> ForceFrame:
+    """The segment's own world force axes (its target force on them) and the normals n of the
+    active contacts, each pressed with P [N] (the tool applies -n P on the surface), as one
+    force-controlled subspace. A normal along a world axis the segment controls is the segment's
+    (its target applies). World axes only: the world frame (the numbers of world-axis tasks);
+    otherwise an orthonormal basis of the directions (SVD)."""
+    dirs, force = [], np.array(waypoint.target_force_n, float)
+    axes = np.array(waypoint.force_axes, bool)
+    for n, press in contacts:
+        k = int(np.argmax(np.abs(n)))
+        if np.count_nonzero(n) == 1:  # a world axis
+            if not axes[k]:
+                axes[k] = True
+                force[k] = -n[k] * press
+        else:
+            dirs.append(np.asarray(n, float))
+            force = force - np.asarray(n, float) * press
+    if not dirs:
+        return ForceFrame(np.eye(3), axes, force)
+    cols = np.column_stack([np.eye(3)[:, axes], *dirs]) if axes.any() else np.column_stack(dirs)
+    u, sv, _ = np.linalg.svd(cols)  # u: an orthonormal basis, its first rank columns span cols
+    return ForceFrame(u, np.arange(3) < int(np.sum(sv > 1e-9)), force)
 
 
 def direction(start_m: np.ndarray, end_m: np.ndarray) -> tuple[np.ndarray, float]:
@@ -108,7 +150,6 @@ class SegmentPlan:
         start_m: (3,) where the segment starts (where the tool was held) [m].
         direction: (3,) unit direction, zeros for a hold. length_m: its length [m].
         rotation: (3, 3) target orientation of the segment.
-        normal_axis: world axis of a contact made on this segment.
         path: the segment of P (None for a hold). timing: its retimed timeline (None for a hold).
         windows: the blend windows alpha follows (Eq. 6), releases kept on time.
         intervals: (enter, exit) sample indices of the pending contact's region on ``path``.
@@ -118,7 +159,6 @@ class SegmentPlan:
     direction: np.ndarray
     length_m: float
     rotation: np.ndarray
-    normal_axis: int
     path: Trajectory | None = None
     timing: retiming.Timing | None = None
     windows: tuple = ()
@@ -130,14 +170,14 @@ def plan_segment(start_m: np.ndarray, waypoint: Waypoint, rotation: np.ndarray, 
     """Plan one segment. ``events_and_intervals(one)`` gives the controller's retiming events and
     region intervals on the segment's path ``one`` (``policies``); T is the blend window [s]."""
     d, length = direction(start_m, waypoint.position)
-    plan = SegmentPlan(start_m=start_m, direction=d, length_m=length, rotation=rotation, normal_axis=normal_axis(d))
+    plan = SegmentPlan(start_m=start_m, direction=d, length_m=length, rotation=rotation)
     if length <= HOLD_M:
         return plan  # a hold: stay put for the segment's duration
     one = segment_path(start_m, waypoint, dt)
     events, intervals, follow = events_and_intervals(one)
     timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=dt, end="clip" if expects else "stop")
     windows = tuple(release_on_time(w, events, timing, T) for w in timing.windows) if follow else ()
-    return SegmentPlan(start_m=start_m, direction=d, length_m=length, rotation=rotation, normal_axis=plan.normal_axis,
+    return SegmentPlan(start_m=start_m, direction=d, length_m=length, rotation=rotation,
                        path=one, timing=timing, windows=windows, intervals=tuple(intervals))
 
 
@@ -156,24 +196,26 @@ class NominalSegment(NamedTuple):
 
     path: Trajectory | None   # None: a hold
     pending: str | None       # the contact planned for on it
-    axes: np.ndarray          # (3,) bool force axes the region test ignores
+    axes: np.ndarray          # (3, 3) projection on the force-controlled directions the region test ignores
 
 
 def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
-    """P segment by segment, each contact made at the end of the segment expecting it (the
-    viewer's picture of the plan). ``segments``: ``trial.Segment``s."""
+    """P segment by segment, each contact made at the end of the segment expecting it and
+    released where a segment says (the viewer's picture of the plan). ``segments``:
+    ``trial_config.Segment``s."""
     order = [s.contact for s in segments if s.contact]
-    made, contact_axes, p = set(), np.zeros(3, dtype=bool), np.asarray(start_m, float)
+    made, active, p = set(), {}, np.asarray(start_m, float)
     out = []
     for seg in segments:
         wp = seg.waypoint
+        for name in seg.release:
+            active.pop(name, None)
         d, length = direction(p, wp.position)
         pending = next((n for n in order if n not in made), None)
         out.append(NominalSegment(segment_path(p, wp, dt) if length > HOLD_M else None, pending,
-                                  force_axes(wp, contact_axes)))
+                                  force_frame(wp, list(active.values())).projector))
         if seg.contact:
             made.add(seg.contact)
-            contact_axes = contact_axes.copy()
-            contact_axes[normal_axis(d)] = True
+            active[seg.contact] = (np.array(seg.normal, float) if seg.normal is not None else default_normal(d), 0.0)
         p = wp.position
     return out

@@ -30,6 +30,8 @@ class ContactResult:
     reflex: bool = False                           # its first touch came before the path slowed for it
                                                    # (the touch reflex took over): no approach's impact
     peak_force_n: float = 0.0                      # highest filtered force along its approach [N]
+    normal: np.ndarray | None = None               # the surface normal force control used after it
+    released_s: float = float("nan")               # when a segment broke it (made: time_s)
     rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
 
 

@@ -187,15 +187,19 @@ def along_motion_axes(points: Any, belief: Belief, force_axes: Any) -> np.ndarra
     Args:
         points: (N, 3) path samples [m].
         belief: the contact belief.
-        force_axes: (3,) bool, world axes under force control.
+        force_axes: (3,) bool, world axes under force control; or (3, 3) the projection S on the
+            force-controlled directions (contact normals of any orientation).
 
     Returns:
-        (N, 3) copy of the points with the force-controlled columns replaced by belief.mean.
+        (N, 3) copy of the points with the force-controlled part replaced by belief.mean's.
     """
     p = np.array(finite_array(points, "points"), dtype=float)
-    axes = np.asarray(force_axes, dtype=bool)
+    axes = np.asarray(force_axes)
+    if axes.shape == (DIM, DIM):
+        return p + (belief.mean - p) @ axes  # S symmetric: p - S (p - mean), row by row
+    axes = axes.astype(bool)
     if axes.shape != (DIM,):
-        raise ValueError(f"force_axes must have shape (3,), got {axes.shape}")
+        raise ValueError(f"force_axes must have shape (3,) or (3, 3), got {axes.shape}")
     p[:, axes] = belief.mean[axes]
     return p
 

@@ -131,6 +131,8 @@ class Segment:
         force_n: (3,) force the tool applies ON the environment along the force axes [N], world
             frame (e.g. (0, 0, -5) presses down on the table); 0 on the other axes.
         contact: name of the expected contact this segment ends in, or None.
+        release: names of contacts made by earlier segments that this one breaks (lift off, slide
+            off an edge): from its start nothing presses on them and they are no longer active.
     """
 
     position_m: tuple[float, float, float]
@@ -138,6 +140,7 @@ class Segment:
     force_axes: tuple[str, ...] = ()
     force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     contact: str | None = None
+    release: tuple[str, ...] = ()
 
     @property
     def force_mask(self) -> tuple[bool, bool, bool]:
@@ -165,6 +168,11 @@ class ExpectedContact:
         max_impact_force_n: no approach velocity whose predicted impact exceeds this is used [N],
             in [target_force_n, MAX_IMPACT_CEILING_N] (default ``default_max_impact_n``).
         std_m: (3,) the per-axis standard deviation [m] if the file gave one, else None.
+        normal: (3,) unit surface normal (from the surface towards the tool), world frame, or None:
+            then the world axis the approach runs along (``plan.default_normal``). After contact
+            force control acts along it.
+        press_n: the force pressed along the normal after contact [N] while no segment's world
+            force axes say otherwise, or None (the trial's ``hold_force_n``).
     """
 
     name: str
@@ -178,6 +186,8 @@ class ExpectedContact:
     process_std_m: float = 0.002
     std_m: tuple[float, float, float] | None = None
     max_impact_force_n: float | None = None
+    normal: tuple[float, float, float] | None = None
+    press_n: float | None = None
 
     @property
     def impact_limit_n(self) -> float:
@@ -335,6 +345,8 @@ class Task:
                  "force_n": list(s.force_n)}
             if s.contact is not None:
                 d["contact"] = s.contact
+            if s.release:
+                d["release"] = list(s.release)
             segments.append(d)
         contacts = []
         for c in self.contacts:
@@ -347,6 +359,10 @@ class Task:
                      measurement_std_m=c.measurement_std_m, process_std_m=c.process_std_m)
             if c.max_impact_force_n is not None:
                 d["max_impact_force_n"] = c.max_impact_force_n
+            if c.normal is not None:
+                d["normal"] = list(c.normal)
+            if c.press_n is not None:
+                d["press_n"] = c.press_n
             contacts.append(d)
         ctrl = {f.name: (list(v) if isinstance(v, tuple) else v)
                 for f in dataclasses.fields(ControllerSettings) for v in [getattr(self.controller, f.name)]}

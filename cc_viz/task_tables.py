@@ -21,7 +21,7 @@ from cc_viz.task_schema import (
 
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",
-                 "beta", "measurement_std_m", "process_std_m", "max_impact_force_n")
+                 "beta", "measurement_std_m", "process_std_m", "max_impact_force_n", "normal", "press_n")
 _MOVE_KEYS = tuple(f.name for f in dataclasses.fields(Move))
 MIN_SEGMENT_S = 0.01  # shorter segments have too few control steps to be sampled
 MIN_STD_M = 1e-9  # a belief or measurement std below a nanometre is a typo (and its square underflows)
@@ -77,9 +77,24 @@ def _segment(c: Checker, tbl: dict, p: str, d: dict) -> tuple[Segment | None, ob
     contact = c.string(tbl, "contact", p + ".contact", default=None)
     bad_contact = contact is None and tbl.get("contact") is not None
     name = MISSING if bad_contact else contact
-    if bad_contact or None in (pos, dur, axes, force):
+    release = _names(c, tbl, "release", p + ".release")
+    if bad_contact or None in (pos, dur, axes, force, release):
         return None, name
-    return Segment(position_m=pos, duration_s=dur, force_axes=axes, force_n=force, contact=contact), name
+    return Segment(position_m=pos, duration_s=dur, force_axes=axes, force_n=force, contact=contact,
+                   release=release), name
+
+
+def _names(c: Checker, tbl: dict, key: str, path: str) -> tuple[str, ...] | None:
+    """A list of contact names (default empty); which contacts they must be is checked with the
+    whole task (``task_validation``)."""
+    v = tbl.get(key, None)
+    if v is None:
+        return ()
+    items = as_list(v)
+    if items is None or not all(isinstance(a, str) for a in items) or len(set(items)) != len(items):
+        c.add(path, f"must be a list of distinct contact names, got {fmt(v)}")
+        return None
+    return tuple(items)
 
 
 def _force_axes(c: Checker, tbl: dict, path: str) -> tuple[str, ...] | None:
@@ -146,11 +161,23 @@ def _contact(c: Checker, tbl: dict, p: str, d: dict, ctrl: ControllerSettings | 
                  lambda x: MIN_STD_M <= x <= MAX_STD_M, f">= {MIN_STD_M:g} and at most {MAX_STD_M:g} [m]")
     q = c.number(tbl, "process_std_m", p + ".process_std_m", d["process_std_m"], lambda x: 0 <= x <= MAX_STD_M,
                  f">= 0 and at most {MAX_STD_M:g} [m]")
-    if None in (name, surface, guess, cov, force, vel, beta, r, q) or f_max is MISSING:
+    normal = None
+    if tbl.get("normal") is not None:
+        normal = c.vector(tbl, "normal", p + ".normal", 3)
+        if normal is not None and not 0.5 <= float(np.linalg.norm(normal)) <= 2.0:
+            c.add(p + ".normal", f"must be a unit vector (length 1; it is normalised), got {fmt(list(normal))}")
+            normal = None
+        normal = MISSING if normal is None else tuple(float(x) for x in np.asarray(normal) / np.linalg.norm(normal))
+    press = None
+    if tbl.get("press_n") is not None:
+        press = c.number(tbl, "press_n", p + ".press_n", MISSING, lambda x: 0 < x <= MAX_IMPACT_CEILING_N,
+                         f"> 0 and at most {MAX_IMPACT_CEILING_N:g} [N]")
+        press = MISSING if press is None else press
+    if None in (name, surface, guess, cov, force, vel, beta, r, q) or MISSING in (f_max, normal, press):
         return None, name
     return ExpectedContact(name=name, surface=surface, guess_m=guess, cov_m2=cov, target_force_n=force,
                            approach_velocity_mps=vel, beta=beta, measurement_std_m=r, process_std_m=q,
-                           std_m=std, max_impact_force_n=f_max), name
+                           std_m=std, max_impact_force_n=f_max, normal=normal, press_n=press), name
 
 
 def _surface(c: Checker, tbl: dict, p: str, geoms: dict[str, bool] | None) -> str | None:

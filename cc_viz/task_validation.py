@@ -205,6 +205,14 @@ def _cross_check(c: Checker, segments: list | None, seg_names: list, contact_nam
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             hinted.update(close)
             c.add(f"segment[{i}].contact", f"no [[contact]] named {fmt(name)}{hint}; defined: {list(defined)}")
+    released: set[str] = set()
+    for i, seg in enumerate(segments or []):  # a release breaks a contact an earlier segment made
+        for name in (seg.release if seg is not None else ()):
+            if named_by.get(name, i) >= i or name in released:
+                c.add(f"segment[{i}].release", f"{fmt(name)} is not a contact an earlier segment ends in (made "
+                                               f"and not yet released); made before: "
+                                               f"{[n for n, j in named_by.items() if j < i and n not in released]}")
+            released.add(name)
     if segments is not None and MISSING not in seg_names:
         for name, i in defined.items():
             if name not in named_by and name not in hinted:

@@ -138,10 +138,11 @@ class Trial:
             c.time_constant_s, c.error_low_n, c.error_high_n, c.max_scale, c.min_updates)
         self.alpha = Activation(s)
         self.alpha.set(self.policy.initial_alpha)
-        self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
-        self.contact_force = np.zeros(3)              # force applied along them [N]
-        # A new contact's press (axis, force [N], from [s]): it waits for the impact window to end.
-        self._press: tuple[int, float, float] | None = None
+        # The active contacts (made, not released), in the order made: name -> (unit normal, from
+        # the surface towards the tool; the force pressed along it [N]).
+        self.active: dict[str, tuple[np.ndarray, float]] = {}
+        # A new contact's press (name, force [N], from [s]): it waits for the impact window to end.
+        self._press: tuple[str, float, float] | None = None
         self.region_entries: list[tuple[str, float]] = []
         self.status: str | None = None
         self.seg_index = -1
@@ -180,6 +181,11 @@ class Trial:
         if i >= len(self.segments):
             return
         seg, s = self.segments[i], self.s
+        for name in seg.release:  # contacts this segment breaks: nothing presses on them from here
+            if self.active.pop(name, None) is not None:
+                self.results[name].released_s = self.t
+            if self._press is not None and self._press[0] == name:
+                self._press, s["press_t"] = None, math.inf
         self.seg_start_t = self.t
         self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
         self.seg_contact_t: float | None = None
@@ -214,7 +220,7 @@ class Trial:
         if pending is None:
             return [], [], True
         st = self.settings
-        axes = plan.force_axes(self.segments[self.seg_index].waypoint, self.contact_axes)
+        axes = plan.force_frame(self.segments[self.seg_index].waypoint, list(self.active.values())).projector
         events, intervals, follow = self.policy.events_and_intervals(
             one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s)
         # The contact this segment ends in is believed past P's end: arrive there at the approach
@@ -389,7 +395,9 @@ class Trial:
         self.alpha.ramp(self.t, 1.0, REFLEX_S)
 
     def _surfaces_in_contact(self) -> list[str]:
-        return [r.surface for r in self.results.values() if r.detected and r.surface]
+        """The surfaces of the active contacts (the forward model's mode; ground truth for the
+        record's surface of a new contact)."""
+        return [self.results[n].surface for n in self.active if self.results[n].surface]
 
     def _on_contact(self) -> None:
         """The detector accepted the expected contact: hold where the tool stopped (an early contact
@@ -404,22 +412,26 @@ class Trial:
         self.p_target = self.sim.ee_position()
         s["ref"] = kernels.REF_HOLD
         self._next_window()
-        ax = self.seg_plan.normal_axis
-        self.contact_axes[ax] = True
+        seg = self.segments[self.seg_index]
+        n = np.array(seg.normal, float) if seg.normal is not None else plan.default_normal(self.seg_dir)
+        self.active[self.seg_expects] = (n, 0.0)
+        res.normal = n.copy()
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
-        push = np.sign(self.seg_dir[ax]) * self.settings.hold_force_n
+        ax = int(np.argmax(np.abs(n)))
+        press = seg.press_n if seg.press_n is not None else self.settings.hold_force_n
+        if nxt is not None and nxt.force_axes[ax] and np.count_nonzero(n) == 1:  # the next segment's, as there
+            press = float(-n[ax] * nxt.target_force_n[ax])
         # The press along the new normal starts when the impact window ends: pressed at once, its
         # rise would be measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N:
         # no target under the press force could be learned).
-        self.contact_force[ax] = 0.0
-        self._press = (ax, float(nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push),
-                       self.detector.impact_window_end)
+        self._press = (self.seg_expects, float(press), self.detector.impact_window_end)
         s["press_t"] = self._press[2]
         self.policy.on_contact(self.alpha, self.t)
 
     def _apply_press(self) -> None:
-        ax, force, _ = self._press
-        self.contact_force[ax] = force
+        name, force, _ = self._press
+        if name in self.active:
+            self.active[name] = (self.active[name][0], force)
         self._press, self._cstate_key = None, None
         self.s["press_t"] = math.inf
 
@@ -438,9 +450,9 @@ class Trial:
         if self._cstate_key is not None:
             return
         wp, s = self.segments[self.seg_index].waypoint, self.s
-        axes = wp.force_axes | self.contact_axes
-        s["force_axes"], s["force_n"] = axes, np.where(wp.force_axes, wp.target_force_n, self.contact_force)
-        s["in_contact"] = bool(self.contact_axes.any())
+        ff = plan.force_frame(wp, list(self.active.values()))
+        s["frame"], s["force_axes"], s["force_n"] = ff.frame, ff.axes, ff.force_n
+        s["in_contact"] = bool(self.active)
         s["R_d"], s["seg_dir"], s["seg_p0"] = self.seg_R, self.seg_dir, self.seg_start_p
         self._mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
         self._cstate_key = True

@@ -13,10 +13,15 @@ from cc_viz.trajectory import Waypoint
 
 @dataclass(frozen=True)
 class Segment:
-    """One segment of P and the contact it is expected to end in (None: free motion)."""
+    """One segment of P, the contact it is expected to end in (None: free motion) with that
+    contact's normal and press (None: the defaults, ``task_schema.ExpectedContact``), and the
+    contacts it releases at its start."""
 
     waypoint: Waypoint
     contact: str | None = None
+    release: tuple[str, ...] = ()
+    normal: tuple[float, float, float] | None = None
+    press_n: float | None = None
 
 
 @dataclass(frozen=True)
@@ -83,4 +88,6 @@ def trial_settings(task: Task) -> Settings:
 
 def trial_segments(task: Task) -> list[Segment]:
     """The task's segments of P, each with the contact it ends in."""
-    return [Segment(w, s.contact) for w, s in zip(task.waypoints(), task.segments)]
+    contacts = {c.name: c for c in task.contacts}
+    return [Segment(w, s.contact, s.release, contacts[s.contact].normal if s.contact else None,
+                    contacts[s.contact].press_n if s.contact else None) for w, s in zip(task.waypoints(), task.segments)]

@@ -7,7 +7,7 @@ import math
 import pytest
 import viser
 
-from cc_viz import cli, generate, rundir, scene, upload
+from cc_viz import cli, generate, rundir, scene, task, upload
 from cc_viz.viz import app as app_mod
 
 from uploads import zip_bytes as _zip  # tests/uploads.py (tests/ is on sys.path: conftest)
@@ -137,4 +137,4 @@ def test_the_session_applies_its_seed_and_keeps_at_most_so_many_uploads(tmp_path
     assert s._load("upload: my zigzag").seed == 7 and a.task.seed == 0    # the command line's seed wins
     with pytest.raises(session_mod.Refused, match="already offers 2 uploaded tasks"):
         s.add_task(a.task, a.toml_path)
-    assert len(s.choices) == 5 and s.posted == 2
+    assert len(s.choices) == len(task.builtin_tasks()) + 2 and s.posted == 2

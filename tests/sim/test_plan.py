@@ -32,5 +32,5 @@ def test_nominal_segments_make_each_contact_at_its_segment_end():
     for k, name in enumerate(names):
         lo = ends[k - 1] + 1 if k else 0
         assert pending[lo:ends[k] + 1] == [name] * (ends[k] + 1 - lo)
-    # After the table (contact 1, moving down), z is a force axis of every later segment.
-    assert all(s.axes[2] for s in segs[ends[0] + 1:])
+    # After the table (contact 1, moving down), z is force-controlled in every later segment.
+    assert all(s.axes[2, 2] == 1.0 for s in segs[ends[0] + 1:])

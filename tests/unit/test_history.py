@@ -38,6 +38,15 @@ SUMMARY = {
 }
 
 
+for _c in SUMMARY["contacts"]:  # the fields of contacts that end, in the order an entry writes them
+    _keys = list(_c)
+    _at = _keys.index("rejected_detections")
+    _c.update(released_at_s=None, normal=None)
+    _new = {k: _c[k] for k in _keys[:_at] + ["released_at_s", "normal"] + _keys[_at:]}
+    _c.clear()
+    _c.update(_new)
+
+
 def test_an_entry_read_back_writes_the_same_json_text():
     entry = TrialEntry.from_dict(json.loads(json.dumps(SUMMARY)), "reactive")
     assert json.dumps(entry.to_dict(), indent=1) == json.dumps(SUMMARY, indent=1)

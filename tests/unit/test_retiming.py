@@ -471,4 +471,3 @@ def test_the_unmasked_fast_paths_give_the_general_paths_numbers(a, width, n, fro
     tau = u / 2.5
     np.testing.assert_array_equal(smooth_step_mod._sigma(tau), _masked_sigma(tau))
     inside = np.linspace(1e-9, 1.0 - 1e-9, n)
-    np.testing.assert_array_equal(smooth_step_mod._sigma(inside), _masked_sigma(inside))

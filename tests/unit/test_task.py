@@ -459,3 +459,26 @@ def test_every_number_is_bounded_and_names_are_safe(zigzag_dict, case):
 def test_names_of_safe_characters_are_accepted(zigzag_dict):
     zigzag_dict["name"] = "My task 2.v-1_a"
     assert task_from_dict(zigzag_dict).name == "My task 2.v-1_a"
+
+
+def test_contacts_that_end_and_normals_round_trip_and_bad_ones_are_refused():
+    """lift_and_retouch releases its first contact; ramp's contact has its own normal and press.
+    A release of a contact not made before, a non-unit normal and a bad press are each one error
+    naming the field."""
+    lift, ramp = load_task("lift_and_retouch"), load_task("ramp")
+    assert lift.segments[2].release == ("first",)
+    assert task_from_dict(lift.to_dict(), source="x.toml").segments == lift.segments
+    c = ramp.contact("ramp")
+    np.testing.assert_allclose(c.normal, [0.0, -0.34202, 0.93969], atol=1e-5)
+    assert np.linalg.norm(c.normal) == pytest.approx(1.0, abs=1e-12) and c.press_n == 5.0
+    assert task_from_dict(ramp.to_dict(), source="x.toml").contacts == ramp.contacts
+    d = copy.deepcopy(lift.to_dict())
+    d["segment"][0]["release"] = ["first"]          # before it is made
+    d["segment"][4]["release"] = ["nothing"]
+    msg = str(problems_of(d))
+    assert "segment[0].release" in msg and "segment[4].release" in msg
+    d = copy.deepcopy(ramp.to_dict())
+    d["contact"][0]["normal"] = [0.0, 0.0, 5.0]
+    d["contact"][0]["press_n"] = -1.0
+    msg = str(problems_of(d))
+    assert "contact[0].normal" in msg and "contact[0].press_n" in msg
