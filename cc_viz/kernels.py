@@ -70,8 +70,11 @@ STEP = np.dtype([
     ("ext_s", "f8"), ("ext_v", "f8"), ("ext_t0", "f8"), ("reflex_s", "f8"),
     # alpha's ramp (controller.Activation): a0 -> a1 from t0 over ramp [s]
     ("a0", "f8"), ("a1", "f8"), ("t0", "f8"), ("ramp", "f8"),
-    # the law's target for the segment and contacts made
+    # the law's target for the segment and contacts made; the tool's turn along the segment (SLERP
+    # with the path position: R_d = R0 Rot(rot_axis, rot_rate s), rot_axis in R0's frame, omega_dir
+    # = R0 rot_axis in the world's; rot_rate [rad/m], 0: no turn)
     ("R_d", "f8", (3, 3)), ("force_axes", "f8", (3,)), ("force_n", "f8", (3,)), ("frame", "f8", (3, 3)),
+    ("R0", "f8", (3, 3)), ("rot_axis", "f8", (3,)), ("omega_dir", "f8", (3,)), ("rot_rate", "f8"),
     # contact mode and what runs
     ("in_contact", "?"), ("free", "?"), ("detector", "?"), ("use_fm", "?"), ("use_noise", "?"),
     ("reflex_armed", "?"), ("reflex_lag", "f8"), ("reflex_fresh", "f8"),
@@ -652,8 +655,28 @@ def _trace6(A):
 
 
 @njit(cache=True)
+def _turn(s, path):
+    """The tool's orientation target at path position path [m] (SLERP from R0, Rodrigues' formula
+    about rot_axis) into s.R_d, while the segment turns it."""
+    angle = s.rot_rate * min(path, s.s_total)
+    a, c, si = s.rot_axis, math.cos(angle), math.sin(angle)
+    Rr = np.empty((3, 3))
+    for r in range(3):
+        for q in range(3):
+            Rr[r, q] = (1.0 - c) * a[r] * a[q] + (c if r == q else 0.0)
+    Rr[0, 1] -= si * a[2]
+    Rr[1, 0] += si * a[2]
+    Rr[0, 2] += si * a[1]
+    Rr[2, 0] -= si * a[1]
+    Rr[1, 2] -= si * a[0]
+    Rr[2, 1] += si * a[0]
+    _mm(s.R0, Rr, s.R_d)
+
+
+@njit(cache=True)
 def _reference(s, plan):
-    """The step's target position, path speed and acceleration (s.p_ref, s.v, s.a_path)."""
+    """The step's target position, path speed and acceleration (s.p_ref, s.v, s.a_path) and, while
+    the segment turns the tool, its orientation (s.R_d)."""
     plan_p, plan_s, plan_v, plan_a, search_v = plan
     s.planned = False
     if s.ref == REF_HOLD:
@@ -666,6 +689,8 @@ def _reference(s, plan):
             k = s.plan_last
         s.s, s.v, s.a_path, s.planned = plan_s[k], plan_v[k], plan_a[k], True
         s.p_ref[:] = plan_p[k]
+        if s.rot_rate != 0.0:
+            _turn(s, s.s)
         return
     if s.ref == REF_REFLEX:  # on at the approach velocity
         s.v, s.a_path = s.v_approach, 0.0
@@ -681,6 +706,8 @@ def _reference(s, plan):
         s.s = path
     for i in range(3):
         s.p_ref[i] = s.seg_p0[i] + s.seg_dir[i] * path
+    if s.rot_rate != 0.0:
+        _turn(s, path)
 
 
 @njit(cache=True)
@@ -730,9 +757,12 @@ def run_steps(sim, st, law, terms, det, fm, plan, rec):
         if ok and _trace6(T.Lambda) > s.max_inertia and np.linalg.eigvalsh(T.Lambda)[-1] > s.max_inertia:
             s.reason = R_REACH  # the arm stretched towards a singular pose (the trace bounds the eigenvalues)
             return
+        turning = s.rot_rate if s.ref != REF_HOLD and s.s < s.s_total else 0.0  # [rad/m]
         for i in range(3):
             s.v_d[i] = s.seg_dir[i] * s.v
             s.a_d[i] = s.seg_dir[i] * s.a_path
+            s.v_d[3 + i] = s.omega_dir[i] * turning * s.v
+            s.a_d[3 + i] = s.omega_dir[i] * turning * s.a_path
             s.f_meas[i] = s.f_true[i] + (noise[s.noise_i, i] if s.use_noise else 0.0)
         if s.use_noise:
             s.noise_i += 1

@@ -29,6 +29,16 @@ def matrix_to_quat(R: Any) -> np.ndarray:
     return q if q[0] >= 0.0 else -q  # one of the two equal quaternions, so results compare
 
 
+def angle_axis(R: Any) -> tuple[float, np.ndarray]:
+    """(angle [rad] in [0, pi], unit axis (3,)) of a rotation matrix: R = Rot(axis, angle); the
+    axis is (1, 0, 0) for no rotation. Through the quaternion: well conditioned up to pi."""
+    q = matrix_to_quat(R)  # w >= 0: the angle in [0, pi]
+    s = float(np.linalg.norm(q[1:]))
+    if s < 1e-15:
+        return 0.0, np.array([1.0, 0.0, 0.0])
+    return 2.0 * float(np.arctan2(s, q[0])), q[1:] / s
+
+
 def _unit_quats(q: Any, name: str) -> np.ndarray:
     a = np.array(q, dtype=float) if not isinstance(q, np.ndarray) else q.astype(float)
     if a.shape[-1:] != (4,):

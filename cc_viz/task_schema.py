@@ -133,6 +133,9 @@ class Segment:
         contact: name of the expected contact this segment ends in, or None.
         release: names of contacts made by earlier segments that this one breaks (lift off, slide
             off an edge): from its start nothing presses on them and they are no longer active.
+        orientation_wxyz: the tool's orientation at the segment's end (unit quaternion wxyz), or
+            None: the previous segment's (the task's ``orientation_wxyz`` for the first). Along
+            the segment it turns by SLERP with the path position, on the retimed timeline.
     """
 
     position_m: tuple[float, float, float]
@@ -141,6 +144,7 @@ class Segment:
     force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     contact: str | None = None
     release: tuple[str, ...] = ()
+    orientation_wxyz: tuple[float, float, float, float] | None = None
 
     @property
     def force_mask(self) -> tuple[bool, bool, bool]:
@@ -312,14 +316,22 @@ class Task:
         c = self.controller
         return controller.Impedance(stiffness=c.transition_stiffness, damping_ratio=c.transition_damping_ratio)
 
+    def orientations(self) -> list[tuple[float, float, float, float]]:
+        """Each segment's end orientation (wxyz): its own, else the one before it."""
+        out, q = [], self.orientation_wxyz
+        for s in self.segments:
+            q = s.orientation_wxyz if s.orientation_wxyz is not None else q
+            out.append(q)
+        return out
+
     def waypoints(self) -> list[trajectory.Waypoint]:
-        """One :class:`trajectory.Waypoint` per segment (constant tool orientation)."""
+        """One :class:`trajectory.Waypoint` per segment (its end pose)."""
         return [
             trajectory.Waypoint(
-                position=s.position_m, quat_wxyz=self.orientation_wxyz, duration_s=s.duration_s,
+                position=s.position_m, quat_wxyz=q, duration_s=s.duration_s,
                 force_axes=s.force_mask, target_force_n=s.force_n,
             )
-            for s in self.segments
+            for s, q in zip(self.segments, self.orientations())
         ]
 
     def trajectory(self, dt: float = 0.001) -> trajectory.Trajectory:
@@ -347,6 +359,8 @@ class Task:
                 d["contact"] = s.contact
             if s.release:
                 d["release"] = list(s.release)
+            if s.orientation_wxyz is not None:
+                d["orientation_wxyz"] = list(s.orientation_wxyz)
             segments.append(d)
         contacts = []
         for c in self.contacts:

@@ -16,7 +16,7 @@ from cc_viz.task_checker import (
 )
 from cc_viz.task_schema import (
     AXES, MAX_AFTER_TRIAL, MAX_BETA, MAX_COORD_M, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_NAME_LEN, MAX_STD_M,
-    MAX_TIMEOUT_S, NAME_CHARS, WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Segment,
+    MAX_TIMEOUT_S, NAME_CHARS, QUAT_NORM_TOL, WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Segment,
 )
 
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
@@ -78,10 +78,28 @@ def _segment(c: Checker, tbl: dict, p: str, d: dict) -> tuple[Segment | None, ob
     bad_contact = contact is None and tbl.get("contact") is not None
     name = MISSING if bad_contact else contact
     release = _names(c, tbl, "release", p + ".release")
-    if bad_contact or None in (pos, dur, axes, force, release):
+    quat = None
+    if tbl.get("orientation_wxyz") is not None:
+        quat = unit_quaternion(c, c.vector(tbl, "orientation_wxyz", p + ".orientation_wxyz", 4), p + ".orientation_wxyz")
+        quat = MISSING if quat is None else quat
+    if bad_contact or None in (pos, dur, axes, force, release) or quat is MISSING:
         return None, name
     return Segment(position_m=pos, duration_s=dur, force_axes=axes, force_n=force, contact=contact,
-                   release=release), name
+                   release=release, orientation_wxyz=quat), name
+
+
+def unit_quaternion(c: Checker, q, path: str) -> tuple[float, ...] | None:
+    """q (4 numbers or None) as a unit quaternion wxyz, else one problem at path."""
+    if q is None:
+        return None
+    norm = math.sqrt(sum(x * x for x in q))
+    if abs(norm - 1.0) > QUAT_NORM_TOL:
+        c.add(path, f"must be a unit quaternion (wxyz, norm 1 +- {QUAT_NORM_TOL}), got {fmt(list(q))} with norm "
+                    f"{norm:.4g}")
+        return None
+    if abs(norm - 1.0) > 1e-12:  # normalising twice must give the same floats (round trip)
+        q = tuple(x / norm for x in q)
+    return tuple(q)
 
 
 def _names(c: Checker, tbl: dict, key: str, path: str) -> tuple[str, ...] | None:

@@ -18,9 +18,10 @@ from cc_viz.task_checker import MISSING, Checker, field_defaults, fmt
 from cc_viz.task_schema import (
     DOWN_WXYZ, MAX_COORD_M, MAX_DAMPING_RATIO, MAX_DEBOUNCE_S, MAX_ENCODER_NOISE_RAD, MAX_FT_NOISE_N,
     MAX_IMPACT_CEILING_N, MAX_NAME_LEN, MAX_SEED, MAX_SPEED_MPS, MAX_STABLE_CONTACT_S, MAX_STIFFNESS, MAX_TIMEOUT_S,
-    MAX_TRANSITION_S, NAME_CHARS, QUAT_NORM_TOL, REACH_TOL, ControllerSettings, Noise, Task, TaskError,
+    MAX_TRANSITION_S, NAME_CHARS, REACH_TOL, ControllerSettings, Noise, Task, TaskError,
 )
-from cc_viz.task_tables import check_contacts, check_moves, check_segments
+from cc_viz.plan import HOLD_M
+from cc_viz.task_tables import check_contacts, check_moves, check_segments, unit_quaternion
 
 TOP_KEYS = ("name", "environment", "seed", "start_position_m", "orientation_wxyz", "noise", "controller",
              "segment", "contact", "move")
@@ -53,9 +54,17 @@ def build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
     _cross_check(c, segments, seg_names, contact_names, ctrl)
     moves = check_moves(c, top, geoms)
     if quat is not None:
-        points = [("start_position_m", start)] + [
-            (f"segment[{i}].position_m", s.position_m if s else None) for i, s in enumerate(segments or [])]
-        _check_reach(c, points, quat)
+        points, q = [("start_position_m", start, quat)], quat
+        for i, s in enumerate(segments or []):
+            prev = points[-1][1]
+            if s is not None and s.orientation_wxyz is not None and s.orientation_wxyz != q and prev is not None \
+                    and math.dist(prev, s.position_m) <= HOLD_M:
+                c.add(f"segment[{i}].orientation_wxyz", "a segment that does not move (a hold) cannot turn the tool: "
+                                                        "the tool turns with the path position; give the turn to a "
+                                                        "segment that moves")
+            q = s.orientation_wxyz if s is not None and s.orientation_wxyz is not None else q
+            points.append((f"segment[{i}].position_m", s.position_m if s else None, q))
+        _check_reach(c, points)
 
     if c.problems:
         raise TaskError(label, c.problems)
@@ -67,17 +76,8 @@ def build(data: Any, label: str, task_file: pathlib.Path | None) -> Task:
 
 
 def _orientation(c: Checker, top: dict) -> tuple[float, ...] | None:
-    q = c.vector(top, "orientation_wxyz", "orientation_wxyz", 4, default=DOWN_WXYZ)
-    if q is None:
-        return None
-    norm = math.sqrt(sum(x * x for x in q))
-    if abs(norm - 1.0) > QUAT_NORM_TOL:
-        c.add("orientation_wxyz", f"must be a unit quaternion (wxyz, norm 1 +- {QUAT_NORM_TOL}), "
-                                  f"got {fmt(list(q))} with norm {norm:.4g}")
-        return None
-    if abs(norm - 1.0) > 1e-12:  # normalising twice must give the same floats (round trip)
-        q = tuple(x / norm for x in q)
-    return q
+    return unit_quaternion(c, c.vector(top, "orientation_wxyz", "orientation_wxyz", 4, default=DOWN_WXYZ),
+                           "orientation_wxyz")
 
 
 def _section(c: Checker, top: dict, key: str, cls, rules: dict[str, tuple[Callable, str]]):
@@ -225,8 +225,8 @@ def _cross_check(c: Checker, segments: list | None, seg_names: list, contact_nam
                                           f"got {fmt(ctrl.timeout_s)}")
 
 
-def _check_reach(c: Checker, points: list[tuple[str, tuple | None]], quat: tuple[float, ...]) -> None:
-    for path, p in points:
+def _check_reach(c: Checker, points: list[tuple[str, tuple | None, tuple[float, ...]]]) -> None:
+    for path, p, quat in points:
         if p is None:
             continue
         err = reach_error(p, quat)

@@ -32,7 +32,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from cc_viz import detection, plan, policies, prediction, retiming, robot
+from cc_viz import detection, plan, policies, prediction, retiming, robot, rotations
 from cc_viz.controller import Activation, law_record
 from cc_viz.dynamics import ArmDynamics
 from cc_viz.fast import kernels
@@ -152,6 +152,7 @@ class Trial:
         self._mode: str | None = None         # the forward model's mode the step runs in
         self._no_detector = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N,
                                                              detection.TOUCH_LOOKBACK))
+        s["R_d"] = quat_to_matrix(np.asarray(start_quat_wxyz, float))  # the orientation P starts from
         self._start_segment(0)
 
     @property
@@ -205,6 +206,7 @@ class Trial:
         s["t_end"], s["plan_dt"], s["plan_last"], s["s_total"] = ((tm.t_end, tm.dt, len(tm.t) - 1, tm.s_total)
                                                                   if tm is not None else (math.inf, 1.0, 0, 0.0))
         s["duration"] = seg.waypoint.duration_s
+        self._turn(tm)
         s["advance"] = (kernels.ADVANCE_DURATION if self.seg_length <= 1e-9 else kernels.ADVANCE_PLAN_END
                         if self.seg_expects is None else kernels.ADVANCE_NONE)
         s["stable"] = self.settings.stable_contact_s
@@ -213,6 +215,17 @@ class Trial:
         self.detector = None if e is None else detection.Detector(self.sim, self.dyn, self.settings, self.results[e],
                                                                    self.beliefs[e], p.direction)
         s["detector"] = e is not None
+
+    def _turn(self, timing) -> None:
+        """The tool's turn along the segment: from the orientation last commanded (where an early
+        contact left it, too) to the waypoint's, by SLERP with the path position (a hold keeps it)."""
+        s = self.s
+        R0 = s["R_d"].copy()
+        rel = R0.T @ self.seg_R
+        angle, axis = rotations.angle_axis(rel)
+        moves = timing is not None and self.seg_length > 1e-9 and angle > 1e-12
+        s["R0"], s["rot_axis"], s["omega_dir"] = R0, axis, R0 @ axis
+        s["rot_rate"] = angle / timing.s_total if moves else 0.0
 
     def _events(self, one) -> tuple[list, list, bool]:
         """The controller's retiming events and region intervals for the pending contact."""
@@ -453,7 +466,7 @@ class Trial:
         ff = plan.force_frame(wp, list(self.active.values()))
         s["frame"], s["force_axes"], s["force_n"] = ff.frame, ff.axes, ff.force_n
         s["in_contact"] = bool(self.active)
-        s["R_d"], s["seg_dir"], s["seg_p0"] = self.seg_R, self.seg_dir, self.seg_start_p
+        s["seg_dir"], s["seg_p0"] = self.seg_dir, self.seg_start_p
         self._mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
         self._cstate_key = True
 

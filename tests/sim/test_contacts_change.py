@@ -66,3 +66,39 @@ def test_a_ramp_is_pressed_along_its_own_normal():
         tangential = np.linalg.norm(last + np.outer(along, RAMP_NORMAL), axis=1)
         assert abs(along.mean() - 5.0) < 0.3, along.mean()   # press_n = 5
         assert tangential.mean() < 0.5, tangential.mean()
+
+
+def test_the_tool_turns_along_the_path_by_slerp_and_meets_the_table_tilted():
+    """tilt: down onto the table turning 35 degrees about x, slide turning back upright. The
+    orientation target is SLERP with the path position (R_d at every step on the geodesic between
+    the segment's end orientations), the tool follows it within 1.5 degrees, meets the table at
+    the tilt the path has there and ends upright."""
+    ex = Experiment(paper.with_seed(load_task("tilt"), 0))
+    ex.run(1)
+    tr = ex.new_trial()
+    s, ee = tr.s, ex.scene.ee_site
+    tilts, errors, off_geodesic = [], [], 0.0
+    down = np.diag([1.0, -1.0, -1.0])
+    while tr.step():
+        R = ex.sim.data.site_xmat[ee].reshape(3, 3)
+        tilts.append(np.degrees(np.arccos(np.clip(-R[2, 2], -1.0, 1.0))))
+        errors.append(np.degrees(np.linalg.norm(pin_log3(s["R_d"] @ R.T))))
+        # on the geodesic from straight down about world x (both segments turn about it)
+        rel = down.T @ s["R_d"]
+        off_geodesic = max(off_geodesic, abs(rel[0, 1]), abs(rel[0, 2]), abs(rel[1, 0]), abs(rel[2, 0]))
+    r = tr.record()
+    assert r.status == "ok", r.status
+    c = r.contacts[0]
+    assert c.detected and c.surface == "table"
+    at = int(np.searchsorted(r.series["t"], c.time_s))
+    assert 25.0 < tilts[at] < 35.5, tilts[at]          # P reaches 35 degrees 2 cm inside the table
+    assert tilts[-1] < 1.0
+    assert max(errors) < 1.5, max(errors)
+    assert off_geodesic < 1e-9
+    np.testing.assert_allclose(c.measured_position_m, [0.45, -0.05, 0.015], atol=0.005)
+
+
+def pin_log3(R):
+    import pinocchio as pin
+
+    return pin.log3(R)

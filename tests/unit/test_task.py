@@ -482,3 +482,19 @@ def test_contacts_that_end_and_normals_round_trip_and_bad_ones_are_refused():
     d["contact"][0]["press_n"] = -1.0
     msg = str(problems_of(d))
     assert "contact[0].normal" in msg and "contact[0].press_n" in msg
+
+
+def test_a_segments_orientation_round_trips_and_a_hold_cannot_turn():
+    t = load_task("tilt")
+    qs = t.orientations()
+    np.testing.assert_allclose(qs[0], [-0.300706, 0.953717, 0.0, 0.0], atol=1e-6)
+    assert qs[1] == (0.0, 1.0, 0.0, 0.0) and qs[2] == qs[1]  # the last keeps the one before
+    assert [w.quat_wxyz.tolist() for w in t.waypoints()] == [list(q) for q in qs]
+    assert task_from_dict(t.to_dict(), source="x.toml").segments == t.segments
+    d = copy.deepcopy(t.to_dict())
+    d["segment"].insert(1, {"position_m": d["segment"][0]["position_m"], "duration_s": 0.5,
+                            "orientation_wxyz": [0.0, 1.0, 0.0, 0.0]})   # a hold that would turn
+    d["segment"][2]["orientation_wxyz"] = [0.0, 2.0, 0.0, 0.0]            # not unit
+    msg = str(problems_of(d))
+    assert "segment[1].orientation_wxyz: a segment that does not move" in msg
+    assert "segment[2].orientation_wxyz: must be a unit quaternion" in msg
