@@ -459,7 +459,7 @@ def main() -> None:
         "bare_physics_rtf": bare_rtf,
         "closed_loop_rtf": closed_rtf,
         "closed_loop_vs_bare": bare_rtf / closed_rtf,
-        "fraction_of_bare": closed_rtf / bare_rtf,  # issue 15's target: >= 0.25
+        "fraction_of_bare": closed_rtf / bare_rtf,  # issue 26's target: >= 0.5
         # the step's cost beside the physics: all but mj_step (the arm's terms, the forward model,
         # both laws, detection, the record, Python between the compiled calls, planning)
         "controller_us": (wall_s - bare_s) / n_steps * 1e6,
@@ -482,7 +482,7 @@ def main() -> None:
     print(f"  bare physics (mj_step only)   RTF {bare_rtf:8.1f}   {res['mj_step_us']:7.1f} us/step")
     print(f"  closed loop, headless         RTF {closed_rtf:8.1f}   {res['closed_loop_step_us']:7.1f} us/step")
     print(f"  closed loop is {res['closed_loop_vs_bare']:.1f}x slower than bare physics "
-          f"(fraction of bare: {res['fraction_of_bare']:.3f}, target >= 0.25)")
+          f"(fraction of bare: {res['fraction_of_bare']:.3f}, target >= 0.5)")
     print(f"  the step beside the physics (terms, forward model, both laws, detection, record, planning): "
           f"{res['controller_us']:.1f} us/step, {res['controller_vs_mj_step']:.2f}x a bare mj_step (target <= 1)")
     print(f"  peak RSS after {args.trials} trials: {rss_peak:.1f} MB")

@@ -134,7 +134,7 @@ EV_TOUCH, EV_UNTOUCH, EV_PEAK, EV_IMPACT, EV_CANDIDATE, EV_REJECT, EV_CLEAR, EV_
 
 # ---------------------------------------------------------------------- small linear algebra
 # Loops: numba's ``@`` calls BLAS, ~1 us a call at these sizes.
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mv(A, x, out):
     for i in range(A.shape[0]):
         s = 0.0
@@ -143,7 +143,7 @@ def _mv(A, x, out):
         out[i] = s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mm(A, B, out):
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
@@ -153,12 +153,39 @@ def _mm(A, B, out):
             out[i, j] = s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dot(a, b):
     s = 0.0
     for i in range(a.shape[0]):
         s += a[i] * b[i]
     return s
+
+
+@njit(cache=True)
+def _fill(a, x):
+    """a[:] = x for a 1-d array, as a loop (array expressions cost compile time, each anew)."""
+    for i in range(a.shape[0]):
+        a[i] = x
+
+
+@njit(cache=True)
+def _copy(a, b):
+    """a[:] = b for 1-d arrays of one length, as a loop."""
+    for i in range(a.shape[0]):
+        a[i] = b[i]
+
+
+@njit(cache=True)
+def _max(a):
+    """np.max of a 1-d array (NaN propagates), as a loop."""
+    m = a[0]
+    for i in range(1, a.shape[0]):
+        x = a[i]
+        if x > m or x != x:
+            m = x
+            if x != x:
+                return x
+    return m
 
 
 @njit(cache=True)
@@ -185,7 +212,8 @@ def _cholesky_upper(A, U):
 def _inverse_from_upper(U, Ainv, Ui):
     """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U; Ui: workspace."""
     n = U.shape[0]
-    Ui[:, :] = 0.0
+    for i in range(n):
+        _fill(Ui[i], 0.0)
     for j in range(n):
         Ui[j, j] = 1.0 / U[j, j]
         for i in range(j - 1, -1, -1):
@@ -270,9 +298,16 @@ def task_space(T, qd, min_eig):
             for c in range(6):
                 if not math.isfinite(A[r, c]):
                     return False
-        w, V = np.linalg.eigh(0.5 * (A + A.T))
-        X = V / np.sqrt(np.maximum(w, min_eig))
-        Lam[:, :] = X @ X.T
+        for r in range(6):  # (loops, not array expressions: each of those costs compile time)
+            for c in range(6):
+                T.U[r, c] = 0.5 * (A[r, c] + A[c, r])
+        w, V = np.linalg.eigh(T.U)
+        for r in range(6):
+            for c in range(6):
+                v = 0.0
+                for k in range(6):
+                    v += V[r, k] * V[c, k] / max(w[k], min_eig)
+                Lam[r, c] = v
     for r in range(N):
         for c in range(6):
             s = 0.0
@@ -335,7 +370,7 @@ def law_torque(s, T, L, scale, out):
         stiff = L.stiffness[i] * scale if i < 3 else L.stiffness[i]
         kd = 2.0 * L.zeta * math.sqrt(stiff * max(T.Lambda[i, i], 1e-6))
         w[i] = stiff * dx[i] + kd * (s.v_d[i] - T.xd[i]) + s.h_ff[i]
-    Pa[:] = s.a_d
+    _copy(Pa, s.a_d)
     nf = s.force_axes[0] + s.force_axes[1] + s.force_axes[2]
     if nf != 0.0:
         for i in range(3):  # F diag(axes) F^T: projection on the force-controlled axes
@@ -351,7 +386,7 @@ def law_torque(s, T, L, scale, out):
     for i in range(6):
         hc[i] = la[i] + T.bias[i] + w[i]
     if nf == 0.0:
-        L.integral[:] = 0.0
+        _fill(L.integral, 0.0)
     else:
         for i in range(3):
             t3[i] = s.force_n[i] + s.f_meas[i]  # the tool applies -f_meas
@@ -394,7 +429,7 @@ def control(s, law, T, W, P):
         s.scale += a * (1.0 + (s.max_scale - 1.0) * ramp - s.scale)
         scale = s.scale
         if s.n_updates < s.min_updates:
-            s.f_hat[:] = 0.0
+            _fill(s.f_hat, 0.0)
         for i in range(3):  # cancel the existing contacts' predicted friction along the motion:
             s.h_ff[i] = 0.0  # -(I - S) f_hat, S the projection on the force-controlled directions
         if s.in_contact:
@@ -404,14 +439,14 @@ def control(s, law, T, W, P):
                     for i in range(3):
                         s.h_ff[i] -= c * s.frame[i, a]
     else:
-        s.f_hat[:] = 0.0
-        s.h_ff[:] = 0.0
+        _fill(s.f_hat, 0.0)
+        _fill(s.h_ff, 0.0)
     if s.alpha < 1.0:
         law_torque(s, T, law[0], scale, s.u)
     if s.alpha > 0.0:
         law_torque(s, T, law[1], 1.0, s.u2)
         if s.alpha >= 1.0:
-            s.u[:] = s.u2
+            _copy(s.u, s.u2)
         else:
             for i in range(N):
                 s.u[i] = (1.0 - s.alpha) * s.u[i] + s.alpha * s.u2[i]
@@ -455,7 +490,7 @@ def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_ha
 
 
 # ---------------------------------------------------------------------- contact detection
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _median(a):
     """a[len(a) // 2] once a is sorted in place (ascending, NaN last): an insertion sort, for
     these few samples ~10x faster than np.sort."""
@@ -494,7 +529,7 @@ def detect_step(D, s, T):
     return events | _detect(D, s, -_dot(fc, D.dir))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _measure(D, s, f_along):
     """The force along the motion f_along [N] into the filters; first touch (and a touch that was
     none), the peak and the impact force."""
@@ -512,8 +547,8 @@ def _measure(D, s, f_along):
             D.speeds[D.v_k % n_look] = D.v_along
             D.v_k += 1
             if rise > D.touch_level:
-                D.touch_t, D.touch_v = s.t, np.max(D.speeds)
-                D.ordered[:] = D.raw
+                D.touch_t, D.touch_v = s.t, _max(D.speeds)
+                _copy(D.ordered, D.raw)
                 D.impact = _median(D.ordered) - D.f_base
                 D.touched, D.touch_p = True, D.p
                 events |= EV_TOUCH
@@ -529,7 +564,7 @@ def _measure(D, s, f_along):
         D.peak = rise
         events |= EV_PEAK
     if D.touched and s.t <= D.touch_t + D.window + n_imp // 2 * s.dt:
-        D.ordered[:] = D.raw
+        _copy(D.ordered, D.raw)
         r = _median(D.ordered) - D.f_base
         if r > D.impact:
             D.impact = r
@@ -537,7 +572,7 @@ def _measure(D, s, f_along):
     return events
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _detect(D, s, along):
     """A debounced force along the motion [N] (existing contacts' prediction removed) that stops
     the tool: a candidate for Python's gate; a refused one; the reflex."""
@@ -565,7 +600,7 @@ def _detect(D, s, along):
     return events | _reflex(D, s, at_start)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _reflex(D, s, at_start):
     """EV_REFLEX: a fresh touch before the blend into the low gains is complete (a contact the
     plan did not expect there); while sliding on earlier contacts the tool must also lag the path
@@ -582,8 +617,9 @@ def record_row(rows, prev_v, s, T):
     """Row s.rec_k of ``records.Recorder``'s per-step columns (its FIELDS' order without the
     known ones: p_cmd 3, p 3, v_cmd, v_plan, v, a, force 3, alpha, phase, q 7)."""
     row = rows[s.rec_k]
-    row[0:3] = s.p_ref
-    row[3:6] = T.p
+    for i in range(3):  # (loops: slice assignments cost compile time)
+        row[i] = s.p_ref[i]
+        row[3 + i] = T.p[i]
     row[6] = row[7] = s.v
     v = T.xd[:3]
     row[8] = math.sqrt(_dot(v, v))
@@ -598,8 +634,10 @@ def record_row(rows, prev_v, s, T):
     row[13] = s.alpha
     row[14] = (s.ph_contact if not s.free else s.ph_transition if s.alpha >= 1.0 else
                s.ph_blending if s.alpha > 0.0 else s.ph_default)
-    row[15:15 + N] = s.q
-    prev_v[:] = v
+    for i in range(N):
+        row[15 + i] = s.q[i]
+    for i in range(3):
+        prev_v[i] = v[i]
     s.rec_k += 1
     if s.alpha > 0.0:
         s.in_transition += s.dt
@@ -649,7 +687,7 @@ def _before(s, views, noise, rows):
     return -1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _trace6(A):
     return A[0, 0] + A[1, 1] + A[2, 2] + A[3, 3] + A[4, 4] + A[5, 5]
 
@@ -680,7 +718,7 @@ def _reference(s, plan):
     plan_p, plan_s, plan_v, plan_a, search_v = plan
     s.planned = False
     if s.ref == REF_HOLD:
-        s.p_ref[:] = s.p_hold
+        _copy(s.p_ref, s.p_hold)
         s.v, s.a_path = 0.0, 0.0
         return
     if s.ref == REF_PLAN:  # the plan is sampled on the control grid: read the sample
@@ -688,7 +726,7 @@ def _reference(s, plan):
         if k > s.plan_last:
             k = s.plan_last
         s.s, s.v, s.a_path, s.planned = plan_s[k], plan_v[k], plan_a[k], True
-        s.p_ref[:] = plan_p[k]
+        _copy(s.p_ref, plan_p[k])
         if s.rot_rate != 0.0:
             _turn(s, s.s)
         return
@@ -770,7 +808,7 @@ def run_steps(sim, st, law, terms, det, fm, plan, rec):
         if ok:
             saturated = control(s, law, T, W, P)
         else:  # a non-finite state: zero torque (the fault check ends the trial next step)
-            s.u[:] = 0.0
+            _fill(s.u, 0.0)
             saturated = False
         s.sat_steps = s.sat_steps + 1 if saturated else 0
         for i in range(N):
