@@ -3,7 +3,7 @@ status, whether each contact was met on its own surface, and the last trial's fo
 
     python benchmarks/bench_seeds.py [--task three_contacts] [--seeds 10] [--trials 6] [--jobs 2] [--json F]
 
-Runs the framework and the reactive baseline through cc_viz/runner.py (one run per seed and
+Runs the framework and the reactive baseline through cc_viz/batch/runner.py (one run per seed and
 controller, in worker processes) and prints one row per seed.
 """
 
@@ -18,8 +18,8 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # this checkout's cc_viz
 
-from cc_viz.runner import Run, run_many  # noqa: E402
-from cc_viz.task import load_task  # noqa: E402
+from cc_viz.batch.runner import Run, run_many  # noqa: E402
+from cc_viz.task.load import load_task  # noqa: E402
 
 
 def judge(summary: dict, surfaces: dict[str, str]) -> dict:

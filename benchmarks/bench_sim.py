@@ -56,7 +56,7 @@
    rendering included) is printed with it: on 2 cores Chromium competes with the app.
 
 6. Sweeps (``--no-sweep`` skips this part): the wall time of :data:`SWEEP_RUNS` runs of
-   three_contacts (:data:`SWEEP_TRIALS` trials each, seeds 0..7) through ``cc_viz.runner`` (the
+   three_contacts (:data:`SWEEP_TRIALS` trials each, seeds 0..7) through ``cc_viz.batch.runner`` (the
    sweeps' runner) with 1 and with 2 local worker processes (``sweep_1_worker_s``,
    ``sweep_2_workers_s``) and through a local Ray instance with 2 CPUs (``sweep_ray_s``; the
    instance is started before the clock starts, its start-up is ``ray_start_s``; skipped with a
@@ -100,8 +100,8 @@ import cc_viz.cli  # noqa: E402,F401 (first: one BLAS thread, as the command run
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task
 
 TASK = "three_contacts"
 SWEEP_RUNS = 8
@@ -357,7 +357,7 @@ def app_measurements(low_poly: bool) -> dict:
 
 def sweep_times() -> dict:
     """Part 6: the same 8 runs with 1 and 2 local workers and through a local Ray instance."""
-    from cc_viz.runner import Run, run_many, start_pool, start_ray
+    from cc_viz.batch.runner import Run, run_many, start_pool, start_ray
 
     runs = [Run(task=TASK, trials=SWEEP_TRIALS, seed=s) for s in range(SWEEP_RUNS)]
     res: dict = {"sweep_runs": SWEEP_RUNS, "sweep_trials": SWEEP_TRIALS, "sweep_repeats": SWEEP_REPEATS,
@@ -381,7 +381,7 @@ def sweep_times() -> dict:
         timed("sweep_2_workers", jobs=2, pool=True)
     medians("sweep_1_worker", "sweep_2_workers")
     for key, jobs in (("sweep_cold_1_worker_s", 1), ("sweep_cold_2_workers_s", 2)):
-        code = (f"from cc_viz.runner import Run, run_many\nif __name__ == '__main__':\n"
+        code = (f"from cc_viz.batch.runner import Run, run_many\nif __name__ == '__main__':\n"
                 f"    out = run_many([Run(task={TASK!r}, trials={SWEEP_TRIALS}, seed=s) for s in range({SWEEP_RUNS})], "
                 f"jobs={jobs}, pool=True)\n    assert not any('error' in o['runner'] for o in out)")
         t0 = time.perf_counter()

@@ -3,7 +3,7 @@ against the generator's geometric truth (issue 14).
 
     python benchmarks/bench_tasks.py [--tasks 50] [--first 0] [--trials 6] [--jobs all cores] [--json FILE]
 
-Every (task, controller) is one run in a worker process (cc_viz/runner.py). A run is judged only
+Every (task, controller) is one run in a worker process (cc_viz/batch/runner.py). A run is judged only
 from its summary dict (what summary.json holds) and ``generate(seed)``'s truth, so any saved run
 can be judged the same way (:func:`evaluate`). A task succeeds for a controller when
 
@@ -51,9 +51,9 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # this 
 
 import numpy as np  # noqa: E402
 
-from cc_viz.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
-from cc_viz.progress import Progress  # noqa: E402
-from cc_viz.runner import Run, run_many  # noqa: E402
+from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
+from cc_viz.batch.progress import Progress  # noqa: E402
+from cc_viz.batch.runner import Run, run_many  # noqa: E402
 
 CONTROLLERS = ("framework", "reactive", "cautious")
 POSITION_TOL_M = 0.01

@@ -9,7 +9,7 @@ import sys
 from dataclasses import dataclass
 from typing import Annotated, Literal, Optional
 
-from cc_viz.runner import WORKER_ENV
+from cc_viz.batch.runner import WORKER_ENV
 
 # One BLAS thread in the command's own process too, as in a sweep's workers, set before numpy and
 # scipy load (unless the user set it): every matrix here is small, and OpenBLAS's threads, left
@@ -40,7 +40,7 @@ class Args:
     """A built-in task name (zigzag, approach, three_contacts) or the path of a task file (.toml).
     Default three_contacts (or, with --resume, the resumed run's task)."""
     generated: Optional[int] = None
-    """Run the generated task of this seed (cc_viz.generate) instead of --task: its files are
+    """Run the generated task of this seed (cc_viz.task.generate) instead of --task: its files are
     written to runs/generated/generated_<seed>.toml/.xml and run as --task would run them."""
     write_generated: Optional[int] = None
     """Write the generated task of this seed as TOML + XML into --out (default runs/generated)
@@ -111,11 +111,11 @@ def main(argv: list[str] | None = None) -> int:
         if args is None or isinstance(args, int):
             return args or 0
     if args.seeds is not None or args.sweep:
-        from cc_viz import sweep
+        from cc_viz.batch import sweep
 
         return sweep.main(args)
     if args.headless or args.experiment:
-        from cc_viz import headless  # imported late: the headless path loads viser only for --record
+        from cc_viz.batch import headless  # imported late: the headless path loads viser only for --record
 
         return headless.main(args)
     from cc_viz.viz import app
@@ -128,7 +128,7 @@ def generated(args: Args) -> Args | int | None:
     --task naming the written file. A conflict is an error line and status 2."""
     import dataclasses
 
-    from cc_viz.generate import generate, write
+    from cc_viz.task.generate import generate, write
 
     seed = args.write_generated if args.write_generated is not None else args.generated
     problem = ("--generated and --write-generated exclude each other" if None not in (args.generated, args.write_generated)

@@ -9,10 +9,10 @@ import argparse
 
 import numpy as np
 
-from cc_viz import robot, scene
-from cc_viz.controller import TRANSITION_IMPEDANCE, Reference, TaskSpaceController
-from cc_viz.dynamics import ArmDynamics
-from cc_viz.sim import Simulator
+from cc_viz.model import robot, scene
+from cc_viz.control.controller import TRANSITION_IMPEDANCE, Reference, TaskSpaceController
+from cc_viz.model.dynamics import ArmDynamics
+from cc_viz.model.sim import Simulator
 
 
 def main() -> None:

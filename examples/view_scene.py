@@ -15,7 +15,7 @@ import numpy as np
 import tyro
 import viser
 
-from cc_viz import robot, scene
+from cc_viz.model import robot, scene
 from cc_viz.viz.overlays import BeliefOverlay, PathOverlay, TraceOverlay
 from cc_viz.viz.scene_view import SceneView
 

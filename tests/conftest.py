@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from cc_viz import scene
+from cc_viz.model import scene
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))  # tests/oracles.py: `import oracles`
 

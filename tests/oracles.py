@@ -33,7 +33,7 @@ def fused(trial: dict, c: dict) -> bool:
     return c.get("belief_update", "fused") in ("fused", "widened")
 
 
-TOUCH_DELAY_S, DEFLECTION_M, MAX_STD_M = 0.004, 0.0005, 0.2  # RULE: cc_viz.learning's documented constants
+TOUCH_DELAY_S, DEFLECTION_M, MAX_STD_M = 0.004, 0.0005, 0.2  # RULE: cc_viz.learning.learning's documented constants
 
 
 def measurement_std(config_contact: dict, c: dict) -> float:
@@ -139,7 +139,7 @@ def _lambda(confidence: float) -> float:
     return float(stats.chi2.ppf(confidence, 3))
 
 
-# RULE: cc_viz.learning / cc_viz.impact's documented constants (issue 14's safe learning).
+# RULE: cc_viz.learning.learning / cc_viz.learning.impact's documented constants (issue 14's safe learning).
 MAX_STEP_RATIO, SAME_SPEED_TOL, SAFETY_FACTOR = 0.5, 0.35, 1.25
 TRUST_MIN_POINTS, TRUST_SPAN_MPS, TRUST_SLOPE, TRUST_RMS_N = 3, 0.01, (20.0, 2000.0), 1.0
 TRUST_SLOPE_SE, TRUST_NOISE_N, TRUST_WINDOW, MIN_IMPACT_SPEED_RATIO = 0.25, 0.3, 8, 0.3
@@ -184,7 +184,7 @@ def impact_cap(vs, fs, limit: float, v_min: float) -> float:
 def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, target: float, limit: float, beta: float,
                   v_min: float, v_max: float, update_only: bool = False) -> float:
     """RULE: the next approach velocity [m/s] after a detected contact, from the (v, F) pairs so far
-    (this trial's included), written independently of cc_viz.learning: with a trusted line, a
+    (this trial's included), written independently of cc_viz.learning.learning: with a trusted line, a
     Newton step with its slope (met at the approach speed) or its inverse (met off it); else Eq. 4 if the contact was met at the approach velocity, else unchanged; lowered if the
     impact, met at the approach speed, was over the limit; a line's step up beyond every velocity tried
     taken at 3/4; a step of at most 50 %; the safe range; capped where the predicted

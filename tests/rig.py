@@ -1,4 +1,4 @@
-"""Test references and a rig for the compiled step (``cc_viz.kernels``).
+"""Test references and a rig for the compiled step (``cc_viz.control.kernels``).
 
 - ``mujoco_terms``: the arm's terms the step computes from MuJoCo (``kernels.arm_terms`` after
   ``mj_step1``) at any state;
@@ -17,10 +17,10 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from cc_viz import detection, kernels
-from cc_viz.controller import TRANSITION_IMPEDANCE, Impedance, law_record
-from cc_viz.forward_model import ForwardModel, WrenchModel
-from cc_viz.records import Recorder
+from cc_viz.control import detection, kernels
+from cc_viz.control.controller import TRANSITION_IMPEDANCE, Impedance, law_record
+from cc_viz.control.forward_model import ForwardModel, WrenchModel
+from cc_viz.trial.records import Recorder
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

@@ -1,6 +1,6 @@
 """The browser app behind ``python app.py``: a viser server showing and steering one Session.
 
-The session (``cc_viz.session``) owns the experiment and its simulation thread. This module only
+The session (``cc_viz.app.session``) owns the experiment and its simulation thread. This module only
 reads its snapshots and draws them: one view thread pushes the scene ~30 times a second in one
 ``server.atomic()`` block, and the charts at most :data:`PLOT_HZ` times a second. Every browser
 sees the same scene and GUI (viser's shared ``server.scene``/``server.gui``), so several people
@@ -36,7 +36,7 @@ import numpy as np
 import viser
 
 from cc_viz import cli
-from cc_viz.session import Notice, Refused, Session, Snapshot
+from cc_viz.app.session import Notice, Refused, Session, Snapshot
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
 from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay

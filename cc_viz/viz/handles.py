@@ -11,9 +11,9 @@ import mujoco
 import numpy as np
 import viser
 
-from cc_viz import prediction
-from cc_viz.session import Refused, Snapshot
-from cc_viz.task import WORKSPACE_BOX_M
+from cc_viz.belief import prediction
+from cc_viz.app.session import Refused, Snapshot
+from cc_viz.task.load import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
 
 GUESS_GIZMO_SCALE = 0.08

@@ -19,8 +19,8 @@ from collections.abc import Sequence
 import numpy as np
 import viser
 
-from cc_viz import prediction
-from cc_viz.phases import PHASE_RGB
+from cc_viz.belief import prediction
+from cc_viz.control.phases import PHASE_RGB
 
 # End-effector trace colours by phase [RGB 0-255], indexed by the phase int.
 PHASE_COLORS = np.array(PHASE_RGB, dtype=np.uint8)

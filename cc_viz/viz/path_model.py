@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from cc_viz import experiment, plan, prediction
+from cc_viz.learning import experiment
+from cc_viz.planning import plan
+from cc_viz.belief import prediction
 
 #: P is sampled this finely for the path line and the regions on it [s].
 PATH_DT_S = 0.01
@@ -21,7 +23,7 @@ def contact_colors(n: int) -> list[tuple[int, int, int]]:
 class PathModel:
     """P sampled for drawing, with each contact's region and p_c as the trial plans them.
 
-    The plan is ``cc_viz.plan``'s, the trial's own: segment by segment for the pending contact
+    The plan is ``cc_viz.planning.plan``'s, the trial's own: segment by segment for the pending contact
     (from the end of the segment ending in contact k-1 to the end of the one ending in contact
     k), with the belief widened to the settle distance at the next approach velocity and only
     the motion axes tested. Elsewhere a point is marked when it lies in the belief's region.

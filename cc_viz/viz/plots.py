@@ -1,6 +1,6 @@
 """uPlot charts of the app, like the paper's Figure 7: the current trial and the trials so far.
 
-Fed from :class:`cc_viz.session.Snapshot` data (plain numpy), never from the simulator. Series
+Fed from :class:`cc_viz.app.session.Snapshot` data (plain numpy), never from the simulator. Series
 are downsampled to at most :data:`MAX_POINTS` points. A chart stays hidden until it has data
 (uPlot draws nothing sensible for zero points).
 """
@@ -113,7 +113,7 @@ class TrialPlots(_Charts):
 
 class LearningPlots(_Charts):
     """Across trials: belief std and approach velocity per contact, impact force vs target,
-    completion time. Fed with :class:`cc_viz.session.Row` tuples."""
+    completion time. Fed with :class:`cc_viz.app.session.Row` tuples."""
 
     def __init__(self, gui, contacts: Sequence[str], colors: Sequence):
         self.contacts = list(contacts)

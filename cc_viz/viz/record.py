@@ -1,6 +1,6 @@
 """Record a finished trial as a ``.viser`` file and one standalone HTML page that replays it.
 
-The trial is re-drawn frame by frame from its :class:`cc_viz.replay.Tape` on a private viser
+The trial is re-drawn frame by frame from its :class:`cc_viz.batch.replay.Tape` on a private viser
 server (port 0, loopback, no clients; stopped at the end) with the app's own drawing code: the
 robot (:class:`SceneView`, posed from the recorded joint angles by forward kinematics), each
 contact's belief region and mean, P with the parts inside the regions and p_c, the tool's trace
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
-from cc_viz import replay
-from cc_viz.replay import Tape
+from cc_viz.batch import replay
+from cc_viz.batch.replay import Tape
 from cc_viz.viz.overlays import PHASE_COLORS, BeliefOverlay, PathOverlay
 from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.scene_view import SceneView, set_default_camera
@@ -48,7 +48,7 @@ class Recording:
 
     def write(self, directory: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
         """Write ``<stem>.viser`` and ``<stem>.html`` into ``directory``; returns their paths."""
-        from cc_viz.rundir import write_atomic
+        from cc_viz.learning.rundir import write_atomic
 
         directory = pathlib.Path(directory)
         vpath, hpath = directory / f"{self.stem}.viser", directory / f"{self.stem}.html"

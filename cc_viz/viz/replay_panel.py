@@ -1,6 +1,6 @@
 """The app's "Record and replay" folder: scrub any finished trial, download it as a replay.
 
-"Trial" chooses one of the finished trials held in memory (:class:`cc_viz.replay.Shelf`: the
+"Trial" chooses one of the finished trials held in memory (:class:`cc_viz.batch.replay.Shelf`: the
 first and the latest in full, older ones at every 20th step, as the experiment keeps them); each
 trial that finishes is chosen, and another task empties the list. While no trial runs, choosing a
 trial or moving "Replay time" poses the robot from that trial's recorded joint angles (forward
@@ -24,8 +24,8 @@ import types
 import numpy as np
 import viser
 
-from cc_viz import replay
-from cc_viz.session import Snapshot
+from cc_viz.batch import replay
+from cc_viz.app.session import Snapshot
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.path_model import contact_colors
 

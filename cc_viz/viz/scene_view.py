@@ -23,8 +23,8 @@ import numpy as np
 import trimesh
 import viser
 
-from cc_viz import robot
-from cc_viz.scene import ROBOT_PREFIX, Scene
+from cc_viz.model import robot
+from cc_viz.model.scene import ROBOT_PREFIX, Scene
 
 log = logging.getLogger(__name__)
 

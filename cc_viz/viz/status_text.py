@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from cc_viz.session_views import Snapshot
+from cc_viz.app.views import Snapshot
 
 
 def results_markdown(snap: Snapshot, last: int = 25) -> str:

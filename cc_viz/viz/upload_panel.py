@@ -1,6 +1,6 @@
 """The Task tab's "Your own task": upload a task TOML and its environment from the page.
 
-The checks and storage are :mod:`cc_viz.upload`'s; this module only moves files from viser's
+The checks and storage are :mod:`cc_viz.task.upload`'s; this module only moves files from viser's
 upload button to it and reports to the page that uploaded: one notification per problem of a
 refused upload (nothing changed), a note while a file waits for its partner, and one when the
 task was added (the session's choices grow; every page's Task list follows from its snapshot).
@@ -14,8 +14,8 @@ import threading
 
 import viser
 
-from cc_viz import upload
-from cc_viz.session import Refused, Session
+from cc_viz.task import upload
+from cc_viz.app.session import Refused, Session
 from cc_viz.viz.gui import notify
 
 log = logging.getLogger(__name__)

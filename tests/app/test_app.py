@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 import viser
 
-from cc_viz import cli, policies, prediction, trial as trial_mod
+from cc_viz import cli
+from cc_viz.control import policies
+from cc_viz.belief import prediction
+from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 
 WAIT_S = 120.0

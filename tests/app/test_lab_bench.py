@@ -161,7 +161,7 @@ def test_camera_presets_and_following_the_tool(app, monkeypatch):
 
 
 def test_moving_the_table_from_the_page_is_met_next_trial_saved_and_resumed(tmp_path):
-    from cc_viz.session import Session
+    from cc_viz.app.session import Session
 
     a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
     try:

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from cc_viz import prediction
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task
+from cc_viz.belief import prediction
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task
 from cc_viz.viz.path_model import PATH_DT_S, PathModel
 
 AXIS = {"table": 2, "wall": 1, "obstacle": 0}  # the world axis each contact is approached along

@@ -1,9 +1,9 @@
-"""The app's drawn regions and p_c are the trial's plan (cc_viz.plan), settle widening included."""
+"""The app's drawn regions and p_c are the trial's plan (cc_viz.planning.plan), settle widening included."""
 
 import numpy as np
 
-from cc_viz import prediction
-from cc_viz.task import load_task
+from cc_viz.belief import prediction
+from cc_viz.task.load import load_task
 from cc_viz.viz.path_model import PathModel
 
 

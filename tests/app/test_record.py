@@ -8,10 +8,11 @@ import re
 import numpy as np
 import pytest
 
-from cc_viz import cli, replay
-from cc_viz.experiment import Experiment
-from cc_viz.records import Recorder
-from cc_viz.task import load_task
+from cc_viz import cli
+from cc_viz.batch import replay
+from cc_viz.learning.experiment import Experiment
+from cc_viz.trial.records import Recorder
+from cc_viz.task.load import load_task
 from cc_viz.viz import record
 
 

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from cc_viz import replay
+from cc_viz.batch import replay
 from cc_viz.viz import record
 
 from test_app import WAIT_S, FakeClient, app, person_clicks, person_sets  # noqa: E402,F401 - same directory (app: its fixture)

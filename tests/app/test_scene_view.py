@@ -9,8 +9,8 @@ import viser
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from cc_viz import robot
-from cc_viz.scene import ROBOT_PREFIX
+from cc_viz.model import robot
+from cc_viz.model.scene import ROBOT_PREFIX
 from cc_viz.viz import overlays
 from cc_viz.viz.scene_view import SceneView, _rpy_to_matrix, link_meshes
 

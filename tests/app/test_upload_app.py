@@ -7,7 +7,10 @@ import math
 import pytest
 import viser
 
-from cc_viz import cli, generate, rundir, scene, upload
+from cc_viz import cli
+from cc_viz.task import generate, upload
+from cc_viz.learning import rundir
+from cc_viz.model import scene
 from cc_viz.viz import app as app_mod
 
 from uploads import zip_bytes as _zip  # tests/uploads.py (tests/ is on sys.path: conftest)
@@ -128,7 +131,7 @@ def test_without_a_run_directory_uploads_are_refused(tmp_path, monkeypatch):
 
 
 def test_the_session_applies_its_seed_and_keeps_at_most_so_many_uploads(tmp_path, monkeypatch):
-    from cc_viz import session as session_mod, session_tasks
+    from cc_viz.app import session as session_mod, tasks as session_tasks
 
     s = session_mod.Session(task="approach", seed=7, out=tmp_path)
     a = upload.accept({"mine.toml": MINE}, s.upload_dir)

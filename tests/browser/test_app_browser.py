@@ -17,7 +17,8 @@ import pytest
 import viser.transforms as vtf
 from PIL import Image
 
-from cc_viz import cli, trial as trial_mod
+from cc_viz import cli
+from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 
 from pages import open_page  # noqa: E402 - same directory (rootdir import)

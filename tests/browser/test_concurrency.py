@@ -14,8 +14,9 @@ import time
 import numpy as np
 import pytest
 
-from cc_viz import cli, prediction
-from cc_viz.session import APPLIED_LOG_LEN, CONTROLLERS, Refused
+from cc_viz import cli
+from cc_viz.belief import prediction
+from cc_viz.app.session import APPLIED_LOG_LEN, CONTROLLERS, Refused
 from cc_viz.viz import app as app_mod
 
 SIM_S = 30.0          # simulated time to steer for

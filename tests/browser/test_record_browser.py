@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cc_viz import cli, replay
+from cc_viz import cli
+from cc_viz.batch import replay
 from cc_viz.viz import app as app_mod
 
 from pages import open_page  # noqa: E402 - same directory (rootdir import)

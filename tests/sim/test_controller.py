@@ -6,11 +6,12 @@ import pytest
 
 import pinocchio as pin
 
-from cc_viz import kernels, robot
-from cc_viz.controller import TRANSITION_IMPEDANCE, Impedance, law_record
-from cc_viz.dynamics import ArmDynamics
-from cc_viz.forward_model import ForwardModel
-from cc_viz.sim import Simulator
+from cc_viz.control import kernels
+from cc_viz.model import robot
+from cc_viz.control.controller import TRANSITION_IMPEDANCE, Impedance, law_record
+from cc_viz.model.dynamics import ArmDynamics
+from cc_viz.control.forward_model import ForwardModel
+from cc_viz.model.sim import Simulator
 from rig import Rig, mujoco_terms, pinocchio_terms, reference_law
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool pointing down

@@ -5,11 +5,12 @@ near singular poses and on the states of a real trial."""
 import numpy as np
 import pytest
 
-from cc_viz import kernels, robot
-from cc_viz.dynamics import ArmDynamics
-from cc_viz.experiment import Experiment
-from cc_viz.sim import Simulator
-from cc_viz.task import load_task
+from cc_viz.control import kernels
+from cc_viz.model import robot
+from cc_viz.model.dynamics import ArmDynamics
+from cc_viz.learning.experiment import Experiment
+from cc_viz.model.sim import Simulator
+from cc_viz.task.load import load_task
 from rig import mujoco_terms, pinocchio_terms, reference_law
 
 NAMES = ("p", "R", "J", "Jdot", "Lambda", "Jbar", "xd", "bias")

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from cc_viz.series import load_trial
+from cc_viz.trial.series import load_trial
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 

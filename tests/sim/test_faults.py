@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import oracles
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task
 
 
 @pytest.fixture()
@@ -82,7 +82,7 @@ def test_exploding_joint_speed_aborts(learned_once):
 def test_persistent_torque_saturation_aborts(learned_once):
     ex = learned_once
     before = _state(ex)
-    import cc_viz.trial as trial_mod
+    import cc_viz.trial.trial as trial_mod
 
     # From 0.5 s on both laws' torque limits pin their output to the Panda's limits, the sign
     # flipped every step: saturated throughout, yet the arm barely moves (so it is no speed fault).
@@ -102,7 +102,7 @@ def test_persistent_torque_saturation_aborts(learned_once):
 def test_an_exception_in_the_controller_becomes_the_trial_status(learned_once, monkeypatch, caplog):
     ex = learned_once
     before = _state(ex)
-    from cc_viz.fast import kernels
+    from cc_viz.control.fast import kernels
 
     original = kernels.run_steps  # the compiled step, as the trial calls it
 

@@ -9,10 +9,10 @@ the press force could be learned.
 import numpy as np
 import pytest
 
-from cc_viz.detection import IMPACT_MEDIAN_N
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task, task_from_dict
-from cc_viz.trial_config import trial_settings
+from cc_viz.control.detection import IMPACT_MEDIAN_N
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task, task_from_dict
+from cc_viz.trial.config import trial_settings
 
 
 def approach_pressing(press_n: float):

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task, with_contact
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task, with_contact
 
 
 def test_replayed_beliefs_equal_the_learned_ones_and_follow_an_edited_prior():

@@ -7,11 +7,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cc_viz import paper
-from cc_viz.experiment import Experiment
-from cc_viz.history import ContactEntry
-from cc_viz.session_views import row_of
-from cc_viz.task import load_task
+from cc_viz.batch import paper
+from cc_viz.learning.experiment import Experiment
+from cc_viz.learning.history import ContactEntry
+from cc_viz.app.views import row_of
+from cc_viz.task.load import load_task
 from cc_viz.viz.status_text import results_markdown
 
 WALL_TIP_Y = 0.235   # tip centre on the wall's face: face y 0.25 minus the 1.5 cm tip radius (scene file)

@@ -5,8 +5,8 @@ import numpy as np
 from types import SimpleNamespace
 import pytest
 
-from cc_viz import robot, scene
-from cc_viz.dynamics import ArmDynamics
+from cc_viz.model import robot, scene
+from cc_viz.model.dynamics import ArmDynamics
 from rig import pinocchio_terms
 
 SCENE_FILES = sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
@@ -136,7 +136,7 @@ def test_ft_sensor_equals_contact_forces_while_pressing(table_scene):
 
 def test_the_panda_is_read_from_the_package_and_every_mesh_it_names_is_there():
     desc = robot.panda_description()
-    assert desc.package_dir == robot.PANDA_DIR and desc.package_dir.is_relative_to(robot.pathlib.Path(robot.__file__).parent)
+    assert desc.package_dir == robot.PANDA_DIR and desc.package_dir.is_relative_to(robot.pathlib.Path(robot.__file__).parents[1])
     uris = set(__import__("re").findall(r'package://[^"]+\.(?:stl|dae)', desc.urdf))
     assert len(uris) == 18  # 9 links (base, 7 arm links, hand): a collision STL and a visual .dae each
     for u in uris:
@@ -156,7 +156,7 @@ def test_no_file_of_an_installed_example_robot_data_is_opened(tmp_path):
 import sys
 opened = []
 sys.addaudithook(lambda event, args: opened.append(str(args[0])) if event == "open" else None)
-from cc_viz import robot
+from cc_viz.model import robot
 robot.pinocchio_model(); robot.arm_spec().compile()
 for link in robot.LINK_NAMES:
     robot.panda_description().mesh_path(link, "visual").read_bytes()

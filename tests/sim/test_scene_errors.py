@@ -2,7 +2,7 @@
 
 import pytest
 
-from cc_viz import scene
+from cc_viz.model import scene
 
 
 def test_malformed_xml_names_the_file(tmp_path):

@@ -14,11 +14,12 @@ import time
 import numpy as np
 import pytest
 
-from cc_viz import prediction, trial as trial_mod
-from cc_viz.experiment import Experiment
-from cc_viz.session import STEP_STEPS, Refused, Session
-from cc_viz.session_tasks import task_choices
-from cc_viz.task import load_task
+from cc_viz.belief import prediction
+from cc_viz.trial import trial as trial_mod
+from cc_viz.learning.experiment import Experiment
+from cc_viz.app.session import STEP_STEPS, Refused, Session
+from cc_viz.app.tasks import task_choices
+from cc_viz.task.load import load_task
 
 WAIT_S = 120.0
 
@@ -236,7 +237,7 @@ def test_selecting_another_task_builds_a_new_experiment(session):
 
 
 def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monkeypatch):
-    from cc_viz import session_loop
+    from cc_viz.app import loop as session_loop
     from cc_viz.viz.status_text import status_markdown
 
     loading, release = threading.Event(), threading.Event()
@@ -267,9 +268,10 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
 
 _WARM_CHECK = """
 from numba.core.registry import CPUDispatcher
-from cc_viz import kernels, trial
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task
+from cc_viz.control import kernels
+from cc_viz.trial import trial
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task
 ex = Experiment(load_task("approach"))
 trial.warm_up(ex.sim, ex.dyn)
 dispatchers = {n: f for n, f in vars(kernels).items() if isinstance(f, CPUDispatcher)}

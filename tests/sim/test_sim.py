@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cc_viz import robot
-from cc_viz.sim import Simulator, _as_index
+from cc_viz.model import robot
+from cc_viz.model.sim import Simulator, _as_index
 
 
 def test_joint_state_is_a_copy_of_the_arm_joints(table_scene):
@@ -65,7 +65,7 @@ def test_the_c_step_halves_are_the_bindings_step_to_the_bit(table_scene):
 def test_a_mujoco_library_of_another_version_is_not_used(monkeypatch, table_scene):
     import mujoco
 
-    from cc_viz import sim as sim_mod
+    from cc_viz.model import sim as sim_mod
 
     sim_mod._c_functions.cache_clear()
     monkeypatch.setattr(mujoco, "mj_versionString", lambda: "0.0.0")

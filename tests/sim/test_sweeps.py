@@ -12,9 +12,9 @@ import time
 import pytest
 
 import app
-from cc_viz import paper, sweep
-from cc_viz.runner import run_one
-from cc_viz.task import load_task
+from cc_viz.batch import paper, sweep
+from cc_viz.batch.runner import run_one
+from cc_viz.task.load import load_task
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 GRID = ["controller.confidence=0.9,0.95", "contact.*.beta=0.002,0.003"]
@@ -64,18 +64,19 @@ def _worker_state():
     """What a worker has before its first run: the thread limits, the framework, loaded kernels."""
     import sys
 
-    from cc_viz import kernels, runner
+    from cc_viz.control import kernels
+    from cc_viz.batch import runner
 
     loaded = [k for k in ("run_steps",) if getattr(kernels, k).signatures]  # the step (its callees inside)
     return ({k: os.environ.get(k) for k in runner.WORKER_ENV}, "pinocchio" in sys.modules, loaded, os.getpid())
 
 
 def test_local_workers_start_warm_with_one_blas_thread(monkeypatch):
-    """Forked from the fork server that imported cc_viz.worker: a worker's first run pays no
+    """Forked from the fork server that imported cc_viz.batch.worker: a worker's first run pays no
     imports and no kernel loading (a spawned worker paid ~1.1 s)."""
     import concurrent.futures as cf
 
-    from cc_viz import runner
+    from cc_viz.batch import runner
 
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     runner.start_pool()
@@ -89,12 +90,12 @@ def test_local_workers_start_warm_with_one_blas_thread(monkeypatch):
 
 def test_a_failed_warm_up_does_not_stop_the_workers_or_hide_the_error():
     """The fork server would die of any exception its preload raises but an ImportError, and every
-    pool with it: cc_viz.worker's warm-up failing leaves the import working, and the run reports it."""
-    code = ("import cc_viz.task as t\n"
+    pool with it: cc_viz.batch.worker's warm-up failing leaves the import working, and the run reports it."""
+    code = ("import cc_viz.task.load as t\n"
             "def broken(*a, **k): raise RuntimeError('no task today')\n"
             "t.load_task = broken\n"
-            "import cc_viz.worker\n"
-            "from cc_viz.runner import Run, run_one\n"
+            "import cc_viz.batch.worker\n"
+            "from cc_viz.batch.runner import Run, run_one\n"
             "print(run_one(Run(task='approach', trials=1))['runner']['error'])")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
@@ -104,7 +105,7 @@ def test_a_failed_warm_up_does_not_stop_the_workers_or_hide_the_error():
 def test_local_ray_workers_run_this_checkout_with_one_blas_thread(monkeypatch):
     import ray
 
-    from cc_viz import runner
+    from cc_viz.batch import runner
 
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     assert runner.start_ray("local", jobs=1)
@@ -115,7 +116,7 @@ def test_local_ray_workers_run_this_checkout_with_one_blas_thread(monkeypatch):
             import sys
 
             import cc_viz
-            return cc_viz.__file__, {k: os.environ.get(k) for k in runner.WORKER_ENV}, "cc_viz.worker" in sys.modules
+            return cc_viz.__file__, {k: os.environ.get(k) for k in runner.WORKER_ENV}, "cc_viz.batch.worker" in sys.modules
         path, env, warm = ray.get(ray.remote(worker_env).remote())
     finally:
         ray.shutdown()

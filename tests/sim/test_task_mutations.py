@@ -10,9 +10,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cc_viz.experiment import Experiment
-from cc_viz.scene import SCENES_DIR
-from cc_viz.task import TaskError, builtin_tasks, task_from_dict
+from cc_viz.learning.experiment import Experiment
+from cc_viz.model.scene import SCENES_DIR
+from cc_viz.task.load import TaskError, builtin_tasks, task_from_dict
 
 BASES = {name: tomllib.loads((SCENES_DIR / f"{name}.toml").read_text()) for name in builtin_tasks()}
 COUNT = {"tried": 0, "accepted": 0, "rejected": 0, "reached_contact": 0, "ran_to_contact": 0}

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 import oracles
-from cc_viz import paper, rundir
-from cc_viz.experiment import Experiment, Learned
-from cc_viz.task import load_task
+from cc_viz.batch import paper
+from cc_viz.learning import rundir
+from cc_viz.learning.experiment import Experiment, Learned
+from cc_viz.task.load import load_task
 
 NAMES = ("table", "wall", "obstacle")
 SEEDS = (1, 2)        # seed 0 is the five-trial fixture; these run 3 trials each
@@ -172,8 +173,8 @@ def test_sticky_surfaces_slide_to_their_contacts_without_false_detections(tmp_pa
     # measured against what sliding leaves (the forward model's friction prediction and the
     # detector's baseline; either alone suffices here: without the prediction, at friction 0.5 and
     # 0.8, the same surfaces are found and impacts differ by < 1 N).
-    from cc_viz.scene import SCENES_DIR
-    from cc_viz.task import task_from_dict
+    from cc_viz.model.scene import SCENES_DIR
+    from cc_viz.task.load import task_from_dict
 
     xml = (SCENES_DIR / "table_wall_obstacle.xml").read_text()
     xml = xml.replace('friction="0.3 0.005 0.0001"', 'friction="0.5 0.005 0.0001"')

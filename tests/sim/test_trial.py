@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import oracles
-from cc_viz import prediction
-from cc_viz.experiment import Experiment
-from cc_viz.sim import Simulator
-from cc_viz.task import load_task, task_from_dict
-from cc_viz.trial import Trial
+from cc_viz.belief import prediction
+from cc_viz.learning.experiment import Experiment
+from cc_viz.model.sim import Simulator
+from cc_viz.task.load import load_task, task_from_dict
+from cc_viz.trial.trial import Trial
 
 
 def zigzag_setup(seed=0):
@@ -123,7 +123,7 @@ def test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed(tabl
 def test_noise_drawn_ahead_is_the_stream_one_draw_a_step_gives(table_scene):
     """The F/T noise is drawn a block at a time; encoder draws in between (first touch, the gate)
     and a reseed must leave every number as one draw per reading in reading order gives."""
-    from cc_viz import sim as sim_mod
+    from cc_viz.model import sim as sim_mod
 
     s = Simulator(table_scene, ft_noise_n=0.3, encoder_noise_rad=0.002, seed=7)
     ref = np.random.default_rng(7)
@@ -288,7 +288,7 @@ def test_the_forward_models_stiffness_scale_reaches_the_control_law():
     # Where the scale is up, the applied torque is the default law's at that scale, not at 1:
     # after each step (one at a time) its torque is compared with the default law at the
     # step's state (its record and terms) from the law's state before the step.
-    from cc_viz.fast import kernels
+    from cc_viz.control.fast import kernels
     seen = []  # (the scale, |u - law at the scale|, |u - law at scale 1|) on default-only steps
     trial = Experiment(load_task("approach")).new_trial()
     law_before, u = trial.law.copy(), np.empty(7)
@@ -367,7 +367,7 @@ def test_along_motion_axes_replaces_only_the_force_controlled_coordinates():
 
 
 def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():
-    from cc_viz.experiment import KEEP_FULL_SERIES, THIN_OLD_SERIES
+    from cc_viz.learning.experiment import KEEP_FULL_SERIES, THIN_OLD_SERIES
 
     ex = Experiment(load_task("approach"))
     ex.run(KEEP_FULL_SERIES + 2)

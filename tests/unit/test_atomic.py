@@ -1,9 +1,9 @@
-"""The one atomic write (cc_viz.atomic): unique temporary names, the file and its directory synced."""
+"""The one atomic write (cc_viz.util.atomic): unique temporary names, the file and its directory synced."""
 
 import os
 import threading
 
-from cc_viz import atomic
+from cc_viz.util import atomic
 
 
 def test_two_writers_of_one_file_never_collide_and_leave_no_temporary_file(tmp_path):

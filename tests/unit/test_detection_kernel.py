@@ -14,10 +14,10 @@ from types import SimpleNamespace
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from cc_viz import detection
-from cc_viz.fast import kernels
-from cc_viz.records import ContactResult
-from cc_viz.trial_config import Settings
+from cc_viz.control import detection
+from cc_viz.control.fast import kernels
+from cc_viz.trial.records import ContactResult
+from cc_viz.trial.config import Settings
 
 DT = 0.001
 
@@ -122,7 +122,7 @@ class ReferenceDetector(detection.Detector):
         old) before the blend into the low gains is complete (alpha < 1), while armed; while
         sliding on earlier contacts the tool must also lag the path (below REFLEX_LAG x its
         speed) and be past the slide's start."""
-        from cc_viz.trial import REFLEX_FRESH_S, REFLEX_LAG
+        from cc_viz.trial.trial import REFLEX_FRESH_S, REFLEX_LAG
 
         return (armed and alpha < 1.0 and self._touch_q is not None and t - self.r.touch_time_s <= REFLEX_FRESH_S
                 and (not in_contact or (v_along < REFLEX_LAG * v_path and not self.at_slide_start(in_contact))))
@@ -305,7 +305,7 @@ def compiled_step(new, s, T, t, f, f_hat, xd, p, v_path, in_contact, free, alpha
     the terms' T filled (T.p, T.xd the tool's position and twist), ``detect_step`` on the records,
     what it found completed by the Detector (``Trial._detected``: all but the reflex's bit).
     Returns (detected, reflex, the event bits)."""
-    from cc_viz.trial import REFLEX_FRESH_S, REFLEX_LAG
+    from cc_viz.trial.trial import REFLEX_FRESH_S, REFLEX_LAG
 
     s["t"], s["dt"], s["f_meas"], s["f_hat"], s["v"] = t, DT, f, f_hat, v_path
     s["in_contact"], s["free"], s["alpha"], s["reflex_armed"] = in_contact, free, alpha, armed

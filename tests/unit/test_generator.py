@@ -10,9 +10,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from cc_viz import generate as gen_mod
-from cc_viz.robot import TIP_RADIUS_M
-from cc_viz.task import TaskError, load_task, reach_error, task_from_dict
+from cc_viz.task import generate as gen_mod
+from cc_viz.model.robot import TIP_RADIUS_M
+from cc_viz.task.load import TaskError, load_task, reach_error, task_from_dict
 
 SEEDS = range(200)
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from cc_viz.history import ContactEntry, ContactOutcome, TrialEntry, trials_csv
+from cc_viz.learning.history import ContactEntry, ContactOutcome, TrialEntry, trials_csv
 
 
 def contact(name, detected, learned):

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cc_viz.impact import ImpactFit, ImpactModel, update_velocity
+from cc_viz.learning.impact import ImpactFit, ImpactModel, update_velocity
 
 SLOPE, INTERCEPT = 127.0, 4.0  # synthetic plant F = 127 v + 4 [N], v in m/s
 

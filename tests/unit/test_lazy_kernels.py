@@ -1,4 +1,4 @@
-"""cc_viz.fast.kernels: numba is imported only when a kernel is first asked for, and two threads
+"""cc_viz.control.fast.kernels: numba is imported only when a kernel is first asked for, and two threads
 asking at once both get the real module (the app's simulation thread loads the kernels while
 another thread may run a headless experiment)."""
 
@@ -8,9 +8,9 @@ import sys
 
 _CHECK = """
 import sys, threading
-import cc_viz.dynamics, cc_viz.controller, cc_viz.forward_model, cc_viz.session
+import cc_viz.model.dynamics, cc_viz.control.controller, cc_viz.control.forward_model, cc_viz.app.session
 print("numba before", "numba" in sys.modules)
-from cc_viz.fast import kernels
+from cc_viz.control.fast import kernels
 got, errors = [], []
 start = threading.Barrier(4)
 def ask():

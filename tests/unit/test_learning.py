@@ -1,4 +1,4 @@
-"""The learning rules (cc_viz/learning.py) against closed forms and their safety properties."""
+"""The learning rules (cc_viz/learning/learning.py) against closed forms and their safety properties."""
 
 import math
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cc_viz import learning
-from cc_viz.impact import ImpactModel
-from cc_viz.prediction import ContactFilter
+from cc_viz.learning import learning
+from cc_viz.learning.impact import ImpactModel
+from cc_viz.belief.prediction import ContactFilter
 
 LAM = 7.81
 

@@ -1,4 +1,4 @@
-"""MuJoCo's log (cc_viz.mjlog): its warnings never land in the working directory."""
+"""MuJoCo's log (cc_viz.model.mjlog): its warnings never land in the working directory."""
 
 import os
 import subprocess
@@ -6,8 +6,8 @@ import sys
 
 UNSTABLE = """
 import mujoco, numpy as np
-import cc_viz.scene  # importing the scene code routes the log
-from cc_viz import mjlog
+import cc_viz.model.scene  # importing the scene code routes the log
+from cc_viz.model import mjlog
 m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
 d = mujoco.MjData(m)
 d.qpos[0] = np.nan

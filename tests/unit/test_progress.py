@@ -1,9 +1,9 @@
-"""cc_viz.progress: plain lines with elapsed time and ETA off a terminal, a tqdm bar on one."""
+"""cc_viz.batch.progress: plain lines with elapsed time and ETA off a terminal, a tqdm bar on one."""
 
 import io
 
-from cc_viz import progress
-from cc_viz.progress import Progress
+from cc_viz.batch import progress
+from cc_viz.batch.progress import Progress
 
 
 class _Clock:

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from cc_viz.fast import kernels
-from cc_viz.records import Recorder
+from cc_viz.control.fast import kernels
+from cc_viz.trial.records import Recorder
 
 DT = 0.001
 PHASES = dict(ph_default=10, ph_blending=11, ph_transition=12, ph_contact=13)  # ids unlike their order
@@ -97,8 +97,8 @@ def test_the_known_columns_are_each_tasks_own_and_kept_read_only():
     """trial._known_columns keeps its last results: a kept one must be exactly what computing it
     gives, and a task that differs in any waypoint's position, orientation or duration, or in
     the step count, gets its own."""
-    from cc_viz import trial
-    from cc_viz.trajectory import Waypoint, build_trajectory
+    from cc_viz.trial import trial
+    from cc_viz.planning.trajectory import Waypoint, build_trajectory
 
     down = np.array([0.0, 1.0, 0.0, 0.0])
     start = np.array([0.4, 0.0, 0.4])

@@ -8,16 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
 
-from cc_viz import smooth_step as smooth_step_mod, timeline
-from cc_viz.retiming import (
-    Approach,
-    Release,
-    orientation_along,
-    position_profile,
-    retime,
-    slerp,
-    smooth_step,
-    smooth_step_integral,
+from cc_viz.planning import smooth_step as smooth_step_mod, timeline
+from cc_viz.planning.retiming import (
+    Approach, Release, orientation_along, position_profile, retime, slerp, smooth_step, smooth_step_integral,
     velocity_profile,
 )
 

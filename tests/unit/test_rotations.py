@@ -1,9 +1,9 @@
-"""cc_viz.rotations (MuJoCo's quaternion routines) against the hand-written formulas they replaced."""
+"""cc_viz.model.rotations (MuJoCo's quaternion routines) against the hand-written formulas they replaced."""
 
 import numpy as np
 from hypothesis import given, strategies as st
 
-from cc_viz import rotations
+from cc_viz.model import rotations
 
 
 def old_quat_to_matrix(q):

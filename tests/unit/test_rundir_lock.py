@@ -1,4 +1,4 @@
-"""One run directory, one writer (cc_viz.rundir.lock_dir, cc_viz.autosave.claim_dir), and run
+"""One run directory, one writer (cc_viz.learning.rundir.lock_dir, cc_viz.learning.autosave.claim_dir), and run
 directory names that stay one plain component under --out."""
 
 import os
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from cc_viz import autosave, rundir
+from cc_viz.learning import autosave, rundir
 
 
 def test_a_locked_directory_refuses_a_second_writer_until_released(tmp_path):
@@ -65,7 +65,7 @@ def test_a_run_directory_name_is_one_plain_component(label, name, tmp_path):
 
 
 def test_a_headless_run_on_a_directory_another_run_writes_is_refused_with_one_line(tmp_path, capsys):
-    from cc_viz import headless
+    from cc_viz.batch import headless
 
     held = rundir.lock_dir(tmp_path / "run")
     try:
@@ -78,7 +78,7 @@ def test_a_headless_run_on_a_directory_another_run_writes_is_refused_with_one_li
 
 
 def test_an_experiment_on_a_directory_another_run_writes_is_refused(tmp_path, capsys):
-    from cc_viz import headless
+    from cc_viz.batch import headless
 
     held = rundir.lock_dir(tmp_path / "h1")
     try:

@@ -1,9 +1,9 @@
-"""cc_viz.series: a trial's columns and metadata survive the file; other files are refused."""
+"""cc_viz.trial.series: a trial's columns and metadata survive the file; other files are refused."""
 
 import numpy as np
 import pytest
 
-from cc_viz.series import file_name, load_trial, save_trial
+from cc_viz.trial.series import file_name, load_trial, save_trial
 
 
 def test_a_saved_series_loads_back_bit_for_bit_with_its_metadata(tmp_path):

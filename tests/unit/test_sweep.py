@@ -5,8 +5,8 @@ import math
 import pytest
 
 import app
-from cc_viz import sweep
-from cc_viz.task import load_task
+from cc_viz.batch import sweep
+from cc_viz.task.load import load_task
 
 
 def test_ci95_matches_a_hand_computation():
@@ -91,7 +91,7 @@ def test_the_command_runs_with_one_blas_thread_unless_the_user_chose(monkeypatch
     import subprocess
     import sys
 
-    from cc_viz.runner import WORKER_ENV
+    from cc_viz.batch.runner import WORKER_ENV
     check = ("import sys, os, cc_viz.cli; print('numpy' in sys.modules or os.environ['OPENBLAS_NUM_THREADS'])")
     for key in WORKER_ENV:
         monkeypatch.delenv(key, raising=False)

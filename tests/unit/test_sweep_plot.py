@@ -1,10 +1,10 @@
-"""cc_viz.sweep_plot: labels in mm and mm/s, one legend for all panels, an aligned table."""
+"""cc_viz.batch.sweep_plot: labels in mm and mm/s, one legend for all panels, an aligned table."""
 
 import pytest
 
-from cc_viz import figures, sweep_plot
-from cc_viz.sweep import PLOT_METRICS
-from cc_viz.sweep_plot import quantity
+from cc_viz.batch import figures, sweep_plot
+from cc_viz.batch.sweep import PLOT_METRICS
+from cc_viz.batch.sweep_plot import quantity
 
 
 @pytest.mark.parametrize("key, label, factor", [

@@ -11,8 +11,12 @@ import tomllib
 import numpy as np
 import pytest
 
-from cc_viz import controller, prediction, robot, scene, task, trajectory
-from cc_viz.task import TaskError, load_task, task_from_dict
+from cc_viz.control import controller
+from cc_viz.belief import prediction
+from cc_viz.model import robot, scene
+from cc_viz.task import load as task
+from cc_viz.planning import trajectory
+from cc_viz.task.load import TaskError, load_task, task_from_dict
 
 BUILTINS = ("zigzag", "approach", "three_contacts")
 

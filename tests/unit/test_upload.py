@@ -1,4 +1,4 @@
-"""Uploaded tasks (cc_viz.upload): a good upload is validated like --task; each kind of stranger's
+"""Uploaded tasks (cc_viz.task.upload): a good upload is validated like --task; each kind of stranger's
 file is refused with a line naming the file and the problem, and a refusal leaves nothing behind."""
 
 import io
@@ -7,8 +7,9 @@ import zipfile
 
 import pytest
 
-from cc_viz import generate, scene, upload
-from cc_viz.upload import UploadError
+from cc_viz.task import generate, upload
+from cc_viz.model import scene
+from cc_viz.task.upload import UploadError
 from uploads import zip_bytes  # tests/uploads.py (tests/ is on sys.path: conftest)
 
 ZIGZAG = (scene.SCENES_DIR / "zigzag.toml").read_text()
@@ -356,7 +357,7 @@ def test_deep_or_huge_toml_is_refused_before_tomllib_sees_it(tmp_path, monkeypat
 
 @pytest.mark.parametrize("case", ["inline arrays 300,000 deep", "a 500,000-digit integer"])
 def test_what_tomllib_raises_beyond_the_scan_is_a_refusal_naming_the_file(tmp_path, monkeypatch, case):
-    from cc_viz import toml_limits
+    from cc_viz.task import toml_limits
 
     monkeypatch.setattr(toml_limits, "scan", lambda text: None)  # as if the scan missed it
     problems = _refused({"mine.toml": (ZIGZAG + "\n" + DEEP_TOML[case][0]).encode()}, tmp_path)
@@ -406,7 +407,7 @@ def test_huge_numbers_and_path_names_in_an_uploaded_task_are_refused(tmp_path, e
 
 
 def test_an_upload_the_session_refuses_to_add_leaves_no_directory(tmp_path):
-    from cc_viz.session_commands import Refused
+    from cc_viz.app.commands import Refused
 
     def full(task, path):
         assert path.is_file()  # accepted and written...
@@ -422,7 +423,7 @@ def test_an_upload_the_session_refuses_to_add_leaves_no_directory(tmp_path):
 def test_the_upload_lock_is_never_held_while_a_file_is_parsed(tmp_path, monkeypatch):
     import threading
 
-    from cc_viz import toml_limits
+    from cc_viz.task import toml_limits
     from cc_viz.viz.upload_panel import UploadPanel
 
     panel = object.__new__(UploadPanel)  # no GUI: only the receiving half

@@ -1,0 +1,1 @@
+"""Headless runs, sweeps (local pool, Ray), the paper's experiments, figures and replays."""

@@ -1,0 +1,1 @@
+"""Contact beliefs: Kalman filters over contact positions, anticipated regions, lambda(confidence) (Eqs. 1, 5)."""

@@ -1,0 +1,1 @@
+"""Approach-velocity learning, the experiment across trials, its history and saved runs."""

@@ -1,0 +1,180 @@
+"""The plan of one segment of P: direction, force axes, contact normal, anticipated regions, p_c
+and the retimed timeline (Eqs. 5 to 7). One home for the rule, used by ``trial`` before each
+segment and by the viewer to draw what the trial will do.
+
+A segment is planned for the *pending* contact (the first one not yet detected), whichever
+segment it ends in: the path enters its region C where the speed must have reached the approach
+velocity v2 (an Approach event) and may leave it again (a Release: the zig-zag's first valley).
+The region is tested with the belief widened to the settle distance v2 * settle_s, so the arm has
+settled at v2 before the belief's mean however tight the belief is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from cc_viz.belief import prediction
+from cc_viz.planning import retiming
+from cc_viz.planning.trajectory import Trajectory, Waypoint, build_trajectory
+
+#: The path runs at the approach velocity for at least this long before the belief's mean [s].
+SETTLE_S = 0.1
+HOLD_M = 1e-9  # a segment shorter than this is a hold: no direction, no plan [m]
+
+
+def planning_belief(belief: prediction.Belief, floor_m: float, lam: float) -> prediction.Belief:
+    """The belief the plan tests the path against: its covariance widened so that the region's
+    radius is at least ``floor_m`` [m] (the settle distance at the approach velocity)."""
+    return prediction.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))
+
+
+def normal_axis(direction: np.ndarray) -> int:
+    """The world axis of a contact made moving along ``direction`` (its force axis afterwards)."""
+    return int(np.argmax(np.abs(direction)))
+
+
+def force_axes(waypoint: Waypoint, contact_axes: np.ndarray) -> np.ndarray:
+    """(3,) bool: the segment's own force axes and the normals of the contacts made so far."""
+    return waypoint.force_axes | contact_axes
+
+
+def direction(start_m: np.ndarray, end_m: np.ndarray) -> tuple[np.ndarray, float]:
+    """Unit direction (zeros for a hold) and length [m] of a straight segment."""
+    delta = end_m - start_m
+    length = float(np.linalg.norm(delta))
+    return (delta / length if length > HOLD_M else np.zeros(3)), length
+
+
+def segment_path(start_m: np.ndarray, waypoint: Waypoint, dt: float) -> Trajectory:
+    """P's segment from ``start_m`` (where the tool is) to the waypoint, sampled every dt [s]."""
+    return build_trajectory(start_m, waypoint.quat_wxyz, [waypoint], dt=dt)
+
+
+def region_intervals(points: np.ndarray, belief: prediction.Belief, lam: float,
+                     axes: np.ndarray) -> list[tuple[int, int | None]]:
+    """Every (enter, exit) sample index pair where the path is in the planning belief's region;
+    exit None: it ends inside. Along force-controlled axes the tip sits where it presses, so only
+    the motion axes are tested."""
+    path = prediction.along_motion_axes(points, belief, axes)
+    out, start = [], 0
+    while start < len(points):
+        cross = prediction.region_crossing(path, belief, lam, start)
+        if cross.enter is None:
+            break
+        out.append((cross.enter, cross.exit))
+        if cross.exit is None:
+            break
+        start = cross.exit + 1
+    return out
+
+
+def region_events(one: Trajectory, intervals, v2: float, T: float) -> list:
+    """The framework's retiming events of the intervals: reach v2 where the path enters (entering
+    at the segment's start also caps the speed at v2), return to P's speed where it leaves."""
+    events = []
+    for enter, leave in intervals:
+        events.append(retiming.Approach(s_c=float(one.s[enter]), v2=v2, T=T))
+        if leave is not None:
+            events.append(retiming.Release(s_e=float(one.s[leave]), T=T))
+    return events
+
+
+def pending_intervals(one: Trajectory, belief: prediction.Belief, v2: float, lam: float, axes: np.ndarray,
+                      settle_s: float = SETTLE_S) -> list[tuple[int, int | None]]:
+    """The region intervals of the pending contact on one segment's path (settle widening applied)."""
+    return region_intervals(one.position, planning_belief(belief, v2 * settle_s, lam), lam, axes)
+
+
+def region_beyond_end(one: Trajectory, belief: prediction.Belief, v2: float, lam: float, axes: np.ndarray,
+                      reach_m: float, settle_s: float = SETTLE_S) -> bool:
+    """Whether the pending contact's region lies ahead past the segment's end, within reach_m [m]
+    along its direction (a contact believed beyond P's end: the late-contact case)."""
+    d = one.position[-1] - one.position[0]
+    n = float(np.linalg.norm(d))
+    if n <= HOLD_M:
+        return False
+    ahead = one.position[-1] + np.outer(np.linspace(0.0, reach_m, 64), d / n)
+    b = planning_belief(belief, v2 * settle_s, lam)
+    return bool(prediction.in_region(prediction.along_motion_axes(ahead, b, axes), b, lam).any())
+
+
+@dataclass(frozen=True)
+class SegmentPlan:
+    """What a trial follows on one segment.
+
+    Attributes:
+        start_m: (3,) where the segment starts (where the tool was held) [m].
+        direction: (3,) unit direction, zeros for a hold. length_m: its length [m].
+        rotation: (3, 3) target orientation of the segment.
+        normal_axis: world axis of a contact made on this segment.
+        path: the segment of P (None for a hold). timing: its retimed timeline (None for a hold).
+        windows: the blend windows alpha follows (Eq. 6), releases kept on time.
+        intervals: (enter, exit) sample indices of the pending contact's region on ``path``.
+    """
+
+    start_m: np.ndarray
+    direction: np.ndarray
+    length_m: float
+    rotation: np.ndarray
+    normal_axis: int
+    path: Trajectory | None = None
+    timing: retiming.Timing | None = None
+    windows: tuple = ()
+    intervals: tuple = ()
+
+
+def plan_segment(start_m: np.ndarray, waypoint: Waypoint, rotation: np.ndarray, expects: str | None,
+                 events_and_intervals, T: float, dt: float) -> SegmentPlan:
+    """Plan one segment. ``events_and_intervals(one)`` gives the controller's retiming events and
+    region intervals on the segment's path ``one`` (``policies``); T is the blend window [s]."""
+    d, length = direction(start_m, waypoint.position)
+    plan = SegmentPlan(start_m=start_m, direction=d, length_m=length, rotation=rotation, normal_axis=normal_axis(d))
+    if length <= HOLD_M:
+        return plan  # a hold: stay put for the segment's duration
+    one = segment_path(start_m, waypoint, dt)
+    events, intervals, follow = events_and_intervals(one)
+    timing = retiming.retime(one.t, one.s, events, v_nom=one.speed, dt=dt, end="clip" if expects else "stop")
+    windows = tuple(release_on_time(w, events, timing, T) for w in timing.windows) if follow else ()
+    return SegmentPlan(start_m=start_m, direction=d, length_m=length, rotation=rotation, normal_axis=plan.normal_axis,
+                       path=one, timing=timing, windows=windows, intervals=tuple(intervals))
+
+
+def release_on_time(w: retiming.Window, events: list, timing: retiming.Timing, T: float) -> retiming.Window:
+    """A release the retimer skipped or squeezed (no speed change needed, or no room before the
+    path's end) still blends the controller back out: over T from where the path leaves the region."""
+    if w.kind != "release" or w.duration >= T:
+        return w
+    s_e = events[w.event_index].s_e
+    t0 = float(timing.t[min(int(np.searchsorted(timing.s, s_e)), len(timing.t) - 1)])
+    return w._replace(t_start=t0, t_end=t0 + T, duration=T)
+
+
+class NominalSegment(NamedTuple):
+    """One segment of P as a trial without early or late contacts meets it."""
+
+    path: Trajectory | None   # None: a hold
+    pending: str | None       # the contact planned for on it
+    axes: np.ndarray          # (3,) bool force axes the region test ignores
+
+
+def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
+    """P segment by segment, each contact made at the end of the segment expecting it (the
+    viewer's picture of the plan). ``segments``: ``trial.Segment``s."""
+    order = [s.contact for s in segments if s.contact]
+    made, contact_axes, p = set(), np.zeros(3, dtype=bool), np.asarray(start_m, float)
+    out = []
+    for seg in segments:
+        wp = seg.waypoint
+        d, length = direction(p, wp.position)
+        pending = next((n for n in order if n not in made), None)
+        out.append(NominalSegment(segment_path(p, wp, dt) if length > HOLD_M else None, pending,
+                                  force_axes(wp, contact_axes)))
+        if seg.contact:
+            made.add(seg.contact)
+            contact_axes = contact_axes.copy()
+            contact_axes[normal_axis(d)] = True
+        p = wp.position
+    return out

@@ -1,0 +1,1 @@
+"""Task files: the schema, loading and validation, the generator, uploads."""

@@ -1,0 +1,130 @@
+"""What a trial records: per contact (``ContactResult``), the trial (``TrialRecord``) and its
+1 kHz time series (``Recorder``, whose FIELDS table is the one place their units are stated)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class ContactResult:
+    """What one trial learned about one expected contact (positions world frame [m])."""
+
+    name: str
+    detected: bool = False
+    time_s: float = float("nan")
+    measured_position_m: np.ndarray | None = None  # FK of the noisy encoders: the Kalman measurement
+    true_position_m: np.ndarray | None = None      # true end-effector position at first contact
+    contact_point_m: np.ndarray | None = None      # MuJoCo's contact point on the surface
+    surface: str | None = None                     # which environment geom was hit
+    impact_force_n: float = float("nan")           # along the motion, existing contact subtracted
+    approach_velocity_mps: float = float("nan")
+    belief_mean_m: np.ndarray | None = None        # the belief the trial planned with
+    belief_std_m: np.ndarray | None = None
+    entered_region: bool = False
+    touch_time_s: float = float("nan")             # first touch (filtered force > touch level)
+    touch_velocity_mps: float = float("nan")       # measured speed along the approach at first touch
+    outside_gate: bool = False                     # detected, but far outside the belief's gate
+    reflex: bool = False                           # its first touch came before the path slowed for it
+                                                   # (the touch reflex took over): no approach's impact
+    peak_force_n: float = 0.0                      # highest filtered force along its approach [N]
+    rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
+
+
+@dataclass
+class TrialRecord:
+    """Everything a trial measured. Time series are trimmed to the steps actually run."""
+
+    status: str
+    controller: str
+    completion_time_s: float
+    transition_time_s: float
+    tracking_error_m: float            # mean |p_target - p| per step (the retimed target)
+    timeline_error_m: float            # mean |P(t) - p| per step (P's original timeline)
+    peak_acceleration_mps2: float
+    peak_jerk_mps3: float
+    peak_force_n: float
+    contacts: list[ContactResult]
+    series: dict[str, np.ndarray] = field(repr=False, default_factory=dict)  # units: Recorder.FIELDS
+    region_entries: list[tuple[str, float]] = field(default_factory=list)  # (contact, time) entered
+
+
+class Recorder:
+    """Per-step arrays, preallocated and doubled when full (up to the timeout), trimmed at the end."""
+
+    #: Every recorded time series: name -> (columns, unit, meaning). The one place their units live.
+    FIELDS = {
+        "t": (1, "s", "simulated time at the end of the step"),
+        "p_cmd": (3, "m", "target position of the retimed plan, world frame"),
+        "p": (3, "m", "end-effector position (true), world frame"),
+        "p_nominal": (3, "m", "P on its original timeline"),
+        "v_cmd": (1, "m/s", "path speed commanded (the plan's; kept for readers of both names)"),
+        "v_plan": (1, "m/s", "path speed of the retimed plan"),
+        "v_nominal": (1, "m/s", "P's speed on its original timeline"),
+        "v": (1, "m/s", "end-effector speed |xd|"),
+        "a": (1, "m/s^2", "end-effector acceleration: |dv|/dt while running, record() replaces it by |xdd| "
+                            "smoothed over 5 ms"),
+        "force": (3, "N", "force the tool exerts on the environment (noise-free sensor), world frame"),
+        "alpha": (1, "1", "controller activation: 0 default, 1 transition (Eq. 6)"),
+        "phase": (1, "-", "phase id (cc_viz.control.phases)"),
+        "q": (7, "rad", "true joint angles at the start of the step (p is their forward kinematics): what a "
+                        "replay poses the robot from (56 bytes a step; older trials keep every 20th)"),
+    }
+    INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
+    #: Columns known before the trial runs (the clock, P's original timeline): given whole.
+    KNOWN = ("t", "p_nominal", "v_nominal")
+
+    def __init__(self, n: int, known: dict[str, np.ndarray], dt: float):
+        """n: most steps; known: the KNOWN columns for all n steps (filled in, never added);
+        dt: the step [s] (the acceleration is a difference of speeds over it)."""
+        self.n, self.k, self.dt = n, 0, float(dt)
+        self._known = {k: np.asarray(known[k], float)[:n].copy() for k in self.KNOWN}
+        # The other columns are one row per step of one array, which one compiled call fills.
+        self._rows = np.zeros((min(n, self.INITIAL_STEPS), sum(d for key, (d, _, _) in self.FIELDS.items()
+                                                                if key not in self.KNOWN)))
+        self._prev_v = np.zeros(3)  # the last step's velocity [m/s]
+        self._views()
+
+    def _views(self) -> None:
+        self.data, at = {}, 0
+        for key, (d, _, _) in self.FIELDS.items():
+            if key in self.KNOWN:
+                self.data[key] = self._known[key]
+            else:
+                self.data[key] = self._rows[:, at] if d == 1 else self._rows[:, at:at + d]
+                at += d
+
+    def grow(self) -> None:
+        """Room for more rows (doubled, up to n): the compiled step stops when they are used up."""
+        k = self._rows.shape[0]
+        if k < self.n:
+            self._rows = np.concatenate([self._rows, np.zeros((min(2 * k, self.n) - k, self._rows.shape[1]))])
+            self._views()
+
+    def buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the rows, the last step's velocity) for the compiled step, which adds rows k, k + 1, ...
+        (``kernels.record_row``); then k is set."""
+        return self._rows, self._prev_v
+
+    def trimmed(self) -> dict[str, np.ndarray]:
+        return {key: arr[: self.k].copy() for key, arr in self.data.items()}
+
+
+def motion_peaks(s: dict[str, np.ndarray], dt: float) -> tuple[float, float]:
+    """(peak acceleration [m/s^2], peak jerk [m/s^3]) of the end-effector from a trial's recorded
+    positions ``s["p"]`` (step dt [s]), smoothed over 5 ms to keep sensor-free numbers and
+    without the first and last 5 ms; ``s["a"]`` is replaced by |xdd| (Recorder.FIELDS)."""
+    speed = s["v"]
+    k = 5
+    kernel = np.ones(k) / k
+    smooth = (lambda x: np.stack([np.convolve(x[:, i], kernel, "same") for i in range(3)], 1)) \
+        if len(speed) > 2 * k else (lambda x: x)  # a trial that failed at once has no samples
+    vel = smooth(np.gradient(s["p"], dt, axis=0) if len(speed) > 2 else np.zeros_like(s["p"]))
+    a3 = smooth(np.gradient(vel, dt, axis=0) if len(speed) > 2 else np.zeros_like(vel))
+    j3 = np.gradient(a3, dt, axis=0) if len(speed) > 2 else np.zeros_like(a3)
+    s["a"] = np.linalg.norm(a3, axis=1)
+    edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)
+    return (float(np.max(np.linalg.norm(a3[edge], axis=1), initial=0.0)),
+            float(np.max(np.linalg.norm(j3[edge], axis=1), initial=0.0)))

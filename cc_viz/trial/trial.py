@@ -1,0 +1,523 @@
+"""One trial of a changing-contact task at 1 kHz: plan, phase machine, contact detection, record.
+
+Per segment of the target trajectory P the trial plans, from the current beliefs, where the path
+enters each pending contact's anticipated region (p_c, Eq. 5) and retimes the segment (Eq. 7) so
+the path speed reaches the approach velocity exactly at p_c while the controller output blends
+into the low-gain transition controller over the same window (Eq. 6). Then, per contact:
+
+    default -> blending in -> transition (approach velocity) -> contact detected (F/T, debounced)
+    -> impact force measured (then the press on the contact normal) -> stable contact
+    -> blending out, force control on the contact normal
+
+An early contact cuts its segment short (the next segment starts where the tool stopped); a late
+one extends the segment along its direction at the approach velocity until contact (at most
+``late_limit_m``, and not where the stretched arm's task-space inertia passes
+MAX_SEARCH_INERTIA_KG: then the contact is missed); leaving the
+region without contact blends back out. A touch before the blend into the low gains is complete
+(a contact the plan did not expect there) starts the framework's touch reflex: the low gains at
+once, and on at the approach velocity until detection. A trial that exceeds its timeout (simulated time) ends
+with a status saying which contact never came; one whose simulation diverges (non-finite or
+exploding joint state) or whose torques stay saturated ends at once with status "aborted: why".
+
+The plan of a segment is ``plan``'s (shared with the viewer), what differs between the
+controllers is ``policies``', detection and the impact measurement are ``detection``'s. Learning
+is not done here: the trial returns a ``TrialRecord`` (``records``: measurements, impact forces,
+metrics, time series) and ``experiment`` updates the beliefs and approach velocities from it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import numpy as np
+
+from cc_viz.control import detection, policies
+from cc_viz.planning import plan, retiming
+from cc_viz.belief import prediction
+from cc_viz.model import robot
+from cc_viz.control.controller import Activation, law_record
+from cc_viz.model.dynamics import ArmDynamics
+from cc_viz.control.fast import kernels
+from cc_viz.control.forward_model import ForwardModel
+from cc_viz.control.phases import BLENDING, CONTACT, DEFAULT, TRANSITION
+from cc_viz.trial.records import ContactResult, Recorder, TrialRecord, motion_peaks
+from cc_viz.model.rotations import quat_to_matrix
+from cc_viz.model.sim import Simulator
+from cc_viz.trial.config import Segment, Settings
+from cc_viz.planning.trajectory import build_trajectory
+
+# Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
+# seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
+# controller has lost the arm).
+MAX_JOINT_SPEED_RADPS = 10.0
+MAX_SATURATION_S = 0.05
+# An unforeseen touch (before the plan's blend into the low gains is complete) is met faster than
+# the approach velocity with stiff gains, which push on until detection confirms it (tens of ms):
+# the collision reflex blends into the low gains in REFLEX_S [s] and goes on at the approach
+# velocity instead. While sliding on earlier contacts friction can look like a touch, so there
+# the tool must also lag the path (below REFLEX_LAG x its speed): an obstacle slows it at once.
+# Only a fresh touch (at most REFLEX_FRESH_S old) starts it: a slow touch in the region that has
+# not yet been detected when the plan blends back out is no unforeseen contact.
+# Past its segment's end (the late-contact search, the reflex going on) the path is no part of
+# P, which the task checks for reach: there the search stops where the arm's task-space inertia
+# exceeds this [kg] (the arm stretched towards a singular pose: ~12 kg in the middle of the
+# workspace; three_contacts' search past its obstacle diverged as it passed 1000). Anywhere else
+# (a press on a contact that is not there pushing the tool away) the trial ends there, aborted.
+MAX_SEARCH_INERTIA_KG = 100.0
+REFLEX_S = 0.01
+REFLEX_LAG = 0.85
+REFLEX_FRESH_S = 0.02
+SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
+_MAX_SPEED2 = MAX_JOINT_SPEED_RADPS**2
+# Placeholders for what a compiled call does not read (typed as what it reads when it does).
+_NO_PLAN_P, _NO_PLAN = np.zeros((1, 3)), np.zeros(1)
+_NO_PLAN.flags.writeable = False  # as the plan's samples are passed: one compiled signature
+_NO_SEARCH = np.zeros(1)
+_NO_SEARCH.flags.writeable = False
+_NO_FM = (np.zeros((3, 7)), np.eye(7))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of a (a compiled call types read-only and writable arrays apart)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class Trial:
+    """Runs one trial on a simulator. Construct, then ``run()`` (or ``advance(n)``, ``step()``).
+
+    The steps run compiled (``kernels.run_steps``, state in the named fields of ``self.st``);
+    this class does what happens between them: planning a segment, the plan's windows, the press
+    on a new contact, the late-contact search and the touch reflex starting, the detector's
+    events, the segment's end, the trial's end.
+
+    Args:
+        sim: the simulator, reset to the start configuration by the caller.
+        dyn: the arm's Pinocchio model (forward kinematics of the encoders).
+        segments: the target trajectory P as segments.
+        start_position, start_quat_wxyz: the pose P starts from.
+        beliefs: contact name -> Belief the trial plans with.
+        approach_velocity: contact name -> approach velocity [m/s] for this trial.
+        settings: trial parameters.
+        controller: "framework" | "reactive" | "cautious".
+        posture: null-space posture [rad] (the start configuration).
+        forward_model: carried across trials (it is learned online, per contact mode).
+    """
+
+    def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
+                 beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
+                 settings: Settings, controller: str = "framework", posture=None,
+                 forward_model: ForwardModel | None = None):
+        self.policy = policies.policy(controller)
+        self.sim, self.dyn, self.segments, self.settings = sim, dyn, segments, settings
+        self.beliefs, self.v_approach = beliefs, approach_velocity
+        posture = sim.joint_state()[0] if posture is None else posture
+        self.fm = forward_model if forward_model is not None else ForwardModel()
+        self._uses_fm = self.policy.uses_forward_model
+        self.order = [s.contact for s in segments if s.contact]
+        self.results = {name: ContactResult(name=name, approach_velocity_mps=approach_velocity[name],
+                                            belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
+                        for name in self.order}
+        n = int(settings.timeout_s / sim.dt) + 2
+        self.rec = Recorder(n, _known_columns(start_position, start_quat_wxyz, [s.waypoint for s in segments],
+                                              sim.dt, n), sim.dt)
+        self.law = np.zeros(2, kernels.LAW)  # the default and the transition law
+        self.law[0] = law_record(settings.impedance, posture)
+        self.law[1] = law_record(settings.transition_impedance, posture)
+        self.terms = np.zeros(1, kernels.TERMS)  # the arm's terms at the last step's state
+        self.st = np.zeros(1, kernels.STEP)
+        s = self.s = self.st[0]
+        s["dt"], s["timeout"], s["max_sat"], s["max_speed2"] = sim.dt, settings.timeout_s, MAX_SATURATION_S, _MAX_SPEED2
+        s["min_eig"], s["max_inertia"], s["late_limit"] = dyn.min_eig, MAX_SEARCH_INERTIA_KG, settings.late_limit_m
+        s["reflex_armed"], s["reflex_lag"], s["reflex_fresh"] = self.policy.touch_reflex, REFLEX_LAG, REFLEX_FRESH_S
+        s["ph_default"], s["ph_blending"], s["ph_transition"], s["ph_contact"] = DEFAULT, BLENDING, TRANSITION, CONTACT
+        s["saturated_at"], s["deferrable"], s["frame"] = SATURATED, detection.Detector.deferrable(), np.eye(3)
+        s["press_t"] = math.inf
+        s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.ft_noise_n > 0, sim.true_force()
+        c = self.fm.config
+        s["fm_tau"], s["err_low"], s["err_high"], s["max_scale"], s["min_updates"] = (
+            c.time_constant_s, c.error_low_n, c.error_high_n, c.max_scale, c.min_updates)
+        self.alpha = Activation(s)
+        self.alpha.set(self.policy.initial_alpha)
+        self.contact_axes = np.zeros(3, dtype=bool)   # normals of contacts made so far
+        self.contact_force = np.zeros(3)              # force applied along them [N]
+        # A new contact's press (axis, force [N], from [s]): it waits for the impact window to end.
+        self._press: tuple[int, float, float] | None = None
+        self.region_entries: list[tuple[str, float]] = []
+        self.status: str | None = None
+        self.seg_index = -1
+        self.p_target = np.asarray(start_position, float).copy()
+        self._reflex_touch_s = float("nan")   # the first touch that started the reflex [s]
+        self._search_v = _NO_SEARCH
+        self._mode: str | None = None         # the forward model's mode the step runs in
+        self._no_detector = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N,
+                                                             detection.TOUCH_LOOKBACK))
+        self._start_segment(0)
+
+    @property
+    def t(self) -> float:
+        """Simulated time [s]."""
+        return float(self.s["t"])
+
+    @property
+    def p_target(self) -> np.ndarray:
+        """Where the reference holds (the last contact, or the last segment's end) [m] (a view)."""
+        return self.s["p_hold"]
+
+    @p_target.setter
+    def p_target(self, p) -> None:
+        self.s["p_hold"] = p
+
+    # ------------------------------------------------------------------ planning
+    def _pending(self) -> str | None:
+        for name in self.order:
+            if not self.results[name].detected:
+                return name
+        return None
+
+    def _start_segment(self, i: int) -> None:
+        self.seg_index = i
+        self._cstate_key = None
+        if i >= len(self.segments):
+            return
+        seg, s = self.segments[i], self.s
+        self.seg_start_t = self.t
+        self.seg_expects = seg.contact if (seg.contact and not self.results[seg.contact].detected) else None
+        self.seg_contact_t: float | None = None
+        self.seg_plan = p = plan.plan_segment(self.p_target.copy(), seg.waypoint, quat_to_matrix(seg.waypoint.quat_wxyz),
+                                              self.seg_expects, self._events, self.settings.transition_time_s,
+                                              self.sim.dt)
+        self.seg_start_p, self.seg_R, self.seg_dir, self.seg_length = p.start_m, p.rotation, p.direction, p.length_m
+        tm = self.seg_timing = p.timing
+        self._windows = list(p.windows)
+        # The target positions of the whole segment at once (the reference reads one a step).
+        self._plan_p = self.seg_start_p + self.seg_dir * tm.s[:, None] if tm is not None and len(tm.s) else None
+        hold = self.seg_length <= 1e-9 or self._plan_p is None
+        s["seg_start"], s["ref"], s["free"], s["contact_t"] = self.t, kernels.REF_HOLD if hold else kernels.REF_PLAN, \
+            True, math.nan
+        s["ext_s"] = s["ext_v"] = s["reflex_s"] = 0.0
+        s["reflex_armed"] = self.policy.touch_reflex
+        s["t_end"], s["plan_dt"], s["plan_last"], s["s_total"] = ((tm.t_end, tm.dt, len(tm.t) - 1, tm.s_total)
+                                                                  if tm is not None else (math.inf, 1.0, 0, 0.0))
+        s["duration"] = seg.waypoint.duration_s
+        s["advance"] = (kernels.ADVANCE_DURATION if self.seg_length <= 1e-9 else kernels.ADVANCE_PLAN_END
+                        if self.seg_expects is None else kernels.ADVANCE_NONE)
+        s["stable"] = self.settings.stable_contact_s
+        self._next_window()
+        e = self.seg_expects
+        self.detector = None if e is None else detection.Detector(self.sim, self.dyn, self.settings, self.results[e],
+                                                                   self.beliefs[e], p.direction)
+        s["detector"] = e is not None
+
+    def _events(self, one) -> tuple[list, list, bool]:
+        """The controller's retiming events and region intervals for the pending contact."""
+        pending = self._pending()
+        if pending is None:
+            return [], [], True
+        st = self.settings
+        axes = plan.force_axes(self.segments[self.seg_index].waypoint, self.contact_axes)
+        events, intervals, follow = self.policy.events_and_intervals(
+            one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s)
+        # The contact this segment ends in is believed past P's end: arrive there at the approach
+        # velocity (the late-contact search goes on at it) instead of stopping and starting again.
+        ends_inside = bool(intervals) and intervals[-1][1] is None
+        if self.policy.approaches_past_end and pending == self.seg_expects and not ends_inside:
+            if plan.region_beyond_end(one, self.beliefs[pending], self.v_approach[pending], st.lam, axes,
+                                      st.late_limit_m, st.settle_s):
+                events = [*events, retiming.Approach(s_c=float(one.s[-1]), v2=self.v_approach[pending],
+                                                     T=st.transition_time_s)]
+        return events, intervals, follow
+
+    # ------------------------------------------------------------------ stepping
+    def run(self) -> TrialRecord:
+        while self.advance(1 << 30):
+            pass
+        return self.record()
+
+    def step(self) -> bool:
+        """One 1 ms control step; returns False when the trial is over."""
+        return self.advance(1) == 1
+
+    def advance(self, max_steps: int) -> int:
+        """Up to max_steps control steps; returns how many were done (fewer only when the trial
+        is over). The compiled step runs them; between its calls, what it stopped for."""
+        done = 0
+        while done < max_steps and self.status is None:
+            if self.seg_index >= len(self.segments):
+                self.status = "ok"
+                break
+            s = self.s
+            s["max_steps"] = max_steps - done
+            self._run_compiled()
+            done += int(s["steps"])
+            self._handle(int(s["reason"]))
+        return done
+
+    def _run_compiled(self) -> None:
+        """One call of ``kernels.run_steps`` with this trial's state."""
+        s, sim, d, tm = self.s, self.sim, self.detector, self.seg_timing
+        self._contact_state()
+        noise, s["noise_i"] = sim.noise_block()
+        if self._uses_fm:
+            m, adapt = self.fm.model(self._mode), self.fm.adapt
+            s["n_updates"], s["forgetting"], s["err_f"], s["scale"] = m.n_updates, m.forgetting, adapt[0], adapt[1]
+            fm = (m.W, m.P)
+        else:
+            fm = _NO_FM
+        hold = s["ref"] == kernels.REF_HOLD or tm is None
+        plan_ = ((_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN) if hold else
+                 (self._plan_p, _read_only(tm.s), _read_only(tm.v), _read_only(tm.a)))
+        rows, prev_v = self.rec.buffers()
+        s["rec_k"] = self.rec.k
+        kernels.run_steps(sim.compiled(), self.st, self.law, self.terms, d.state if d is not None else self._no_detector,
+                          fm, (*plan_, self._search_v), (rows, prev_v, noise))
+        self.rec.k = int(s["rec_k"])
+        sim.after_compiled(int(s["noise_i"]))
+        if self._uses_fm:
+            m.n_updates = int(s["n_updates"])
+            adapt[0], adapt[1] = s["err_f"], s["scale"]
+        if s["deferred"]:
+            d.events(int(s["deferred"]), self.t)
+
+    def _handle(self, reason: int) -> None:
+        """What the compiled step stopped for (``kernels.R_*``)."""
+        k, s = kernels, self.s
+        if reason == k.R_EVENTS:
+            self._detected(int(s["events"]))
+        elif reason == k.R_SEGMENT_END:
+            self._advance_segment()
+        elif reason == k.R_ROWS:
+            self.rec.grow()
+        elif reason == k.R_TIMEOUT:
+            missing = [n for n in self.order if not self.results[n].detected]
+            self.status = (f"timeout after {self.settings.timeout_s:.1f} s: contact {missing[0]!r} never detected"
+                           if missing else f"timeout after {self.settings.timeout_s:.1f} s")
+        elif reason == k.R_LATE:
+            self.status = self._missed(self.settings.late_limit_m)
+        elif reason == k.R_REACH:
+            self.status = (self._missed(self._past_end_m(), ", where the arm's reach ends")
+                           if self.seg_contact_t is None and self._past_end_m() > 0.0 else
+                           f"aborted: the arm reached the edge of its workspace (task-space inertia above "
+                           f"{MAX_SEARCH_INERTIA_KG:g} kg)")
+        elif reason in (k.R_FAULT, k.R_SATURATED):
+            self.status = f"aborted: {self._fault(int(s['fault']) if reason == k.R_FAULT else 0, float(s['speed2']))}"
+        elif reason == k.R_WINDOW:
+            self._update_alpha_from_plan()
+        elif reason == k.R_PRESS:
+            self._apply_press()
+        elif reason == k.R_PLAN_END:
+            self._plan_ended()
+        # R_NOISE: the next call takes a new block; R_MAX_STEPS: done
+
+    def _past_end_m(self) -> float:
+        """How far [m] the reference has gone on past the segment's end looking for its contact
+        (the late-contact search, or the touch reflex going on past it); <= 0 if not past."""
+        s = self.s
+        if s["ref"] != kernels.REF_REFLEX:
+            return float(s["ext_s"])
+        return max(float(s["ext_s"]), float(s["reflex_s"] - s["s_total"]))
+
+    def _missed(self, within_m: float, why: str = "") -> str:
+        """The status of a trial whose pending contact was not found within_m [m] past its end."""
+        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
+
+    def _fault(self, bad: int, speed2: float) -> str:
+        """Why the simulation cannot go on (``kernels.joint_fault``'s code and |qd|^2)."""
+        if bad == 1:  # a NaN or inf anywhere
+            return "simulation diverged (non-finite joint state)"
+        if bad == 2:
+            return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
+                    f"{MAX_JOINT_SPEED_RADPS:g})")
+        return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
+
+    # ------------------------------------------------------------------ between steps
+    def _update_alpha_from_plan(self) -> None:
+        """Start the ramps of the plan's windows whose time has come (only the framework has any)."""
+        tau = self.t - self.seg_start_t
+        while self._windows and self._windows[0].t_start <= tau + 1e-12:
+            w = self._windows.pop(0)
+            if w.kind == "approach":
+                if self.alpha.a1 >= 1.0:  # already in (or blending into) the transition phase
+                    continue
+                self.alpha.ramp(self.t, 1.0, w.t_end - w.t_start)
+                self.region_entries.append((self._pending() or "", self.t + (w.t_end - w.t_start)))
+                if self._pending():
+                    self.results[self._pending()].entered_region = True
+            elif w.kind == "release":
+                self.alpha.ramp(self.t, 0.0, w.t_end - w.t_start)
+        self._next_window()
+
+    def _next_window(self) -> None:
+        """When the compiled step must stop for the plan's next window (segment time [s])."""
+        live = self._windows and self.seg_timing is not None and self.seg_contact_t is None
+        self.s["window_t"] = self._windows[0].t_start if live else math.inf
+
+    def _plan_ended(self) -> None:
+        """The plan's end without its contact: the late-contact search goes on along the segment,
+        the speed changing smoothly (Eq. 7) from the plan's last to the approach velocity over T,
+        in the transition phase. A segment expecting nothing holds its end."""
+        s, st, timing = self.s, self.settings, self.seg_timing
+        if self.seg_expects is None:
+            s["ref"], self.p_target = kernels.REF_HOLD, self.seg_start_p + self.seg_dir * timing.s_total
+            return
+        v_end, v2 = float(timing.v[-1]), self.v_approach[self.seg_expects]
+        u = np.arange(int(math.ceil(st.transition_time_s / self.sim.dt)) + 1) * self.sim.dt / st.transition_time_s
+        v = np.where(u < 1.0, retiming.velocity_profile(np.clip(u, 1e-12, 1.0 - 1e-12), v_end, v2), v2)
+        v[0] = v_end
+        self._search_v = _read_only(v)
+        s["ref"], s["ext_t0"], s["ext_v"], s["ext_s"], s["v_approach"] = (kernels.REF_SEARCH, self.seg_start_t
+                                                                           + timing.t_end, v_end, 0.0, v2)
+        if self.policy.on_late(self.alpha, self.t, st.transition_time_s):
+            self.results[self.seg_expects].entered_region = True
+
+    def _detected(self, ev: int) -> None:
+        """After a step whose detector found something: complete it; the contact it accepted, or a
+        touch that starts the reflex."""
+        if self.detector.events(ev & ~kernels.EV_REFLEX, self.t):
+            self._on_contact()
+        elif ev & kernels.EV_REFLEX:
+            self._start_reflex()
+
+    def _start_reflex(self) -> None:
+        """A touch before the path slowed for it: blend into the low gains at once and go on at the
+        approach velocity (the region's windows no longer apply) until detection decides."""
+        s = self.s
+        s["ref"], s["reflex_s"], s["reflex_armed"] = kernels.REF_REFLEX, s["s"], False
+        s["v_approach"] = self.v_approach[self.seg_expects]
+        self._reflex_touch_s = self.results[self.seg_expects].touch_time_s
+        self._windows = []
+        self._next_window()
+        self.alpha.ramp(self.t, 1.0, REFLEX_S)
+
+    def _surfaces_in_contact(self) -> list[str]:
+        return [r.surface for r in self.results.values() if r.detected and r.surface]
+
+    def _on_contact(self) -> None:
+        """The detector accepted the expected contact: hold where the tool stopped (an early contact
+        cuts the segment short) and, once the impact window has ended, press along the new normal."""
+        self.detector.record_surface(set(self._surfaces_in_contact()))
+        s = self.s
+        res = self.results[self.seg_expects]
+        res.reflex = bool(s["ref"] == kernels.REF_REFLEX and res.touch_time_s == self._reflex_touch_s)
+        self.seg_contact_t = self.t
+        s["contact_t"], s["free"], s["advance"] = self.t, False, kernels.ADVANCE_CONTACT
+        self._cstate_key = None  # a new surface and force axis
+        self.p_target = self.sim.ee_position()
+        s["ref"] = kernels.REF_HOLD
+        self._next_window()
+        ax = self.seg_plan.normal_axis
+        self.contact_axes[ax] = True
+        nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
+        push = np.sign(self.seg_dir[ax]) * self.settings.hold_force_n
+        # The press along the new normal starts when the impact window ends: pressed at once, its
+        # rise would be measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N:
+        # no target under the press force could be learned).
+        self.contact_force[ax] = 0.0
+        self._press = (ax, float(nxt.target_force_n[ax] if nxt is not None and nxt.force_axes[ax] else push),
+                       self.detector.impact_window_end)
+        s["press_t"] = self._press[2]
+        self.policy.on_contact(self.alpha, self.t)
+
+    def _apply_press(self) -> None:
+        ax, force, _ = self._press
+        self.contact_force[ax] = force
+        self._press, self._cstate_key = None, None
+        self.s["press_t"] = math.inf
+
+    def _advance_segment(self) -> None:
+        """The step ended its segment (``kernels``' ADVANCE_ rule): start the next one."""
+        if self.seg_contact_t is not None:
+            self.policy.after_stable_contact(self.alpha, self.t, self.settings.transition_time_s)
+        elif self.seg_length > 1e-9:  # the plan's end of a segment expecting nothing
+            self.p_target = self.segments[self.seg_index].waypoint.position.copy()
+        self._start_segment(self.seg_index + 1)
+
+    def _contact_state(self) -> None:
+        """The law's force axes and forces, the contact mode (the forward model's) and the segment's
+        target, written into the step's state when they change (a segment starts, a contact is
+        made, its press starts)."""
+        if self._cstate_key is not None:
+            return
+        wp, s = self.segments[self.seg_index].waypoint, self.s
+        axes = wp.force_axes | self.contact_axes
+        s["force_axes"], s["force_n"] = axes, np.where(wp.force_axes, wp.target_force_n, self.contact_force)
+        s["in_contact"] = bool(self.contact_axes.any())
+        s["R_d"], s["seg_dir"], s["seg_p0"] = self.seg_R, self.seg_dir, self.seg_start_p
+        self._mode = "+".join(sorted(self._surfaces_in_contact())) or "free"
+        self._cstate_key = True
+
+    def record(self) -> TrialRecord:
+        s = self.rec.trimmed()
+        steps = len(s["v"])
+        peak_a, peak_j = motion_peaks(s, self.sim.dt)
+        return TrialRecord(
+            status=self.status or "running",
+            controller=self.policy.name,
+            completion_time_s=self.t,
+            transition_time_s=float(self.s["in_transition"]),
+            tracking_error_m=float(np.mean(np.linalg.norm(s["p_cmd"] - s["p"], axis=1))) if steps else 0.0,
+            timeline_error_m=float(np.mean(np.linalg.norm(s["p_nominal"] - s["p"], axis=1))) if steps else 0.0,
+            peak_acceleration_mps2=peak_a,
+            peak_jerk_mps3=peak_j,
+            peak_force_n=float(np.max(np.linalg.norm(s["force"], axis=1), initial=0.0)),
+            contacts=[self.results[n] for n in self.order],
+            series=s,
+            region_entries=list(self.region_entries),
+        )
+
+
+_KNOWN: OrderedDict = OrderedDict()  # _known_columns' last few results
+_KNOWN_KEPT = 4
+
+
+def _known_columns(start_position, start_quat_wxyz, waypoints, dt: float, n: int) -> dict[str, np.ndarray]:
+    """The record's columns known before a trial runs, for n steps: the clock (it only adds dt a
+    step, the same additions as cumsum's, in order) and P's original timeline. The same for
+    every trial of a task (P's start and waypoints), so the last few are kept (read-only; the
+    recorder copies them): computing them took ~5 ms a trial, 0.6 us a step."""
+    key = (np.asarray(start_position, float).tobytes(), np.asarray(start_quat_wxyz, float).tobytes(), dt, n,
+           tuple((w.position.tobytes(), w.quat_wxyz.tobytes(), w.duration_s) for w in waypoints))
+    known = _KNOWN.get(key)
+    if known is None:
+        t = np.cumsum(np.full(n, dt))
+        p, v = _nominal_at(build_trajectory(start_position, start_quat_wxyz, waypoints, dt=dt), t)
+        known = {"t": t, "p_nominal": p, "v_nominal": v}
+        for a in known.values():
+            a.flags.writeable = False
+        _KNOWN[key] = known
+        while len(_KNOWN) > _KNOWN_KEPT:
+            _KNOWN.popitem(last=False)
+    return known
+
+
+def _nominal_at(nominal, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """P's position (n, 3) [m] and speed (n,) [m/s] on its original timeline at the times t [s]:
+    its own samples interpolated (its closed-form ``sample`` is slower). They are uniform only
+    within a segment (step D_k / round(D_k / dt)), so each time's sample is searched for."""
+    ts, speed, pos = nominal.t, nominal.speed, nominal.position
+    i = np.searchsorted(ts, t, side="left")  # the first sample at or after t
+    j = np.clip(i, 1, len(ts) - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # before the first / after the last: replaced
+        w = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
+    u = 1 - w
+    p = u[:, None] * pos[j - 1] + w[:, None] * pos[j]
+    v = u * speed[j - 1] + w * speed[j]
+    before, after = i <= 0, i >= len(ts)
+    p[before], v[before] = pos[0], speed[0]
+    p[after], v[after] = pos[-1], speed[-1]
+    return p, v
+
+
+def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
+    """Load the compiled step (the first time after an install or an edit of ``kernels``: compile
+    it) with the argument types a trial passes, so that a trial does not stall at its first step:
+    a call that runs no step (max_steps 0) and touches no state a trial reads."""
+    st = np.zeros(1, kernels.STEP)
+    det = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK))
+    rows, prev_v = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).buffers()
+    kernels.run_steps(sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
+                      (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v,
+                                                                                           np.zeros((0, 3))))
+    kernels.ramp_value(0.0, 0.0, 0.0, 0.0, 0.0)  # Activation.value's, called from Python

@@ -1,0 +1,1 @@
+"""Argument checks and atomic file writes: the helpers every layer may use (no simulator imports)."""
