@@ -51,9 +51,9 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # this 
 
 import numpy as np  # noqa: E402
 
-from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
 from cc_viz.batch.progress import Progress  # noqa: E402
 from cc_viz.batch.runner import Run, run_many  # noqa: E402
+from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
 
 CONTROLLERS = ("framework", "reactive", "cautious")
 POSITION_TOL_M = 0.01

@@ -9,8 +9,8 @@ import argparse
 
 import numpy as np
 
-from cc_viz.model import robot, scene
 from cc_viz.control.controller import TRANSITION_IMPEDANCE, Reference, TaskSpaceController
+from cc_viz.model import robot, scene
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
 

@@ -13,10 +13,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from cc_viz.trial import series  # noqa: E402
 from cc_viz.learning.experiment import Experiment  # noqa: E402
-from cc_viz.batch.paper import with_seed  # noqa: E402
 from cc_viz.task.load import load_task  # noqa: E402
+from cc_viz.task.load import with_seed  # noqa: E402
+from cc_viz.trial import series  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> pathlib.Path:

@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar
 
-from cc_viz.task.load import Task
+from cc_viz.task.schema import Task
 
 #: Control steps one "step" command advances a paused trial (25 ms at 1 kHz).
 STEP_STEPS = 25

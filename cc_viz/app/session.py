@@ -41,20 +41,21 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cc_viz.util import checks
-from cc_viz.model import mjlog
+from cc_viz.app.pacing import Pacer
 from cc_viz.belief import prediction
 from cc_viz.learning import rundir
-from cc_viz.app.pacing import Pacer
+from cc_viz.model import mjlog
+from cc_viz.util import checks
 from cc_viz.app.commands import (
     STEP_STEPS, Applied, Command, EditTask, MoveGeom, Pause, Refused, ResetLearning, ResetRobot, Run, SelectTask,
     SetController, SetSpeed, Step, Wake, refuse_bad,
 )
 from cc_viz.app.loop import SimLoop
 from cc_viz.app.tasks import TaskChoices
-from cc_viz.app.views import Notice, Row, Snapshot, TrialView, row_of  # noqa: F401 (the app reads them here)
-from cc_viz.task.load import Task, with_confidence, with_contact
+from cc_viz.app.views import Notice, Row, Snapshot, TrialView, row_of
 from cc_viz.control.policies import CONTROLLERS
+from cc_viz.task.load import with_confidence, with_contact
+from cc_viz.task.schema import Task
 from cc_viz.trial.trial import Trial
 
 #: Simulation speed factors a client may choose; math.inf runs as fast as the CPU allows.

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import pathlib
 
-from cc_viz.learning import rundir
-from cc_viz.model import scene as scene_mod
-from cc_viz.learning.experiment import Experiment
 from cc_viz.app.commands import AddTask, Refused, refuse_bad
-from cc_viz.task.load import Task, TaskError, builtin_tasks, load_task, task_from_dict
+from cc_viz.learning import rundir
+from cc_viz.learning.experiment import Experiment
+from cc_viz.model import scene as scene_mod
+from cc_viz.task.load import builtin_tasks, load_task, task_from_dict
+from cc_viz.task.schema import Task, TaskError
 
 #: Uploaded tasks a session keeps offering (each is a directory under ``out/uploads/``).
 MAX_UPLOADED_TASKS = 50

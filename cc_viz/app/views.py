@@ -10,10 +10,10 @@ from typing import NamedTuple
 import numpy as np
 
 from cc_viz.belief import prediction
-from cc_viz.model import scene as scene_mod
-from cc_viz.learning.history import TrialEntry
 from cc_viz.control.phases import PHASE_NAMES
-from cc_viz.task.load import Task
+from cc_viz.learning.history import TrialEntry
+from cc_viz.model import scene as scene_mod
+from cc_viz.task.schema import Task
 from cc_viz.trial.records import TrialRecord
 from cc_viz.trial.trial import Trial
 

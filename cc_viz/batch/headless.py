@@ -18,17 +18,20 @@ import signal
 import sys
 import time
 
-from cc_viz.model import mjlog
 from cc_viz.batch import paper, replay
-from cc_viz.trial import series
-from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
-from cc_viz.learning.experiment import Experiment
 from cc_viz.batch.figures import parse_formats, run_figures
 from cc_viz.batch.progress import Progress
-from cc_viz.learning.rundir import STATE_FILE, Busy, dir_name, load_run, lock_dir, write_atomic, write_run  # noqa: F401 - also this module's API
+from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
+from cc_viz.learning.experiment import Experiment
+from cc_viz.learning.rundir import STATE_FILE, Busy, dir_name, load_run, lock_dir, write_run
+from cc_viz.model import mjlog
 from cc_viz.model.scene import SceneError
-from cc_viz.task.load import TaskError, load_task
+from cc_viz.task.load import load_task
+from cc_viz.task.load import with_seed
+from cc_viz.task.schema import TaskError
+from cc_viz.trial import series
 from cc_viz.trial.trial import warm_up
+from cc_viz.util.atomic import write_atomic
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -55,7 +58,7 @@ def main(args: Args) -> int:
             ex, requested = resume(args)
             out = args.out or args.resume
         else:
-            task = paper.with_seed(load_task(args.task or DEFAULT_TASK), args.seed)
+            task = with_seed(load_task(args.task or DEFAULT_TASK), args.seed)
             ex = Experiment(task, args.controller)
             requested = args.trials or DEFAULT_TRIALS
             out = args.out or pathlib.Path("runs") / dir_name(f"{task.name}-{args.controller}")  # never a path of the file's

@@ -23,7 +23,8 @@ import numpy as np
 from cc_viz.batch import figures
 from cc_viz.learning.experiment import Experiment
 from cc_viz.learning.impact import ImpactModel
-from cc_viz.task.load import Task, load_task, task_from_dict, with_seed  # noqa: F401 (with_seed: re-exported)
+from cc_viz.task.load import load_task, task_from_dict, with_seed
+from cc_viz.task.schema import Task
 
 # The paper's reported numbers (Sec. 6.1-6.3).
 PAPER_H1 = {"tracking_error_cm": (1.3, 0.16), "completion_time_s": (7.9, 7.2), "nominal_time_s": 7.0}

@@ -27,8 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz.batch.progress import Progress
-from cc_viz.learning.rundir import write_atomic
-from cc_viz.task.load import ControllerSettings, Noise, Task, TaskError, task_from_dict
+from cc_viz.task.load import task_from_dict
+from cc_viz.task.schema import ControllerSettings, Noise, Task, TaskError
+from cc_viz.util.atomic import write_atomic
 
 EXIT_BAD_INPUT = 2
 SEEDS_HELP = "N (seeds 0..N-1), A-B (A..B inclusive) or a comma list of those, e.g. 0-9,20"

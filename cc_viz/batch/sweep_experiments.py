@@ -14,8 +14,8 @@ import sys
 import numpy as np
 
 from cc_viz.batch.progress import Progress
-from cc_viz.learning.rundir import write_atomic
 from cc_viz.batch.sweep import SweepError, ci95, write_run_files
+from cc_viz.util.atomic import write_atomic
 
 
 def _h1_rows(data: dict) -> dict[str, float | None]:

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cc_viz.control.fast import kernels
 from cc_viz.model import robot
 from cc_viz.util.checks import finite_float
-from cc_viz.control.fast import kernels
 
 
 @dataclass(frozen=True)

@@ -15,20 +15,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz.util import checks
-from cc_viz.learning import learning
-from cc_viz.control import policies
 from cc_viz.belief import prediction
-from cc_viz.model import scene as scene_mod
-from cc_viz.model.dynamics import ArmDynamics
+from cc_viz.control import policies
 from cc_viz.control.forward_model import ForwardModel
+from cc_viz.learning import learning
 from cc_viz.learning.history import ContactOutcome, TrialEntry, trials_csv
 from cc_viz.learning.impact import ImpactModel
+from cc_viz.model import scene as scene_mod
+from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
-from cc_viz.task.load import Task, task_from_dict, with_confidence, with_contact
+from cc_viz.task.load import task_from_dict, with_confidence, with_contact
+from cc_viz.task.schema import Task
+from cc_viz.trial.config import trial_segments, trial_settings
 from cc_viz.trial.records import TrialRecord
 from cc_viz.trial.trial import Trial
-from cc_viz.trial.config import trial_segments, trial_settings  # noqa: F401 (trial_segments: the viewer's too)
+from cc_viz.util import checks
 
 
 @dataclass

@@ -36,8 +36,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cc_viz.learning.impact import ImpactModel
 from cc_viz.belief.prediction import ContactFilter
+from cc_viz.learning.impact import ImpactModel
 
 MAX_STEP_RATIO = 0.5
 """A trial changes an approach velocity by at most this fraction of it."""

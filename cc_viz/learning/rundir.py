@@ -12,9 +12,9 @@ import os
 import pathlib
 import re
 
-from cc_viz.util.atomic import write_atomic  # noqa: F401 - the run directory's writes (and this module's API)
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
+from cc_viz.util.atomic import write_atomic  # the run directory's writes
 
 STATE_FILE = "state.json"
 #: Held (flock, exclusive) by the one process writing a run directory, for as long as it writes.

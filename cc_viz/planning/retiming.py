@@ -24,10 +24,10 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
-from cc_viz.util.checks import finite_float as _float
 from cc_viz.model.rotations import orientation_along, slerp
 from cc_viz.planning.smooth_step import position_profile, smooth_step, smooth_step_integral, velocity_profile
 from cc_viz.planning.timeline import Timeline, Timing, Window, _Nominal
+from cc_viz.util.checks import finite_float as _float
 
 __all__ = [
     "Approach",

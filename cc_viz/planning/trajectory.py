@@ -19,8 +19,8 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
+from cc_viz.model.rotations import orientation_along, slerp
 from cc_viz.util.checks import finite_float, finite_vector
-from cc_viz.planning.retiming import orientation_along, slerp
 
 __all__ = ["Pose", "Trajectory", "TrajectorySample", "Waypoint", "build_trajectory"]
 

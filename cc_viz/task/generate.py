@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz.model import robot
+from cc_viz.task.load import load_task
+from cc_viz.task.schema import Task
 from cc_viz.util.atomic import write_atomic
-from cc_viz.task.load import Task, load_task
 
 __all__ = ["ContactTruth", "Generated", "generate", "write", "MOVE_AFTER_TRIAL"]
 

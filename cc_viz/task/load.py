@@ -36,7 +36,7 @@ cached for the process); contact guesses must lie inside :data:`WORKSPACE_BOX_M`
 Modules: :mod:`cc_viz.task.schema` (the dataclasses), :mod:`cc_viz.task.validation` (the checks,
 with :mod:`cc_viz.task.tables` for the arrays of tables, on the generic :mod:`cc_viz.task.checker`),
 :mod:`cc_viz.model.reach` (inverse-kinematics reach); this
-module loads files and re-exports the public names.
+module loads files (each name is imported from the module that defines it).
 
 Public API: :func:`load_task`, :func:`builtin_tasks`, :func:`task_from_dict`, :class:`Task`
 (:meth:`Task.to_dict` round-trips through :func:`task_from_dict`), :class:`TaskError`.
@@ -51,33 +51,9 @@ from typing import Any
 
 from cc_viz.model import scene
 from cc_viz.task import toml_limits
-from cc_viz.model.reach import _arm, reach_error  # noqa: F401 (_arm: tests share the IK model)
-from cc_viz.task.checker import MISSING as _MISSING  # noqa: F401 (tests build mutations with it)
-from cc_viz.task.schema import (
-    AXES, DOWN_WXYZ, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_TIMEOUT_S, MAX_TRANSITION_S, QUAT_NORM_TOL, REACH_TOL,
-    WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Noise, Segment, Task, TaskError, default_max_impact_n,
-)
+from cc_viz.task.schema import Task, TaskError
 from cc_viz.task.validation import build as _build
 
-__all__ = [
-    "AXES",
-    "ControllerSettings",
-    "ExpectedContact",
-    "Move",
-    "Noise",
-    "REACH_TOL",
-    "Segment",
-    "Task",
-    "TaskError",
-    "WORKSPACE_BOX_M",
-    "builtin_tasks",
-    "load_task",
-    "reach_error",
-    "task_from_dict",
-    "with_confidence",
-    "with_contact",
-    "with_seed",
-]
 
 
 def builtin_tasks() -> list[str]:

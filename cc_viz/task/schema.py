@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from cc_viz.control import controller
 from cc_viz.belief import prediction
+from cc_viz.control import controller
 from cc_viz.model import rotations, scene
 from cc_viz.planning import trajectory
 

@@ -49,7 +49,8 @@ from typing import Callable
 
 from cc_viz.model import scene
 from cc_viz.task import toml_limits
-from cc_viz.task.load import Task, TaskError, task_from_dict
+from cc_viz.task.load import task_from_dict
+from cc_viz.task.schema import Task, TaskError
 
 MAX_FILE_BYTES = 1_000_000
 MAX_ZIP_BYTES = 2_000_000

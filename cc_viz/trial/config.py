@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cc_viz.planning import plan
 from cc_viz.control.controller import Impedance
-from cc_viz.task.load import Task
+from cc_viz.planning import plan
 from cc_viz.planning.trajectory import Waypoint
+from cc_viz.task.schema import Task
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz.trial.records import Recorder
-from cc_viz.learning.rundir import write_atomic
+from cc_viz.util.atomic import write_atomic
 
 FORMAT = "cc-viz trial series 1"
 

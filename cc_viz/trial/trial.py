@@ -32,20 +32,20 @@ from collections import OrderedDict
 
 import numpy as np
 
-from cc_viz.control import detection, policies
-from cc_viz.planning import plan, retiming
 from cc_viz.belief import prediction
-from cc_viz.model import robot
+from cc_viz.control import detection, policies
 from cc_viz.control.controller import Activation, law_record
-from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.control.fast import kernels
 from cc_viz.control.forward_model import ForwardModel
 from cc_viz.control.phases import BLENDING, CONTACT, DEFAULT, TRANSITION
-from cc_viz.trial.records import ContactResult, Recorder, TrialRecord, motion_peaks
+from cc_viz.model import robot
+from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
-from cc_viz.trial.config import Segment, Settings
+from cc_viz.planning import plan, retiming
 from cc_viz.planning.trajectory import build_trajectory
+from cc_viz.trial.config import Segment, Settings
+from cc_viz.trial.records import ContactResult, Recorder, TrialRecord, motion_peaks
 
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
 # seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the

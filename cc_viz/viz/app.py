@@ -36,7 +36,9 @@ import numpy as np
 import viser
 
 from cc_viz import cli
-from cc_viz.app.session import Notice, Refused, Session, Snapshot
+from cc_viz.app.commands import Refused
+from cc_viz.app.session import Session
+from cc_viz.app.views import Notice, Snapshot
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
 from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
-from cc_viz.app.session import (
-    BETA_RANGE, CONFIDENCE_RANGE, FORCE_RANGE_N, MAX_TRIALS, SPEEDS, STD_RANGE_M, Refused, Session, Snapshot,
-)
+from cc_viz.app.commands import Refused
+from cc_viz.app.session import BETA_RANGE, CONFIDENCE_RANGE, FORCE_RANGE_N, MAX_TRIALS, SPEEDS, STD_RANGE_M, Session
+from cc_viz.app.views import Snapshot
 from cc_viz.control.policies import CONTROLLERS
 
 SPEED_LABELS = {("max" if math.isinf(s) else f"{s:g}x"): s for s in SPEEDS}

@@ -11,9 +11,10 @@ import mujoco
 import numpy as np
 import viser
 
+from cc_viz.app.commands import Refused
+from cc_viz.app.views import Snapshot
 from cc_viz.belief import prediction
-from cc_viz.app.session import Refused, Snapshot
-from cc_viz.task.load import WORKSPACE_BOX_M
+from cc_viz.task.schema import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
 
 GUESS_GIZMO_SCALE = 0.08

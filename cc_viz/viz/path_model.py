@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from cc_viz.learning import experiment
-from cc_viz.planning import plan
 from cc_viz.belief import prediction
+from cc_viz.planning import plan
+from cc_viz.trial.config import trial_segments
 
 #: P is sampled this finely for the path line and the regions on it [s].
 PATH_DT_S = 0.01
@@ -30,7 +30,7 @@ class PathModel:
     """
 
     def __init__(self, task):
-        self.segments = plan.nominal_segments(experiment.trial_segments(task), task.start_position_m, PATH_DT_S)
+        self.segments = plan.nominal_segments(trial_segments(task), task.start_position_m, PATH_DT_S)
         paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
         self.points = np.concatenate(paths)
         ends = np.cumsum([len(p) for p in paths])

@@ -48,7 +48,7 @@ class Recording:
 
     def write(self, directory: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
         """Write ``<stem>.viser`` and ``<stem>.html`` into ``directory``; returns their paths."""
-        from cc_viz.learning.rundir import write_atomic
+        from cc_viz.util.atomic import write_atomic
 
         directory = pathlib.Path(directory)
         vpath, hpath = directory / f"{self.stem}.viser", directory / f"{self.stem}.html"

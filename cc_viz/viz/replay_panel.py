@@ -24,8 +24,8 @@ import types
 import numpy as np
 import viser
 
+from cc_viz.app.views import Snapshot
 from cc_viz.batch import replay
-from cc_viz.app.session import Snapshot
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.path_model import contact_colors
 

@@ -14,8 +14,9 @@ import threading
 
 import viser
 
+from cc_viz.app.commands import Refused
+from cc_viz.app.session import Session
 from cc_viz.task import upload
-from cc_viz.app.session import Refused, Session
 from cc_viz.viz.gui import notify
 
 log = logging.getLogger(__name__)

@@ -15,8 +15,8 @@ import pytest
 import viser
 
 from cc_viz import cli
-from cc_viz.control import policies
 from cc_viz.belief import prediction
+from cc_viz.control import policies
 from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 

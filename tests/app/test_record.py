@@ -11,8 +11,8 @@ import pytest
 from cc_viz import cli
 from cc_viz.batch import replay
 from cc_viz.learning.experiment import Experiment
-from cc_viz.trial.records import Recorder
 from cc_viz.task.load import load_task
+from cc_viz.trial.records import Recorder
 from cc_viz.viz import record
 
 

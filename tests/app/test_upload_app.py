@@ -8,9 +8,9 @@ import pytest
 import viser
 
 from cc_viz import cli
-from cc_viz.task import generate, upload
 from cc_viz.learning import rundir
 from cc_viz.model import scene
+from cc_viz.task import generate, upload
 from cc_viz.viz import app as app_mod
 
 from uploads import zip_bytes as _zip  # tests/uploads.py (tests/ is on sys.path: conftest)
@@ -132,12 +132,13 @@ def test_without_a_run_directory_uploads_are_refused(tmp_path, monkeypatch):
 
 def test_the_session_applies_its_seed_and_keeps_at_most_so_many_uploads(tmp_path, monkeypatch):
     from cc_viz.app import session as session_mod, tasks as session_tasks
+    from cc_viz.app.commands import Refused
 
     s = session_mod.Session(task="approach", seed=7, out=tmp_path)
     a = upload.accept({"mine.toml": MINE}, s.upload_dir)
     monkeypatch.setattr(session_tasks, "MAX_UPLOADED_TASKS", 2)
     assert [s.add_task(a.task, a.toml_path) for _ in range(2)] == ["upload: my zigzag", "upload: my zigzag (2)"]
     assert s._load("upload: my zigzag").seed == 7 and a.task.seed == 0    # the command line's seed wins
-    with pytest.raises(session_mod.Refused, match="already offers 2 uploaded tasks"):
+    with pytest.raises(Refused, match="already offers 2 uploaded tasks"):
         s.add_task(a.task, a.toml_path)
     assert len(s.choices) == 5 and s.posted == 2

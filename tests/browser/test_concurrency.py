@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 from cc_viz import cli
+from cc_viz.app.commands import Refused
+from cc_viz.app.session import APPLIED_LOG_LEN
 from cc_viz.belief import prediction
-from cc_viz.app.session import APPLIED_LOG_LEN, CONTROLLERS, Refused
+from cc_viz.control.policies import CONTROLLERS
 from cc_viz.viz import app as app_mod
 
 SIM_S = 30.0          # simulated time to steer for

@@ -14,8 +14,8 @@ import shutil
 import pytest
 
 from cc_viz import cli
-from cc_viz.task import generate
 from cc_viz.model import scene
+from cc_viz.task import generate
 from cc_viz.viz import app as app_mod
 
 from pages import open_page  # noqa: E402 - same directory (rootdir import)

@@ -7,10 +7,10 @@ import pytest
 import pinocchio as pin
 
 from cc_viz.control import kernels
-from cc_viz.model import robot
 from cc_viz.control.controller import TRANSITION_IMPEDANCE, Impedance, law_record
-from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.control.forward_model import ForwardModel
+from cc_viz.model import robot
+from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
 from rig import Rig, mujoco_terms, pinocchio_terms, reference_law
 

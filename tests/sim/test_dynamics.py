@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cc_viz.control import kernels
+from cc_viz.learning.experiment import Experiment
 from cc_viz.model import robot
 from cc_viz.model.dynamics import ArmDynamics
-from cc_viz.learning.experiment import Experiment
 from cc_viz.model.sim import Simulator
 from cc_viz.task.load import load_task
 from rig import mujoco_terms, pinocchio_terms, reference_law

@@ -11,9 +11,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from cc_viz.task import generate as gen_mod
-from cc_viz.learning.experiment import Experiment
 from cc_viz.batch.runner import Run, run_many, run_one
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task import generate as gen_mod
 from cc_viz.task.load import load_task, task_from_dict
 
 ONE_CONTACT, TWO_CONTACTS = 2, 1  # seeds chosen for speed (2.7 s and 5.9 s nominal)

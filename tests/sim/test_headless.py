@@ -9,9 +9,9 @@ import pytest
 
 import app
 from cc_viz.batch import paper
+from cc_viz.task.load import load_task
 from cc_viz.trial.records import Recorder
 from cc_viz.trial.series import load_trial
-from cc_viz.task.load import load_task
 
 SUMMARY_TRIAL_KEYS = {"index", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
                       "peak_acceleration_mps2", "peak_jerk_mps3", "contacts"}

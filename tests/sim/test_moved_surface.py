@@ -7,11 +7,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from cc_viz.app.views import row_of
 from cc_viz.batch import paper
 from cc_viz.learning.experiment import Experiment
 from cc_viz.learning.history import ContactEntry
-from cc_viz.app.views import row_of
 from cc_viz.task.load import load_task
+from cc_viz.task.load import with_seed
 from cc_viz.viz.status_text import results_markdown
 
 WALL_TIP_Y = 0.235   # tip centre on the wall's face: face y 0.25 minus the 1.5 cm tip radius (scene file)
@@ -23,7 +24,7 @@ def _wall(entry):
 
 @pytest.mark.parametrize("dy", [-0.03, 0.03])
 def test_a_moved_wall_is_relearned_within_three_trials(dy):
-    ex = Experiment(paper.with_seed(load_task("three_contacts"), 0))
+    ex = Experiment(with_seed(load_task("three_contacts"), 0))
     ex.run(3)
     before = _wall(ex.trials[-1])
     assert before.belief_mean_m[1] == pytest.approx(WALL_TIP_Y, abs=0.005)
@@ -61,7 +62,7 @@ def test_a_wall_moved_towards_the_tool_is_met_with_the_touch_reflex(dy):
     (~0.15 m/s, 1.5x the approach velocity) with the stiff gains. Without a reflex they push on
     through the ~30 ms detection takes (17 N at 5 cm for an 8 N target); the reflex drops to the
     low gains and the approach velocity at first touch."""
-    ex = Experiment(paper.with_seed(load_task("three_contacts"), 0))
+    ex = Experiment(with_seed(load_task("three_contacts"), 0))
     ex.run(3)
     pos = ex.scene.model.geom_pos[ex.scene.env_geoms["wall"]].copy()
     ex.move_geom_to("wall", pos + [0.0, dy, 0.0])
@@ -96,7 +97,7 @@ def test_a_slow_touch_detected_after_the_plan_blends_out_is_no_reflex():
     after the plan has begun blending out of the (tight) region. That touch was met in the region,
     in the low gains, at the approach velocity: the reflex must not take it over (it did once, and
     then the velocity was kept trial after trial, 1.7 N for an 8 N target)."""
-    ex = Experiment(paper.with_seed(load_task("three_contacts"), 0))
+    ex = Experiment(with_seed(load_task("three_contacts"), 0))
     ex.run(2)
     ex.learned.approach_velocity["table"] = 0.014
     rec = ex.run_trial()

@@ -2,9 +2,10 @@
 
 import numpy as np
 
+from cc_viz.learning.experiment import Experiment
 from cc_viz.planning import plan
-from cc_viz.learning.experiment import Experiment, trial_segments
 from cc_viz.task.load import load_task
+from cc_viz.trial.config import trial_segments
 
 
 def test_nominal_plan_is_the_trials_first_segment_plan():

@@ -14,12 +14,13 @@ import time
 import numpy as np
 import pytest
 
-from cc_viz.belief import prediction
-from cc_viz.trial import trial as trial_mod
-from cc_viz.learning.experiment import Experiment
-from cc_viz.app.session import STEP_STEPS, Refused, Session
+from cc_viz.app.commands import STEP_STEPS, Refused
+from cc_viz.app.session import Session
 from cc_viz.app.tasks import task_choices
+from cc_viz.belief import prediction
+from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
+from cc_viz.trial import trial as trial_mod
 
 WAIT_S = 120.0
 
@@ -269,9 +270,9 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
 _WARM_CHECK = """
 from numba.core.registry import CPUDispatcher
 from cc_viz.control import kernels
-from cc_viz.trial import trial
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
+from cc_viz.trial import trial
 ex = Experiment(load_task("approach"))
 trial.warm_up(ex.sim, ex.dyn)
 dispatchers = {n: f for n, f in vars(kernels).items() if isinstance(f, CPUDispatcher)}

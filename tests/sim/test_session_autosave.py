@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 import app
+from cc_viz.app.commands import Refused
+from cc_viz.app.session import Session
 from cc_viz.trial.series import load_trial
-from cc_viz.app.session import Refused, Session
 
 WAIT_S = 120.0
 

@@ -64,8 +64,8 @@ def _worker_state():
     """What a worker has before its first run: the thread limits, the framework, loaded kernels."""
     import sys
 
-    from cc_viz.control import kernels
     from cc_viz.batch import runner
+    from cc_viz.control import kernels
 
     loaded = [k for k in ("run_steps",) if getattr(kernels, k).signatures]  # the step (its callees inside)
     return ({k: os.environ.get(k) for k in runner.WORKER_ENV}, "pinocchio" in sys.modules, loaded, os.getpid())

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from cc_viz.learning.experiment import Experiment
 from cc_viz.model.scene import SCENES_DIR
-from cc_viz.task.load import TaskError, builtin_tasks, task_from_dict
+from cc_viz.task.load import builtin_tasks, task_from_dict
+from cc_viz.task.schema import TaskError
 
 BASES = {name: tomllib.loads((SCENES_DIR / f"{name}.toml").read_text()) for name in builtin_tasks()}
 COUNT = {"tried": 0, "accepted": 0, "rejected": 0, "reached_contact": 0, "ran_to_contact": 0}

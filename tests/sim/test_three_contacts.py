@@ -16,6 +16,7 @@ from cc_viz.batch import paper
 from cc_viz.learning import rundir
 from cc_viz.learning.experiment import Experiment, Learned
 from cc_viz.task.load import load_task
+from cc_viz.task.load import with_seed
 
 NAMES = ("table", "wall", "obstacle")
 SEEDS = (1, 2)        # seed 0 is the five-trial fixture; these run 3 trials each
@@ -23,7 +24,7 @@ TARGET_N = 8.0
 
 
 def run(seed=0, trials=5, controller="framework"):
-    ex = Experiment(paper.with_seed(load_task("three_contacts"), seed), controller)
+    ex = Experiment(with_seed(load_task("three_contacts"), seed), controller)
     ex.run(trials)
     return ex
 

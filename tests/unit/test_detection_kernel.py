@@ -16,8 +16,8 @@ from hypothesis import given, settings, strategies as st
 
 from cc_viz.control import detection
 from cc_viz.control.fast import kernels
-from cc_viz.trial.records import ContactResult
 from cc_viz.trial.config import Settings
+from cc_viz.trial.records import ContactResult
 
 DT = 0.001
 

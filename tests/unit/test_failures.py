@@ -7,10 +7,10 @@ import types
 
 import pytest
 
-from cc_viz.learning import experiment, rundir
 from cc_viz.batch import headless
-from cc_viz.trial.records import TrialRecord
+from cc_viz.learning import experiment, rundir
 from cc_viz.task.load import load_task
+from cc_viz.trial.records import TrialRecord
 
 
 def _record(status="ok"):

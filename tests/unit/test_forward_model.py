@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from cc_viz.model import robot
 from cc_viz.control.controller import Impedance, TRANSITION_IMPEDANCE, law_record
 from cc_viz.control.fast import kernels
 from cc_viz.control.forward_model import AdaptationConfig, N_FEATURES, WrenchModel
+from cc_viz.model import robot
 
 
 # ---------------------------------------------------------------------- the reference

@@ -10,9 +10,11 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from cc_viz.task import generate as gen_mod
+from cc_viz.model.reach import reach_error
 from cc_viz.model.robot import TIP_RADIUS_M
-from cc_viz.task.load import TaskError, load_task, reach_error, task_from_dict
+from cc_viz.task import generate as gen_mod
+from cc_viz.task.load import load_task, task_from_dict
+from cc_viz.task.schema import TaskError
 
 SEEDS = range(200)
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from cc_viz.belief.prediction import ContactFilter
 from cc_viz.learning import learning
 from cc_viz.learning.impact import ImpactModel
-from cc_viz.belief.prediction import ContactFilter
 
 LAM = 7.81
 

@@ -6,8 +6,8 @@ import sys
 
 UNSTABLE = """
 import mujoco, numpy as np
-import cc_viz.model.scene  # importing the scene code routes the log
 from cc_viz.model import mjlog
+import cc_viz.model.scene  # importing the scene code routes the log
 m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
 d = mujoco.MjData(m)
 d.qpos[0] = np.nan

@@ -8,9 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats  # the reference cc_viz does not import (its start-up time)
 
-from cc_viz.belief.prediction import (
-    Belief, ContactFilter, Crossing, confidence_to_lambda, ellipsoid, in_region, mahalanobis_sq, region_crossing,
+from cc_viz.belief.region import (
+    Belief, Crossing, confidence_to_lambda, ellipsoid, in_region, mahalanobis_sq, region_crossing,
 )
+from cc_viz.belief.prediction import ContactFilter
 
 
 def random_spd(rng, scale=0.1, cond=100.0):

@@ -97,8 +97,8 @@ def test_the_known_columns_are_each_tasks_own_and_kept_read_only():
     """trial._known_columns keeps its last results: a kept one must be exactly what computing it
     gives, and a task that differs in any waypoint's position, orientation or duration, or in
     the step count, gets its own."""
-    from cc_viz.trial import trial
     from cc_viz.planning.trajectory import Waypoint, build_trajectory
+    from cc_viz.trial import trial
 
     down = np.array([0.0, 1.0, 0.0, 0.0])
     start = np.array([0.4, 0.0, 0.4])

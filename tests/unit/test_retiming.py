@@ -8,11 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
 
+from cc_viz.model.rotations import orientation_along, slerp
 from cc_viz.planning import smooth_step as smooth_step_mod, timeline
-from cc_viz.planning.retiming import (
-    Approach, Release, orientation_along, position_profile, retime, slerp, smooth_step, smooth_step_integral,
-    velocity_profile,
-)
+from cc_viz.planning.retiming import Approach, Release, retime
+from cc_viz.planning.smooth_step import position_profile, smooth_step, smooth_step_integral, velocity_profile
 
 L, D = 0.3, 2.0  # one minimum-jerk segment: 0.3 m in 2 s (peak speed 0.28125 m/s)
 

@@ -11,18 +11,21 @@ import tomllib
 import numpy as np
 import pytest
 
-from cc_viz.control import controller
 from cc_viz.belief import prediction
+from cc_viz.control import controller
+from cc_viz.model import reach
 from cc_viz.model import robot, scene
-from cc_viz.task import load as task
 from cc_viz.planning import trajectory
-from cc_viz.task.load import TaskError, load_task, task_from_dict
+from cc_viz.task import checker, schema
+from cc_viz.task import load as task
+from cc_viz.task.load import load_task, task_from_dict
+from cc_viz.task.schema import TaskError
 
 BUILTINS = ("zigzag", "approach", "three_contacts")
 
 
 @pytest.fixture(scope="module")
-def tasks() -> dict[str, task.Task]:
+def tasks() -> dict[str, schema.Task]:
     return {n: load_task(n) for n in BUILTINS}
 
 
@@ -64,8 +67,8 @@ def test_builtin_file_lists_every_field(name):
     raw = tomllib.loads((scene.SCENES_DIR / f"{name}.toml").read_text())
     assert set(raw) == {"name", "environment", "seed", "start_position_m", "orientation_wxyz", "noise",
                         "controller", "segment", "contact"}
-    assert set(raw["noise"]) == {f.name for f in dataclasses.fields(task.Noise)}
-    assert set(raw["controller"]) == {f.name for f in dataclasses.fields(task.ControllerSettings)}
+    assert set(raw["noise"]) == {f.name for f in dataclasses.fields(schema.Noise)}
+    assert set(raw["controller"]) == {f.name for f in dataclasses.fields(schema.ControllerSettings)}
     for seg in raw["segment"]:
         assert set(seg) >= {"position_m", "duration_s", "force_axes", "force_n"}
     for c in raw["contact"]:
@@ -76,8 +79,8 @@ def test_builtin_file_lists_every_field(name):
 def test_builtin_defaults_match_the_code(tasks):
     """The built-ins use the documented defaults; the defaults match the controller module's."""
     for t in tasks.values():
-        assert t.noise == task.Noise()
-        assert t.controller == task.ControllerSettings()
+        assert t.noise == schema.Noise()
+        assert t.controller == schema.ControllerSettings()
     t = tasks["zigzag"]
     assert t.impedance() == controller.Impedance()
     assert t.transition_impedance() == controller.TRANSITION_IMPEDANCE
@@ -199,22 +202,22 @@ def test_minimal_task_gets_defaults():
     data = {"name": "mini", "environment": "table.xml", "start_position_m": [0.45, 0.0, 0.3],
             "segment": [{"position_m": [0.45, 0.0, 0.2], "duration_s": 1}]}
     t = task_from_dict(data)
-    assert t.seed == 0 and t.contacts == () and t.noise == task.Noise()
-    assert t.controller == task.ControllerSettings()
-    assert t.segments[0] == task.Segment(position_m=(0.45, 0.0, 0.2), duration_s=1.0)
+    assert t.seed == 0 and t.contacts == () and t.noise == schema.Noise()
+    assert t.controller == schema.ControllerSettings()
+    assert t.segments[0] == schema.Segment(position_m=(0.45, 0.0, 0.2), duration_s=1.0)
     assert isinstance(t.segments[0].duration_s, float)
     assert task_from_dict(t.to_dict()) == t
 
 
 # ----------------------------------------------------------------------------- bad input
 def _set(path: str, value):
-    """A mutation: set data[a][b]... (ints index lists); value task._MISSING deletes."""
+    """A mutation: set data[a][b]... (ints index lists); value checker.MISSING deletes."""
     keys = [int(k) if k.isdigit() else k for k in path.split(".")]
 
     def mutate(d):
         for k in keys[:-1]:
             d = d[k]
-        if value is task._MISSING:
+        if value is checker.MISSING:
             del d[keys[-1]]
         else:
             d[keys[-1]] = value
@@ -232,7 +235,7 @@ def _use_cov(cov):
     return mutate
 
 
-DEL = task._MISSING
+DEL = checker.MISSING
 NAN, INF = float("nan"), float("inf")
 
 BAD = {
@@ -367,7 +370,7 @@ def test_invalid_mjcf_environment(tmp_path, zigzag_dict):
 
 
 def test_reachability_solved_once_per_distinct_point(monkeypatch, zigzag_dict):
-    arm = task._arm()
+    arm = reach._arm()
     calls = []
     real = arm.solve_ik
 
@@ -389,8 +392,8 @@ def test_reachability_solved_once_per_distinct_point(monkeypatch, zigzag_dict):
 def test_reach_error():
     """Reachable poses near the edge of the three_contacts scene; far ones are not."""
     for p in ([0.71, 0.25, -0.005], [0.71, 0.235, 0.015], [0.685, 0.235, 0.015]):
-        assert task.reach_error(p, task.DOWN_WXYZ) < task.REACH_TOL
-    assert task.reach_error([1.5, 0.0, 0.2], task.DOWN_WXYZ) > 0.01
+        assert reach.reach_error(p, schema.DOWN_WXYZ) < schema.REACH_TOL
+    assert reach.reach_error([1.5, 0.0, 0.2], schema.DOWN_WXYZ) > 0.01
 
 
 # ----------------------------------------------------------------------------- helpers

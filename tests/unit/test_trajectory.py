@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cc_viz.planning.retiming import Approach, Release, retime, slerp
+from cc_viz.model.rotations import slerp
+from cc_viz.planning.retiming import Approach, Release, retime
 from cc_viz.planning.trajectory import Waypoint, build_trajectory
 
 DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # tool pointing down (180 deg about x), wxyz

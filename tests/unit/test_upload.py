@@ -7,8 +7,8 @@ import zipfile
 
 import pytest
 
-from cc_viz.task import generate, upload
 from cc_viz.model import scene
+from cc_viz.task import generate, upload
 from cc_viz.task.upload import UploadError
 from uploads import zip_bytes  # tests/uploads.py (tests/ is on sys.path: conftest)
 
