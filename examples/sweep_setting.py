@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 
-from cc_viz.batch.sweep import apply_overrides
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
 from cc_viz.task.load import with_seed
+from cc_viz.task.overrides import apply_overrides
 
 
 def main(argv: list[str] | None = None) -> list[dict]:

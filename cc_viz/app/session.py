@@ -54,8 +54,8 @@ from cc_viz.app.loop import SimLoop
 from cc_viz.app.tasks import TaskChoices
 from cc_viz.app.views import Notice, Row, Snapshot, TrialView, row_of
 from cc_viz.control.policies import CONTROLLERS
-from cc_viz.task.load import with_confidence, with_contact
-from cc_viz.task.schema import Task
+from cc_viz.task.load import DEFAULT_TASK, with_confidence, with_contact
+from cc_viz.task.schema import MAX_MOVE_M, Task
 from cc_viz.trial.trial import Trial
 
 #: Simulation speed factors a client may choose; math.inf runs as fast as the CPU allows.
@@ -72,7 +72,6 @@ BETA_RANGE = (1e-5, 0.1)
 #: Applied commands remembered in :attr:`Session.applied_log`.
 APPLIED_LOG_LEN = 10_000
 #: The longest move of an environment geom a person may make at once [m] (as a task's [[move]]).
-MAX_MOVE_M = 0.5
 
 
 class Session(TaskChoices, SimLoop):
@@ -90,7 +89,7 @@ class Session(TaskChoices, SimLoop):
             ``task`` (None: any), ``controller`` and ``seed`` must then agree with the saved run.
     """
 
-    def __init__(self, task: str | None = "three_contacts", controller: str = "framework", seed: int | None = None,
+    def __init__(self, task: str | None = DEFAULT_TASK, controller: str = "framework", seed: int | None = None,
                  speed: float = 1.0, choices: dict[str, pathlib.Path] | None = None,
                  publish_period_s: float = 1 / 60, out: pathlib.Path | None = None,
                  resume: pathlib.Path | None = None):

@@ -14,7 +14,7 @@ from cc_viz.app.commands import AddTask, Refused, refuse_bad
 from cc_viz.learning import rundir
 from cc_viz.learning.experiment import Experiment
 from cc_viz.model import scene as scene_mod
-from cc_viz.task.load import builtin_tasks, load_task, task_from_dict
+from cc_viz.task.load import DEFAULT_TASK, builtin_tasks, load_task, task_from_dict
 from cc_viz.task.schema import Task, TaskError
 
 #: Uploaded tasks a session keeps offering (each is a directory under ``out/uploads/``).
@@ -48,7 +48,7 @@ class TaskChoices:
             except (ValueError, TaskError) as e:
                 raise Refused(str(e)) from None
             task = resumed.task.name
-        task = task or "three_contacts"
+        task = task or DEFAULT_TASK
         self.choices = dict(choices) if choices is not None else task_choices(None if resumed else task)
         if resumed is not None:
             if task not in self.choices:

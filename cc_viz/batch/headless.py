@@ -19,15 +19,14 @@ import sys
 import time
 
 from cc_viz.batch import paper, replay
+from cc_viz.batch.args import DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.batch.figures import parse_formats, run_figures
 from cc_viz.batch.progress import Progress
-from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.learning.experiment import Experiment
 from cc_viz.learning.rundir import STATE_FILE, Busy, dir_name, load_run, lock_dir, write_run
 from cc_viz.model import mjlog
 from cc_viz.model.scene import SceneError
-from cc_viz.task.load import load_task
-from cc_viz.task.load import with_seed
+from cc_viz.task.load import DEFAULT_TASK, load_task, with_seed
 from cc_viz.task.schema import TaskError
 from cc_viz.trial import series
 from cc_viz.trial.trial import warm_up

@@ -56,7 +56,7 @@ class Run:
         options: keyword arguments of :class:`cc_viz.learning.experiment.Experiment` (e.g. velocity_rule),
             or with ``experiment`` of its function in :mod:`cc_viz.batch.paper` (e.g. repeats).
         overrides: task-file fields to change, ``{"controller.confidence": 0.9,
-            "contact.*.beta": 0.002}`` (:func:`cc_viz.batch.sweep.apply_overrides`).
+            "contact.*.beta": 0.002}`` (:func:`cc_viz.task.overrides.apply_overrides`).
         experiment: "h1" | "h2" | "h3": run that paper experiment (task/generated unused).
         files: also return the run's output files (``summary["runner"]["files"]``: name -> bytes).
         figures: with ``files``, include the PNG figures (about 1 s per run).
@@ -113,7 +113,7 @@ def _run_task(run: Run, info: dict) -> dict:
     else:
         task = load_task(run.task)
     if run.overrides:
-        from cc_viz.batch.sweep import apply_overrides
+        from cc_viz.task.overrides import apply_overrides
 
         task = apply_overrides(task, run.overrides)
     ex = Experiment(with_seed(task, run.seed), run.controller, **run.options)

@@ -27,11 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz.batch.progress import Progress
-from cc_viz.task.load import task_from_dict
+from cc_viz.task.overrides import apply_overrides
 from cc_viz.task.schema import ControllerSettings, Noise, Task, TaskError
 from cc_viz.util.atomic import write_atomic
 
-EXIT_BAD_INPUT = 2
 SEEDS_HELP = "N (seeds 0..N-1), A-B (A..B inclusive) or a comma list of those, e.g. 0-9,20"
 CONTACT_KEYS = ("target_force_n", "approach_velocity_mps", "beta", "measurement_std_m", "process_std_m",
                 "max_impact_force_n", "std_m")
@@ -95,26 +94,6 @@ def parse_sweep(spec: str, task: Task) -> tuple[str, list[float]]:
     if len(set(out)) != len(out):
         raise SweepError(f"--sweep {spec!r}: a value is repeated")
     return key, out
-
-
-def apply_overrides(task: Task, overrides: dict[str, float]) -> Task:
-    """The task with dotted-key fields replaced (validated again: TaskError names the problem)."""
-    d = task.to_dict()
-    for key, value in overrides.items():
-        part = key.split(".")
-        if part[0] == "contact":
-            for c in d["contact"]:
-                if part[1] in ("*", c["name"]):
-                    if part[2] == "std_m":  # one std for every axis (an isotropic guess)
-                        c.pop("cov_m2", None)
-                        value_ = [value] * 3
-                    else:
-                        value_ = value
-                    c[part[2]] = value_
-        else:
-            d[part[0]][part[1]] = value
-    label = ", ".join(f"{k}={v:g}" for k, v in overrides.items())
-    return task_from_dict(d, f"{task.source} ({label})")
 
 
 # ----------------------------------------------------------------------------- the grid and its runs
@@ -296,83 +275,6 @@ def sweep_csv(result: dict) -> str:
             w.writerow([*(p["point"][k] for k in result["parameters"]), metric, s["n"],
                         "" if s["mean"] is None else s["mean"], "" if s["std"] is None else s["std"], lo, hi])
     return f.getvalue()
-
-
-# ----------------------------------------------------------------------------- the command line
-def main(args) -> int:
-    """``python app.py ... --seeds ... | --sweep ...`` (``cli.Args``); the exit status."""
-    from cc_viz.model.scene import SceneError
-
-    try:
-        plan, seeds, out, ray_address = _what_to_run(args)
-        formats = _formats(args.format)
-    except (SweepError, TaskError, SceneError) as exc:
-        print(f"cc-viz: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"cc-viz: error: --out {out}: cannot create the directory ({exc.strerror})", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    try:
-        if plan is None:
-            from cc_viz.batch.sweep_experiments import run_experiment_seeds
-
-            print(run_experiment_seeds(args.experiment, seeds, out, args.jobs, ray_address))
-        else:
-            result = run_sweep(plan, out, args.jobs, ray_address, formats=formats)
-            print(summary_text(result))
-            print(f"wrote {out / 'sweep.json'}, {out / 'sweep.csv'} and a plot per swept key", file=sys.stderr)
-    except SweepError as exc:  # e.g. --out holds another experiment's runs
-        print(f"cc-viz: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print(f"\ncc-viz: interrupted; finished runs are kept in {out} (run the same command to continue)",
-              file=sys.stderr)
-        return 130
-    return 0
-
-
-def _what_to_run(args) -> tuple[Plan | None, list[int], pathlib.Path, str | None]:
-    """(the sweep's plan, or None for --experiment; seeds; out; Ray address) of the command line,
-    or SweepError / TaskError naming the option."""
-    from cc_viz.cli import DEFAULT_TASK, DEFAULT_TRIALS
-    from cc_viz.task.load import load_task
-
-    ray_address = args.ray_address or args.ray
-    if args.ray_address and args.ray:
-        raise SweepError("--ray local and --ray-address exclude each other; give one")
-    if args.jobs is not None and args.jobs < 1:
-        raise SweepError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.resume:
-        raise SweepError("--resume does not apply to a sweep: re-run the same command to continue it")
-    if args.trials is not None and args.trials < 1:
-        raise SweepError(f"--trials must be at least 1, got {args.trials}")
-    if ray_address is not None:
-        try:
-            import ray  # noqa: F401
-        except ImportError:
-            raise SweepError(f"--ray-address {ray_address}: Ray is not installed "
-                             "(pip install -e .[ray])") from None
-    if args.experiment:
-        if args.sweep:
-            raise SweepError("--sweep applies to --task runs; --experiment takes only --seeds")
-        seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
-        return None, seeds, args.out or pathlib.Path("runs") / f"{args.experiment}-seeds", ray_address
-    source = args.task or DEFAULT_TASK
-    task = load_task(source)
-    seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed if args.seed is not None else task.seed]
-    plan = make_plan(source, task, args.controller, args.trials or DEFAULT_TRIALS, seeds, list(args.sweep))
-    return plan, seeds, args.out or pathlib.Path("runs") / f"sweep-{task.name}", ray_address
-
-
-def _formats(text: str) -> tuple[str, ...]:
-    from cc_viz.batch.figures import parse_formats
-
-    try:
-        return parse_formats(text)
-    except ValueError as exc:
-        raise SweepError(str(exc)) from None
 
 
 def summary_text(result: dict) -> str:

@@ -16,10 +16,10 @@ from __future__ import annotations
 def _warm() -> None:
     from cc_viz.learning import rundir  # noqa: F401 - a sweep's run writes its files with it
     from cc_viz.learning.experiment import Experiment
-    from cc_viz.task.load import load_task
+    from cc_viz.task.load import DEFAULT_TASK, load_task
     from cc_viz.trial.trial import warm_up
 
-    ex = Experiment(load_task("three_contacts"))
+    ex = Experiment(load_task(DEFAULT_TASK))
     warm_up(ex.sim, ex.dyn)
 
 

@@ -370,10 +370,6 @@ class Experiment:
         """Another region confidence; lambda follows (TaskError if out of range)."""
         self.use_task(with_confidence(self.task, confidence))
 
-    def edit_contact(self, name: str, **changes) -> None:
-        """Edit a contact's guess_m, std_m, target_force_n or beta (see ``task.with_contact``)."""
-        self.use_task(with_contact(self.task, name, **changes))
-
     def use_task(self, task: Task) -> None:
         """Continue with an edited version of the loaded task (same contacts and environment).
 

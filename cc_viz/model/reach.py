@@ -12,8 +12,10 @@ from typing import Any
 import numpy as np
 
 from cc_viz.model import rotations
-from cc_viz.task.schema import REACH_TOL
 
+#: A pose is reachable when inverse kinematics gets its error (position [m] + rotation [rad])
+#: below this.
+REACH_TOL = 1e-4
 _ARM = None
 _ARM_LOCK = threading.Lock()  # tasks may be validated from GUI callback threads; one shared model
 _REACH_CACHE: dict[tuple[tuple[float, ...], tuple[float, ...]], float] = {}

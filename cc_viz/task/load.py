@@ -55,6 +55,8 @@ from cc_viz.task.schema import Task, TaskError
 from cc_viz.task.validation import build as _build
 
 
+DEFAULT_TASK = "three_contacts"  # the task a run or the app starts with when none is named
+
 
 def builtin_tasks() -> list[str]:
     """Names of the built-in tasks (every ``*.toml`` in scenes/), sorted."""

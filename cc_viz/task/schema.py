@@ -23,9 +23,6 @@ from cc_viz.planning import trajectory
 AXES = ("x", "y", "z")
 #: Box that contact guesses must lie in, world frame [m]: ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)).
 WORKSPACE_BOX_M = ((-0.2, 1.0), (-0.8, 0.8), (-0.1, 1.0))
-#: A pose is reachable when inverse kinematics gets its error (position [m] + rotation [rad])
-#: below this.
-REACH_TOL = 1e-4
 MAX_TRANSITION_S = 10.0  # T: the velocity change and blend; longer windows make no sense and cost memory
 MAX_TIMEOUT_S = 600.0  # simulated seconds per trial: bounds the trajectory and every trial's memory
 #: A quaternion is accepted (and normalised) when its norm is within this of 1.

@@ -14,7 +14,7 @@ with each snapshot.
 
 In-process use (tests)::
 
-    app = start(cli.Args(port=0, low_poly=True), speed=math.inf)
+    app = start(cli_args.Args(port=0, low_poly=True), speed=math.inf)
     app.controls.run_one ...  # or app.session.run(1)
     app.stop()
 """
@@ -35,12 +35,13 @@ import types
 import numpy as np
 import viser
 
-from cc_viz import cli
 from cc_viz.app.commands import Refused
 from cc_viz.app.session import Session
 from cc_viz.app.views import Notice, Snapshot
+from cc_viz.batch import args as cli_args
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
+from cc_viz.viz.notify import notify
 from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay
 from cc_viz.viz.page_view import PageView
 from cc_viz.viz.path_model import PathModel, contact_colors
@@ -316,7 +317,7 @@ class App(Handles, PageView):
         for n in notices:
             for client in clients:
                 try:
-                    gui_mod.notify(client, n.title, n.body, n.level)
+                    notify(client, n.title, n.body, n.level)
                 except Exception:  # noqa: BLE001 - a client that just left
                     log.debug("notification to a closing client failed", exc_info=True)
             self.notices_shown.append(n)
@@ -363,7 +364,7 @@ def main(args) -> int:
     except Refused as e:
         print(f"cc-viz: error: {e}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, cli.raise_interrupt)  # `kill` stops it as cleanly as Ctrl-C
+    signal.signal(signal.SIGTERM, cli_args.raise_interrupt)  # `kill` stops it as cleanly as Ctrl-C
     try:  # from here on Ctrl-C (even during the prints) stops the app cleanly
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
         print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)

@@ -20,18 +20,13 @@ from cc_viz.app.commands import Refused
 from cc_viz.app.session import BETA_RANGE, CONFIDENCE_RANGE, FORCE_RANGE_N, MAX_TRIALS, SPEEDS, STD_RANGE_M, Session
 from cc_viz.app.views import Snapshot
 from cc_viz.control.policies import CONTROLLERS
+from cc_viz.viz.notify import notify
+from cc_viz.viz.upload_panel import UploadPanel
 
 SPEED_LABELS = {("max" if math.isinf(s) else f"{s:g}x"): s for s in SPEEDS}
 CONTROLLER_HELP = {"framework": "framework (predict, slow down, learn)",
                    "reactive": "reactive (no prediction, switch on contact)",
                    "cautious": "cautious (whole path at approach speed)"}
-
-
-def notify(client, title: str, body: str, level: str = "info") -> None:
-    """One notification on one client; errors stay until closed."""
-    color = {"error": "red", "warning": "yellow", "info": "blue"}[level]
-    client.add_notification(title, body, color=color, with_close_button=True,
-                            auto_close_seconds=None if level == "error" else 8.0)
 
 
 def act(event, fn, *args, revert=None, **kwargs) -> str | None:
@@ -155,8 +150,6 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
         export_csv = gui.add_button("Download trials.csv", icon=viser.Icon.DOWNLOAD)
     with tabs.add_tab("Task", viser.Icon.SETTINGS):
         task = gui.add_dropdown("Task", tuple(session.choices), initial_value=snap.task_label)
-        from cc_viz.viz.upload_panel import UploadPanel  # (it reports through this module's notify)
-
         upload = UploadPanel(gui, session)
         confidence = gui.add_slider("Confidence", min=CONFIDENCE_RANGE[0], max=0.999, step=0.001,
                                     initial_value=snap.task.controller.confidence,

@@ -26,7 +26,7 @@ import viser
 
 from cc_viz.app.views import Snapshot
 from cc_viz.batch import replay
-from cc_viz.viz import gui as gui_mod
+from cc_viz.viz.notify import notify
 from cc_viz.viz.path_model import contact_colors
 
 log = logging.getLogger(__name__)
@@ -104,10 +104,10 @@ class ReplayPanel:
     def _may_replay(self, client) -> bool:
         """Whether the chosen trial can be shown now; if not, one notification to ``client``."""
         if self.app.session.snapshot().trial is not None:
-            gui_mod.notify(client, "Replay waits", "a trial is running; scrub a replay when it ends", "warning")
+            notify(client, "Replay waits", "a trial is running; scrub a replay when it ends", "warning")
             return False
         if self.chosen_trial() is None:
-            gui_mod.notify(client, "Nothing to replay", "no trial has finished yet", "warning")
+            notify(client, "Nothing to replay", "no trial has finished yet", "warning")
             return False
         return True
 
@@ -117,7 +117,7 @@ class ReplayPanel:
         index = self._labels.get(label)
         if index is None or self._shelf.get(index) is None:
             now = trial_label(self.chosen_trial()) if self.chosen_trial() is not None else "none"
-            gui_mod.notify(client, "Trial not held", f"{label!r} is no longer in memory (another task was "
+            notify(client, "Trial not held", f"{label!r} is no longer in memory (another task was "
                            f"loaded, or it is too old); the chosen trial stays {now}", "warning")
             self._show_chooser()
             return
@@ -142,10 +142,10 @@ class ReplayPanel:
         snap = self.app.session.snapshot()
         f = self.chosen_trial()
         if f is None:
-            gui_mod.notify(client, "Nothing to record", "no trial has finished yet", "warning")
+            notify(client, "Nothing to record", "no trial has finished yet", "warning")
             return False
         if not self._recording.acquire(blocking=False):
-            gui_mod.notify(client, "Recording refused", "another recording is being made; try again in a moment",
+            notify(client, "Recording refused", "another recording is being made; try again in a moment",
                            "warning")
             return False
         try:
@@ -157,7 +157,7 @@ class ReplayPanel:
             client.send_file_download(f"{rec.stem}.{kind}", content, save_immediately=True)
         except Exception as e:  # noqa: BLE001 - a failed recording must not take the app down
             log.exception("recording trial %s failed", f.index)
-            gui_mod.notify(client, "Recording failed", f"trial {f.index}: {type(e).__name__}: {e}", "error")
+            notify(client, "Recording failed", f"trial {f.index}: {type(e).__name__}: {e}", "error")
             return False
         finally:
             self._recording.release()

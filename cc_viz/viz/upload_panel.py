@@ -17,7 +17,7 @@ import viser
 from cc_viz.app.commands import Refused
 from cc_viz.app.session import Session
 from cc_viz.task import upload
-from cc_viz.viz.gui import notify
+from cc_viz.viz.notify import notify
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import viser
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.belief import prediction
 from cc_viz.control import policies
 from cc_viz.trial import trial as trial_mod
@@ -67,7 +67,7 @@ def person_clicks(button, client):
 
 @pytest.fixture
 def app():
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
     yield a
     a.stop()
 
@@ -185,7 +185,7 @@ def test_switching_the_task_rebuilds_the_scene_and_controls(app):
 
 
 def test_stopping_frees_the_port():
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
     port = a.port
     a.stop()
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import viser
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.viz import app as app_mod, gui as gui_mod, page_view
 
 from test_app import WAIT_S, FakeClient, on_viser_loop, person_clicks, person_sets  # noqa: E402 - same directory
@@ -15,7 +15,7 @@ from test_app import WAIT_S, FakeClient, on_viser_loop, person_clicks, person_se
 
 @pytest.fixture
 def app():
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
     yield a
     a.stop()
 
@@ -163,7 +163,7 @@ def test_camera_presets_and_following_the_tool(app, monkeypatch):
 def test_moving_the_table_from_the_page_is_met_next_trial_saved_and_resumed(tmp_path):
     from cc_viz.app.session import Session
 
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
     try:
         s, client = a.session, FakeClient()
         person_clicks(a.controls.run_one, client)

@@ -7,7 +7,7 @@ import math
 import pytest
 import viser
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.learning import rundir
 from cc_viz.model import scene
 from cc_viz.task import generate, upload
@@ -35,7 +35,7 @@ def person_uploads(app, page, name: str, content: bytes) -> None:
 
 @pytest.fixture
 def app(tmp_path):
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True, out=tmp_path / "runs"), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True, out=tmp_path / "runs"), speed=math.inf)
     yield a
     a.stop()
 
@@ -119,7 +119,7 @@ def test_an_unexpected_failure_is_one_error_and_the_app_serves_on(app, monkeypat
 
 def test_without_a_run_directory_uploads_are_refused(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
     try:
         page = Page()
         person_uploads(a, page, "mine.toml", MINE)

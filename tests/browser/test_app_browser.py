@@ -17,7 +17,7 @@ import pytest
 import viser.transforms as vtf
 from PIL import Image
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 
@@ -32,7 +32,7 @@ VIEWPORT = {"width": 1280, "height": 720}
 
 @pytest.fixture(scope="module")
 def app():
-    a = app_mod.start(cli.Args(task="zigzag", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="zigzag", port=0, low_poly=True), speed=math.inf)
     yield a
     a.stop()
 

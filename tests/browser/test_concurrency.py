@@ -14,9 +14,9 @@ import time
 import numpy as np
 import pytest
 
-from cc_viz import cli
 from cc_viz.app.commands import Refused
 from cc_viz.app.session import APPLIED_LOG_LEN
+from cc_viz.batch import args as cli_args
 from cc_viz.belief import prediction
 from cc_viz.control.policies import CONTROLLERS
 from cc_viz.viz import app as app_mod
@@ -101,7 +101,7 @@ class Client(threading.Thread):
 
 @pytest.fixture
 def app(tmp_path):
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
     yield a
     a.stop()
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.viz import app as app_mod, gui as gui_mod, scene_view
 
 from pages import open_page  # noqa: E402 - same directory (rootdir import)
@@ -23,7 +23,7 @@ TIMEOUT_S = 90.0
 
 @pytest.fixture(scope="module")
 def app():
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
     yield a
     a.stop()
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.batch import replay
 from cc_viz.viz import app as app_mod
 
@@ -24,7 +24,7 @@ B = "robot/panda_link7"
 
 @pytest.fixture(scope="module")
 def app():
-    a = app_mod.start(cli.Args(task="approach", port=0, low_poly=True), speed=math.inf)
+    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
     a.stopped = False
     yield a
     if not a.stopped:

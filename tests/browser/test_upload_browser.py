@@ -13,7 +13,7 @@ import shutil
 
 import pytest
 
-from cc_viz import cli
+from cc_viz.batch import args as cli_args
 from cc_viz.model import scene
 from cc_viz.task import generate
 from cc_viz.viz import app as app_mod
@@ -30,7 +30,7 @@ LABEL = "upload: generated_3"
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    a = app_mod.start(cli.Args(task="zigzag", port=0, low_poly=True, out=tmp_path_factory.mktemp("runs")),
+    a = app_mod.start(cli_args.Args(task="zigzag", port=0, low_poly=True, out=tmp_path_factory.mktemp("runs")),
                       speed=math.inf)
     yield a
     a.stop()

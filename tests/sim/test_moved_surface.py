@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from cc_viz.app.views import row_of
-from cc_viz.batch import paper
 from cc_viz.learning.experiment import Experiment
 from cc_viz.learning.history import ContactEntry
 from cc_viz.task.load import load_task

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import oracles
-from cc_viz.batch import paper
 from cc_viz.learning import rundir
 from cc_viz.learning.experiment import Experiment, Learned
 from cc_viz.task.load import load_task

@@ -6,6 +6,7 @@ import pytest
 
 import app
 from cc_viz.batch import sweep
+from cc_viz.task import overrides
 from cc_viz.task.load import load_task
 
 
@@ -50,7 +51,7 @@ def test_grid_of_two_sweeps_and_run_names():
 
 def test_overrides_change_the_fields_they_name_only():
     task = load_task("three_contacts")
-    t = sweep.apply_overrides(task, {"contact.*.beta": 0.002, "contact.wall.target_force_n": 6.0,
+    t = overrides.apply_overrides(task, {"contact.*.beta": 0.002, "contact.wall.target_force_n": 6.0,
                                      "contact.table.std_m": 0.03, "noise.ft_force_n": 0.1})
     assert [c.beta for c in t.contacts] == [0.002] * 3
     assert [c.target_force_n for c in t.contacts] == [8.0, 6.0, 8.0]

@@ -392,7 +392,7 @@ def test_reachability_solved_once_per_distinct_point(monkeypatch, zigzag_dict):
 def test_reach_error():
     """Reachable poses near the edge of the three_contacts scene; far ones are not."""
     for p in ([0.71, 0.25, -0.005], [0.71, 0.235, 0.015], [0.685, 0.235, 0.015]):
-        assert reach.reach_error(p, schema.DOWN_WXYZ) < schema.REACH_TOL
+        assert reach.reach_error(p, schema.DOWN_WXYZ) < reach.REACH_TOL
     assert reach.reach_error([1.5, 0.0, 0.2], schema.DOWN_WXYZ) > 0.01
 
 

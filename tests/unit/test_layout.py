@@ -1,0 +1,126 @@
+"""The package's layout: no import cycle among cc_viz's modules, imports point down the layers, and
+only cc_viz/viz imports viser.
+
+The import graph is read from the source files with ast (nothing is imported), and it includes
+imports inside functions: an import made late (to start faster, or to load viser only when needed)
+still makes the modules depend on each other, so it may not close a cycle either. ``if
+TYPE_CHECKING:`` blocks are skipped (they are never run).
+"""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+
+PACKAGE = pathlib.Path(__file__).resolve().parents[2] / "cc_viz"
+
+# Low to high: a module may import its own layer and those before it (cli, the entry, is last).
+LAYERS = ["util", "model", "belief", "planning", "control", "task", "trial", "learning", "batch", "app", "viz", "cli"]
+UPWARD_ALLOWED = {
+    # headless --record writes replays with the viewer's recorder, imported in the one function
+    # that needs it: a headless run without --record never loads viser.
+    ("cc_viz.batch.headless", "cc_viz.viz.record"),
+}
+
+
+def _modules() -> dict[str, pathlib.Path]:
+    out = {}
+    for p in PACKAGE.rglob("*.py"):
+        parts = list(p.relative_to(PACKAGE.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = p
+    return out
+
+
+def _imports(path: pathlib.Path, module: str, is_package: bool, known: set[str] = frozenset()) -> set[str]:
+    """Every module name ``path`` imports (at any depth), absolute; ``from a import b`` of a known
+    module a.b names a.b only (cc_viz's package __init__s import nothing)."""
+    names: set[str] = set()
+    package = module if is_package else module.rpartition(".")[0]
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                continue
+            if isinstance(child, ast.Import):
+                names.update(a.name for a in child.names)
+            elif isinstance(child, ast.ImportFrom):
+                base = child.module or ""
+                if child.level:
+                    parts = package.split(".")
+                    base = ".".join(parts[:len(parts) - child.level + 1] + ([base] if base else []))
+                subs = {f"{base}.{a.name}" for a in child.names} & set(known)
+                names.update(subs)
+                if len(subs) < len(child.names):
+                    names.add(base)
+            visit(child)
+
+    visit(ast.parse(path.read_text(encoding="utf-8")))
+    return names
+
+
+def _graph() -> dict[str, set[str]]:
+    mods = _modules()
+    graph = {}
+    for m, p in mods.items():
+        deps = {n for n in _imports(p, m, p.name == "__init__.py", set(mods)) if n in mods and n != m}
+        # a package's __init__ is imported with any of its modules, but cc_viz's are docstrings only
+        graph[m] = {d for d in deps if d != "cc_viz" and not m.startswith(d + ".")}
+    return graph
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle (its modules in order, the first repeated at the end), or None."""
+    state: dict[str, int] = {}  # 1 on the current path, 2 done
+    path: list[str] = []
+
+    def dfs(v: str) -> list[str] | None:
+        state[v] = 1
+        path.append(v)
+        for w in sorted(graph[v]):
+            if state.get(w) == 1:
+                return path[path.index(w):] + [w]
+            if w not in state and (found := dfs(w)):
+                return found
+        state[v] = 2
+        path.pop()
+        return None
+
+    for v in sorted(graph):
+        if v not in state and (found := dfs(v)):
+            return found
+    return None
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    return LAYERS.index(parts[1]) if len(parts) > 1 and parts[1] in LAYERS else -1
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_import_cycle_among_the_modules_function_level_imports_included():
+    cycle = _cycle(_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def test_every_module_is_in_a_layer():
+    loose = sorted(m for m in _modules() if _layer(m) < 0 and m not in ("cc_viz", "cc_viz.__main__"))
+    assert not loose, f"modules outside the layers {LAYERS}: {loose}"
+
+
+def test_imports_point_down_the_layers():
+    up = sorted((m, d) for m, deps in _graph().items() for d in deps
+                if _layer(d) > _layer(m) >= 0 and (m, d) not in UPWARD_ALLOWED)
+    assert not up, "imports of a higher layer: " + ", ".join(f"{m} -> {d}" for m, d in up)
+
+
+def test_only_cc_viz_viz_imports_viser():
+    mods = _modules()
+    bad = sorted(m for m, p in mods.items() if not (m == "cc_viz.viz" or m.startswith("cc_viz.viz."))
+                 and any(n == "viser" or n.startswith("viser.") for n in _imports(p, m, p.name == "__init__.py")))
+    assert not bad, f"viser imported outside cc_viz/viz: {bad}"
