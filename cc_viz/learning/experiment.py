@@ -24,7 +24,7 @@ from cc_viz.learning.impact import ImpactModel
 from cc_viz.model import scene as scene_mod
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
-from cc_viz.task.load import task_from_dict, with_confidence, with_contact
+from cc_viz.task.load import task_from_dict, with_confidence
 from cc_viz.task.schema import Task
 from cc_viz.trial.config import trial_segments, trial_settings
 from cc_viz.trial.records import TrialRecord
