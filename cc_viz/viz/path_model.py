@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from cc_viz import experiment, plan, prediction
+from cc_viz.belief import prediction
+from cc_viz.planning import plan
+from cc_viz.trial.config import trial_segments
 
 #: P is sampled this finely for the path line and the regions on it [s].
 PATH_DT_S = 0.01
@@ -21,14 +23,14 @@ def contact_colors(n: int) -> list[tuple[int, int, int]]:
 class PathModel:
     """P sampled for drawing, with each contact's region and p_c as the trial plans them.
 
-    The plan is ``cc_viz.plan``'s, the trial's own: segment by segment for the pending contact
+    The plan is ``cc_viz.planning.plan``'s, the trial's own: segment by segment for the pending contact
     (from the end of the segment ending in contact k-1 to the end of the one ending in contact
     k), with the belief widened to the settle distance at the next approach velocity and only
     the motion axes tested. Elsewhere a point is marked when it lies in the belief's region.
     """
 
     def __init__(self, task):
-        self.segments = plan.nominal_segments(experiment.trial_segments(task), task.start_position_m, PATH_DT_S)
+        self.segments = plan.nominal_segments(trial_segments(task), task.start_position_m, PATH_DT_S)
         paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
         self.points = np.concatenate(paths)
         ends = np.cumsum([len(p) for p in paths])

@@ -5,9 +5,8 @@ contact is force-controlled along its own normal."""
 import numpy as np
 import pytest
 
-from cc_viz import paper
-from cc_viz.experiment import Experiment
-from cc_viz.task import load_task
+from cc_viz.learning.experiment import Experiment
+from cc_viz.task.load import load_task, with_seed
 
 RAMP_NORMAL = np.array([0.0, -0.34202, 0.93969])  # cc_viz/scenes/ramp.xml: tilted 20 degrees about x
 
@@ -16,7 +15,7 @@ RAMP_NORMAL = np.array([0.0, -0.34202, 0.93969])  # cc_viz/scenes/ramp.xml: tilt
 def lift_and_retouch():
     """4 trials, and of each (its record, the largest force [N] while lifted after the release and
     how many steps that was): read at once (the experiment keeps every 20th step of older trials)."""
-    ex = Experiment(paper.with_seed(load_task("lift_and_retouch"), 0))
+    ex = Experiment(with_seed(load_task("lift_and_retouch"), 0))
     out = []
     for _ in range(4):
         r = ex.run_trial()
@@ -73,7 +72,7 @@ def test_the_tool_turns_along_the_path_by_slerp_and_meets_the_table_tilted():
     orientation target is SLERP with the path position (R_d at every step on the geodesic between
     the segment's end orientations), the tool follows it within 1.5 degrees, meets the table at
     the tilt the path has there and ends upright."""
-    ex = Experiment(paper.with_seed(load_task("tilt"), 0))
+    ex = Experiment(with_seed(load_task("tilt"), 0))
     ex.run(1)
     tr = ex.new_trial()
     s, ee = tr.s, ex.scene.ee_site

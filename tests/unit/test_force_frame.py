@@ -4,8 +4,8 @@ contacts' normals (any unit vector)."""
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from cc_viz import plan
-from cc_viz.trajectory import Waypoint
+from cc_viz.planning import plan
+from cc_viz.planning.trajectory import Waypoint
 
 DOWN = (0.0, 1.0, 0.0, 0.0)
 

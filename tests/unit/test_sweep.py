@@ -5,8 +5,9 @@ import math
 import pytest
 
 import app
-from cc_viz import sweep
-from cc_viz.task import load_task
+from cc_viz.batch import sweep
+from cc_viz.task import overrides
+from cc_viz.task.load import load_task
 
 
 def test_ci95_matches_a_hand_computation():
@@ -50,7 +51,7 @@ def test_grid_of_two_sweeps_and_run_names():
 
 def test_overrides_change_the_fields_they_name_only():
     task = load_task("three_contacts")
-    t = sweep.apply_overrides(task, {"contact.*.beta": 0.002, "contact.wall.target_force_n": 6.0,
+    t = overrides.apply_overrides(task, {"contact.*.beta": 0.002, "contact.wall.target_force_n": 6.0,
                                      "contact.table.std_m": 0.03, "noise.ft_force_n": 0.1})
     assert [c.beta for c in t.contacts] == [0.002] * 3
     assert [c.target_force_n for c in t.contacts] == [8.0, 6.0, 8.0]
@@ -91,7 +92,7 @@ def test_the_command_runs_with_one_blas_thread_unless_the_user_chose(monkeypatch
     import subprocess
     import sys
 
-    from cc_viz.runner import WORKER_ENV
+    from cc_viz.batch.runner import WORKER_ENV
     check = ("import sys, os, cc_viz.cli; print('numpy' in sys.modules or os.environ['OPENBLAS_NUM_THREADS'])")
     for key in WORKER_ENV:
         monkeypatch.delenv(key, raising=False)
