@@ -35,3 +35,11 @@ def test_sweep_setting_runs_each_value_and_a_longer_blend_is_slower(tmp_path):
     assert [float(r[0]) for r in rows] == [0.1, 0.6]
     times = np.array([float(r[1]) for r in rows])
     assert times[1] > times[0]  # a 0.6 s blend before the region costs time over a 0.1 s one
+
+
+def test_press_table_prints_a_faster_approachs_harder_impact(tmp_path):
+    forces = []
+    for v in ("0.04", "0.10"):
+        out = _run([str(ROOT / "examples" / "press_table.py"), "--speed", v], tmp_path)
+        forces.append(float(out.split("impact force")[1].split("N")[0]))
+    assert 2.0 < forces[0] < forces[1] < 20.0, forces  # monotonic in the speed (the paper's Fig. 5)
