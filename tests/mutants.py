@@ -147,8 +147,8 @@ MUTANTS = [
            "(the closed-loop tests alone did not catch it: the detector's sliding baseline and lag test cover "
            "friction on their own; the reference detector does)"),
     Mutant("no_late_extension", "cc_viz/control/kernels.py",
-           "        path = s.s_total + s.ext_s\n",
-           "        path = s.s_total\n",
+           "        v = search_v[k] if k < search_v.shape[0] else s.v_approach\n",
+           "        v = 0.0\n",
            (f"{TT}::test_a_contact_beyond_the_segments_end_is_found_by_extending_it_at_the_approach_velocity",),
            "late-contact extension removed"),
     Mutant("no_release", "cc_viz/trial/trial.py",
