@@ -51,6 +51,8 @@ class Page(FakeClient):
 @pytest.mark.skipif(not STATUS.exists(), reason="needs Linux's /proc/self/status")
 def test_every_attack_is_refused_and_the_apps_peak_rss_stays_within_100_mb_of_idle(tmp_path, monkeypatch):
     uploads_built = attacks(ZIGZAG, GEN.toml, GEN.mjcf)   # built before idle is measured: their bytes are the attacker's
+    cwd_log = pathlib.Path("MUJOCO_LOG.TXT")
+    cwd_log_before = cwd_log.stat().st_size if cwd_log.exists() else None  # (one left by another program counts not)
     app = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True, out=tmp_path / "runs"), speed=math.inf)
     try:
         receive = app.controls.upload.receive   # what the page's upload button calls with the file's bytes
@@ -86,7 +88,8 @@ def test_every_attack_is_refused_and_the_apps_peak_rss_stays_within_100_mb_of_id
             assert all(t.startswith("Upload refused: ") and b for t, b in notes), f"{label}: {notes}"
         assert "already offers 2 uploaded tasks" in outcomes["upload 59 past the cap"][0][1]
         assert sorted(upload_dir.iterdir()) == kept                   # no refused upload left a directory
-        assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and not pathlib.Path("MUJOCO_LOG.TXT").exists()
+        assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+        assert (cwd_log.stat().st_size if cwd_log.exists() else None) == cwd_log_before  # nothing written to it
         assert peak_kb - idle_kb <= MAX_GROWTH_KB, f"peak RSS {peak_kb} kB is {(peak_kb - idle_kb) / 1024:.0f} MB over idle"
     finally:
         app.stop()
