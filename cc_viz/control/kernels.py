@@ -67,7 +67,7 @@ STEP = np.dtype([
     ("window_t", "f8"), ("press_t", "f8"), ("contact_t", "f8"), ("stable", "f8"),
     # the reference: its mode (REF_), path position [m], the late search's and the reflex's state
     ("ref", "i8"), ("s", "f8"), ("p_hold", "f8", (3,)), ("v_approach", "f8"),
-    ("ext_s", "f8"), ("ext_v", "f8"), ("ext_t0", "f8"), ("reflex_s", "f8"),
+    ("ext_s", "f8"), ("ext_v", "f8"), ("ext_t0", "f8"), ("reflex_s", "f8"), ("past", "f8"),
     # alpha's ramp (controller.Activation): a0 -> a1 from t0 over ramp [s]
     ("a0", "f8"), ("a1", "f8"), ("t0", "f8"), ("ramp", "f8"),
     # the law's target for the segment and contacts made; the tool's turn along the segment (SLERP
@@ -291,8 +291,7 @@ def task_space(T, qd, min_eig):
     ok = _cholesky_upper(A, T.U)
     if ok:
         _inverse_from_upper(T.U, Lam, T.Ui)
-        ok = Lam[0, 0] + Lam[1, 1] + Lam[2, 2] + Lam[3, 3] + Lam[4, 4] + Lam[5, 5] \
-            <= (1.0 / min_eig if min_eig > 0 else np.inf)  # trace bounds the largest eigenvalue
+        ok = _trace6(Lam) <= (1.0 / min_eig if min_eig > 0 else np.inf)  # trace bounds the largest eigenvalue
     if not ok:
         for r in range(6):
             for c in range(6):
@@ -664,8 +663,7 @@ def _before(s, views, noise, rows):
         return R_ROWS
     if s.t > s.timeout:
         return R_TIMEOUT
-    past = s.ext_s if s.ref != REF_REFLEX else max(s.ext_s, s.reflex_s - s.s_total)
-    if past > s.late_limit:
+    if _past(s) > s.late_limit:
         return R_LATE
     for i in range(N):
         s.q[i] = qpos[i]
@@ -685,6 +683,13 @@ def _before(s, views, noise, rows):
     if s.use_noise and s.noise_i >= noise.shape[0]:
         return R_NOISE
     return -1
+
+
+@njit(cache=True)
+def _past(s):
+    """How far [m] the reference has gone past the segment's end looking for its contact (the
+    late-contact search, or the touch reflex going on past it); <= 0 if not past."""
+    return s.ext_s if s.ref != REF_REFLEX else max(s.ext_s, s.reflex_s - s.s_total)
 
 
 @njit(cache=True)
@@ -793,7 +798,7 @@ def run_steps(sim, st, law, terms, det, fm, plan, rec):
         step1(m, d)
         ok = arm_terms(sim, st, T)
         if ok and _trace6(T.Lambda) > s.max_inertia and np.linalg.eigvalsh(T.Lambda)[-1] > s.max_inertia:
-            s.reason = R_REACH  # the arm stretched towards a singular pose (the trace bounds the eigenvalues)
+            s.reason, s.past = R_REACH, _past(s)  # the arm stretched towards a singular pose (trace >= eigenvalues)
             return
         turning = s.rot_rate if s.ref != REF_HOLD and s.s < s.s_total else 0.0  # [rad/m]
         for i in range(3):

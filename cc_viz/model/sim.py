@@ -183,7 +183,7 @@ class Simulator:
         Through the C call a MuJoCo error (``mju_error``) would end the process where the bindings
         raise it as an exception; a step reports what can go wrong (a bad state, a full arena) as
         warnings and goes on."""
-        if self._compiled is None or self._compiled[1][0] is not self._qpos:
+        if self._compiled is None:  # (made anew after reset and use_scene)
             fns = _c_functions()
             if fns is None:
                 raise RuntimeError(f"MuJoCo's C library (version {mujoco.mj_versionString()}) was not found beside "

@@ -45,6 +45,11 @@ def default_normal(direction: np.ndarray) -> np.ndarray:
     return n
 
 
+def world_axis(n: np.ndarray) -> int | None:
+    """The world axis a unit normal n lies along exactly, else None."""
+    return int(np.argmax(np.abs(n))) if np.count_nonzero(n) == 1 else None
+
+
 class ForceFrame(NamedTuple):
     """The force-controlled subspace of a step: ``frame`` (3, 3) orthonormal columns, the first
     ``axes.sum()`` of which (``axes`` (3,) bool) span it; ``force_n`` (3,) the force the tool
@@ -68,8 +73,8 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]]) ->
     dirs, force = [], np.array(waypoint.target_force_n, float)
     axes = np.array(waypoint.force_axes, bool)
     for n, press in contacts:
-        k = int(np.argmax(np.abs(n)))
-        if np.count_nonzero(n) == 1:  # a world axis
+        k = world_axis(n)
+        if k is not None:
             if not axes[k]:
                 axes[k] = True
                 force[k] = -n[k] * press

@@ -316,8 +316,9 @@ class Trial:
         elif reason == k.R_LATE:
             self.status = self._missed(self.settings.late_limit_m)
         elif reason == k.R_REACH:
-            self.status = (self._missed(self._past_end_m(), ", where the arm's reach ends")
-                           if self.seg_contact_t is None and self._past_end_m() > 0.0 else
+            past = float(self.s["past"])  # (kernels._past, at the step it stopped in)
+            self.status = (self._missed(past, ", where the arm's reach ends")
+                           if self.seg_contact_t is None and past > 0.0 else
                            f"aborted: the arm reached the edge of its workspace (task-space inertia above "
                            f"{MAX_SEARCH_INERTIA_KG:g} kg)")
         elif reason in (k.R_FAULT, k.R_SATURATED):
@@ -329,14 +330,6 @@ class Trial:
         elif reason == k.R_PLAN_END:
             self._plan_ended()
         # R_NOISE: the next call takes a new block; R_MAX_STEPS: done
-
-    def _past_end_m(self) -> float:
-        """How far [m] the reference has gone on past the segment's end looking for its contact
-        (the late-contact search, or the touch reflex going on past it); <= 0 if not past."""
-        s = self.s
-        if s["ref"] != kernels.REF_REFLEX:
-            return float(s["ext_s"])
-        return max(float(s["ext_s"]), float(s["reflex_s"] - s["s_total"]))
 
     def _missed(self, within_m: float, why: str = "") -> str:
         """The status of a trial whose pending contact was not found within_m [m] past its end."""
@@ -433,9 +426,9 @@ class Trial:
         self.active[self.seg_expects] = (n, 0.0)
         res.normal = n.copy()
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
-        ax = int(np.argmax(np.abs(n)))
+        ax = plan.world_axis(n)
         press = seg.press_n if seg.press_n is not None else self.settings.hold_force_n
-        if nxt is not None and nxt.force_axes[ax] and np.count_nonzero(n) == 1:  # the next segment's, as there
+        if nxt is not None and ax is not None and nxt.force_axes[ax]:  # the next segment's, as there
             press = float(-n[ax] * nxt.target_force_n[ax])
         # The press along the new normal starts when the impact window ends: pressed at once, its
         # rise would be measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N:
