@@ -106,9 +106,7 @@ class Rig:
         s["plan_dt"], s["ref"], s["free"], s["frame"] = 1.0, kernels.REF_PLAN, True, np.eye(3)
         s["saturated_at"], s["f_true"] = np.full(7, np.inf), sim.true_force()
         s["use_noise"] = sim.ft_noise_n > 0
-        c = (fm or ForwardModel()).config
-        s["fm_tau"], s["err_low"], s["err_high"], s["max_scale"], s["min_updates"] = (
-            c.time_constant_s, c.error_low_n, c.error_high_n, c.max_scale, c.min_updates)
+        (fm or ForwardModel()).config.write(s)
         s["scale"] = 1.0
         self.model = WrenchModel() if fm is not None else None
         self.det = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N,

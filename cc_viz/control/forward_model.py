@@ -12,7 +12,11 @@ per contact mode (free space, on the table, on table and wall, ...).
 
 * Its prediction error drives variable impedance: a large error (unexpected forces) stiffens the
   motion axes within bounds, a small one relaxes them again, smoothly (first-order filter).
-* Its prediction along the motion axes is the resistive force to cancel: h_ff = -f_hat there.
+* Its prediction of the friction against the reference's motion is the resistive force to cancel
+  (h_ff, ``kernels._feed_forward``). Coulomb friction opposes the sliding and is at most mu |f_n|,
+  so the prediction counts only along the motion, against it, up to ``friction_max`` |f_n|, and
+  fades in with the reference speed: a model that extrapolates (a constant it fitted, a direction
+  it never slid in, a bounce) cannot push a holding tool or one at a mode switch.
 """
 
 from __future__ import annotations
@@ -51,6 +55,9 @@ class AdaptationConfig:
         max_scale: the largest stiffness multiplier on the motion axes.
         time_constant_s: smoothing of the error and the scale [s].
         min_updates: updates before a mode's predictions are trusted for h_ff.
+        friction_max: the largest friction coefficient a prediction may imply: its part off the
+            force-controlled directions is at most this times their force.
+        ff_speed_mps: h_ff fades in linearly with the reference speed up to this [m/s].
     """
 
     error_low_n: float = 1.0
@@ -58,6 +65,14 @@ class AdaptationConfig:
     max_scale: float = 2.0
     time_constant_s: float = 0.2
     min_updates: int = 200
+    friction_max: float = 1.2
+    ff_speed_mps: float = 0.01
+
+    def write(self, s) -> None:
+        """Into the compiled step's record s (``kernels.STEP``)."""
+        s["fm_tau"], s["err_low"], s["err_high"], s["max_scale"], s["min_updates"] = (
+            self.time_constant_s, self.error_low_n, self.error_high_n, self.max_scale, self.min_updates)
+        s["mu_max"], s["ff_speed"] = self.friction_max, self.ff_speed_mps
 
 
 class ForwardModel:

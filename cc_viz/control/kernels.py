@@ -80,7 +80,8 @@ STEP = np.dtype([
     ("reflex_armed", "?"), ("reflex_lag", "f8"), ("reflex_fresh", "f8"),
     # forward model (forward_model.ForwardModel): its mode's updates and the adaptation
     ("n_updates", "i8"), ("min_updates", "i8"), ("forgetting", "f8"), ("err_f", "f8"), ("scale", "f8"),
-    ("fm_tau", "f8"), ("err_low", "f8"), ("err_high", "f8"), ("max_scale", "f8"),
+    ("fm_tau", "f8"), ("err_low", "f8"), ("err_high", "f8"), ("max_scale", "f8"), ("mu_max", "f8"),
+    ("ff_speed", "f8"),
     # phase ids (cc_viz.control.phases), for the record
     ("ph_default", "i8"), ("ph_blending", "i8"), ("ph_transition", "i8"), ("ph_contact", "i8"),
     # kept step to step
@@ -429,14 +430,8 @@ def control(s, law, T, W, P):
         scale = s.scale
         if s.n_updates < s.min_updates:
             _fill(s.f_hat, 0.0)
-        for i in range(3):  # cancel the existing contacts' predicted friction along the motion:
-            s.h_ff[i] = 0.0  # -(I - S) f_hat, S the projection on the force-controlled directions
-        if s.in_contact:
-            for a in range(3):
-                if s.force_axes[a] == 0.0:
-                    c = s.frame[0, a] * s.f_hat[0] + s.frame[1, a] * s.f_hat[1] + s.frame[2, a] * s.f_hat[2]
-                    for i in range(3):
-                        s.h_ff[i] -= c * s.frame[i, a]
+        _coulomb(s, normal)
+        _feed_forward(s, normal)
     else:
         _fill(s.f_hat, 0.0)
         _fill(s.h_ff, 0.0)
@@ -454,6 +449,53 @@ def control(s, law, T, W, P):
         if abs(s.u[i]) >= s.saturated_at[i]:
             saturated = True
     return saturated
+
+
+@njit(cache=True)
+def _coulomb(s, normal):
+    """The prediction's part off the force-controlled directions (the existing contacts' friction)
+    limited to mu_max times their force ``normal`` [N]: what a model predicts beyond is its
+    extrapolation (a direction it never slid in, a bounce), which the detector must not subtract."""
+    t = np.empty(3)
+    for i in range(3):
+        t[i] = s.f_hat[i]
+    for a in range(3):
+        if s.force_axes[a] != 0.0:
+            c = s.frame[0, a] * s.f_hat[0] + s.frame[1, a] * s.f_hat[1] + s.frame[2, a] * s.f_hat[2]
+            for i in range(3):
+                t[i] -= c * s.frame[i, a]
+    size, limit = math.sqrt(_dot(t, t)), s.mu_max * normal
+    if size > limit:
+        for i in range(3):
+            s.f_hat[i] -= t[i] * (1.0 - limit / size)
+
+
+@njit(cache=True)
+def _feed_forward(s, normal):
+    """h_ff: the existing contacts' predicted friction against the reference's motion, cancelled.
+    Friction opposes the sliding, so only the prediction's part against the reference velocity
+    off the force-controlled directions counts (at most mu_max |f_n|); it fades in with the
+    reference speed up to ff_speed: a hold gets none, a mode switch no push the model guessed."""
+    _fill(s.h_ff, 0.0)
+    if not s.in_contact:
+        return
+    v = np.empty(3)
+    for i in range(3):
+        v[i] = s.v_d[i]
+    for a in range(3):
+        if s.force_axes[a] != 0.0:
+            c = s.frame[0, a] * v[0] + s.frame[1, a] * v[1] + s.frame[2, a] * v[2]
+            for i in range(3):
+                v[i] -= c * s.frame[i, a]
+    speed = math.sqrt(_dot(v, v))
+    if speed <= 1e-9:
+        return
+    against = -_dot(s.f_hat, v) / speed  # [N], > 0 resists the motion
+    if against <= 0.0:
+        return
+    size = min(against, s.mu_max * normal) * min(speed / s.ff_speed, 1.0)
+    for i in range(3):
+        s.h_ff[i] = size * v[i] / speed
 
 
 @njit(cache=True)

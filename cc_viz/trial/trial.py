@@ -136,9 +136,7 @@ class Trial:
         s["saturated_at"], s["deferrable"], s["frame"] = SATURATED, detection.Detector.deferrable(), np.eye(3)
         s["press_t"] = math.inf
         s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.ft_noise_n > 0, sim.true_force()
-        c = self.fm.config
-        s["fm_tau"], s["err_low"], s["err_high"], s["max_scale"], s["min_updates"] = (
-            c.time_constant_s, c.error_low_n, c.error_high_n, c.max_scale, c.min_updates)
+        self.fm.config.write(s)
         self.alpha = Activation(s)
         self.alpha.set(self.policy.initial_alpha)
         # The active contacts (made, not released), in the order made: name -> (unit normal, from

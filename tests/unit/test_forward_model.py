@@ -106,8 +106,7 @@ def _control_records(cfg: AdaptationConfig, *, free=True, alpha=0.0, in_contact=
     q = robot.Q_READY.copy()
     law[0], law[1] = law_record(Impedance(), q), law_record(TRANSITION_IMPEDANCE, q)
     s["dt"], s["use_fm"], s["free"], s["alpha"], s["in_contact"] = 0.001, True, free, alpha, in_contact
-    s["fm_tau"], s["err_low"], s["err_high"], s["max_scale"], s["min_updates"] = (
-        cfg.time_constant_s, cfg.error_low_n, cfg.error_high_n, cfg.max_scale, cfg.min_updates)
+    cfg.write(s)
     s["forgetting"], s["scale"], s["err_f"] = 0.999, 1.0, 0.0
     s["force_axes"], s["frame"], s["R_d"], s["q"] = force_axes, np.eye(3), np.eye(3), q
     s["saturated_at"] = 0.999 * robot.TORQUE_LIMITS_NM
@@ -174,7 +173,7 @@ def test_the_scale_stiffens_the_default_law_only():
 
 def test_predictions_are_withheld_until_the_mode_has_enough_data():
     cfg = AdaptationConfig(min_updates=50)
-    s, law, T, m = _control_records(cfg)  # free sliding, alpha 0: it learns every step
+    s, law, T, m = _control_records(cfg, force_axes=(0.0, 0.0, 1.0))  # free sliding, alpha 0: it learns every step
     f = np.array([0.0, -3.0, 10.0])
     s["f_meas"], T["xd"][:3] = f, [0.0, 0.1, 0.0]
     out = []
@@ -190,16 +189,47 @@ def test_predictions_are_withheld_until_the_mode_has_enough_data():
     assert s["n_updates"] == 60
 
 
-def test_feed_forward_cancels_prediction_on_motion_axes_only_while_in_contact():
-    cfg = AdaptationConfig(min_updates=0)
-    for in_contact in (True, False):
+def test_feed_forward_cancels_only_the_predicted_resistance_to_the_reference_motion():
+    cfg = AdaptationConfig(min_updates=0, ff_speed_mps=0.01)
+    v_hat = np.array([-0.6, 0.8, 0.0])
+    cases = [  # (in contact, reference velocity, expected h_ff)
+        (True, 0.05 * v_hat, 2.2 * v_hat),        # -f_hat . v_hat = 0.6 + 1.6 = 2.2 N resists: cancelled
+        (True, 0.005 * v_hat, 1.1 * v_hat),       # half the fade-in speed: half of it
+        (True, np.zeros(3), np.zeros(3)),         # a hold: nothing pushes the tool
+        (True, -0.05 * v_hat, np.zeros(3)),       # the prediction helps that motion: nothing
+        (True, [0.0, 0.0, 0.05], np.zeros(3)),    # along the force-controlled z only: nothing
+        (False, 0.05 * v_hat, np.zeros(3)),       # no contact: no friction
+    ]
+    for in_contact, v_d, expected in cases:
         s, law, T, m = _control_records(cfg, alpha=0.5, in_contact=in_contact, force_axes=(0.0, 0.0, 1.0))
+        s["f_meas"], s["v_d"][:3] = [0.0, 0.0, 10.0], v_d
         m.W[:, 6] = [1.0, -2.0, 10.0]  # predicts these forces whatever the motion
         kernels.control(s, law, T, m.W, m.P)
         np.testing.assert_array_equal(s["f_hat"], [1.0, -2.0, 10.0])
-        expected = [-1.0, 2.0, 0.0, 0, 0, 0] if in_contact else np.zeros(6)  # z is force-controlled
-        np.testing.assert_array_equal(s["h_ff"], expected)
-    # without the forward model nothing is predicted or fed forward
+        np.testing.assert_allclose(s["h_ff"], [*expected, 0, 0, 0], atol=1e-12)
+
+
+def test_prediction_off_the_force_directions_is_at_most_mu_max_times_their_force():
+    """Coulomb: a 30 N friction prediction under a 10 N normal force is 12 N at mu_max 1.2, the
+    normal part untouched, the direction kept; with no force-controlled direction, nothing."""
+    cfg = AdaptationConfig(min_updates=0, friction_max=1.2)
+    for axes, f_meas, expected in [((0.0, 0.0, 1.0), [0.0, 0.0, 10.0], [7.2, -9.6, 10.0]),
+                                   ((0.0, 0.0, 0.0), [0.0, 0.0, 10.0], [0.0, 0.0, 0.0])]:
+        s, law, T, m = _control_records(cfg, in_contact=True, force_axes=axes)
+        s["f_meas"] = f_meas
+        m.W[:, 6] = [18.0, -24.0, 10.0]
+        kernels.control(s, law, T, m.W, m.P)
+        np.testing.assert_allclose(s["f_hat"], expected, atol=1e-12)
+    # Within the cone nothing changes: 3 N under 10 N.
+    s, law, T, m = _control_records(cfg, in_contact=True, force_axes=(0.0, 0.0, 1.0))
+    s["f_meas"] = [0.0, 0.0, 10.0]
+    m.W[:, 6] = [0.0, -3.0, 10.0]
+    kernels.control(s, law, T, m.W, m.P)
+    np.testing.assert_array_equal(s["f_hat"], [0.0, -3.0, 10.0])
+
+
+def test_without_the_forward_model_nothing_is_predicted_or_fed_forward():
+    cfg = AdaptationConfig(min_updates=0)
     s, law, T, m = _control_records(cfg, in_contact=True)
     s["use_fm"], s["f_hat"], s["h_ff"] = False, 1.0, 1.0
     m.W[:, 6] = 5.0
