@@ -63,7 +63,9 @@ def reference_law(L, s, T, scale=1.0):
     T (a dict): (torques, the force integral after)."""
     k = L["stiffness"].copy()
     k[:3] *= scale
-    kd = 2.0 * L["zeta"] * np.sqrt(k * np.clip(np.diag(T["Lambda"]), 1e-6, None))
+    inertia = np.diag(T["Lambda"]).copy()
+    inertia[3:] = np.minimum(inertia[3:], kernels.ROT_DAMPED_INERTIA)  # critical up to the cap only
+    kd = 2.0 * L["zeta"] * np.sqrt(k * np.clip(inertia, 1e-6, None))
     F = s["frame"]
     S = F @ np.diag(s["force_axes"]) @ F.T
     P = np.eye(6)

@@ -86,7 +86,7 @@ STEP = np.dtype([
     ("ph_default", "i8"), ("ph_blending", "i8"), ("ph_transition", "i8"), ("ph_contact", "i8"),
     # kept step to step
     ("f_true", "f8", (3,)), ("sat_steps", "i8"), ("noise_i", "i8"), ("rec_k", "i8"), ("in_transition", "f8"),
-    ("f_before", "f8", (3,)),
+    ("f_before", "f8", (3,)), ("f_contact", "f8", (3,)),
     # this step's values (after a stop inside a step: that step's)
     ("q", "f8", (N,)), ("qd", "f8", (N,)), ("p_ref", "f8", (3,)), ("v_d", "f8", (6,)), ("a_d", "f8", (6,)),
     ("v", "f8"), ("a_path", "f8"), ("alpha", "f8"), ("f_meas", "f8", (3,)), ("f_hat", "f8", (3,)),
@@ -124,6 +124,12 @@ def detect_dtype(n_median: int, n_impact: int, n_lookback: int) -> np.dtype:
         ("last", "f8", (n_median,)), ("ordered", "f8", (n_impact,)),  # scratch
     ])
 
+
+# The rotational damping is critical for at most this inertia [kg m^2] (the ready pose's is ~0.04):
+# near the wrist's singularity Lambda's diagonal grows through its coupling and the gain it gives
+# is more than the 1 ms step integrates on the light wrist joints (a 35 deg tilt with joint 6 at
+# 3.15 rad: joints 5 and 7 swung between their torque limits every step, trial aborted).
+ROT_DAMPED_INERTIA = 0.1
 
 # Reference modes, segment ends, stop reasons, detector events.
 REF_PLAN, REF_HOLD, REF_SEARCH, REF_REFLEX = 0, 1, 2, 3
@@ -368,7 +374,7 @@ def law_torque(s, T, L, scale, out):
     log3(E, dx[3:])
     for i in range(6):
         stiff = L.stiffness[i] * scale if i < 3 else L.stiffness[i]
-        kd = 2.0 * L.zeta * math.sqrt(stiff * max(T.Lambda[i, i], 1e-6))
+        kd = 2.0 * L.zeta * math.sqrt(stiff * max(T.Lambda[i, i] if i < 3 else min(T.Lambda[i, i], ROT_DAMPED_INERTIA), 1e-6))
         w[i] = stiff * dx[i] + kd * (s.v_d[i] - T.xd[i]) + s.h_ff[i]
     _copy(Pa, s.a_d)
     nf = s.force_axes[0] + s.force_axes[1] + s.force_axes[2]
@@ -800,6 +806,9 @@ def _finish(s, T, rows, prev_v):
     """The end of a step after detection: the record's row; True if the step ends its segment."""
     record_row(rows, prev_v, s, T)
     s.steps += 1
+    if s.press_t < math.inf and s.t >= s.contact_t:  # a new contact before its press: its force's direction
+        for i in range(3):
+            s.f_contact[i] += s.f_meas[i]
     tau = s.t - s.seg_start
     return ((s.advance == ADVANCE_CONTACT and s.t - s.contact_t >= s.stable)
             or (s.advance == ADVANCE_DURATION and tau >= s.duration)

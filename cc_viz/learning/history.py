@@ -85,6 +85,7 @@ class ContactEntry:
     reflex: bool = False                    # met before the plan slowed for it (the touch reflex)
     released_at_s: float | None = None      # when a segment broke it (None: held to the end / never made)
     normal: Vector | None = None            # the surface normal force control used after it
+    measured_normal: Vector | None = None   # the measured force's direction from contact to the press
 
     _SCALARS = ("name", "detected", "surface", "true_position_m", "measured_position_m", "contact_point_m",
                 "prediction_error_m", "belief_mean_m", "belief_std_m", "impact_force_n", "target_force_n",
@@ -106,7 +107,8 @@ class ContactEntry:
                    detected_at_s=_num(res.time_s), touch_at_s=_num(res.touch_time_s),
                    touch_velocity_mps=_num(res.touch_velocity_mps), outside_gate=res.outside_gate,
                    peak_force_n=_num(res.peak_force_n), rejected_detections=tuple(res.rejected), learned=learned,
-                   reflex=res.reflex, released_at_s=_num(res.released_s), normal=_vec(res.normal))
+                   reflex=res.reflex, released_at_s=_num(res.released_s), normal=_vec(res.normal),
+                   measured_normal=_vec(res.measured_normal))
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self._SCALARS}
@@ -114,6 +116,7 @@ class ContactEntry:
             out[k] = None if out[k] is None else list(out[k])
         out["released_at_s"] = self.released_at_s
         out["normal"] = None if self.normal is None else list(self.normal)
+        out["measured_normal"] = None if self.measured_normal is None else list(self.measured_normal)
         out["rejected_detections"] = [{"time_s": t, "reason": why} for t, why in self.rejected_detections]
         return {**out, **(self.learned.to_dict() if self.learned is not None else {})}
 
@@ -123,6 +126,7 @@ class ContactEntry:
         values["reflex"] = bool(d.get("reflex", False))  # files saved before the reflex have none
         values["released_at_s"] = d.get("released_at_s")   # nor these: saved before contacts ended
         values["normal"] = None if d.get("normal") is None else tuple(d["normal"])
+        values["measured_normal"] = None if d.get("measured_normal") is None else tuple(d["measured_normal"])
         for k in cls._VECTORS:
             values[k] = None if values[k] is None else tuple(values[k])
         rejected = tuple((r["time_s"], r["reason"]) for r in d["rejected_detections"])

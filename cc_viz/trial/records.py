@@ -31,6 +31,7 @@ class ContactResult:
                                                    # (the touch reflex took over): no approach's impact
     peak_force_n: float = 0.0                      # highest filtered force along its approach [N]
     normal: np.ndarray | None = None               # the surface normal force control used after it
+    measured_normal: np.ndarray | None = None      # the force's direction from contact to the press
     released_s: float = float("nan")               # when a segment broke it (made: time_s)
     rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
 

@@ -41,8 +41,8 @@ SUMMARY = {
 for _c in SUMMARY["contacts"]:  # the fields of contacts that end, in the order an entry writes them
     _keys = list(_c)
     _at = _keys.index("rejected_detections")
-    _c.update(released_at_s=None, normal=None)
-    _new = {k: _c[k] for k in _keys[:_at] + ["released_at_s", "normal"] + _keys[_at:]}
+    _c.update(released_at_s=None, normal=None, measured_normal=None)
+    _new = {k: _c[k] for k in _keys[:_at] + ["released_at_s", "normal", "measured_normal"] + _keys[_at:]}
     _c.clear()
     _c.update(_new)
 
