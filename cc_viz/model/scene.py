@@ -101,12 +101,16 @@ def resolve_env_path(env: str | pathlib.Path, relative_to: pathlib.Path | None =
     raise SceneError(f"{env}: environment file not found (looked in {', '.join(str(c) for c in candidates)})")
 
 
+MUJOCO_DEFAULT_SOLREF = (0.02, 1.0)  # a geom's solref when its file gives none
+
+
 def _add_tip_pairs(spec: mujoco.MjSpec, env_geoms: list, path: pathlib.Path) -> None:
     """Explicit contact pairs between the tool tip and every colliding environment geom.
 
-    The pair carries the tip's contact softness (robot.TIP_SOLREF / TIP_SOLIMP) whatever the
-    environment file says, and the surface's own sliding friction, so surfaces of different
-    materials slide differently.
+    The pair carries the surface's own sliding friction, so surfaces of different materials
+    slide differently, and the tip's contact softness (robot.TIP_SOLREF / TIP_SOLIMP) unless the
+    file gives the surface a solref of its own (anything but MuJoCo's default 0.02 1): a steel
+    block (0.004 1) is stiffer than the tip, a rubber mat (0.06 1) softer.
     """
     tip = ROBOT_PREFIX + robot.TIP_GEOM
     for geom in env_geoms:
@@ -115,9 +119,11 @@ def _add_tip_pairs(spec: mujoco.MjSpec, env_geoms: list, path: pathlib.Path) -> 
         if not geom.name:
             raise SceneError(f"{path}: every colliding geom needs a name (one has none)")
         mu = float(geom.friction[0])
+        own = [float(v) for v in geom.solref]
+        solref = own if own != list(MUJOCO_DEFAULT_SOLREF) else list(robot.TIP_SOLREF)
         spec.add_pair(name=f"tip_{geom.name}", geomname1=tip, geomname2=geom.name, condim=3,
                       friction=[mu, mu, robot.TIP_FRICTION[1], robot.TIP_FRICTION[2], robot.TIP_FRICTION[2]],
-                      solref=list(robot.TIP_SOLREF), solreffriction=list(robot.TIP_SOLREF_FRICTION), solimp=list(robot.TIP_SOLIMP))
+                      solref=solref, solreffriction=list(robot.TIP_SOLREF_FRICTION), solimp=list(robot.TIP_SOLIMP))
 
 
 def load_scene(env: str | pathlib.Path, required_geoms: tuple[str, ...] = ()) -> Scene:

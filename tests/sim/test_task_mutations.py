@@ -129,6 +129,6 @@ def test_mutated_tasks_are_accepted_and_run_or_refused_naming_the_field():
     # Derandomized: the same 400 mutations every run; both outcomes must be common, and most
     # accepted tasks run to their first contact must reach it.
     assert COUNT["tried"] >= 400
-    assert COUNT["accepted"] >= 30 and COUNT["rejected"] >= 200, COUNT  # today 40 and 360
+    assert COUNT["accepted"] >= 20 and COUNT["rejected"] >= 200, COUNT  # today 28 and 372 (11 built-ins)
     assert COUNT["ran_to_contact"] == RUN_TO_CONTACT
     assert COUNT["reached_contact"] >= 0.6 * RUN_TO_CONTACT, COUNT

@@ -1,0 +1,13 @@
+<!-- Environment for the rough task: three_contacts' table and wall (table_wall_obstacle.xml),
+     both rubber-like, sliding friction 1.0: sliding while pressing 5 N on the table resists with
+     5 N, more than the 3 N contact threshold. -->
+<mujoco model="rough">
+  <worldbody>
+    <frame name="robot_base" pos="0 0 0"/>
+    <geom name="table" type="box" pos="0.45 0 -0.02" size="0.6 0.6 0.02" rgba="0.62 0.5 0.38 1"
+          friction="1.0 0.005 0.0001"/>
+    <geom name="wall" type="box" pos="0.5 0.27 0.03" size="0.3 0.02 0.03" rgba="0.55 0.6 0.7 1"
+          friction="1.0 0.005 0.0001"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.85 0.85 0.85 1" contype="0" conaffinity="0"/>
+  </worldbody>
+</mujoco>
