@@ -27,8 +27,10 @@ def judge(summary: dict, surfaces: dict[str, str]) -> dict:
     ok = all(t["status"] == "ok" for t in trials)
     own = all(c["detected"] and c["surface"] == surfaces[c["name"]] for t in trials for c in t["contacts"])
     last = {c["name"]: c["force_error_n"] for c in trials[-1]["contacts"]}
+    times = [t["completion_time_s"] for t in trials]
     return {"seed": summary["seed"], "all_ok": ok, "own_surfaces": own, "force_error_last_n": last,
-            "statuses": [t["status"] for t in trials],
+            "statuses": [t["status"] for t in trials], "completion_times_s": times,
+            "time_drop": 1.0 - times[-1] / times[0],
             "last_within_1_5_n": all(v is not None and abs(v) <= 1.5 for v in last.values())}
 
 
@@ -56,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
               f"for every contact in {out['controllers'][ctl]['last_within_1_5_n']}")
         for r in rows:
             errs = " ".join(f"{k} {v:+.2f}" if v is not None else f"{k} -" for k, v in r["force_error_last_n"].items())
-            print(f"  seed {r['seed']}: ok {r['all_ok']}, own surfaces {r['own_surfaces']}, last-trial F - F_d [N]: {errs}")
+            print(f"  seed {r['seed']}: ok {r['all_ok']}, own surfaces {r['own_surfaces']}, time {r['completion_times_s'][0]:.2f}"
+                  f" -> {r['completion_times_s'][-1]:.2f} s ({r['time_drop'] * 100:.0f} % faster), last-trial F - F_d [N]: {errs}")
     print(f"{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {out['wall_s']:.0f} s wall")
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))

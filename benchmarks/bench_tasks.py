@@ -1,7 +1,8 @@
 """Generated-task benchmark: the framework and both baselines on generated tasks 0..N-1, judged
 against the generator's geometric truth (issue 14).
 
-    python benchmarks/bench_tasks.py [--tasks 50] [--first 0] [--trials 6] [--jobs all cores] [--json FILE]
+    python benchmarks/bench_tasks.py [--family axis|changing] [--tasks 50] [--first 0] [--trials 6]
+                                     [--jobs all cores] [--json FILE]
 
 Every (task, controller) is one run in a worker process (cc_viz/batch/runner.py). A run is judged only
 from its summary dict (what summary.json holds) and ``generate(seed)``'s truth, so any saved run
@@ -9,9 +10,9 @@ can be judged the same way (:func:`evaluate`). A task succeeds for a controller 
 
 1. every trial's status is "ok";
 2. in every trial every contact is detected, on the surface it expects, with the measured
-   (noisy-encoder) tip position along the contact's approach axis within 1 cm of the truth for
-   that trial (after a scheduled move: the moved truth);
-3. the final belief mean (``learned.filters``) along that axis is within 1 cm of the last trial's truth;
+   (noisy-encoder) tip position along the contact's true normal within 1 cm of the truth for
+   that trial (after a scheduled move: the moved truth; ``ContactTruth.error_m``);
+3. the final belief mean (``learned.filters``) along that normal is within 1 cm of the last trial's truth;
 4. the last trial's impact force of every contact is within 2 N of its target;
 5. completion time drops >= 25 % from trial 1 to the last trial. With a move the world of the
    last trials is not trial 1's (a surface moved away makes every later trial travel farther), so
@@ -53,7 +54,8 @@ import numpy as np  # noqa: E402
 
 from cc_viz.batch.progress import Progress  # noqa: E402
 from cc_viz.batch.runner import Run, run_many  # noqa: E402
-from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated, generate  # noqa: E402
+from cc_viz.task.families import FAMILIES, generate  # noqa: E402
+from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated  # noqa: E402
 
 CONTROLLERS = ("framework", "reactive", "cautious")
 POSITION_TOL_M = 0.01
@@ -91,7 +93,7 @@ def evaluate(summary: dict, gen: Generated) -> dict:
         contacts = []
         for c in t["contacts"]:
             tr = truth[c["name"]]
-            err = None if c["measured_position_m"] is None else c["measured_position_m"][tr.axis] - tr.coordinate_m
+            err = None if c["measured_position_m"] is None else tr.error_m(c["measured_position_m"])
             ratio = None if c["impact_force_n"] is None else c["impact_force_n"] / c["target_force_n"]
             role = _role(c["name"])
             if not c["detected"]:
@@ -116,7 +118,7 @@ def evaluate(summary: dict, gen: Generated) -> dict:
     belief_err = {}
     for name, f in summary["learned"]["filters"].items():
         tr = truth_last[name]
-        belief_err[name] = f["mean"][tr.axis] - tr.coordinate_m
+        belief_err[name] = tr.error_m(f["mean"])
         if abs(belief_err[name]) > POSITION_TOL_M:
             causes.add(f"final belief > 1 cm off ({_role(name)})")
     force_err = {}
@@ -232,10 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="write the results here")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default all three)")
+    ap.add_argument("--family", default="axis", choices=sorted(FAMILIES),
+                    help="the generated family (default axis; changing: ramps, tilted tools, lift-offs, rough surfaces)")
     a = ap.parse_args(argv)
     controllers = [c for c in a.controllers.split(",") if c]
-    gens = {s: generate(s) for s in range(a.first, a.first + a.tasks)}
-    runs = [Run(generated=s, controller=c, trials=a.trials) for s in gens for c in controllers]
+    gens = {s: generate(s, a.family) for s in range(a.first, a.first + a.tasks)}
+    runs = [Run(generated=s, family=a.family, controller=c, trials=a.trials) for s in gens for c in controllers]
     t0 = time.perf_counter()
 
     def progress(i, n, s):
@@ -251,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
     if "reactive" in per:
         for c in controllers:
             mark_attainable(per[c], per["reactive"])
-    result = {"config": {"tasks": a.tasks, "first": a.first, "trials": a.trials, "jobs": a.jobs, "controllers": controllers},
+    result = {"config": {"family": a.family, "tasks": a.tasks, "first": a.first, "trials": a.trials, "jobs": a.jobs,
+                         "controllers": controllers},
               "wall_s": wall, "controllers": {c: {**aggregate(per[c]), "per_task": per[c]} for c in controllers}}
     print(table(result))
     print(f"\n{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {wall:.0f} s wall")

@@ -55,17 +55,20 @@ def generated(args: Args) -> Args | int | None:
     --task naming the written file. A conflict is an error line and status 2."""
     import dataclasses
 
-    from cc_viz.task.generate import generate, write
+    from cc_viz.task.families import FAMILIES, generate
+    from cc_viz.task.generate import write
 
     seed = args.write_generated if args.write_generated is not None else args.generated
     problem = ("--generated and --write-generated exclude each other" if None not in (args.generated, args.write_generated)
                else "--generated replaces --task; give one of them" if args.generated is not None and args.task
                else "--generated does not apply to --resume (the run remembers its task)" if args.generated is not None and args.resume
-               else f"the seed of a generated task must be >= 0, got {seed}" if seed < 0 else None)
+               else f"the seed of a generated task must be >= 0, got {seed}" if seed < 0
+               else f"--family must be one of {', '.join(FAMILIES)}, got {args.family!r}" if args.family not in FAMILIES
+               else None)
     if problem:
         print(f"cc-viz: error: {problem}", file=sys.stderr)
         return 2
-    gen = generate(seed)
+    gen = generate(seed, args.family)
     if args.write_generated is not None:
         path = write(gen, args.out or GENERATED_DIR)
         print(f"wrote {path} and {path.with_suffix('.xml')}")

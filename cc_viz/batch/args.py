@@ -31,6 +31,9 @@ class Args:
     generated: Optional[int] = None
     """Run the generated task of this seed (cc_viz.task.generate) instead of --task: its files are
     written to runs/generated/generated_<seed>.toml/.xml and run as --task would run them."""
+    family: str = "axis"
+    """The family of --generated / --write-generated: axis (three_contacts in new geometry) or
+    changing (ramps, tilted and turning tools, lift-offs and re-touches, rough, stiff, soft)."""
     write_generated: Optional[int] = None
     """Write the generated task of this seed as TOML + XML into --out (default runs/generated)
     and exit."""

@@ -49,7 +49,8 @@ class Run:
 
     Attributes:
         task: a built-in task name or a task file path (exactly one of task / generated).
-        generated: the seed of a generated task (:func:`cc_viz.task.generate.generate`).
+        generated: the seed of a generated task (:func:`cc_viz.task.families.generate`).
+        family: the generated task's family ("axis" or "changing").
         controller: "framework" | "reactive" | "cautious".
         trials: number of trials (>= 1).
         seed: the sensor-noise seed (None: the task's own).
@@ -64,6 +65,7 @@ class Run:
 
     task: str | None = None
     generated: int | None = None
+    family: str = "axis"
     controller: str = "framework"
     trials: int = 6
     seed: int | None = None
@@ -76,7 +78,8 @@ class Run:
     def label(self) -> str:
         if self.experiment is not None:
             return f"{self.experiment}" + (f"/seed{self.seed}" if self.seed is not None else "")
-        src = self.task if self.task is not None else f"generated_{self.generated}"
+        src = self.task if self.task is not None else (f"generated_{self.generated}" if self.family == "axis"
+                                                       else f"{self.family}_{self.generated}")
         extra = "".join(f"/{k}={v}" for k, v in self.overrides.items())
         return f"{src}/{self.controller}{extra}" + (f"/seed{self.seed}" if self.seed is not None else "")
 
@@ -107,9 +110,9 @@ def _run_task(run: Run, info: dict) -> dict:
     from cc_viz.task.load import load_task, with_seed  # not cc_viz.batch.paper: it imports matplotlib (~0.3 s)
 
     if run.generated is not None:
-        from cc_viz.task.generate import generate
+        from cc_viz.task.families import generate
 
-        task = generate(run.generated).task
+        task = generate(run.generated, run.family).task
     else:
         task = load_task(run.task)
     if run.overrides:

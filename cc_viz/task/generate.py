@@ -63,7 +63,10 @@ class ContactTruth:
         sign: +1 or -1: the approach direction along that axis (-1 for a support: moving down).
         coordinate_m: the tip centre's coordinate along ``axis`` when it touches [m].
         point_m: (3,) the tip centre where the nominal path touches (the guess is drawn around
-            it); only ``coordinate_m`` is a property of the surface alone.
+            it); only ``coordinate_m`` (for a slanted surface: the plane through point_m along
+            ``normal``) is a property of the surface alone.
+        normal_m: (3,) the surface's unit normal (towards the tool) when it is no world axis;
+            None: -sign along axis.
     """
 
     name: str
@@ -72,6 +75,20 @@ class ContactTruth:
     sign: int
     coordinate_m: float
     point_m: tuple[float, float, float]
+    normal_m: tuple[float, float, float] | None = None
+
+    @property
+    def normal(self) -> np.ndarray:
+        """(3,) the surface's unit normal, towards the tool (given, else -sign along axis)."""
+        if self.normal_m is not None:
+            return np.array(self.normal_m, float)
+        return -self.sign * np.eye(3)[self.axis]
+
+    def error_m(self, p) -> float:
+        """How far p [m] is from this contact's touch plane along the true normal (+: on the
+        tool's side): for an axis contact, p's coordinate along the axis minus the truth's, signed
+        along the approach."""
+        return float(self.normal @ (np.asarray(p, float) - self.point_m))
 
 
 @dataclass(frozen=True)
@@ -101,7 +118,7 @@ class Generated:
                 if m.geom == t.surface and m.after_trial < trial:
                     shift += m.shift_m
             point = tuple(round(float(v), 9) for v in np.add(t.point_m, shift))
-            out.append(ContactTruth(t.name, t.surface, t.axis, t.sign, point[t.axis], point))
+            out.append(ContactTruth(t.name, t.surface, t.axis, t.sign, point[t.axis], point, t.normal_m))
         return tuple(out)
 
     @property
@@ -122,11 +139,15 @@ class _Box:
     size: tuple[float, float, float]  # half sizes
     friction: float
     rgba: str
+    quat: tuple[float, float, float, float] | None = None  # wxyz; None: axis-aligned
+    solref_s: float | None = None  # the surface's contact time constant [s]; None: the tip's
 
     def xml(self) -> str:
         f = " ".join
-        return (f'    <geom name="{self.name}" type="box" pos="{f(_num(v) for v in self.pos)}" '
-                f'size="{f(_num(v) for v in self.size)}" rgba="{self.rgba}" friction="{_num(self.friction)} 0.005 0.0001"/>')
+        quat = "" if self.quat is None else f' quat="{f(repr(round(v, 9) + 0.0) for v in self.quat)}"'
+        solref = "" if self.solref_s is None else f' solref="{_num(self.solref_s)} 1"'
+        return (f'    <geom name="{self.name}" type="box" pos="{f(_num(v) for v in self.pos)}"{quat} '
+                f'size="{f(_num(v) for v in self.size)}" rgba="{self.rgba}" friction="{_num(self.friction)} 0.005 0.0001"{solref}/>')
 
 
 def _box(name: str, lo, hi, friction: float, rgba: str) -> _Box:
@@ -326,9 +347,10 @@ def _task_dict(seed: int, L: dict, truth: list[ContactTruth], moves: list[dict],
     return d
 
 
-def _mjcf(seed: int, boxes: list[_Box]) -> str:
-    lines = [f"<!-- Generated task {seed} (cc_viz.task.generate): support, walls and stops, every face axis-aligned. -->",
-             f'<mujoco model="generated_{seed}">', "  <worldbody>", '    <frame name="robot_base" pos="0 0 0"/>']
+def _mjcf(seed: int, boxes: list[_Box], name: str = "generated",
+          what: str = "support, walls and stops, every face axis-aligned") -> str:
+    lines = [f"<!-- Generated task {seed} (cc_viz.task.generate): {what}. -->",
+             f'<mujoco model="{name}_{seed}">', "  <worldbody>", '    <frame name="robot_base" pos="0 0 0"/>']
     lines += [b.xml() for b in boxes]
     lines += ['    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.85 0.85 0.85 1" '
               'contype="0" conaffinity="0"/>', "  </worldbody>", "</mujoco>", ""]
