@@ -26,6 +26,10 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line: the browser app, or with --headless/--experiment a batch run. Returns
     the exit status (the ``cc-viz`` entry point and ``python -m cc_viz`` exit with it)."""
     args = parse(argv)
+    if args.warmup:
+        from cc_viz.batch import warmup
+
+        return warmup.main()
     if args.record and (not args.headless or args.experiment or args.seeds is not None or args.sweep):
         print("cc-viz: error: --record writes the replays of a --headless run of trials (not of --experiment or a "
               "sweep; in the app, use the Record and replay folder)", file=sys.stderr)

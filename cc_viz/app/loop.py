@@ -12,10 +12,12 @@ from __future__ import annotations
 import logging
 import pathlib
 import queue
+import sys
 import time
 from typing import Any, Callable
 
 from cc_viz.app.pacing import MAX_BATCH
+from cc_viz.batch import warmup
 from cc_viz.learning import autosave
 from cc_viz.learning.experiment import learns_from
 from cc_viz.trial import series
@@ -91,14 +93,22 @@ class SimLoop:
 
     def _warm_up(self) -> None:
         """Load the control kernels before the first trial, the status saying so: after an install
-        they compile (~20 s), and a trial started meanwhile would seem to hang at t = 0."""
+        they compile (~20 s, in a child process: the page keeps being served and says so), and a
+        trial started meanwhile would seem to hang at t = 0."""
         self._preparing = True
         self._publish(force=True)
+
+        def compiling() -> None:
+            self._compiling = True
+            self._publish(force=True)
         try:
-            warm_up(self.experiment.sim, self.experiment.dyn)
+            seconds = warmup.load_compiled_step(self.experiment.sim, self.experiment.dyn, file=sys.stderr,
+                                                on_compile=compiling, load=warm_up)
+            if self._compiling:
+                log.info("control kernels compiled in %.1f s", seconds)
         except Exception:  # noqa: BLE001 - the first trial will load them (and report what fails)
             log.exception("loading the control kernels failed")
-        self._preparing = False
+        self._preparing = self._compiling = False
 
     def _drain(self) -> None:
         while True:
@@ -334,6 +344,6 @@ class SimLoop:
             controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,
             run_done=self._run_done, run_total=self._run_total, pending=tuple(k for k, _ in self._pending),
             sim_rate=self._rate, applied=self._applied, sim_time_s=self._sim_time, save_dir=self._save_dir,
-            choices=tuple(self.choices), preparing=self._preparing)
+            choices=tuple(self.choices), preparing=self._preparing, compiling=self._compiling)
         with self._snap_lock:
             self._snap = snap

@@ -127,6 +127,7 @@ class Session(TaskChoices, SimLoop):
         self._sim_time = 0.0
         self._paused = False
         self._preparing = False                # loading the control kernels (SimLoop._warm_up)
+        self._compiling = False                # ... and compiling them first (a fresh install)
         self._step_budget = 0
         self._pacer = Pacer(speed)
         self._run_total = 0

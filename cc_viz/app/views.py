@@ -106,6 +106,7 @@ class Snapshot:
     save_dir: pathlib.Path | None  # where finished trials are saved (None: not saved)
     choices: tuple[str, ...] = ()  # the task labels a client may choose (uploads add to them)
     preparing: bool = False        # the control kernels are being loaded (compiled after an install)
+    compiling: bool = False        # ... and compiled first (the first start after an install)
 
 
 def row_of(t: TrialEntry) -> Row:

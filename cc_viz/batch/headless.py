@@ -16,9 +16,8 @@ import json
 import pathlib
 import signal
 import sys
-import time
 
-from cc_viz.batch import paper, replay
+from cc_viz.batch import paper, replay, warmup
 from cc_viz.batch.args import DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.batch.figures import parse_formats, run_figures
 from cc_viz.batch.progress import Progress
@@ -29,7 +28,6 @@ from cc_viz.model.scene import SceneError
 from cc_viz.task.load import DEFAULT_TASK, load_task, with_seed
 from cc_viz.task.schema import TaskError
 from cc_viz.trial import series
-from cc_viz.trial.trial import warm_up
 from cc_viz.util.atomic import write_atomic
 
 EXIT_BAD_INPUT = 2
@@ -78,13 +76,9 @@ def resume(args: Args) -> tuple[Experiment, int]:
 
 
 def _load_step(ex: Experiment) -> None:
-    """Load the compiled control step before the first trial, saying so: the first start after an
-    install compiles it (~20 s), which would otherwise look like a hang."""
-    t0 = time.perf_counter()
-    print("cc-viz: loading the compiled control step (the first start after an install compiles it, ~20 s) ...",
-          end="", file=sys.stderr, flush=True)
-    warm_up(ex.sim, ex.dyn)
-    print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    """Load the compiled control step before the first trial; the first start after an install
+    compiles it (~20 s), announced with progress (:mod:`cc_viz.batch.warmup`), not a silent hang."""
+    warmup.load_compiled_step(ex.sim, ex.dyn, file=sys.stderr)
 
 
 def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False,

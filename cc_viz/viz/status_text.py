@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from cc_viz.app.views import Snapshot
+from cc_viz.batch.warmup import COMPILING
 
 
 def results_markdown(snap: Snapshot, last: int = 25) -> str:
@@ -54,7 +55,9 @@ def status_markdown(snap: Snapshot) -> str:
             parts.append(f"run {snap.run_done + 1}/{snap.run_total}")
     else:
         parts.append(f"idle · {len(snap.rows)} trial{'s' * (len(snap.rows) != 1)} done")
-    if snap.preparing:
+    if snap.compiling:
+        parts.append(f"**{COMPILING}**: trials start when it is ready")
+    elif snap.preparing:
         parts.append("**preparing the controller**: loading its compiled kernels (the first start after an "
                      "install compiles them, ~20 s); trials start when it is ready")
     if snap.paused:

@@ -267,6 +267,38 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
         s.stop()
 
 
+def test_a_compile_after_an_install_runs_in_a_child_and_the_page_says_so(monkeypatch):
+    from cc_viz.batch import warmup
+    from cc_viz.viz.status_text import status_markdown
+
+    started, release = threading.Event(), threading.Event()
+
+    def child(tick, timeout_s=600.0):  # the compile in its child process, held until released
+        started.set()
+        while not release.wait(0.05):
+            tick(1.0)
+        return True, ""
+    monkeypatch.setattr(warmup, "is_cached", lambda: False)
+    monkeypatch.setattr(warmup, "compile_in_child", child)
+    s = Session("approach", speed=math.inf).start()
+    try:
+        assert started.wait(WAIT_S) and s.wait_until(lambda snap: snap.compiling, WAIT_S)
+        s.run(1)
+        time.sleep(0.3)  # a negative check: time for a wrong loop to start the trial anyway
+        snap = s.snapshot()
+        assert snap.preparing and snap.compiling and snap.trial is None and not snap.rows
+        assert "**compiling the control kernels, first start only, ~20 s**: trials start when it is ready" in \
+            status_markdown(snap)
+        release.set()
+        assert s.wait_idle(WAIT_S)
+        snap = s.snapshot()
+        assert not snap.compiling and not snap.preparing and [r.status for r in snap.rows] == ["ok"]
+        assert "compiling" not in status_markdown(snap)
+    finally:
+        release.set()
+        s.stop()
+
+
 _WARM_CHECK = """
 from numba.core.registry import CPUDispatcher
 from cc_viz.control import kernels

@@ -73,7 +73,7 @@ def test_a_headless_trial_that_raises_keeps_the_trials_before_it_and_is_one_line
     saved = []
     monkeypatch.setattr(headless, "write_run", lambda ex, out, requested, interrupted=False: saved.append(
         (len(ex.trials), requested)))
-    monkeypatch.setattr(headless, "warm_up", lambda sim, dyn: None)  # the stand-in has no simulator
+    monkeypatch.setattr(headless, "_load_step", lambda ex: None)  # the stand-in has no simulator
     monkeypatch.setattr(headless.series, "save_latest", lambda ex, out: None)  # nor a trial series
     ex = _Ex()
     assert headless.run_trials(ex, 3, tmp_path / "run") == headless.EXIT_FAILED

@@ -1,0 +1,90 @@
+"""The first start (cc_viz.batch.warmup): a compile is announced with progress and runs in a child
+process; a cached step is loaded without a word; ``--warmup`` compiles and exits."""
+
+import io
+import os
+import pathlib
+import subprocess
+import sys
+
+from cc_viz.batch import warmup
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def test_a_compile_is_announced_with_progress_in_a_log_and_then_loaded(monkeypatch):
+    calls = []
+    monkeypatch.setattr(warmup, "is_cached", lambda: False)
+
+    def child(tick, timeout_s=600.0):
+        for s in (0.5, 9.0, 10.5, 21.0):  # seconds since the compile started
+            tick(s)
+        calls.append("child")
+        return True, ""
+    monkeypatch.setattr(warmup, "compile_in_child", child)
+    out = io.StringIO()
+    warmup.load_compiled_step("sim", "dyn", file=out, on_compile=lambda: calls.append("on_compile"),
+                              load=lambda sim, dyn: calls.append(("load", sim, dyn)))
+    assert calls == ["on_compile", "child", ("load", "sim", "dyn")]  # compiled elsewhere, then loaded here
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "cc-viz: compiling the control kernels, first start only, ~20 s ..."
+    assert lines[1:3] == ["cc-viz: ... still compiling (10 s)", "cc-viz: ... still compiling (21 s)"]
+    assert lines[3].startswith("cc-viz: control kernels compiled in ") and len(lines) == 4
+
+
+def test_a_cached_step_is_loaded_here_without_a_word(monkeypatch):
+    monkeypatch.setattr(warmup, "is_cached", lambda: True)
+    monkeypatch.setattr(warmup, "compile_in_child", lambda *a, **k: (_ for _ in ()).throw(AssertionError("child")))
+    out, loaded = io.StringIO(), []
+    warmup.load_compiled_step(1, 2, file=out, on_compile=lambda: loaded.append("no"), load=lambda s, d: loaded.append(1))
+    assert loaded == [1] and out.getvalue() == ""
+
+
+def test_a_failed_child_is_one_warning_and_the_step_compiles_here(monkeypatch):
+    monkeypatch.setattr(warmup, "is_cached", lambda: False)
+    monkeypatch.setattr(warmup, "compile_in_child", lambda tick: (False, "Traceback ...\nOSError: read-only\n"))
+    out, loaded = io.StringIO(), []
+    warmup.load_compiled_step(1, 2, file=out, load=lambda s, d: loaded.append(1))
+    assert loaded == [1]
+    assert "cc-viz: warning: compiling in a child process failed (OSError: read-only); compiling here" in out.getvalue()
+
+
+def test_on_a_terminal_the_compile_is_a_bar_with_elapsed_time_and_eta(monkeypatch):
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    monkeypatch.setattr(warmup, "is_cached", lambda: False)
+    monkeypatch.setattr(warmup, "compile_in_child", lambda tick: (tick(5.2), tick(30.0), (True, ""))[-1])
+    out = Tty()
+    warmup.load_compiled_step(1, 2, file=out, load=lambda s, d: None)
+    text = out.getvalue()
+    assert "cc-viz: compiling the control kernels, first start only, ~20 s" in text
+    assert "19/20" not in text and "[00:" in text and "<" in text  # tqdm's elapsed<remaining
+    assert "still compiling" not in text  # no log lines on a terminal
+
+
+def test_is_cached_reads_numbas_index_of_the_step():
+    # After this process has loaded the step (by any test before, or now), its cache holds it.
+    from cc_viz.learning.experiment import Experiment
+    from cc_viz.task.load import load_task
+    from cc_viz.trial.trial import warm_up
+
+    ex = Experiment(load_task("approach"))
+    warm_up(ex.sim, ex.dyn)
+    assert warmup.is_cached() is True
+
+
+def test_is_cached_is_false_for_an_empty_cache_directory(tmp_path):
+    # NUMBA_CACHE_DIR takes precedence over the cache beside the module: an empty one holds nothing.
+    code = "from cc_viz.batch import warmup; print(warmup.is_cached())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                         env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def test_the_warmup_command_says_ready_and_exits_0():
+    out = subprocess.run([sys.executable, "app.py", "--warmup"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.strip().splitlines()[-1] == "cc-viz: ready: the app and headless runs start without compiling"
+    assert out.stdout == ""
