@@ -34,6 +34,10 @@ def main(argv: list[str] | None = None) -> int:
         print("cc-viz: error: --record writes the replays of a --headless run of trials (not of --experiment or a "
               "sweep; in the app, use the Record and replay folder)", file=sys.stderr)
         return 2
+    if args.video and (not args.headless or args.experiment or args.seeds is not None or args.sweep):
+        print("cc-viz: error: --video writes the videos of a --headless run of trials (not of --experiment or a "
+              "sweep)", file=sys.stderr)
+        return 2
     if args.format != "png" and not (args.headless or args.experiment or args.seeds is not None or args.sweep):
         print("cc-viz: error: --format applies to the figures of --headless, --experiment and sweeps", file=sys.stderr)
         return 2

@@ -102,10 +102,8 @@ class SimLoop:
             self._compiling = True
             self._publish(force=True)
         try:
-            seconds = warmup.load_compiled_step(self.experiment.sim, self.experiment.dyn, file=sys.stderr,
-                                                on_compile=compiling, load=warm_up)
-            if self._compiling:
-                log.info("control kernels compiled in %.1f s", seconds)
+            warmup.load_compiled_step(self.experiment.sim, self.experiment.dyn, file=sys.stderr,  # says so there
+                                      on_compile=compiling, load=warm_up)
         except Exception:  # noqa: BLE001 - the first trial will load them (and report what fails)
             log.exception("loading the control kernels failed")
         self._preparing = self._compiling = False

@@ -77,6 +77,9 @@ class Args:
     record: bool = False
     """Headless: also write every trial as a replay into the run directory, <task>-trial-NNN.viser and
     <task>-trial-NNN.html (a standalone page that plays the trial with its charts; no server needed)."""
+    video: bool = False
+    """Headless: also write every trial as an mp4 into the run directory, <task>-trial-NNN.mp4 (MuJoCo's
+    offscreen renderer: needs EGL or OSMesa, see the docs; P and the belief regions drawn)."""
     warmup: bool = False
     """Compile the control kernels now (the first start after an install does it otherwise, ~20 s)
     and exit; later starts load them from numba's disk cache in ~1 s."""

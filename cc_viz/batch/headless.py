@@ -63,7 +63,14 @@ def main(args: Args) -> int:
         return _fail(str(exc))
     except Exception as exc:  # noqa: BLE001 - building the experiment: no input ends in a traceback
         return _fail(f"{args.task or args.resume}: cannot be run ({type(exc).__name__}: {exc})")
-    return run_trials(ex, requested, out, record=args.record, formats=formats)
+    if args.video:
+        from cc_viz.viz import video  # OpenGL is checked before anything runs: its lack is the usual error line
+
+        try:
+            video.check()
+        except video.VideoError as exc:
+            return _fail(f"--video: {exc}")
+    return run_trials(ex, requested, out, record=args.record, formats=formats, video=args.video)
 
 
 def resume(args: Args) -> tuple[Experiment, int]:
@@ -82,9 +89,10 @@ def _load_step(ex: Experiment) -> None:
 
 
 def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False,
-               formats: tuple[str, ...] = ("png",)) -> int:
+               formats: tuple[str, ...] = ("png",), video: bool = False) -> int:
     """Trials with learning until ``requested`` are done; outputs rewritten after each trial (and
-    with ``record`` each trial's replay files, :func:`write_recording`); figures in ``formats``."""
+    with ``record`` each trial's replay files, :func:`write_recording`, with ``video`` its mp4,
+    :func:`write_video`); figures in ``formats``."""
     try:
         lock = lock_dir(out)  # one writer per run directory: a second run on it is refused
     except Busy as exc:
@@ -92,12 +100,13 @@ def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool =
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
     try:
-        return _run_locked(ex, requested, out, record, formats)
+        return _run_locked(ex, requested, out, record, formats, video)
     finally:
         lock.release()
 
 
-def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool, formats: tuple[str, ...]) -> int:
+def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool, formats: tuple[str, ...],
+                video: bool = False) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     start = len(ex.trials)
     print(f"cc-viz: trials {start + 1}-{requested} of {ex.task.name!r} ({ex.task.source}) with the "
@@ -107,12 +116,14 @@ def _run_locked(ex: Experiment, requested: int, out: pathlib.Path, record: bool,
     bar = Progress(requested, "trials", initial=start)
     try:
         for i in range(start, requested):
-            planned = replay.beliefs_of(ex) if record else None  # what the trial plans with, before it learns
+            planned = replay.beliefs_of(ex) if record or video else None  # what it plans with, before it learns
             rec = ex.run_trial()
             write_run(ex, out, requested)
             series.save_latest(ex, out)
             if record:
                 write_recording(ex, rec, i + 1, planned, out)
+            if video and not write_video(ex, rec, i + 1, planned, out, bar):
+                video = False  # said once; the run goes on without videos
             bar.done(f"trial {i + 1}: {rec.status}, {rec.completion_time_s:.2f} s")
     except KeyboardInterrupt:
         bar.close()
@@ -154,6 +165,19 @@ def write_recording(ex: Experiment, rec, index: int, planned, out: pathlib.Path)
     except Exception as exc:  # noqa: BLE001 - a replay is an extra: it must not cost the run
         print(f"\ncc-viz: warning: trial {index}: no recording written ({type(exc).__name__}: {exc})", file=sys.stderr)
         return []
+
+
+def write_video(ex: Experiment, rec, index: int, planned, out: pathlib.Path, bar: Progress) -> pathlib.Path | None:
+    """Trial ``index``'s mp4 into ``out`` (``cc_viz.viz.video``, imported only here). A video that
+    cannot be written is one warning line (naming what to install when OpenGL is missing); None."""
+    try:
+        from cc_viz.viz import video as video_mod
+
+        path = out / video_mod.file_name(ex.task.name, index)
+        return video_mod.write_video(replay.tape_of(ex, rec, index, *planned), ex.scene, path)
+    except Exception as exc:  # noqa: BLE001 - a video is an extra: it must not cost the run
+        bar.write(f"cc-viz: warning: trial {index}: no video written ({type(exc).__name__}: {exc})")
+        return None
 
 
 def run_experiment(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...] = ("png",)) -> int:

@@ -20,6 +20,8 @@ UPWARD_ALLOWED = {
     # headless --record writes replays with the viewer's recorder, imported in the one function
     # that needs it: a headless run without --record never loads viser.
     ("cc_viz.batch.headless", "cc_viz.viz.record"),
+    # headless --video draws P and its regions with the viewer's path model (no viser), likewise.
+    ("cc_viz.batch.headless", "cc_viz.viz.video"),
 }
 
 
