@@ -65,7 +65,7 @@ class Controls:
     """Every control of the app (tests look them up here)."""
 
     status: viser.GuiMarkdownHandle
-    progress: viser.GuiProgressBarHandle
+    progress: viser._gui_handles.GuiProgressBarHandle  # (viser does not export it by this name)
     trials: viser.GuiNumberHandle
     run_n: viser.GuiButtonHandle
     run_one: viser.GuiButtonHandle
