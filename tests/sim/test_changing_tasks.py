@@ -14,7 +14,7 @@ from cc_viz.learning.experiment import Experiment
 from cc_viz.model import robot
 from cc_viz.model.scene import load_scene
 from cc_viz.task import changing
-from cc_viz.task.load import load_task
+from cc_viz.task.load import load_task, task_from_dict
 
 
 def _seed(kind) -> int:
@@ -61,3 +61,21 @@ def test_steel_hits_harder_than_rubber_at_one_speed_and_each_learns_its_own_velo
     ex.run(2)
     v = {c["name"]: c["next_approach_velocity_mps"] for c in ex.summary()["trials"][-1]["contacts"]}
     assert v["steel"] < 0.03 < 0.06 < v["rubber"]
+
+
+def test_a_ramp_without_a_normal_presses_along_the_measured_force_not_the_world_axis():
+    """ramp.toml without its `normal`: the approach's world axis (+z) is 20 deg off the ramp's;
+    the force measured from contact to the press is 15-50 deg off +z, so the press follows it,
+    within 15 deg of the true normal. On the flat table nothing is refined (within 15 deg)."""
+    d = load_task("ramp").to_dict()
+    true_n = np.array(d["contact"][0].pop("normal"))
+    rec = Experiment(task_from_dict(d, "ramp without normal")).run_trial()
+    res = rec.contacts[0]
+    assert rec.status == "ok" and res.detected
+    off_true = math.degrees(math.acos(float(np.clip(res.normal @ true_n, -1, 1))))
+    off_z = math.degrees(math.acos(float(res.normal[2])))
+    assert off_true < 15.0 and off_z > 15.0, (off_true, off_z)
+    np.testing.assert_array_equal(res.normal, res.measured_normal)
+    flat = Experiment(load_task("approach")).run_trial().contacts[0]
+    assert flat.normal.tolist() == [0.0, 0.0, 1.0]
+    assert math.degrees(math.acos(float(flat.measured_normal[2]))) < 15.0
