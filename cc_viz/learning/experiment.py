@@ -94,8 +94,8 @@ class Experiment:
         self.task = task
         self.controller = controller
         self.settings = trial_settings(task)
-        self.segments = trial_segments(task)
         self.scene = scene_mod.load_scene(task.environment_path, task.required_geoms)
+        self.segments = trial_segments(task, self.scene.face_normal)
         self.dyn = ArmDynamics()
         self.q_start, err = self.dyn.solve_ik_seeded(np.array(task.start_position_m), task.rotation)
         if err > 1e-4:

@@ -62,6 +62,24 @@ class Scene:
         """Environment geom id -> name."""
         return {i: n for n, i in self.env_geoms.items()}
 
+    def face_normal(self, geom: str, direction: np.ndarray) -> np.ndarray | None:
+        """The unit outward normal of the face of environment geom ``geom`` that a motion along
+        ``direction`` meets (a box's face most against it; a plane's normal), world frame, from
+        the environment file (a move translates a geom, never turns it); None for other shapes."""
+        if geom not in self.env_geoms:
+            return None
+        g = self.env_geoms[geom]
+        data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, data)
+        R = data.geom_xmat[g].reshape(3, 3)
+        kind = self.model.geom_type[g]
+        if kind == mujoco.mjtGeom.mjGEOM_PLANE:
+            return R[:, 2].copy()
+        if kind != mujoco.mjtGeom.mjGEOM_BOX:
+            return None
+        faces = np.concatenate([R.T, -R.T])  # the six outward face normals, one per row
+        return faces[int(np.argmin(faces @ np.asarray(direction, float)))].copy()
+
     def make_data(self, q: np.ndarray = robot.Q_READY) -> mujoco.MjData:
         """Fresh MjData with the arm at joint angles q [rad], at rest, kinematics computed."""
         data = mujoco.MjData(self.model)

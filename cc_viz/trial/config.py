@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from cc_viz.control.controller import Impedance
 from cc_viz.planning import plan
 from cc_viz.planning.trajectory import Waypoint
@@ -86,8 +88,18 @@ def trial_settings(task: Task) -> Settings:
                     debounce_s=c.debounce_s, stable_contact_s=c.stable_contact_s, timeout_s=c.timeout_s)
 
 
-def trial_segments(task: Task) -> list[Segment]:
-    """The task's segments of P, each with the contact it ends in."""
+def trial_segments(task: Task, face_normal=None) -> list[Segment]:
+    """The task's segments of P, each with the contact it ends in. A contact's normal is its task
+    file's, else ``face_normal(surface, direction)``'s (the face of its surface in the environment
+    file that the segment's motion meets; ``Scene.face_normal``), else None (the approach's axis)."""
     contacts = {c.name: c for c in task.contacts}
-    return [Segment(w, s.contact, s.release, contacts[s.contact].normal if s.contact else None,
-                    contacts[s.contact].press_n if s.contact else None) for w, s in zip(task.waypoints(), task.segments)]
+    out, prev = [], np.asarray(task.start_position_m, float)
+    for w, s in zip(task.waypoints(), task.segments):
+        c = contacts.get(s.contact) if s.contact else None
+        normal = c.normal if c is not None else None
+        if c is not None and normal is None and face_normal is not None:
+            n = face_normal(c.surface, np.asarray(w.position) - prev)
+            normal = None if n is None else tuple(float(v) for v in np.round(n, 12) + 0.0)
+        out.append(Segment(w, s.contact, s.release, normal, c.press_n if c is not None else None))
+        prev = np.asarray(w.position, float)
+    return out

@@ -85,13 +85,6 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return v
 
 
-# A contact whose task gives no normal presses along the measured force's direction when that is
-# this far [deg] off the approach's world axis, and up to NORMAL_MAX_DEG (beyond: not trusted).
-# On flat surfaces friction and the tool's lever tilt the measured direction by up to ~10 deg
-# (three_contacts, generated tasks); a 20 deg ramp measures 17-18 deg from vertical.
-NORMAL_SNAP_DEG, NORMAL_MAX_DEG = 15.0, 50.0
-
-
 class Trial:
     """Runs one trial on a simulator. Construct, then ``run()`` (or ``advance(n)``, ``step()``).
 
@@ -445,28 +438,21 @@ class Trial:
     def _apply_press(self) -> None:
         name, force, _ = self._press
         if name in self.active:
-            self.active[name] = (self._refined_normal(name), force)
+            self.active[name] = (self._measured_normal(name), force)
         self._press, self._cstate_key = None, None
         self.s["press_t"] = math.inf
 
-    def _refined_normal(self, name: str) -> np.ndarray:
-        """The new contact's normal for its press: the task's, else the measured force's direction
-        (the noisy F/T summed from contact to the press) where it is more than NORMAL_SNAP_DEG off
-        the approach's world axis (a slanted surface the task did not describe), else that axis.
-        Only a contact made alone is refined: with others active the sensor reads their press and
-        friction too (a wall met while pressing on the table measured 55-107 deg off)."""
-        n, res = self.active[name][0], self.results[name]
+    def _measured_normal(self, name: str) -> np.ndarray:
+        """The new contact's normal for its press (the task file's, else its surface's face in the
+        environment file, else the approach's axis: ``config.trial_segments``), after recording the
+        measured force's direction from contact to the press (``measured_normal``). That direction
+        is not used: it lies anywhere in the friction cone around the normal (a flat platform at mu
+        0.3 read 10-16 deg off +z as the impacts grew; a press along +z on a 20 deg ramp reads +z)."""
         f = np.array(self.s["f_contact"])
         size = float(np.linalg.norm(f))
-        if size <= 0.0:
-            return n
-        res.measured_normal = f / size
-        off = math.degrees(math.acos(min(1.0, float(res.measured_normal @ n))))
-        alone = list(self.active) == [name]
-        if alone and self.segments[self.seg_index].normal is None and NORMAL_SNAP_DEG < off < NORMAL_MAX_DEG:
-            n = res.measured_normal.copy()
-            res.normal = n.copy()
-        return n
+        if size > 0.0:
+            self.results[name].measured_normal = f / size
+        return self.active[name][0]
 
     def _advance_segment(self) -> None:
         """The step ended its segment (``kernels``' ADVANCE_ rule): start the next one."""

@@ -63,19 +63,16 @@ def test_steel_hits_harder_than_rubber_at_one_speed_and_each_learns_its_own_velo
     assert v["steel"] < 0.03 < 0.06 < v["rubber"]
 
 
-def test_a_ramp_without_a_normal_presses_along_the_measured_force_not_the_world_axis():
-    """ramp.toml without its `normal`: the approach's world axis (+z) is 20 deg off the ramp's;
-    the force measured from contact to the press is 15-50 deg off +z, so the press follows it,
-    within 15 deg of the true normal. On the flat table nothing is refined (within 15 deg)."""
+def test_a_ramp_without_a_normal_presses_along_its_face_in_the_environment_file():
+    """ramp.toml without its `normal`: the press follows the ramp's top face (the face the motion
+    meets, from the MJCF), not the approach's world axis (+z, 20 deg off). The measured force's
+    direction is recorded but lies in the friction cone: not used."""
     d = load_task("ramp").to_dict()
     true_n = np.array(d["contact"][0].pop("normal"))
     rec = Experiment(task_from_dict(d, "ramp without normal")).run_trial()
     res = rec.contacts[0]
     assert rec.status == "ok" and res.detected
-    off_true = math.degrees(math.acos(float(np.clip(res.normal @ true_n, -1, 1))))
-    off_z = math.degrees(math.acos(float(res.normal[2])))
-    assert off_true < 15.0 and off_z > 15.0, (off_true, off_z)
-    np.testing.assert_array_equal(res.normal, res.measured_normal)
-    flat = Experiment(load_task("approach")).run_trial().contacts[0]
-    assert flat.normal.tolist() == [0.0, 0.0, 1.0]
-    assert math.degrees(math.acos(float(flat.measured_normal[2]))) < 15.0
+    np.testing.assert_allclose(res.normal, true_n, atol=1e-5)
+    assert math.degrees(math.acos(float(res.measured_normal @ true_n))) < 25.0
+    flat = Experiment(load_task("three_contacts")).run_trial()
+    assert [c.normal.tolist() for c in flat.contacts] == [[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]]
