@@ -108,10 +108,13 @@ def test_framework_against_reactive_and_cautious_on_the_same_seed(five_trials, b
     print(f"peak impact {peak(fw):.1f} vs reactive {peak(reactive):.1f} N; jerk {fw.peak_jerk_mps3:.0f} vs "
           f"{reactive.peak_jerk_mps3:.0f}; time {fw.completion_time_s:.2f} vs cautious {cautious.completion_time_s:.2f} s")
     assert reactive.status == cautious.status == "ok"
-    # Reactive (impedance control at P's speed that stops at contact) meets the wall slowly by the
-    # geometry (P ends just past it), so its jerk is no worse; the framework must beat its impact.
-    assert peak(fw) <= 0.7 * peak(reactive)                            # seed 0: 8.2 vs 13.3 N
-    assert fw.completion_time_s <= 0.75 * cautious.completion_time_s   # README: 7.6 vs 16.0 s
+    # The paper's H3 claim: fewer and lower impacts, and smooth transitions. Reactive (impedance
+    # control at P's speed that stops at contact) meets the wall slowly by the geometry (P ends
+    # just past it), so its jerk is the bar: the framework's may be no worse (its friction
+    # feed-forward at full strength at a mode switch made it 1,339 against 404).
+    assert peak(fw) <= 0.7 * peak(reactive)                            # seed 0: 8.0 vs 19.0 N
+    assert fw.peak_jerk_mps3 <= 1.1 * reactive.peak_jerk_mps3          # 391 vs 404 m/s^3
+    assert fw.completion_time_s <= 0.75 * cautious.completion_time_s   # 7.51 vs 15.95 s
 
 
 def test_reactive_switches_to_low_gains_only_on_contact_and_cautious_stays_in_them(baselines):
