@@ -416,7 +416,7 @@ class Trial:
         self.seg_contact_t = self.t
         s["contact_t"], s["free"], s["advance"] = self.t, False, kernels.ADVANCE_CONTACT
         self._cstate_key = None  # a new surface and force axis
-        self.p_target = self.sim.ee_position()
+        self.p_target = self.dyn.forward(self.sim.measured_joint_angles())[0]  # where the encoders say it stopped
         s["ref"] = kernels.REF_HOLD
         self._next_window()
         seg = self.segments[self.seg_index]
