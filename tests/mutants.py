@@ -257,6 +257,16 @@ MUTANTS = [
            "            pass\n",
            (f"{TT}::test_the_result_holds_the_detectors_numbers_after_every_call",),
            "the impact and peak forces the compiled step went on through are not written into the result"),
+    Mutant("impact_10_percent_high", "cc_viz/control/kernels.py",
+           "        r = _median(D.ordered) - D.f_base\n",
+           "        r = 1.1 * (_median(D.ordered) - D.f_base)\n",
+           ("tests/sim/test_impact_measurement.py::test_measured_impact_equals_the_true_contact_force_s_peak",),
+           "every impact is measured 10 % high (the learning then undershoots its targets by 10 %)"),
+    Mutant("hold_from_ground_truth", "cc_viz/trial/trial.py",
+           "        self.p_target = self.dyn.forward(self.sim.measured_joint_angles())[0]  # where the encoders say it stopped\n",
+           "        self.p_target = self.sim.ee_position()\n",
+           ("tests/sim/test_trial.py::test_the_hold_target_is_where_the_encoders_say_the_tool_stopped",),
+           "the hold target after a contact is the simulator's true end-effector position"),
 ]
 
 

@@ -4,10 +4,16 @@ After a contact is detected the controller presses along its normal (the next se
 the hold force). That press waits until the impact window has ended: pressed at once, its rise was
 measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N), and no target below
 the press force could be learned.
+
+And the impact is the true contact force's (issue 28): the detector measures it from the noisy
+wrist sensor; the tests below recompute it from the noise-free contact force the record keeps (the
+same 21 ms running median along the approach, its peak in the impact window). Every other test
+compares impacts with the summary's own numbers, so a detector measuring 10 % high passed them all.
 """
 
 import numpy as np
 import pytest
+from scipy.ndimage import median_filter
 
 from cc_viz.control.detection import IMPACT_MEDIAN_N
 from cc_viz.learning.experiment import Experiment
@@ -47,3 +53,25 @@ def test_the_press_starts_when_the_impact_window_ends(trials):
         # The press did come: 0.35-0.55 s after detection the tool presses with the segment's force.
         hold = (t > c.time_s + 0.35) & (t < c.time_s + 0.55)
         assert abs(np.median(fz[hold]) - press) < 0.1 * press + 0.3, (press, np.median(fz[hold]))
+
+
+def true_impact(rec, direction) -> float:
+    s = rec.series
+    c = rec.contacts[0]
+    along = s["force"] @ np.asarray(direction, float)  # the force the tool exerts, along its motion
+    med = median_filter(along, size=IMPACT_MEDIAN_N, mode="nearest")
+    window = (s["t"] >= c.touch_time_s - 0.005) & (s["t"] <= c.touch_time_s + 0.09)
+    return float(med[window].max())
+
+
+@pytest.mark.parametrize("task, direction", [("approach", [0.0, 0.0, -1.0]), ("ramp", [0.0, 0.0, -1.0])])
+def test_measured_impact_equals_the_true_contact_force_s_peak(task, direction):
+    ex = Experiment(load_task(task))
+    name = ex.task.contacts[0].name
+    for v in (0.05, 0.1, 0.15):
+        rec = ex.new_trial({name: v}).run()
+        c = rec.contacts[0]
+        truth = true_impact(rec, direction)
+        print(f"{task} at {v} m/s: measured {c.impact_force_n:.2f} N, true {truth:.2f} N")
+        assert c.detected and truth > 3.0
+        assert abs(c.impact_force_n - truth) <= 0.04 * truth + 0.15  # approach: within 0.13 N of 4.7-19 N

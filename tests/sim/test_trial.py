@@ -467,3 +467,17 @@ def test_advance_does_fewer_steps_than_asked_only_when_the_trial_is_over():
         assert trial.status is None or trial.status == "ok"
     assert trial.status == "ok" and trial.advance(10) == 0 and not trial.step()
     assert sum(counts) == len(trial.record().series["t"])  # every step it did, recorded once
+
+
+def test_the_hold_target_is_where_the_encoders_say_the_tool_stopped():
+    """Only what a robot knows: after a contact the reference holds at the forward kinematics of
+    the noisy encoders (here 1 mrad, ~1 mm at the tip), not at the simulator's true position."""
+    d = load_task("approach").to_dict()
+    d["noise"] = {"ft_force_n": 0.3, "encoder_rad": 1e-3}
+    tr = Experiment(task_from_dict(d, "noisy encoders")).new_trial()
+    name = tr.order[0]
+    while not tr.results[name].detected:
+        assert tr.step()
+    off = np.linalg.norm(tr.p_target - tr.sim.ee_position())
+    print(f"hold target {off * 1000:.2f} mm from the true position")
+    assert 1e-4 < off < 0.005
