@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation
 from cc_viz.model import reach, robot, rotations
 from cc_viz.task import generate as base
 from cc_viz.task.generate import ContactTruth, Generated, _Box, _r, _r5, _round3
+from cc_viz.task.schema import TaskError
 
 __all__ = ["generate", "NAME"]
 
@@ -288,7 +289,13 @@ def generate(seed: int) -> Generated:
         mjcf = base._mjcf(seed, G["boxes"], NAME, "a surface of the changing-contact family")
         toml = base._toml(d, header)
         path = base._write_files(base._cache_dir(toml + mjcf), f"{NAME}_{seed}", toml, mjcf)
-        return Generated(seed=seed, task=base.load_task(path), toml=toml, mjcf=mjcf, truth=tuple(truth))
+        try:
+            task = base.load_task(path)
+        except TaskError as exc:  # a waypoint between the checked poses out of reach: draw again
+            if "reachable workspace" not in str(exc):
+                raise
+            continue
+        return Generated(seed=seed, task=task, toml=toml, mjcf=mjcf, truth=tuple(truth))
     raise RuntimeError(f"seed {seed}: no task in reach")  # pragma: no cover
 
 

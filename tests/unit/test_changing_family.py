@@ -147,3 +147,10 @@ def test_judge_measures_along_the_true_normal():
     assert t.error_m(np.add(t.point_m, 0.003 * t.normal)) == pytest.approx(0.003)
     down = ContactTruth("table", "table", 2, -1, 0.015, (0.4, 0.0, 0.015))
     assert down.error_m([0.4, 0.1, 0.02]) == pytest.approx(0.005)
+
+
+def test_every_seed_gives_a_valid_task():
+    """Seeds past the ones tested above: each is validated as a task file (reach included), or
+    drawn again inside the generator; never an exception (seed 145 once had an overshoot out of reach)."""
+    for s in range(120, 300):
+        assert changing.generate(s).task.name == f"changing_{s}"
