@@ -4,7 +4,7 @@ afterwards), so any thread may read them without locks."""
 from __future__ import annotations
 
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -54,6 +54,11 @@ class TrialView:
     target_forces: dict[str, float]   # contact name -> the target force this trial ran with [N]
     detected_at_s: dict[str, float]   # contact name -> when it was detected [s]
     region_entries: tuple             # (contact, time [s]) each region was entered, so far
+    # Per contact made so far: MuJoCo's contact point on the surface [m] and the unit normal force
+    # control used after it (world frame); when a segment broke it [s] (absent: not broken).
+    contact_points: dict[str, np.ndarray] = field(default_factory=dict)
+    normals: dict[str, np.ndarray] = field(default_factory=dict)
+    released_at_s: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -68,7 +73,9 @@ class Row:
     tracking_error_m: float
     peak_force_n: float
     contacts: tuple[dict, ...]    # per contact: name, detected, impact_force_n, target_force_n,
-                                  # approach_velocity_mps, belief_std_m (max axis), prediction_error_m
+                                  # approach_velocity_mps, belief_std_m (max axis), prediction_error_m,
+                                  # detected_at_s (made) and released_at_s (broken) [s] (None: not),
+                                  # normal (3,) or None
 
 
 @dataclass(frozen=True)
@@ -118,7 +125,9 @@ def row_of(t: TrialEntry) -> Row:
                       "belief_std_m": max(c.belief_std_m),
                       "prediction_error_m": nan if c.prediction_error_m is None else c.prediction_error_m,
                       "rejected": c.rejected_detections, "reflex": c.reflex,
-                      "belief_update": "" if c.learned is None else c.learned.belief_update}
+                      "belief_update": "" if c.learned is None else c.learned.belief_update,
+                      "detected_at_s": c.detected_at_s if c.detected else None, "released_at_s": c.released_at_s,
+                      "normal": c.normal}
                      for c in t.contacts)
     return Row(index=t.index, status=t.status, controller=t.controller,
                completion_time_s=t.completion_time_s, transition_time_s=t.transition_time_s,
@@ -139,7 +148,7 @@ def view_of_record(index: int, r: TrialRecord, task: Task) -> TrialView:
                      detected={c.name: c.true_position_m for c in r.contacts if c.detected},
                      target_forces=_targets(task),
                      detected_at_s={c.name: float(c.time_s) for c in r.contacts if c.detected},
-                     region_entries=tuple(r.region_entries))
+                     region_entries=tuple(r.region_entries), **_made_and_broken(r.contacts))
 
 
 def view_of_trial(index: int, trial: Trial, task: Task) -> TrialView:
@@ -152,7 +161,16 @@ def view_of_trial(index: int, trial: Trial, task: Task) -> TrialView:
                                if r.detected and r.true_position_m is not None},
                      target_forces=_targets(task),
                      detected_at_s={n: float(r.time_s) for n, r in trial.results.items() if r.detected},
-                     region_entries=tuple(trial.region_entries))
+                     region_entries=tuple(trial.region_entries), **_made_and_broken(trial.results.values()))
+
+
+def _made_and_broken(results) -> dict:
+    """TrialView's contact_points, normals and released_at_s from ``records.ContactResult``s (copies:
+    a running trial's results change)."""
+    made = [r for r in results if r.detected]
+    return {"contact_points": {r.name: np.array(r.contact_point_m, float) for r in made if r.contact_point_m is not None},
+            "normals": {r.name: np.array(r.normal, float) for r in made if r.normal is not None},
+            "released_at_s": {r.name: float(r.released_s) for r in made if np.isfinite(r.released_s)}}
 
 
 def true_points(trials: list[TrialEntry], names, live: TrialView | None) -> dict[str, np.ndarray]:

@@ -191,7 +191,9 @@ class TrialEntry:
 CSV_COLUMNS = ["trial", "status", "completion_time_s", "transition_time_s", "tracking_error_m",
                "peak_acceleration_mps2", "peak_jerk_mps3", "contact", "detected", "prediction_error_m",
                "belief_std_max_m", "impact_force_n", "target_force_n", "approach_velocity_mps",
-               "timeline_error_m"]  # added last: the printed table's error (vs P's original timeline)
+               "timeline_error_m",  # added later: the printed table's error (vs P's original timeline)
+               # and when the contact was made and broken [s] (empty: not made / kept to the end), its normal
+               "detected_at_s", "released_at_s", "normal_x", "normal_y", "normal_z"]
 
 
 def trials_csv(trials) -> str:
@@ -205,7 +207,9 @@ def trials_csv(trials) -> str:
                         f"{t.tracking_error_m:.5f}", f"{t.peak_acceleration_mps2:.3f}", f"{t.peak_jerk_mps3:.2f}",
                         c.name, c.detected, _fmt(c.prediction_error_m, ".4f"), f"{max(c.belief_std_m):.4f}",
                         _fmt(c.impact_force_n, ".2f"), c.target_force_n, f"{c.approach_velocity_mps:.4f}",
-                        f"{t.timeline_error_m:.5f}"])
+                        f"{t.timeline_error_m:.5f}", _fmt(c.detected_at_s if c.detected else None, ".3f"),
+                        _fmt(c.released_at_s, ".3f"),
+                        *(("",) * 3 if c.normal is None else (format(x, ".5f") for x in c.normal))])
     return out.getvalue()
 
 

@@ -45,6 +45,12 @@ def default_normal(direction: np.ndarray) -> np.ndarray:
     return n
 
 
+def contact_normal(normal, direction: np.ndarray) -> np.ndarray:
+    """A contact's unit normal (from the surface towards the tool): the task's ``normal`` (None:
+    none given) or else ``default_normal`` of the ``direction`` it is made moving along."""
+    return np.array(normal, float) if normal is not None else default_normal(direction)
+
+
 def world_axis(n: np.ndarray) -> int | None:
     """The world axis a unit normal n lies along exactly, else None."""
     return int(np.argmax(np.abs(n))) if np.count_nonzero(n) == 1 else None
@@ -203,6 +209,7 @@ class NominalSegment(NamedTuple):
     path: Trajectory | None   # None: a hold
     pending: str | None       # the contact planned for on it
     axes: np.ndarray          # (3, 3) projection on the force-controlled directions the region test ignores
+    normal: np.ndarray | None = None  # (3,) the normal of the contact made at its end (None: none made)
 
 
 def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
@@ -218,10 +225,11 @@ def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
             active.pop(name, None)
         d, length = direction(p, wp.position)
         pending = next((n for n in order if n not in made), None)
+        normal = contact_normal(seg.normal, d) if seg.contact else None
         out.append(NominalSegment(segment_path(p, wp, dt) if length > HOLD_M else None, pending,
-                                  force_frame(wp, list(active.values())).projector))
+                                  force_frame(wp, list(active.values())).projector, normal))
         if seg.contact:
             made.add(seg.contact)
-            active[seg.contact] = (np.array(seg.normal, float) if seg.normal is not None else default_normal(d), 0.0)
+            active[seg.contact] = (normal, 0.0)
         p = wp.position
     return out

@@ -42,7 +42,7 @@ from cc_viz.batch import args as cli_args
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
 from cc_viz.viz.notify import notify
-from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, PathOverlay, TraceOverlay
+from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, NormalOverlay, PathOverlay, TraceOverlay
 from cc_viz.viz.page_view import PageView
 from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.plots import LearningPlots, TrialPlots
@@ -66,7 +66,8 @@ class App(Handles, PageView):
 
     Attributes:
         server, session, controls (:class:`gui.Controls`), trial_plots, learning_plots, beliefs
-        (contact -> BeliefOverlay), path (PathOverlay), trace (TraceOverlay), gizmos (contact ->
+        (contact -> BeliefOverlay), normals (contact -> NormalOverlay, nodes /contacts/<name>/normal
+        and /contacts/<name>/normal_at_contact), path (PathOverlay), trace (TraceOverlay), gizmos (contact ->
         transform controls of its initial guess), notices_shown (every Notice pushed to clients).
     """
 
@@ -77,6 +78,8 @@ class App(Handles, PageView):
         self.controls = gui_mod.build(server, session)
         self.view: SceneView | None = None
         self.beliefs: dict[str, BeliefOverlay] = {}
+        self.normals: dict[str, NormalOverlay] = {}
+        self._normal_in_tool = False   # a made contact's normal runs up the tool (drawn see-through)
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
         self.env_gizmos: dict[str, viser.TransformControlsHandle] = {}   # geom -> its move handle
         self._env_dragging: set[str] = set()
@@ -178,6 +181,7 @@ class App(Handles, PageView):
                 self._shown["params"] = params_key
             self._draw_trace(snap, now)
             self._draw_true_points(snap)
+            self._draw_normals_at_contact(snap)
             self.forces.update(snap.ee_position_m, snap.wrist_force_n, snap.contacts)
         self._follow(snap.ee_position_m)  # per-client messages: outside the shared atomic block
         if now - self._last_plot >= 1.0 / PLOT_HZ:
@@ -199,8 +203,8 @@ class App(Handles, PageView):
 
     def _rebuild(self, snap: Snapshot) -> None:
         """A new task: new scene nodes, overlays, guess gizmos, contact controls and charts."""
-        for h in [self.view, self.path, self.trace, *self.beliefs.values(), *self.gizmos.values(),
-                  self.trial_plots, self.learning_plots]:
+        for h in [self.view, self.path, self.trace, *self.beliefs.values(), *self.normals.values(),
+                  *self.gizmos.values(), self.trial_plots, self.learning_plots]:
             if h is not None:
                 h.remove()
         names = snap.task.contact_names
@@ -208,6 +212,8 @@ class App(Handles, PageView):
         self.view = SceneView(self.server, snap.scene, low_poly=self.low_poly)
         self._tool_opacity()
         self.beliefs = {n: BeliefOverlay(self.server, f"/beliefs/{n}", c) for n, c in zip(names, colors)}
+        self.normals = {n: NormalOverlay(self.server, f"/contacts/{n}", c) for n, c in zip(names, colors)}
+        self._show_normals()
         self.path = PathOverlay(self.server, "/path")
         self.trace = TraceOverlay(self.server, "/trace", max_points=int(snap.task.controller.timeout_s * 1000
                                                                           / TRACE_STRIDE) + 10,
@@ -235,6 +241,7 @@ class App(Handles, PageView):
         for name in names:
             b = beliefs[name]
             self.beliefs[name].set_from_covariance(b.mean, b.cov, snap.lam)
+            self.normals[name].set_planned(b.mean, self._path_model.normals.get(name))
         masks, p_c = self._path_model.regions(beliefs, snap.lam, names, snap.approach_velocity)
         self.path.set_path(self._path_model.points, masks, contact_colors(len(names)), p_c)
         with self._drag_lock:
@@ -280,6 +287,21 @@ class App(Handles, PageView):
             for p in pts:
                 overlay.add_true_point(p)
         self._shown["true_points"] = counts
+
+    def _draw_normals_at_contact(self, snap: Snapshot) -> None:
+        """Each contact the trial being run (else the last one) has made: its normal at the contact
+        point, grey once broken."""
+        view = snap.trial if snap.trial is not None else snap.last_trial
+        for name, overlay in self.normals.items():
+            if view is None:
+                overlay.set_at_contact(None, None)
+            else:
+                overlay.set_at_contact(view.contact_points.get(name), view.normals.get(name),
+                                       name in view.released_at_s)
+        in_tool = any(o.runs_up(snap.ee_position_m) for o in self.normals.values())
+        if in_tool != self._normal_in_tool:  # the tool see-through while a normal runs up it
+            self._normal_in_tool = in_tool
+            self._tool_opacity()
 
     def _draw_trial_plots(self, snap: Snapshot) -> None:
         view = snap.trial if snap.trial is not None else snap.last_trial

@@ -118,6 +118,7 @@ class ViewControls:
     cameras: dict[str, viser.GuiButtonHandle]
     help: viser.GuiMarkdownHandle
     commands: dict[str, object]    # HOTKEYS label -> viser CommandHandle
+    normals: viser.GuiCheckboxHandle | None = None   # each contact's surface normal drawn (shared)
 
 
 def _speed_label(speed: float) -> str:
@@ -183,6 +184,9 @@ def _build_view(gui) -> ViewControls:
     wrist = gui.add_checkbox("Wrist force arrow", False, hint="The F/T sensor's force on the tool, 5 mm per N (the tool turns see-through)")
     contact = gui.add_checkbox("Contact forces and points", False,
                                hint="Each contact MuJoCo reports: its point and its force on the robot, 5 mm per N")
+    normals = gui.add_checkbox("Contact normals", True,
+                               hint="Each expected contact's surface normal, 8 cm: at its belief's mean as planned, "
+                                    "then at the contact point once made (darker; grey once broken)")
     cameras = {}
     for name in CAMERA_PRESETS:
         label = "Follow the tool" if name == "follow" else name.capitalize()
@@ -193,7 +197,7 @@ def _build_view(gui) -> ViewControls:
                                "| key | command | what |\n|---|---|---|\n" + rows)
     commands = {label: gui.add_command(label, description=what, hotkey=key)
                 for label, (key, what) in HOTKEYS.items()}
-    return ViewControls(wrist, contact, cameras, help_md, commands)
+    return ViewControls(wrist, contact, cameras, help_md, commands, normals)
 
 
 def run_or_pause(session: Session) -> str:

@@ -2,6 +2,8 @@
 
 - :class:`BeliefOverlay`: one contact belief: the anticipated-contact region as a translucent
   ellipsoid, its mean, and the true contact points met so far.
+- :class:`NormalOverlay`: one contact's surface normal, as an arrow at its belief's mean until it
+  is made, then at the true contact point.
 - :class:`PathOverlay`: the target path (grey), the parts inside each contact's region in that
   contact's colour, and each boundary point p_c.
 - :class:`TraceOverlay`: the actual end-effector trace, coloured by phase (:data:`PHASE_COLORS`),
@@ -132,6 +134,81 @@ class BeliefOverlay(_Group):
     def true_points(self) -> np.ndarray:
         """(K, 3) the true contact points added so far [m]."""
         return self._points.copy()
+
+
+class NormalOverlay(_Group):
+    """One contact's surface normal (unit, from the surface towards the tool, world frame) as an arrow.
+
+    Nodes under ``name`` (e.g. "/contacts/table"): ``normal``, from the belief's mean along the
+    normal the plan gives the contact (the task's ``normal``, else against its approach's main
+    world axis: ``plan.contact_normal``), in the contact's colour, shown until the contact is
+    made; then ``normal_at_contact`` instead, from MuJoCo's contact point on the surface along the
+    normal force control used after it, darker, and grey once a segment broke it. Each is one
+    arrow of ``length_m``: its ``points`` (1, 2, 3) are (start, end) [m].
+    """
+
+    RELEASED_RGB = (140, 140, 140)
+
+    def __init__(self, server: viser.ViserServer, name: str, color, *, length_m: float = 0.08) -> None:
+        self.server = server
+        self.name = name
+        self.length_m = float(length_m)
+        self.color = tuple(int(c) for c in rgb_uint8(color))
+        self.met_color = tuple(int(0.6 * c) for c in self.color)
+        api = server.scene
+        self.root = api.add_frame(name, show_axes=False)
+        none = np.zeros((1, 2, 3), dtype=np.float32)
+        style = dict(shaft_radius=0.003, head_radius=0.008, head_length=0.018)
+        self.planned = api.add_arrows(f"{name}/normal", none, self.color, **style, visible=False)
+        self.at_contact = api.add_arrows(f"{name}/normal_at_contact", none, self.met_color, **style, visible=False)
+        self._has_planned = False
+        self._met_key = None
+
+    def _arrow(self, origin, normal) -> np.ndarray:
+        o = np.asarray(origin, dtype=float).reshape(3)
+        n = np.asarray(normal, dtype=float).reshape(3)
+        return np.stack([o, o + self.length_m * n / np.linalg.norm(n)])[None].astype(np.float32)
+
+    def set_planned(self, origin: np.ndarray, normal: np.ndarray | None) -> None:
+        """The planned normal (3,) (None: the contact has none) from ``origin`` (3,) [m]."""
+        with self.server.atomic():
+            self._has_planned = normal is not None
+            if normal is not None:
+                self.planned.points = self._arrow(origin, normal)
+            self.planned.visible = self._has_planned and self._met_key is None
+
+    def set_at_contact(self, point: np.ndarray | None, normal: np.ndarray | None, released: bool = False) -> None:
+        """The made contact's normal from its contact point (3,) [m]; None: not made (the planned
+        one shows); ``released``: a segment broke it (drawn grey)."""
+        key = None if point is None or normal is None else (np.asarray(point).tobytes(), np.asarray(normal).tobytes(),
+                                                            bool(released))
+        if key == self._met_key:
+            return
+        self._met_key = key
+        with self.server.atomic():
+            self.at_contact.visible = key is not None
+            if key is not None:
+                self.at_contact.points = self._arrow(point, normal)
+                self.at_contact.colors = np.array(self.RELEASED_RGB if released else self.met_color, np.uint8)
+            self.planned.visible = self._has_planned and key is None
+
+    @property
+    def made(self) -> bool:
+        """Whether the contact arrow is drawn (the contact was made in the trial shown)."""
+        return self._met_key is not None
+
+    @property
+    def released(self) -> bool:
+        """Whether the contact arrow is drawn as broken (grey)."""
+        return self._met_key is not None and self._met_key[2]
+
+    def runs_up(self, tool_m: np.ndarray, within_m: float = 0.05) -> bool:
+        """Whether the contact arrow is drawn for a contact made and not broken with the tool's tip
+        centre ``tool_m`` (3,) [m] within ``within_m`` of its start (the arrow runs up the tool)."""
+        if self._met_key is None or self._met_key[2]:
+            return False
+        start = self.at_contact.points[0, 0]
+        return bool(np.linalg.norm(np.asarray(tool_m, float) - start) <= within_m)
 
 
 class PathOverlay(_Group):

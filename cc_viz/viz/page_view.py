@@ -1,8 +1,10 @@
 """What one page shows of the scene: the force arrows (shared toggles, like every control; the tool
-drawn see-through while any is shown) and the camera presets, "follow the tool" included (per page).
+drawn see-through while any is shown), the contact normals (a shared toggle) and the camera
+presets, "follow the tool" included (per page).
 
 :class:`PageView` is a part of :class:`cc_viz.viz.app.App` (a base class); the attributes it uses
-(``server``, ``session``, ``controls``, ``forces``, ``view``, ``_following``) are set up by ``App.__init__``.
+(``server``, ``session``, ``controls``, ``forces``, ``normals``, ``view``, ``_following``) are set up by
+``App.__init__``.
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ class PageView:
             async def _(event) -> None:
                 show()
 
+        @v.normals.on_update
+        async def _(event) -> None:
+            self._show_normals()
+
         @v.commands["Force arrows"].on_trigger
         async def _(event) -> None:
             on = not (v.wrist_force.value or v.contact_forces.value)
@@ -53,10 +59,20 @@ class PageView:
             self._following.pop(client.client_id, None)
             self.controls.upload.forget(client.client_id)
 
+    def _show_normals(self) -> None:
+        """The contact normals shown or hidden as the View tab's "Contact normals" says."""
+        on = bool(self.controls.view.normals.value)
+        for overlay in self.normals.values():
+            overlay.visible = on
+        self._tool_opacity()
+
     def _tool_opacity(self) -> None:
-        """Arrows along the tool would hide inside it and the hand: see-through while any is shown."""
+        """Arrows along the tool would hide inside it and the hand: see-through while any force
+        arrow is shown, or the normal of a contact the tool is on (made, not broken: it runs up the
+        tool from the contact point)."""
         if self.view is not None:
-            shown = self.forces.show_wrist or self.forces.show_contacts
+            held = bool(self.controls.view.normals.value) and self._normal_in_tool
+            shown = self.forces.show_wrist or self.forces.show_contacts or held
             self.view.set_see_through(SEE_THROUGH_LINKS, SEE_THROUGH_OPACITY if shown else 1.0)
 
     def set_camera(self, client, preset: str) -> None:

@@ -30,7 +30,10 @@ class PathModel:
     """
 
     def __init__(self, task):
-        self.segments = plan.nominal_segments(trial_segments(task), task.start_position_m, PATH_DT_S)
+        segments = trial_segments(task)
+        self.segments = plan.nominal_segments(segments, task.start_position_m, PATH_DT_S)
+        #: contact -> (3,) the unit normal it is planned with (the task's, else against the approach's main axis)
+        self.normals = {seg.contact: nominal.normal for seg, nominal in zip(segments, self.segments) if seg.contact}
         paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
         self.points = np.concatenate(paths)
         ends = np.cumsum([len(p) for p in paths])

@@ -292,5 +292,6 @@ class ReplayPanel:
             return
         for n in names:
             app.beliefs[n].set_from_covariance(beliefs[n].mean, beliefs[n].cov, lam)
+            app.normals[n].set_planned(beliefs[n].mean, app._path_model.normals.get(n))
         masks, p_c = app._path_model.regions(beliefs, lam, names, velocity)
         app.path.set_path(app._path_model.points, masks, contact_colors(len(names)), p_c)

@@ -8,8 +8,15 @@ from cc_viz.app.views import Snapshot
 from cc_viz.batch.warmup import COMPILING
 
 
-def results_markdown(snap: Snapshot, last: int = 25) -> str:
-    """The results table: one row per trial (the last ``last``)."""
+#: A non-breaking space: a header's words and unit stay on one line in the narrow panel.
+NBSP = "\u00a0"
+#: "Broken" of a contact kept to the end of the trial (and every cell of a contact not made).
+NOT_BROKEN = "—"
+
+
+def results_markdown(snap: Snapshot, last: int = 25, last_contacts: int = 5) -> str:
+    """The results table: one row per trial (the last ``last``), then the contacts made and broken
+    (:func:`contacts_markdown`) of the last ``last_contacts`` trials."""
     if not snap.rows:
         return "No trials yet." + _saved_text(snap)
     names = snap.task.contact_names
@@ -34,11 +41,32 @@ def results_markdown(snap: Snapshot, last: int = 25) -> str:
                      f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
     if len(snap.rows) > last:
         lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
+    lines.append("\n" + contacts_markdown(snap.rows, last_contacts))
     rejected = [f"{c['name']} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.get("rejected", ())]
     if rejected:  # refused detections of the last trial, with why (issue 14: shown, not silently dropped)
         lines.append(f"\nTrial {snap.rows[-1].index}, detections refused: " + "; ".join(rejected[:6])
                      + (f" (+{len(rejected) - 6} more)" if len(rejected) > 6 else ""))
     return "\n".join(lines) + _saved_text(snap)
+
+
+def contacts_markdown(rows, last: int = 5) -> str:
+    """When each contact of the last ``last`` trials was made (detected) and broken (released by
+    a segment; NOT_BROKEN if kept to the end) [s into the trial], and the normal force control used
+    after it: one row per trial and contact, one value per cell."""
+    head = ["#", "contact", f"made{NBSP}[s]", f"broken{NBSP}[s]", "normal"]
+    lines = ["**Contacts made and broken**" + (f" (last {last} trials)" if len(rows) > last else ""), "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows[-last:]:
+        for c in r.contacts:
+            made, broken, normal = c.get("detected_at_s"), c.get("released_at_s"), c.get("normal")
+            lines.append(f"| {r.index} | {c['name']} | {'not made' if made is None else f'{made:.2f}'} | "
+                         f"{NOT_BROKEN if broken is None else f'{broken:.2f}'} | "
+                         f"{NOT_BROKEN if normal is None else _vector(normal)} |")
+    return "\n".join(lines)
+
+
+def _vector(v) -> str:
+    return "(" + ", ".join(f"{round(x, 2) + 0.0:.2f}" for x in v) + ")"  # + 0.0: no "-0.00"
 
 
 def _saved_text(snap: Snapshot) -> str:

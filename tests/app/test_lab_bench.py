@@ -75,7 +75,11 @@ def test_contact_forces_are_in_the_snapshot_and_drawn_when_toggled(app):
     person_sets(app.controls.view.contact_forces, False, client)
     assert s.wait_until(lambda _: not f.contact_points.visible and not f.wrist.visible
                         and not f.contact_forces.visible, WAIT_S)
+    # the table's normal, drawn from the contact point, still runs up the tool: see-through for it
+    assert app._normal_in_tool and all(h.opacity == page_view.SEE_THROUGH_OPACITY for h in tool)
+    person_sets(app.controls.view.normals, False, client)             # normals hidden too
     assert all(h.opacity is None for h in tool)                                         # opaque again
+    person_sets(app.controls.view.normals, True, client)
     press(app, "Force arrows", client)                                 # F: both back on
     assert app.controls.view.wrist_force.value and app.controls.view.contact_forces.value
     assert s.wait_until(lambda _: f.contact_forces.visible, WAIT_S)

@@ -1,5 +1,7 @@
 """The typed history writes back exactly the summary entry it was read from (key order too)."""
 
+import csv
+import io
 import json
 
 import pytest
@@ -82,6 +84,16 @@ def test_a_malformed_entry_raises_naming_the_missing_key():
 def test_csv_rows_per_trial_and_contact():
     rows = trials_csv([TrialEntry.from_dict(SUMMARY, "framework")]).splitlines()
     assert rows[0].startswith("trial,status,completion_time_s")
-    assert rows[1] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,table,True,0.0030,0.0300,11.50,10,0.0500,nan"
-    assert rows[3] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,obstacle,False,,0.0300,,10,0.0500,nan"
+    assert rows[1] == ("1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,table,True,0.0030,0.0300,11.50,"
+                       "10,0.0500,nan,1.250,,,,")   # made at 1.25 s, not broken, no normal (saved before normals)
+    assert rows[3] == "1,aborted: a contact was missed,3.500,0.400,0.00200,1.000,30.00,obstacle,False,,0.0300,,10,0.0500,nan,,,,,"
     assert len(rows) == 5
+
+
+def test_csv_carries_when_each_contact_was_made_and_broken_and_its_normal():
+    d = json.loads(json.dumps(SUMMARY))
+    d["contacts"][0].update(released_at_s=2.5, normal=[0.0, -0.34202, 0.93969])
+    rows = list(csv.DictReader(io.StringIO(trials_csv([TrialEntry.from_dict(d, "framework")]))))
+    assert [(r["contact"], r["detected_at_s"], r["released_at_s"]) for r in rows] == [
+        ("table", "1.250", "2.500"), ("wall", "1.250", ""), ("obstacle", "", ""), ("shelf", "", "")]
+    assert [rows[0][f"normal_{a}"] for a in "xyz"] == ["0.00000", "-0.34202", "0.93969"]
