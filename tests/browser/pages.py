@@ -1,4 +1,10 @@
-"""Opening the app in a Chromium page, as every browser test does (not a test module)."""
+"""Opening the app in a Chromium page, as every browser test does, and what several do on it:
+choosing a task, projecting a world point onto the page (not a test module)."""
+
+import math
+
+import numpy as np
+import viser.transforms as vtf
 
 TIMEOUT_S = 90.0
 
@@ -11,6 +17,33 @@ def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: b
     pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
     assert app.session.wait_until(lambda s: len(app.server.get_clients()) == clients, TIMEOUT_S)
     if close_notices:
-        for close in pg.locator(".mantine-Notification-root button").all():
-            close.click()
+        close_notifications(pg)
     return pg
+
+
+def close_notifications(pg) -> None:
+    """Close the notifications a page shows (one that closed itself meanwhile is skipped)."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    for close in pg.locator(".mantine-Notification-root button").all():
+        try:
+            close.click(timeout=3000)
+        except PlaywrightTimeout:  # gone before the click: closed by itself
+            pass
+
+
+def choose_task(pg, label: str) -> None:
+    """Choose ``label`` in the Task tab's Task list, as a person does (the Task tab stays open)."""
+    pg.get_by_role("tab", name="Task").click()
+    field = pg.locator('label:text-is("Task")').first.get_attribute("for")
+    pg.locator(f'[id="{field}"]').click()
+    pg.get_by_role("option", name=label, exact=True).click()
+
+
+def project(camera, box: dict, p) -> tuple[float, float]:
+    """World point [m] -> page pixel, through the client's camera (OpenCV axes, vertical fov);
+    ``box``: the canvas's bounding box on the page."""
+    R = vtf.SO3(np.asarray(camera.wxyz)).as_matrix()
+    pc = R.T @ (np.asarray(p, float) - np.asarray(camera.position))
+    f = (box["height"] / 2) / math.tan(camera.fov / 2)
+    return box["x"] + box["width"] / 2 + f * pc[0] / pc[2], box["y"] + box["height"] / 2 + f * pc[1] / pc[2]

@@ -14,14 +14,13 @@ import time
 
 import numpy as np
 import pytest
-import viser.transforms as vtf
 from PIL import Image
 
 from cc_viz.batch import args as cli_args
 from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 
-from pages import open_page  # noqa: E402 - same directory (rootdir import)
+from pages import open_page, project as _project  # noqa: E402 - same directory (rootdir import)
 from test_render import non_background, table_mask  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -54,14 +53,6 @@ def _save(name: str, png: bytes) -> pathlib.Path:
     path = ARTIFACTS / name
     path.write_bytes(png)
     return path
-
-
-def _project(camera, box: dict, p) -> tuple[float, float]:
-    """World point [m] -> page pixel, through the client's camera (OpenCV axes, vertical fov)."""
-    R = vtf.SO3(np.asarray(camera.wxyz)).as_matrix()
-    pc = R.T @ (np.asarray(p, float) - np.asarray(camera.position))
-    f = (box["height"] / 2) / math.tan(camera.fov / 2)
-    return box["x"] + box["width"] / 2 + f * pc[0] / pc[2], box["y"] + box["height"] / 2 + f * pc[1] / pc[2]
 
 
 def test_the_page_renders_the_scene(page):
