@@ -218,7 +218,7 @@ class App(Handles, PageView):
         self.trace = TraceOverlay(self.server, "/trace", max_points=int(snap.task.controller.timeout_s * 1000
                                                                           / TRACE_STRIDE) + 10,
                                   flush_every=10**9)
-        self._path_model = PathModel(snap.task)
+        self._path_model = PathModel(snap.task, snap.scene)
         self._add_guess_handles(snap)
         gui_mod.build_contacts(self.server, self.session, self.controls, snap, colors)
         self._add_env_handles(snap)

@@ -29,8 +29,10 @@ class PathModel:
     the motion axes tested. Elsewhere a point is marked when it lies in the belief's region.
     """
 
-    def __init__(self, task):
-        segments = trial_segments(task)
+    def __init__(self, task, scene=None):
+        """``scene``: the task's compiled scene (``model.scene.Scene``), whose faces give a contact's
+        normal when its task file gives none, as the trial takes them (None: the approach's axis)."""
+        segments = trial_segments(task, None if scene is None else scene.face_normal)
         self.segments = plan.nominal_segments(segments, task.start_position_m, PATH_DT_S)
         #: contact -> (3,) the unit normal it is planned with (the task's, else against the approach's main axis)
         self.normals = {seg.contact: nominal.normal for seg, nominal in zip(segments, self.segments) if seg.contact}

@@ -9,7 +9,10 @@ import pytest
 
 from cc_viz.app.views import Row
 from cc_viz.batch import args as cli_args
+from cc_viz.model import scene as scene_mod
+from cc_viz.task.load import load_task, task_from_dict
 from cc_viz.viz import app as app_mod
+from cc_viz.viz.path_model import PathModel
 from cc_viz.viz.status_text import NOT_BROKEN, contacts_markdown, results_markdown
 
 from test_app import WAIT_S, FakeClient, person_sets  # noqa: E402 - same directory
@@ -116,3 +119,18 @@ def test_the_contacts_table_has_one_value_per_cell_and_a_dash_for_kept_contacts(
     assert lines[4:7] == ["| 2 | a | 1.23 | 2.50 | (0.00, -0.34, 0.94) |", "| 2 | b | 3.00 | — | (0.00, 0.00, 1.00) |",
                           "| 2 | c | not made | — | — |"]
     assert len(lines) == 10 and all(line.count("|") == 6 for line in lines[2:])
+
+
+def test_a_ramp_without_a_normal_is_drawn_along_its_face_as_the_trial_presses():
+    """ramp.toml without its `normal`: the planned arrow follows the ramp's face in the environment
+    file (as the trial takes it), not the approach's world axis; three_contacts' are world axes."""
+    d = load_task("ramp").to_dict()
+    d["contact"][0].pop("normal")
+    task = task_from_dict(d, "ramp without normal")
+    scene = scene_mod.load_scene(task.environment_path, task.required_geoms)
+    np.testing.assert_allclose(PathModel(task, scene).normals["ramp"], RAMP, atol=1e-5)
+    np.testing.assert_allclose(PathModel(task).normals["ramp"], UP)     # no scene: the approach's axis
+    three = load_task("three_contacts")
+    normals = PathModel(three, scene_mod.load_scene(three.environment_path, three.required_geoms)).normals
+    assert {n: v.tolist() for n, v in normals.items()} == {"table": [0.0, 0.0, 1.0], "wall": [0.0, -1.0, 0.0],
+                                                          "obstacle": [-1.0, 0.0, 0.0]}
