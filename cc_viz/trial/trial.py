@@ -420,7 +420,7 @@ class Trial:
         s["ref"] = kernels.REF_HOLD
         self._next_window()
         seg = self.segments[self.seg_index]
-        n = np.array(seg.normal, float) if seg.normal is not None else plan.default_normal(self.seg_dir)
+        n = plan.contact_normal(seg.normal, self.seg_dir)
         self.active[self.seg_expects] = (n, 0.0)
         res.normal = n.copy()
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
