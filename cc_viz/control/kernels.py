@@ -91,6 +91,8 @@ STEP = np.dtype([
     ("q", "f8", (N,)), ("qd", "f8", (N,)), ("p_ref", "f8", (3,)), ("v_d", "f8", (6,)), ("a_d", "f8", (6,)),
     ("v", "f8"), ("a_path", "f8"), ("alpha", "f8"), ("f_meas", "f8", (3,)), ("f_hat", "f8", (3,)),
     ("h_ff", "f8", (6,)), ("u", "f8", (N,)), ("u2", "f8", (N,)), ("saturated_at", "f8", (N,)),
+    # the stiffness applied [N/m x3, Nm/rad x3]: the blended laws' (the record's), the transition law's
+    ("stiffness", "f8", (6,)), ("stiffness2", "f8", (6,)),
     # the call: asked, done, why it stopped
     ("max_steps", "i8"), ("steps", "i8"), ("reason", "i8"), ("events", "i8"), ("deferred", "i8"),
     ("deferrable", "i8"), ("pending", "?"), ("fault", "i8"), ("speed2", "f8"), ("planned", "?"),
@@ -356,11 +358,12 @@ def arm_terms(sim, st, T):
 
 # ---------------------------------------------------------------------- the control law
 @njit(cache=True)
-def law_torque(s, T, L, scale, out):
+def law_torque(s, T, L, scale, out, k_out):
     """Eqs. 2-3 for one law L (a ``LAW`` record) towards the step's reference in s, its
-    translational stiffness times scale; writes the clipped torques into out and updates L's
-    force integral. Force-controlled axes (s.force_axes in s.frame) track s.force_n instead of
-    a position: feed-forward force, P + I on the measured force, damping; the rest is
+    translational stiffness times scale; writes the clipped torques into out, the stiffness it
+    applied (6,) [N/m x3, Nm/rad x3] into k_out, and updates L's force integral.
+    Force-controlled axes (s.force_axes in s.frame) track s.force_n instead of a position:
+    feed-forward force, P + I on the measured force, damping; the rest is
 
         h_c = Lambda P xdd_d + (Jbar^T h - Lambda Jdot qd) + K dx + D (xd_d - xd) + h_ff
         u   = J^T h_c + (I - J^T Jbar^T) tau_posture."""
@@ -374,6 +377,7 @@ def law_torque(s, T, L, scale, out):
     log3(E, dx[3:])
     for i in range(6):
         stiff = L.stiffness[i] * scale if i < 3 else L.stiffness[i]
+        k_out[i] = stiff
         kd = 2.0 * L.zeta * math.sqrt(stiff * max(T.Lambda[i, i] if i < 3 else min(T.Lambda[i, i], ROT_DAMPED_INERTIA), 1e-6))
         w[i] = stiff * dx[i] + kd * (s.v_d[i] - T.xd[i]) + s.h_ff[i]
     _copy(Pa, s.a_d)
@@ -418,7 +422,8 @@ def law_torque(s, T, L, scale, out):
 @njit(cache=True)
 def control(s, law, T, W, P):
     """The step's torques into s.u (Eq. 6: the default law's and the transition law's, blended
-    by s.alpha) after the forward model's step; True if one is saturated."""
+    by s.alpha) after the forward model's step, the stiffness they applied into s.stiffness
+    (blended alike); True if one is saturated."""
     scale = 1.0
     if s.use_fm:
         learn = s.free and s.alpha == 0.0  # learn only while no contact change is expected
@@ -442,14 +447,17 @@ def control(s, law, T, W, P):
         _fill(s.f_hat, 0.0)
         _fill(s.h_ff, 0.0)
     if s.alpha < 1.0:
-        law_torque(s, T, law[0], scale, s.u)
+        law_torque(s, T, law[0], scale, s.u, s.stiffness)
     if s.alpha > 0.0:
-        law_torque(s, T, law[1], 1.0, s.u2)
+        law_torque(s, T, law[1], 1.0, s.u2, s.stiffness2)
         if s.alpha >= 1.0:
             _copy(s.u, s.u2)
+            _copy(s.stiffness, s.stiffness2)
         else:
             for i in range(N):
                 s.u[i] = (1.0 - s.alpha) * s.u[i] + s.alpha * s.u2[i]
+            for i in range(6):
+                s.stiffness[i] = (1.0 - s.alpha) * s.stiffness[i] + s.alpha * s.stiffness2[i]
     saturated = False
     for i in range(N):
         if abs(s.u[i]) >= s.saturated_at[i]:
@@ -662,7 +670,7 @@ def _reflex(D, s, at_start):
 @njit(cache=True)
 def record_row(rows, prev_v, s, T):
     """Row s.rec_k of ``records.Recorder``'s per-step columns (its FIELDS' order without the
-    known ones: p_cmd 3, p 3, v_cmd, v_plan, v, a, force 3, alpha, phase, q 7)."""
+    known ones: p_cmd 3, p 3, v_cmd, v_plan, v, a, force 3, alpha, phase, q 7, stiffness 6)."""
     row = rows[s.rec_k]
     for i in range(3):  # (loops: slice assignments cost compile time)
         row[i] = s.p_ref[i]
@@ -683,6 +691,8 @@ def record_row(rows, prev_v, s, T):
                s.ph_blending if s.alpha > 0.0 else s.ph_default)
     for i in range(N):
         row[15 + i] = s.q[i]
+    for i in range(6):
+        row[22 + i] = s.stiffness[i]
     for i in range(3):
         prev_v[i] = v[i]
     s.rec_k += 1

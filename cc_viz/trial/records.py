@@ -74,6 +74,9 @@ class Recorder:
         "phase": (1, "-", "phase id (cc_viz.control.phases)"),
         "q": (7, "rad", "true joint angles at the start of the step (p is their forward kinematics): what a "
                         "replay poses the robot from (56 bytes a step; older trials keep every 20th)"),
+        "stiffness": (6, "N/m, Nm/rad", "stiffness the control law applied (x, y, z, then rotational): the "
+                                        "default law's (times the forward model's scale) and the transition law's, "
+                                        "blended by alpha as their torques are (Eq. 6)"),
     }
     INITIAL_STEPS = 16384  # ~16 s at 1 kHz: most trials never grow
     #: Columns known before the trial runs (the clock, P's original timeline): given whole.

@@ -194,7 +194,7 @@ def test_near_singular_pose_gives_finite_torques(table_scene, dyn):
         T_rec = np.zeros(1, kernels.TERMS)[0]
         for k in kernels.TERMS.names:
             T_rec[k] = T[k]
-        kernels.law_torque(s, T_rec, L, 1.0, u)
+        kernels.law_torque(s, T_rec, L, 1.0, u, np.empty(6))
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= robot.TORQUE_LIMITS_NM)
 
 
@@ -222,8 +222,10 @@ def test_the_compiled_law_equals_the_matrix_form_of_the_law(table_scene, dyn):
         scale = rng.uniform(1, 2)
         u_ref, integral = reference_law(L, s, T, scale)
         u = np.empty(7)
-        kernels.law_torque(s, T_rec, L, scale, u)
+        k = np.empty(6)
+        kernels.law_torque(s, T_rec, L, scale, u, k)
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * max(1.0, np.abs(u_ref).max()))
+        assert np.array_equal(k, L["stiffness"] * np.r_[[scale] * 3, [1.0] * 3])   # the stiffness it reports
         np.testing.assert_allclose(L["integral"], integral, rtol=0, atol=1e-12)
 
 

@@ -69,6 +69,45 @@ def test_contact_positions_are_measured_where_the_table_is(zigzag_runs):
     assert abs(mean[2] - 0.015) < 0.003
 
 
+def test_each_phase_runs_with_its_own_controllers_gains(zigzag_runs):
+    # The stiffness the law applied, recorded every step: in the transition phase the transition
+    # controller's (the task's transition_stiffness), in the default phase the default
+    # controller's (translational axes times the forward model's scale: one factor on all three,
+    # in [1, max_scale]), and on every step the two blended by alpha as the torques are (Eq. 6;
+    # exactly so on the rotational axes, which the scale leaves alone).
+    from cc_viz.control.forward_model import AdaptationConfig
+    from cc_viz.control.phases import BLENDING, DEFAULT, TRANSITION
+
+    c = zigzag_setup().controller
+    k1, k2 = np.array(c.stiffness), np.array(c.transition_stiffness)
+    assert np.all(k1 > 2 * k2)                                   # (gains to tell apart)
+    s = zigzag_runs.records[0].series  # trial 1: the transition phase in the first valley and before contact
+    k, alpha, phase = s["stiffness"], s["alpha"][:, None], s["phase"]
+    assert min(np.count_nonzero(phase == p) for p in (DEFAULT, BLENDING, TRANSITION)) > 300
+    assert np.all(k[phase == TRANSITION] == k2)
+    scale = k[phase == DEFAULT, :3] / k1[:3]
+    assert np.all(k[phase == DEFAULT, 3:] == k1[3:])
+    assert np.all(scale >= 1.0) and np.all(scale <= AdaptationConfig().max_scale)
+    np.testing.assert_allclose(scale, np.repeat(scale[:, :1], 3, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(k[:, 3:], (1 - alpha) * k1[3:] + alpha * k2[3:], rtol=1e-12)
+    blend = phase == BLENDING
+    assert np.all(k[blend, :3] > k2[:3]) and np.all(k[blend, :3] < AdaptationConfig().max_scale * k1[:3])
+
+
+def test_a_tasks_own_measurement_and_process_noise_reach_its_beliefs():
+    # The built-in tasks all keep the default noise (measurement_std_m 0.001, process_std_m
+    # 0.002); this one has its own (4 mm, 1 cm): every trial's belief must be the oracles' closed
+    # form with R's floor and Q from these numbers.
+    d = load_task("approach").to_dict()
+    d["contact"][0].update(measurement_std_m=0.004, process_std_m=0.01)
+    ex = Experiment(task_from_dict(d, "approach (own noise)"))
+    ex.run(3)
+    summary = ex.summary()
+    assert all(t["status"] == "ok" and t["contacts"][0]["detected"] for t in summary["trials"])
+    assert all(t["contacts"][0]["measurement_std_m"] >= 0.004 for t in summary["trials"])
+    oracles.assert_learning_matches_oracles(summary)
+
+
 def test_framework_beats_reactive_impact_and_cautious_time():
     """Asked for a softer impact than reactive's at P's speed (5 N; reactive meets the table with
     ~8.6 N), the framework makes it, with less jerk, and is still faster than cautious. (At
@@ -300,7 +339,7 @@ def test_the_forward_models_stiffness_scale_reaches_the_control_law():
             d = []
             for k in (scale, 1.0):
                 law = law_before.copy()
-                kernels.law_torque(s, trial.terms[0], law[0], k, u)
+                kernels.law_torque(s, trial.terms[0], law[0], k, u, np.empty(6))
                 d.append(np.abs(s["u"] - u).max())
             seen.append((scale, *d))
         law_before = trial.law.copy()

@@ -167,7 +167,7 @@ def test_the_scale_stiffens_the_default_law_only():
             doubled = law.copy()
             doubled[0]["stiffness"][:3] *= 2.0
             u = np.empty(7)
-            kernels.law_torque(s, T, doubled[0], 1.0, u)
+            kernels.law_torque(s, T, doubled[0], 1.0, u, np.empty(6))
             np.testing.assert_allclose(out[1], u, rtol=1e-12, atol=1e-12)
 
 
