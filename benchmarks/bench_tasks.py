@@ -56,6 +56,7 @@ from cc_viz.batch.progress import Progress  # noqa: E402
 from cc_viz.batch.runner import Run, run_many  # noqa: E402
 from cc_viz.task.families import FAMILIES, generate  # noqa: E402
 from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated  # noqa: E402
+from cc_viz.trial.hold import SHORT as HOLD_SHORT  # noqa: E402
 
 CONTROLLERS = ("framework", "reactive", "cautious")
 POSITION_TOL_M = 0.01
@@ -143,6 +144,7 @@ def evaluate(summary: dict, gen: Generated) -> dict:
             "causes": sorted(causes), "time_drop": drop, "time_drop_to_trial": drop_to, "reconverge_from_trial": first,
             "final_belief_error_m": belief_err, "force_error_last_n": force_err,
             "aborted_trials": sum(t["status"].startswith(("aborted", "error")) for t in trials),
+            "hold_short_trials": sum(HOLD_SHORT in t["status"] for t in trials),
             "repeated_failures": repeated, "trial_failures": trial_failures, "trials": per_trial}
 
 
@@ -199,20 +201,22 @@ def aggregate(tasks: list[dict]) -> dict:
             "max_impact_over_target_after_trial_1": max(ratios) if ratios else None,
             "max_impact_over_target_after_trial_1_except_first_after_move": max(unforeseen) if unforeseen else None,
             "aborted_trials": sum(t["aborted_trials"] for t in tasks),
+            "hold_short_trials": sum(t.get("hold_short_trials", 0) for t in tasks),
             "repeated_failures": sum(t["repeated_failures"] for t in tasks),
             "failures_by_cause": dict(causes.most_common())}
 
 
 def table(result: dict) -> str:
     head = (f"{'controller':<10} {'tasks':>5} {'success':>7}  {'|F-Fd| last: med  p90  max N':>28}  "
-            f"{'max F/Fd t>1':>12} {'aborted':>7} {'repeated':>8}")
+            f"{'max F/Fd t>1':>12} {'aborted':>7} {'repeated':>8} {'hold short':>10}")
     rows = [head, "-" * len(head)]
     for name, r in result["controllers"].items():
         f = r["force_error_last_n"]
         fs = "-" if f["median"] is None else f"{f['median']:.2f} {f['p90']:.2f} {f['max']:.2f}"
         mr = r["max_impact_over_target_after_trial_1"]
         rows.append(f"{name:<10} {r['tasks']:>5} {r['success_rate'] * 100:>6.0f}%  {fs:>28}  "
-                    f"{'-' if mr is None else f'{mr:.2f}':>12} {r['aborted_trials']:>7} {r['repeated_failures']:>8}")
+                    f"{'-' if mr is None else f'{mr:.2f}':>12} {r['aborted_trials']:>7} {r['repeated_failures']:>8} "
+                    f"{r['hold_short_trials']:>10}")
     rows.append("")
     for name, r in result["controllers"].items():
         rows.append(f"{name} failures by cause (tasks): " + (", ".join(f"{c} {k}" for c, k in r["failures_by_cause"].items()) or "none"))

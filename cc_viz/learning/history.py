@@ -86,11 +86,15 @@ class ContactEntry:
     released_at_s: float | None = None      # when a segment broke it (None: held to the end / never made)
     normal: Vector | None = None            # the surface normal force control used after it
     measured_normal: Vector | None = None   # the measured force's direction from contact to the press
+    hold_force_n: float | None = None       # pressed along the normal at the end of the final hold [N]
+    hold_target_n: float | None = None      # what the target asked there [N] (None: not held; trial.hold)
+    hold_error_m: float | None = None       # the tool's distance from where it was made, along the normal [m]
 
     _SCALARS = ("name", "detected", "surface", "true_position_m", "measured_position_m", "contact_point_m",
                 "prediction_error_m", "belief_mean_m", "belief_std_m", "impact_force_n", "target_force_n",
                 "force_error_n", "approach_velocity_mps", "entered_region", "detected_at_s", "touch_at_s",
                 "touch_velocity_mps", "outside_gate", "peak_force_n", "reflex")
+    _HOLD = ("hold_force_n", "hold_target_n", "hold_error_m")
     _VECTORS = ("true_position_m", "measured_position_m", "contact_point_m", "belief_mean_m", "belief_std_m")
 
     @classmethod
@@ -108,7 +112,9 @@ class ContactEntry:
                    touch_velocity_mps=_num(res.touch_velocity_mps), outside_gate=res.outside_gate,
                    peak_force_n=_num(res.peak_force_n), rejected_detections=tuple(res.rejected), learned=learned,
                    reflex=res.reflex, released_at_s=_num(res.released_s), normal=_vec(res.normal),
-                   measured_normal=_vec(res.measured_normal))
+                   measured_normal=_vec(res.measured_normal),
+                   hold_force_n=_num(res.hold_force_n), hold_target_n=_num(res.hold_target_n),
+                   hold_error_m=_num(res.hold_error_m))
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self._SCALARS}
@@ -117,6 +123,8 @@ class ContactEntry:
         out["released_at_s"] = self.released_at_s
         out["normal"] = None if self.normal is None else list(self.normal)
         out["measured_normal"] = None if self.measured_normal is None else list(self.measured_normal)
+        for k in self._HOLD:
+            out[k] = getattr(self, k)
         out["rejected_detections"] = [{"time_s": t, "reason": why} for t, why in self.rejected_detections]
         return {**out, **(self.learned.to_dict() if self.learned is not None else {})}
 
@@ -127,6 +135,8 @@ class ContactEntry:
         values["released_at_s"] = d.get("released_at_s")   # nor these: saved before contacts ended
         values["normal"] = None if d.get("normal") is None else tuple(d["normal"])
         values["measured_normal"] = None if d.get("measured_normal") is None else tuple(d["measured_normal"])
+        for k in cls._HOLD:   # nor these: saved before the hold was judged
+            values[k] = d.get(k)
         for k in cls._VECTORS:
             values[k] = None if values[k] is None else tuple(values[k])
         rejected = tuple((r["time_s"], r["reason"]) for r in d["rejected_detections"])

@@ -33,6 +33,9 @@ class ContactResult:
     normal: np.ndarray | None = None               # the surface normal force control used after it
     measured_normal: np.ndarray | None = None      # the force's direction from contact to the press
     released_s: float = float("nan")               # when a segment broke it (made: time_s)
+    hold_force_n: float = float("nan")             # pressed along its normal at the end of the final hold
+    hold_target_n: float = float("nan")            # ... what the target asked there [N] (trial.hold)
+    hold_error_m: float = float("nan")             # ... the tool's distance from where it was made [m]
     rejected: list = field(default_factory=list)   # (time [s], reason) of refused detections
 
 

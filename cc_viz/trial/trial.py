@@ -44,6 +44,7 @@ from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
 from cc_viz.planning import plan, retiming
 from cc_viz.planning.trajectory import build_trajectory
+from cc_viz.trial import hold
 from cc_viz.trial.config import Segment, Settings
 from cc_viz.trial.records import ContactResult, Recorder, TrialRecord, motion_peaks
 
@@ -263,7 +264,8 @@ class Trial:
         done = 0
         while done < max_steps and self.status is None:
             if self.seg_index >= len(self.segments):
-                self.status = "ok"
+                short = self._hold()
+                self.status = "ok" if short is None else f"ok, {short}"
                 break
             s = self.s
             s["max_steps"] = max_steps - done
@@ -315,10 +317,12 @@ class Trial:
             self.status = self._missed(self.settings.late_limit_m)
         elif reason == k.R_REACH:
             past = float(self.s["past"])  # (kernels._past, at the step it stopped in)
-            self.status = (self._missed(past, ", where the arm's reach ends")
-                           if self.seg_contact_t is None and past > 0.0 else
-                           f"aborted: the arm reached the edge of its workspace (task-space inertia above "
-                           f"{MAX_SEARCH_INERTIA_KG:g} kg)")
+            if self.seg_contact_t is None and past > 0.0:
+                self.status = self._missed(past, ", where the arm's reach ends")
+            else:  # (in the final hold: a press on a contact that is not there pushed the tool away)
+                short = self._hold()
+                self.status = (f"aborted: the arm reached the edge of its workspace (task-space inertia above "
+                               f"{MAX_SEARCH_INERTIA_KG:g} kg)" + ("" if short is None else f", {short}"))
         elif reason in (k.R_FAULT, k.R_SATURATED):
             self.status = f"aborted: {self._fault(int(s['fault']) if reason == k.R_FAULT else 0, float(s['speed2']))}"
         elif reason == k.R_WINDOW:
@@ -328,6 +332,23 @@ class Trial:
         elif reason == k.R_PLAN_END:
             self._plan_ended()
         # R_NOISE: the next call takes a new block; R_MAX_STEPS: done
+
+    def _hold(self) -> str | None:
+        """What the final hold did not reach (``hold.short``; None: it held, or the trial is not in
+        it): at the end of the last segment, or where the trial ended in it. A last segment ending
+        in a contact of its own, or with none active, holds nothing. Each active contact's hold is
+        written into its result."""
+        last = self.segments[-1]
+        if self.seg_index < len(self.segments) - 1 or last.contact is not None or not self.active:
+            return None
+        target = plan.force_frame(last.waypoint, list(self.active.values())).force_n
+        k, w = self.rec.k, max(1, round(hold.WINDOW_S / self.sim.dt))
+        held = hold.judge({name: (n, self.results[name].true_position_m) for name, (n, _) in self.active.items()},
+                          target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
+        for h in held:
+            r = self.results[h.name]
+            r.hold_force_n, r.hold_target_n, r.hold_error_m = h.force_n, h.target_n, h.error_m
+        return hold.short(held)
 
     def _missed(self, within_m: float, why: str = "") -> str:
         """The status of a trial whose pending contact was not found within_m [m] past its end."""

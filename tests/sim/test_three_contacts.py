@@ -20,6 +20,11 @@ from cc_viz.task.load import with_seed
 NAMES = ("table", "wall", "obstacle")
 SEEDS = (1, 2)        # seed 0 is the five-trial fixture; these run 3 trials each
 TARGET_N = 8.0
+# The corner the final hold presses into: the tip centre (radius 1.5 cm) on the obstacle's face
+# x = 0.70, the wall's y = 0.25 and the table's z = 0 (scene file), and the force the last
+# segment asks the tool to exert on them [N] (task file).
+CORNER_M = np.array([0.685, 0.235, 0.015])
+HOLD_FORCE_N = np.array([5.0, 5.0, -5.0])
 
 
 def run(seed=0, trials=5, controller="framework"):
@@ -53,6 +58,47 @@ def test_every_contact_is_found_in_every_trial_on_its_own_surface(five_trials, o
             assert t["status"] == "ok", (seed, i, t["status"])
             for c in t["contacts"]:
                 assert c["detected"] and c["surface"] == c["name"], (seed, i, c["name"], c["surface"])
+
+
+def test_every_trial_ends_holding_all_three_contacts_in_the_corner(five_trials, other_seeds, baselines):
+    # The final hold, looked at directly: the tool ends in the corner (within 4 mm: the soft
+    # contacts give ~2.3 mm under the press) exerting 5 N on each surface (the force over the
+    # hold's last 0.1 s, within 1 N), and the summary records that hold per contact. A law that
+    # pushed the wrong way along x ended 7.7 cm off the obstacle, its status still "ok".
+    runs = {**all_runs(five_trials, other_seeds), **baselines}
+    for run, ex in runs.items():
+        for rec, entry in zip(ex.records, ex.summary()["trials"], strict=True):
+            s, where = rec.series, (run, entry["index"])
+            force = s["force"][s["t"] > s["t"][-1] - 0.1].mean(axis=0)
+            assert np.all(np.abs(s["p"][-1] - CORNER_M) < 0.004), (where, s["p"][-1])
+            assert np.all(np.abs(force - HOLD_FORCE_N) < 1.0), (where, force)
+            assert entry["status"] == "ok", (where, entry["status"])
+            for c, axis in zip(entry["contacts"], (2, 1, 0)):   # table z, wall y, obstacle x
+                assert c["hold_target_n"] == 5.0, (where, c["name"])
+                assert abs(c["hold_force_n"] - abs(force[axis])) < 0.2, (where, c["name"], c["hold_force_n"])
+                assert abs(c["hold_error_m"]) < 0.004, (where, c["name"], c["hold_error_m"])
+
+
+def test_a_hold_made_impossible_ends_with_a_status_saying_so():
+    # The obstacle moved 10 cm away along +x once the tool has found it: the final hold's press
+    # along x meets nothing and pushes the tool on along the wall, to about where the arm's
+    # workspace ends as the hold ends (x 0.76). Every contact was met, the hold was not: the
+    # status says which contact and by how much (after the abort, if the arm's edge came first),
+    # and so does the summary.
+    ex = Experiment(load_task("three_contacts"))
+    trial = ex.new_trial()
+    while not trial.results["obstacle"].detected:
+        assert trial.advance(10)
+    ex.move_geom("obstacle", [0.10, 0.0, 0.0])
+    rec = trial.run()
+    ex.learn_or_fail(rec)
+    ob = next(c for c in ex.summary()["trials"][-1]["contacts"] if c["name"] == "obstacle")
+    print(rec.status)
+    assert rec.series["p"][-1][0] > CORNER_M[0] + 0.05          # the tool went on past where it was
+    assert ob["hold_error_m"] < -0.05 and ob["hold_target_n"] == 5.0
+    held = f"hold short: obstacle {ob['hold_force_n']:.1f} N of 5 N, {-ob['hold_error_m'] * 100:.1f} cm off"
+    assert rec.status in (f"ok, {held}", "aborted: the arm reached the edge of its workspace (task-space inertia "
+                                         f"above 100 kg), {held}"), rec.status
 
 
 def test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial(five_trials, other_seeds):

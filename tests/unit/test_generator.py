@@ -218,6 +218,17 @@ def test_judge_passes_a_perfect_run_and_names_each_failure():
     assert b.evaluate(slow, g)["causes"] == ["completion time drop < 25 %"]
 
 
+def test_judge_counts_the_trials_whose_final_hold_was_not_reached():
+    b, g = bench(), gen(1)
+    s = perfect_summary(g, 3)
+    s["trials"][1]["status"] = "ok, hold short: wall 0.2 N of 5 N, 7.7 cm off"
+    s["trials"][2]["status"] = ("aborted: the arm reached the edge of its workspace (task-space inertia above "
+                                "100 kg), hold short: wall 2.5 N of 5 N, 7.3 cm off")
+    r = b.evaluate(s, g)
+    assert r["hold_short_trials"] == 2 and r["aborted_trials"] == 1 and not r["success"]
+    assert b.aggregate([r, b.evaluate(perfect_summary(g, 3), g)])["hold_short_trials"] == 2
+
+
 def test_judge_uses_the_moved_truth_after_the_move():
     b = bench()
     g = gen(next(s for s in SEEDS if gen(s).moved))

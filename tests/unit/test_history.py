@@ -40,11 +40,13 @@ SUMMARY = {
 }
 
 
-for _c in SUMMARY["contacts"]:  # the fields of contacts that end, in the order an entry writes them
+_HOLD = {"hold_force_n": 5.2, "hold_target_n": 5.0, "hold_error_m": -0.0021}  # the table's final hold
+for _c in SUMMARY["contacts"]:  # the fields of contacts that end and of the hold, in the order an entry writes them
     _keys = list(_c)
     _at = _keys.index("rejected_detections")
-    _c.update(released_at_s=None, normal=None, measured_normal=None)
-    _new = {k: _c[k] for k in _keys[:_at] + ["released_at_s", "normal", "measured_normal"] + _keys[_at:]}
+    _c.update(released_at_s=None, normal=None, measured_normal=None,
+              **{k: v if _c["name"] == "table" else None for k, v in _HOLD.items()})
+    _new = {k: _c[k] for k in _keys[:_at] + ["released_at_s", "normal", "measured_normal", *_HOLD] + _keys[_at:]}
     _c.clear()
     _c.update(_new)
 
@@ -58,6 +60,8 @@ def test_an_entry_read_back_writes_the_same_json_text():
     assert not obstacle.learned.measured and obstacle.learned.belief_update == "missed"
     assert shelf.learned is None and entry.contact("shelf") is shelf and entry.contact("nope") is None
     assert table.true_position_m == (0.4, 0.0, 0.02) and table.rejected_detections == ((0.5, "outside the gate"),)
+    assert (table.hold_force_n, table.hold_target_n, table.hold_error_m) == (5.2, 5.0, -0.0021)
+    assert wall.hold_force_n is None and wall.hold_error_m is None
 
 
 def test_an_entry_saved_before_the_touch_reflex_reads_as_met_without_it():
@@ -67,6 +71,15 @@ def test_an_entry_saved_before_the_touch_reflex_reads_as_met_without_it():
     entry = TrialEntry.from_dict(d, "framework")
     assert not any(c.reflex for c in entry.contacts)
     assert TrialEntry.from_dict(SUMMARY, "framework").contact("wall").reflex
+
+
+def test_an_entry_saved_before_the_hold_was_judged_reads_as_not_held():
+    d = json.loads(json.dumps(SUMMARY))
+    for c in d["contacts"]:
+        for k in _HOLD:
+            del c[k]
+    entry = TrialEntry.from_dict(d, "framework")
+    assert all(c.hold_force_n is None and c.hold_target_n is None and c.hold_error_m is None for c in entry.contacts)
 
 
 def test_an_entry_saved_without_its_controller_takes_the_runs():
