@@ -12,6 +12,7 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from cc_viz.control import detection
@@ -358,6 +359,40 @@ def test_the_sequences_reach_every_branch():
                 accepted += detected
                 refused += not detected
     assert min(seen.values()) > 0 and accepted > 0 and refused > 0, (seen, accepted, refused)
+
+
+@pytest.mark.parametrize("rate", [1.0, -1.0])
+def test_the_baseline_follows_a_drifting_sensor_offset(rate):
+    """Sliding on an earlier contact at the path speed, the force along the motion drifts at rate
+    [N/s] for 2 s (a sensor offset, or friction the forward model has not learned), with the
+    sensor's 0.3 N noise. The detector's baseline follows it: a ramp through the running median
+    (MEDIAN_N // 2 steps late), the force filter and the baseline's first-order filter (gains k:
+    (1 - k) / k steps late each), so from 0.5 s on it trails the offset by rate x that lag (0.1 N)
+    on average within 0.02 N, at most 0.1 N off (the noise, filtered); the rise above it stays
+    below the touch level (no touch). A baseline that stayed put would see the offset rise 1 N
+    above it after 1 s: a touch."""
+    st_ = Settings(impedance=None, transition_impedance=None, transition_time_s=0.4, lam=7.8,
+                   contact_threshold_n=3.0, debounce_s=0.004, stable_contact_s=0.15, timeout_s=30.0)
+    d, v_path = np.array([1.0, 0.0, 0.0]), 0.05
+    belief = SimpleNamespace(mean=np.zeros(3), cov=np.eye(3) * 1e-4)
+    det = detection.Detector(FakeSim(0), FakeDyn(), st_, ContactResult(name="c"), belief, d)
+    st_rec, terms = np.zeros(1, kernels.STEP), np.zeros(1, kernels.TERMS)
+    rng, p, xd = np.random.default_rng(3), np.zeros(3), np.r_[v_path * d, np.zeros(3)]
+    k_filt, k_base = min(DT / st_.force_filter_s, 1.0), min(DT / detection.BASELINE_S, 1.0)
+    lag_s = (detection.MEDIAN_N // 2 + (1 - k_filt) / k_filt + (1 - k_base) / k_base) * DT
+    events, behind = 0, []   # how far the baseline is from the offset lag_s ago [N], from 0.5 s on
+    for i in range(1, 2001):
+        t = i * DT
+        p = p + xd[:3] * DT
+        f = -rate * t * d + rng.normal(0.0, 0.3, 3)   # the sensor reads the tool pushed back by the offset
+        _, _, ev = compiled_step(det, st_rec[0], terms[0], t, f, np.zeros(3), xd, p, v_path, True, True, 0.0, False)
+        events |= ev
+        if t >= 0.5:
+            behind.append(det.state[0]["f_base"] - rate * (t - lag_s))
+    print("baseline - lagged offset [N]: mean", np.mean(behind), "std", np.std(behind), "max", np.abs(behind).max())
+    assert abs(np.mean(behind)) < 0.02 and np.abs(behind).max() < 0.1
+    assert not events & (kernels.EV_TOUCH | kernels.EV_CANDIDATE), events
+    assert np.isnan(det.r.touch_time_s) and not det.r.detected
 
 
 def test_the_window_lengths_are_the_records_not_compiled_in():
