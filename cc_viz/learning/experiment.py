@@ -222,8 +222,10 @@ class Experiment:
         """
         index = len(self.trials) + 1
         ok = learns_from(record)
-        if not ok or record.status != "ok":
-            self.discard_trial()  # the forward model's online learning of a failed trial is undone
+        # The forward model's online learning of a failed trial is undone; one whose final hold fell
+        # short ("ok, hold short: ...", judged from the simulator's record) keeps it.
+        if not ok or not record.status.startswith("ok"):
+            self.discard_trial()
         else:
             self._forward_model_before = None
         outcomes = self._learn_contacts(record) if policies.policy(self.controller).learns and ok else {}  # aborted too

@@ -10,16 +10,19 @@ the surface, -: into it). A hold outside FORCE_TOL_N or POSITION_TOL_M on any co
 trial's status ``"ok, hold short: obstacle 0.2 N of 5 N, 7.7 cm off"`` (all its contacts were
 met, the hold was not); a trial that ends in the hold (a press on a contact that is not there
 pushed the tool to the edge of the arm's workspace) is judged where it ended and says so after
-its "aborted: ...". The force is the wrist sensor's (the record's noise-free reading) along
-each normal: where normals are not orthogonal, or the tool slides, other presses and friction
-add to it (a tool pushed on past a contact that moved away reads the friction of its slide), so
-the distance along the normal says the rest.
+its "aborted: ...". The hold is judged from the simulator's record (the true tool position, the
+noise-free wrist force), so no learning reads it (``Experiment.learn``). The force is the wrist
+sensor's along each normal: where normals are not orthogonal, or the tool slides, other presses
+and friction add to it (a tool pushed on past a contact that moved away reads the friction of
+its slide), so the distance along the normal says the rest.
 
-The tolerances come from measured runs, all three controllers: the built-in tasks (5 trials;
-three_contacts on seeds 0-3, and 15 trials) and generated tasks 0-20 (6 trials), 1161 holds of
-5 N, ended within 0.82 N of the target (the framework's, which blends back to the default law
-during the hold; the baselines' within 0.2 N) and 2.4 mm of where the contact was made (the soft
-contact's penetration under the press); approach's hold at 2 N ended 1.1 N over, at 25 N 4.2 mm in.
+The tolerances come from measured runs, all three controllers, 6 trials each: the built-in
+tasks and generated tasks 0-20 of both families, 1278 holds of 5 N. All but one task's ended
+within 0.91 N of the target (the framework's, which blends back to the default law during the
+hold; reactive's within 0.46 N, cautious' 0.19 N) and 3.6 mm of where the contact was made (the
+soft contact's give under the press; rubber's the most). The one: changing_0's ramp, whose
+framework hold has not settled by its end once the learned approach is fast (trials 3-6: 7.1-8.1
+N of 5 N), reported short. Approach's hold at 2 N ended 1.3 N over, at 25 N 4.2 mm in.
 """
 
 from __future__ import annotations

@@ -108,6 +108,20 @@ def test_a_tasks_own_measurement_and_process_noise_reach_its_beliefs():
     oracles.assert_learning_matches_oracles(summary)
 
 
+def test_a_trial_whose_hold_fell_short_keeps_its_online_learning():
+    # The hold is judged from the simulator's record, which no learning may read: a trial whose
+    # hold fell short teaches as an ok one, its forward model's online learning kept; an aborted
+    # one's is undone.
+    for status, kept in (("ok, hold short: table 1.0 N of 5 N", True), ("aborted: torques saturated for 50 ms", False)):
+        ex = Experiment(load_task("approach"))
+        rec = ex.new_trial().run()
+        assert rec.status == "ok"
+        rec.status, learned = status, ex.forward_model
+        ex.learn(rec)
+        assert (ex.forward_model is learned) == kept, status
+        assert ex.trials[-1].contacts[0].learned.belief_update == "fused"
+
+
 def test_framework_beats_reactive_impact_and_cautious_time():
     """Asked for a softer impact than reactive's at P's speed (5 N; reactive meets the table with
     ~8.6 N), the framework makes it, with less jerk, and is still faster than cautious. (At
