@@ -53,6 +53,10 @@ SOLREF_S = (0.004, 0.01, None, 0.05)  # steel-like, stiff, the tip's own, rubber
 TARGETS_N = {0.004: (5.0, 15.0), 0.01: (4.0, 15.0), None: (4.0, 15.0), 0.05: (4.0, 6.0)}
 BETA = {0.004: 0.0015, 0.01: 0.002, None: 0.003, 0.05: 0.008}
 MOVE_PROBABILITY = 0.2
+# The hold after the last contact [s]: the framework blends back to its default law over T = 0.4 s
+# of it, and a press along a slanted normal overshoots then (changing_0's 37 deg ramp: 9.5 N of 5 N
+# at the blend's end, 8.1 N when a 0.5 s hold ended); by 1 s it has settled.
+HOLD_S = 1.0
 RAMP_HALF = (0.2, 0.09, 0.02)  # along the contour line, along the slope, thickness [m]
 # Where contact points may lie (inside the generated family's box, a little further in).
 X_RANGE, Y_RANGE, RADIUS_RANGE = (0.32, 0.66), (-0.28, 0.28), (0.34, 0.70)
@@ -221,7 +225,7 @@ def _task(seed: int, rng, S: dict, A: dict, G: dict) -> tuple[dict, list[Contact
         poses += [(lift, q1), (hover, q_end), (pts[2], q_end)]
         last = 1
     here = pts[2] if A["retouch"] else pts[1]  # the last contact's point (pts[1] = pts[0] without a slide)
-    segs.append({"position_m": _round3(here).tolist(), "duration_s": 0.5})  # hold, pressing
+    segs.append({"position_m": _round3(here).tolist(), "duration_s": HOLD_S})  # hold, pressing
     if A["final_lift"]:
         up = here + 0.04 * n
         lift_turns = turns and not (A["slide"] or A["retouch"])  # else it has turned already

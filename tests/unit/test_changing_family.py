@@ -87,7 +87,7 @@ def test_the_family_covers_what_it_says():
             slopes.append(math.degrees(math.acos(n[2])))
         kinds["retouch"] += len(g.truth) == 2
         kinds["final lift"] += bool(g.task.segments[-1].release)
-        kinds["slide"] += any(seg.contact is None and not seg.release and seg.duration_s != 0.5
+        kinds["slide"] += any(seg.contact is None and not seg.release and seg.duration_s != changing.HOLD_S
                               for seg in g.task.segments[:2])
         quats = {tuple(q) for q in g.task.orientations()} | {tuple(g.task.orientation_wxyz)}
         kinds["turning"] += len(quats) > 1
