@@ -21,8 +21,9 @@ tasks and generated tasks 0-20 of both families, 1278 holds of 5 N. All but one 
 within 0.91 N of the target (the framework's, which blends back to the default law during the
 hold; reactive's within 0.46 N, cautious' 0.19 N) and 3.6 mm of where the contact was made (the
 soft contact's give under the press; rubber's the most). The one: changing_0's ramp, whose
-framework hold has not settled by its end once the learned approach is fast (trials 3-6: 7.1-8.1
-N of 5 N), reported short. Approach's hold at 2 N ended 1.3 N over, at 25 N 4.2 mm in.
+framework hold had not settled by the end of its 0.5 s (trials 3-6: 7.1-8.1 N of 5 N), reported
+short; the family's holds are 1 s since (``changing.HOLD_S``), and it holds. Approach's hold at
+2 N ended 1.3 N over, at 25 N 4.2 mm in.
 """
 
 from __future__ import annotations
