@@ -250,7 +250,7 @@ MUTANTS = [
     Mutant("steps_without_noise", "cc_viz/control/kernels.py",
            "s.f_meas[i] = s.f_true[i] + (noise[s.noise_i, i] if s.use_noise else 0.0)",
            "s.f_meas[i] = s.f_true[i]",
-           (f"{TT}::test_same_seed_same_numbers_other_seed_other_noise",),
+           (f"{TT}::test_the_compiled_step_reads_the_wrist_force_with_the_tasks_noise",),
            "the compiled step measures the F/T force without its noise"),
     Mutant("steps_drop_deferred_events", "cc_viz/trial/trial.py",
            "            d.events(int(s[\"deferred\"]), self.t)\n",

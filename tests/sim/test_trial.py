@@ -534,3 +534,17 @@ def test_the_hold_target_is_where_the_encoders_say_the_tool_stopped():
     off = np.linalg.norm(tr.p_target - tr.sim.ee_position())
     print(f"hold target {off * 1000:.2f} mm from the true position")
     assert 1e-4 < off < 0.005
+
+
+def test_the_compiled_step_reads_the_wrist_force_with_the_tasks_noise():
+    """In free space the true force is zero, so what the step measures is the sensor's noise: its
+    std per axis is the task's ft_force_n (0.3 N), the seed's draws."""
+    tr = Experiment(zigzag_setup(seed=4)).new_trial()
+    samples = []
+    for _ in range(400):
+        assert tr.step()
+        np.testing.assert_array_equal(tr.s["f_true"], 0.0)
+        samples.append(tr.s["f_meas"].copy())
+    std = np.std(samples, axis=0)
+    print("measured force std in free space [N]:", np.round(std, 3))
+    assert np.all((0.25 < std) & (std < 0.35))
