@@ -109,7 +109,8 @@ def test_a_trial_run_from_the_gui_fills_the_table_and_the_plots(app):
     assert row.status == "ok" and row.contacts[0]["detected"]
     assert f"{row.completion_time_s:.2f}" in app.controls.results.content
     # Current-trial charts show the whole finished trial (downsampled), across-trial charts one trial.
-    assert _wait_frame(app, lambda: abs(app.trial_plots.speed.data[0][-1] - row.completion_time_s) < 2e-3)
+    assert _wait_frame(app, lambda: abs(app.trial_plots.speed.data[0][-1] - row.completion_time_s) < 2e-3
+                       and len(app.trial_plots.alpha.data[1]) > 2)  # (a frame may be between its charts)
     t, v_nominal, v_plan, v = app.trial_plots.speed.data
     assert 1000 < len(t) <= 1500
     assert v.max() > 0.05 and app.trial_plots.alpha.data[1].max() == 1.0

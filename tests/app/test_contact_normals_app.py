@@ -65,6 +65,8 @@ def test_normals_are_drawn_and_the_results_say_when_contacts_were_made_and_broke
     entry = s.experiment.trials[-1]
     assert entry.status == "ok"
     assert s.wait_until(lambda snap: all(app.normals[n].made and app.normals[n].released == broken   # drawn
+                                         and nodes[f"/contacts/{n}/normal_at_contact"].visible
+                                         and not nodes[f"/contacts/{n}/normal"].visible
                                          for n, (_, broken) in expected.items()), WAIT_S)
     for name, (normal, broken) in expected.items():   # made: at the contact point, the normal it used
         c = entry.contact(name)
