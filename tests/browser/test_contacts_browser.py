@@ -102,6 +102,8 @@ def test_an_example_task_runs_in_chromium_with_its_normals_and_made_and_broken_t
     entry = s.experiment.trials[-1]
     assert entry.status == "ok", entry.status
     assert s.wait_until(lambda _: all(app.normals[n].made and app.normals[n].released == broken
+                                      and nodes[f"/contacts/{n}/normal_at_contact"].visible
+                                      and not nodes[f"/contacts/{n}/normal"].visible
                                       for n, (_, broken) in expected.items()), TIMEOUT_S)
     for name, (normal, broken) in expected.items():   # made: from the contact point, the normal used
         c = entry.contact(name)
@@ -167,24 +169,27 @@ def _ramp_normal_on_the_page(page, app, contact) -> None:
         page.set_viewport_size(VIEWPORT)
 
     page.get_by_role("tab", name="View").click()
-    page.mouse.move(*corner)
-    shown = _settled(page)    # (the panels may cover part of the canvas: this one with the View tab too)
-    page.get_by_label("Contact normals").uncheck()
-    assert s.wait_until(lambda _: not app.normals["ramp"].visible, TIMEOUT_S)
-    page.mouse.move(*corner)
-    hidden = _changed_and_settled(page, app, shown, min_px=60)
-    page.get_by_label("Contact normals").check()
-    assert s.wait_until(lambda _: app.normals["ramp"].visible, TIMEOUT_S)
-
     box = page.locator("canvas").first.bounding_box()
     a, b = (np.subtract(project(cam, box, p), (box["x"], box["y"])) for p in _arrow(app.normals["ramp"].at_contact))
     np.testing.assert_allclose(_arrow(app.normals["ramp"].at_contact)[0], contact.contact_point_m, atol=1e-6)
-    rows, cols = np.nonzero(changed(shown, hidden))
-    px = np.column_stack([cols, rows]).astype(float)          # (x, y) canvas pixels
     d = (b - a) / np.linalg.norm(b - a)
-    along = (px - a) @ d
-    off = np.abs((px - a) @ np.array([-d[1], d[0]]))
-    near = (off < 15) & (along > -15) & (along < np.linalg.norm(b - a) + 15)
+    for attempt in range(3):  # a repaint of something else between the two pictures (seen once in a
+        page.mouse.move(*corner)  # full run) spoils a pair: take another; the arrow must be there
+        shown = _settled(page)    # (the panels may cover part of the canvas: this one with the View tab too)
+        page.get_by_label("Contact normals").uncheck()
+        assert s.wait_until(lambda _: not app.normals["ramp"].visible, TIMEOUT_S)
+        page.mouse.move(*corner)
+        hidden = _changed_and_settled(page, app, shown, min_px=60)
+        page.get_by_label("Contact normals").check()
+        assert s.wait_until(lambda _: app.normals["ramp"].visible, TIMEOUT_S)
+        rows, cols = np.nonzero(changed(shown, hidden))
+        px = np.column_stack([cols, rows]).astype(float)          # (x, y) canvas pixels
+        along = (px - a) @ d
+        off = np.abs((px - a) @ np.array([-d[1], d[0]]))
+        near = (off < 15) & (along > -15) & (along < np.linalg.norm(b - a) + 15)
+        if near.mean() > 0.9:
+            break
+        print(f"attempt {attempt + 1}: {near.mean():.0%} of {len(px)} changed pixels along the arrow")
     assert near.mean() > 0.9, f"{near.mean():.0%} of {len(px)} changed pixels lie along the projected arrow"
     assert np.ptp(along[near]) > 0.6 * np.linalg.norm(b - a), "the changed pixels do not run the arrow's length"
     w, v = np.linalg.eigh(np.cov((px[near] - px[near].mean(0)).T))   # their main axis: the arrow's direction
