@@ -466,6 +466,17 @@ def control(s, law, T, W, P):
 
 
 @njit(cache=True)
+def _off_force_axes(s, x):
+    """x (3,) without its components along the force-controlled directions (s.frame's columns
+    where s.force_axes), in place: (I - S) x."""
+    for a in range(3):
+        if s.force_axes[a] != 0.0:
+            c = s.frame[0, a] * x[0] + s.frame[1, a] * x[1] + s.frame[2, a] * x[2]
+            for i in range(3):
+                x[i] -= c * s.frame[i, a]
+
+
+@njit(cache=True)
 def _coulomb(s, normal):
     """The prediction's part off the force-controlled directions (the existing contacts' friction)
     limited to mu_max times their force ``normal`` [N]: what a model predicts beyond is its
@@ -473,11 +484,7 @@ def _coulomb(s, normal):
     t = np.empty(3)
     for i in range(3):
         t[i] = s.f_hat[i]
-    for a in range(3):
-        if s.force_axes[a] != 0.0:
-            c = s.frame[0, a] * s.f_hat[0] + s.frame[1, a] * s.f_hat[1] + s.frame[2, a] * s.f_hat[2]
-            for i in range(3):
-                t[i] -= c * s.frame[i, a]
+    _off_force_axes(s, t)
     size, limit = math.sqrt(_dot(t, t)), s.mu_max * normal
     if size > limit:
         for i in range(3):
@@ -496,11 +503,7 @@ def _feed_forward(s, normal):
     v = np.empty(3)
     for i in range(3):
         v[i] = s.v_d[i]
-    for a in range(3):
-        if s.force_axes[a] != 0.0:
-            c = s.frame[0, a] * v[0] + s.frame[1, a] * v[1] + s.frame[2, a] * v[2]
-            for i in range(3):
-                v[i] -= c * s.frame[i, a]
+    _off_force_axes(s, v)
     speed = math.sqrt(_dot(v, v))
     if speed <= 1e-9:
         return
