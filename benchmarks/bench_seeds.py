@@ -1,5 +1,6 @@
 """A built-in task over many sensor-noise seeds (issue 14's second bar): per seed, every trial's
-status, whether each contact was met on its own surface, and the last trial's force errors.
+status, whether each contact was met on its own surface, the last trial's force errors, and its
+peak jerk and acceleration against the reactive baseline's (issue 28: smooth transitions).
 
     python benchmarks/bench_seeds.py [--task three_contacts] [--seeds 10] [--trials 6] [--jobs 2] [--json F]
 
@@ -31,7 +32,23 @@ def judge(summary: dict, surfaces: dict[str, str]) -> dict:
     return {"seed": summary["seed"], "all_ok": ok, "own_surfaces": own, "force_error_last_n": last,
             "statuses": [t["status"] for t in trials], "completion_times_s": times,
             "time_drop": 1.0 - times[-1] / times[0],
+            "peak_jerk_last_mps3": trials[-1]["peak_jerk_mps3"],
+            "peak_acceleration_last_mps2": trials[-1]["peak_acceleration_mps2"],
             "last_within_1_5_n": all(v is not None and abs(v) <= 1.5 for v in last.values())}
+
+
+def smooth(framework: list[dict], reactive: list[dict]) -> None:
+    """Per seed, the last trial's peak jerk [m/s^3] and acceleration [m/s^2], framework against
+    reactive, and in how many seeds the framework's are at or below the baseline's."""
+    print("last trial's peaks, framework / reactive:  seed  jerk [m/s^3]  acceleration [m/s^2]")
+    below = 0
+    for f, r in zip(framework, reactive):
+        ok = (f["peak_jerk_last_mps3"] <= r["peak_jerk_last_mps3"]
+              and f["peak_acceleration_last_mps2"] <= r["peak_acceleration_last_mps2"])
+        below += ok
+        print(f"  {f['seed']:>4}  {f['peak_jerk_last_mps3']:>6.0f} / {r['peak_jerk_last_mps3']:<6.0f}"
+              f"  {f['peak_acceleration_last_mps2']:>5.2f} / {r['peak_acceleration_last_mps2']:<5.2f}  {'' if ok else 'ABOVE'}")
+    print(f"framework's last trial at or below reactive's in jerk and acceleration: {below} of {len(framework)} seeds")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             errs = " ".join(f"{k} {v:+.2f}" if v is not None else f"{k} -" for k, v in r["force_error_last_n"].items())
             print(f"  seed {r['seed']}: ok {r['all_ok']}, own surfaces {r['own_surfaces']}, time {r['completion_times_s'][0]:.2f}"
                   f" -> {r['completion_times_s'][-1]:.2f} s ({r['time_drop'] * 100:.0f} % faster), last-trial F - F_d [N]: {errs}")
+    smooth(out["controllers"]["framework"]["seeds"], out["controllers"]["reactive"]["seeds"])
     print(f"{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {out['wall_s']:.0f} s wall")
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))

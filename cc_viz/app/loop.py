@@ -333,10 +333,10 @@ class SimLoop:
             beliefs={k: f.belief for k, f in ex.learned.filters.items()},
             true_points=true_points(ex.trials, ex.task.contact_names, view),
             approach_velocity=dict(ex.learned.approach_velocity),
-            xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), ee_position_m=ex.sim.ee_position(),
+            xpos=ex.sim.data.xpos.copy(), xquat=ex.sim.data.xquat.copy(), ee_position_m=ex.truth.ee_position(),
             # noise-free: the noisy reading would draw from the trial's noise stream
             wrist_force_n=ex.sim.true_force().copy(),
-            contacts=tuple(ContactForce(*c) for c in ex.sim.contact_forces()), trial=view, last_trial=self._last_view,
+            contacts=tuple(ContactForce(*c) for c in ex.truth.contact_forces()), trial=view, last_trial=self._last_view,
             scene=ex.scene, rows=tuple(self._rows),
             geom_positions={g: ex.scene.model.geom_pos[i].copy() for g, i in ex.scene.env_geoms.items()},
             controller=self._accepted_controller, paused=self._paused, speed=self._pacer.speed,

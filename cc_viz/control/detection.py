@@ -49,7 +49,7 @@ class Detector:
     wherever the belief says; at a slide's start only a block lasting ``confirm_s`` counts.
 
     Args:
-        sim: the simulator (dt, noisy encoders; ground truth for the record).
+        sim: the simulator (dt, noisy encoders).
         dyn: the arm's dynamics (forward kinematics of the measured joint angles).
         settings: the trial's ``Settings``.
         result: the contact's ``ContactResult`` (updated in place).
@@ -158,8 +158,7 @@ class Detector:
         return float(v @ np.linalg.solve(S, v))
 
     def _record_contact(self, t: float) -> None:
-        """What the detection measured: first touch (its encoders: the Kalman measurement), and
-        for evaluation the true position and the surface hit."""
+        """What the detection measured: first touch (its encoders: the Kalman measurement)."""
         sim, r = self.sim, self.r
         r.detected, r.time_s = True, t
         s = self._s
@@ -169,13 +168,14 @@ class Detector:
             self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
             s["touched"], s["touch_t"], s["impact"] = True, t, r.impact_force_n
         r.measured_position_m = self.dyn.forward(self._touch_q)[0]  # where it first touched
-        r.true_position_m = sim.ee_position()
         self.contact_t = t
         s["contact"] = True
 
-    def record_surface(self, known: set[str]) -> None:
-        """The surface just hit: the first tool contact with one not touched before (ground truth)."""
-        for surface, point in self.sim.tool_contacts():
+    def record_surface(self, truth, known: set[str]) -> None:
+        """For judging, from the ground truth (``Truth``): the tool's true position at the
+        detection and the surface just hit (the first tool contact with one not touched before)."""
+        self.r.true_position_m = truth.ee_position()
+        for surface, point in truth.tool_contacts():
             if surface not in known:
                 self.r.surface, self.r.contact_point_m = surface, point
                 break

@@ -105,9 +105,10 @@ LAW = np.dtype([
     ("tau_low", "f8", (N,)), ("tau_high", "f8", (N,)), ("integral", "f8", (3,)),
 ])
 
-#: The arm's terms at the step's state (from MuJoCo), and scratch for them.
+#: The arm's terms at the step's state (from MuJoCo; the tool's pose at the encoders' reading),
+#: the true position and joint angles (for the record only: judging), and scratch.
 TERMS = np.dtype([
-    ("p", "f8", (3,)), ("R", "f8", (3, 3)), ("J", "f8", (6, N)), ("Jdot", "f8", (6, N)), ("h", "f8", (N,)),
+    ("p_true", "f8", (3,)), ("q_true", "f8", (N,)), ("p", "f8", (3,)), ("R", "f8", (3, 3)), ("J", "f8", (6, N)), ("Jdot", "f8", (6, N)), ("h", "f8", (N,)),
     ("JMinv", "f8", (6, N)), ("Lambda", "f8", (6, 6)), ("Jbar", "f8", (N, 6)), ("xd", "f8", (6,)),
     ("bias", "f8", (6,)), ("A", "f8", (6, 6)), ("U", "f8", (6, 6)), ("Ui", "f8", (6, 6)),
 ])
@@ -334,6 +335,24 @@ def task_space(T, qd, min_eig):
 
 
 @njit(cache=True)
+def _at_encoders(T, q_meas, q):
+    """The tool's pose where the encoders q_meas say the arm is, from MuJoCo's at the state q:
+    p + J_p dq and (I + [J_r dq]x) R (first order: |dq| ~ 1e-5 rad leaves ~1e-10). M, the bias
+    forces and J stay MuJoCo's at q: they change by a relative ~1e-5 over dq."""
+    dq, w = np.empty(N), np.empty(3)
+    for c in range(N):
+        dq[c] = q_meas[c] - q[c]
+    for i in range(3):
+        T.p[i] += _dot(T.J[i], dq)
+        w[i] = _dot(T.J[3 + i], dq)
+    R = T.R.copy()
+    for j in range(3):
+        T.R[0, j] += w[1] * R[2, j] - w[2] * R[1, j]
+        T.R[1, j] += w[2] * R[0, j] - w[0] * R[2, j]
+        T.R[2, j] += w[0] * R[1, j] - w[1] * R[0, j]
+
+
+@njit(cache=True)
 def arm_terms(sim, st, T):
     """The arm's terms at the state ``mj_step1`` just computed (``task_space``); False if not finite."""
     fns, views = sim
@@ -342,7 +361,7 @@ def arm_terms(sim, st, T):
     s = st[0]
     jac_site(m, d, jac[:3].ctypes.data, jac[3:].ctypes.data, ee_site)
     for i in range(3):
-        T.p[i] = site_xpos[ee_site, i]
+        T.p[i] = T.p_true[i] = site_xpos[ee_site, i]
         for j in range(3):
             T.R[i, j] = site_xmat[ee_site, 3 * i + j]
     jac_dot(m, d, jacd[:3].ctypes.data, jacd[3:].ctypes.data, T.p.ctypes.data, ee_body)
@@ -352,6 +371,10 @@ def arm_terms(sim, st, T):
             T.Jdot[r, c] = jacd[r, c]
     for i in range(N):
         T.h[i] = qfrc_bias[i]
+    for i in range(N):
+        T.q_true[i] = qpos[i]
+    if s.use_noise:
+        _at_encoders(T, s.q, qpos)
     solve_m(m, d, T.JMinv.ctypes.data, T.J.ctypes.data, 6)  # J M^-1, row by row (M symmetric)
     return task_space(T, s.qd, s.min_eig)
 
@@ -677,7 +700,7 @@ def record_row(rows, prev_v, s, T):
     row = rows[s.rec_k]
     for i in range(3):  # (loops: slice assignments cost compile time)
         row[i] = s.p_ref[i]
-        row[3 + i] = T.p[i]
+        row[3 + i] = T.p_true[i]  # the record is the truth (judging), the law used T.p
     row[6] = row[7] = s.v
     v = T.xd[:3]
     row[8] = math.sqrt(_dot(v, v))
@@ -693,7 +716,7 @@ def record_row(rows, prev_v, s, T):
     row[14] = (s.ph_contact if not s.free else s.ph_transition if s.alpha >= 1.0 else
                s.ph_blending if s.alpha > 0.0 else s.ph_default)
     for i in range(N):
-        row[15 + i] = s.q[i]
+        row[15 + i] = T.q_true[i]
     for i in range(6):
         row[22 + i] = s.stiffness[i]
     for i in range(3):
@@ -726,8 +749,10 @@ def _before(s, views, noise, rows):
         return R_TIMEOUT
     if _past(s) > s.late_limit:
         return R_LATE
-    for i in range(N):
-        s.q[i] = qpos[i]
+    if s.use_noise and s.noise_i >= noise.shape[0]:
+        return R_NOISE
+    for i in range(N):  # the encoders (their noise: the step's row of the noise block, after the F/T's)
+        s.q[i] = qpos[i] + (noise[s.noise_i, 3 + i] if s.use_noise else 0.0)
         s.qd[i] = qvel[i]
     s.fault, s.speed2 = joint_fault(s.q, s.qd, s.max_speed2)
     if s.fault:
@@ -741,8 +766,6 @@ def _before(s, views, noise, rows):
         return R_PRESS
     if s.ref == REF_PLAN and not tau <= s.t_end:
         return R_PLAN_END
-    if s.use_noise and s.noise_i >= noise.shape[0]:
-        return R_NOISE
     return -1
 
 

@@ -24,6 +24,7 @@ from cc_viz.learning.impact import ImpactModel
 from cc_viz.model import scene as scene_mod
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
+from cc_viz.model.truth import Truth
 from cc_viz.task.load import task_from_dict, with_confidence
 from cc_viz.task.schema import Task
 from cc_viz.trial.config import trial_segments, trial_settings
@@ -102,6 +103,7 @@ class Experiment:
             raise ValueError(f"{task.source}: start_position_m {list(task.start_position_m)} is out of reach")
         self.sim = Simulator(self.scene, self.q_start, ft_noise_n=task.noise.ft_force_n,
                              encoder_noise_rad=task.noise.encoder_rad, seed=task.seed)
+        self.truth: Truth | None = Truth(self.sim)  # for judging and display; None: nothing judged
         self.learned = Learned.initial(task)
         self.forward_model = ForwardModel()
         self._forward_model_before: dict | None = None
@@ -126,7 +128,7 @@ class Experiment:
         self._forward_model_before = self.forward_model.to_dict()  # restored if the trial fails
         return Trial(self.sim, self.dyn, self.segments, np.array(t.start_position_m), np.array(t.orientation_wxyz),
                      beliefs, velocity, self.settings, self.controller,
-                     posture=self.q_start, forward_model=self.forward_model)
+                     posture=self.q_start, forward_model=self.forward_model, truth=self.truth)
 
     def apply_moves(self) -> None:
         """Put the simulated world where the task's [[move]]s say it is before the next trial.

@@ -100,7 +100,8 @@ class ContactEntry:
     @classmethod
     def of(cls, res, contact, learned: ContactOutcome | None) -> "ContactEntry":
         """From a ``records.ContactResult`` and the task's ``ExpectedContact`` it is about."""
-        err = float(np.linalg.norm(res.belief_mean_m - res.true_position_m)) if res.detected else None
+        err = (float(np.linalg.norm(res.belief_mean_m - res.true_position_m))
+               if res.detected and res.true_position_m is not None else None)
         return cls(name=contact.name, detected=res.detected, surface=res.surface,
                    true_position_m=_vec(res.true_position_m), measured_position_m=_vec(res.measured_position_m),
                    contact_point_m=_vec(res.contact_point_m), prediction_error_m=err,

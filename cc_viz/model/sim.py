@@ -6,8 +6,9 @@ C ``mj_step1``/``mj_step2`` and the views of the data a step reads and writes, a
 (no controller: tests, the scene's own checks).
 
 The controller sees what a real robot would: joint encoders (optionally noisy) and the wrist F/T
-sensor (optionally noisy, world frame). Ground truth (true end-effector position, the tool's
-contacts) is available separately for metrics, never to the controller.
+sensor (optionally noisy, world frame), one reading of both a step (a row of the sensor noise
+block: F/T then encoders). Ground truth (the true pose, the tool's contacts) is read by
+``cc_viz.model.truth.Truth``, for judging and display, never by the controller.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ class Simulator:
         self.ft_noise_n = float(ft_noise_n)
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.rng = np.random.default_rng(seed)
-        self._ft_block, self._ft_i, self._ft_state = _NO_BLOCK, 0, None  # F/T noise drawn ahead
+        self._scale = np.array([self.ft_noise_n] * 3 + [self.encoder_noise_rad] * 7)
+        self._block, self._block_i = _NO_BLOCK, 0  # sensor noise drawn ahead (rows: readings)
         self._qa, self._va = scene.qpos_adr, scene.dof_adr
         self._dt = float(self.model.opt.timestep)
         # The arm's joints in qpos / qvel as slices when contiguous (as in every scene here): read
@@ -66,7 +68,7 @@ class Simulator:
         self._compiled = None
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-            self._ft_block, self._ft_i = _NO_BLOCK, 0
+            self._block, self._block_i = _NO_BLOCK, 0
 
     def use_scene(self, scene: Scene, data: mujoco.MjData) -> None:
         """Continue on a recompiled scene (same structure and ids, e.g. an environment geom moved)."""
@@ -97,40 +99,28 @@ class Simulator:
         self._force = None
 
     # What the controller sees.
-    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """True joint angles [rad] and velocities [rad/s] (7,) each (copies)."""
-        return self._qpos[self._qi].copy(), self._qvel[self._vi].copy()
+    @property
+    def noisy(self) -> bool:
+        """Whether a sensor has noise (then each reading takes a row of the noise block)."""
+        return bool(self._scale.any())
+
+    def _noise_row(self) -> np.ndarray:
+        """The next reading's noise (10,): F/T [N] x3, then encoders [rad] x7."""
+        block, i = self.noise_block()
+        self._block_i = i + 1
+        return block[i]
 
     def measured_joint_angles(self) -> np.ndarray:
         """Encoder reading: true angles plus seeded Gaussian noise [rad]."""
         q = self._qpos[self._qi].copy()
-        if self.encoder_noise_rad > 0:
-            self._end_ft_block()
-            q += self.rng.normal(0.0, self.encoder_noise_rad, 7)
+        if self.noisy:
+            q += self._noise_row()[3:]
         return q
 
     def measured_force(self) -> np.ndarray:
         """External force on the tool in world frame [N], from the F/T sensor, with seeded noise."""
         f = self.true_force()
-        if self.ft_noise_n <= 0:
-            return f.copy()
-        i = self._ft_i
-        if i == len(self._ft_block):
-            # Drawn FT_BLOCK steps at a time (one call instead of one per step): a block is the
-            # stream one draw a step would give. Another draw ends the block (_end_ft_block).
-            self._ft_state = self.rng.bit_generator.state
-            self._ft_block, i = self.rng.normal(0.0, self.ft_noise_n, (FT_BLOCK, 3)), 0
-        self._ft_i = i + 1
-        return f + self._ft_block[i]
-
-    def _end_ft_block(self) -> None:
-        """Before any other draw from the stream: put it where one draw a step would have left it
-        (back to the block's start, the used part drawn again), so the noise does not depend on
-        the block size."""
-        if self._ft_i < len(self._ft_block):
-            self.rng.bit_generator.state = self._ft_state
-            self.rng.normal(0.0, self.ft_noise_n, (self._ft_i, 3))
-        self._ft_block, self._ft_i = _NO_BLOCK, 0
+        return f + self._noise_row()[:3] if self.noisy else f.copy()
 
     def true_force(self) -> np.ndarray:
         """The F/T sensor's noise-free reading (``Scene.external_force_world``) [N], world frame:
@@ -139,42 +129,6 @@ class Simulator:
         if self._force is None:
             self._force = sensor_force_world(*self._ft)
         return self._force
-
-    # Ground truth, for metrics only.
-    def ee_position(self) -> np.ndarray:
-        return self.data.site_xpos[self.scene.ee_site].copy()
-
-    def tool_contacts(self) -> list[tuple[str, np.ndarray]]:
-        """(environment geom name, contact point [m]) for every contact of the tool tip."""
-        out = []
-        tip, names = self.scene.tip_geom, self.scene.env_geom_names
-        for i in range(self.data.ncon):
-            c = self.data.contact[i]
-            if c.geom1 == tip or c.geom2 == tip:
-                other = c.geom2 if c.geom1 == tip else c.geom1
-                out.append((names.get(int(other), f"geom{other}"), c.pos.copy()))
-        return out
-
-    def contact_forces(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """(environment geom name, contact point [m], force on the robot [N], world frame) for every
-        contact between a robot geom and the environment, as MuJoCo's solver reports it (ground
-        truth, for display: the F/T sensor's ``external_force_world`` is their sum for the tip).
-
-        Pure reads of the current step (no noise drawn, so a viewer calling it changes nothing).
-        """
-        model, data, out = self.model, self.data, []
-        f6 = np.zeros(6)
-        for i in range(data.ncon):
-            c = data.contact[i]
-            world1, world2 = model.geom_bodyid[c.geom1] == 0, model.geom_bodyid[c.geom2] == 0
-            if world1 == world2:  # robot-robot (none here) or world-world
-                continue
-            mujoco.mj_contactForce(model, data, i, f6)
-            # f6[:3] is in the contact frame (rows of c.frame; normal first) and acts on geom2.
-            f_on_geom2 = c.frame.reshape(3, 3).T @ f6[:3]
-            env = c.geom1 if world1 else c.geom2
-            out.append((model.geom(env).name or f"geom{env}", c.pos.copy(), f_on_geom2 if world1 else -f_on_geom2))
-        return out
 
     def compiled(self) -> tuple:
         """(MuJoCo's C functions and ids, views of the data) as ``kernels.run_steps`` takes them: the
@@ -199,19 +153,20 @@ class Simulator:
         return self._compiled
 
     def noise_block(self) -> tuple[np.ndarray, int]:
-        """(the F/T noise drawn ahead (k, 3) [N], its next row) for a compiled loop, with at least
-        one row left; after the loop, ``after_compiled`` takes back the next row."""
-        if self.ft_noise_n <= 0:
+        """(the sensor noise drawn ahead (k, 10): a row per reading, F/T [N] then encoders [rad];
+        its next row) with at least one row left; after a compiled loop, ``after_compiled`` takes
+        back the next row. Drawn NOISE_BLOCK rows at a time (one call instead of one a step): rows
+        of standard normals, so the stream does not depend on the block size."""
+        if not self.noisy:
             return _NO_BLOCK, 0
-        if self._ft_i == len(self._ft_block):
-            self._ft_state = self.rng.bit_generator.state
-            self._ft_block, self._ft_i = self.rng.normal(0.0, self.ft_noise_n, (FT_BLOCK, 3)), 0
-        return self._ft_block, self._ft_i
+        if self._block_i == len(self._block):
+            self._block, self._block_i = self.rng.standard_normal((NOISE_BLOCK, 10)) * self._scale, 0
+        return self._block, self._block_i
 
     def after_compiled(self, noise_i: int) -> None:
-        """After a compiled loop: the next F/T noise row it left."""
-        if self.ft_noise_n > 0:
-            self._ft_i = noise_i
+        """After a compiled loop: the next noise row it left."""
+        if self.noisy:
+            self._block_i = noise_i
         self._force = None  # the state moved on (true_force computes it again)
 
     def is_finite(self) -> bool:
@@ -247,8 +202,8 @@ def _c_functions():
     return None
 
 
-FT_BLOCK = 1024  # F/T noise samples drawn at once
-_NO_BLOCK = np.zeros((0, 3))
+NOISE_BLOCK = 1024  # sensor readings' noise drawn at once
+_NO_BLOCK = np.zeros((0, 10))
 
 
 def _as_index(adr: np.ndarray) -> slice | np.ndarray:

@@ -17,13 +17,15 @@ from cc_viz.task.schema import Task
 class Segment:
     """One segment of P, the contact it is expected to end in (None: free motion) with that
     contact's normal and press (None: the defaults, ``task_schema.ExpectedContact``), and the
-    contacts it releases at its start."""
+    contacts it releases at its start, and the surface the task says the contact is on (the
+    forward model's mode: what the robot knows, not what it hit)."""
 
     waypoint: Waypoint
     contact: str | None = None
     release: tuple[str, ...] = ()
     normal: tuple[float, float, float] | None = None
     press_n: float | None = None
+    surface: str | None = None
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,7 @@ def trial_segments(task: Task, face_normal=None) -> list[Segment]:
         if c is not None and normal is None and face_normal is not None:
             n = face_normal(c.surface, np.asarray(w.position) - prev)
             normal = None if n is None else tuple(float(v) for v in np.round(n, 12) + 0.0)
-        out.append(Segment(w, s.contact, s.release, normal, c.press_n if c is not None else None))
+        out.append(Segment(w, s.contact, s.release, normal, c.press_n if c is not None else None,
+                           c.surface if c is not None else None))
         prev = np.asarray(w.position, float)
     return out

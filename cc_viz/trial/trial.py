@@ -42,6 +42,7 @@ from cc_viz.model import robot, rotations
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
+from cc_viz.model.truth import Truth
 from cc_viz.planning import plan, retiming
 from cc_viz.planning.trajectory import build_trajectory
 from cc_viz.trial import hold
@@ -105,16 +106,19 @@ class Trial:
         controller: "framework" | "reactive" | "cautious".
         posture: null-space posture [rad] (the start configuration).
         forward_model: carried across trials (it is learned online, per contact mode).
+        truth: the simulator's ground truth, read only into the record for judging (the true
+            position at a detection, the surface hit); None: judged fields stay None and the
+            trial runs the same.
     """
 
     def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
                  beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
                  settings: Settings, controller: str = "framework", posture=None,
-                 forward_model: ForwardModel | None = None):
+                 forward_model: ForwardModel | None = None, truth: Truth | None = None):
         self.policy = policies.policy(controller)
-        self.sim, self.dyn, self.segments, self.settings = sim, dyn, segments, settings
+        self.sim, self.dyn, self.segments, self.settings, self.truth = sim, dyn, segments, settings, truth
         self.beliefs, self.v_approach = beliefs, approach_velocity
-        posture = sim.joint_state()[0] if posture is None else posture
+        posture = sim.measured_joint_angles() if posture is None else posture
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.order = [s.contact for s in segments if s.contact]
@@ -136,7 +140,7 @@ class Trial:
         s["ph_default"], s["ph_blending"], s["ph_transition"], s["ph_contact"] = DEFAULT, BLENDING, TRANSITION, CONTACT
         s["saturated_at"], s["deferrable"], s["frame"] = SATURATED, detection.Detector.deferrable(), np.eye(3)
         s["press_t"] = math.inf
-        s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.ft_noise_n > 0, sim.true_force()
+        s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.noisy, sim.true_force()
         self.fm.config.write(s)
         self.alpha = Activation(s)
         self.alpha.set(self.policy.initial_alpha)
@@ -343,8 +347,8 @@ class Trial:
             return None
         target = plan.force_frame(last.waypoint, list(self.active.values())).force_n
         k, w = self.rec.k, max(1, round(hold.WINDOW_S / self.sim.dt))
-        held = hold.judge({name: (n, self.results[name].true_position_m) for name, (n, _) in self.active.items()},
-                          target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
+        made = {name: (n, _judged_or_measured(self.results[name])) for name, (n, _) in self.active.items()}
+        held = hold.judge(made, target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
         for h in held:
             r = self.results[h.name]
             r.hold_force_n, r.hold_target_n, r.hold_error_m = h.force_n, h.target_n, h.error_m
@@ -423,14 +427,15 @@ class Trial:
         self.alpha.ramp(self.t, 1.0, REFLEX_S)
 
     def _surfaces_in_contact(self) -> list[str]:
-        """The surfaces of the active contacts (the forward model's mode; ground truth for the
-        record's surface of a new contact)."""
-        return [self.results[n].surface for n in self.active if self.results[n].surface]
+        """The surfaces the task says the active contacts are on (the forward model's mode)."""
+        on = {s.contact: s.surface for s in self.segments if s.contact}
+        return [on[n] for n in self.active if on.get(n)]
 
     def _on_contact(self) -> None:
         """The detector accepted the expected contact: hold where the tool stopped (an early contact
         cuts the segment short) and, once the impact window has ended, press along the new normal."""
-        self.detector.record_surface(set(self._surfaces_in_contact()))
+        if self.truth is not None:  # judging: the surface really hit
+            self.detector.record_surface(self.truth, {self.results[n].surface for n in self.active})
         s = self.s
         res = self.results[self.seg_expects]
         res.reflex = bool(s["ref"] == kernels.REF_REFLEX and res.touch_time_s == self._reflex_touch_s)
@@ -559,6 +564,11 @@ def _nominal_at(nominal, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return p, v
 
 
+def _judged_or_measured(r: ContactResult) -> np.ndarray:
+    """Where a contact was made: the true position when the truth was read, else the measured one."""
+    return r.true_position_m if r.true_position_m is not None else r.measured_position_m
+
+
 def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     """Load the compiled step (the first time after an install or an edit of ``kernels``: compile
     it) with the argument types a trial passes, so that a trial does not stall at its first step:
@@ -568,5 +578,5 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     rows, prev_v = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).buffers()
     kernels.run_steps(sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
                       (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v,
-                                                                                           np.zeros((0, 3))))
+                                                                                           np.zeros((0, 10))))
     kernels.ramp_value(0.0, 0.0, 0.0, 0.0, 0.0)  # Activation.value's, called from Python

@@ -17,6 +17,7 @@ import viser
 from cc_viz.batch import args as cli_args
 from cc_viz.belief import prediction
 from cc_viz.control import policies
+from cc_viz.model.truth import Truth
 from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 
@@ -229,7 +230,7 @@ def test_pause_step_and_reset_robot_from_the_gui(app):
     assert app.session.wait_idle(WAIT_S)
     s = app.session.snapshot()
     assert s.trial is None and s.rows == () and app.session.experiment.sim.time == 0.0
-    np.testing.assert_allclose(app.session.experiment.sim.joint_state()[0], app.session.experiment.q_start)
+    np.testing.assert_allclose(Truth(app.session.experiment.sim).joint_state()[0], app.session.experiment.q_start)
     assert not client.notifications
 
 

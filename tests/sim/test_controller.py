@@ -12,6 +12,7 @@ from cc_viz.control.forward_model import ForwardModel
 from cc_viz.model import robot
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
+from cc_viz.model.truth import Truth
 from rig import Rig, mujoco_terms, pinocchio_terms, reference_law
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool pointing down
@@ -47,26 +48,26 @@ def rot_err(R_d, R):
 
 def test_free_space_min_jerk_tracking(table_scene, dyn):
     sim, rig = start(table_scene, dyn, [0.4, -0.15, 0.3])
-    p0 = sim.ee_position()
+    p0 = Truth(sim).ee_position()
     p1 = p0 + np.array([0.1, 0.25, -0.12])  # 0.29 m
     pos_err, rot_errs, saturated = [], [], 0
     for k in range(2300):
         p, d, v, a = min_jerk(p0, p1, 2.0, k * sim.dt)
         terms, u = rig.step(p, R_DOWN, d, v, a)
         saturated += np.any(np.abs(u) >= robot.TORQUE_LIMITS_NM - 1e-9)
-        pos_err.append(np.linalg.norm(p - sim.ee_position()))
+        pos_err.append(np.linalg.norm(p - Truth(sim).ee_position()))
         rot_errs.append(rot_err(R_DOWN, terms["R"]))
     rms_mm = 1e3 * np.sqrt(np.mean(np.square(pos_err)))
     print(f"free space: RMS {rms_mm:.3f} mm, max orientation error {np.degrees(max(rot_errs)):.4f} deg")
     assert rms_mm < 2.0
     assert np.degrees(max(rot_errs)) < 1.0
     assert saturated == 0
-    assert np.linalg.norm(sim.ee_position() - p1) < 1e-3
+    assert np.linalg.norm(Truth(sim).ee_position() - p1) < 1e-3
 
 
 def test_pressing_on_the_table_at_10_n(table_scene, dyn):
     sim, rig = start(table_scene, dyn, [0.45, 0.0, robot.TIP_RADIUS_M + 0.003], noise=0.3, seed=1)
-    p = sim.ee_position()
+    p = Truth(sim).ee_position()
     fz = []
     for _ in range(3000):
         rig.step(p, R_DOWN, force_axes=Z_FORCE, force_n=[0, 0, -10.0])
@@ -81,7 +82,7 @@ def _slide(scene, dyn, use_feed_forward, passes=3):
     sim, rig = start(scene, dyn, [0.45, -0.15, robot.TIP_RADIUS_M - 0.004], noise=0.3, seed=2,
                      fm=ForwardModel() if use_feed_forward else None)
     fd = np.array([0, 0, -10.0])
-    p0 = sim.ee_position()
+    p0 = Truth(sim).ee_position()
     for _ in range(500):  # settle into contact
         rig.step(p0, R_DOWN, force_axes=Z_FORCE, force_n=fd, in_contact=True)
     results = []
@@ -91,7 +92,7 @@ def _slide(scene, dyn, use_feed_forward, passes=3):
         for k in range(2300):
             p, d, v, acc = min_jerk(a, b, 2.0, k * sim.dt)
             rig.step(p, R_DOWN, d, v, acc, force_axes=Z_FORCE, force_n=fd, in_contact=True)
-            along.append(p[1] - sim.ee_position()[1])
+            along.append(p[1] - Truth(sim).ee_position()[1])
             force.append(scene.external_force_world(sim.data)[2] - 10.0)
         results.append((np.sqrt(np.mean(np.square(along))), np.sqrt(np.mean(np.square(force)))))
     return results
@@ -112,7 +113,7 @@ def test_blend_has_no_jump_at_start_or_end(table_scene, dyn):
     the two laws' own outputs change in one millisecond (each recomputed from the step's state by
     the reference law) plus the alpha increment times their difference."""
     sim, rig = start(table_scene, dyn, [0.4, -0.1, 0.3])
-    p0 = sim.ee_position()
+    p0 = Truth(sim).ee_position()
     p1 = p0 + np.array([0.05, 0.15, -0.1])
     T = 0.3
     u_prev = u1_prev = u2_prev = None
@@ -134,7 +135,7 @@ def test_blend_has_no_jump_at_start_or_end(table_scene, dyn):
         u_prev, u1_prev, u2_prev = u, u1, u2
     print(f"blend: worst torque step / bound = {worst_ratio:.3f}")
     assert worst_ratio <= 1.0 + 1e-6
-    assert np.linalg.norm(sim.ee_position() - p1) < 5e-3
+    assert np.linalg.norm(Truth(sim).ee_position() - p1) < 5e-3
 
 
 def impact_force(scene, dyn, v, detect_n=2.0, window_s=0.1):
@@ -143,13 +144,13 @@ def impact_force(scene, dyn, v, detect_n=2.0, window_s=0.1):
     Returns the peak force along the motion direction within window_s of the detection [N]."""
     height = 0.02 + 0.6 * v  # ramp 0.2 s + cruise ~0.6 s before contact
     sim, rig = start(scene, dyn, [0.45, 0.0, robot.TIP_RADIUS_M + height])
-    pos = sim.ee_position()
+    pos = Truth(sim).ee_position()
     detected_at, peak = None, 0.0
     for k in range(3000):
         t = k * sim.dt
         f = sim.true_force()
         if detected_at is None and f[2] > detect_n:
-            detected_at, hold = t, sim.ee_position()
+            detected_at, hold = t, Truth(sim).ee_position()
         if detected_at is None:
             speed = v * min(t / 0.2, 1.0)
             pos = pos + np.array([0, 0, -speed * sim.dt])

@@ -10,7 +10,7 @@ from cc_viz.learning.experiment import Experiment
 from cc_viz.model import robot
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
-from cc_viz.task.load import load_task
+from cc_viz.task.load import load_task, task_from_dict
 from rig import mujoco_terms, pinocchio_terms, reference_law
 
 NAMES = ("p", "R", "J", "Jdot", "Lambda", "Jbar", "xd", "bias")
@@ -78,7 +78,9 @@ def test_a_trials_terms_and_torques_equal_the_references_on_every_step(dyn):
     the forward model's feed-forward and stiffness all in use), one step a call: after each step
     the terms it used equal Pinocchio's at its state, and its torques equal the reference law's
     (both laws at the step's reference, blended by alpha, Eq. 6)."""
-    ex = Experiment(load_task("three_contacts"), controller="framework")
+    d = load_task("three_contacts").to_dict()
+    d["noise"]["encoder_rad"] = 0.0  # the terms at the state (the encoders' reading: test_trial)
+    ex = Experiment(task_from_dict(d), controller="framework")
     ex.run(2)
     trial = ex.new_trial()
     s, worst_terms, worst_u, seen, skipped = trial.s, 0.0, 0.0, set(), 0

@@ -74,4 +74,7 @@ def test_measured_impact_equals_the_true_contact_force_s_peak(task, direction):
         truth = true_impact(rec, direction)
         print(f"{task} at {v} m/s: measured {c.impact_force_n:.2f} N, true {truth:.2f} N")
         assert c.detected and truth > 3.0
-        assert abs(c.impact_force_n - truth) <= 0.04 * truth + 0.15  # approach: within 0.13 N of 4.7-19 N
+        # The detector's median of the noisy F/T (0.3 N std) scatters by ~0.1 N over seeds: on the
+        # ramp at 0.05 m/s seeds 0-5 measure +0.00 to +0.33 N over the truth, the approach's stay
+        # within 0.2 N of 4.7-19 N. 10 % high (a mutant) is 1.9 N at 19 N.
+        assert abs(c.impact_force_n - truth) <= 0.04 * truth + 0.2

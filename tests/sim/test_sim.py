@@ -5,11 +5,12 @@ import pytest
 
 from cc_viz.model import robot
 from cc_viz.model.sim import Simulator, _as_index
+from cc_viz.model.truth import Truth
 
 
 def test_joint_state_is_a_copy_of_the_arm_joints(table_scene):
     sim = Simulator(table_scene, robot.Q_READY)
-    q, qd = sim.joint_state()
+    q, qd = Truth(sim).joint_state()
     np.testing.assert_array_equal(q, sim.data.qpos[table_scene.qpos_adr])
     np.testing.assert_array_equal(qd, sim.data.qvel[table_scene.dof_adr])
     q[:] = 9.0

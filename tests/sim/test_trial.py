@@ -11,6 +11,7 @@ import oracles
 from cc_viz.belief import prediction
 from cc_viz.learning.experiment import Experiment
 from cc_viz.model.sim import Simulator
+from cc_viz.model.truth import Truth
 from cc_viz.task.load import load_task, task_from_dict
 from cc_viz.trial.trial import Trial
 
@@ -166,7 +167,7 @@ def test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed(tabl
     forces = [np.array([s.measured_force() for _ in range(2000)]) for s in sims]
     angles = [np.array([s.measured_joint_angles() for _ in range(2000)]) for s in sims]
     true_force = table_scene.external_force_world(sims[0].data)
-    q_true = sims[0].joint_state()[0]
+    q_true = Truth(sims[0]).joint_state()[0]
     np.testing.assert_allclose((forces[0] - true_force).std(0), task.noise.ft_force_n, rtol=0.1)
     np.testing.assert_allclose((angles[0] - q_true).std(0), task.noise.encoder_rad, rtol=0.1)
     np.testing.assert_array_equal(forces[0], forces[1])
@@ -174,24 +175,46 @@ def test_sensor_noise_has_the_tasks_standard_deviation_and_follows_the_seed(tabl
 
 
 def test_noise_drawn_ahead_is_the_stream_one_draw_a_step_gives(table_scene):
-    """The F/T noise is drawn a block at a time; encoder draws in between (first touch, the gate)
-    and a reseed must leave every number as one draw per reading in reading order gives."""
+    """The sensor noise is drawn a block of readings at a time (a row each: F/T, then encoders);
+    readings of either sensor in any order, across block ends and a reseed, must each take the
+    next row of the one stream of standard normals, scaled by the sensors' standard deviations."""
     from cc_viz.model import sim as sim_mod
 
     s = Simulator(table_scene, ft_noise_n=0.3, encoder_noise_rad=0.002, seed=7)
     ref = np.random.default_rng(7)
-    true_f, q_true = s.true_force().copy(), s.joint_state()[0]
+    true_f, q_true = s.true_force().copy(), Truth(s).joint_state()[0]
     rng = np.random.default_rng(1)
-    for k in range(3 * sim_mod.FT_BLOCK + 5):  # crosses block ends, with and without encoder draws
-        if k == 2 * sim_mod.FT_BLOCK + 2:
-            s.reset(s.joint_state()[0], seed=(7, 1))
+    for k in range(3 * sim_mod.NOISE_BLOCK + 5):  # crosses block ends, both sensors read
+        if k == 2 * sim_mod.NOISE_BLOCK + 2:
+            s.reset(q_true, seed=(7, 1))
             ref = np.random.default_rng((7, 1))
-        if rng.random() < 0.01 or k == sim_mod.FT_BLOCK - 1:
-            np.testing.assert_array_equal(s.measured_joint_angles(), q_true + ref.normal(0.0, 0.002, 7))
-        np.testing.assert_array_equal(s.measured_force(), true_f + ref.normal(0.0, 0.3, 3))
-    s.measured_joint_angles()
-    ref.normal(0.0, 0.002, 7)
-    assert s.rng.bit_generator.state == ref.bit_generator.state  # an encoder draw ends the block
+        row = ref.standard_normal(10)
+        if rng.random() < 0.3 or k == sim_mod.NOISE_BLOCK - 1:
+            np.testing.assert_array_equal(s.measured_joint_angles(), q_true + row[3:] * 0.002)
+        else:
+            np.testing.assert_array_equal(s.measured_force(), true_f + row[:3] * 0.3)
+
+
+def test_the_controller_sees_the_encoders_noise(table_scene):
+    """A trial's step reads its own row's encoder noise: the controller's joint angles are the
+    true ones plus the task's encoder noise (std within 10 % over a trial), and its tool position
+    is the forward kinematics of that reading (Pinocchio at the noisy angles; to first order in the
+    noise, 1e-4 rad: 5e-8 m)."""
+    d = load_task("zigzag").to_dict()
+    d["noise"]["encoder_rad"] = 1e-4
+    ex = Experiment(task_from_dict(d))
+    trial = ex.new_trial()
+    qs, q_true, ps = [], [], []
+    while trial.status is None and len(qs) < 600:
+        trial.advance(1)
+        qs.append(trial.s["q"].copy())
+        ps.append(trial.terms[0]["p"].copy())
+        q_true.append(Truth(ex.sim).joint_state()[0])
+    err = np.array(qs[1:]) - np.array(q_true[:-1])  # the step's reading is of the state before it
+    np.testing.assert_allclose(err.std(0), 1e-4, rtol=0.1)
+    assert np.abs(err.mean(0)).max() < 2e-5
+    for q, p in zip(qs[::97], ps[::97]):
+        np.testing.assert_allclose(p, ex.dyn.forward(q)[0], atol=5e-8)
 
 
 def test_a_trial_that_never_meets_its_contact_times_out():
@@ -531,7 +554,7 @@ def test_the_hold_target_is_where_the_encoders_say_the_tool_stopped():
     name = tr.order[0]
     while not tr.results[name].detected:
         assert tr.step()
-    off = np.linalg.norm(tr.p_target - tr.sim.ee_position())
+    off = np.linalg.norm(tr.p_target - Truth(tr.sim).ee_position())
     print(f"hold target {off * 1000:.2f} mm from the true position")
     assert 1e-4 < off < 0.005
 
@@ -548,3 +571,37 @@ def test_the_compiled_step_reads_the_wrist_force_with_the_tasks_noise():
     std = np.std(samples, axis=0)
     print("measured force std in free space [N]:", np.round(std, 3))
     assert np.all((0.25 < std) & (std < 0.35))
+
+
+def test_trials_run_the_same_without_ground_truth(monkeypatch):
+    """Only what a robot knows drives a trial: with every ground-truth accessor raising and no
+    ``Truth`` given, two noisy three_contacts trials (framework, forward model on) still run, and
+    everything the robot measured and learned is the same to the bit as with the truth read for
+    judging; only the judged fields (true position, surface hit) are missing."""
+    def run(judge: bool):
+        ex = Experiment(load_task("three_contacts"))
+        if not judge:
+            ex.truth = None
+        ex.run(2)
+        return ex
+
+    judged = run(True)
+
+    def raises(*_):
+        raise AssertionError("ground truth read while running a trial")
+
+    for name in ("joint_state", "ee_position", "tool_contacts", "contact_forces"):
+        monkeypatch.setattr(Truth, name, raises)
+    blind = run(False)
+    for a, b in zip(judged.records, blind.records, strict=True):
+        assert a.status == b.status and a.status.startswith("ok"), (a.status, b.status)
+        assert a.completion_time_s == b.completion_time_s and a.peak_jerk_mps3 == b.peak_jerk_mps3
+        for ca, cb in zip(a.contacts, b.contacts, strict=True):
+            assert ca.detected and cb.detected
+            np.testing.assert_array_equal(ca.measured_position_m, cb.measured_position_m)
+            assert ca.impact_force_n == cb.impact_force_n and ca.time_s == cb.time_s
+            assert ca.true_position_m is not None and ca.surface == ca.name
+            assert cb.true_position_m is None and cb.surface is None
+    for k, f in judged.learned.filters.items():
+        np.testing.assert_array_equal(f.belief.mean, blind.learned.filters[k].belief.mean)
+    assert judged.learned.approach_velocity == blind.learned.approach_velocity

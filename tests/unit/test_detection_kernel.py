@@ -24,20 +24,14 @@ DT = 0.001
 
 
 class FakeSim:
-    """What a detector reads of the simulator: dt, noisy encoders (the tool's position in the
-    first three, seeded) and the true position."""
+    """What a detector reads of the simulator: dt and noisy encoders (the tool's position in the
+    first three, seeded)."""
 
     def __init__(self, seed):
         self.dt, self.rng, self.p = DT, np.random.default_rng(seed), np.zeros(3)
 
     def measured_joint_angles(self):
         return np.concatenate([self.p, np.zeros(4)]) + self.rng.normal(0.0, 0.002, 7)
-
-    def ee_position(self):
-        return self.p.copy()
-
-    def tool_contacts(self):
-        return []
 
 
 class FakeDyn:
@@ -205,8 +199,7 @@ class ReferenceDetector(detection.Detector):
         return False
 
     def _record_contact(self, t: float) -> None:
-        """What the detection measured: first touch (its encoders: the Kalman measurement), and
-        for evaluation the true position and the surface hit."""
+        """What the detection measured: first touch (its encoders: the Kalman measurement)."""
         sim, r = self.sim, self.r
         r.detected, r.time_s = True, t
         if self._touch_q is None:  # the filtered force had not reached the touch level yet
@@ -214,7 +207,6 @@ class ReferenceDetector(detection.Detector):
             r.touch_velocity_mps = self._v_in()
             self._touch_q = sim.measured_joint_angles()  # the impact window runs from here
         r.measured_position_m = self.dyn.forward(self._touch_q)[0]  # where it first touched
-        r.true_position_m = sim.ee_position()
         self.contact_t = t
 
 

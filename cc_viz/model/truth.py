@@ -1,0 +1,57 @@
+"""Ground truth of a simulated scene: the true joint state, tool pose and contacts.
+
+For judging (metrics, Table 2, benchmarks) and display only: the controller never reads it (it
+sees the simulator's sensors, ``Simulator.measured_joint_angles`` / ``measured_force``, and the
+compiled step's own noisy encoder reading). A trial given no ``Truth`` runs the same.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+
+class Truth:
+    """Reads a simulator's current state (after ``use_scene`` too: it follows ``sim.data``)."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True joint angles [rad] and velocities [rad/s] (7,) each (copies)."""
+        d, sc = self.sim.data, self.sim.scene
+        return d.qpos[sc.qpos_adr].copy(), d.qvel[sc.dof_adr].copy()
+
+    def ee_position(self) -> np.ndarray:
+        """The tool's true position (its site) [m]."""
+        return self.sim.data.site_xpos[self.sim.scene.ee_site].copy()
+
+    def tool_contacts(self) -> list[tuple[str, np.ndarray]]:
+        """(environment geom name, contact point [m]) for every contact of the tool tip."""
+        out, data, scene = [], self.sim.data, self.sim.scene
+        tip, names = scene.tip_geom, scene.env_geom_names
+        for i in range(data.ncon):
+            c = data.contact[i]
+            if c.geom1 == tip or c.geom2 == tip:
+                other = c.geom2 if c.geom1 == tip else c.geom1
+                out.append((names.get(int(other), f"geom{other}"), c.pos.copy()))
+        return out
+
+    def contact_forces(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(environment geom name, contact point [m], force on the robot [N], world frame) for every
+        contact between a robot geom and the environment, as MuJoCo's solver reports it (the F/T
+        sensor's ``external_force_world`` is their sum for the tip). Pure reads of the current
+        step (no noise drawn, so a viewer calling it changes nothing)."""
+        model, data, out = self.sim.model, self.sim.data, []
+        f6 = np.zeros(6)
+        for i in range(data.ncon):
+            c = data.contact[i]
+            world1, world2 = model.geom_bodyid[c.geom1] == 0, model.geom_bodyid[c.geom2] == 0
+            if world1 == world2:  # robot-robot (none here) or world-world
+                continue
+            mujoco.mj_contactForce(model, data, i, f6)
+            # f6[:3] is in the contact frame (rows of c.frame; normal first) and acts on geom2.
+            f_on_geom2 = c.frame.reshape(3, 3).T @ f6[:3]
+            env = c.geom1 if world1 else c.geom2
+            out.append((model.geom(env).name or f"geom{env}", c.pos.copy(), f_on_geom2 if world1 else -f_on_geom2))
+        return out
