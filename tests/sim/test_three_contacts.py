@@ -18,7 +18,7 @@ from cc_viz.task.load import load_task
 from cc_viz.task.load import with_seed
 
 NAMES = ("table", "wall", "obstacle")
-SEEDS = (1, 2)        # seed 0 is the five-trial fixture; these run 3 trials each
+SEEDS = (1, 2)        # seed 0 is the five-trial fixture; these run 5 trials too
 TARGET_N = 8.0
 # The corner the final hold presses into: the tip centre (radius 1.5 cm) on the obstacle's face
 # x = 0.70, the wall's y = 0.25 and the table's z = 0 (scene file), and the force the last
@@ -40,7 +40,7 @@ def five_trials():
 
 @pytest.fixture(scope="module")
 def other_seeds():
-    return {seed: run(seed, 3) for seed in SEEDS}
+    return {seed: run(seed, 5) for seed in SEEDS}
 
 
 @pytest.fixture(scope="module")
@@ -161,6 +161,21 @@ def test_framework_against_reactive_and_cautious_on_the_same_seed(five_trials, b
     assert peak(fw) <= 0.7 * peak(reactive)                            # seed 0: 8.0 vs 19.0 N
     assert fw.peak_jerk_mps3 <= 1.1 * reactive.peak_jerk_mps3          # 391 vs 404 m/s^3
     assert fw.completion_time_s <= 0.75 * cautious.completion_time_s   # 7.51 vs 15.95 s
+
+
+def test_the_last_trial_is_as_smooth_as_reactive_in_seeds_0_to_2(five_trials, other_seeds, baselines):
+    """H3's smoothness over seeds: the framework's last trial has peak jerk and peak acceleration
+    at or below the reactive baseline's (which learns nothing: its first trial on the seed).
+    Seeds 0-19 (benchmarks/bench_seeds.py): acceleration below in all 20 (2.1-2.2 against 2.6
+    m/s^2); jerk below in 16, at most 1.2 % above in 4 (its peak is the wall's impact at the
+    0.10 m/s the 8 N target needs under the transition law)."""
+    reactive = {0: baselines["reactive"], **{seed: run(seed, 1, "reactive") for seed in SEEDS}}
+    for seed, ex in all_runs(five_trials, other_seeds).items():
+        fw, base = ex.records[-1], reactive[seed].records[0]
+        print(f"seed {seed}: jerk {fw.peak_jerk_mps3:.0f} vs {base.peak_jerk_mps3:.0f} m/s^3, acceleration "
+              f"{fw.peak_acceleration_mps2:.2f} vs {base.peak_acceleration_mps2:.2f} m/s^2")
+        assert fw.peak_jerk_mps3 <= base.peak_jerk_mps3, seed
+        assert fw.peak_acceleration_mps2 <= base.peak_acceleration_mps2, seed
 
 
 def test_reactive_switches_to_low_gains_only_on_contact_and_cautious_stays_in_them(baselines):
