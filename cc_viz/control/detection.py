@@ -172,10 +172,15 @@ class Detector:
         s["contact"] = True
 
     def record_surface(self, truth, known: set[str]) -> None:
-        """For judging, from the ground truth (``Truth``): the tool's true position at the
-        detection and the surface just hit (the first tool contact with one not touched before)."""
-        self.r.true_position_m = truth.ee_position()
+        """For judging, from the ground truth (``Truth``): the surface just hit (the first tool
+        contact with one not touched before) and where the tool touched it: the tool's true
+        position at the detection, moved along the face's normal onto the geometric touch plane
+        (``Truth.on_touch_plane``: the detection comes 30-45 ms after first touch, the tip pressed
+        in by then)."""
+        p = truth.ee_position()
         for surface, point in truth.tool_contacts():
             if surface not in known:
                 self.r.surface, self.r.contact_point_m = surface, point
+                p = truth.on_touch_plane(surface, point, p)
                 break
+        self.r.true_position_m = p

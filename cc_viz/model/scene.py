@@ -66,19 +66,38 @@ class Scene:
         """The unit outward normal of the face of environment geom ``geom`` that a motion along
         ``direction`` meets (a box's face most against it; a plane's normal), world frame, from
         the environment file (a move translates a geom, never turns it); None for other shapes."""
+        face = self._face(geom, direction)
+        return None if face is None else face[0]
+
+    def touch_plane(self, geom: str, direction: np.ndarray, at=None) -> tuple[np.ndarray, float] | None:
+        """(n, d): where the spherical tip's centre p is when the rigid tip just touches that face
+        (or, given a point ``at`` on the geom's surface, the box face nearest it), n . p = d (the
+        face's plane out by the tip's radius); None for other shapes or tips."""
+        face = self._face(geom, direction, at)
+        if face is None or self.model.geom_type[self.tip_geom] != mujoco.mjtGeom.mjGEOM_SPHERE:
+            return None
+        n, point = face
+        return n, float(n @ point + self.model.geom_size[self.tip_geom][0])
+
+    def _face(self, geom: str, direction: np.ndarray, at=None) -> tuple[np.ndarray, np.ndarray] | None:
+        """(outward unit normal, a point on it) of the face ``face_normal`` describes, or of the
+        box face nearest the point ``at``."""
         if geom not in self.env_geoms:
             return None
         g = self.env_geoms[geom]
         data = mujoco.MjData(self.model)
         mujoco.mj_kinematics(self.model, data)
-        R = data.geom_xmat[g].reshape(3, 3)
+        R, centre = data.geom_xmat[g].reshape(3, 3), data.geom_xpos[g].copy()
         kind = self.model.geom_type[g]
         if kind == mujoco.mjtGeom.mjGEOM_PLANE:
-            return R[:, 2].copy()
+            return R[:, 2].copy(), centre
         if kind != mujoco.mjtGeom.mjGEOM_BOX:
             return None
         faces = np.concatenate([R.T, -R.T])  # the six outward face normals, one per row
-        return faces[int(np.argmin(faces @ np.asarray(direction, float)))].copy()
+        half = np.tile(self.model.geom_size[g], 2)  # each face's distance from the centre
+        i = int(np.argmin(faces @ np.asarray(direction, float) if at is None
+                          else np.abs(faces @ (np.asarray(at, float) - centre) - half)))
+        return faces[i].copy(), centre + faces[i] * half[i]
 
     def make_data(self, q: np.ndarray = robot.Q_READY) -> mujoco.MjData:
         """Fresh MjData with the arm at joint angles q [rad], at rest, kinematics computed."""

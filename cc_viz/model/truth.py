@@ -26,6 +26,16 @@ class Truth:
         """The tool's true position (its site) [m]."""
         return self.sim.data.site_xpos[self.sim.scene.ee_site].copy()
 
+    def on_touch_plane(self, geom: str, point: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """p [m] moved along the normal of the face of ``geom`` that MuJoCo's contact ``point``
+        is on, onto the plane the tip's centre is on when the rigid tip just touches that face
+        (``Scene.touch_plane``); p as it is where there is no such plane."""
+        plane = self.sim.scene.touch_plane(geom, np.zeros(3), at=point)
+        if plane is None:
+            return p
+        n, d = plane
+        return p - (n @ p - d) * n
+
     def tool_contacts(self) -> list[tuple[str, np.ndarray]]:
         """(environment geom name, contact point [m]) for every contact of the tool tip."""
         out, data, scene = [], self.sim.data, self.sim.scene
