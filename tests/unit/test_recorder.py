@@ -53,8 +53,9 @@ def test_rows_equal_the_formulas_and_survive_growth(monkeypatch):
     s, T = _records()
     sizes = []
     for p_cmd, p, v_plan, xd, f, alpha, free, q in steps:
-        s["p_ref"], T["p"], s["v"], T["xd"], s["f_true"] = p_cmd, p, v_plan, xd, f
-        s["alpha"], s["free"], s["q"] = alpha, free, q
+        s["p_ref"], T["p_true"], s["v"], T["xd"], s["f_true"] = p_cmd, p, v_plan, xd, f
+        s["alpha"], s["free"], T["q_true"] = alpha, free, q
+        T["p"], s["q"] = p + 1e-3, q + 1e-3  # the encoders' reading: the law's, not the record's
         _add(rec, s, T)
         sizes.append(rec.buffers()[0].shape[0])
     assert sizes[0] == 8 and sizes[-1] == 25 and len(set(sizes)) == 3  # 8 -> 16 -> 25 (at most n)
