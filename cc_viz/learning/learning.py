@@ -6,9 +6,12 @@ the measured contact position (forward kinematics of noisy encoders), the wrist 
 speed at first touch and the belief; never the simulator's ground truth.
 
 Belief (paper Eq. 1, made safe):
-  - The measurement noise of a detected contact is its real uncertainty: the encoder/kinematic
-    floor, the travel during the touch filter's delay at the touch speed, and the tip's deflection
-    at the touch level, added in quadrature (:func:`measurement_std`).
+  - The measurement noise R of a detected contact is the sum of four named, independent terms
+    (:class:`MeasurementNoise`, each a std [m] per axis, R = sum of their variances x I): the
+    tool's calibration and kinematic model (the task's ``measurement_std_m``), the encoder noise
+    through the arm (``noise.encoder_rad`` x the lever arms), the travel during the detection
+    delay at the touch speed, and the tip's deflection at the first-touch level
+    (:func:`measurement_noise`).
   - A detection inside the region is fused as is. One far outside it (a surface that moved, a
     badly wrong guess) first widens the belief by the innovation's outer product, then is fused:
     the mean moves to it without the old, tight covariance pretending to know better.
@@ -47,8 +50,16 @@ MAX_STD_M = 0.2
 """A widened belief's std stays below this on every axis [m]."""
 TOUCH_DELAY_S = 0.004
 """Travel during the touch filter's delay: speed x this [m] (the force filter's ~3 ms, and a step)."""
-DEFLECTION_M = 0.0005
-"""The tip's deflection at the touch level [m] (1 N on a contact of ~2 kN/m)."""
+TOUCH_LEVEL_N = 1.0
+"""The force rise that marks first touch [N], where the measured position is taken (``detection``)."""
+TIP_STIFFNESS_N_PER_M = 2000.0
+"""The contact's stiffness at first touch [N/m] (the tip's compliant contact, ~2 kN/m at 1 N)."""
+DEFLECTION_M = TOUCH_LEVEL_N / TIP_STIFFNESS_N_PER_M
+"""The tip's deflection at the touch level [m]: 1 N / 2 kN/m = 0.5 mm."""
+JOINTS = 7
+LEVER_M = 1.0
+"""Each joint's distance to the tip is at most this [m] (the Panda reaches 0.855 m from joint 1's
+axis, the tool adds its length): an encoder error of e rad moves the tip at most e x LEVER_M."""
 MIN_IMPACT_SPEED_RATIO = 0.3
 """A touch slower than this fraction of the commanded approach velocity made no impact."""
 SAME_SPEED_TOL = 0.35
@@ -73,10 +84,48 @@ class VelocityOutcome(NamedTuple):
     rule: str
 
 
-def measurement_std(floor_m: float, touch_speed_mps: float) -> float:
-    """The std of one detected contact position [m] (see the module docstring)."""
+class MeasurementNoise(NamedTuple):
+    """The measurement model of one detected contact position: its named error terms, each a
+    standard deviation per axis [m], independent of each other. R = (sum of their squares) I.
+
+    Attributes:
+        calibration_m: the tool's calibration and the arm's kinematic model (where FK puts the tip
+            centre vs where it is), the task's ``measurement_std_m``.
+        encoder_m: the joint encoders' noise through the arm, ``encoder_rad x LEVER_M x sqrt(7)``
+            (a bound: every joint's error moving the tip by its full lever arm, independently).
+        delay_m: the travel between the surface's first push and the touch being marked: touch
+            speed x ``TOUCH_DELAY_S``.
+        deflection_m: the tip pressed in at the first-touch level, ``DEFLECTION_M``.
+    """
+
+    calibration_m: float
+    encoder_m: float
+    delay_m: float
+    deflection_m: float
+
+    @property
+    def std_m(self) -> float:
+        """sqrt of R's diagonal [m]: the terms in quadrature."""
+        return math.sqrt(self.calibration_m**2 + self.delay_m**2 + self.deflection_m**2 + self.encoder_m**2)
+
+    @property
+    def cov_m2(self) -> np.ndarray:
+        """R (3, 3) [m^2]."""
+        return self.std_m**2 * np.eye(3)
+
+
+def measurement_noise(calibration_m: float, touch_speed_mps: float, encoder_rad: float = 0.0) -> MeasurementNoise:
+    """The terms of one detection's measurement noise (:class:`MeasurementNoise`): the task's
+    calibration std [m], the touch speed [m/s] (nan: unknown, taken as 0) and the encoder noise
+    std [rad]."""
     v = abs(touch_speed_mps) if math.isfinite(touch_speed_mps) else 0.0
-    return math.sqrt(floor_m**2 + (v * TOUCH_DELAY_S) ** 2 + DEFLECTION_M**2)
+    return MeasurementNoise(calibration_m=float(calibration_m), encoder_m=float(encoder_rad) * LEVER_M * math.sqrt(JOINTS),
+                            delay_m=v * TOUCH_DELAY_S, deflection_m=DEFLECTION_M)
+
+
+def measurement_std(calibration_m: float, touch_speed_mps: float, encoder_rad: float = 0.0) -> float:
+    """The std of one detected contact position [m]: :func:`measurement_noise`'s terms in quadrature."""
+    return measurement_noise(calibration_m, touch_speed_mps, encoder_rad).std_m
 
 
 def update_belief(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None, lam: float) -> BeliefOutcome:
@@ -159,10 +208,16 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         impact_n, target_n, limit_n: measured, desired and maximum impact force [N].
         beta: Eq. 4's learning rate [(m/s)/N].
         v_min, v_max: the safe range [m/s].
-        rule: "auto" (trusted fit, else Eq. 4) or "update" (Eq. 4 only, H2's experiment).
+        rule: "auto" (trusted fit, else Eq. 4) or "eq4" (Eq. 4 only: H2's experiment, a task's
+            ``controller.velocity_rule``; "update" is the same, its older name).
+
+    The outcome's rule names what gave the velocity: "Eq. 4", "fit (slope)" (a Newton step on the
+    line), "fit", "kept (...)", with ", damped ...", ", capped ..." or "lowered ..." when a bound
+    changed it.
     """
     at_speed = math.isfinite(touch_speed) and abs(touch_speed - v_cmd) <= SAME_SPEED_TOL * v_cmd
-    fit = model.trusted_fit() if rule == "auto" else None
+    eq4_only = rule in ("eq4", "update")
+    fit = None if eq4_only else model.trusted_fit()
     if fit is not None and at_speed:
         # Newton step with the fitted slope from this trial's own point: the line's intercept may
         # be stale (a moved surface, curvature away from the data), its slope is what is known.
@@ -172,8 +227,8 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         v, how = v_cmd + (target_n - f_est) / fit.slope, "fit (slope)"
     elif fit is not None:  # met off the approach speed: only the line says what v_cmd gives
         v, how = (target_n - fit.intercept) / fit.slope, "fit"
-    elif at_speed or rule == "update":
-        v, how = v_cmd + beta * (target_n - impact_n), "update"
+    elif at_speed or eq4_only:
+        v, how = v_cmd + beta * (target_n - impact_n), "Eq. 4"
     else:  # met early at another speed: the force says nothing about v_cmd (the pair feeds the fit)
         v, how = v_cmd, "kept (met off the approach speed)"
     if fit is not None and v > v_cmd and v > max(model.velocities):

@@ -103,6 +103,10 @@ class ControllerSettings:
         timeout_s: a trial that runs longer than this (simulated time) ends as timed out [s].
         v_min_mps, v_max_mps: the safe approach-velocity range [m/s], 0 < v_min < v_max.
         stable_contact_s: time in contact before blending back to the default controller [s].
+        velocity_rule: how approach velocities are learned: "auto" (the force-velocity line once
+            it is trusted, else Eq. 4) or "eq4" (the paper's Eq. 4 alone, Delta v = beta (F_d - F_m)).
+        cap_at_path_speed: the approach velocity is never above P's own speed where the path enters
+            a contact's region (the transition only slows the tool); default False (see the README).
     """
 
     stiffness: tuple[float, ...] = controller.Impedance().stiffness
@@ -117,6 +121,8 @@ class ControllerSettings:
     v_min_mps: float = 0.005
     v_max_mps: float = 0.25
     stable_contact_s: float = 0.15
+    velocity_rule: str = "auto"
+    cap_at_path_speed: bool = False
 
 
 @dataclass(frozen=True)
@@ -165,8 +171,9 @@ class ExpectedContact:
         target_force_n: desired impact force F_d [N], > 0.
         approach_velocity_mps: initial approach velocity [m/s], in [v_min_mps, v_max_mps].
         beta: learning rate of the approach-velocity update [m/s per N], > 0.
-        measurement_std_m: Kalman measurement noise floor (encoders, kinematics) [m], > 0; each
-            detection adds its own uncertainty (``learning.measurement_std``).
+        measurement_std_m: the tool-calibration and kinematic-model term of the Kalman measurement
+            noise [m], > 0; each detection's R adds the encoder noise, the touch speed x the
+            detection delay and the tip's deflection (``learning.measurement_noise``).
         process_std_m: Kalman process noise per trial, Q = std^2 I [m], >= 0: how far the contact
             may move between trials; keeps the belief from collapsing so a moved surface is found.
         max_impact_force_n: no approach velocity whose predicted impact exceeds this is used [N],
