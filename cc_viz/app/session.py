@@ -55,7 +55,7 @@ from cc_viz.app.tasks import TaskChoices
 from cc_viz.app.views import Notice, Row, Snapshot, TrialView, row_of
 from cc_viz.control.policies import CONTROLLERS
 from cc_viz.task.load import DEFAULT_TASK, with_confidence, with_contact
-from cc_viz.task.schema import MAX_MOVE_M, Task
+from cc_viz.task.schema import MAX_IMPACT_CEILING_N, MAX_MOVE_M, Task
 from cc_viz.trial.trial import Trial
 
 #: Simulation speed factors a client may choose; math.inf runs as fast as the CPU allows.
@@ -67,7 +67,7 @@ CONFIDENCE_RANGE = (0.5, 0.9999)
 #: Bounds the GUI accepts for a contact's initial std [m], target force [N] and beta [m/s per N];
 #: task files accept any positive value, these keep a person from typing a nonsense magnitude.
 STD_RANGE_M = (1e-4, 0.5)
-FORCE_RANGE_N = (0.5, 100.0)
+FORCE_RANGE_N = (0.5, MAX_IMPACT_CEILING_N)   # the task files' own ceiling: a larger one is refused there too
 BETA_RANGE = (1e-5, 0.1)
 #: Applied commands remembered in :attr:`Session.applied_log`.
 APPLIED_LOG_LEN = 10_000

@@ -23,14 +23,17 @@ from cc_viz.control.policies import CONTROLLERS
 from cc_viz.viz.notify import notify
 from cc_viz.viz.upload_panel import UploadPanel
 
+#: The docked panels' widths [px]: the controls' fit a vector field's three values ("-0.115") and the tables.
+CONTROLS_WIDTH_PX, PLOTS_WIDTH_PX = 400, 320
 SPEED_LABELS = {("max" if math.isinf(s) else f"{s:g}x"): s for s in SPEEDS}
 CONTROLLER_HELP = {"framework": "framework (predict, slow down, learn)",
                    "reactive": "reactive (no prediction, switch on contact)",
                    "cautious": "cautious (whole path at approach speed)"}
 
 
-def act(event, fn, *args, revert=None, **kwargs) -> str | None:
-    """Run a session command for a person's GUI event; report a refusal to that person.
+def act(event, fn, *args, revert=None, control: str | None = None, **kwargs) -> str | None:
+    """Run a session command for a person's GUI event; report a refusal to that person, naming
+    ``control`` (the field's label) and what is allowed, and saying the field was set back.
 
     Returns the command's message, or None when it was refused or was a server-side sync.
     """
@@ -39,7 +42,8 @@ def act(event, fn, *args, revert=None, **kwargs) -> str | None:
     try:
         msg = fn(*args, **kwargs)
     except Refused as e:
-        notify(event.client, "Refused", str(e), "warning")
+        back = "; the field shows the accepted value again" if revert is not None else ""
+        notify(event.client, f"{control} refused" if control else "Refused", f"{e}{back}", "warning")
         if revert is not None:
             revert()
         return None
@@ -133,7 +137,7 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
     progress = gui.add_progress_bar(0.0, visible=False)
     tabs = gui.add_tab_group()
     with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
-        trials = gui.add_number("Trials", 5, min=1, max=MAX_TRIALS, step=1, hint="Trials in a run (1-200)")
+        trials = gui.add_number("Trials", 5, step=1, hint=f"Trials in a run (1-{MAX_TRIALS})")
         run_n = gui.add_button("Run trials", icon=viser.Icon.PLAYER_TRACK_NEXT, hint="Run that many trials")
         run_one = gui.add_button("Run one trial", icon=viser.Icon.PLAYER_PLAY)
         pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, hint="Pause / resume the simulation")
@@ -167,7 +171,8 @@ def build(server: viser.ViserServer, session: Session) -> Controls:
     plots_trial = panel.add_tab("This trial", viser.Icon.CHART_LINE)
     plots_learning = panel.add_tab("Across trials", viser.Icon.CHART_DOTS)
     panel.dock_left()
-    panel.set_width(340)
+    panel.set_width(PLOTS_WIDTH_PX)
+    gui.main_panel.set_width(CONTROLS_WIDTH_PX)
     gui.main_panel.dock_right()  # docked, not floating: it never covers the robot or a gizmo
 
     c = Controls(status=status, progress=progress, trials=trials, run_n=run_n, run_one=run_one, pause=pause,
@@ -229,8 +234,8 @@ def _wire_running(session: Session, c: Controls) -> None:
         if event.client is None:
             return
         if not ok:
-            notify(event.client, "Refused", f"number of trials must be a whole number in [1, {MAX_TRIALS}], "
-                                            f"got {v!r}", "warning")
+            notify(event.client, "Trials refused", f"number of trials must be a whole number in [1, {MAX_TRIALS}], "
+                                                   f"got {v!r}; the field shows {last_trials['value']} again", "warning")
             c.trials.value = last_trials["value"]
         else:
             last_trials["value"] = int(v)
@@ -275,25 +280,25 @@ def _wire_settings(session: Session, c: Controls) -> None:
     async def _(event) -> None:
         def revert():
             c.speed.value = _speed_label(session.snapshot().speed)
-        act(event, session.set_speed, SPEED_LABELS.get(c.speed.value, c.speed.value), revert=revert)
+        act(event, session.set_speed, SPEED_LABELS.get(c.speed.value, c.speed.value), revert=revert, control="Speed")
 
     @c.controller.on_update
     async def _(event) -> None:
         def revert():
             c.controller.value = session.snapshot().controller
-        act(event, session.set_controller, c.controller.value, revert=revert)
+        act(event, session.set_controller, c.controller.value, revert=revert, control="Controller")
 
     @c.task.on_update
     async def _(event) -> None:
         def revert():
             c.task.value = session.snapshot().task_label
-        act(event, session.select_task, c.task.value, revert=revert)
+        act(event, session.select_task, c.task.value, revert=revert, control="Task")
 
     @c.confidence.on_update
     async def _(event) -> None:
         def revert():
             c.confidence.value = session.accepted_task.controller.confidence
-        if act(event, session.set_confidence, c.confidence.value, revert=revert):
+        if act(event, session.set_confidence, c.confidence.value, revert=revert, control="Confidence"):
             c.lam.content = _lam_text(session.accepted_task.lam)
 
 
@@ -324,12 +329,11 @@ def build_contacts(server: viser.ViserServer, session: Session, c: Controls, sna
                 guess = gui.add_vector3("Guess [m]", contact.guess_m, step=0.001,
                                         hint="Initial belief mean (also draggable in the 3D view)")
                 std0 = contact.std_m if contact.std_m is not None else tuple(np.sqrt(np.diag(contact.cov_m2)))
-                std = gui.add_vector3("Initial std [m]", tuple(std0), min=(STD_RANGE_M[0],) * 3,
-                                      max=(STD_RANGE_M[1],) * 3, step=0.001)
-                force = gui.add_number("Target force [N]", contact.target_force_n, min=FORCE_RANGE_N[0],
-                                       max=FORCE_RANGE_N[1], step=0.5)
-                beta = gui.add_number("Beta [m/s/N]", contact.beta, min=BETA_RANGE[0], max=BETA_RANGE[1],
-                                      step=1e-4)
+                # No min/max: the browser drops an out-of-range value silently; the session refuses it aloud.
+                std = gui.add_vector3("Initial std [m]", tuple(std0), step=0.001,
+                                      hint=f"Each axis in [{STD_RANGE_M[0]:g}, {STD_RANGE_M[1]:g}] m")
+                force = gui.add_number("Target force [N]", contact.target_force_n, step=0.5, hint="In [%g, %g] N" % FORCE_RANGE_N)
+                beta = gui.add_number("Beta [m/s/N]", contact.beta, step=1e-4, hint="In [%g, %g] m/s per N" % BETA_RANGE)
             cc = ContactControls(folder, info, guess, std, force, beta)
             c.contacts[contact.name] = cc
             _wire_contact(session, contact.name, cc)
@@ -351,7 +355,7 @@ def build_environment(server: viser.ViserServer, session: Session, c: Controls, 
             async def _(event, geom=geom, h=h) -> None:
                 def revert():
                     h.value = tuple(float(x) for x in session.snapshot().geom_positions[geom])
-                act(event, session.move_geom, geom, h.value, revert=revert)
+                act(event, session.move_geom, geom, h.value, revert=revert, control=f"Move the environment: {geom}")
 
 
 def sync_environment(c: Controls, snap: Snapshot) -> None:
@@ -367,7 +371,8 @@ def _wire_contact(session: Session, name: str, cc: ContactControls) -> None:
     for handle, key in ((cc.guess, "guess_m"), (cc.std, "std_m"), (cc.force, "target_force_n"), (cc.beta, "beta")):
         @handle.on_update
         async def _(event, handle=handle, key=key) -> None:  # defaults bind this iteration's pair
-            act(event, session.set_contact, name, revert=revert, **{key: handle.value})
+            act(event, session.set_contact, name, revert=revert, control=f"{name}: {handle.label}",
+                **{key: handle.value})
 
 
 def sync_contact(cc: ContactControls, contact) -> None:

@@ -3,6 +3,7 @@ while dragging, the guess set on release) and the environment's surfaces (moved 
 
 :class:`Handles` is a part of :class:`cc_viz.viz.app.App` (a base class); the attributes it uses
 (``server``, ``session``, ``gizmos``, ``env_gizmos``, the locks, ...) are set up by ``App.__init__``.
+Each handle carries a label (``gizmo_labels``: "guess <contact>" -> its label, "move <geom>" -> its).
 """
 
 from __future__ import annotations
@@ -36,10 +37,13 @@ class Handles:
     def _add_guess_handles(self, snap: Snapshot) -> None:
         """One handle per contact at its initial guess (the old ones were removed by the rebuild)."""
         self.gizmos = {}
+        self.gizmo_labels = {k: v for k, v in getattr(self, "gizmo_labels", {}).items() if k.startswith("move ")}
         for contact in snap.task.contacts:
             g = self._add_handle(f"/guess/{contact.name}", GUESS_GIZMO_SCALE, contact.guess_m, 0.9,
                                  translation_limits=WORKSPACE_BOX_M)
             self.gizmos[contact.name] = g
+            self.gizmo_labels[f"guess {contact.name}"] = self._label(f"/guess/{contact.name}", f"guess {contact.name}",
+                                                                     GUESS_GIZMO_SCALE)
             self._wire_gizmo(contact.name, g)
 
     def _add_env_handles(self, snap: Snapshot) -> None:
@@ -47,11 +51,18 @@ class Handles:
         for h in self.env_gizmos.values():
             h.remove()
         self.env_gizmos = {}
+        self.gizmo_labels = {k: v for k, v in getattr(self, "gizmo_labels", {}).items() if not k.startswith("move ")}
         self._env_offset = {g: env_handle_offset(snap.scene.model, snap.scene.env_geoms[g]) for g in snap.task.required_geoms}
         for geom in snap.task.required_geoms:
             g = self._add_handle(f"/move/{geom}", ENV_GIZMO_SCALE, snap.geom_positions[geom] + self._env_offset[geom], 0.6)
             self.env_gizmos[geom] = g
+            self.gizmo_labels[f"move {geom}"] = self._label(f"/move/{geom}", f"move {geom}", ENV_GIZMO_SCALE)
             self._wire_env_gizmo(geom, g)
+
+    def _label(self, node: str, text: str, scale: float) -> viser.LabelHandle:
+        """The handle's name, just above its z arrow (a child: it moves with the handle)."""
+        return self.server.scene.add_label(f"{node}/label", text, position=(0.0, 0.0, 1.15 * scale),
+                                           anchor="bottom-center", font_screen_scale=0.8)
 
     def _add_handle(self, node: str, scale: float, position, opacity: float, **limits) -> viser.TransformControlsHandle:
         """A translate-only handle drawn over everything (it must stay grabbable inside a surface)."""
@@ -69,7 +80,8 @@ class Handles:
             if event.client is None:
                 return
             offset = self._env_offset[geom]
-            if gui_mod.act(event, self.session.move_geom, geom, np.asarray(g.position, dtype=float) - offset) is None:
+            if gui_mod.act(event, self.session.move_geom, geom, np.asarray(g.position, dtype=float) - offset,
+                           control=f"{geom}: move handle") is None:
                 g.position = self.session.snapshot().geom_positions[geom] + offset   # refused: back
 
     def _sync_env_handles(self, snap: Snapshot) -> None:
@@ -92,7 +104,7 @@ class Handles:
                 self._dragging.pop(name, None)
             if event.client is None:
                 return
-            msg = gui_mod.act(event, self.session.set_contact, name, guess_m=pos)
+            msg = gui_mod.act(event, self.session.set_contact, name, guess_m=pos, control=f"{name}: guess handle")
             if msg is None:  # refused: back to the accepted guess and its belief
                 g.position = self.session.accepted_task.contact(name).guess_m
                 self._shown.pop("params", None)

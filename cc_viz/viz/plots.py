@@ -16,6 +16,9 @@ import viser.uplot as up
 #: Most points a live series sends (uPlot draws ~2000 points x 4 series in well under a frame).
 MAX_POINTS = 1500
 GREY, BLUE, ORANGE, RED, GREEN = "#888888", "#2166c4", "#e08a00", "#c62828", "#2e7d32"
+#: Tick steps of a trial-number axis: whole trials only (one trial is drawn over [1, 1.001], which
+#: uPlot's own steps labelled 1, 1, 1.001, ...).
+TRIAL_INCRS = (1, 2, 5, 10, 20, 50, 100, 200)
 
 
 def downsample(k: int, max_points: int = MAX_POINTS) -> np.ndarray:
@@ -39,7 +42,8 @@ def _chart(gui, title: str, x_label: str, series: Sequence[up.Series], y_label: 
     return gui.add_uplot(
         data=tuple(np.zeros(2) for _ in range(n)), series=(up.Series(label=x_label), *series),
         title=title, scales=scales, legend=up.Legend(show=True),
-        axes=(up.Axis(label=x_label), up.Axis(label=y_label, size=50)), aspect=1.6, visible=False)
+        axes=(up.Axis(label=x_label, **({"incrs": TRIAL_INCRS} if x_label == "trial" else {})),
+              up.Axis(label=y_label, size=50)), aspect=1.6, visible=False)
 
 
 def _finite(a: np.ndarray) -> np.ndarray:

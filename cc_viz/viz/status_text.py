@@ -15,38 +15,50 @@ NOT_BROKEN = "—"
 
 
 def results_markdown(snap: Snapshot, last: int = 25, last_contacts: int = 5) -> str:
-    """The results table: one row per trial (the last ``last``), then the contacts made and broken
-    (:func:`contacts_markdown`) of the last ``last_contacts`` trials."""
+    """The results tables, one value per cell and headers of one line (the panel is ~300 px wide):
+    one row per trial (the last ``last``), the impacts (one row per trial and contact of the last
+    ``last_contacts`` trials, with notes below), then the contacts made and broken
+    (:func:`contacts_markdown`)."""
     if not snap.rows:
         return "No trials yet." + _saved_text(snap)
-    names = snap.task.contact_names
-    head = "| # | status | ctrl | time [s] | low-gain [s] | " + " | ".join(
-        f"{n}: F / F_d [N], v [m/s], σ [mm], err [mm]" for n in names) + " |"
-    sep = "|" + "---|" * (5 + len(names))
-    lines = [head, sep]
+    head = ["#", "status", "ctrl", f"time{NBSP}[s]", f"low-gain{NBSP}[s]"]
+    lines = ["**Trials**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in snap.rows[-last:]:
-        cells = []
-        for c in r.contacts:
-            if c["detected"]:
-                cells.append(f"{c['impact_force_n']:.1f} / {c['target_force_n']:g}, {c['approach_velocity_mps']:.3f}, "
-                             f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
-            else:
-                cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
-            if c.get("reflex"):  # met before the path slowed for it: a surface not where it was believed
-                cells[-1] += ", met early (reflex)"
-            if c.get("rejected"):
-                cells[-1] += f", {len(c['rejected'])} rejected"
-        status = r.status if len(r.status) < 40 else r.status[:37] + "..."
-        lines.append(f"| {r.index} | {status} | {r.controller} | {r.completion_time_s:.2f} | "
-                     f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r.index} | {r.status.split(':')[0][:12]} | {r.controller} | {r.completion_time_s:.2f} | "
+                     f"{r.transition_time_s:.2f} |")
     if len(snap.rows) > last:
         lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
+    lines.append("\n" + impacts_markdown(snap.rows, last_contacts))
     lines.append("\n" + contacts_markdown(snap.rows, last_contacts))
     rejected = [f"{c['name']} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.get("rejected", ())]
     if rejected:  # refused detections of the last trial, with why (issue 14: shown, not silently dropped)
         lines.append(f"\nTrial {snap.rows[-1].index}, detections refused: " + "; ".join(rejected[:6])
                      + (f" (+{len(rejected) - 6} more)" if len(rejected) > 6 else ""))
     return "\n".join(lines) + _saved_text(snap)
+
+
+def impacts_markdown(rows, last: int = 5) -> str:
+    """Each contact's impact in the last ``last`` trials: force F and its target F_d [N], the
+    approach velocity v [m/s], the belief's std and the prediction error [mm]; one value per cell
+    (NOT_BROKEN where a contact was not detected), notes (reflex, refused detections) below."""
+    head = ["#", "contact", "F", "F_d", "v", "σ", "err"]
+    lines = ["**Impacts** (F, F_d [N]; v [m/s]; σ, err [mm])" + (f", last {last} trials" if len(rows) > last else ""),
+             "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    notes = []
+    for r in rows[-last:]:
+        for c in r.contacts:
+            hit = c["detected"]
+            f = f"{c['impact_force_n']:.1f}" if hit else NOT_BROKEN
+            err = f"{1e3 * c['prediction_error_m']:.1f}" if hit else NOT_BROKEN
+            lines.append(f"| {r.index} | {c['name']} | {f} | {c['target_force_n']:g} | {c['approach_velocity_mps']:.3f} | "
+                         f"{1e3 * c['belief_std_m']:.1f} | {err} |")
+            why = ([] if hit else ["not detected"]) + (["met early (reflex)"] if c.get("reflex") else []) + (
+                [f"{len(c['rejected'])} detections refused"] if c.get("rejected") else [])
+            if why:
+                notes.append(f"trial {r.index}, {c['name']}: {', '.join(why)}")
+    if notes:
+        lines.append("\n" + "; ".join(notes))
+    return "\n".join(lines)
 
 
 def contacts_markdown(rows, last: int = 5) -> str:

@@ -132,7 +132,7 @@ def test_invalid_gui_values_are_refused_with_a_notification(app):
     lam0 = app.session.snapshot().lam
     for bad in (float("nan"), 1.5, 0.1):
         person_sets(app.controls.confidence, bad, client)
-    assert len(client.notifications) == 3 and all(t == "Refused" for t, _ in client.notifications)
+    assert len(client.notifications) == 3 and all(t == "Confidence refused" for t, _ in client.notifications)
     assert "confidence" in client.notifications[0][1]
     assert app.controls.confidence.value == pytest.approx(0.95)   # set back
     person_sets(app.controls.contacts["table"].std, (0.01, float("nan"), 0.01), client)

@@ -177,7 +177,7 @@ def test_moving_the_table_from_the_page_is_met_next_trial_saved_and_resumed(tmp_
         new = old + [0.0, 0.0, -0.02]
         for bad in ((0.0, float("nan"), 0.0), tuple(old + [0.0, 0.0, -0.9])):   # refused, nothing changes
             person_sets(a.controls.environment["table"], bad, client)
-        assert [t for t, _ in client.notifications] == ["Refused", "Refused"] and s.posted == 1
+        assert [t for t, _ in client.notifications] == ["Move the environment: table refused"] * 2 and s.posted == 1
         person_sets(a.controls.environment["table"], tuple(new), client)
         assert s.wait_idle(WAIT_S)
         np.testing.assert_allclose(s.snapshot().geom_positions["table"], new)
