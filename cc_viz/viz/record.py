@@ -7,8 +7,8 @@ contact's belief region and mean, P with the parts inside the regions and p_c, t
 coloured by phase (one new piece per frame, so a file grows linearly with the trial), and each true
 contact point from the moment it was met. Between frames the recording sleeps 1/fps s: the page
 plays the trial in simulated time. viser records only scene messages, not the GUI, so the page
-carries the trial's charts itself: the headless run's figure as an embedded PNG, in a panel over
-the viewer.
+carries the trial's charts itself: its series and a script that draws them and follows the
+playhead (:mod:`cc_viz.viz.replay_charts`), in a panel over the viewer.
 
 ``python app.py --headless --record`` writes both files for every trial into the run directory;
 the app's "Record and replay" folder sends them to the browser (:mod:`cc_viz.viz.replay_panel`).
@@ -28,6 +28,7 @@ import viser
 
 from cc_viz.batch import replay
 from cc_viz.batch.replay import Tape
+from cc_viz.viz import mesh_lod
 from cc_viz.viz.overlays import PHASE_COLORS, BeliefOverlay, PathOverlay
 from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.scene_view import SceneView, set_default_camera
@@ -82,7 +83,7 @@ def _draw(server: viser.ViserServer, tape: Tape, scene, fps: float, low_poly: bo
 
     names = tape.task.contact_names
     colors = contact_colors(len(names))
-    view = SceneView(server, scene, low_poly=low_poly)
+    view = SceneView(server, scene, low_poly=low_poly, simplify_m=None if low_poly else mesh_lod.RECORD_CELL_M)
     beliefs = {n: BeliefOverlay(server, f"/beliefs/{n}", c) for n, c in zip(names, colors)}
     for n in names:
         if n in tape.beliefs:
@@ -128,19 +129,11 @@ def _trace_piece(server: viser.ViserServer, s: dict, start: int, k: int, i: int,
 
 
 def charts_html(tape: Tape) -> str:
-    """The panel of the trial's charts (an embedded PNG) and a line about the trial."""
-    png = base64.b64encode(replay.chart_png(tape)).decode("ascii")
-    title = html_mod.escape(f"cc-viz replay: {tape.task.name}, trial {tape.index} ({tape.status}, "
-                            f"{tape.duration_s:.2f} s)")
-    return (
-        '<details id="cc-viz-charts" open style="position:fixed;right:8px;top:8px;z-index:1000;'
-        'width:min(340px,40vw);max-height:calc(100vh - 80px);overflow:auto;background:rgba(255,255,255,0.92);'
-        'border:1px solid #ccc;border-radius:6px;padding:4px 8px;font:13px sans-serif">'
-        f'<summary style="cursor:pointer"><b>{title}</b></summary>'
-        '<div>Charts of this trial (speed, acceleration, force, controller activation); the 3-D view '
-        'plays the trial in simulated time (robot, beliefs, regions on P, p_c, trace by phase).</div>'
-        f'<img id="cc-viz-chart" alt="charts of the trial" style="width:100%" src="data:image/png;base64,{png}">'
-        '</details>')
+    """The panel of the trial's charts, drawn in the page and following its playhead
+    (:mod:`cc_viz.viz.replay_charts`)."""
+    from cc_viz.viz import replay_charts
+
+    return replay_charts.charts_html(tape)
 
 
 def standalone_html(viser_bytes: bytes, extra_body: str = "") -> str:

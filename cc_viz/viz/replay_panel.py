@@ -7,7 +7,8 @@ trial or moving "Replay time" poses the robot from that trial's recorded joint a
 kinematics on the scene it ran on, never the simulator's data), draws its trace up to that time and
 the beliefs and regions it planned with; "Back to live" (or a trial starting) returns to the live
 robot. Replay is shared by every page, like the scene. "Download trial (.html)" / "(.viser)"
-record the chosen trial (:mod:`cc_viz.viz.record`) and send the file to the page that clicked. A
+record the chosen trial (:mod:`cc_viz.viz.record`; once per trial, the newest ahead while idle:
+:mod:`cc_viz.viz.recordings`) and send the file to the page that clicked. A
 refusal (no trial yet, a trial no longer held, one recording at a time) or a failure is one
 notification to that page; nothing else changes.
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import types
 
 import numpy as np
@@ -28,6 +30,8 @@ from cc_viz.app.views import Snapshot
 from cc_viz.batch import replay
 from cc_viz.viz.notify import notify
 from cc_viz.viz.path_model import contact_colors
+from cc_viz.viz.recordings import Recordings
+from cc_viz.viz.video_panel import VideoPanel
 
 log = logging.getLogger(__name__)
 
@@ -45,13 +49,14 @@ class ReplayPanel:
     Attributes:
         time_s: the time of the chosen trial being shown [s], or None (live).
         chosen: the number of the chosen trial (None: none held).
-        chooser, slider, back, download_html, download_viser, info: the controls.
+        chooser, slider, back, download_html, download_viser, info: the controls; folder: theirs.
+        video: the mp4 button (:class:`cc_viz.viz.video_panel.VideoPanel`).
     """
 
     def __init__(self, app) -> None:
         self.app = app
         gui = app.server.gui
-        with gui.add_folder("Record and replay"):
+        with gui.add_folder("Record and replay") as self.folder:   # (the video button joins it)
             self.info = gui.add_markdown("No finished trial yet.")
             self.chooser = gui.add_dropdown("Trial", (_NONE,), initial_value=_NONE, disabled=True,
                                             hint="Which finished trial to scrub and download (the newest when one ends)")
@@ -74,7 +79,10 @@ class ReplayPanel:
         self._drawn = None
         self._restore = False
         self._recording = threading.Lock()
+        self.recordings = Recordings()          # made once per trial, the newest ahead when idle
+        self._idle_since: float | None = None
         self._wire()
+        self.video = VideoPanel(app, self)      # "Download trial (.mp4)", at the folder's end
 
     # ------------------------------------------------------------------ callbacks
     def _wire(self) -> None:
@@ -149,10 +157,7 @@ class ReplayPanel:
                            "warning")
             return False
         try:
-            from cc_viz.viz import record
-
-            tape = self.tape(snap, f.index)
-            rec = record.record(tape, f.scene or snap.scene, low_poly=self.app.low_poly)
+            rec = self.recordings.get((f.index, id(f.series)), self._maker(snap, f), f.series)
             content = rec.html.encode() if kind == "html" else rec.viser
             client.send_file_download(f"{rec.stem}.{kind}", content, save_immediately=True)
         except Exception as e:  # noqa: BLE001 - a failed recording must not take the app down
@@ -162,6 +167,26 @@ class ReplayPanel:
         finally:
             self._recording.release()
         return True
+
+    def _maker(self, snap: Snapshot, f: replay.Finished):
+        """What records trial ``f`` (:mod:`cc_viz.viz.recordings` calls it once)."""
+        def make():
+            from cc_viz.viz import record
+
+            return record.record(self.tape(snap, f.index), f.scene or snap.scene, low_poly=self.app.low_poly)
+        return make
+
+    def _record_ahead(self, snap: Snapshot) -> None:
+        """Idle for ``recordings.idle_s`` after a trial: record the newest one for its download."""
+        idle = snap.trial is None and snap.run_done >= snap.run_total
+        now = time.monotonic()
+        if not idle:
+            self._idle_since = None
+            return
+        self._idle_since = self._idle_since or now
+        last = self._shelf.get(snap.last_trial.index) if snap.last_trial is not None else None
+        if last is not None and now - self._idle_since >= self.recordings.idle_s:
+            self.recordings.ahead((last.index, id(last.series)), self._maker(snap, last), last.series)
 
     # ------------------------------------------------------------------ the trials held
     def chosen_trial(self) -> replay.Finished | None:
@@ -225,6 +250,7 @@ class ReplayPanel:
         if snap.task_gen != self._task_gen:   # another task: its trials are gone
             self._planned, self.chosen, self._last = {}, None, None
             self._shelf.clear()
+            self.recordings.clear()
             self._show_chooser()
             self._task_gen = snap.task_gen
         running = snap.trial.index if snap.trial is not None else None
@@ -240,6 +266,7 @@ class ReplayPanel:
                 self.chosen = last.index
             self._show_chooser()
             self._last = last                # shown: readers may wait for this
+        self._record_ahead(snap)
         if self._restore:
             self.app._shown.pop("params", None)   # the app redraws the live beliefs and regions
             newest = self._shelf.get(last.index) if last is not None else None

@@ -25,6 +25,7 @@ import viser
 
 from cc_viz.model import robot
 from cc_viz.model.scene import ROBOT_PREFIX, Scene
+from cc_viz.viz import mesh_lod
 
 log = logging.getLogger(__name__)
 
@@ -196,6 +197,7 @@ class SceneView:
         set_camera: also set the server's initial camera (see :func:`set_default_camera`).
         collision_overlay: also draw every robot geom of the compiled model, translucent red, to
             check that the meshes line up with what MuJoCo simulates (debugging aid).
+        simplify_m: draw the meshes simplified on a grid of this size [m] (:mod:`mesh_lod`; recordings).
 
     Attributes:
         body_nodes: robot body name (e.g. "robot/panda_link3") -> frame handle ``/robot/<link>``.
@@ -204,7 +206,7 @@ class SceneView:
     """
 
     def __init__(self, server: viser.ViserServer, scene: Scene, low_poly: bool = False, *,
-                 set_camera: bool = True, collision_overlay: bool = False) -> None:
+                 set_camera: bool = True, collision_overlay: bool = False, simplify_m: float | None = None) -> None:
         self.server = server
         self.scene = scene
         self.low_poly = low_poly
@@ -235,7 +237,7 @@ class SceneView:
                 frame = api.add_frame(node, show_axes=False)
                 self.body_nodes[body_name] = frame
                 ids.append(b)
-                parts = link_meshes(link, low_poly)
+                parts = link_meshes(link, low_poly) if simplify_m is None else mesh_lod.link_meshes(link, low_poly, simplify_m)
                 meshes = self.link_nodes.setdefault(link, [])
                 for k, part in enumerate(parts):
                     meshes.append(api.add_mesh_simple(f"{node}/mesh_{k}", part.vertices, part.faces, color=part.rgb,

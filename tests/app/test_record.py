@@ -3,6 +3,7 @@ tool positions the trial recorded, file names, the standalone page, and ``--head
 
 import base64
 import collections
+import json
 import re
 
 import numpy as np
@@ -13,7 +14,7 @@ from cc_viz.batch import replay
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
 from cc_viz.trial.records import Recorder
-from cc_viz.viz import record
+from cc_viz.viz import record, replay_charts
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +77,13 @@ def test_the_page_is_standalone_and_carries_the_scene_and_the_charts(recording):
     page = recording.html
     embedded = re.search(r'window.__VISER_EMBED_DATA__="([A-Za-z0-9+/=]+)"', page).group(1)
     assert base64.b64decode(embedded) == recording.viser
-    chart = re.search(r'id="cc-viz-chart"[^>]*src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page).group(1)
-    assert base64.b64decode(chart)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert 'id="cc-viz-chart"' in page       # the charts: the trial's series, drawn by the page itself
+    data = json.loads(re.search(r'<script type="application/json" id="cc-viz-chart-data">(.*?)</script>', page).group(1))
+    assert [c["title"] for c in data["charts"]] == ["Path speed", "Acceleration", "End-effector force",
+                                                     "Controller activation α"]
+    assert len(data["t"]) == len(data["charts"][0]["series"][0]["y"]) <= replay_charts.MAX_POINTS
+    assert data["t"][-1] == pytest.approx(recording.duration_s, abs=1e-3)
+    assert data["duration"] == pytest.approx(recording.duration_s)
     assert not re.search(r'<(script|link|img)[^>]+(src|href)="(https?:)?//', page)  # nothing fetched
     assert len(page) < 3_000_000
 

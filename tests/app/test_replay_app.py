@@ -2,6 +2,7 @@
 trial's joint angles, returns to live, and sends recordings; refusals and failures are one
 notification to that page and the app serves on."""
 
+import math
 import threading
 
 import numpy as np
@@ -93,7 +94,9 @@ def test_downloads_send_the_last_trial_as_a_page_and_a_viser_file(app):
 
 def test_a_failed_or_concurrent_recording_is_one_notification_and_the_app_serves_on(app, monkeypatch):
     client = FakeClient()
+    monkeypatch.setattr(app.replay.recordings, "idle_s", math.inf)   # nothing recorded ahead: the click records
     one_trial(app, client)
+    app.replay.recordings.clear()
 
     def broken(*a, **k):
         raise RuntimeError("out of memory")
@@ -211,3 +214,21 @@ def test_a_trial_from_before_a_move_is_recorded_with_the_environment_where_it_wa
     assert np.allclose(scenes[0].model.geom_pos[g], before)                        # trial 1's table
     assert np.allclose(app.session.snapshot().scene.model.geom_pos[g], before + [0, 0, -0.01])   # moved since
     assert client.notifications == [("Recording failed", "trial 1: RuntimeError: stop here")]
+
+
+def test_both_downloads_send_one_recording_made_ahead_while_idle(app):
+    """The .html and .viser downloads are one recording; idle after a trial, the newest trial is
+    recorded before anyone asks (so its download is sent at once)."""
+    client = FakeClient()
+    panel = app.replay
+    one_trial(app, client)
+    f = panel.chosen_trial()
+    key = (f.index, id(f.series))
+    assert app.session.wait_until(lambda s: panel.recordings.cached(key) is not None, WAIT_S)
+    made = panel.recordings.made
+    person_clicks(panel.download_html, client)
+    person_clicks(panel.download_viser, client)
+    assert panel.recordings.made == made                         # both from the one made ahead
+    stem = replay.file_stem(app.session.snapshot().task.name, f.index)
+    rec = panel.recordings.cached(key)
+    assert client.downloads[f"{stem}.html"] == rec.html.encode() and client.downloads[f"{stem}.viser"] == rec.viser
