@@ -21,7 +21,7 @@ def results_markdown(snap: Snapshot, last: int = 25, last_contacts: int = 5) -> 
     (:func:`contacts_markdown`)."""
     if not snap.rows:
         return "No trials yet." + _saved_text(snap)
-    head = ["#", "status", "ctrl", f"time{NBSP}[s]", f"low-gain{NBSP}[s]"]
+    head = ["#", "status", "ctrl", f"time{NBSP}[s]", f"low{NBSP}gain{NBSP}[s]"]
     lines = ["**Trials**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in snap.rows[-last:]:
         lines.append(f"| {r.index} | {r.status.split(':')[0][:12]} | {r.controller} | {r.completion_time_s:.2f} | "
