@@ -26,13 +26,9 @@ HOLD_M = 1e-9  # a segment shorter than this is a hold: no direction, no plan [m
 
 
 def planning_belief(belief: prediction.Belief, floor_m: float, lam: float) -> prediction.Belief:
-    """The belief the plan tests the path against: its covariance widened just enough that the
-    region's smallest radius is ``floor_m`` [m] (the settle distance at the approach velocity);
-    a region already that wide is the belief's own. (Widened by floor^2 / lam always, the radii
-    added in quadrature: a converged 2.2 mm belief at 0.05 m/s planned its region 7.8 mm wide
-    instead of 6.3, 1.5 mm more at the approach velocity on every approach.)"""
-    short = floor_m**2 / lam - float(np.linalg.eigvalsh(belief.cov)[0])
-    return belief if short <= 0.0 else prediction.Belief(belief.mean, belief.cov + short * np.eye(3))
+    """The belief the plan tests the path against: its covariance widened so that the region's
+    radius is at least ``floor_m`` [m] (the settle distance at the approach velocity)."""
+    return prediction.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))
 
 
 def normal_axis(direction: np.ndarray) -> int:
