@@ -42,7 +42,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cc_viz.app.pacing import Pacer
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.learning import rundir
 from cc_viz.model import mjlog
 from cc_viz.util import checks
@@ -227,7 +227,7 @@ class Session(TaskChoices, SimLoop):
         with self._state_lock:
             return self.experiment.summary_json(), self.experiment.trials_csv()
 
-    def preview_belief(self, name: str, guess_m: Any) -> prediction.Belief:
+    def preview_belief(self, name: str, guess_m: Any) -> region.Belief:
         """The belief contact ``name`` would have with its initial guess at ``guess_m``: the new
         prior updated with this experiment's measurements of it (what releasing a drag gives)."""
         guess = refuse_bad(checks.finite_vector, guess_m, "guess_m", 3)
@@ -300,7 +300,7 @@ class Session(TaskChoices, SimLoop):
         c = refuse_bad(checks.finite_in, confidence, "confidence", *CONFIDENCE_RANGE)
         with self._post_lock:
             task = refuse_bad(with_confidence, self._accepted_task, c)
-            return self._accept_edit(task, f"confidence {c:g} (lambda {prediction.confidence_to_lambda(c):.3f})")
+            return self._accept_edit(task, f"confidence {c:g} (lambda {region.confidence_to_lambda(c):.3f})")
 
     def set_contact(self, name: Any, *, guess_m: Any = None, std_m: Any = None, target_force_n: Any = None,
                     beta: Any = None) -> str:

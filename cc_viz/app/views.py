@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control.phases import PHASE_NAMES
 from cc_viz.learning.history import TrialEntry
 from cc_viz.model import scene as scene_mod
@@ -88,7 +88,7 @@ class Snapshot:
     task_label: str
     task: Task                    # the accepted task (pending edits included)
     lam: float                    # lambda of the accepted confidence
-    beliefs: dict[str, prediction.Belief]   # the beliefs the next (or current) trial plans with
+    beliefs: dict[str, region.Belief]   # the beliefs the next (or current) trial plans with
     true_points: dict[str, np.ndarray]      # contact -> (K, 3) true contact positions so far [m]
     approach_velocity: dict[str, float]     # contact -> approach velocity of the next trial [m/s]
     xpos: np.ndarray              # (nbody, 3) body positions, world frame [m]

@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.model.scene import Scene
 
 #: Frames per simulated second of a recording: smooth enough to follow the arm, and a few seconds
@@ -55,7 +55,7 @@ class Tape:
     index: int
     status: str
     series: dict[str, np.ndarray]
-    beliefs: dict[str, prediction.Belief]
+    beliefs: dict[str, region.Belief]
     lam: float
     approach_velocity: dict[str, float]
     detected: dict[str, tuple[float, np.ndarray]] = field(default_factory=dict)
@@ -173,7 +173,7 @@ def trace_steps(t: np.ndarray, k: int, stride: int | None = None) -> list[int]:
     return list(range(0, k + 1, stride)) + ([k] if k % stride else [])
 
 
-def beliefs_of(ex) -> tuple[dict[str, prediction.Belief], dict[str, float]]:
+def beliefs_of(ex) -> tuple[dict[str, region.Belief], dict[str, float]]:
     """The beliefs and approach velocities the experiment's next trial plans with (copies)."""
     return ({k: f.belief for k, f in ex.learned.filters.items()}, dict(ex.learned.approach_velocity))
 

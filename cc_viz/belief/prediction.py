@@ -9,8 +9,7 @@ Kalman equations of the paper:
     v = y - H mu_k|k-1                S = H Sigma_k|k-1 H^T + R
     K = Sigma_k|k-1 H^T S^-1          mu_k|k = mu_k|k-1 + K v      Sigma_k|k = Sigma_k|k-1 - K S K^T
 
-The belief itself and the region of anticipated contact (Eq. 5) are :mod:`cc_viz.belief.region`'s; they
-are re-exported here, so ``prediction`` is the public face of both.
+The belief itself and the region of anticipated contact (Eq. 5) are :mod:`cc_viz.belief.region`'s.
 
 Pure numpy/scipy; no simulator imports.
 """
@@ -23,24 +22,9 @@ import numpy as np
 from scipy import linalg
 
 from cc_viz.util.checks import finite_array, symmetric_pd, symmetric_psd
-from cc_viz.belief.region import (
-    DIM, Belief, Crossing, Ellipsoid, along_motion_axes, confidence_to_lambda, ellipsoid, in_region, mahalanobis_sq,
-    region_crossing,
-)
+from cc_viz.belief.region import DIM, Belief
 
-__all__ = [
-    "DEFAULT_MEASUREMENT_STD_M",
-    "Belief",
-    "ContactFilter",
-    "Crossing",
-    "Ellipsoid",
-    "along_motion_axes",
-    "confidence_to_lambda",
-    "ellipsoid",
-    "in_region",
-    "mahalanobis_sq",
-    "region_crossing",
-]
+__all__ = ["DEFAULT_MEASUREMENT_STD_M", "ContactFilter"]
 
 DEFAULT_MEASUREMENT_STD_M = 1e-3
 """Default per-axis measurement noise std [m]: R = (1 mm)^2 I when R is not given (task files'

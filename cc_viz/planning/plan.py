@@ -16,8 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cc_viz.belief import prediction
-from cc_viz.planning import retiming
+from cc_viz.belief import region
+from cc_viz.planning import retiming, timeline
 from cc_viz.planning.trajectory import Trajectory, Waypoint, build_trajectory
 
 #: The path runs at the approach velocity for at least this long before the belief's mean [s].
@@ -25,10 +25,10 @@ SETTLE_S = 0.1
 HOLD_M = 1e-9  # a segment shorter than this is a hold: no direction, no plan [m]
 
 
-def planning_belief(belief: prediction.Belief, floor_m: float, lam: float) -> prediction.Belief:
+def planning_belief(belief: region.Belief, floor_m: float, lam: float) -> region.Belief:
     """The belief the plan tests the path against: its covariance widened so that the region's
     radius is at least ``floor_m`` [m] (the settle distance at the approach velocity)."""
-    return prediction.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))
+    return region.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))
 
 
 def normal_axis(direction: np.ndarray) -> int:
@@ -106,15 +106,15 @@ def segment_path(start_m: np.ndarray, waypoint: Waypoint, dt: float) -> Trajecto
     return build_trajectory(start_m, waypoint.quat_wxyz, [waypoint], dt=dt)
 
 
-def region_intervals(points: np.ndarray, belief: prediction.Belief, lam: float,
+def region_intervals(points: np.ndarray, belief: region.Belief, lam: float,
                      axes: np.ndarray) -> list[tuple[int, int | None]]:
     """Every (enter, exit) sample index pair where the path is in the planning belief's region;
     exit None: it ends inside. Along force-controlled axes the tip sits where it presses, so only
     the motion axes are tested."""
-    path = prediction.along_motion_axes(points, belief, axes)
+    path = region.along_motion_axes(points, belief, axes)
     out, start = [], 0
     while start < len(points):
-        cross = prediction.region_crossing(path, belief, lam, start)
+        cross = region.region_crossing(path, belief, lam, start)
         if cross.enter is None:
             break
         out.append((cross.enter, cross.exit))
@@ -135,13 +135,13 @@ def region_events(one: Trajectory, intervals, v2: float, T: float) -> list:
     return events
 
 
-def pending_intervals(one: Trajectory, belief: prediction.Belief, v2: float, lam: float, axes: np.ndarray,
+def pending_intervals(one: Trajectory, belief: region.Belief, v2: float, lam: float, axes: np.ndarray,
                       settle_s: float = SETTLE_S) -> list[tuple[int, int | None]]:
     """The region intervals of the pending contact on one segment's path (settle widening applied)."""
     return region_intervals(one.position, planning_belief(belief, v2 * settle_s, lam), lam, axes)
 
 
-def region_beyond_end(one: Trajectory, belief: prediction.Belief, v2: float, lam: float, axes: np.ndarray,
+def region_beyond_end(one: Trajectory, belief: region.Belief, v2: float, lam: float, axes: np.ndarray,
                       reach_m: float, settle_s: float = SETTLE_S) -> bool:
     """Whether the pending contact's region lies ahead past the segment's end, within reach_m [m]
     along its direction (a contact believed beyond P's end: the late-contact case)."""
@@ -151,7 +151,7 @@ def region_beyond_end(one: Trajectory, belief: prediction.Belief, v2: float, lam
         return False
     ahead = one.position[-1] + np.outer(np.linspace(0.0, reach_m, 64), d / n)
     b = planning_belief(belief, v2 * settle_s, lam)
-    return bool(prediction.in_region(prediction.along_motion_axes(ahead, b, axes), b, lam).any())
+    return bool(region.in_region(region.along_motion_axes(ahead, b, axes), b, lam).any())
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ class SegmentPlan:
     length_m: float
     rotation: np.ndarray
     path: Trajectory | None = None
-    timing: retiming.Timing | None = None
+    timing: timeline.Timing | None = None
     windows: tuple = ()
     intervals: tuple = ()
 
@@ -193,7 +193,7 @@ def plan_segment(start_m: np.ndarray, waypoint: Waypoint, rotation: np.ndarray, 
                        path=one, timing=timing, windows=windows, intervals=tuple(intervals))
 
 
-def release_on_time(w: retiming.Window, events: list, timing: retiming.Timing, T: float) -> retiming.Window:
+def release_on_time(w: timeline.Window, events: list, timing: timeline.Timing, T: float) -> timeline.Window:
     """A release the retimer skipped or squeezed (no speed change needed, or no room before the
     path's end) still blends the controller back out: over T from where the path leaves the region."""
     if w.kind != "release" or w.duration >= T:

@@ -11,9 +11,6 @@ and returns to the nominal clock; the new clock offset is found with brentq so t
 of the blend equals s_nom(t - offset) exactly. Because every derivative of sigma vanishes at 0 and
 1, position, speed and all higher derivatives are continuous at every phase boundary (up to the
 smoothness of the nominal timing itself).
-
-The smooth step and its profiles, and SLERP along arc length (``cc_viz.model.rotations``), are
-re-exported here for the callers that import them from this module.
 """
 
 from __future__ import annotations
@@ -24,24 +21,10 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
-from cc_viz.model.rotations import orientation_along, slerp
-from cc_viz.planning.smooth_step import position_profile, smooth_step, smooth_step_integral, velocity_profile
-from cc_viz.planning.timeline import Timeline, Timing, Window, _Nominal
+from cc_viz.planning.timeline import Timeline, Timing, _Nominal
 from cc_viz.util.checks import finite_float as _float
 
-__all__ = [
-    "Approach",
-    "Release",
-    "Timing",
-    "Window",
-    "orientation_along",
-    "position_profile",
-    "retime",
-    "slerp",
-    "smooth_step",
-    "smooth_step_integral",
-    "velocity_profile",
-]
+__all__ = ["Approach", "Release", "retime"]
 
 
 @dataclass(frozen=True)

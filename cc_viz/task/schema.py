@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from cc_viz.belief import prediction
+from cc_viz.belief import prediction, region
 from cc_viz.control import controller
 from cc_viz.model import rotations, scene
 from cc_viz.planning import trajectory
@@ -199,9 +199,9 @@ class ExpectedContact:
         return self.max_impact_force_n if self.max_impact_force_n is not None else default_max_impact_n(
             self.target_force_n)
 
-    def belief(self) -> prediction.Belief:
+    def belief(self) -> region.Belief:
         """The initial belief (mean, covariance)."""
-        return prediction.Belief(np.array(self.guess_m), np.array(self.cov_m2))
+        return region.Belief(np.array(self.guess_m), np.array(self.cov_m2))
 
     def make_filter(self) -> prediction.ContactFilter:
         """A fresh Kalman filter at the initial belief, with Q and R from this contact."""
@@ -271,7 +271,7 @@ class Task:
     @property
     def lam(self) -> float:
         """Region scale lambda = chi-square ppf of the confidence, 3 DOF (paper Eq. 5)."""
-        return prediction.confidence_to_lambda(self.controller.confidence)
+        return region.confidence_to_lambda(self.controller.confidence)
 
     @property
     def rotation(self) -> np.ndarray:

@@ -32,7 +32,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control import detection, policies
 from cc_viz.control.controller import Activation, law_record
 from cc_viz.control.fast import kernels
@@ -42,7 +42,7 @@ from cc_viz.model import robot, rotations
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
-from cc_viz.planning import plan, retiming
+from cc_viz.planning import plan, retiming, smooth_step
 from cc_viz.planning.trajectory import build_trajectory
 from cc_viz.trial import hold
 from cc_viz.trial.config import Segment, Settings
@@ -108,7 +108,7 @@ class Trial:
     """
 
     def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
-                 beliefs: dict[str, prediction.Belief], approach_velocity: dict[str, float],
+                 beliefs: dict[str, region.Belief], approach_velocity: dict[str, float],
                  settings: Settings, controller: str = "framework", posture=None,
                  forward_model: ForwardModel | None = None):
         self.policy = policies.policy(controller)
@@ -395,7 +395,7 @@ class Trial:
             return
         v_end, v2 = float(timing.v[-1]), self.v_approach[self.seg_expects]
         u = np.arange(int(math.ceil(st.transition_time_s / self.sim.dt)) + 1) * self.sim.dt / st.transition_time_s
-        v = np.where(u < 1.0, retiming.velocity_profile(np.clip(u, 1e-12, 1.0 - 1e-12), v_end, v2), v2)
+        v = np.where(u < 1.0, smooth_step.velocity_profile(np.clip(u, 1e-12, 1.0 - 1e-12), v_end, v2), v2)
         v[0] = v_end
         self._search_v = _read_only(v)
         s["ref"], s["ext_t0"], s["ext_v"], s["ext_s"], s["v_approach"] = (kernels.REF_SEARCH, self.seg_start_t

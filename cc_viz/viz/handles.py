@@ -13,7 +13,7 @@ import viser
 
 from cc_viz.app.commands import Refused
 from cc_viz.app.views import Snapshot
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.task.schema import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
 
@@ -106,7 +106,7 @@ class Handles:
         except Refused:
             pass
 
-    def _beliefs_for_display(self, snap: Snapshot) -> dict[str, prediction.Belief]:
+    def _beliefs_for_display(self, snap: Snapshot) -> dict[str, region.Belief]:
         beliefs = dict(snap.beliefs)
         with self._drag_lock:
             dragging = dict(self._dragging)

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 import viser
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control.phases import PHASE_RGB
 
 # End-effector trace colours by phase [RGB 0-255], indexed by the phase int.
@@ -50,7 +50,7 @@ def ellipsoid_from_covariance(cov: np.ndarray, lam: float) -> tuple[np.ndarray, 
     Returns:
         semi_axes (3,) [m] and wxyz (4,): the rotation whose columns are the axes (det +1).
     """
-    e = prediction.ellipsoid(prediction.Belief(np.zeros(3), np.asarray(cov, dtype=float)), lam)
+    e = region.ellipsoid(region.Belief(np.zeros(3), np.asarray(cov, dtype=float)), lam)
     return e.semi_axes, e.quat_wxyz
 
 

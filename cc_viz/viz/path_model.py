@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.planning import plan
 from cc_viz.trial.config import trial_segments
 
@@ -41,11 +41,11 @@ class PathModel:
         ends = np.cumsum([len(p) for p in paths])
         self._slices = [slice(e - len(p), e) for p, e in zip(paths, ends)]
 
-    def regions(self, beliefs: dict[str, prediction.Belief], lam: float, names, approach_velocity: dict[str, float]):
+    def regions(self, beliefs: dict[str, region.Belief], lam: float, names, approach_velocity: dict[str, float]):
         """Per contact: (inside mask over all points, p_c or None)."""
         masks, p_c = [], []
         for name in names:
-            mask = prediction.in_region(self.points, beliefs[name], lam)
+            mask = region.in_region(self.points, beliefs[name], lam)
             first = None
             for seg, where in zip(self.segments, self._slices):
                 if seg.pending != name or seg.path is None:

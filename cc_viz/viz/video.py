@@ -28,7 +28,7 @@ import numpy as np
 
 from cc_viz.batch import replay
 from cc_viz.batch.replay import Tape
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control.phases import PHASE_RGB
 from cc_viz.viz.path_model import PathModel, contact_colors
 
@@ -91,7 +91,7 @@ def frames_of(tape: Tape, scene, fps: float = FPS) -> dict[str, np.ndarray]:
                 p_c_rgb.append(color)
     out.update(path=path, path_rgb=path_rgb, p_c=np.reshape(p_c, (-1, 3)), p_c_rgb=np.reshape(p_c_rgb, (-1, 3)))
     ell = [(tape.beliefs[n], c) for n, c in zip(names, colors) if n in tape.beliefs]
-    shapes = [prediction.ellipsoid(b, tape.lam) for b, _ in ell]
+    shapes = [region.ellipsoid(b, tape.lam) for b, _ in ell]
     out.update(ell_pos=np.reshape([b.mean for b, _ in ell], (-1, 3)),
                ell_size=np.reshape([e.semi_axes for e in shapes], (-1, 3)),
                ell_mat=np.reshape([_quat_to_mat(e.quat_wxyz) for e in shapes], (-1, 9)),

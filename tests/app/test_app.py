@@ -15,7 +15,7 @@ import pytest
 import viser
 
 from cc_viz.batch import args as cli_args
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control import policies
 from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
@@ -91,7 +91,7 @@ def test_every_control_exists(app):
     guess = app.session.accepted_task.contact("table").guess_m
     np.testing.assert_allclose(app.gizmos["table"].position, guess)
     np.testing.assert_allclose(c.contacts["table"].guess.value, guess)
-    assert c.lam.content.startswith(f"λ = **{prediction.confidence_to_lambda(0.95):.3f}**")
+    assert c.lam.content.startswith(f"λ = **{region.confidence_to_lambda(0.95):.3f}**")
     # The region ellipsoid is drawn from the belief: semi-axes^2 = lambda * eigenvalues of Sigma.
     b = app.session.snapshot().beliefs["table"]
     lam = app.session.snapshot().lam
@@ -146,8 +146,8 @@ def test_invalid_gui_values_are_refused_with_a_notification(app):
 
     person_sets(app.controls.confidence, 0.8, client)              # a valid one goes through
     assert app.session.wait_idle(WAIT_S)
-    assert app.session.experiment.settings.lam == pytest.approx(prediction.confidence_to_lambda(0.8))
-    assert _wait_frame(app, lambda: f"{prediction.confidence_to_lambda(0.8):.3f}" in app.controls.lam.content)
+    assert app.session.experiment.settings.lam == pytest.approx(region.confidence_to_lambda(0.8))
+    assert _wait_frame(app, lambda: f"{region.confidence_to_lambda(0.8):.3f}" in app.controls.lam.content)
 
 
 def test_an_exception_in_a_trial_is_shown_and_the_server_keeps_serving(app, monkeypatch):

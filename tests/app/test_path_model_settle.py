@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.task.load import load_task
 from cc_viz.viz.path_model import PathModel
 
@@ -13,7 +13,7 @@ def test_a_tight_belief_is_drawn_widened_to_the_settle_distance():
     model = PathModel(task)
     lam = task.lam
     mean = np.array([0.45, 0.0, 0.015])  # on the path, where the tip meets the table
-    tight = prediction.Belief(mean, (1e-4) ** 2 * np.eye(3))  # 0.1 mm: a region far smaller than settling
+    tight = region.Belief(mean, (1e-4) ** 2 * np.eye(3))  # 0.1 mm: a region far smaller than settling
     for v2 in (0.05, 0.1):
         masks, (p_c,) = model.regions({name: tight}, lam, [name], {name: v2})
         # The trial plans with the region's radius at least v2 * settle_s (0.1 s): 5 mm, 10 mm.

@@ -17,7 +17,7 @@ import pytest
 from cc_viz.app.commands import Refused
 from cc_viz.app.session import APPLIED_LOG_LEN
 from cc_viz.batch import args as cli_args
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control.policies import CONTROLLERS
 from cc_viz.viz import app as app_mod
 
@@ -179,7 +179,7 @@ def test_five_clients_steering_at_once(browser, app, caplog):
     # The final state is consistent with the last applied commands.
     snap = s.snapshot()
     last_conf = [e.arg for e in log if e.kind == "edit"][-1].controller.confidence
-    lam = prediction.confidence_to_lambda(last_conf)
+    lam = region.confidence_to_lambda(last_conf)
     assert snap.lam == pytest.approx(lam) and s.experiment.settings.lam == pytest.approx(lam)
     assert s.experiment.controller == [e.arg for e in log if e.kind == "controller"][-1]
     assert snap.pending == () and snap.trial is None

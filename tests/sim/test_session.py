@@ -17,7 +17,7 @@ import pytest
 from cc_viz.app.commands import STEP_STEPS, Refused
 from cc_viz.app.session import Session
 from cc_viz.app.tasks import task_choices
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
 from cc_viz.trial import trial as trial_mod
@@ -97,7 +97,7 @@ def test_edits_during_a_trial_apply_when_it_ends(session):
     assert "applies when trial 1 ends" in session.set_controller("reactive")
     assert session.wait_until(lambda s: s.pending == ("edit", "controller"), WAIT_S)
     assert session.experiment.settings.lam == lam0 and session.experiment.controller == "framework"
-    lam08 = prediction.confidence_to_lambda(0.8)
+    lam08 = region.confidence_to_lambda(0.8)
     assert session.snapshot().lam == pytest.approx(lam08)  # shown at once, used from the next trial
     session.pause(False)
     assert session.wait_idle(WAIT_S)
@@ -127,7 +127,7 @@ def test_an_edit_between_the_trials_of_a_run_does_not_jump_the_queue(session, mo
     assert session.wait_idle(WAIT_S)
     assert [e.arg.controller.confidence for e in session.applied_log if e.kind == "edit"] == [0.8, 0.7]
     assert session.experiment.task.controller.confidence == 0.7
-    assert session.experiment.settings.lam == pytest.approx(prediction.confidence_to_lambda(0.7))
+    assert session.experiment.settings.lam == pytest.approx(region.confidence_to_lambda(0.7))
     assert session.snapshot().pending == ()
 
 

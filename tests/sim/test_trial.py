@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import oracles
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.learning.experiment import Experiment
 from cc_viz.model.sim import Simulator
 from cc_viz.task.load import load_task, task_from_dict
@@ -399,24 +399,24 @@ def test_impact_pairs_record_the_velocity_each_trial_used():
 
 
 def test_along_motion_axes_replaces_only_the_force_controlled_coordinates():
-    b = prediction.Belief(mean=[0.4, 0.2, 0.015], cov=np.diag([1e-4, 4e-4, 9e-6]))
+    b = region.Belief(mean=[0.4, 0.2, 0.015], cov=np.diag([1e-4, 4e-4, 9e-6]))
     path = np.column_stack([np.linspace(0.3, 0.5, 5), np.full(5, 0.1), np.full(5, 0.013)])
     before = path.copy()
-    out = prediction.along_motion_axes(path, b, np.array([False, False, True]))
+    out = region.along_motion_axes(path, b, np.array([False, False, True]))
     np.testing.assert_array_equal(path, before)             # a copy: the path is not changed
     np.testing.assert_array_equal(out[:, :2], path[:, :2])
     np.testing.assert_array_equal(out[:, 2], 0.015)
-    out = prediction.along_motion_axes(path, b, np.array([False, True, True]))
+    out = region.along_motion_axes(path, b, np.array([False, True, True]))
     np.testing.assert_array_equal(out[:, 0], path[:, 0])
     np.testing.assert_array_equal(out[:, 1:], np.tile([0.2, 0.015], (5, 1)))
-    np.testing.assert_array_equal(prediction.along_motion_axes(path, b, np.zeros(3, bool)), path)
+    np.testing.assert_array_equal(region.along_motion_axes(path, b, np.zeros(3, bool)), path)
     # Pressing 2 mm into the table puts P 2 mm below a belief with a 1 mm std (3 mm in lambda = 9):
     # outside the region on P, inside along the motion axes.
-    tight = prediction.Belief(mean=[0.4, 0.1, 0.015], cov=np.diag([1e-4, 1e-4, 1e-6]))
-    assert not prediction.in_region(path[2], tight, 2.0)
-    assert prediction.in_region(prediction.along_motion_axes(path, tight, np.array([False, False, True]))[2], tight, 2.0)
+    tight = region.Belief(mean=[0.4, 0.1, 0.015], cov=np.diag([1e-4, 1e-4, 1e-6]))
+    assert not region.in_region(path[2], tight, 2.0)
+    assert region.in_region(region.along_motion_axes(path, tight, np.array([False, False, True]))[2], tight, 2.0)
     with pytest.raises(ValueError, match="force_axes"):
-        prediction.along_motion_axes(path, b, np.array([True, False]))
+        region.along_motion_axes(path, b, np.array([True, False]))
 
 
 def test_old_trials_keep_a_thinned_copy_of_their_series_not_the_full_arrays():

@@ -11,7 +11,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control import controller
 from cc_viz.model import reach
 from cc_viz.model import robot, scene
@@ -99,9 +99,9 @@ def test_zigzag_geometry(tasks):
     assert t.duration_s == pytest.approx(7.0, abs=0.5)
     belief = t.contact("table").belief()
     # The initial region contains the first valley and the true contact but not the start.
-    assert prediction.in_region(t.segments[0].position_m, belief, t.lam)
-    assert prediction.in_region([0.45, 0.0, _touch_height()], belief, t.lam)
-    assert not prediction.in_region(t.start_position_m, belief, t.lam)
+    assert region.in_region(t.segments[0].position_m, belief, t.lam)
+    assert region.in_region([0.45, 0.0, _touch_height()], belief, t.lam)
+    assert not region.in_region(t.start_position_m, belief, t.lam)
     assert math.sqrt(t.lam) * 0.05 == pytest.approx(0.1398, abs=1e-4)
 
 
@@ -113,7 +113,7 @@ def test_approach_geometry(tasks):
     assert s1.duration_s == 0.5 and s1.force_n == (0.0, 0.0, -5.0)
     c = t.contact("table")
     assert (c.target_force_n, c.approach_velocity_mps, c.beta) == (10.0, 0.1, 0.003)
-    assert prediction.in_region([0.45, 0.0, _touch_height()], c.belief(), t.lam)
+    assert region.in_region([0.45, 0.0, _touch_height()], c.belief(), t.lam)
 
 
 def test_three_contacts_geometry(tasks):
@@ -133,7 +133,7 @@ def test_three_contacts_geometry(tasks):
         c = t.contact(name)
         err = np.subtract(c.guess_m, p)
         assert 0.085 <= abs(err[main_axis[name]]) <= 0.11  # badly wrong, like the paper's Table 2
-        assert prediction.in_region(p, c.belief(), t.lam)  # but the truth is inside the region
+        assert region.in_region(p, c.belief(), t.lam)  # but the truth is inside the region
         assert (c.target_force_n, c.approach_velocity_mps) == (8.0, 0.05)
     assert set(t.required_geoms) == {"table", "wall", "obstacle"}
 
