@@ -140,13 +140,25 @@ def run_name(point: dict[str, float], seed: int) -> str:
     return ",".join([f"{k.replace('*', 'all')}={v:g}" for k, v in point.items()] + [f"seed={seed}"])
 
 
+def finished_identity(run_dir: pathlib.Path, identity_file: str | None = None) -> dict | None:
+    """What the run finished in run_dir was run as, or None when none finished there: the one rule
+    of a finished run, for sweeps and the experiments over seeds. ``write_run_files`` writes
+    summary.json last, so a run cut short has none. A sweep's summary.json says itself whether its
+    run completed and holds what it was run as (its "sweep" entry); an experiment's seed keeps that
+    in ``identity_file`` (run.json) beside it."""
+    try:
+        if identity_file is not None:
+            (run_dir / "summary.json").stat()
+            return json.loads((run_dir / identity_file).read_text())
+        s = json.loads((run_dir / "summary.json").read_text())
+        return s.get("sweep") if s["run"]["complete"] else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
 def finished(run_dir: pathlib.Path, identity: dict) -> bool:
     """A complete summary.json of this very run (same task, controller, trials, point, seed)."""
-    try:
-        s = json.loads((run_dir / "summary.json").read_text())
-        return bool(s["run"]["complete"]) and s.get("sweep") == identity
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
+    return finished_identity(run_dir) == identity
 
 
 def run_sweep(plan: Plan, out: pathlib.Path, jobs: int | None = None, ray_address: str | None = None,

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 
 from cc_viz.batch.progress import Progress
-from cc_viz.batch.sweep import SweepError, ci95, write_run_files
+from cc_viz.batch.sweep import SweepError, ci95, finished_identity, write_run_files
 from cc_viz.util.atomic import write_atomic
 
 
@@ -142,10 +142,8 @@ def run_experiment_seeds(name: str, seeds: list[int], out: pathlib.Path, jobs: i
 def _done_as(run_dir: pathlib.Path, identity: dict) -> bool:
     """True when run_dir holds this very run, finished; SweepError when it holds another
     experiment's (re-running would overwrite results nothing else has)."""
-    try:
-        had = json.loads((run_dir / "run.json").read_text())
-        (run_dir / "summary.json").stat()  # written last: its presence means finished
-    except (OSError, ValueError):
+    had = finished_identity(run_dir, "run.json")
+    if not isinstance(had, dict):
         return False
     if had.get("experiment") != identity["experiment"]:
         raise SweepError(f"--out {run_dir.parent}: {run_dir.name} holds a run of experiment "
