@@ -31,8 +31,16 @@ def refuse_bad(check: Callable, *args) -> Any:
 
 @dataclass(frozen=True)
 class Command:
+    """A command: each subclass names its ``kind`` (and whether it is ``deferred``) in its class
+    line, and is made a frozen dataclass of its fields here."""
+
     kind: ClassVar[str]
     deferred: ClassVar[bool] = False
+
+    def __init_subclass__(cls, kind: str, deferred: bool = False, **kw):
+        super().__init_subclass__(**kw)
+        cls.kind, cls.deferred = kind, deferred
+        dataclass(frozen=True)(cls)
 
     @property
     def arg(self) -> Any:
@@ -41,82 +49,70 @@ class Command:
         return None if not values else values[0] if len(values) == 1 else values
 
 
-@dataclass(frozen=True)
-class Wake(Command):
+class Wake(Command, kind="noop"):
     """Not a client's command: wakes the idle simulation thread (``Session.stop``)."""
 
-    kind = "noop"
 
+class Run(Command, kind="run"):
+    """Run ``n`` trials."""
 
-@dataclass(frozen=True)
-class Run(Command):
     n: int
-    kind = "run"
 
 
-@dataclass(frozen=True)
-class Pause(Command):
+class Pause(Command, kind="pause"):
+    """Pause (True) or resume (False) stepping."""
+
     paused: bool
-    kind = "pause"
 
 
-@dataclass(frozen=True)
-class Step(Command):
-    kind = "step"
+class Step(Command, kind="step"):
+    """Advance a paused trial by ``STEP_STEPS`` control steps."""
 
 
-@dataclass(frozen=True)
-class SetSpeed(Command):
+class SetSpeed(Command, kind="speed"):
+    """Step at ``speed`` times wall time (inf: as fast as the CPU goes)."""
+
     speed: float
-    kind = "speed"
 
 
-@dataclass(frozen=True)
-class ResetRobot(Command):
-    kind = "reset_robot"
+class ResetRobot(Command, kind="reset_robot"):
+    """Abort the running trial (it is not learned from) and put the robot at its start."""
 
 
-@dataclass(frozen=True)
-class ResetLearning(Command):
-    kind, deferred = "reset_learning", True
+class ResetLearning(Command, kind="reset_learning", deferred=True):
+    """Beliefs, approach velocities and the forward model back to the task's initial guesses."""
 
 
-@dataclass(frozen=True)
-class SetController(Command):
+class SetController(Command, kind="controller", deferred=True):
+    """Use the controller called ``name`` (framework, reactive, cautious) from the next trial."""
+
     name: str
-    kind, deferred = "controller", True
 
 
-@dataclass(frozen=True)
-class SelectTask(Command):
+class SelectTask(Command, kind="task", deferred=True):
+    """Load the task offered as ``label``."""
+
     label: str
     task: Task
-    kind, deferred = "task", True
 
 
-@dataclass(frozen=True)
-class EditTask(Command):
+class EditTask(Command, kind="edit", deferred=True):
     """The loaded task with edited parameters (confidence, a contact's guess/std/force/beta)."""
 
     task: Task
-    kind, deferred = "edit", True
 
 
-@dataclass(frozen=True)
-class MoveGeom(Command):
+class MoveGeom(Command, kind="move", deferred=True):
     """A person moves an environment geom the task names to ``position_m`` [m, world]."""
 
     geom: str
     position_m: tuple[float, float, float]
-    kind, deferred = "move", True
 
 
-@dataclass(frozen=True)
-class AddTask(Command):
+class AddTask(Command, kind="add_task"):
     """An uploaded task joins the choices under ``label`` (already added: this republishes them)."""
 
     label: str
-    kind = "add_task"
 
 
 @dataclass(frozen=True)

@@ -75,6 +75,20 @@ class AdaptationConfig:
         s["mu_max"], s["ff_speed"] = self.friction_max, self.ff_speed_mps
 
 
+class _AdaptSlot:
+    """A float attribute of a :class:`ForwardModel` held in one element of its ``adapt`` array
+    (which the compiled step updates in place)."""
+
+    def __init__(self, index: int):
+        self.index = index
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else float(obj.adapt[self.index])
+
+    def __set__(self, obj, value: float) -> None:
+        obj.adapt[self.index] = value
+
+
 class ForwardModel:
     """Per-contact-mode wrench models, the filtered prediction error and the stiffness scale."""
 
@@ -84,21 +98,8 @@ class ForwardModel:
         # The filtered error [N] and the stiffness scale, which the compiled step updates.
         self.adapt = np.array([0.0, 1.0])
 
-    @property
-    def filtered_error_n(self) -> float:
-        return float(self.adapt[0])
-
-    @filtered_error_n.setter
-    def filtered_error_n(self, value: float) -> None:
-        self.adapt[0] = value
-
-    @property
-    def stiffness_scale(self) -> float:
-        return float(self.adapt[1])
-
-    @stiffness_scale.setter
-    def stiffness_scale(self, value: float) -> None:
-        self.adapt[1] = value
+    filtered_error_n = _AdaptSlot(0)
+    stiffness_scale = _AdaptSlot(1)
 
     def to_dict(self) -> dict:
         """Full state as plain lists (JSON; floats round-trip exactly)."""

@@ -14,7 +14,8 @@ Pure numpy; no simulator imports.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
@@ -75,34 +76,17 @@ class Waypoint:
         object.__setattr__(self, "target_force_n", _readonly(force))
 
 
-class TrajectorySample(NamedTuple):
-    """The trajectory evaluated at time(s) t; leading shape () or (N,) as the query.
-
-    Attributes:
-        t: time [s]. position: (..., 3) [m]. velocity: (..., 3) [m/s].
-        acceleration: (..., 3) [m/s^2]. quat_wxyz: (..., 4). angular_velocity: (..., 3) world
-        frame [rad/s]. force_axes: (..., 3) bool. target_force_n: (..., 3) [N].
-        segment: segment index. s: arc length [m]. speed: ds/dt [m/s].
-    """
-
-    t: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    quat_wxyz: np.ndarray
-    angular_velocity: np.ndarray
-    force_axes: np.ndarray
-    target_force_n: np.ndarray
-    segment: np.ndarray
-    s: np.ndarray
-    speed: np.ndarray
-
-
 class Pose(NamedTuple):
     """A pose along the path: position (..., 3) world [m], quat_wxyz (..., 4)."""
 
     position: np.ndarray
     quat_wxyz: np.ndarray
+
+
+def _per_sample():
+    """A field of :class:`Trajectory` that has one value per sample: a :class:`TrajectorySample`'s
+    fields are these, in order (one list of them, the Trajectory's)."""
+    return field(metadata={"per_sample": True})
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,17 +111,17 @@ class Trajectory:
         waypoints: the input waypoints.
     """
 
-    t: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    quat_wxyz: np.ndarray
-    angular_velocity: np.ndarray
-    force_axes: np.ndarray
-    target_force_n: np.ndarray
-    segment: np.ndarray
-    s: np.ndarray
-    speed: np.ndarray
+    t: np.ndarray = _per_sample()
+    position: np.ndarray = _per_sample()
+    velocity: np.ndarray = _per_sample()
+    acceleration: np.ndarray = _per_sample()
+    quat_wxyz: np.ndarray = _per_sample()
+    angular_velocity: np.ndarray = _per_sample()
+    force_axes: np.ndarray = _per_sample()
+    target_force_n: np.ndarray = _per_sample()
+    segment: np.ndarray = _per_sample()
+    s: np.ndarray = _per_sample()
+    speed: np.ndarray = _per_sample()
     boundary_times: np.ndarray
     boundary_indices: np.ndarray
     boundary_s: np.ndarray
@@ -195,6 +179,18 @@ class Trajectory:
         if sa.ndim == 0:
             return Pose(pos[0], quat[0])
         return Pose(pos, quat)
+
+
+TrajectorySample = NamedTuple("TrajectorySample", [(f.name, np.ndarray) for f in dataclasses.fields(Trajectory)
+                                                  if f.metadata.get("per_sample")])
+TrajectorySample.__doc__ = """The trajectory evaluated at time(s) t; leading shape () or (N,) as the query.
+
+Attributes:
+    t: time [s]. position: (..., 3) [m]. velocity: (..., 3) [m/s].
+    acceleration: (..., 3) [m/s^2]. quat_wxyz: (..., 4). angular_velocity: (..., 3) world
+    frame [rad/s]. force_axes: (..., 3) bool. target_force_n: (..., 3) [N].
+    segment: segment index. s: arc length [m]. speed: ds/dt [m/s].
+"""
 
 
 def _progress(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
