@@ -163,7 +163,12 @@ def retime(
     if stop_duration is not None:
         stop_duration = _float(stop_duration, "stop_duration", positive=True)
     events = _validate_events(events, s_nom)
-    line = Timeline(_Nominal(t_nom, s_nom, v_nom), dt, min_window)
+    return _drive(Timeline(_Nominal(t_nom, s_nom, v_nom), dt, min_window), events, end, stop_duration)
+
+
+def _drive(line: Timeline, events: list, end: str, stop_duration: float | None) -> Timing:
+    """``retime``'s timeline through its checked events, then its end: on the nominal clock, at
+    the path's end ("clip"), or a final stop; sampled."""
     for i, ev in enumerate(events):
         if isinstance(ev, Approach):
             line.approach(i, ev.s_c, ev.v2, ev.T)

@@ -71,78 +71,98 @@ def _escaped(text: str, k: int) -> bool:
 def scan(text: str) -> str | None:
     """Why ``text`` is refused before parsing (nesting deeper than :data:`MAX_DEPTH`, a value
     longer than :data:`MAX_TOKEN_CHARS`), or None. Linear; not a TOML check (``tomllib`` is)."""
-    n, i, line = len(text), 0, 1
-    header = 0          # parts of the last [table] header
-    opened: list[tuple[str, int]] = []  # open '[' / '{' in values, with their depth
-    in_key, fresh, parts, cur = True, True, 1, 0
-    deep = f"line {{}}: tables, dotted keys and arrays nested more than {MAX_DEPTH} deep"
-    while i < n:
-        ch = text[i]
-        if ch == "\n":
-            line += 1
-            if not opened:
-                in_key, fresh, parts = True, True, 1
-            i += 1
-            continue
-        if ch in " \t\r":
-            i += 1
-            continue
-        if ch == "#":
-            j = text.find("\n", i)
-            i = n if j < 0 else j
-            continue
-        if ch in "\"'":
-            i, fresh = _string_end(text, i), False
-            continue
-        if in_key:
-            base = opened[-1][1] if opened else header
-            if ch == "[" and fresh and not opened:  # a [table] or [[array of tables]] header
-                j, header = i, 1
-                while j < n and text[j] not in "\n#":
-                    if text[j] in "\"'":
-                        j = _string_end(text, j)
-                        continue
-                    header += text[j] == "."
-                    j += 1
-                if header > MAX_DEPTH:
-                    return deep.format(line)
-                i = j
-                continue
-            fresh = False
-            if ch == ".":
-                parts += 1
-                if base + parts > MAX_DEPTH:
-                    return deep.format(line)
-            elif ch == "=":
-                in_key, cur = False, base + parts
-            elif ch == "}" and opened:  # an empty inline table
-                opened.pop()
-                in_key, cur = False, opened[-1][1] if opened else cur
-            i += 1
-            continue
+    return _Scanner(text).run()
+
+
+class _Scanner:
+    """:func:`scan`'s one pass: where it is (``i``, ``line``), the parts of the last [table]
+    header, the '[' / '{' open in values with their depth, and whether a key is being read."""
+
+    def __init__(self, text: str):
+        self.text, self.n, self.i, self.line = text, len(text), 0, 1
+        self.header = 0          # parts of the last [table] header
+        self.opened: list[tuple[str, int]] = []  # open '[' / '{' in values, with their depth
+        self.in_key, self.fresh, self.parts, self.cur = True, True, 1, 0
+
+    def deep(self) -> str:
+        return f"line {self.line}: tables, dotted keys and arrays nested more than {MAX_DEPTH} deep"
+
+    def run(self) -> str | None:
+        text, n = self.text, self.n
+        while self.i < n:
+            ch = text[self.i]
+            if ch == "\n":
+                self.line += 1
+                if not self.opened:
+                    self.in_key, self.fresh, self.parts = True, True, 1
+                self.i += 1
+            elif ch in " \t\r":
+                self.i += 1
+            elif ch == "#":
+                j = text.find("\n", self.i)
+                self.i = n if j < 0 else j
+            elif ch in "\"'":
+                self.i, self.fresh = _string_end(text, self.i), False
+            else:
+                problem = self.key(ch) if self.in_key else self.value(ch)
+                if problem:
+                    return problem
+        return None
+
+    def key(self, ch: str) -> str | None:
+        """One character of a key (or a [table] header): the depth of its dotted parts."""
+        base = self.opened[-1][1] if self.opened else self.header
+        if ch == "[" and self.fresh and not self.opened:  # a [table] or [[array of tables]] header
+            text, j, self.header = self.text, self.i, 1
+            while j < self.n and text[j] not in "\n#":
+                if text[j] in "\"'":
+                    j = _string_end(text, j)
+                    continue
+                self.header += text[j] == "."
+                j += 1
+            if self.header > MAX_DEPTH:
+                return self.deep()
+            self.i = j
+            return None
+        self.fresh = False
+        if ch == ".":
+            self.parts += 1
+            if base + self.parts > MAX_DEPTH:
+                return self.deep()
+        elif ch == "=":
+            self.in_key, self.cur = False, base + self.parts
+        elif ch == "}" and self.opened:  # an empty inline table
+            self.opened.pop()
+            self.in_key, self.cur = False, self.opened[-1][1] if self.opened else self.cur
+        self.i += 1
+        return None
+
+    def value(self, ch: str) -> str | None:
+        """One character of a value: arrays and inline tables opened and closed, a bare value's length."""
+        opened = self.opened
         if ch in "[{":
-            cur += 1
-            if cur > MAX_DEPTH:
-                return deep.format(line)
-            opened.append((ch, cur))
+            self.cur += 1
+            if self.cur > MAX_DEPTH:
+                return self.deep()
+            opened.append((ch, self.cur))
             if ch == "{":
-                in_key, parts = True, 1
+                self.in_key, self.parts = True, 1
         elif ch in "]}":
             if opened:
                 opened.pop()
-            cur = opened[-1][1] if opened else cur
+            self.cur = opened[-1][1] if opened else self.cur
         elif ch == ",":
             if opened and opened[-1][0] == "{":
-                in_key, parts = True, 1
+                self.in_key, self.parts = True, 1
             elif opened:
-                cur = opened[-1][1]
+                self.cur = opened[-1][1]
         elif ch in _TOKEN:
-            j = i
-            while j < n and text[j] in _TOKEN:
+            j = self.i
+            while j < self.n and self.text[j] in _TOKEN:
                 j += 1
-            if j - i > MAX_TOKEN_CHARS:
-                return f"line {line}: a value of {j - i:,} characters; a number may have at most {MAX_TOKEN_CHARS}"
-            i = j
-            continue
-        i += 1
-    return None
+            if j - self.i > MAX_TOKEN_CHARS:
+                return f"line {self.line}: a value of {j - self.i:,} characters; a number may have at most {MAX_TOKEN_CHARS}"
+            self.i = j
+            return None
+        self.i += 1
+        return None
