@@ -235,6 +235,19 @@ def _task(seed: int, rng, S: dict, A: dict, G: dict) -> tuple[dict, list[Contact
         A["tool"] = "tilted"  # nowhere to turn: a hold may not
     if not _reachable([(np.asarray(p, float), np.asarray(q, float)) for p, q in poses]):
         return None
+    truth, contacts = _contacts(rng, S, names, pts, n, surface)
+    length = sum(float(np.linalg.norm(np.asarray(b["position_m"]) - a))
+                 for a, b in zip([start] + [s["position_m"] for s in segs[:-1]], segs))
+    v = min(c["approach_velocity_mps"] for c in contacts)
+    d = {"name": f"{NAME}_{seed}", "environment": f"{NAME}_{seed}.xml", "seed": seed,
+         "start_position_m": start.tolist(), "orientation_wxyz": q1.tolist(),
+         "controller": {"timeout_s": float(max(30, 10 * math.ceil((length / v + 15) / 10)))},
+         "segment": segs, "contact": contacts}
+    return d, truth
+
+
+def _contacts(rng, S: dict, names: list[str], pts, n, surface: str) -> tuple[list[ContactTruth], list[dict]]:
+    """The truth and the task's [[contact]] of each contact made (at pts[0], the second at pts[2])."""
     truth, contacts = [], []
     for k, name in enumerate(names):
         p = pts[0] if k == 0 else pts[2]
@@ -248,14 +261,7 @@ def _task(seed: int, rng, S: dict, A: dict, G: dict) -> tuple[dict, list[Contact
              "press_n": PRESS_N}
         c["normal"] = [round(float(v), 9) + 0.0 for v in n]  # the surface's, from its geometry
         contacts.append(c)
-    length = sum(float(np.linalg.norm(np.asarray(b["position_m"]) - a))
-                 for a, b in zip([start] + [s["position_m"] for s in segs[:-1]], segs))
-    v = min(c["approach_velocity_mps"] for c in contacts)
-    d = {"name": f"{NAME}_{seed}", "environment": f"{NAME}_{seed}.xml", "seed": seed,
-         "start_position_m": start.tolist(), "orientation_wxyz": q1.tolist(),
-         "controller": {"timeout_s": float(max(30, 10 * math.ceil((length / v + 15) / 10)))},
-         "segment": segs, "contact": contacts}
-    return d, truth
+    return truth, contacts
 
 
 def _moves(rng, S: dict, G: dict) -> list[dict]:
