@@ -4,7 +4,8 @@ An upload is a task TOML plus the MJCF environment it names: two uploads one aft
 (either order; :class:`Pending` holds the first for its page), or one ``.zip`` holding both. A
 TOML whose ``environment`` names a built-in scene (``table.xml``, ...) needs no XML.
 
-What is refused, each with one line naming the file and the problem (:class:`UploadError`):
+What is refused, each with one line naming the file and the problem (:class:`UploadError`); the
+files' bytes are checked by :mod:`cc_viz.task.unpack`, the MJCF by :mod:`cc_viz.task.mjcf_check`:
 
 - a file name that is not a plain name (``../``, ``/abs``, ``a\\b``, a leading dot) or not
   ``.toml``/``.xml``/``.zip``; a file over :data:`MAX_FILE_BYTES` (a zip over
@@ -37,65 +38,19 @@ so no name is ever looked up in the working directory.
 from __future__ import annotations
 
 import dataclasses
-import io
-import math
 import pathlib
-import re
 import shutil
 import tempfile
-import xml.etree.ElementTree as ET
-import zipfile
 from typing import Callable
 
 from cc_viz.model import scene
-from cc_viz.task import toml_limits
 from cc_viz.task.load import task_from_dict
+from cc_viz.task.mjcf_check import check_mjcf
 from cc_viz.task.schema import Task, TaskError
+from cc_viz.task.unpack import UploadError, check_name, read_toml, unpack
 
-MAX_FILE_BYTES = 1_000_000
-MAX_ZIP_BYTES = 2_000_000
-MAX_GEOMS = 100
-#: Zip members (the TOML, the XML, a folder and macOS's __MACOSX entries), checked before any is read.
-MAX_MEMBERS = 8
-#: Bytes all members of a zip may inflate to, together.
-MAX_UNZIPPED_BYTES = 2_000_000
-#: The only compressions read: deflate's output is bounded by each read, bz2's and LZMA's not.
-ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflated"}
-_CHUNK = 64 * 1024
-#: Elements and nesting of an uploaded MJCF (adding elements to a spec grows with their square).
-MAX_ELEMENTS = 1000
-MAX_DEPTH = 16
-#: Ranges of an uploaded world's numbers, by attribute; any other number: :data:`OTHER_RANGE`.
-WORLD_RANGES = {
-    "rgba": (0.0, 1.0), "diffuse": (0.0, 1.0), "specular": (0.0, 1.0), "ambient": (0.0, 1.0),
-    "emission": (0.0, 1.0), "reflectance": (0.0, 1.0), "shininess": (0.0, 1.0),
-    "size": (0.0, 10.0), "pos": (-10.0, 10.0), "fromto": (-10.0, 10.0), "friction": (0.0, 10.0),
-    "margin": (0.0, 1.0), "gap": (0.0, 1.0), "density": (0.0, 1e5),
-    "contype": (0, 2**32 - 1), "conaffinity": (0, 2**32 - 1),
-}
-OTHER_RANGE = (-1e4, 1e4)
-#: Attributes holding names or keywords, not numbers.
-_TEXT_ATTRIBUTES = frozenset({"name", "class", "childclass", "material", "texture", "target", "type", "mode",
-                              "mesh", "hfield", "fluidshape", "content_type"})
-_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
-_NUMBERISH = re.compile(r"[+-]?(\.?\d|nan|inf)", re.IGNORECASE)
 #: Bounds on a task's tables (each segment end costs an inverse-kinematics solve to validate).
 MAX_ITEMS = {"segment": 100, "contact": 20, "move": 50}
-#: The MJCF elements an uploaded environment may use: a static world of primitive geoms.
-MJCF_ELEMENTS = frozenset({"mujoco", "worldbody", "frame", "geom", "site", "light", "camera", "default", "asset",
-                           "material"})
-#: Attributes that name other files (MuJoCo's compiler dirs; ``file``, ``fileright``, ... of assets).
-_DIR_ATTRIBUTES = ("meshdir", "texturedir", "assetdir")
-_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
-SUFFIXES = (".toml", ".xml", ".zip")
-
-
-class UploadError(ValueError):
-    """An upload that was refused; ``problems`` has one line per problem (``str()`` joins them)."""
-
-    def __init__(self, problems: list[str]):
-        self.problems = list(problems)
-        super().__init__("\n".join(self.problems))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,124 +67,6 @@ def builtin_scenes() -> list[str]:
     return sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
 
 
-def _mb(n: int) -> str:
-    return f"{n / 1e6:g} MB"
-
-
-def check_name(name: object, what: str = "file") -> str | None:
-    """The problem with an uploaded file name, or None: plain names only, nothing to escape with."""
-    if not isinstance(name, str) or not name:
-        return f"{what} has no name"
-    if "/" in name or "\\" in name or name.startswith(("..", ".")) or ":" in name:
-        return f"{what} name {name!r} is refused: give a plain file name (no folders, '../' or absolute paths)"
-    if not _NAME.fullmatch(name):
-        return f"{what} name {name!r} is refused: use letters, digits, '_', '-' and '.' (at most 64)"
-    if not name.lower().endswith(SUFFIXES):
-        where = name if what == "file" else f"{what} {name!r}"
-        return f"{where}: only .toml (the task), .xml (its environment) or .zip (both) can be uploaded"
-    return None
-
-
-def unpack(name: str, content: bytes) -> dict[str, bytes]:
-    """One uploaded file -> the files it holds (a zip's members; else itself), names and sizes checked."""
-    problem = check_name(name)
-    if problem:
-        raise UploadError([problem])
-    limit = MAX_ZIP_BYTES if name.lower().endswith(".zip") else MAX_FILE_BYTES
-    if len(content) > limit:
-        raise UploadError([f"{name}: {len(content):,} bytes; an uploaded {name.rsplit('.', 1)[-1]} file may be at "
-                           f"most {_mb(limit)}"])
-    if not content:
-        raise UploadError([f"{name}: the file is empty"])
-    if not name.lower().endswith(".zip"):
-        return {name: content}
-    return _unzip(name, content)
-
-
-def _unzip(name: str, content: bytes) -> dict[str, bytes]:
-    try:
-        zf = zipfile.ZipFile(io.BytesIO(content))
-        infos = zf.infolist()
-    except (zipfile.BadZipFile, ValueError, OSError, NotImplementedError) as e:
-        raise UploadError([f"{name}: not a valid zip file ({e})"]) from None
-    if len(infos) > MAX_MEMBERS:  # before reading any: each member costs its inflation
-        raise UploadError([f"{name}: {len(infos):,} members; an uploaded zip holds the task TOML and at most one "
-                           f"environment XML (at most {MAX_MEMBERS} members)"])
-    odd = sorted({i.compress_type for i in infos} - set(ZIP_METHODS))
-    if odd:
-        raise UploadError([f"{name}: compression method(s) {odd} refused; an uploaded zip's members must be stored "
-                           "or deflated (a plain zip)"])
-    files, problems, total = {}, [], 0
-    for info in infos:
-        if info.is_dir() or info.filename.startswith("__MACOSX/"):  # folders and macOS metadata: nothing to read
-            continue
-        member = f"{name}: {info.filename!r}"
-        problem = check_name(info.filename, f"{name}: member")
-        if problem is None and info.filename.lower().endswith(".zip"):
-            problem = f"{member}: a zip inside the zip is refused"
-        if problem is None and info.file_size > MAX_FILE_BYTES:
-            problem = f"{member}: {info.file_size:,} bytes unpacked; a file may be at most {_mb(MAX_FILE_BYTES)}"
-        if problem:
-            problems.append(problem)
-            continue
-        try:
-            data = _inflate(zf, info, MAX_FILE_BYTES, MAX_UNZIPPED_BYTES - total)
-        except (zipfile.BadZipFile, RuntimeError, NotImplementedError, OSError, EOFError, ValueError) as e:
-            problems.append(f"{member}: cannot be read ({e})")
-            continue
-        if data is None:
-            problems.append(f"{member}: inflates to more than {_mb(MAX_FILE_BYTES)} (a file's limit), or the zip to "
-                            f"more than {_mb(MAX_UNZIPPED_BYTES)} in all")
-            break  # the budget is spent: nothing more is read
-        total += len(data)
-        files[info.filename] = data
-    if problems:
-        raise UploadError(problems)
-    if not files:
-        raise UploadError([f"{name}: the zip holds no files; put the task TOML and its environment XML in it"])
-    return files
-
-
-def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, budget: int) -> bytes | None:
-    """A member's bytes, read in chunks (never trusting its header's size); None past ``limit``
-    bytes or the zip's remaining ``budget``."""
-    cap, chunks, n = min(limit, budget), [], 0
-    with zf.open(info) as f:
-        while True:
-            chunk = f.read(_CHUNK)  # deflate: at most this much is inflated per read
-            if not chunk:
-                return b"".join(chunks)
-            n += len(chunk)
-            if n > cap:
-                return None
-            chunks.append(chunk)
-
-
-def text_of(name: str, content: bytes) -> str:
-    """An uploaded file's text: UTF-8 only (UTF-16/32 would hide a DOCTYPE from a check on bytes).
-
-    Raises:
-        UploadError: the encoding, named.
-    """
-    if content[:4] in (b"\x00\x00\xfe\xff", b"\xff\xfe\x00\x00") or content[:2] in (b"\xff\xfe", b"\xfe\xff") \
-            or b"\x00" in content:
-        raise UploadError([f"{name}: UTF-16 or UTF-32 text (a byte order mark or NUL bytes) is refused; save the file "
-                           "as UTF-8"])
-    try:
-        return content.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise UploadError([f"{name}: not UTF-8 text ({e})"]) from None
-
-
-def read_toml(name: str, content: bytes) -> dict:
-    """An uploaded TOML's data (bounds scanned before ``tomllib``); UploadError naming the file."""
-    text = text_of(name, content)
-    try:
-        return toml_limits.read(text)
-    except ValueError as e:
-        raise UploadError([f"{name}: {e}"]) from None
-
-
 def environment_of(toml: bytes) -> str | None:
     """The ``environment`` a TOML names, or None when it cannot be read (:func:`accept` says why)."""
     try:
@@ -237,92 +74,6 @@ def environment_of(toml: bytes) -> str | None:
     except UploadError:
         return None
     return env if isinstance(env, str) else None
-
-
-def check_mjcf(name: str, content: bytes) -> list[str]:
-    """Problems of an uploaded environment (empty: safe to hand to MuJoCo, which reads no other file)."""
-    try:
-        text = text_of(name, content)
-    except UploadError as e:
-        return e.problems
-    if re.search(r"<!\s*(DOCTYPE|ENTITY)", text, re.IGNORECASE):
-        return [f"{name}: a DOCTYPE or ENTITY declaration is refused (MJCF needs neither)"]
-    try:
-        root = _bounded_tree(name, text)  # text, not bytes: expat reads it as UTF-8, whatever it declares
-    except UploadError as e:
-        return e.problems
-    except ET.ParseError as e:
-        return [f"{name}: not well-formed XML: {e}"]
-    if root.tag != "mujoco":
-        return [f"{name}: the root element must be <mujoco>, got <{root.tag}>"]
-    problems, others, geoms = [], set(), 0
-    for el in root.iter():
-        tag = el.tag if isinstance(el.tag, str) else "comment"
-        refs = [f'{k}="{v}"' for k, v in el.attrib.items()
-                if k.lower().startswith("file") or k.lower() in _DIR_ATTRIBUTES]
-        if tag == "include":
-            problems.append(f"{name}: <include {' '.join(refs)}> is refused: an upload is one environment file, "
-                            "and no other file is read")
-        elif refs:
-            problems.append(f"{name}: <{tag} {' '.join(refs)}>: file references are refused (an upload holds only the "
-                            "task TOML and this XML; use primitive geoms and rgba colours)")
-        elif tag not in MJCF_ELEMENTS:
-            others.add(tag)
-        else:
-            problems += _number_problems(name, tag, el.attrib)
-        geoms += tag == "geom"
-    if others:
-        problems.append(f"{name}: element(s) {sorted(others)} are not allowed in an uploaded environment; allowed: "
-                        f"{sorted(MJCF_ELEMENTS)}")
-    if geoms > MAX_GEOMS:
-        problems.append(f"{name}: {geoms} geoms; an uploaded environment may have at most {MAX_GEOMS}")
-    return problems
-
-
-def _bounded_tree(name: str, text: str) -> ET.Element:
-    """The XML's root, parsed in chunks that stop at :data:`MAX_ELEMENTS` elements or
-    :data:`MAX_DEPTH` levels (ET.ParseError if not well-formed; UploadError past the bounds)."""
-    parser = ET.XMLPullParser(events=("start", "end"))
-    root, count, depth = None, 0, 0
-
-    def events():
-        nonlocal root, count, depth
-        for event, el in parser.read_events():
-            if event == "end":
-                depth -= 1
-                continue
-            root = el if root is None else root
-            count, depth = count + 1, depth + 1
-            if count > MAX_ELEMENTS:
-                raise UploadError([f"{name}: more than {MAX_ELEMENTS} elements; an uploaded environment may have at "
-                                   f"most {MAX_ELEMENTS}"])
-            if depth > MAX_DEPTH:
-                raise UploadError([f"{name}: elements nested more than {MAX_DEPTH} deep are refused"])
-
-    for k in range(0, len(text), _CHUNK):
-        parser.feed(text[k:k + _CHUNK])
-        events()
-    parser.close()
-    events()
-    if root is None:
-        raise ET.ParseError("no element found")
-    return root
-
-
-def _number_problems(name: str, tag: str, attrib: dict[str, str]) -> list[str]:
-    """Every number of an element finite and in its range (:data:`WORLD_RANGES`): a NaN colour
-    would compile, then break every frame drawn of it."""
-    out = []
-    for key, value in attrib.items():
-        tokens = value.split()
-        if key in _TEXT_ATTRIBUTES or not any(_NUMBERISH.match(t) for t in tokens):
-            continue
-        lo, hi = WORLD_RANGES.get(key, OTHER_RANGE)
-        if not all(_DECIMAL.fullmatch(t) and math.isfinite(float(t)) and lo <= float(t) <= hi for t in tokens):
-            label = f'<{tag} name="{attrib["name"]}">' if "name" in attrib else f"<{tag}>"
-            shown = value if len(value) <= 80 else value[:80] + "..."
-            out.append(f'{name}: {label} {key}="{shown}": must be finite decimal numbers in [{lo:g}, {hi:g}]')
-    return out
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,7 +16,7 @@ import viser
 
 from cc_viz.app.commands import Refused
 from cc_viz.app.session import Session
-from cc_viz.task import upload
+from cc_viz.task import unpack, upload
 from cc_viz.viz.notify import notify
 
 log = logging.getLogger(__name__)
@@ -28,7 +28,7 @@ MAX_NOTIFICATIONS = 8
 def help_markdown() -> str:
     return ("Upload a task TOML and the MJCF environment it names, one after the other or both in one `.zip` "
             f"(a TOML naming a built-in scene, {' or '.join(upload.builtin_scenes())}, needs no XML). At most "
-            f"{upload.MAX_FILE_BYTES // 1_000_000} MB a file; primitive geoms only, no `<include>` or mesh and "
+            f"{unpack.MAX_FILE_BYTES // 1_000_000} MB a file; primitive geoms only, no `<include>` or mesh and "
             "texture files. Checked like `--task`; an accepted task joins every page's Task list as *upload: name*.")
 
 
@@ -63,7 +63,7 @@ class UploadPanel:
         try:
             try:
                 unpacked = upload.prepare(name, content)  # parsed outside the lock: other pages' uploads never wait
-            except upload.UploadError:
+            except unpack.UploadError:
                 with self._lock:
                     self._pending.pop(client.client_id, None)
                 raise
@@ -75,7 +75,7 @@ class UploadPanel:
             if self.session.upload_dir is None:
                 raise Refused("this app keeps no run directory (--out), where uploads are checked and kept")
             label = upload.accept_and_add(files, self.session.upload_dir, self.session.add_task)
-        except upload.UploadError as e:
+        except unpack.UploadError as e:
             self._refused(client, name, e.problems)
             return None
         except Refused as e:

@@ -16,7 +16,7 @@ import pytest
 
 from cc_viz.batch import args as cli_args
 from cc_viz.model import scene
-from cc_viz.task import upload
+from cc_viz.task import unpack
 from cc_viz.viz import app as app_mod
 
 from pages import TIMEOUT_S, open_page  # noqa: E402 - same directory (rootdir import)
@@ -50,7 +50,7 @@ def app(tmp_path):
 
 
 def test_a_page_stays_responsive_while_an_upload_is_checked(browser, app, tmp_path):
-    assert len(SLOW) <= upload.MAX_FILE_BYTES
+    assert len(SLOW) <= unpack.MAX_FILE_BYTES
     panel = app.controls.upload
     checking = []                       # (start, end) of the check, by the clock the GETs use
     receive = panel.receive

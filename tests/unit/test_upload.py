@@ -8,8 +8,8 @@ import zipfile
 import pytest
 
 from cc_viz.model import scene
-from cc_viz.task import generate, upload
-from cc_viz.task.upload import UploadError
+from cc_viz.task import generate, mjcf_check, unpack, upload
+from cc_viz.task.unpack import UploadError
 from uploads import zip_bytes  # tests/uploads.py (tests/ is on sys.path: conftest)
 
 ZIGZAG = (scene.SCENES_DIR / "zigzag.toml").read_text()
@@ -46,7 +46,7 @@ def test_a_task_and_its_environment_are_validated_and_kept_under_the_root(tmp_pa
 
 
 def test_a_zip_of_both_is_the_same_upload(tmp_path):
-    files = upload.unpack("mine.zip", _zip({"generated_3.toml": GEN_TOML, XML_NAME: GEN_XML, "folder/": b""}))
+    files = unpack.unpack("mine.zip", _zip({"generated_3.toml": GEN_TOML, XML_NAME: GEN_XML, "folder/": b""}))
     assert files == {"generated_3.toml": GEN_TOML, XML_NAME: GEN_XML}
     assert upload.accept(files, tmp_path).task.contacts == GEN.task.contacts
 
@@ -77,26 +77,26 @@ def test_two_uploads_of_one_task_get_two_directories(tmp_path):
 ])
 def test_file_names_that_could_escape_or_are_not_task_files_are_refused(name, says):
     with pytest.raises(UploadError) as info:
-        upload.unpack(name, b"x = 1")
+        unpack.unpack(name, b"x = 1")
     assert says in str(info.value) and repr(name) in str(info.value) or says in str(info.value) and name in str(info.value)
 
 
 def test_a_file_over_the_size_limit_is_refused_and_the_limit_is_stated():
     with pytest.raises(UploadError, match=r"big.toml: 1,000,001 bytes; an uploaded toml file may be at most 1 MB"):
-        upload.unpack("big.toml", b"#" * (upload.MAX_FILE_BYTES + 1))
-    assert upload.unpack("ok.toml", b"#" * upload.MAX_FILE_BYTES) == {"ok.toml": b"#" * upload.MAX_FILE_BYTES}
+        unpack.unpack("big.toml", b"#" * (unpack.MAX_FILE_BYTES + 1))
+    assert unpack.unpack("ok.toml", b"#" * unpack.MAX_FILE_BYTES) == {"ok.toml": b"#" * unpack.MAX_FILE_BYTES}
 
 
 def test_an_empty_file_is_refused():
     with pytest.raises(UploadError, match="empty.xml: the file is empty"):
-        upload.unpack("empty.xml", b"")
+        unpack.unpack("empty.xml", b"")
 
 
 def test_a_zip_member_larger_than_a_file_may_be_is_refused_before_it_is_read():
-    bomb = _zip({"big.toml": b"0" * (upload.MAX_FILE_BYTES + 10)})  # compresses to a few kB
+    bomb = _zip({"big.toml": b"0" * (unpack.MAX_FILE_BYTES + 10)})  # compresses to a few kB
     assert len(bomb) < 20_000
     with pytest.raises(UploadError, match=r"'big.toml': 1,000,010 bytes unpacked; a file may be at most 1 MB"):
-        upload.unpack("bomb.zip", bomb)
+        unpack.unpack("bomb.zip", bomb)
 
 
 @pytest.mark.parametrize("member, says", [("sub/task.toml", "no folders"), ("../task.toml", "no folders"),
@@ -104,13 +104,13 @@ def test_a_zip_member_larger_than_a_file_may_be_is_refused_before_it_is_read():
                                           ("notes.txt", "only .toml")])
 def test_zip_members_with_paths_or_other_kinds_are_refused(member, says):
     with pytest.raises(UploadError) as info:
-        upload.unpack("both.zip", _zip({member: b"x"}))
+        unpack.unpack("both.zip", _zip({member: b"x"}))
     assert says in str(info.value) and "both.zip" in str(info.value)
 
 
 def test_a_file_that_is_not_a_zip_is_refused():
     with pytest.raises(UploadError, match="bad.zip: not a valid zip file"):
-        upload.unpack("bad.zip", b"PK\x03\x04 not really")
+        unpack.unpack("bad.zip", b"PK\x03\x04 not really")
 
 
 # ----------------------------------------------------------------------------- the environment reference
@@ -178,10 +178,10 @@ def test_elements_beyond_a_static_world_are_refused(tmp_path):
 
 
 def test_too_many_geoms_are_refused(tmp_path):
-    geoms = "".join(f'<geom name="g{i}" type="sphere" size="0.01" pos="2 2 {i}"/>' for i in range(upload.MAX_GEOMS))
+    geoms = "".join(f'<geom name="g{i}" type="sphere" size="0.01" pos="2 2 {i}"/>' for i in range(mjcf_check.MAX_GEOMS))
     xml = GEN.mjcf.replace("</worldbody>", geoms + "</worldbody>").encode()
     problems = _refused({"generated_3.toml": GEN_TOML, XML_NAME: xml}, tmp_path)
-    assert any(f"geoms; an uploaded environment may have at most {upload.MAX_GEOMS}" in p for p in problems), problems
+    assert any(f"geoms; an uploaded environment may have at most {mjcf_check.MAX_GEOMS}" in p for p in problems), problems
 
 
 def test_an_environment_that_does_not_compile_with_the_robot_is_refused(tmp_path):
@@ -268,7 +268,7 @@ def test_pending_hands_a_toml_with_an_unusable_environment_on_to_be_refused(tmp_
 
 
 def test_the_limits_are_the_documented_ones():
-    assert (upload.MAX_FILE_BYTES, upload.MAX_ZIP_BYTES) == (1_000_000, 2_000_000)
+    assert (unpack.MAX_FILE_BYTES, unpack.MAX_ZIP_BYTES) == (1_000_000, 2_000_000)
     assert upload.builtin_scenes() == sorted(p.name for p in scene.SCENES_DIR.glob("*.xml"))
     assert "table.xml" in upload.builtin_scenes()
 
@@ -295,7 +295,7 @@ def test_a_bz2_or_lzma_zip_is_refused_before_any_member_is_inflated(monkeypatch,
     assert len(bomb) < 10_000                              # small on the wire, 3 MB (or 1 GB) inflated
     monkeypatch.setattr(zipfile.ZipFile, "open", _never("ZipFile.open"))
     with pytest.raises(UploadError) as info:
-        upload.unpack("bomb.zip", bomb)
+        unpack.unpack("bomb.zip", bomb)
     assert info.value.problems == [f"bomb.zip: compression method(s) [{number}] refused; an uploaded zip's members "
                                    "must be stored or deflated (a plain zip)"]
 
@@ -304,9 +304,9 @@ def test_a_zip_of_many_members_is_refused_before_any_is_read(monkeypatch):
     many = _zip({f"m{i}.xml": b"<mujoco/>" for i in range(1840)})
     monkeypatch.setattr(zipfile.ZipFile, "open", _never("ZipFile.open"))
     with pytest.raises(UploadError) as info:
-        upload.unpack("many.zip", many)
+        unpack.unpack("many.zip", many)
     assert info.value.problems == ["many.zip: 1,840 members; an uploaded zip holds the task TOML and at most one "
-                                   f"environment XML (at most {upload.MAX_MEMBERS} members)"]
+                                   f"environment XML (at most {unpack.MAX_MEMBERS} members)"]
 
 
 def test_the_members_of_a_zip_are_bounded_in_all_and_reading_stops_there(monkeypatch):
@@ -315,11 +315,11 @@ def test_the_members_of_a_zip_are_bounded_in_all_and_reading_stops_there(monkeyp
     monkeypatch.setattr(zipfile.ZipExtFile, "read", lambda self, n=-1: reads.append(n) or real(self, n))
     three = _zip({"a.toml": b"#" * 900_000, "b.xml": b"#" * 900_000, "c.xml": b"#" * 900_000})
     with pytest.raises(UploadError) as info:
-        upload.unpack("three.zip", three)
+        unpack.unpack("three.zip", three)
     assert info.value.problems == ["three.zip: 'c.xml': inflates to more than 1 MB (a file's limit), or the zip to "
                                    "more than 2 MB in all"]
     assert reads and all(0 < n <= 65536 for n in reads)    # in chunks, never "all of it"
-    assert sum(reads) <= upload.MAX_UNZIPPED_BYTES + 4 * 65536  # the budget, and a chunk or so a member more
+    assert sum(reads) <= unpack.MAX_UNZIPPED_BYTES + 4 * 65536  # the budget, and a chunk or so a member more
 
 
 def test_many_flat_frames_are_refused_before_any_tree_or_spec_is_built(tmp_path, monkeypatch):
@@ -328,7 +328,7 @@ def test_many_flat_frames_are_refused_before_any_tree_or_spec_is_built(tmp_path,
     monkeypatch.setattr(mujoco.MjSpec, "from_string", _never("MjSpec.from_string"))
     monkeypatch.setattr(mujoco.MjSpec, "from_file", _never("MjSpec.from_file"))
     frames = GEN.mjcf.replace("<worldbody>", "<worldbody>" + "<frame/>" * 120_000, 1).encode()
-    assert len(frames) < upload.MAX_FILE_BYTES
+    assert len(frames) < unpack.MAX_FILE_BYTES
     assert _refused({"generated_3.toml": GEN_TOML, XML_NAME: frames}, tmp_path) == [
         f"{XML_NAME}: more than 1000 elements; an uploaded environment may have at most 1000"]
     deep = _xml_with("<default>" * 20 + "</default>" * 20)
@@ -430,9 +430,9 @@ def test_the_upload_lock_is_never_held_while_a_file_is_parsed(tmp_path, monkeypa
     session = type("Session", (), {"upload_dir": tmp_path, "add_task": lambda self, task, path: "upload: x"})()
     panel.session, panel._pending, panel._lock = session, {}, threading.Lock()
     parsed = []
-    real_read, real_tree = toml_limits.read, upload._bounded_tree
+    real_read, real_tree = toml_limits.read, mjcf_check._bounded_tree
     monkeypatch.setattr(toml_limits, "read", lambda text: parsed.append(panel._lock.locked()) or real_read(text))
-    monkeypatch.setattr(upload, "_bounded_tree", lambda *a: parsed.append(panel._lock.locked()) or real_tree(*a))
+    monkeypatch.setattr(mjcf_check, "_bounded_tree", lambda *a: parsed.append(panel._lock.locked()) or real_tree(*a))
     notes = []
     client = type("Client", (), {"client_id": 1, "add_notification": lambda self, t, b, **k: notes.append((t, b))})()
     panel.receive(client, "generated_3.toml", GEN_TOML)                 # held: its environment is still to come
