@@ -55,7 +55,7 @@ import numpy as np  # noqa: E402
 from cc_viz.batch.progress import Progress  # noqa: E402
 from cc_viz.batch.runner import Run, run_many  # noqa: E402
 from cc_viz.task.families import FAMILIES, generate  # noqa: E402
-from cc_viz.task.generate import MOVE_AFTER_TRIAL, Generated  # noqa: E402
+from cc_viz.task.generated import MOVE_AFTER_TRIAL, Generated  # noqa: E402
 from cc_viz.trial.hold import SHORT as HOLD_SHORT  # noqa: E402
 
 CONTROLLERS = ("framework", "reactive", "cautious")

@@ -64,7 +64,7 @@ def generated(args: Args) -> Args | int | None:
     import dataclasses
 
     from cc_viz.task.families import FAMILIES, generate
-    from cc_viz.task.generate import write
+    from cc_viz.task.generated import write
 
     seed = args.write_generated if args.write_generated is not None else args.generated
     problem = ("--generated and --write-generated exclude each other" if None not in (args.generated, args.write_generated)

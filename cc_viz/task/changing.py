@@ -32,8 +32,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cc_viz.model import reach, robot, rotations
-from cc_viz.task import generate as base
-from cc_viz.task.generate import ContactTruth, Generated, _Box, _r, _r5, _round3
+from cc_viz.task import generated as base
+from cc_viz.task.generated import ContactTruth, Generated, _Box, _r, _r5, _round3
+from cc_viz.task.load import load_task
 from cc_viz.task.schema import TaskError
 
 __all__ = ["generate", "NAME"]
@@ -300,7 +301,7 @@ def generate(seed: int) -> Generated:
         toml = base._toml(d, header)
         path = base._write_files(base._cache_dir(toml + mjcf), f"{NAME}_{seed}", toml, mjcf)
         try:
-            task = base.load_task(path)
+            task = load_task(path)
         except TaskError as exc:  # a waypoint between the checked poses out of reach: draw again
             if "reachable workspace" not in str(exc):
                 raise

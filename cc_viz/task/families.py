@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from cc_viz.task import changing, generate as axis
-from cc_viz.task.generate import Generated
+from cc_viz.task.generated import Generated
 
 __all__ = ["FAMILIES", "generate"]
 

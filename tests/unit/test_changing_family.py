@@ -15,7 +15,7 @@ from cc_viz.model import rotations
 from cc_viz.model.reach import REACH_TOL, reach_error
 from cc_viz.model.robot import TIP_RADIUS_M
 from cc_viz.task import changing, families
-from cc_viz.task.generate import ContactTruth
+from cc_viz.task.generated import ContactTruth
 
 from unit.test_generator import bench, perfect_summary  # (tests/ is on sys.path: conftest)
 

@@ -12,7 +12,7 @@ import pytest
 
 from cc_viz.model.reach import reach_error
 from cc_viz.model.robot import TIP_RADIUS_M
-from cc_viz.task import generate as gen_mod
+from cc_viz.task import generate as gen_mod, generated
 from cc_viz.task.load import load_task, task_from_dict
 from cc_viz.task.schema import TaskError
 
@@ -20,7 +20,7 @@ SEEDS = range(200)
 
 
 @functools.cache
-def gen(seed: int) -> gen_mod.Generated:
+def gen(seed: int) -> generated.Generated:
     return gen_mod.generate(seed)
 
 
@@ -108,14 +108,14 @@ def test_about_a_quarter_move():
     assert 0.15 <= len(moved) / len(SEEDS) <= 0.35
     for s in moved:
         g = gen(s)
-        before, after = g.truth_at(gen_mod.MOVE_AFTER_TRIAL), g.truth_at(gen_mod.MOVE_AFTER_TRIAL + 1)
+        before, after = g.truth_at(generated.MOVE_AFTER_TRIAL), g.truth_at(generated.MOVE_AFTER_TRIAL + 1)
         assert before == g.truth and g.truth_at(1) == g.truth
         changed = [(a, b) for a, b in zip(before, after) if a.coordinate_m != b.coordinate_m]
         assert len(changed) == 1  # one surface moves along its normal (what stands on it goes along)
         a, b = changed[0]
         assert 0.02 - 1e-9 <= abs(b.coordinate_m - a.coordinate_m) <= 0.05 + 1e-9
         shifts = {m.shift_m for m in g.task.moves}
-        assert len(shifts) == 1 and all(m.after_trial == gen_mod.MOVE_AFTER_TRIAL for m in g.task.moves)
+        assert len(shifts) == 1 and all(m.after_trial == generated.MOVE_AFTER_TRIAL for m in g.task.moves)
         assert np.count_nonzero(next(iter(shifts))) == 1
         # Still feasible: the moved points are reachable with the tool pointing down, and a
         # platform stays above the table.
@@ -130,7 +130,7 @@ def test_about_a_quarter_move():
 def test_written_files_round_trip(tmp_path):
     for s in (0, 3, 5):
         g = gen(s)
-        path = gen_mod.write(g, tmp_path)
+        path = generated.write(g, tmp_path)
         assert path.read_text() == g.toml and (tmp_path / f"generated_{s}.xml").read_text() == g.mjcf
         t0 = time.perf_counter()
         loaded = load_task(path)
@@ -186,7 +186,7 @@ def bench():
     return mod
 
 
-def perfect_summary(g: gen_mod.Generated, n: int, times=None) -> dict:
+def perfect_summary(g: generated.Generated, n: int, times=None) -> dict:
     """A summary.json as a flawless run of n trials would write it."""
     trials = []
     for k in range(1, n + 1):
@@ -232,11 +232,11 @@ def test_judge_counts_the_trials_whose_final_hold_was_not_reached():
 def test_judge_uses_the_moved_truth_after_the_move():
     b = bench()
     g = gen(next(s for s in SEEDS if gen(s).moved))
-    n = gen_mod.MOVE_AFTER_TRIAL + 2
+    n = generated.MOVE_AFTER_TRIAL + 2
     s = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 9.0, 7.0])  # slower again after the move, then re-converged
     r = b.evaluate(s, g)
-    assert r["success"] and r["reconverge_from_trial"] == gen_mod.MOVE_AFTER_TRIAL + 1
-    assert r["time_drop_to_trial"] == gen_mod.MOVE_AFTER_TRIAL and r["time_drop"] == pytest.approx(0.3)
+    assert r["success"] and r["reconverge_from_trial"] == generated.MOVE_AFTER_TRIAL + 1
+    assert r["time_drop_to_trial"] == generated.MOVE_AFTER_TRIAL and r["time_drop"] == pytest.approx(0.3)
     drifting = perfect_summary(g, n, times=[10.0, 7.0, 7.0, 7.0, 7.5])  # 25 % down overall, but 7 % slower since
     assert b.evaluate(drifting, g)["causes"] == ["slower after the move"]
     # Moved away: every later trial travels farther, so only 20 % down overall, but 30 % before the move.
@@ -253,7 +253,7 @@ def test_sliding_resistance_stays_under_the_contact_threshold(seed):
     g = gen(seed)
     mu = {e.get("name"): float(e.get("friction").split()[0]) for e in ET.fromstring(g.mjcf).iter("geom")
           if e.get("friction")}
-    resist = gen_mod.PRESS_N * (mu[g.truth[0].surface] + mu.get("wall", 0.0))
+    resist = generated.PRESS_N * (mu[g.truth[0].surface] + mu.get("wall", 0.0))
     assert resist < g.task.controller.contact_threshold_n - 0.4  # margin for the sensor noise
 
 
@@ -282,7 +282,7 @@ def test_a_fast_first_trial_after_a_move_is_judged_against_reactive():
     # slow down for it again. Re-converged when the overhead over reactive's time is as before.
     b = bench()
     g = gen(next(s for s in SEEDS if gen(s).moved))
-    n = gen_mod.MOVE_AFTER_TRIAL + 2
+    n = generated.MOVE_AFTER_TRIAL + 2
     reactive = b.evaluate(perfect_summary(g, n, times=[6.5, 6.5, 6.5, 5.0, 5.0]), g)
     ok = b.evaluate(perfect_summary(g, n, times=[10.0, 7.0, 7.0, 5.0, 5.5]), g)
     worse = b.evaluate(perfect_summary(g, n, times=[10.0, 7.0, 7.0, 5.0, 6.5]), g)
