@@ -21,7 +21,8 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
-from cc_viz.planning.timeline import Timeline, Timing, _Nominal
+from cc_viz.planning.clock import Nominal
+from cc_viz.planning.timeline import Timeline, Timing
 from cc_viz.util.checks import finite_float as _float
 
 __all__ = ["Approach", "Release", "retime"]
@@ -163,7 +164,7 @@ def retime(
     if stop_duration is not None:
         stop_duration = _float(stop_duration, "stop_duration", positive=True)
     events = _validate_events(events, s_nom)
-    return _drive(Timeline(_Nominal(t_nom, s_nom, v_nom), dt, min_window), events, end, stop_duration)
+    return _drive(Timeline(Nominal(t_nom, s_nom, v_nom), dt, min_window), events, end, stop_duration)
 
 
 def _drive(line: Timeline, events: list, end: str, stop_duration: float | None) -> Timing:

@@ -1,10 +1,11 @@
-"""Retiming's timeline: the phases P's new time mapping s(t) is chained from, and the result.
+"""Retiming's timeline: P's new time mapping s(t) chained from phases (``cc_viz.planning.clock``),
+and the result.
 
 Each phase has a closed-form speed:
 
-* **nominal** (:class:`_NominalClock`): s(t) = s_nom(t - offset), the nominal clock with an offset;
-* **constant** (:class:`_Constant`): s(t) = s_ref + c (t - t_ref);
-* **blend** (:class:`_Blend`) over [t1, t1 + T]: v(t) = (1 - sigma(tau)) v_from(t) + sigma(tau) v_to(t),
+* **nominal** (:class:`NominalClock`): s(t) = s_nom(t - offset), the nominal clock with an offset;
+* **constant** (:class:`Constant`): s(t) = s_ref + c (t - t_ref);
+* **blend** (:class:`Blend`) over [t1, t1 + T]: v(t) = (1 - sigma(tau)) v_from(t) + sigma(tau) v_to(t),
   with tau = (t - t1) / T and s the (Gauss-Legendre) integral of v.
 
 :class:`Timeline` chains them with one step per event: :meth:`~Timeline.approach`,
@@ -20,35 +21,12 @@ from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
-from scipy import interpolate, optimize
+from scipy import optimize
 
-from cc_viz.planning.smooth_step import _GL5, _gl_integral, _scalar_or_array, _sigma, _sigma_slope
+from cc_viz.planning.clock import Blend, Constant, Nominal, NominalClock, interp
+from cc_viz.planning.smooth_step import _scalar_or_array
 
 _RTOL = 4 * np.finfo(float).eps  # brentq's smallest allowed relative tolerance
-
-
-def _interp(x: Any, xp: np.ndarray, fp: np.ndarray) -> np.ndarray | float:
-    """np.interp(x, xp, fp) for increasing xp; a float for a scalar x.
-
-    np.interp copies read-only xp and fp on every call (~1 us per 1000 samples each), and the
-    Timing arrays are read-only, so one float (the per-step call) is interpolated here with the
-    same formula and end handling: fp[j] + slope (x - xp[j]), clamped to fp[0], fp[-1].
-    """
-    if not isinstance(x, float):
-        return _scalar_or_array(np.interp(np.asarray(x, dtype=float), xp, fp))
-    if x != x:
-        return math.nan
-    j = int(xp.searchsorted(x, side="right")) - 1  # xp[j] <= x < xp[j + 1]
-    if j < 0:
-        return float(fp[0])
-    if j >= len(xp) - 1:
-        return float(fp[-1])
-    x0 = xp[j]
-    if x == x0:
-        return float(fp[j])
-    y0 = fp[j]
-    return float((fp[j + 1] - y0) / (xp[j + 1] - x0) * (x - x0) + y0)
-
 
 
 WindowStatus = Literal["ok", "shortened", "late", "delayed", "skipped", "no_room", "clipped"]
@@ -122,15 +100,15 @@ class Timing:
 
     def s_at(self, t: Any) -> np.ndarray | float:
         """Arc length [m] at time(s) t [s] (linear interpolation, clamped to the range)."""
-        return _interp(t, self.t, self.s)
+        return interp(t, self.t, self.s)
 
     def v_at(self, t: Any) -> np.ndarray | float:
         """Path speed [m/s] at time(s) t [s] (linear interpolation, clamped to the range)."""
-        return _interp(t, self.t, self.v)
+        return interp(t, self.t, self.v)
 
     def a_at(self, t: Any) -> np.ndarray | float:
         """Path acceleration [m/s^2] at time(s) t [s] (linear interpolation, clamped to the range)."""
-        return _interp(t, self.t, self.a)
+        return interp(t, self.t, self.a)
 
     def t_at(self, s: Any) -> np.ndarray | float:
         """Earliest time [s] at which the arc length reaches ``s`` [m].
@@ -148,116 +126,6 @@ class Timing:
         return _scalar_or_array(out)
 
 
-
-class _Nominal:
-    """C1 interpolant of the nominal timing s_nom(u); speed and acceleration from its derivatives.
-
-    Outside [u0, u_end] the path is at rest at its end points.
-    """
-
-    def __init__(self, t_nom: np.ndarray, s_nom: np.ndarray, v_nom: np.ndarray | None) -> None:
-        if v_nom is None:
-            self.spline = interpolate.PchipInterpolator(t_nom, s_nom, extrapolate=False)
-        else:
-            self.spline = interpolate.CubicHermiteSpline(t_nom, s_nom, v_nom, extrapolate=False)
-        self.d1 = self.spline.derivative(1)
-        self.d2 = self.spline.derivative(2)
-        self.t, self.s = t_nom, s_nom
-        self.u0, self.u_end = float(t_nom[0]), float(t_nom[-1])
-        self.s0, self.s_end = float(s_nom[0]), float(s_nom[-1])
-        self.h = float(np.median(np.diff(t_nom)))
-
-    def _eval(self, fn, u: np.ndarray, before: float, after: float) -> np.ndarray:
-        lo, hi = (u.min(), u.max()) if u.ndim and u.size else (-np.inf, np.inf)
-        if self.u0 <= lo and hi <= self.u_end:
-            # All in the domain (as a blend's nodes are): the clip changes nothing, nan_to_num
-            # nothing on a finite result, each end's where nothing unless u reaches it: the same
-            # numbers, ~15 us of ~35 saved.
-            out = fn(u)
-            if np.isfinite(out).all():
-                if lo == self.u0:
-                    out = np.where(u <= self.u0, before, out)
-                return np.where(u >= self.u_end, after, out) if hi == self.u_end else out
-        uc = np.clip(u, self.u0, self.u_end)
-        out = np.nan_to_num(fn(uc), nan=0.0)
-        out = np.where(u <= self.u0, before, out)
-        return np.where(u >= self.u_end, after, out)
-
-    def pos(self, u: np.ndarray) -> np.ndarray:
-        return self._eval(self.spline, u, self.s0, self.s_end)
-
-    def vel(self, u: np.ndarray) -> np.ndarray:
-        return self._eval(self.d1, u, 0.0, 0.0)
-
-    def acc(self, u: np.ndarray) -> np.ndarray:
-        return self._eval(self.d2, u, 0.0, 0.0)
-
-    def first_time_at(self, s: float) -> float:
-        """A nominal time at which s_nom >= s (first sample), for root brackets."""
-        i = min(int(np.searchsorted(self.s, s, side="left")), len(self.s) - 1)
-        return float(self.t[i])
-
-
-@dataclass(frozen=True)
-class _NominalClock:
-    nom: _Nominal
-    offset: float
-
-    def pos(self, t):
-        return self.nom.pos(np.asarray(t, dtype=float) - self.offset)
-
-    def vel(self, t):
-        return self.nom.vel(np.asarray(t, dtype=float) - self.offset)
-
-    def acc(self, t):
-        return self.nom.acc(np.asarray(t, dtype=float) - self.offset)
-
-
-@dataclass(frozen=True)
-class _Constant:
-    speed: float
-    t_ref: float = 0.0
-    s_ref: float = 0.0
-
-    def pos(self, t):
-        return self.s_ref + self.speed * (np.asarray(t, dtype=float) - self.t_ref)
-
-    def vel(self, t):
-        return np.full(np.shape(t), self.speed)
-
-    def acc(self, t):
-        return np.zeros(np.shape(t))
-
-
-class _Blend:
-    """v = (1 - sigma) from.vel + sigma to.vel over [t0, t0 + T]; s integrated from s0."""
-
-    def __init__(self, t0: float, T: float, src, dst, s0: float, panel: float) -> None:
-        self.t0, self.T, self.src, self.dst, self.s0 = t0, T, src, dst, s0
-        n = int(min(max(math.ceil(T / panel), 32), 4000))
-        self.edges = t0 + T * np.linspace(0.0, 1.0, n + 1)
-        pieces = _gl_integral(self.vel, self.edges[:-1], self.edges[1:], _GL5)
-        self.cum = np.concatenate([[0.0], np.cumsum(pieces)])
-        self.s_end = s0 + float(self.cum[-1])
-        self.t_end = t0 + T
-
-    def vel(self, t):
-        t = np.asarray(t, dtype=float)
-        sg = _sigma((t - self.t0) / self.T)
-        return (1.0 - sg) * self.src.vel(t) + sg * self.dst.vel(t)
-
-    def acc(self, t):
-        t = np.asarray(t, dtype=float)
-        tau = (t - self.t0) / self.T
-        sg, dsg = _sigma(tau), _sigma_slope(tau) / self.T
-        return dsg * (self.dst.vel(t) - self.src.vel(t)) + (1 - sg) * self.src.acc(t) + sg * self.dst.acc(t)
-
-    def pos(self, t):
-        t = np.clip(np.asarray(t, dtype=float), self.t0, self.t_end)
-        i = np.clip(np.searchsorted(self.edges, t, side="right") - 1, 0, len(self.edges) - 2)
-        return self.s0 + self.cum[i] + _gl_integral(self.vel, self.edges[i], t, _GL5)
-
-
 class Timeline:
     """P's new timeline being built, phase by phase, in path order.
 
@@ -266,10 +134,10 @@ class Timeline:
     planned so far.
     """
 
-    def __init__(self, nom: _Nominal, dt: float, min_window: float) -> None:
+    def __init__(self, nom: Nominal, dt: float, min_window: float) -> None:
         self.nom, self.dt, self.min_window = nom, dt, min_window
         self.panel = min(nom.h, dt)
-        self.cur: Any = _NominalClock(nom, 0.0)
+        self.cur: Any = NominalClock(nom, 0.0)
         self.t_free = nom.u0
         self.phases: list[tuple[float, Any]] = [(nom.u0, self.cur)]
         self.windows: list[Window] = []
@@ -277,16 +145,16 @@ class Timeline:
 
     def time_at(self, src, s: float) -> float:
         """When phase ``src`` (nominal clock or constant speed) reaches arc length s [m]."""
-        if isinstance(src, _NominalClock):
+        if isinstance(src, NominalClock):
             return src.offset + self.nom.first_time_at(s)
         return src.t_ref + (s - src.s_ref) / src.speed
 
-    def _blend(self, t0: float, T: float, dst, s0: float | None = None) -> _Blend:
-        return _Blend(t0, T, self.cur, dst, float(self.cur.pos(t0)) if s0 is None else s0, self.panel)
+    def _blend(self, t0: float, T: float, dst, s0: float | None = None) -> Blend:
+        return Blend(t0, T, self.cur, dst, float(self.cur.pos(t0)) if s0 is None else s0, self.panel)
 
-    def _to_speed(self, s_target: float, v_target: float, T: float) -> tuple[_Blend, str]:
+    def _to_speed(self, s_target: float, v_target: float, T: float) -> tuple[Blend, str]:
         """Blend from ``cur`` to ``v_target`` ending at ``s_target`` (or as close as allowed)."""
-        dst, t_free = _Constant(v_target), self.t_free
+        dst, t_free = Constant(v_target), self.t_free
         s_free = float(self.cur.pos(t_free))
         if s_free >= s_target:
             return self._blend(t_free, T, dst, s_free), "late"
@@ -306,7 +174,7 @@ class Timeline:
         T1 = optimize.brentq(g, lo, T, xtol=1e-13, rtol=_RTOL)
         return self._blend(t_free, T1, dst, s_free), "shortened"
 
-    def _push(self, kind: str, i: int, blend: _Blend, status: str, requested: float, offset=math.nan) -> None:
+    def _push(self, kind: str, i: int, blend: Blend, status: str, requested: float, offset=math.nan) -> None:
         self.phases.append((blend.t0, blend))
         v0, v1 = float(blend.vel(blend.t0)), float(blend.vel(blend.t_end))
         self.windows.append(Window(kind, i, blend.t0, blend.t_end, blend.s0, blend.s_end, v0, v1,
@@ -322,13 +190,13 @@ class Timeline:
         """Event i: reach speed v2 [m/s] at arc length s_c [m], blending over T [s]; then keep v2."""
         blend, status = self._to_speed(s_c, v2, T)
         self._push("approach", i, blend, status, T)
-        self._then(_Constant(v2, blend.t_end, blend.s_end), blend.t_end)
+        self._then(Constant(v2, blend.t_end, blend.s_end), blend.t_end)
         self.last_T = T
 
     def release(self, i: int, s_e: float, T: float) -> None:
         """Event i: from arc length s_e [m] on, blend back onto the nominal clock over T [s]."""
         cur, nom = self.cur, self.nom
-        if isinstance(cur, _NominalClock):
+        if isinstance(cur, NominalClock):
             t_free = self.t_free
             s_now, v_now = float(cur.pos(t_free)), float(cur.vel(t_free))
             self.windows.append(Window("release", i, t_free, t_free, s_now, s_now, v_now, v_now, 0.0, T,
@@ -340,8 +208,8 @@ class Timeline:
         s3 = float(cur.pos(t3))
 
         def h(offset: float) -> float:  # where the blend ends minus where the new clock is then
-            clock = _NominalClock(nom, offset)
-            return _Blend(t3, T, cur, clock, s3, self.panel).s_end - float(clock.pos(t3 + T))
+            clock = NominalClock(nom, offset)
+            return Blend(t3, T, cur, clock, s3, self.panel).s_end - float(clock.pos(t3 + T))
 
         lo, hi = t3 - nom.u_end, t3 + T - nom.u0
         if h(lo) > 0.0:  # even a blend to rest would overshoot the path end
@@ -349,15 +217,15 @@ class Timeline:
                                        "no_room", math.nan))
             return
         offset = optimize.brentq(h, lo, hi, xtol=1e-13, rtol=_RTOL)
-        clock = _NominalClock(nom, offset)
-        blend = _Blend(t3, T, cur, clock, s3, self.panel)
+        clock = NominalClock(nom, offset)
+        blend = Blend(t3, T, cur, clock, s3, self.panel)
         self._push("release", i, blend, status, T, offset)
         self._then(clock, blend.t_end)
 
     def end_time(self) -> float | None:
         """When the path end is reached without a stop: on the nominal clock its end time; None
         at a constant speed (the caller stops or clips)."""
-        if isinstance(self.cur, _NominalClock):
+        if isinstance(self.cur, NominalClock):
             return max(self.cur.offset + self.nom.u_end, self.t_free)
         return None
 
@@ -371,7 +239,7 @@ class Timeline:
         blend, status = self._to_speed(s_total, 0.0, T_stop)
         self._push("stop", -1, blend, status, T_stop)
         # at rest exactly on the path end (the blend meets it to root-finding precision, ~1e-15 m)
-        self._then(_Constant(0.0, blend.t_end, s_total if status != "late" else blend.s_end), blend.t_end)
+        self._then(Constant(0.0, blend.t_end, s_total if status != "late" else blend.s_end), blend.t_end)
         return blend.t_end
 
     def sample(self, t_end: float, end_mode: str) -> Timing:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy import integrate
 
 from cc_viz.model.rotations import orientation_along, slerp
-from cc_viz.planning import smooth_step as smooth_step_mod, timeline
+from cc_viz.planning import clock, smooth_step as smooth_step_mod
 from cc_viz.planning.retiming import Approach, Release, retime
 from cc_viz.planning.smooth_step import position_profile, smooth_step, smooth_step_integral, velocity_profile
 
@@ -440,7 +440,7 @@ def _masked_sigma(t):
 
 
 def _clipped_eval(nom, fn, u, before, after):
-    """timeline._Nominal._eval's general path (clip, nan_to_num, both ends), for any u."""
+    """clock.Nominal._eval's general path (clip, nan_to_num, both ends), for any u."""
     out = np.nan_to_num(fn(np.clip(u, nom.u0, nom.u_end)), nan=0.0)
     return np.where(u >= nom.u_end, after, np.where(u <= nom.u0, before, out))
 
@@ -448,11 +448,11 @@ def _clipped_eval(nom, fn, u, before, after):
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-0.5, 2.5), st.floats(0.0, 2.5), st.integers(1, 40), st.booleans(), st.booleans())
 def test_the_unmasked_fast_paths_give_the_general_paths_numbers(a, width, n, from_u0, to_end):
-    """_sigma without masks when every tau is inside (0, 1), and _Nominal._eval without clip,
+    """_sigma without masks when every tau is inside (0, 1), and Nominal._eval without clip,
     nan_to_num and the ends' where when every u is in the domain: bit for bit the general path,
     for points inside, outside and exactly on the ends."""
     t_nom, s_nom, v_nom = min_jerk()
-    nom = timeline._Nominal(t_nom, s_nom, v_nom)
+    nom = clock.Nominal(t_nom, s_nom, v_nom)
     u = a + width * np.linspace(0.0, 1.0, n)
     if from_u0:
         u[0] = nom.u0
