@@ -19,7 +19,7 @@ from typing import Any, Callable
 from cc_viz.app.pacing import MAX_BATCH
 from cc_viz.batch import warmup
 from cc_viz.learning import autosave
-from cc_viz.learning.experiment import learns_from
+from cc_viz.learning.learned import learns_from
 from cc_viz.trial import series
 from cc_viz.app.commands import (
     STEP_STEPS, AddTask, Applied, Command, EditTask, MoveGeom, Pause, ResetLearning, ResetRobot, Run, SelectTask,

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,7 +19,7 @@ from cc_viz.control import policies
 from cc_viz.control.forward_model import ForwardModel
 from cc_viz.learning import learning
 from cc_viz.learning.history import ContactOutcome, TrialEntry, trials_csv
-from cc_viz.learning.impact import ImpactModel
+from cc_viz.learning.learned import Learned, learns_from
 from cc_viz.model import scene as scene_mod
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
@@ -30,41 +29,6 @@ from cc_viz.trial.config import trial_segments, trial_settings
 from cc_viz.trial.records import TrialRecord
 from cc_viz.trial.trial import Trial
 from cc_viz.util import checks
-
-
-@dataclass
-class Learned:
-    """What carries over between trials (and is saved)."""
-
-    filters: dict[str, prediction.ContactFilter]
-    approach_velocity: dict[str, float]
-    impact: dict[str, ImpactModel]
-
-    @classmethod
-    def initial(cls, task: Task) -> "Learned":
-        """The task's initial guesses and approach velocities, no impact data."""
-        return cls(filters={c.name: c.make_filter() for c in task.contacts},
-                   approach_velocity={c.name: c.approach_velocity_mps for c in task.contacts},
-                   impact={c.name: ImpactModel() for c in task.contacts})
-
-    @classmethod
-    def from_dict(cls, data: dict, task: Task) -> "Learned":
-        """Inverse of :meth:`to_dict`; the contacts must be the task's."""
-        names = set(task.contact_names)
-        for key in ("filters", "approach_velocity_mps", "impact"):
-            if set(data[key]) != names:
-                raise ValueError(f"learned.{key}: contacts {sorted(data[key])} are not the task's {sorted(names)}")
-        velocity = {k: float(v) for k, v in data["approach_velocity_mps"].items()}
-        if not all(np.isfinite(v) and v > 0 for v in velocity.values()):
-            raise ValueError(f"learned.approach_velocity_mps: must be finite and > 0, got {velocity}")
-        return cls(filters={k: prediction.ContactFilter.from_dict(v) for k, v in data["filters"].items()},
-                   approach_velocity=velocity,
-                   impact={k: ImpactModel.from_dict(v) for k, v in data["impact"].items()})
-
-    def to_dict(self) -> dict:
-        return {"filters": {k: f.to_dict() for k, f in self.filters.items()},
-                "approach_velocity_mps": dict(self.approach_velocity),
-                "impact": {k: m.to_dict() for k, m in self.impact.items()}}
 
 
 log = logging.getLogger(__name__)
@@ -412,9 +376,3 @@ class Experiment:
         return f
 
 
-def learns_from(record: TrialRecord | str) -> bool:
-    """Whether a trial (its record or status) teaches anything. One that raised (a bug: status
-    "error") teaches nothing; an aborted, timed-out or missed one teaches what it can
-    (``Experiment._learn_contacts``), so no failure repeats unchanged."""
-    status = record if isinstance(record, str) else record.status
-    return not status.startswith("error")

@@ -13,7 +13,8 @@ import pytest
 
 import oracles
 from cc_viz.learning import rundir
-from cc_viz.learning.experiment import Experiment, Learned
+from cc_viz.learning.experiment import Experiment
+from cc_viz.learning.learned import Learned
 from cc_viz.task.load import load_task
 from cc_viz.task.load import with_seed
 

@@ -8,7 +8,7 @@ import types
 import pytest
 
 from cc_viz.batch import headless
-from cc_viz.learning import experiment, rundir
+from cc_viz.learning import experiment, learned, rundir
 from cc_viz.task.load import load_task
 from cc_viz.trial.records import TrialRecord
 
@@ -30,7 +30,7 @@ def test_learning_that_raises_is_the_trials_error_status_and_learning_so_far_is_
             raise ValueError("math domain error")
         ex.trials.append(record.status)
 
-    ex = types.SimpleNamespace(task=task, learned=experiment.Learned.initial(task), trials=[], learn=learn,
+    ex = types.SimpleNamespace(task=task, learned=learned.Learned.initial(task), trials=[], learn=learn,
                                _forward_model_before={"before": "the trial"})
 
     def learn_and_forget(record):  # what learn() does first: an "ok" trial's forward model is kept
@@ -45,7 +45,7 @@ def test_learning_that_raises_is_the_trials_error_status_and_learning_so_far_is_
     assert record.status == "error: learning: ValueError: math domain error"
     assert calls == ["ok", record.status] and ex.trials == [record.status]   # kept in the history
     assert ex.learned.to_dict() == before                                    # the half-done learning undone
-    assert not experiment.learns_from(record)
+    assert not learned.learns_from(record)
     assert forward == [None, {"before": "the trial"}]  # the error's learn() can undo the trial's online learning
 
 
