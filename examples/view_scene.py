@@ -16,7 +16,8 @@ import tyro
 import viser
 
 from cc_viz.model import robot, scene
-from cc_viz.viz.overlays import BeliefOverlay, PathOverlay, TraceOverlay
+from cc_viz.viz.overlays import BeliefOverlay, PathOverlay
+from cc_viz.viz.trace_overlays import TraceOverlay
 from cc_viz.viz.scene_view import SceneView
 
 

@@ -42,7 +42,8 @@ from cc_viz.batch import args as cli_args
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
 from cc_viz.viz.notify import notify
-from cc_viz.viz.overlays import BeliefOverlay, ForceOverlay, NormalOverlay, PathOverlay, TraceOverlay
+from cc_viz.viz.overlays import BeliefOverlay, NormalOverlay, PathOverlay
+from cc_viz.viz.trace_overlays import ForceOverlay, TraceOverlay
 from cc_viz.viz.page_view import PageView
 from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.plots import LearningPlots, TrialPlots

@@ -28,7 +28,8 @@ import viser
 
 from cc_viz.batch import replay
 from cc_viz.batch.replay import Tape
-from cc_viz.viz.overlays import PHASE_COLORS, BeliefOverlay, PathOverlay
+from cc_viz.viz.overlays import BeliefOverlay, PathOverlay
+from cc_viz.viz.trace_overlays import PHASE_COLORS
 from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.scene_view import SceneView, set_default_camera
 

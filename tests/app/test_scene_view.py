@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from cc_viz.model import robot
 from cc_viz.model.scene import ROBOT_PREFIX
-from cc_viz.viz import overlays
+from cc_viz.viz import overlays, trace_overlays
 from cc_viz.viz.scene_view import SceneView, _rpy_to_matrix, link_meshes
 
 
@@ -145,14 +145,14 @@ def test_path_overlay_highlights_the_inside_part(server):
 
 
 def test_trace_overlay_buffers_and_stays_bounded(server):
-    trace = overlays.TraceOverlay(server, "/trace", max_points=50, flush_every=10)
+    trace = trace_overlays.TraceOverlay(server, "/trace", max_points=50, flush_every=10)
     for i in range(9):
         trace.append(np.array([i, 0.0, 0.0]), 0)
     assert trace.handle.points.shape == (0, 2, 3)  # nothing pushed yet
     trace.append(np.array([9.0, 0.0, 0.0]), 3)
     assert trace.handle.points.shape == (9, 2, 3)
-    np.testing.assert_array_equal(trace.handle.colors[-1, 0], overlays.PHASE_COLORS[3])
-    np.testing.assert_array_equal(trace.handle.colors[0, 0], overlays.PHASE_COLORS[0])
+    np.testing.assert_array_equal(trace.handle.colors[-1, 0], trace_overlays.PHASE_COLORS[3])
+    np.testing.assert_array_equal(trace.handle.colors[0, 0], trace_overlays.PHASE_COLORS[0])
     for i in range(10, 200):
         trace.append(np.array([i, 0.0, 0.0]), i % 4)
     trace.flush()
