@@ -53,9 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         from cc_viz.batch import headless  # imported late: the headless path loads viser only for --record
 
         return headless.main(args)
-    from cc_viz.viz import app
+    from cc_viz.viz import serve
 
-    return app.main(args)
+    return serve.main(args)
 
 
 def generated(args: Args) -> Args | int | None:

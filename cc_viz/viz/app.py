@@ -1,4 +1,5 @@
-"""The browser app behind ``python app.py``: a viser server showing and steering one Session.
+"""The browser app behind ``python app.py`` (served by :mod:`cc_viz.viz.serve`): a viser server
+showing and steering one Session.
 
 The session (``cc_viz.app.session``) owns the experiment and its simulation thread. This module only
 reads its snapshots and draws them: one view thread pushes the scene ~30 times a second in one
@@ -22,12 +23,7 @@ In-process use (tests)::
 from __future__ import annotations
 
 import asyncio
-import dataclasses
-import ipaddress
 import logging
-import pathlib
-import signal
-import sys
 import threading
 import time
 import types
@@ -35,21 +31,19 @@ import types
 import numpy as np
 import viser
 
-from cc_viz.app.commands import Refused
 from cc_viz.app.session import Session
 from cc_viz.app.views import Notice, Snapshot
-from cc_viz.batch import args as cli_args
 from cc_viz.viz import gui as gui_mod
 from cc_viz.viz.handles import Handles
 from cc_viz.viz.notify import notify
 from cc_viz.viz.overlays import BeliefOverlay, NormalOverlay, PathOverlay
-from cc_viz.viz.trace_overlays import ForceOverlay, TraceOverlay
 from cc_viz.viz.page_view import PageView
 from cc_viz.viz.path_model import PathModel, contact_colors
 from cc_viz.viz.plots import LearningPlots, TrialPlots
 from cc_viz.viz.replay_panel import ReplayPanel
 from cc_viz.viz.scene_view import SceneView
 from cc_viz.viz.status_text import results_markdown, status_markdown
+from cc_viz.viz.trace_overlays import ForceOverlay, TraceOverlay
 
 log = logging.getLogger(__name__)
 
@@ -58,8 +52,6 @@ PLOT_HZ = 10.0
 STATUS_HZ = 5.0
 #: Every TRACE_STRIDE-th control step goes into the 3-D end-effector trace (10 ms).
 TRACE_STRIDE = 10
-#: Where ``python app.py`` saves finished trials unless --out says otherwise (one folder per task).
-DEFAULT_OUT = pathlib.Path("runs") / "app"
 
 
 class App(Handles, PageView):
@@ -369,42 +361,3 @@ def start(args, *, speed: float = 1.0) -> App:
     return app.start()
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def main(args) -> int:
-    """``python app.py``: serve until Ctrl-C. Returns the process exit status."""
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    args = dataclasses.replace(args, out=args.out or DEFAULT_OUT)
-    try:
-        app = start(args)
-    except Refused as e:
-        print(f"cc-viz: error: {e}", file=sys.stderr)
-        return 2
-    signal.signal(signal.SIGTERM, cli_args.raise_interrupt)  # `kill` stops it as cleanly as Ctrl-C
-    try:  # from here on Ctrl-C (even during the prints) stops the app cleanly
-        shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
-        print(f"cc-viz: open http://{shown}:{app.port} in a browser (Ctrl-C to stop)", flush=True)
-        if app.port != args.port and args.port != 0:
-            print(f"(port {args.port} was busy; using {app.port})", flush=True)
-        if not _is_loopback(args.host):
-            print(f"cc-viz: warning: listening on {args.host}: anyone who can reach this machine can steer the "
-                  "simulation (there is no authentication)", file=sys.stderr, flush=True)
-        snap = app.session.snapshot()
-        if args.resume is not None:
-            n = len(snap.rows)
-            print(f"cc-viz: resumed {n} trial{'s' * (n != 1)} of {snap.task_label!r} from {args.resume}", flush=True)
-        print(f"cc-viz: saving after every trial in {snap.save_dir} (other tasks: {args.out}/<task>/)", flush=True)
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
-    return 0

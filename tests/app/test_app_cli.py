@@ -9,7 +9,7 @@ import sys
 import pytest
 
 import app
-from cc_viz.viz import app as app_mod
+from cc_viz.viz import app as app_mod, serve
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -54,7 +54,7 @@ def test_missing_resume_directory(tmp_path, capsys):
 @pytest.mark.parametrize("host, loopback", [("127.0.0.1", True), ("localhost", True), ("::1", True),
                                             ("0.0.0.0", False), ("192.168.1.5", False), ("example.org", False)])
 def test_loopback_hosts(host, loopback):
-    assert app_mod._is_loopback(host) is loopback
+    assert serve._is_loopback(host) is loopback
 
 
 def _serve_then_signal(args, sig):
