@@ -25,7 +25,7 @@ from cc_viz.app.commands import (
     STEP_STEPS, AddTask, Applied, Command, EditTask, MoveGeom, Pause, ResetLearning, ResetRobot, Run, SelectTask,
     SetController, SetSpeed, Step, Wake, refuse_bad,
 )
-from cc_viz.app.views import ContactForce, Notice, Snapshot, row_of, true_points, view_of_record, view_of_trial
+from cc_viz.app.views import ContactForce, Notice, Snapshot, true_points, view_of_record, view_of_trial
 from cc_viz.trial.trial import Trial, warm_up
 
 log = logging.getLogger("cc_viz.app.session")  # one logger for the session, whichever part logs
@@ -278,7 +278,7 @@ class SimLoop:
             else:
                 if record.status != "ok":
                     self._notify("warning", f"Trial {self._trial_index}: {record.status}")
-            self._rows.append(row_of(self.experiment.trials[-1]))
+            self._rows.append(self.experiment.trials[-1])
             self._params_gen += 1
             self._save()
         if self._run_done >= self._run_total:
@@ -300,7 +300,7 @@ class SimLoop:
                     record.status = f"error: {msg}"
                     self._last_view = view_of_record(index, record, self.experiment.task)
                     self.experiment.learn(record)  # kept in the history, not learned from
-                    self._rows.append(row_of(self.experiment.trials[-1]))
+                    self._rows.append(self.experiment.trials[-1])
                     self._save()
                 except Exception:  # noqa: BLE001 - the record itself may be what is broken
                     log.exception("could not record the failed trial")

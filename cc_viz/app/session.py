@@ -44,6 +44,7 @@ import numpy as np
 from cc_viz.app.pacing import Pacer
 from cc_viz.belief import region
 from cc_viz.learning import rundir
+from cc_viz.learning.history import TrialEntry
 from cc_viz.model import mjlog
 from cc_viz.util import checks
 from cc_viz.app.commands import (
@@ -52,7 +53,7 @@ from cc_viz.app.commands import (
 )
 from cc_viz.app.loop import SimLoop
 from cc_viz.app.tasks import TaskChoices
-from cc_viz.app.views import Notice, Row, Snapshot, TrialView, row_of
+from cc_viz.app.views import Notice, Snapshot, TrialView
 from cc_viz.control.policies import CONTROLLERS
 from cc_viz.task.load import DEFAULT_TASK, with_confidence, with_contact
 from cc_viz.task.schema import MAX_MOVE_M, Task
@@ -121,7 +122,7 @@ class Session(TaskChoices, SimLoop):
             self._save_dir, self._save_lock = self._claim_dir(task)
         self._task_gen = 0
         self._params_gen = 0
-        self._rows: list[Row] = [row_of(t) for t in self.experiment.trials]
+        self._rows: list[TrialEntry] = list(self.experiment.trials)
         self._trial: Trial | None = None
         self._trial_index = len(self.experiment.trials)
         self._sim_time = 0.0

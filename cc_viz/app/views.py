@@ -62,23 +62,6 @@ class TrialView:
 
 
 @dataclass(frozen=True)
-class Row:
-    """One finished trial, for the results table and the across-trials plots."""
-
-    index: int
-    status: str
-    controller: str
-    completion_time_s: float
-    transition_time_s: float
-    tracking_error_m: float
-    peak_force_n: float
-    contacts: tuple[dict, ...]    # per contact: name, detected, impact_force_n, target_force_n,
-                                  # approach_velocity_mps, belief_std_m (max axis), prediction_error_m,
-                                  # detected_at_s (made) and released_at_s (broken) [s] (None: not),
-                                  # normal (3,) or None
-
-
-@dataclass(frozen=True)
 class Snapshot:
     """Everything a viewer draws, copied by the simulation thread (never mutated afterwards)."""
 
@@ -100,7 +83,7 @@ class Snapshot:
     last_trial: TrialView | None  # the last finished trial (its recorded series, complete)
     scene: scene_mod.Scene        # the compiled scene of the loaded task (read-only; a new one after a move)
     geom_positions: dict[str, np.ndarray]   # environment geom -> its position now, world frame [m]
-    rows: tuple[Row, ...]
+    rows: tuple[TrialEntry, ...]   # the finished trials (the results table, the across-trials plots)
     controller: str
     paused: bool
     speed: float
@@ -114,24 +97,6 @@ class Snapshot:
     choices: tuple[str, ...] = ()  # the task labels a client may choose (uploads add to them)
     preparing: bool = False        # the control kernels are being loaded (compiled after an install)
     compiling: bool = False        # ... and compiled first (the first start after an install)
-
-
-def row_of(t: TrialEntry) -> Row:
-    """A results-table row from a trial's entry (``Experiment.trials``, resumed ones too)."""
-    nan = float("nan")
-    contacts = tuple({"name": c.name, "detected": bool(c.detected),
-                      "impact_force_n": nan if c.impact_force_n is None else c.impact_force_n,
-                      "target_force_n": c.target_force_n, "approach_velocity_mps": c.approach_velocity_mps,
-                      "belief_std_m": max(c.belief_std_m),
-                      "prediction_error_m": nan if c.prediction_error_m is None else c.prediction_error_m,
-                      "rejected": c.rejected_detections, "reflex": c.reflex,
-                      "belief_update": "" if c.learned is None else c.learned.belief_update,
-                      "detected_at_s": c.detected_at_s if c.detected else None, "released_at_s": c.released_at_s,
-                      "normal": c.normal}
-                     for c in t.contacts)
-    return Row(index=t.index, status=t.status, controller=t.controller,
-               completion_time_s=t.completion_time_s, transition_time_s=t.transition_time_s,
-               tracking_error_m=t.tracking_error_m, peak_force_n=t.peak_force_n, contacts=contacts)
 
 
 def _targets(task: Task) -> dict[str, float]:

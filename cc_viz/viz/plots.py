@@ -42,6 +42,13 @@ def _chart(gui, title: str, x_label: str, series: Sequence[up.Series], y_label: 
         axes=(up.Axis(label=x_label), up.Axis(label=y_label, size=50)), aspect=1.6, visible=False)
 
 
+def _value(c, key: str) -> float:
+    """One contact's (``history.ContactEntry``) value for a chart: nan when not measured; its belief
+    std's largest axis for ``belief_std_max_m``."""
+    v = max(c.belief_std_m) if key == "belief_std_max_m" else getattr(c, key)
+    return float("nan") if v is None else v
+
+
 def _finite(a: np.ndarray) -> np.ndarray:
     """uPlot cannot scale NaN: missing values (an undetected contact) are drawn at 0 instead."""
     return np.where(np.isfinite(a), a, 0.0)
@@ -113,7 +120,7 @@ class TrialPlots(_Charts):
 
 class LearningPlots(_Charts):
     """Across trials: belief std and approach velocity per contact, impact force vs target,
-    completion time. Fed with :class:`cc_viz.app.session.Row` tuples."""
+    completion time. Fed with the snapshot's ``rows`` (``history.TrialEntry``)."""
 
     def __init__(self, gui, contacts: Sequence[str], colors: Sequence):
         self.contacts = list(contacts)
@@ -142,11 +149,10 @@ class LearningPlots(_Charts):
             rows, x = rows * 2, np.array([x[0], x[0] + 1e-3])
 
         def col(key, scale=1.0):
-            return [_finite(np.array([next(c[key] for c in r.contacts if c["name"] == n) for r in rows]) * scale)
-                    for n in self.contacts]
+            return [_finite(np.array([_value(r.contact(n), key) for r in rows], float) * scale) for n in self.contacts]
 
         if self.contacts:
-            self.std.data = (x, *col("belief_std_m", 1e3))
+            self.std.data = (x, *col("belief_std_max_m", 1e3))
             self.velocity.data = (x, *col("approach_velocity_mps"))
             self.impact.data = (x, *col("impact_force_n"), *col("target_force_n"))
         self.time.data = (x, np.array([r.completion_time_s for r in rows]))

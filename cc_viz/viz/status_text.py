@@ -27,22 +27,22 @@ def results_markdown(snap: Snapshot, last: int = 25, last_contacts: int = 5) -> 
     for r in snap.rows[-last:]:
         cells = []
         for c in r.contacts:
-            if c["detected"]:
-                cells.append(f"{c['impact_force_n']:.1f} / {c['target_force_n']:g}, {c['approach_velocity_mps']:.3f}, "
-                             f"{1e3 * c['belief_std_m']:.1f}, {1e3 * c['prediction_error_m']:.1f}")
+            if c.detected:
+                cells.append(f"{_nan(c.impact_force_n):.1f} / {c.target_force_n:g}, {c.approach_velocity_mps:.3f}, "
+                             f"{1e3 * max(c.belief_std_m):.1f}, {1e3 * _nan(c.prediction_error_m):.1f}")
             else:
-                cells.append(f"not detected, {c['approach_velocity_mps']:.3f}, {1e3 * c['belief_std_m']:.1f}")
-            if c.get("reflex"):  # met before the path slowed for it: a surface not where it was believed
+                cells.append(f"not detected, {c.approach_velocity_mps:.3f}, {1e3 * max(c.belief_std_m):.1f}")
+            if c.reflex:  # met before the path slowed for it: a surface not where it was believed
                 cells[-1] += ", met early (reflex)"
-            if c.get("rejected"):
-                cells[-1] += f", {len(c['rejected'])} rejected"
+            if c.rejected_detections:
+                cells[-1] += f", {len(c.rejected_detections)} rejected"
         status = r.status if len(r.status) < 40 else r.status[:37] + "..."
         lines.append(f"| {r.index} | {status} | {r.controller} | {r.completion_time_s:.2f} | "
                      f"{r.transition_time_s:.2f} | " + " | ".join(cells) + " |")
     if len(snap.rows) > last:
         lines.append(f"\n(last {last} of {len(snap.rows)} trials; download trials.csv for all)")
     lines.append("\n" + contacts_markdown(snap.rows, last_contacts))
-    rejected = [f"{c['name']} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.get("rejected", ())]
+    rejected = [f"{c.name} at {t:.2f} s: {why}" for c in snap.rows[-1].contacts for t, why in c.rejected_detections]
     if rejected:  # refused detections of the last trial, with why (issue 14: shown, not silently dropped)
         lines.append(f"\nTrial {snap.rows[-1].index}, detections refused: " + "; ".join(rejected[:6])
                      + (f" (+{len(rejected) - 6} more)" if len(rejected) > 6 else ""))
@@ -58,11 +58,16 @@ def contacts_markdown(rows, last: int = 5) -> str:
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows[-last:]:
         for c in r.contacts:
-            made, broken, normal = c.get("detected_at_s"), c.get("released_at_s"), c.get("normal")
-            lines.append(f"| {r.index} | {c['name']} | {'not made' if made is None else f'{made:.2f}'} | "
+            made, broken, normal = c.detected_at_s if c.detected else None, c.released_at_s, c.normal
+            lines.append(f"| {r.index} | {c.name} | {'not made' if made is None else f'{made:.2f}'} | "
                          f"{NOT_BROKEN if broken is None else f'{broken:.2f}'} | "
                          f"{NOT_BROKEN if normal is None else _vector(normal)} |")
     return "\n".join(lines)
+
+
+def _nan(x: float | None) -> float:
+    """A value not measured (None) as nan, which the table prints."""
+    return float("nan") if x is None else x
 
 
 def _vector(v) -> str:

@@ -106,7 +106,7 @@ def test_a_trial_run_from_the_gui_fills_the_table_and_the_plots(app):
     assert app.session.wait_idle(WAIT_S)
     assert _wait_frame(app, lambda: app.learning_plots.n == 1 and "| 1 | ok |" in app.controls.results.content)
     row = app.session.snapshot().rows[0]
-    assert row.status == "ok" and row.contacts[0]["detected"]
+    assert row.status == "ok" and row.contacts[0].detected
     assert f"{row.completion_time_s:.2f}" in app.controls.results.content
     # Current-trial charts show the whole finished trial (downsampled), across-trial charts one trial.
     assert _wait_frame(app, lambda: abs(app.trial_plots.speed.data[0][-1] - row.completion_time_s) < 2e-3
@@ -114,7 +114,7 @@ def test_a_trial_run_from_the_gui_fills_the_table_and_the_plots(app):
     t, v_nominal, v_plan, v = app.trial_plots.speed.data
     assert 1000 < len(t) <= 1500
     assert v.max() > 0.05 and app.trial_plots.alpha.data[1].max() == 1.0
-    assert app.learning_plots.impact.data[1][0] == pytest.approx(row.contacts[0]["impact_force_n"])
+    assert app.learning_plots.impact.data[1][0] == pytest.approx(row.contacts[0].impact_force_n)
     assert app.learning_plots.time.data[1][0] == pytest.approx(row.completion_time_s)
     assert len(app.beliefs["table"].true_points) == 1
     assert not client.notifications

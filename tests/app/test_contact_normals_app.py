@@ -3,11 +3,11 @@ mean, then at the contact point once made, grey once broken), and the results sa
 was made and broken. One app for the module; each task of the three examples is chosen in turn."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from cc_viz.app.views import Row
 from cc_viz.batch import args as cli_args
 from cc_viz.model import scene as scene_mod
 from cc_viz.task.load import load_task, task_from_dict
@@ -110,11 +110,10 @@ def test_the_tool_is_see_through_while_a_held_contacts_normal_runs_up_it(app):
 
 
 def test_the_contacts_table_has_one_value_per_cell_and_a_dash_for_kept_contacts():
-    c = {"name": "a", "detected_at_s": 1.234, "released_at_s": 2.5, "normal": (0.0, -0.342, 0.9397)}
-    kept = {"name": "b", "detected_at_s": 3.0, "released_at_s": None, "normal": (-1e-9, 0.0, 1.0)}
-    missed = {"name": "c", "detected_at_s": None, "released_at_s": None, "normal": None}
-    rows = tuple(Row(index=i, status="ok", controller="framework", completion_time_s=5.0, transition_time_s=1.0,
-                     tracking_error_m=0.0, peak_force_n=6.0, contacts=(c, kept, missed)) for i in (1, 2, 3))
+    c = SimpleNamespace(name="a", detected=True, detected_at_s=1.234, released_at_s=2.5, normal=(0.0, -0.342, 0.9397))
+    kept = SimpleNamespace(name="b", detected=True, detected_at_s=3.0, released_at_s=None, normal=(-1e-9, 0.0, 1.0))
+    missed = SimpleNamespace(name="c", detected=False, detected_at_s=None, released_at_s=None, normal=None)
+    rows = tuple(SimpleNamespace(index=i, contacts=(c, kept, missed)) for i in (1, 2, 3))  # as history.TrialEntry
     lines = contacts_markdown(rows, last=2).splitlines()
     assert lines[0] == "**Contacts made and broken** (last 2 trials)"
     assert lines[2] == "| # | contact | made\u00a0[s] | broken\u00a0[s] | normal |"

@@ -116,7 +116,7 @@ def test_the_run_button_runs_a_trial(page, app):
     s.set_speed(math.inf)
     assert s.wait_idle(TIMEOUT_S)
     rows = s.snapshot().rows
-    assert len(rows) == 1 and rows[0].status == "ok" and rows[0].contacts[0]["detected"]
+    assert len(rows) == 1 and rows[0].status == "ok" and rows[0].contacts[0].detected
     page.get_by_role("tab", name="Results").click()
     assert page.get_by_text(f"{rows[0].completion_time_s:.2f}").first.is_visible()
     page.get_by_role("tab", name="Run").click()

@@ -53,7 +53,7 @@ def test_trials_reproduce_the_headless_experiment_even_when_paused_and_stepped(s
     assert _metrics(session.experiment.records) == expected
     rows = session.snapshot().rows
     assert [r.index for r in rows] == [1, 2] and all(r.status == "ok" for r in rows)
-    assert rows[1].contacts[0]["belief_std_m"] < rows[0].contacts[0]["belief_std_m"]
+    assert max(rows[1].contacts[0].belief_std_m) < max(rows[0].contacts[0].belief_std_m)
 
 
 def test_invalid_values_are_refused_and_change_nothing(session):
