@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cc_viz.learning import paper_metrics
+from cc_viz.trial import records
 
 Vector = tuple[float, ...]
 
@@ -145,8 +146,9 @@ class ContactEntry:
 
 @dataclass(frozen=True)
 class TrialEntry:
-    """One finished trial: its metrics (units as in ``records.TrialRecord``), contacts and
-    the paper's metrics (``paper_metrics.trial_metrics``: a report, kept as its dict)."""
+    """One finished trial: its metrics (``records.METRICS``, the fields and units of
+    ``records.TrialRecord``, copied), contacts and the paper's metrics
+    (``paper_metrics.trial_metrics``: a report, kept as its dict)."""
 
     index: int                      # 1-based, in the experiment's history
     status: str
@@ -162,18 +164,14 @@ class TrialEntry:
     contacts: tuple[ContactEntry, ...]
     paper: dict
 
-    _SCALARS = ("index", "status", "controller", "completion_time_s", "transition_time_s", "tracking_error_m",
-                "timeline_error_m", "peak_acceleration_mps2", "peak_jerk_mps3", "peak_force_n")
+    _SCALARS = ("index", *records.METRICS)
 
     @classmethod
     def of(cls, index: int, r, task, learned: dict[str, ContactOutcome] | None = None) -> "TrialEntry":
         """From a ``records.TrialRecord`` of ``task``; learned: what learning did per contact."""
         learned = learned or {}
         contacts = tuple(ContactEntry.of(res, task.contact(res.name), learned.get(res.name)) for res in r.contacts)
-        return cls(index=index, status=r.status, controller=r.controller, completion_time_s=r.completion_time_s,
-                   transition_time_s=r.transition_time_s, tracking_error_m=r.tracking_error_m,
-                   timeline_error_m=r.timeline_error_m, peak_acceleration_mps2=r.peak_acceleration_mps2,
-                   peak_jerk_mps3=r.peak_jerk_mps3, peak_force_n=r.peak_force_n,
+        return cls(index=index, **{k: getattr(r, k) for k in records.METRICS},
                    region_entries=tuple(r.region_entries), contacts=contacts,
                    paper=paper_metrics.trial_metrics(r, task))
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,6 +56,11 @@ class TrialRecord:
     contacts: list[ContactResult]
     series: dict[str, np.ndarray] = field(repr=False, default_factory=dict)  # units: Recorder.FIELDS
     region_entries: list[tuple[str, float]] = field(default_factory=list)  # (contact, time) entered
+
+
+#: A trial's metrics, the scalar fields of :class:`TrialRecord` (status and controller included):
+#: the one list of them, which ``history.TrialEntry`` copies and summary.json writes in this order.
+METRICS = tuple(f.name for f in dataclasses.fields(TrialRecord) if f.name not in ("contacts", "series", "region_entries"))
 
 
 class Recorder:
