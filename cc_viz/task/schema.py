@@ -8,6 +8,7 @@ checks them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 from dataclasses import dataclass, field
 from typing import Any
@@ -117,6 +118,21 @@ class ControllerSettings:
     v_min_mps: float = 0.005
     v_max_mps: float = 0.25
     stable_contact_s: float = 0.15
+
+    @functools.cached_property
+    def lam(self) -> float:
+        """Region scale lambda = chi-square ppf of the confidence, 3 DOF (paper Eq. 5)."""
+        return region.confidence_to_lambda(self.confidence)
+
+    @functools.cached_property
+    def impedance(self) -> controller.Impedance:
+        """The default controller's impedance."""
+        return controller.Impedance(stiffness=self.stiffness, damping_ratio=self.damping_ratio)
+
+    @functools.cached_property
+    def transition_impedance(self) -> controller.Impedance:
+        """The low-gain transition controller's impedance."""
+        return controller.Impedance(stiffness=self.transition_stiffness, damping_ratio=self.transition_damping_ratio)
 
 
 @dataclass(frozen=True)
@@ -271,7 +287,7 @@ class Task:
     @property
     def lam(self) -> float:
         """Region scale lambda = chi-square ppf of the confidence, 3 DOF (paper Eq. 5)."""
-        return region.confidence_to_lambda(self.controller.confidence)
+        return self.controller.lam
 
     @property
     def rotation(self) -> np.ndarray:
@@ -305,16 +321,6 @@ class Task:
             if s.contact == contact_name:
                 return i
         raise KeyError(f"task {self.name!r} has no segment ending in contact {contact_name!r}")
-
-    def impedance(self) -> controller.Impedance:
-        """The default controller's impedance."""
-        c = self.controller
-        return controller.Impedance(stiffness=c.stiffness, damping_ratio=c.damping_ratio)
-
-    def transition_impedance(self) -> controller.Impedance:
-        """The low-gain transition controller's impedance."""
-        c = self.controller
-        return controller.Impedance(stiffness=c.transition_stiffness, damping_ratio=c.transition_damping_ratio)
 
     def orientations(self) -> list[tuple[float, float, float, float]]:
         """Each segment's end orientation (wxyz): its own, else the one before it."""

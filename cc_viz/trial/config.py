@@ -3,14 +3,14 @@ how a task's segments and [controller] table make them (``trial_segments``, ``tr
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from cc_viz.control.controller import Impedance
 from cc_viz.planning import plan
 from cc_viz.planning.trajectory import Waypoint
-from cc_viz.task.schema import Task
+from cc_viz.task.schema import ControllerSettings, Task
 
 
 @dataclass(frozen=True)
@@ -27,19 +27,14 @@ class Segment:
 
 
 @dataclass(frozen=True)
-class Settings:
-    """Trial parameters (from the task's [controller] table).
+class Settings(ControllerSettings):
+    """Trial parameters: the task's [controller] table (:class:`ControllerSettings`, whose fields
+    and defaults are the one source of what a task file sets; with its ``impedance``,
+    ``transition_impedance`` and ``lam``), and the trial's own constants below.
 
     Attributes:
-        impedance / transition_impedance: default gains and the transition phase's Kp*, Kd*.
-        transition_time_s: T of Eqs. 6 and 7 [s].
-        lam: region scale lambda (chi-square ppf of the confidence, 3 dof).
-        contact_threshold_n: bias-corrected force along the motion that means contact [N].
-        debounce_s: the force must stay above the threshold this long [s].
-        stable_contact_s: time in contact before blending back out [s].
         impact_window_s: the impact force is the peak of the filtered force along the motion
             within this window after first touch [s].
-        timeout_s: simulated time after which the trial gives up [s].
         hold_force_n: force along a new contact's normal while the next segment does not say [N].
         touch_level_n: first touch = the filtered force along the motion first exceeds this [N]
             (the 0.3 N sensor noise, filtered, stays far below it).
@@ -58,16 +53,6 @@ class Settings:
             force is one no friction makes (HIGH_FORCE_FACTOR x the threshold).
     """
 
-    # No defaults here for what a task file sets: task.ControllerSettings is their one source
-    # (experiment.trial_settings builds this from it).
-    impedance: Impedance
-    transition_impedance: Impedance
-    transition_time_s: float
-    lam: float
-    contact_threshold_n: float
-    debounce_s: float
-    stable_contact_s: float
-    timeout_s: float
     impact_window_s: float = 0.08
     hold_force_n: float = 5.0
     touch_level_n: float = 1.0
@@ -82,10 +67,7 @@ class Settings:
 
 def trial_settings(task: Task) -> Settings:
     """The trial parameters of a task's [controller] table."""
-    c = task.controller
-    return Settings(impedance=task.impedance(), transition_impedance=task.transition_impedance(),
-                    transition_time_s=c.transition_time_s, lam=task.lam, contact_threshold_n=c.contact_threshold_n,
-                    debounce_s=c.debounce_s, stable_contact_s=c.stable_contact_s, timeout_s=c.timeout_s)
+    return Settings(**{f.name: getattr(task.controller, f.name) for f in dataclasses.fields(ControllerSettings)})
 
 
 def trial_segments(task: Task, face_normal=None) -> list[Segment]:

@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from scipy import special
 
 from cc_viz.control import detection
 from cc_viz.control.fast import kernels
@@ -249,8 +250,13 @@ def scenario(seed: int, steps: int = 700):
     return d, out[:steps]
 
 
+def _confidence(lam: float) -> float:
+    """The confidence whose lambda (``Settings.lam``, chi-square 3 dof) is ``lam``."""
+    return float(special.gammainc(1.5, lam / 2.0))
+
+
 def _settings(rng):
-    return Settings(impedance=None, transition_impedance=None, transition_time_s=0.4, lam=float(rng.uniform(2.0, 12.0)),
+    return Settings(transition_time_s=0.4, confidence=_confidence(float(rng.uniform(2.0, 12.0))),
                     contact_threshold_n=3.0, debounce_s=float(rng.choice([0.002, 0.004, 0.01])), stable_contact_s=0.15,
                     timeout_s=30.0, impact_window_s=float(rng.choice([0.02, 0.08])),
                     confirm_s=float(rng.choice([0.02, 0.1])), slide_start_m=float(rng.choice([0.002, 0.01])))
@@ -371,7 +377,7 @@ def test_the_baseline_follows_a_drifting_sensor_offset(rate):
     on average within 0.02 N, at most 0.1 N off (the noise, filtered); the rise above it stays
     below the touch level (no touch). A baseline that stayed put would see the offset rise 1 N
     above it after 1 s: a touch."""
-    st_ = Settings(impedance=None, transition_impedance=None, transition_time_s=0.4, lam=7.8,
+    st_ = Settings(transition_time_s=0.4, confidence=_confidence(7.8),
                    contact_threshold_n=3.0, debounce_s=0.004, stable_contact_s=0.15, timeout_s=30.0)
     d, v_path = np.array([1.0, 0.0, 0.0]), 0.05
     belief = SimpleNamespace(mean=np.zeros(3), cov=np.eye(3) * 1e-4)

@@ -82,8 +82,8 @@ def test_builtin_defaults_match_the_code(tasks):
         assert t.noise == schema.Noise()
         assert t.controller == schema.ControllerSettings()
     t = tasks["zigzag"]
-    assert t.impedance() == controller.Impedance()
-    assert t.transition_impedance() == controller.TRANSITION_IMPEDANCE
+    assert t.controller.impedance == controller.Impedance()
+    assert t.controller.transition_impedance == controller.TRANSITION_IMPEDANCE
 
 
 def _touch_height(surface_z: float = 0.0) -> float:
