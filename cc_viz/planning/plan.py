@@ -215,7 +215,7 @@ class NominalSegment(NamedTuple):
 def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
     """P segment by segment, each contact made at the end of the segment expecting it and
     released where a segment says (the viewer's picture of the plan). ``segments``:
-    ``trial_config.Segment``s."""
+    ``trial.config.TrialSegment``s."""
     order = [s.contact for s in segments if s.contact]
     made, active, p = set(), {}, np.asarray(start_m, float)
     out = []

@@ -1,4 +1,4 @@
-"""What a trial is given: the segments of P (``Segment``) and its parameters (``Settings``), and
+"""What a trial is given: the segments of P (``TrialSegment``) and its parameters (``Settings``), and
 how a task's segments and [controller] table make them (``trial_segments``, ``trial_settings``)."""
 
 from __future__ import annotations
@@ -10,20 +10,29 @@ import numpy as np
 
 from cc_viz.planning import plan
 from cc_viz.planning.trajectory import Waypoint
-from cc_viz.task.schema import ControllerSettings, Task
+from cc_viz.task.schema import ControllerSettings, Segment, Task
 
 
 @dataclass(frozen=True)
-class Segment:
-    """One segment of P, the contact it is expected to end in (None: free motion) with that
-    contact's normal and press (None: the defaults, ``task_schema.ExpectedContact``), and the
-    contacts it releases at its start."""
+class TrialSegment:
+    """One segment of P as a trial runs it: the task's segment (``schema.Segment``, the one owner
+    of its contact and releases), its end pose and control mode as a ``Waypoint``, and its
+    contact's normal and press (None: the defaults, ``schema.ExpectedContact``)."""
 
+    segment: Segment
     waypoint: Waypoint
-    contact: str | None = None
-    release: tuple[str, ...] = ()
     normal: tuple[float, float, float] | None = None
     press_n: float | None = None
+
+    @property
+    def contact(self) -> str | None:
+        """The contact it is expected to end in (None: free motion)."""
+        return self.segment.contact
+
+    @property
+    def release(self) -> tuple[str, ...]:
+        """The contacts it releases at its start."""
+        return self.segment.release
 
 
 @dataclass(frozen=True)
@@ -70,7 +79,7 @@ def trial_settings(task: Task) -> Settings:
     return Settings(**{f.name: getattr(task.controller, f.name) for f in dataclasses.fields(ControllerSettings)})
 
 
-def trial_segments(task: Task, face_normal=None) -> list[Segment]:
+def trial_segments(task: Task, face_normal=None) -> list[TrialSegment]:
     """The task's segments of P, each with the contact it ends in. A contact's normal is its task
     file's, else ``face_normal(surface, direction)``'s (the face of its surface in the environment
     file that the segment's motion meets; ``Scene.face_normal``), else None (the approach's axis)."""
@@ -82,6 +91,6 @@ def trial_segments(task: Task, face_normal=None) -> list[Segment]:
         if c is not None and normal is None and face_normal is not None:
             n = face_normal(c.surface, np.asarray(w.position) - prev)
             normal = None if n is None else tuple(float(v) for v in np.round(n, 12) + 0.0)
-        out.append(Segment(w, s.contact, s.release, normal, c.press_n if c is not None else None))
+        out.append(TrialSegment(s, w, normal, c.press_n if c is not None else None))
         prev = np.asarray(w.position, float)
     return out

@@ -45,7 +45,7 @@ from cc_viz.model.sim import Simulator
 from cc_viz.planning import plan, retiming, smooth_step
 from cc_viz.planning.trajectory import build_trajectory
 from cc_viz.trial import hold
-from cc_viz.trial.config import Segment, Settings
+from cc_viz.trial.config import Settings, TrialSegment
 from cc_viz.trial.records import ContactResult, Recorder, TrialRecord, motion_peaks
 
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
@@ -107,7 +107,7 @@ class Trial:
         forward_model: carried across trials (it is learned online, per contact mode).
     """
 
-    def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[Segment], start_position, start_quat_wxyz,
+    def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[TrialSegment], start_position, start_quat_wxyz,
                  beliefs: dict[str, region.Belief], approach_velocity: dict[str, float],
                  settings: Settings, controller: str = "framework", posture=None,
                  forward_model: ForwardModel | None = None):
