@@ -28,7 +28,6 @@ metrics, time series) and ``experiment`` updates the beliefs and approach veloci
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 
 import numpy as np
 
@@ -42,20 +41,17 @@ from cc_viz.model import robot, rotations
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
-from cc_viz.planning import plan, retiming, smooth_step
-from cc_viz.planning.trajectory import build_trajectory
-from cc_viz.trial import hold
+from cc_viz.planning import plan, retiming
 from cc_viz.trial.config import Settings, TrialSegment
+from cc_viz.trial.contact_events import ContactEvents
+from cc_viz.trial.nominal import known_columns
+from cc_viz.trial.outcome import MAX_JOINT_SPEED_RADPS, MAX_SATURATION_S, Outcome
 from cc_viz.trial.records import ContactResult, Recorder, TrialRecord, motion_peaks
+from cc_viz.trial.windows import PlanWindows, read_only
 
-# Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
-# seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
-# controller has lost the arm).
-MAX_JOINT_SPEED_RADPS = 10.0
-MAX_SATURATION_S = 0.05
 # An unforeseen touch (before the plan's blend into the low gains is complete) is met faster than
 # the approach velocity with stiff gains, which push on until detection confirms it (tens of ms):
-# the collision reflex blends into the low gains in REFLEX_S [s] and goes on at the approach
+# the collision reflex blends into the low gains in contact_events.REFLEX_S and goes on at the approach
 # velocity instead. While sliding on earlier contacts friction can look like a touch, so there
 # the tool must also lag the path (below REFLEX_LAG x its speed): an obstacle slows it at once.
 # Only a fresh touch (at most REFLEX_FRESH_S old) starts it: a slow touch in the region that has
@@ -66,7 +62,6 @@ MAX_SATURATION_S = 0.05
 # workspace; three_contacts' search past its obstacle diverged as it passed 1000). Anywhere else
 # (a press on a contact that is not there pushing the tool away) the trial ends there, aborted.
 MAX_SEARCH_INERTIA_KG = 100.0
-REFLEX_S = 0.01
 REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
@@ -79,20 +74,15 @@ _NO_SEARCH.flags.writeable = False
 _NO_FM = (np.zeros((3, 7)), np.eye(7))
 
 
-def _read_only(a: np.ndarray) -> np.ndarray:
-    """A read-only view of a (a compiled call types read-only and writable arrays apart)."""
-    v = a.view()
-    v.flags.writeable = False
-    return v
-
-
-class Trial:
+class Trial(PlanWindows, ContactEvents, Outcome):
     """Runs one trial on a simulator. Construct, then ``run()`` (or ``advance(n)``, ``step()``).
 
     The steps run compiled (``kernels.run_steps``, state in the named fields of ``self.st``);
     this class does what happens between them: planning a segment, the plan's windows, the press
     on a new contact, the late-contact search and the touch reflex starting, the detector's
-    events, the segment's end, the trial's end.
+    events, the segment's end, the trial's end. Its parts are base classes: the plan's windows
+    (``windows.PlanWindows``), a contact's events (``contact_events.ContactEvents``) and an early
+    end in words (``outcome.Outcome``).
 
     Args:
         sim: the simulator, reset to the start configuration by the caller.
@@ -122,7 +112,7 @@ class Trial:
                                             belief_mean_m=beliefs[name].mean.copy(), belief_std_m=beliefs[name].std.copy())
                         for name in self.order}
         n = int(settings.timeout_s / sim.dt) + 2
-        self.rec = Recorder(n, _known_columns(start_position, start_quat_wxyz, [s.waypoint for s in segments],
+        self.rec = Recorder(n, known_columns(start_position, start_quat_wxyz, [s.waypoint for s in segments],
                                               sim.dt, n), sim.dt)
         self.law = np.zeros(2, kernels.LAW)  # the default and the transition law
         self.law[0] = law_record(settings.impedance, posture)
@@ -287,7 +277,7 @@ class Trial:
             fm = _NO_FM
         hold = s["ref"] == kernels.REF_HOLD or tm is None
         plan_ = ((_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN) if hold else
-                 (self._plan_p, _read_only(tm.s), _read_only(tm.v), _read_only(tm.a)))
+                 (self._plan_p, read_only(tm.s), read_only(tm.v), read_only(tm.a)))
         rows, prev_v = self.rec.buffers()
         s["rec_k"] = self.rec.k
         kernels.run_steps(sim.compiled(), self.st, self.law, self.terms, d.state if d is not None else self._no_detector,
@@ -333,148 +323,7 @@ class Trial:
             self._plan_ended()
         # R_NOISE: the next call takes a new block; R_MAX_STEPS: done
 
-    def _hold(self) -> str | None:
-        """What the final hold did not reach (``hold.short``; None: it held, or the trial is not in
-        it): at the end of the last segment, or where the trial ended in it. A last segment ending
-        in a contact of its own, or with none active, holds nothing. Each active contact's hold is
-        written into its result."""
-        last = self.segments[-1]
-        if self.seg_index < len(self.segments) - 1 or last.contact is not None or not self.active:
-            return None
-        target = plan.force_frame(last.waypoint, list(self.active.values())).force_n
-        k, w = self.rec.k, max(1, round(hold.WINDOW_S / self.sim.dt))
-        held = hold.judge({name: (n, self.results[name].true_position_m) for name, (n, _) in self.active.items()},
-                          target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
-        for h in held:
-            r = self.results[h.name]
-            r.hold_force_n, r.hold_target_n, r.hold_error_m = h.force_n, h.target_n, h.error_m
-        return hold.short(held)
-
-    def _missed(self, within_m: float, why: str = "") -> str:
-        """The status of a trial whose pending contact was not found within_m [m] past its end."""
-        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
-
-    def _fault(self, bad: int, speed2: float) -> str:
-        """Why the simulation cannot go on (``kernels.joint_fault``'s code and |qd|^2)."""
-        if bad == 1:  # a NaN or inf anywhere
-            return "simulation diverged (non-finite joint state)"
-        if bad == 2:
-            return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
-                    f"{MAX_JOINT_SPEED_RADPS:g})")
-        return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
-
     # ------------------------------------------------------------------ between steps
-    def _update_alpha_from_plan(self) -> None:
-        """Start the ramps of the plan's windows whose time has come (only the framework has any)."""
-        tau = self.t - self.seg_start_t
-        while self._windows and self._windows[0].t_start <= tau + 1e-12:
-            w = self._windows.pop(0)
-            if w.kind == "approach":
-                if self.alpha.a1 >= 1.0:  # already in (or blending into) the transition phase
-                    continue
-                self.alpha.ramp(self.t, 1.0, w.t_end - w.t_start)
-                self.region_entries.append((self._pending() or "", self.t + (w.t_end - w.t_start)))
-                if self._pending():
-                    self.results[self._pending()].entered_region = True
-            elif w.kind == "release":
-                self.alpha.ramp(self.t, 0.0, w.t_end - w.t_start)
-        self._next_window()
-
-    def _next_window(self) -> None:
-        """When the compiled step must stop for the plan's next window (segment time [s])."""
-        live = self._windows and self.seg_timing is not None and self.seg_contact_t is None
-        self.s["window_t"] = self._windows[0].t_start if live else math.inf
-
-    def _plan_ended(self) -> None:
-        """The plan's end without its contact: the late-contact search goes on along the segment,
-        the speed changing smoothly (Eq. 7) from the plan's last to the approach velocity over T,
-        in the transition phase. A segment expecting nothing holds its end."""
-        s, st, timing = self.s, self.settings, self.seg_timing
-        if self.seg_expects is None:
-            s["ref"], self.p_target = kernels.REF_HOLD, self.seg_start_p + self.seg_dir * timing.s_total
-            return
-        v_end, v2 = float(timing.v[-1]), self.v_approach[self.seg_expects]
-        u = np.arange(int(math.ceil(st.transition_time_s / self.sim.dt)) + 1) * self.sim.dt / st.transition_time_s
-        v = np.where(u < 1.0, smooth_step.velocity_profile(np.clip(u, 1e-12, 1.0 - 1e-12), v_end, v2), v2)
-        v[0] = v_end
-        self._search_v = _read_only(v)
-        s["ref"], s["ext_t0"], s["ext_v"], s["ext_s"], s["v_approach"] = (kernels.REF_SEARCH, self.seg_start_t
-                                                                           + timing.t_end, v_end, 0.0, v2)
-        if self.policy.on_late(self.alpha, self.t, st.transition_time_s):
-            self.results[self.seg_expects].entered_region = True
-
-    def _detected(self, ev: int) -> None:
-        """After a step whose detector found something: complete it; the contact it accepted, or a
-        touch that starts the reflex."""
-        if self.detector.events(ev & ~kernels.EV_REFLEX, self.t):
-            self._on_contact()
-        elif ev & kernels.EV_REFLEX:
-            self._start_reflex()
-
-    def _start_reflex(self) -> None:
-        """A touch before the path slowed for it: blend into the low gains at once and go on at the
-        approach velocity (the region's windows no longer apply) until detection decides."""
-        s = self.s
-        s["ref"], s["reflex_s"], s["reflex_armed"] = kernels.REF_REFLEX, s["s"], False
-        s["v_approach"] = self.v_approach[self.seg_expects]
-        self._reflex_touch_s = self.results[self.seg_expects].touch_time_s
-        self._windows = []
-        self._next_window()
-        self.alpha.ramp(self.t, 1.0, REFLEX_S)
-
-    def _surfaces_in_contact(self) -> list[str]:
-        """The surfaces of the active contacts (the forward model's mode; ground truth for the
-        record's surface of a new contact)."""
-        return [self.results[n].surface for n in self.active if self.results[n].surface]
-
-    def _on_contact(self) -> None:
-        """The detector accepted the expected contact: hold where the tool stopped (an early contact
-        cuts the segment short) and, once the impact window has ended, press along the new normal."""
-        self.detector.record_surface(set(self._surfaces_in_contact()))
-        s = self.s
-        res = self.results[self.seg_expects]
-        res.reflex = bool(s["ref"] == kernels.REF_REFLEX and res.touch_time_s == self._reflex_touch_s)
-        self.seg_contact_t = self.t
-        s["contact_t"], s["free"], s["advance"] = self.t, False, kernels.ADVANCE_CONTACT
-        self._cstate_key = None  # a new surface and force axis
-        self.p_target = self.dyn.forward(self.sim.measured_joint_angles())[0]  # where the encoders say it stopped
-        s["ref"] = kernels.REF_HOLD
-        self._next_window()
-        seg = self.segments[self.seg_index]
-        n = plan.contact_normal(seg.normal, self.seg_dir)
-        self.active[self.seg_expects] = (n, 0.0)
-        res.normal = n.copy()
-        nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
-        ax = plan.world_axis(n)
-        press = seg.press_n if seg.press_n is not None else self.settings.hold_force_n
-        if nxt is not None and ax is not None and nxt.force_axes[ax]:  # the next segment's, as there
-            press = float(-n[ax] * nxt.target_force_n[ax])
-        # The press along the new normal starts when the impact window ends: pressed at once, its
-        # rise would be measured as impact (a 5 N press lifted a 3 N impact at 0.03 m/s to 5.9 N:
-        # no target under the press force could be learned).
-        self._press = (self.seg_expects, float(press), self.detector.impact_window_end)
-        s["press_t"], s["f_contact"] = self._press[2], 0.0
-        self.policy.on_contact(self.alpha, self.t)
-
-    def _apply_press(self) -> None:
-        name, force, _ = self._press
-        if name in self.active:
-            self.active[name] = (self._measured_normal(name), force)
-        self._press, self._cstate_key = None, None
-        self.s["press_t"] = math.inf
-
-    def _measured_normal(self, name: str) -> np.ndarray:
-        """The new contact's normal for its press (the task file's, else its surface's face in the
-        environment file, else the approach's axis: ``config.trial_segments``), after recording the
-        measured force's direction from contact to the press (``measured_normal``). That direction
-        is not used: it lies anywhere in the friction cone around the normal (a flat platform at mu
-        0.3 read 10-16 deg off +z as the impacts grew; a press along +z on a 20 deg ramp reads +z)."""
-        f = np.array(self.s["f_contact"])
-        size = float(np.linalg.norm(f))
-        if size > 0.0:
-            self.results[name].measured_normal = f / size
-        return self.active[name][0]
-
     def _advance_segment(self) -> None:
         """The step ended its segment (``kernels``' ADVANCE_ rule): start the next one."""
         if self.seg_contact_t is not None:
@@ -515,48 +364,6 @@ class Trial:
             series=s,
             region_entries=list(self.region_entries),
         )
-
-
-_KNOWN: OrderedDict = OrderedDict()  # _known_columns' last few results
-_KNOWN_KEPT = 4
-
-
-def _known_columns(start_position, start_quat_wxyz, waypoints, dt: float, n: int) -> dict[str, np.ndarray]:
-    """The record's columns known before a trial runs, for n steps: the clock (it only adds dt a
-    step, the same additions as cumsum's, in order) and P's original timeline. The same for
-    every trial of a task (P's start and waypoints), so the last few are kept (read-only; the
-    recorder copies them): computing them took ~5 ms a trial, 0.6 us a step."""
-    key = (np.asarray(start_position, float).tobytes(), np.asarray(start_quat_wxyz, float).tobytes(), dt, n,
-           tuple((w.position.tobytes(), w.quat_wxyz.tobytes(), w.duration_s) for w in waypoints))
-    known = _KNOWN.get(key)
-    if known is None:
-        t = np.cumsum(np.full(n, dt))
-        p, v = _nominal_at(build_trajectory(start_position, start_quat_wxyz, waypoints, dt=dt), t)
-        known = {"t": t, "p_nominal": p, "v_nominal": v}
-        for a in known.values():
-            a.flags.writeable = False
-        _KNOWN[key] = known
-        while len(_KNOWN) > _KNOWN_KEPT:
-            _KNOWN.popitem(last=False)
-    return known
-
-
-def _nominal_at(nominal, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """P's position (n, 3) [m] and speed (n,) [m/s] on its original timeline at the times t [s]:
-    its own samples interpolated (its closed-form ``sample`` is slower). They are uniform only
-    within a segment (step D_k / round(D_k / dt)), so each time's sample is searched for."""
-    ts, speed, pos = nominal.t, nominal.speed, nominal.position
-    i = np.searchsorted(ts, t, side="left")  # the first sample at or after t
-    j = np.clip(i, 1, len(ts) - 1)
-    with np.errstate(divide="ignore", invalid="ignore"):  # before the first / after the last: replaced
-        w = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
-    u = 1 - w
-    p = u[:, None] * pos[j - 1] + w[:, None] * pos[j]
-    v = u * speed[j - 1] + w * speed[j]
-    before, after = i <= 0, i >= len(ts)
-    p[before], v[before] = pos[0], speed[0]
-    p[after], v[after] = pos[-1], speed[-1]
-    return p, v
 
 
 def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:

@@ -94,11 +94,11 @@ def test_a_full_recorder_does_not_grow_past_its_steps():
 
 
 def test_the_known_columns_are_each_tasks_own_and_kept_read_only():
-    """trial._known_columns keeps its last results: a kept one must be exactly what computing it
+    """nominal.known_columns keeps its last results: a kept one must be exactly what computing it
     gives, and a task that differs in any waypoint's position, orientation or duration, or in
     the step count, gets its own."""
     from cc_viz.planning.trajectory import Waypoint, build_trajectory
-    from cc_viz.trial import trial
+    from cc_viz.trial import nominal
 
     down = np.array([0.0, 1.0, 0.0, 0.0])
     start = np.array([0.4, 0.0, 0.4])
@@ -111,13 +111,13 @@ def test_the_known_columns_are_each_tasks_own_and_kept_read_only():
         "steps": (base, 950),
     }
     for name, (wps, n) in variants.items():
-        got = trial._known_columns(start, down, wps, 1e-3, n)
+        got = nominal.known_columns(start, down, wps, 1e-3, n)
         t = np.cumsum(np.full(n, 1e-3))
-        p, v = trial._nominal_at(build_trajectory(start, down, wps, dt=1e-3), t)
+        p, v = nominal.nominal_at(build_trajectory(start, down, wps, dt=1e-3), t)
         assert np.array_equal(got["t"], t) and np.array_equal(got["p_nominal"], p), name
         assert np.array_equal(got["v_nominal"], v), name
         assert not any(a.flags.writeable for a in got.values())
-        assert trial._known_columns(start, down, wps, 1e-3, n) is got  # kept
+        assert nominal.known_columns(start, down, wps, 1e-3, n) is got  # kept
     # the moved waypoint's path differs where it differs: the cache did not hand back the base's
-    a, b = (trial._known_columns(start, down, variants[k][0], 1e-3, 900)["p_nominal"] for k in ("base", "position"))
+    a, b = (nominal.known_columns(start, down, variants[k][0], 1e-3, 900)["p_nominal"] for k in ("base", "position"))
     assert np.abs(a - b).max() > 0.01

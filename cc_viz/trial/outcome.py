@@ -1,0 +1,51 @@
+"""How a trial that stops early says why: a contact missed past its segment's end, a fault of the
+simulation (non-finite or exploding joint state, torques saturated), and what the final hold did
+not reach (``hold``). :class:`Outcome` is a part of :class:`cc_viz.trial.trial.Trial` (a base
+class); the attributes it uses are the trial's."""
+
+from __future__ import annotations
+
+import math
+
+from cc_viz.planning import plan
+from cc_viz.trial import hold
+
+# Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
+# seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
+# controller has lost the arm).
+MAX_JOINT_SPEED_RADPS = 10.0
+MAX_SATURATION_S = 0.05
+
+
+class Outcome:
+    """A trial's early end, in words (a base class of ``Trial``)."""
+
+    def _hold(self) -> str | None:
+        """What the final hold did not reach (``hold.short``; None: it held, or the trial is not in
+        it): at the end of the last segment, or where the trial ended in it. A last segment ending
+        in a contact of its own, or with none active, holds nothing. Each active contact's hold is
+        written into its result."""
+        last = self.segments[-1]
+        if self.seg_index < len(self.segments) - 1 or last.contact is not None or not self.active:
+            return None
+        target = plan.force_frame(last.waypoint, list(self.active.values())).force_n
+        k, w = self.rec.k, max(1, round(hold.WINDOW_S / self.sim.dt))
+        held = hold.judge({name: (n, self.results[name].true_position_m) for name, (n, _) in self.active.items()},
+                          target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
+        for h in held:
+            r = self.results[h.name]
+            r.hold_force_n, r.hold_target_n, r.hold_error_m = h.force_n, h.target_n, h.error_m
+        return hold.short(held)
+
+    def _missed(self, within_m: float, why: str = "") -> str:
+        """The status of a trial whose pending contact was not found within_m [m] past its end."""
+        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
+
+    def _fault(self, bad: int, speed2: float) -> str:
+        """Why the simulation cannot go on (``kernels.joint_fault``'s code and |qd|^2)."""
+        if bad == 1:  # a NaN or inf anywhere
+            return "simulation diverged (non-finite joint state)"
+        if bad == 2:
+            return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
+                    f"{MAX_JOINT_SPEED_RADPS:g})")
+        return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
