@@ -56,7 +56,8 @@ from cc_viz.app.tasks import TaskChoices
 from cc_viz.app.views import Notice, Snapshot, TrialView
 from cc_viz.control.policies import CONTROLLERS
 from cc_viz.task.load import DEFAULT_TASK, with_confidence, with_contact
-from cc_viz.task.schema import MAX_MOVE_M, Task
+from cc_viz.task.limits import MAX_MOVE_M
+from cc_viz.task.schema import Task
 from cc_viz.trial.trial import Trial
 
 #: Simulation speed factors a client may choose; math.inf runs as fast as the CPU allows.

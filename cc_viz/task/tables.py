@@ -12,10 +12,11 @@ import math
 import numpy as np
 
 from cc_viz.task.checker import MISSING, Checker, as_list, field_defaults, fmt, is_finite, is_number, positive
-from cc_viz.task.schema import (
-    AXES, MAX_AFTER_TRIAL, MAX_BETA, MAX_COORD_M, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_NAME_LEN, MAX_STD_M,
-    MAX_TIMEOUT_S, NAME_CHARS, QUAT_NORM_TOL, WORKSPACE_BOX_M, ControllerSettings, ExpectedContact, Move, Segment,
+from cc_viz.task.limits import (
+    MAX_AFTER_TRIAL, MAX_BETA, MAX_COORD_M, MAX_IMPACT_CEILING_N, MAX_MOVE_M, MAX_NAME_LEN, MAX_STD_M, MAX_TIMEOUT_S,
+    NAME_CHARS, QUAT_NORM_TOL, WORKSPACE_BOX_M,
 )
+from cc_viz.task.schema import AXES, ControllerSettings, ExpectedContact, Move, Segment
 
 _SEGMENT_KEYS = tuple(f.name for f in dataclasses.fields(Segment))
 _CONTACT_KEYS = ("name", "surface", "guess_m", "std_m", "cov_m2", "target_force_n", "approach_velocity_mps",

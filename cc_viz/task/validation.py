@@ -15,11 +15,12 @@ from typing import Any, Callable
 from cc_viz.model import scene
 from cc_viz.model.reach import REACH_TOL, reach_error
 from cc_viz.task.checker import MISSING, Checker, field_defaults, fmt
-from cc_viz.task.schema import (
-    DOWN_WXYZ, MAX_COORD_M, MAX_DAMPING_RATIO, MAX_DEBOUNCE_S, MAX_ENCODER_NOISE_RAD, MAX_FT_NOISE_N,
-    MAX_IMPACT_CEILING_N, MAX_NAME_LEN, MAX_SEED, MAX_SPEED_MPS, MAX_STABLE_CONTACT_S, MAX_STIFFNESS, MAX_TIMEOUT_S,
-    MAX_TRANSITION_S, NAME_CHARS, ControllerSettings, Noise, Task, TaskError,
+from cc_viz.task.limits import (
+    MAX_COORD_M, MAX_DAMPING_RATIO, MAX_DEBOUNCE_S, MAX_ENCODER_NOISE_RAD, MAX_FT_NOISE_N, MAX_IMPACT_CEILING_N,
+    MAX_NAME_LEN, MAX_SEED, MAX_SPEED_MPS, MAX_STABLE_CONTACT_S, MAX_STIFFNESS, MAX_TIMEOUT_S, MAX_TRANSITION_S,
+    NAME_CHARS,
 )
+from cc_viz.task.schema import DOWN_WXYZ, ControllerSettings, Noise, Task, TaskError
 from cc_viz.planning.plan import HOLD_M
 from cc_viz.task.tables import check_contacts, check_moves, check_segments, unit_quaternion
 

@@ -14,7 +14,7 @@ import viser
 from cc_viz.app.commands import Refused
 from cc_viz.app.views import Snapshot
 from cc_viz.belief import region
-from cc_viz.task.schema import WORKSPACE_BOX_M
+from cc_viz.task.limits import WORKSPACE_BOX_M
 from cc_viz.viz import gui as gui_mod
 
 GUESS_GIZMO_SCALE = 0.08

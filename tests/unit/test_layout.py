@@ -126,3 +126,53 @@ def test_only_cc_viz_viz_imports_viser():
     bad = sorted(m for m, p in mods.items() if not (m == "cc_viz.viz" or m.startswith("cc_viz.viz."))
                  and any(n == "viser" or n.startswith("viser.") for n in _imports(p, m, p.name == "__init__.py")))
     assert not bad, f"viser imported outside cc_viz/viz: {bad}"
+
+
+MAX_MODULE_LINES = 400
+MAX_FUNCTION_LINES = 60
+# The only exceptions, each with its reason:
+SIZE_EXCEPTIONS = {
+    # The compiled step is one file on purpose: numba caches compiled functions per source file,
+    # and its parts call each other inlined; split, each file would compile and cache apart.
+    "cc_viz.control.kernels": MAX_MODULE_LINES * 3,
+    # The step's loop (the stop reasons between its parts, in order), kept whole in the kernels.
+    "cc_viz.control.kernels.run_steps": 70,
+}
+
+
+def _sizes() -> tuple[dict[str, int], dict[str, int]]:
+    """Lines per module and per function (methods and nested functions included, named
+    ``module.Class.method`` / ``module.outer.inner``), decorators counted with what they decorate."""
+    modules, functions = {}, {}
+    for m, p in _modules().items():
+        tree = ast.parse(p.read_text(encoding="utf-8"))
+        modules[m] = len(p.read_text(encoding="utf-8").splitlines())
+
+        def visit(node: ast.AST, prefix: str) -> None:
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                    name = f"{prefix}.{child.name}"
+                    if not isinstance(child, ast.ClassDef):
+                        start = min([child.lineno] + [d.lineno for d in child.decorator_list])
+                        functions[name] = child.end_lineno - start + 1
+                    visit(child, name)
+                else:
+                    visit(child, prefix)
+
+        visit(tree, m)
+    return modules, functions
+
+
+def test_no_module_over_400_lines_and_no_function_over_60():
+    modules, functions = _sizes()
+    big = sorted(f"{m} ({n} lines)" for m, n in modules.items() if n > SIZE_EXCEPTIONS.get(m, MAX_MODULE_LINES))
+    long = sorted(f"{f} ({n} lines)" for f, n in functions.items() if n > SIZE_EXCEPTIONS.get(f, MAX_FUNCTION_LINES))
+    assert not big and not long, f"modules over {MAX_MODULE_LINES} lines: {big}; functions over {MAX_FUNCTION_LINES}: {long}"
+
+
+def test_the_size_exceptions_are_still_needed():
+    modules, functions = _sizes()
+    sizes = {**modules, **functions}
+    unneeded = sorted(k for k in SIZE_EXCEPTIONS
+                      if sizes.get(k, 0) <= (MAX_MODULE_LINES if k in modules else MAX_FUNCTION_LINES))
+    assert not unneeded, f"no longer over the limit (remove from SIZE_EXCEPTIONS): {unneeded}"
