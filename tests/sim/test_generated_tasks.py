@@ -13,7 +13,7 @@ import pytest
 
 from cc_viz.batch.runner import Run, run_many, run_one
 from cc_viz.learning.experiment import Experiment
-from cc_viz.task import generate as gen_mod
+from cc_viz.task import generate as gen_mod, generated
 from cc_viz.task.load import load_task, task_from_dict
 
 ONE_CONTACT, TWO_CONTACTS = 2, 1  # seeds chosen for speed (2.7 s and 5.9 s nominal)
@@ -64,12 +64,12 @@ def test_generated_move_matches_truth_at():
     seed = next(s for s in range(50) if gen_mod.generate(s).moved)
     g = gen_mod.generate(seed)
     ex = Experiment(g.task)
-    ex.trials = [{}] * gen_mod.MOVE_AFTER_TRIAL  # as if three trials were done
+    ex.trials = [{}] * generated.MOVE_AFTER_TRIAL  # as if three trials were done
     before = {m.geom: geom_pos(ex, m.geom) for m in g.task.moves}
     ex.apply_moves()
     for m in g.task.moves:
         np.testing.assert_allclose(geom_pos(ex, m.geom) - before[m.geom], m.shift_m, atol=1e-12)
-    after = g.truth_at(gen_mod.MOVE_AFTER_TRIAL + 1)
+    after = g.truth_at(generated.MOVE_AFTER_TRIAL + 1)
     for t0, t1 in zip(g.truth, after):
         moved = any(m.geom == t0.surface for m in g.task.moves)
         assert (t1.coordinate_m != t0.coordinate_m) == (moved and any(m.shift_m[t0.axis] for m in g.task.moves))

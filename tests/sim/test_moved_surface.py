@@ -7,7 +7,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cc_viz.app.views import row_of
 from cc_viz.learning.experiment import Experiment
 from cc_viz.learning.history import ContactEntry
 from cc_viz.task.load import load_task
@@ -87,7 +86,7 @@ def test_a_wall_moved_towards_the_tool_is_met_with_the_touch_reflex(dy):
     # Recorded (summary, saved state) and shown in the app's results table.
     assert wall.reflex and not any(c.reflex for c in ex.trials[-2].contacts)
     assert ContactEntry.from_dict(wall.to_dict()) == wall
-    snap = SimpleNamespace(rows=[row_of(ex.trials[-1])], task=ex.task, save_dir=None)
+    snap = SimpleNamespace(rows=[ex.trials[-1]], task=ex.task, save_dir=None)
     assert results_markdown(snap).count("met early (reflex)") == 1
 
 

@@ -176,3 +176,28 @@ def test_the_size_exceptions_are_still_needed():
     unneeded = sorted(k for k in SIZE_EXCEPTIONS
                       if sizes.get(k, 0) <= (MAX_MODULE_LINES if k in modules else MAX_FUNCTION_LINES))
     assert not unneeded, f"no longer over the limit (remove from SIZE_EXCEPTIONS): {unneeded}"
+
+
+def _defined(path: pathlib.Path) -> set[str]:
+    """The names a module defines at its top level (functions, classes, assignments), not imports."""
+    out = set()
+    for n in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(n.name)
+        elif isinstance(n, (ast.Assign, ast.AnnAssign)):
+            for t in (n.targets if isinstance(n, ast.Assign) else [n.target]):
+                out.update(x.id for x in ast.walk(t) if isinstance(x, ast.Name))
+    return out
+
+
+def test_names_are_imported_from_the_module_that_defines_them():
+    """No re-export facades: ``from cc_viz.a import name`` (in the package and its tests) names a
+    module of a, or something a itself defines."""
+    mods = _modules()
+    defined = {m: _defined(p) for m, p in mods.items()}
+    files = [*PACKAGE.rglob("*.py"), *(PACKAGE.parent / "tests").rglob("*.py")]
+    bad = sorted(f"{p.relative_to(PACKAGE.parent)}:{n.lineno}: {a.name} from {n.module}"
+                 for p in files for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
+                 if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module in mods
+                 for a in n.names if f"{n.module}.{a.name}" not in mods and a.name not in defined[n.module])
+    assert not bad, "imported from a module that does not define it: " + ", ".join(bad)
