@@ -39,14 +39,15 @@ class ContactEvents:
         self.alpha.ramp(self.t, 1.0, REFLEX_S)
 
     def _surfaces_in_contact(self) -> list[str]:
-        """The surfaces of the active contacts (the forward model's mode; ground truth for the
-        record's surface of a new contact)."""
-        return [self.results[n].surface for n in self.active if self.results[n].surface]
+        """The surfaces the task says the active contacts are on (the forward model's mode)."""
+        on = {s.contact: s.surface for s in self.segments if s.contact}
+        return [on[n] for n in self.active if on.get(n)]
 
     def _on_contact(self) -> None:
         """The detector accepted the expected contact: hold where the tool stopped (an early contact
         cuts the segment short) and, once the impact window has ended, press along the new normal."""
-        self.detector.record_surface(set(self._surfaces_in_contact()))
+        if self.truth is not None:  # judging: the surface really hit
+            self.detector.record_surface(self.truth, {self.results[n].surface for n in self.active})
         s = self.s
         res = self.results[self.seg_expects]
         res.reflex = bool(s["ref"] == kernels.REF_REFLEX and res.touch_time_s == self._reflex_touch_s)

@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from cc_viz.planning import plan
 from cc_viz.trial import hold
+from cc_viz.trial.records import ContactResult
 
 # Faults that abort a trial: joint speeds (norm of all seven) far beyond the Panda's limits (all
 # seven at their limits make 6.3 rad/s), or every step at a torque limit for this long (the
@@ -30,8 +33,8 @@ class Outcome:
             return None
         target = plan.force_frame(last.waypoint, list(self.active.values())).force_n
         k, w = self.rec.k, max(1, round(hold.WINDOW_S / self.sim.dt))
-        held = hold.judge({name: (n, self.results[name].true_position_m) for name, (n, _) in self.active.items()},
-                          target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
+        made = {name: (n, _judged_or_measured(self.results[name])) for name, (n, _) in self.active.items()}
+        held = hold.judge(made, target, self.rec.data["force"][max(k - w, 0):k], self.rec.data["p"][k - 1])
         for h in held:
             r = self.results[h.name]
             r.hold_force_n, r.hold_target_n, r.hold_error_m = h.force_n, h.target_n, h.error_m
@@ -49,3 +52,8 @@ class Outcome:
             return (f"simulation diverged (joint speed {math.sqrt(speed2):.1f} rad/s > "
                     f"{MAX_JOINT_SPEED_RADPS:g})")
         return f"torques saturated for {MAX_SATURATION_S * 1000:.0f} ms"
+
+
+def _judged_or_measured(r: ContactResult) -> np.ndarray:
+    """Where a contact was made: the true position when the truth was read, else the measured one."""
+    return r.true_position_m if r.true_position_m is not None else r.measured_position_m

@@ -41,6 +41,7 @@ from cc_viz.model import robot, rotations
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
+from cc_viz.model.truth import Truth
 from cc_viz.planning import plan, retiming
 from cc_viz.trial.config import Settings, TrialSegment
 from cc_viz.trial.contact_events import ContactEvents
@@ -95,16 +96,19 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         controller: "framework" | "reactive" | "cautious".
         posture: null-space posture [rad] (the start configuration).
         forward_model: carried across trials (it is learned online, per contact mode).
+        truth: the simulator's ground truth, read only into the record for judging (the true
+            position at a detection, the surface hit); None: judged fields stay None and the
+            trial runs the same.
     """
 
     def __init__(self, sim: Simulator, dyn: ArmDynamics, segments: list[TrialSegment], start_position, start_quat_wxyz,
                  beliefs: dict[str, region.Belief], approach_velocity: dict[str, float],
                  settings: Settings, controller: str = "framework", posture=None,
-                 forward_model: ForwardModel | None = None):
+                 forward_model: ForwardModel | None = None, truth: Truth | None = None):
         self.policy = policies.policy(controller)
-        self.sim, self.dyn, self.segments, self.settings = sim, dyn, segments, settings
+        self.sim, self.dyn, self.segments, self.settings, self.truth = sim, dyn, segments, settings, truth
         self.beliefs, self.v_approach = beliefs, approach_velocity
-        posture = sim.joint_state()[0] if posture is None else posture
+        posture = sim.measured_joint_angles() if posture is None else posture
         self.fm = forward_model if forward_model is not None else ForwardModel()
         self._uses_fm = self.policy.uses_forward_model
         self.order = [s.contact for s in segments if s.contact]
@@ -126,7 +130,7 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         s["ph_default"], s["ph_blending"], s["ph_transition"], s["ph_contact"] = DEFAULT, BLENDING, TRANSITION, CONTACT
         s["saturated_at"], s["deferrable"], s["frame"] = SATURATED, detection.Detector.deferrable(), np.eye(3)
         s["press_t"] = math.inf
-        s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.ft_noise_n > 0, sim.true_force()
+        s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.noisy, sim.true_force()
         self.fm.config.write(s)
         self.alpha = Activation(s)
         self.alpha.set(self.policy.initial_alpha)
@@ -375,5 +379,5 @@ def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
     rows, prev_v = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).buffers()
     kernels.run_steps(sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
                       (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v,
-                                                                                           np.zeros((0, 3))))
+                                                                                           np.zeros((0, 10))))
     kernels.ramp_value(0.0, 0.0, 0.0, 0.0, 0.0)  # Activation.value's, called from Python
