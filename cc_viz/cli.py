@@ -57,9 +57,9 @@ def main(argv: list[str] | None = None) -> int:
         from cc_viz.batch import headless  # imported late: the headless path loads viser only for --record
 
         return headless.main(args)
-    from cc_viz.viz import app
+    from cc_viz.viz import serve
 
-    return app.main(args)
+    return serve.main(args)
 
 
 def generated(args: Args) -> Args | int | None:
@@ -68,7 +68,7 @@ def generated(args: Args) -> Args | int | None:
     import dataclasses
 
     from cc_viz.task.families import FAMILIES, generate
-    from cc_viz.task.generate import write
+    from cc_viz.task.generated import write
 
     seed = args.write_generated if args.write_generated is not None else args.generated
     problem = ("--generated and --write-generated exclude each other" if None not in (args.generated, args.write_generated)

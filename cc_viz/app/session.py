@@ -42,8 +42,9 @@ from typing import Any, Callable
 import numpy as np
 
 from cc_viz.app.pacing import Pacer
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.learning import rundir
+from cc_viz.learning.history import TrialEntry
 from cc_viz.model import mjlog
 from cc_viz.util import checks
 from cc_viz.app.commands import (
@@ -52,10 +53,11 @@ from cc_viz.app.commands import (
 )
 from cc_viz.app.loop import SimLoop
 from cc_viz.app.tasks import TaskChoices
-from cc_viz.app.views import Notice, Row, Snapshot, TrialView, row_of
+from cc_viz.app.views import Notice, Snapshot, TrialView
 from cc_viz.control.policies import CONTROLLERS
 from cc_viz.task.load import DEFAULT_TASK, with_confidence, with_contact
-from cc_viz.task.schema import MAX_IMPACT_CEILING_N, MAX_MOVE_M, Task
+from cc_viz.task.limits import MAX_IMPACT_CEILING_N, MAX_MOVE_M
+from cc_viz.task.schema import Task
 from cc_viz.trial.trial import Trial
 
 #: Simulation speed factors a client may choose; math.inf runs as fast as the CPU allows.
@@ -121,7 +123,7 @@ class Session(TaskChoices, SimLoop):
             self._save_dir, self._save_lock = self._claim_dir(task)
         self._task_gen = 0
         self._params_gen = 0
-        self._rows: list[Row] = [row_of(t) for t in self.experiment.trials]
+        self._rows: list[TrialEntry] = list(self.experiment.trials)
         self._trial: Trial | None = None
         self._trial_index = len(self.experiment.trials)
         self._sim_time = 0.0
@@ -227,7 +229,7 @@ class Session(TaskChoices, SimLoop):
         with self._state_lock:
             return self.experiment.summary_json(), self.experiment.trials_csv()
 
-    def preview_belief(self, name: str, guess_m: Any) -> prediction.Belief:
+    def preview_belief(self, name: str, guess_m: Any) -> region.Belief:
         """The belief contact ``name`` would have with its initial guess at ``guess_m``: the new
         prior updated with this experiment's measurements of it (what releasing a drag gives)."""
         guess = refuse_bad(checks.finite_vector, guess_m, "guess_m", 3)
@@ -300,7 +302,7 @@ class Session(TaskChoices, SimLoop):
         c = refuse_bad(checks.finite_in, confidence, "confidence", *CONFIDENCE_RANGE)
         with self._post_lock:
             task = refuse_bad(with_confidence, self._accepted_task, c)
-            return self._accept_edit(task, f"confidence {c:g} (lambda {prediction.confidence_to_lambda(c):.3f})")
+            return self._accept_edit(task, f"confidence {c:g} (lambda {region.confidence_to_lambda(c):.3f})")
 
     def set_contact(self, name: Any, *, guess_m: Any = None, std_m: Any = None, target_force_n: Any = None,
                     beta: Any = None) -> str:

@@ -15,7 +15,7 @@ import pytest
 import viser
 
 from cc_viz.batch import args as cli_args
-from cc_viz.belief import prediction
+from cc_viz.belief import region
 from cc_viz.control import policies
 from cc_viz.model.truth import Truth
 from cc_viz.trial import trial as trial_mod
@@ -92,7 +92,7 @@ def test_every_control_exists(app):
     guess = app.session.accepted_task.contact("table").guess_m
     np.testing.assert_allclose(app.gizmos["table"].position, guess)
     np.testing.assert_allclose(c.contacts["table"].guess.value, guess)
-    assert c.lam.content.startswith(f"λ = **{prediction.confidence_to_lambda(0.95):.3f}**")
+    assert c.lam.content.startswith(f"λ = **{region.confidence_to_lambda(0.95):.3f}**")
     # The region ellipsoid is drawn from the belief: semi-axes^2 = lambda * eigenvalues of Sigma.
     b = app.session.snapshot().beliefs["table"]
     lam = app.session.snapshot().lam
@@ -107,7 +107,7 @@ def test_a_trial_run_from_the_gui_fills_the_table_and_the_plots(app):
     assert app.session.wait_idle(WAIT_S)
     assert _wait_frame(app, lambda: app.learning_plots.n == 1 and "| 1 | ok |" in app.controls.results.content)
     row = app.session.snapshot().rows[0]
-    assert row.status == "ok" and row.contacts[0]["detected"]
+    assert row.status == "ok" and row.contacts[0].detected
     assert f"{row.completion_time_s:.2f}" in app.controls.results.content
     # Current-trial charts show the whole finished trial (downsampled), across-trial charts one trial.
     assert _wait_frame(app, lambda: abs(app.trial_plots.speed.data[0][-1] - row.completion_time_s) < 2e-3
@@ -115,7 +115,7 @@ def test_a_trial_run_from_the_gui_fills_the_table_and_the_plots(app):
     t, v_nominal, v_plan, v = app.trial_plots.speed.data
     assert 1000 < len(t) <= 1500
     assert v.max() > 0.05 and app.trial_plots.alpha.data[1].max() == 1.0
-    assert app.learning_plots.impact.data[1][0] == pytest.approx(row.contacts[0]["impact_force_n"])
+    assert app.learning_plots.impact.data[1][0] == pytest.approx(row.contacts[0].impact_force_n)
     assert app.learning_plots.time.data[1][0] == pytest.approx(row.completion_time_s)
     assert len(app.beliefs["table"].true_points) == 1
     assert not client.notifications
@@ -147,8 +147,8 @@ def test_invalid_gui_values_are_refused_with_a_notification(app):
 
     person_sets(app.controls.confidence, 0.8, client)              # a valid one goes through
     assert app.session.wait_idle(WAIT_S)
-    assert app.session.experiment.settings.lam == pytest.approx(prediction.confidence_to_lambda(0.8))
-    assert _wait_frame(app, lambda: f"{prediction.confidence_to_lambda(0.8):.3f}" in app.controls.lam.content)
+    assert app.session.experiment.settings.lam == pytest.approx(region.confidence_to_lambda(0.8))
+    assert _wait_frame(app, lambda: f"{region.confidence_to_lambda(0.8):.3f}" in app.controls.lam.content)
 
 
 def test_an_exception_in_a_trial_is_shown_and_the_server_keeps_serving(app, monkeypatch):
