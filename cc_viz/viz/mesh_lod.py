@@ -10,7 +10,7 @@ its colours (each colour part separately) with 18 % of the triangles (24,500 of 
 
 from __future__ import annotations
 
-import functools
+import dataclasses
 
 import numpy as np
 
@@ -47,13 +47,8 @@ def cluster(vertices: np.ndarray, faces: np.ndarray, cell_m: float) -> tuple[np.
     return merged[used].astype(np.float32), remap[f].astype(np.uint32)
 
 
-@functools.cache
-def link_meshes(link: str, low_poly: bool = False, cell_m: float = RECORD_CELL_M) -> tuple:
-    """:func:`cc_viz.viz.scene_view.link_meshes`, each part simplified by :func:`cluster` (cached)."""
-    import dataclasses
-
-    from cc_viz.viz import scene_view
-
+def simplified(parts: tuple, cell_m: float = RECORD_CELL_M) -> tuple:
+    """Mesh parts (``scene_view.MeshPart``) each simplified by :func:`cluster`; parts left with no
+    face dropped."""
     return tuple(dataclasses.replace(p, vertices=v, faces=f)
-                 for p in scene_view.link_meshes(link, low_poly)
-                 for v, f in [cluster(p.vertices, p.faces, cell_m)] if len(f))
+                 for p in parts for v, f in [cluster(p.vertices, p.faces, cell_m)] if len(f))

@@ -98,6 +98,12 @@ def _to_rgb_opacity(rgba) -> tuple[tuple[int, int, int], float]:
 
 
 @functools.cache
+@functools.cache
+def _simplified_link(link: str, low_poly: bool, cell_m: float) -> tuple[MeshPart, ...]:
+    """:func:`link_meshes` simplified for recordings (:func:`mesh_lod.simplified`, cached)."""
+    return mesh_lod.simplified(link_meshes(link, low_poly), cell_m)
+
+
 def link_meshes(link: str, low_poly: bool = False) -> tuple[MeshPart, ...]:
     """A Panda link's meshes in its body frame, URDF origin applied, one part per colour.
 
@@ -237,7 +243,7 @@ class SceneView:
                 frame = api.add_frame(node, show_axes=False)
                 self.body_nodes[body_name] = frame
                 ids.append(b)
-                parts = link_meshes(link, low_poly) if simplify_m is None else mesh_lod.link_meshes(link, low_poly, simplify_m)
+                parts = link_meshes(link, low_poly) if simplify_m is None else _simplified_link(link, low_poly, simplify_m)
                 meshes = self.link_nodes.setdefault(link, [])
                 for k, part in enumerate(parts):
                     meshes.append(api.add_mesh_simple(f"{node}/mesh_{k}", part.vertices, part.faces, color=part.rgb,

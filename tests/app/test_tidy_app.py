@@ -3,7 +3,6 @@ labels of the drag handles, and refusals that name the control and what it allow
 
 from types import SimpleNamespace
 
-from cc_viz.app.views import Row
 from cc_viz.viz import plots
 from cc_viz.viz.status_text import NBSP, NOT_BROKEN, impacts_markdown, results_markdown
 
@@ -11,12 +10,13 @@ from test_app import FakeClient, app, person_sets  # noqa: E402,F401 - same dire
 
 
 def _row(i, detected=True, reflex=False, status="ok"):
-    c = {"name": "table", "detected": detected, "impact_force_n": 8.04 if detected else float("nan"),
-         "target_force_n": 8.0, "approach_velocity_mps": 0.0503, "belief_std_m": 0.0021,
-         "prediction_error_m": 0.0031 if detected else float("nan"), "rejected": (), "reflex": reflex,
-         "detected_at_s": 1.0 if detected else None, "released_at_s": None, "normal": (0.0, 0.0, 1.0)}
-    return Row(index=i, status=status, controller="framework", completion_time_s=3.0, transition_time_s=0.5,
-               tracking_error_m=0.0, peak_force_n=8.0, contacts=(c,))
+    """A trial entry as the tables read it (``history.TrialEntry`` and its ``ContactEntry``)."""
+    c = SimpleNamespace(name="table", detected=detected, impact_force_n=8.04 if detected else None,
+                        target_force_n=8.0, approach_velocity_mps=0.0503, belief_std_m=(0.0021, 0.001, 0.002),
+                        prediction_error_m=0.0031 if detected else None, rejected_detections=(), reflex=reflex,
+                        detected_at_s=1.0 if detected else None, released_at_s=None, normal=(0.0, 0.0, 1.0))
+    return SimpleNamespace(index=i, status=status, controller="framework", completion_time_s=3.0,
+                           transition_time_s=0.5, tracking_error_m=0.0, peak_force_n=8.0, contacts=(c,))
 
 
 def _cells(table: str) -> list[list[str]]:
