@@ -293,6 +293,11 @@ MUTANTS = [
            "Q=0.002**2 * np.eye(3)",
            (f"{TT}::test_a_tasks_own_measurement_and_process_noise_reach_its_beliefs",),
            "a task's process_std_m is ignored (the default Q used)"),
+    Mutant("no_null_space_bias", "cc_viz/control/kernels.py",
+           " - L.posture_d * s.qd[i] + T.h[i]\n",
+           " - L.posture_d * s.qd[i]\n",
+           ("tests/sim/test_controller.py::test_a_tilted_tool_far_from_the_ready_pose_tracks_free_space_without_drifting_to_a_joint_limit",),
+           "the bias forces' null-space part left uncompensated: the elbow drifts onto a joint limit, the tool lags"),
 ]
 
 

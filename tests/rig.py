@@ -77,7 +77,7 @@ def reference_law(L, s, T, scale=1.0):
         err = S @ (s["force_n"] + s["f_meas"])
         integral = S @ np.clip(L["integral"] + L["ki"] * err * s["dt"], -L["integral_limit"], L["integral_limit"])
         h[:3] += S @ s["force_n"] + L["kp"] * err + integral - L["damping"] * (S @ T["xd"][:3])
-    tau0 = L["posture_k"] * (L["posture"] - s["q"]) - L["posture_d"] * s["qd"]
+    tau0 = L["posture_k"] * (L["posture"] - s["q"]) - L["posture_d"] * s["qd"] + T["h"]  # + h's null-space part
     u = T["J"].T @ h + tau0 - T["J"].T @ (T["Jbar"].T @ tau0)
     u = np.where(np.isfinite(u), u, 0.0)
     return np.clip(u, L["tau_low"], L["tau_high"]), integral

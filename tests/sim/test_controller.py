@@ -234,3 +234,25 @@ def test_clip_bounds_and_zeroes_non_finite():
     out = np.empty(7)
     kernels.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM, out)
     np.testing.assert_array_equal(out, [87.0, -87.0, 0.0, 0.0, 0.0, 5.0, -12.0])
+
+
+def test_a_tilted_tool_far_from_the_ready_pose_tracks_free_space_without_drifting_to_a_joint_limit():
+    """The bias forces' null-space part is compensated (u's bias is all of h): changing_42's first
+    segment (tool tilted 14 deg, the arm far from the ready pose) is tracked to 0.01 mm. Without
+    it the elbow drifted 0.35 rad through the null space onto joint 2's limit (-1.763 rad) within
+    0.5 s and the tool lagged 2.3 mm and 13 mrad behind its reference (reactive and framework)."""
+    from cc_viz.learning.experiment import Experiment
+    from cc_viz.task import changing
+    ex = Experiment(changing.generate(42).task, controller="reactive")
+    trial = ex.new_trial()
+    q2_low = ArmDynamics().model.lowerPositionLimit[1]
+    worst_p = worst_r = 0.0
+    rv = np.empty(3)
+    for _ in range(1250):  # free space: the first contact is met at ~1.45 s
+        trial.step()
+        s, T = trial.s[0] if trial.s.ndim else trial.s, trial.terms[0]
+        kernels.log3((s["R_d"] @ T["R"].T).copy(), rv)
+        worst_p = max(worst_p, float(np.linalg.norm(s["p_ref"] - T["p"])))
+        worst_r = max(worst_r, float(np.linalg.norm(rv)))
+        assert s["q"][1] > q2_low + 0.05, (float(s["t"]), s["q"][1])
+    assert worst_p < 2e-4 and worst_r < 1e-3, (worst_p, worst_r)
