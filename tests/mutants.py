@@ -311,9 +311,9 @@ MUTANTS = [
            "    return MeasurementNoise(calibration_m=min(float(calibration_m), 0.001),",
            (f"{TP}::test_the_paper_configurations_belief_shrinks_as_the_papers_did",),
            "R's calibration term capped at 1 mm: zigzag_paper's belief collapses in one trial"),
-    Mutant("confidence_ignored", "cc_viz/trial/config.py",
-           "transition_time_s=c.transition_time_s, lam=task.lam,",
-           "transition_time_s=c.transition_time_s, lam=7.814727903,",
+    Mutant("confidence_ignored", "cc_viz/task/schema.py",
+           "        return region.confidence_to_lambda(self.confidence)\n",
+           "        return region.confidence_to_lambda(0.95)\n",
            (f"{TP}::test_the_confidence_orders_the_time_in_transition",
             f"{TP}::test_the_confidence_orders_the_peak_impact_where_the_region_can_miss_the_contact"),
            "every trial plans with lambda(0.95), whatever the confidence"),
@@ -332,6 +332,11 @@ MUTANTS = [
            "                pass",
            (f"{TP}::test_a_capped_approach_is_flown_and_learned_at_ps_speed",),
            "learning steps from the velocity asked for, not the capped one the tool flew"),
+    Mutant("no_null_space_bias", "cc_viz/control/kernels.py",
+           " - L.posture_d * s.qd[i] + T.h[i]\n",
+           " - L.posture_d * s.qd[i]\n",
+           ("tests/sim/test_controller.py::test_a_tilted_tool_far_from_the_ready_pose_tracks_free_space_without_drifting_to_a_joint_limit",),
+           "the bias forces' null-space part left uncompensated: the elbow drifts onto a joint limit, the tool lags"),
 ]
 
 
