@@ -381,6 +381,26 @@ def arm_terms(sim, st, T):
 
 # ---------------------------------------------------------------------- the control law
 @njit(cache=True)
+def _force_control(s, T, L, Sm, w, hc):
+    """The force-controlled axes' part of h_c (Sm: the projection on them; w: the impedance's
+    wrench, replaced there): feed-forward force, P + I on the measured force, damping; updates
+    L's force integral."""
+    t3, err, fi = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(3):
+        t3[i] = s.force_n[i] + s.f_meas[i]  # the tool applies -f_meas
+    _mv(Sm, t3, err)
+    c = L.ki * s.dt
+    for i in range(3):  # np.minimum / np.maximum: NaN stays NaN
+        fi[i] = np.minimum(np.maximum(L.integral[i] + c * err[i], -L.integral_limit), L.integral_limit)
+    _mv(Sm, fi, L.integral)
+    for i in range(3):
+        fi[i] = s.force_n[i] - L.damping * T.xd[i] - w[i]
+    _mv(Sm, fi, t3)
+    for i in range(3):
+        hc[i] += t3[i] + L.kp * err[i] + L.integral[i]
+
+
+@njit(cache=True)
 def law_torque(s, T, L, scale, out, k_out):
     """Eqs. 2-3 for one law L (a ``LAW`` record) towards the step's reference in s, its
     translational stiffness times scale; writes the clipped torques into out, the stiffness it
@@ -398,7 +418,7 @@ def law_torque(s, T, L, scale, out, k_out):
     13 mrad in free space, reactive and framework alike."""
     dx, w, la, hc, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     E, Sm = np.empty((3, 3)), np.empty((3, 3))
-    Pa, t3, err, fi = np.empty(6), np.empty(3), np.empty(3), np.empty(3)
+    Pa, t3 = np.empty(6), np.empty(3)
     tau0, tau = np.empty(N), np.empty(N)
     for i in range(3):
         dx[i] = s.p_ref[i] - T.p[i]
@@ -427,18 +447,7 @@ def law_torque(s, T, L, scale, out, k_out):
     if nf == 0.0:
         _fill(L.integral, 0.0)
     else:
-        for i in range(3):
-            t3[i] = s.force_n[i] + s.f_meas[i]  # the tool applies -f_meas
-        _mv(Sm, t3, err)
-        c = L.ki * s.dt
-        for i in range(3):  # np.minimum / np.maximum: NaN stays NaN
-            fi[i] = np.minimum(np.maximum(L.integral[i] + c * err[i], -L.integral_limit), L.integral_limit)
-        _mv(Sm, fi, L.integral)
-        for i in range(3):
-            fi[i] = s.force_n[i] - L.damping * T.xd[i] - w[i]
-        _mv(Sm, fi, t3)
-        for i in range(3):
-            hc[i] += t3[i] + L.kp * err[i] + L.integral[i]
+        _force_control(s, T, L, Sm, w, hc)
     for i in range(N):  # the posture term, and the bias forces' part in the null space (below)
         tau0[i] = L.posture_k * (L.posture[i] - s.q[i]) - L.posture_d * s.qd[i] + T.h[i]
     for i in range(6):
