@@ -34,15 +34,17 @@ def fused(trial: dict, c: dict) -> bool:
 
 
 TOUCH_DELAY_S, DEFLECTION_M, MAX_STD_M = 0.004, 0.0005, 0.2  # RULE: cc_viz.learning.learning's documented constants
+ENCODER_LEVER_M = 7 ** 0.5 * 1.0  # RULE: 7 joints, each moving the tip by at most 1 m per rad
 
 
-def measurement_std(config_contact: dict, c: dict) -> float:
+def measurement_std(config_contact: dict, c: dict, encoder_rad: float = 0.0) -> float:
     """RULE: the std [m] of contact entry ``c``'s measurement, rebuilt from its touch speed: the
-    task's floor, the travel during the touch delay and the tip's deflection in quadrature."""
+    task's calibration term, the travel during the touch delay, the tip's deflection and the
+    encoder noise through the arm, in quadrature."""
     floor = float(config_contact.get("measurement_std_m", 0.002))
     v = c.get("touch_velocity_mps")
     v = abs(v) if v is not None and np.isfinite(v) else 0.0
-    return float(np.sqrt(floor**2 + (v * TOUCH_DELAY_S) ** 2 + DEFLECTION_M**2))
+    return float(np.sqrt(floor**2 + (v * TOUCH_DELAY_S) ** 2 + DEFLECTION_M**2 + (encoder_rad * ENCODER_LEVER_M) ** 2))
 
 
 def measurement_cov(config_contact: dict, c: dict) -> np.ndarray:
@@ -261,7 +263,8 @@ def assert_learning_matches_oracles(summary: dict, rtol: float = 1e-9, velocitie
                                            err_msg=where + " approach velocity")
             if c.get("measurement_std_m") is not None:   # the R it used, rebuilt from its touch speed
                 cfg = next(x for x in summary["config"]["contact"] if x["name"] == c["name"])
-                assert c["measurement_std_m"] == __import__('pytest').approx(measurement_std(cfg, c), rel=1e-12), where
+                enc = float(summary["config"].get("noise", {}).get("encoder_rad", 2e-5))
+                assert c["measurement_std_m"] == __import__('pytest').approx(measurement_std(cfg, c, enc), rel=1e-12), where
     final = beliefs[-1]
     for name, f in summary["learned"]["filters"].items():
         np.testing.assert_allclose(f["mean"], final[name][0], rtol=0, atol=1e-9, err_msg=f"final {name} mean")

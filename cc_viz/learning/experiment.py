@@ -249,7 +249,7 @@ class Experiment:
             v_cmd = self.learned.approach_velocity[c.name]
             measured: dict = {}
             if res.detected:
-                r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps)
+                r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps, self.task.noise.encoder_rad)
                 belief = learning.belief_step(f, res.measured_position_m, r_std, False, lam)
                 v_touch = res.touch_velocity_mps if np.isfinite(res.touch_velocity_mps) and res.touch_velocity_mps > 1e-4 \
                     else res.approach_velocity_mps

@@ -6,9 +6,12 @@ the measured contact position (forward kinematics of noisy encoders), the wrist 
 speed at first touch and the belief; never the simulator's ground truth.
 
 Belief (paper Eq. 1, made safe):
-  - The measurement noise of a detected contact is its real uncertainty: the encoder/kinematic
-    floor, the travel during the touch filter's delay at the touch speed, and the tip's deflection
-    at the touch level, added in quadrature (:func:`measurement_std`).
+  - The measurement noise R of a detected contact is the sum of four named, independent terms
+    (:class:`MeasurementNoise`, each a std [m] per axis, R = sum of their variances x I): the
+    tool's calibration and kinematic model (the task's ``measurement_std_m``), the encoder noise
+    through the arm (``noise.encoder_rad`` x the lever arms), the travel during the detection
+    delay at the touch speed, and the tip's deflection at the first-touch level
+    (:func:`measurement_noise`).
   - A detection inside the region is fused as is. One far outside it (a surface that moved, a
     badly wrong guess) first widens the belief by the innovation's outer product, then is fused:
     the mean moves to it without the old, tight covariance pretending to know better.
@@ -47,8 +50,16 @@ MAX_STD_M = 0.2
 """A widened belief's std stays below this on every axis [m]."""
 TOUCH_DELAY_S = 0.004
 """Travel during the touch filter's delay: speed x this [m] (the force filter's ~3 ms, and a step)."""
-DEFLECTION_M = 0.0005
-"""The tip's deflection at the touch level [m] (1 N on a contact of ~2 kN/m)."""
+TOUCH_LEVEL_N = 1.0
+"""The force rise that marks first touch [N], where the measured position is taken (``detection``)."""
+TIP_STIFFNESS_N_PER_M = 2000.0
+"""The contact's stiffness at first touch [N/m] (the tip's compliant contact, ~2 kN/m at 1 N)."""
+DEFLECTION_M = TOUCH_LEVEL_N / TIP_STIFFNESS_N_PER_M
+"""The tip's deflection at the touch level [m]: 1 N / 2 kN/m = 0.5 mm."""
+JOINTS = 7
+LEVER_M = 1.0
+"""Each joint's distance to the tip is at most this [m] (the Panda reaches 0.855 m from joint 1's
+axis, the tool adds its length): an encoder error of e rad moves the tip at most e x LEVER_M."""
 MIN_IMPACT_SPEED_RATIO = 0.3
 """A touch slower than this fraction of the commanded approach velocity made no impact."""
 SAME_SPEED_TOL = 0.35
@@ -73,10 +84,48 @@ class VelocityOutcome(NamedTuple):
     rule: str
 
 
-def measurement_std(floor_m: float, touch_speed_mps: float) -> float:
-    """The std of one detected contact position [m] (see the module docstring)."""
+class MeasurementNoise(NamedTuple):
+    """The measurement model of one detected contact position: its named error terms, each a
+    standard deviation per axis [m], independent of each other. R = (sum of their squares) I.
+
+    Attributes:
+        calibration_m: the tool's calibration and the arm's kinematic model (where FK puts the tip
+            centre vs where it is), the task's ``measurement_std_m``.
+        encoder_m: the joint encoders' noise through the arm, ``encoder_rad x LEVER_M x sqrt(7)``
+            (a bound: every joint's error moving the tip by its full lever arm, independently).
+        delay_m: the travel between the surface's first push and the touch being marked: touch
+            speed x ``TOUCH_DELAY_S``.
+        deflection_m: the tip pressed in at the first-touch level, ``DEFLECTION_M``.
+    """
+
+    calibration_m: float
+    encoder_m: float
+    delay_m: float
+    deflection_m: float
+
+    @property
+    def std_m(self) -> float:
+        """sqrt of R's diagonal [m]: the terms in quadrature."""
+        return math.sqrt(self.calibration_m**2 + self.delay_m**2 + self.deflection_m**2 + self.encoder_m**2)
+
+    @property
+    def cov_m2(self) -> np.ndarray:
+        """R (3, 3) [m^2]."""
+        return self.std_m**2 * np.eye(3)
+
+
+def measurement_noise(calibration_m: float, touch_speed_mps: float, encoder_rad: float = 0.0) -> MeasurementNoise:
+    """The terms of one detection's measurement noise (:class:`MeasurementNoise`): the task's
+    calibration std [m], the touch speed [m/s] (nan: unknown, taken as 0) and the encoder noise
+    std [rad]."""
     v = abs(touch_speed_mps) if math.isfinite(touch_speed_mps) else 0.0
-    return math.sqrt(floor_m**2 + (v * TOUCH_DELAY_S) ** 2 + DEFLECTION_M**2)
+    return MeasurementNoise(calibration_m=float(calibration_m), encoder_m=float(encoder_rad) * LEVER_M * math.sqrt(JOINTS),
+                            delay_m=v * TOUCH_DELAY_S, deflection_m=DEFLECTION_M)
+
+
+def measurement_std(calibration_m: float, touch_speed_mps: float, encoder_rad: float = 0.0) -> float:
+    """The std of one detected contact position [m]: :func:`measurement_noise`'s terms in quadrature."""
+    return measurement_noise(calibration_m, touch_speed_mps, encoder_rad).std_m
 
 
 def update_belief(f: ContactFilter, y: np.ndarray | None, r_std_m: float | None, lam: float) -> BeliefOutcome:

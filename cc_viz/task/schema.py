@@ -165,8 +165,9 @@ class ExpectedContact:
         target_force_n: desired impact force F_d [N], > 0.
         approach_velocity_mps: initial approach velocity [m/s], in [v_min_mps, v_max_mps].
         beta: learning rate of the approach-velocity update [m/s per N], > 0.
-        measurement_std_m: Kalman measurement noise floor (encoders, kinematics) [m], > 0; each
-            detection adds its own uncertainty (``learning.measurement_std``).
+        measurement_std_m: the tool-calibration and kinematic-model term of the Kalman measurement
+            noise [m], > 0; each detection's R adds the encoder noise, the touch speed x the
+            detection delay and the tip's deflection (``learning.measurement_noise``).
         process_std_m: Kalman process noise per trial, Q = std^2 I [m], >= 0: how far the contact
             may move between trials; keeps the belief from collapsing so a moved surface is found.
         max_impact_force_n: no approach velocity whose predicted impact exceeds this is used [N],

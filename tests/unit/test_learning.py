@@ -27,6 +27,19 @@ def test_measurement_std_adds_the_detection_terms_in_quadrature():
     assert learning.measurement_std(0.001, float("nan")) == learning.measurement_std(0.001, 0.0)
 
 
+def test_the_measurement_noise_is_the_sum_of_its_named_terms():
+    # R = (calibration^2 + (v x delay)^2 + deflection^2 + (encoder x lever x sqrt 7)^2) I, each
+    # term stated: 1 mm calibration, 0.05 m/s x 4 ms = 0.2 mm, 1 N / 2 kN/m = 0.5 mm, 2e-5 rad.
+    n = learning.measurement_noise(0.001, 0.05, 2e-5)
+    assert (n.calibration_m, n.delay_m, n.deflection_m) == (0.001, pytest.approx(0.0002), 0.0005)
+    assert n.encoder_m == pytest.approx(2e-5 * math.sqrt(7))
+    np.testing.assert_allclose(n.cov_m2, (0.001**2 + 0.0002**2 + 0.0005**2 + 7 * 4e-10) * np.eye(3), rtol=1e-12)
+    assert learning.measurement_std(0.001, 0.05, 2e-5) == n.std_m
+    # each term has its effect: more encoder noise, a faster touch, a worse calibration
+    assert learning.measurement_std(0.001, 0.05, 1e-3) > n.std_m
+    assert learning.measurement_std(0.002, 0.05, 2e-5) > n.std_m > learning.measurement_std(0.001, 0.0, 2e-5)
+
+
 def test_a_detection_inside_the_region_is_the_plain_kalman_update():
     f = ContactFilter([0.0, 0.0, 0.1], std=[0.05] * 3)
     y, r = np.array([0.01, -0.02, 0.13]), 0.002
