@@ -41,6 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.format != "png" and not (args.headless or args.experiment or args.seeds is not None or args.sweep):
         print("cc-viz: error: --format applies to the figures of --headless, --experiment and sweeps", file=sys.stderr)
         return 2
+    if args.paper and args.experiment not in ("h1", "h3"):
+        print("cc-viz: error: --paper runs --experiment h1 or h3 in the paper's configuration (zigzag_paper, "
+              "three_contacts_paper); for a task of its own use --task zigzag_paper", file=sys.stderr)
+        return 2
     if args.write_generated is not None or args.generated is not None:
         args = generated(args)
         if args is None or isinstance(args, int):

@@ -53,6 +53,10 @@ class Args:
     """The framework, or a baseline: reactive (no prediction) or cautious (whole path slow)."""
     experiment: Optional[Literal["h1", "h2", "h3"]] = None
     """Run one of the paper's experiments headless: h1 zigzag, h2 approach/impact, h3 three contacts."""
+    paper: bool = False
+    """--experiment h1 / h3: the paper's configuration (zigzag_paper / three_contacts_paper: the paper's
+    initial std, 0.175 m for H1, 0.3/0.2/0.2 m for H3, and a measurement noise that shrinks H1's
+    belief as the paper's did, 0.175 -> 0.07 m over three trials)."""
     seeds: Optional[str] = None
     """Sweep (headless): run the task, or --experiment, once per seed: N (seeds 0..N-1), A-B
     (inclusive) or a comma list of those (0-9,20). Results merge into --out (default

@@ -17,7 +17,7 @@ import pathlib
 import signal
 import sys
 
-from cc_viz.batch import paper, replay, warmup
+from cc_viz.batch import paper as paper_mod, replay, warmup
 from cc_viz.batch.args import DEFAULT_TRIALS, Args, raise_interrupt
 from cc_viz.batch.figures import parse_formats, run_figures
 from cc_viz.batch.progress import Progress
@@ -48,8 +48,8 @@ def main(args: Args) -> int:
     if args.experiment:
         if args.resume:
             return _fail("--resume continues a run of trials; it does not apply to --experiment")
-        out = args.out or pathlib.Path("runs") / args.experiment
-        return run_experiment(args.experiment, out, args.seed, formats)
+        out = args.out or pathlib.Path("runs") / (args.experiment + ("-paper" if args.paper else ""))
+        return run_experiment(args.experiment, out, args.seed, formats, paper=args.paper)
     try:
         if args.resume:
             ex, requested = resume(args)
@@ -180,8 +180,10 @@ def write_video(ex: Experiment, rec, index: int, planned, out: pathlib.Path, bar
         return None
 
 
-def run_experiment(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...] = ("png",)) -> int:
-    """One of the paper's experiments; prints its report and writes report.txt/summary.json."""
+def run_experiment(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...] = ("png",),
+                   paper: bool = False) -> int:
+    """One of the paper's experiments (``paper``: h1/h3 in the paper's configuration); prints its
+    report and writes report.txt/summary.json."""
     try:
         lock = lock_dir(out)  # as a run of trials: one writer per directory
     except Busy as exc:
@@ -189,12 +191,13 @@ def run_experiment(name: str, out: pathlib.Path, seed: int | None, formats: tupl
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
     try:
-        return _experiment_locked(name, out, seed, formats)
+        return _experiment_locked(name, out, seed, formats, paper)
     finally:
         lock.release()
 
 
-def _experiment_locked(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...]) -> int:
+def _experiment_locked(name: str, out: pathlib.Path, seed: int | None, formats: tuple[str, ...],
+                       paper: bool = False) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
     bars: list[Progress] = []  # made at the first trial, when the experiment has said how many
@@ -205,7 +208,8 @@ def _experiment_locked(name: str, out: pathlib.Path, seed: int | None, formats: 
         bars[0].done(f"trial {i}: {rec.status}, {rec.completion_time_s:.2f} s")
 
     try:
-        report = paper.EXPERIMENTS[name](out, seed=seed, progress=progress, formats=formats)
+        extra = {"paper": True} if paper else {}
+        report = paper_mod.EXPERIMENTS[name](out, seed=seed, progress=progress, formats=formats, **extra)
     finally:
         for b in bars:
             b.close()

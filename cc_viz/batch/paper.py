@@ -34,6 +34,7 @@ PAPER_TABLE2 = {"table": (0.12, 0.016), "wall": (0.09, 0.011), "obstacle": (0.1,
 PAPER_H3_TIME_S = (14.4, 9.2)
 H2_SWEEP_MPS = tuple(round(0.02 * k, 2) for k in range(1, 9))
 H2_TARGETS_N = tuple(range(10, 21))
+H2_FAR_V0_MPS = 0.148  # the paper's Eq. 4 run started 8.5 N off its 10 N: here ~18.5 N at 0.148 m/s (H2's fit)
 
 
 @dataclass
@@ -55,9 +56,10 @@ class Report:
         return "\n".join(self.lines) + "\n"
 
 
-def h1(out: pathlib.Path, seed: int | None = None, progress=None, formats=("png",)) -> Report:
-    """H1 on zigzag: contact prediction over 3 trials."""
-    task = with_seed(load_task("zigzag"), seed)
+def h1(out: pathlib.Path, seed: int | None = None, progress=None, formats=("png",), paper: bool = False) -> Report:
+    """H1 on zigzag: contact prediction over 3 trials (``paper``: zigzag_paper, the paper's
+    initial std 0.175 m and a measurement noise that shrinks it as the paper's did)."""
+    task = with_seed(load_task("zigzag_paper" if paper else "zigzag"), seed)
     ex = Experiment(task)
     ex.run(3, progress)
     s = ex.summary()
@@ -67,8 +69,10 @@ def h1(out: pathlib.Path, seed: int | None = None, progress=None, formats=("png"
                  for t in s["trials"]]
     std = [max(t["contacts"][0]["belief_std_m"]) for t in s["trials"]]
     r = Report("h1", data={"summary": s, "entered_region_in_first_valley": in_valley}, formats=formats)
-    r.add(f"H1 contact prediction on zigzag (seed {task.seed}), 3 trials    ours        paper")
+    r.add(f"H1 contact prediction on {task.name} (seed {task.seed}), 3 trials    ours        paper")
     r.add(f"  belief std (largest axis) trial 1 -> 3 [m]  {std[0]:.4f} -> {std[-1]:.4f}   (covariance 0.175 -> 0.07)")
+    r.add("  belief std along the table's normal (z) per trial [m]  " + " ".join(
+        f"{t['contacts'][0]['belief_std_m'][2]:.4f}" for t in s["trials"]))
     r.add(f"  transition phase in the first valley          {'yes' if in_valley[0] else 'no'} -> "
           f"{'yes' if in_valley[-1] else 'no'}    yes -> no")
     r.add(f"  tracking error vs P's timeline [cm]           {t1['timeline_error_m'] * 100:.2f} -> "
@@ -102,23 +106,29 @@ class _Progress:
 
 def h2(out: pathlib.Path, seed: int | None = None, sweep_mps=H2_SWEEP_MPS, repeats: int = 4,
        targets_n=H2_TARGETS_N, convergence_trials: int = 10, progress=None, table1_repeats: int = 4,
-       formats=("png",)) -> Report:
+       formats=("png",), convergence_far: bool = True) -> Report:
     """H2 on approach: velocity sweep and fit, Table 1, and the update rule's convergence.
 
     Table 1 is ours (one trial per target) and the paper's way (``table1_repeats`` trials per
     target: the first is ours, the rest run after the whole of ours, so ours is unchanged)."""
     task = with_seed(load_task("approach"), seed)
     r = Report("h2", formats=formats, stamp=f"task approach, seed {task.seed}, framework controller")
-    tick = _Progress(len(sweep_mps) * repeats + len(targets_n) * max(table1_repeats, 1) + convergence_trials,
-                     progress)
+    tick = _Progress(len(sweep_mps) * repeats + len(targets_n) * max(table1_repeats, 1)
+                     + convergence_trials * (2 if convergence_far else 1), progress)
     sweep = Experiment(task)
     pairs, fit = _h2_sweep(r, sweep, sweep_mps, repeats, tick, out)
     table = _h2_table1(r, sweep, fit, targets_n, tick)
     table_paper = _h2_table1_paper(r, sweep, table, table1_repeats, tick) if table1_repeats > 1 else []
-    cv, cf = _h2_convergence(r, task, convergence_trials, tick, out)
+    cv, cf, rules = _h2_convergence(r, task, convergence_trials, tick, out)
+    far = {}
+    if convergence_far:  # the paper's regime: 8.5 N off the target at the first trial
+        fv, ff, frules = _h2_convergence(r, task, convergence_trials, tick, out, v0_mps=H2_FAR_V0_MPS)
+        far = {"convergence_far": {"v0_mps": H2_FAR_V0_MPS, "velocity_mps": fv, "impact_force_n": ff,
+                                   "target_force_n": 10.0, "rule": frules}}
     r.data = {"task": task.name, "seed": task.seed, "sweep": [{"velocity_mps": v, "impact_force_n": f} for v, f in pairs],
               "fit": fit._asdict(),
-              "table1": table, "table1_paper": table_paper, "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0}}
+              "table1": table, "table1_paper": table_paper,
+              "convergence": {"velocity_mps": cv, "impact_force_n": cf, "target_force_n": 10.0, "rule": rules}, **far}
     return r
 
 
@@ -190,30 +200,40 @@ def _h2_table1_paper(r: Report, sweep: Experiment, table: list[dict], table1_rep
     return table_paper
 
 
-def _h2_convergence(r: Report, task: Task, convergence_trials: int, tick, out: pathlib.Path):
-    """3. The update rule alone from 0.1 m/s, F_d = 10 N, beta = 0.003; (velocities, forces)."""
+def _h2_convergence(r: Report, task: Task, convergence_trials: int, tick, out: pathlib.Path,
+                    v0_mps: float = 0.1):
+    """3. The update rule alone (Eq. 4 only) from v0_mps, F_d = 10 N, beta = 0.003; (velocities,
+    forces, the rule each trial's learning used)."""
     d = task.to_dict()
-    d["contact"][0].update(approach_velocity_mps=0.1, target_force_n=10.0, beta=0.003)
-    conv = Experiment(task_from_dict(d, f"{task.source} (H2 convergence)"), velocity_rule="update")
-    cv, cf = [], []
+    d["contact"][0].update(approach_velocity_mps=v0_mps, target_force_n=10.0, beta=0.003)
+    d["controller"]["velocity_rule"] = "eq4"
+    conv = Experiment(task_from_dict(d, f"{task.source} (H2 convergence)"))
+    cv, cf, rules = [], [], []
     for _ in range(convergence_trials):
         rec = conv.run_trial()
         cv.append(rec.contacts[0].approach_velocity_mps)
         cf.append(rec.contacts[0].impact_force_n)
+        learned = conv.trials[-1].contacts[0].learned
+        rules.append(learned.velocity_rule if learned is not None else "none")
         tick(rec)
-    r.add(f"  update rule from 0.1 m/s to F_d = 10 N, {convergence_trials} trials:")
+    r.add(f"  update rule (Eq. 4 only) from {v0_mps:g} m/s to F_d = 10 N, {convergence_trials} trials:")
     r.add("    velocity [m/s] " + " ".join(f"{v:.3f}" for v in cv))
     r.add("    force [N]      " + " ".join(f"{f:.1f}" for f in cf))
+    r.add("    rule           " + ", ".join(f"{i + 1}: {x}" for i, x in enumerate(rules)))
+    suffix = "" if v0_mps == 0.1 else f"_from_{v0_mps:g}"
     r.add(f"    force error first -> last: {abs(cf[0] - 10):.1f} -> {abs(cf[-1] - 10):.1f} N; "
           f"final velocity {cv[-1]:.3f} m/s   (paper: {PAPER_H2_CONVERGENCE['force_error_n'][0]} -> "
           f"{PAPER_H2_CONVERGENCE['force_error_n'][1]} N, ~{PAPER_H2_CONVERGENCE['velocity_mps']} m/s)")
-    r.figures += figures.convergence_figure(cv, cf, 10.0, out / "velocity_convergence.png", r.formats, r.stamp)
-    return cv, cf
+    r.figures += figures.convergence_figure(cv, cf, 10.0, out / f"velocity_convergence{suffix}.png", r.formats,
+                                            r.stamp)
+    return cv, cf, rules
 
 
-def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=None, formats=("png",)) -> Report:
-    """H3 on three_contacts: the whole framework over 5 trials, and both baselines."""
-    task = with_seed(load_task("three_contacts"), seed)
+def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=None, formats=("png",),
+       paper: bool = False) -> Report:
+    """H3 on three_contacts: the whole framework over 5 trials, and both baselines (``paper``:
+    three_contacts_paper, the paper's initial stds 0.3/0.2/0.2 m and zigzag_paper's R)."""
+    task = with_seed(load_task("three_contacts_paper" if paper else "three_contacts"), seed)
     ex = Experiment(task)
     ex.run(trials, progress)
     s = ex.summary()
@@ -224,7 +244,7 @@ def h3(out: pathlib.Path, seed: int | None = None, trials: int = 5, progress=Non
         base[kind] = b.summary()["trials"][0]
     first, last = s["trials"][0], s["trials"][-1]
     r = Report("h3", data={"framework": s, "baselines": base}, formats=formats)
-    r.add(f"H3 the whole framework on three_contacts (seed {task.seed}), {trials} trials")
+    r.add(f"H3 the whole framework on {task.name} (seed {task.seed}), {trials} trials")
     r.add("  prediction error of the belief mean [m]   trial 1          trial %d          paper: initial  final" % trials)
     for c1, cl in zip(first["contacts"], last["contacts"]):
         p = PAPER_TABLE2.get(c1["name"], ("", ""))

@@ -35,7 +35,7 @@ SEEDS_HELP = "N (seeds 0..N-1), A-B (A..B inclusive) or a comma list of those, e
 CONTACT_KEYS = ("target_force_n", "approach_velocity_mps", "beta", "measurement_std_m", "process_std_m",
                 "max_impact_force_n", "std_m")
 CONTROLLER_KEYS = tuple(f for f in ControllerSettings.__dataclass_fields__
-                        if not isinstance(getattr(ControllerSettings, f, None), tuple))
+                        if not isinstance(getattr(ControllerSettings, f, None), (tuple, str, bool)))
 NOISE_KEYS = tuple(Noise.__dataclass_fields__)
 PLOT_METRICS = ("last.completion_time_s", "last.paper.task_time_s", "last.tracking_error_m",
                 "last.force_error_abs_mean_n", "last.prediction_error_max_m")

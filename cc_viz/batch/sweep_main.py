@@ -33,7 +33,8 @@ def main(args) -> int:
         if plan is None:
             from cc_viz.batch.sweep_experiments import run_experiment_seeds
 
-            print(run_experiment_seeds(args.experiment, seeds, out, args.jobs, ray_address))
+            print(run_experiment_seeds(args.experiment, seeds, out, args.jobs, ray_address,
+                                       options={"paper": True} if args.paper else None))
         else:
             result = run_sweep(plan, out, args.jobs, ray_address, formats=formats)
             print(summary_text(result))
@@ -73,7 +74,8 @@ def _what_to_run(args) -> tuple[Plan | None, list[int], pathlib.Path, str | None
         if args.sweep:
             raise SweepError("--sweep applies to --task runs; --experiment takes only --seeds")
         seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
-        return None, seeds, args.out or pathlib.Path("runs") / f"{args.experiment}-seeds", ray_address
+        tag = "-paper" if args.paper else ""
+        return None, seeds, args.out or pathlib.Path("runs") / f"{args.experiment}{tag}-seeds", ray_address
     source = args.task or DEFAULT_TASK
     task = load_task(source)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed if args.seed is not None else task.seed]

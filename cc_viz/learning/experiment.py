@@ -74,7 +74,7 @@ KEEP_FULL_SERIES = 2   # trials whose 1 kHz time series stay in memory (besides 
 THIN_OLD_SERIES = 20   # older trials keep every 20th sample (50 Hz): bounded memory over 100s of trials
 STATE_VERSION = 1
 
-VELOCITY_RULES = ("auto", "update")  # auto: the force-velocity fit once it exists; update: Eq. 4 only
+VELOCITY_RULES = ("auto", "eq4", "update")  # auto: the trusted force-velocity fit, else Eq. 4; eq4 (update): Eq. 4 only
 
 
 class Experiment:
@@ -83,12 +83,15 @@ class Experiment:
     Args:
         task: a validated task (``task.load_task``).
         controller: "framework" | "reactive" | "cautious" (baselines learn nothing).
-        velocity_rule: "auto" (the force-velocity line once two velocities were tried, else
-            Eq. 4) or "update" (Eq. 4 only: H2's convergence experiment).
+        velocity_rule: "auto" (the force-velocity line once it is trusted, else Eq. 4) or "eq4"
+            (Eq. 4 only: H2's convergence experiment; "update" is its older name); None: the
+            task's ``controller.velocity_rule``.
     """
 
-    def __init__(self, task: Task, controller: str = "framework", velocity_rule: str = "auto"):
+    def __init__(self, task: Task, controller: str = "framework", velocity_rule: str | None = None):
         policies.policy(controller)  # ValueError naming the choices
+        if velocity_rule is None:
+            velocity_rule = task.controller.velocity_rule
         if velocity_rule not in VELOCITY_RULES:
             raise ValueError(f"velocity_rule must be one of {VELOCITY_RULES}, got {velocity_rule!r}")
         self.velocity_rule = velocity_rule
@@ -247,6 +250,8 @@ class Experiment:
             c = self.task.contact(res.name)
             f, model = self.learned.filters[c.name], self.learned.impact[c.name]
             v_cmd = self.learned.approach_velocity[c.name]
+            if np.isfinite(res.approach_cap_mps):  # flown at P's speed where the region started
+                v_cmd = min(v_cmd, res.approach_cap_mps)
             measured: dict = {}
             if res.detected:
                 r_std = learning.measurement_std(c.measurement_std_m, res.touch_velocity_mps, self.task.noise.encoder_rad)
@@ -303,7 +308,7 @@ class Experiment:
             if state.get("version") != STATE_VERSION:
                 raise ValueError(f"version {state.get('version')!r} is not {STATE_VERSION}")
             task = task_from_dict(state["task"], f"{source} [task]")
-            ex = cls(task, state["controller"], state.get("velocity_rule", "auto"))
+            ex = cls(task, state["controller"], state.get("velocity_rule"))
             ex.learned = Learned.from_dict(state["learned"], task)
             ex.forward_model = ForwardModel.from_dict(state["forward_model"])
             trials = state["trials"]

@@ -208,10 +208,16 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         impact_n, target_n, limit_n: measured, desired and maximum impact force [N].
         beta: Eq. 4's learning rate [(m/s)/N].
         v_min, v_max: the safe range [m/s].
-        rule: "auto" (trusted fit, else Eq. 4) or "update" (Eq. 4 only, H2's experiment).
+        rule: "auto" (trusted fit, else Eq. 4) or "eq4" (Eq. 4 only: H2's experiment, a task's
+            ``controller.velocity_rule``; "update" is the same, its older name).
+
+    The outcome's rule names what gave the velocity: "Eq. 4", "fit (slope)" (a Newton step on the
+    line), "fit", "kept (...)", with ", damped ...", ", capped ..." or "lowered ..." when a bound
+    changed it.
     """
     at_speed = math.isfinite(touch_speed) and abs(touch_speed - v_cmd) <= SAME_SPEED_TOL * v_cmd
-    fit = model.trusted_fit() if rule == "auto" else None
+    eq4_only = rule in ("eq4", "update")
+    fit = None if eq4_only else model.trusted_fit()
     if fit is not None and at_speed:
         # Newton step with the fitted slope from this trial's own point: the line's intercept may
         # be stale (a moved surface, curvature away from the data), its slope is what is known.
@@ -221,8 +227,8 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         v, how = v_cmd + (target_n - f_est) / fit.slope, "fit (slope)"
     elif fit is not None:  # met off the approach speed: only the line says what v_cmd gives
         v, how = (target_n - fit.intercept) / fit.slope, "fit"
-    elif at_speed or rule == "update":
-        v, how = v_cmd + beta * (target_n - impact_n), "update"
+    elif at_speed or eq4_only:
+        v, how = v_cmd + beta * (target_n - impact_n), "Eq. 4"
     else:  # met early at another speed: the force says nothing about v_cmd (the pair feeds the fit)
         v, how = v_cmd, "kept (met off the approach speed)"
     if fit is not None and v > v_cmd and v > max(model.velocities):

@@ -124,12 +124,23 @@ def region_intervals(points: np.ndarray, belief: prediction.Belief, lam: float,
     return out
 
 
-def region_events(one: Trajectory, intervals, v2: float, T: float) -> list:
+def capped_approach_velocity(one: Trajectory, enter: int, v2: float) -> float:
+    """v2 [m/s], lowered to P's own speed where the path enters the region at sample ``enter``,
+    so the transition only slows the tool. A region entered at the segment's start (P at rest
+    there: the cap of v2 only lowers P's later speed) keeps v2."""
+    v_p = float(one.speed[enter])
+    return min(v2, v_p) if enter > 0 and v_p > 0.0 else v2
+
+
+def region_events(one: Trajectory, intervals, v2: float, T: float, cap_at_path_speed: bool = False) -> list:
     """The framework's retiming events of the intervals: reach v2 where the path enters (entering
-    at the segment's start also caps the speed at v2), return to P's speed where it leaves."""
+    at the segment's start also caps the speed at v2), return to P's speed where it leaves. With
+    ``cap_at_path_speed`` v2 is at most P's speed where the path enters
+    (:func:`capped_approach_velocity`)."""
     events = []
     for enter, leave in intervals:
-        events.append(retiming.Approach(s_c=float(one.s[enter]), v2=v2, T=T))
+        v = capped_approach_velocity(one, enter, v2) if cap_at_path_speed else v2
+        events.append(retiming.Approach(s_c=float(one.s[enter]), v2=v, T=T))
         if leave is not None:
             events.append(retiming.Release(s_e=float(one.s[leave]), T=T))
     return events

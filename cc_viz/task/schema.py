@@ -103,6 +103,10 @@ class ControllerSettings:
         timeout_s: a trial that runs longer than this (simulated time) ends as timed out [s].
         v_min_mps, v_max_mps: the safe approach-velocity range [m/s], 0 < v_min < v_max.
         stable_contact_s: time in contact before blending back to the default controller [s].
+        velocity_rule: how approach velocities are learned: "auto" (the force-velocity line once
+            it is trusted, else Eq. 4) or "eq4" (the paper's Eq. 4 alone, Delta v = beta (F_d - F_m)).
+        cap_at_path_speed: the approach velocity is never above P's own speed where the path enters
+            a contact's region (the transition only slows the tool); default False (see the README).
     """
 
     stiffness: tuple[float, ...] = controller.Impedance().stiffness
@@ -117,6 +121,8 @@ class ControllerSettings:
     v_min_mps: float = 0.005
     v_max_mps: float = 0.25
     stable_contact_s: float = 0.15
+    velocity_rule: str = "auto"
+    cap_at_path_speed: bool = False
 
 
 @dataclass(frozen=True)

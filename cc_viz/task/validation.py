@@ -94,6 +94,10 @@ def _section(c: Checker, top: dict, key: str, cls, rules: dict[str, tuple[Callab
     return cls(**values) if ok else None
 
 
+VELOCITY_RULES = ("auto", "eq4")
+"""controller.velocity_rule: the force-velocity fit once trusted, else Eq. 4 | Eq. 4 only."""
+
+
 def _controller(c: Checker, top: dict) -> ControllerSettings | None:
     d = field_defaults(ControllerSettings)
     tbl = c.table(top.get("controller", MISSING), "controller", tuple(d), optional=True)
@@ -127,6 +131,17 @@ def _controller(c: Checker, top: dict) -> ControllerSettings | None:
                                      lambda x: 0 < x <= MAX_STABLE_CONTACT_S,
                                      f"> 0 and at most {MAX_STABLE_CONTACT_S:g} [s]"),
     }
+    rule = tbl.get("velocity_rule", d["velocity_rule"])
+    if rule not in VELOCITY_RULES:
+        c.add(p + "velocity_rule", f"must be one of {', '.join(repr(r) for r in VELOCITY_RULES)} "
+                                   f"(auto: the force-velocity fit once trusted, else Eq. 4; eq4: Eq. 4 only), got {fmt(rule)}")
+        rule = None
+    v["velocity_rule"] = rule
+    cap = tbl.get("cap_at_path_speed", d["cap_at_path_speed"])
+    if not isinstance(cap, bool):
+        c.add(p + "cap_at_path_speed", f"must be true or false, got {fmt(cap)}")
+        cap = None
+    v["cap_at_path_speed"] = cap
     for key in ("stiffness", "transition_stiffness"):
         v[key] = c.bounded(p + key, v[key], 0, MAX_STIFFNESS, "(N/m x3, Nm/rad x3)")
     if v["v_min_mps"] is not None and v["v_max_mps"] is not None and not v["v_min_mps"] < v["v_max_mps"]:

@@ -80,6 +80,7 @@ class Settings:
     confirm_s: float = 0.1
     late_limit_m: float = 0.15
     slide_start_m: float = 0.01
+    cap_at_path_speed: bool = False  # the task's controller.cap_at_path_speed (plan.region_events)
 
 
 def trial_settings(task: Task) -> Settings:
@@ -87,7 +88,8 @@ def trial_settings(task: Task) -> Settings:
     c = task.controller
     return Settings(impedance=task.impedance(), transition_impedance=task.transition_impedance(),
                     transition_time_s=c.transition_time_s, lam=task.lam, contact_threshold_n=c.contact_threshold_n,
-                    debounce_s=c.debounce_s, stable_contact_s=c.stable_contact_s, timeout_s=c.timeout_s)
+                    debounce_s=c.debounce_s, stable_contact_s=c.stable_contact_s, timeout_s=c.timeout_s,
+                    cap_at_path_speed=c.cap_at_path_speed)
 
 
 def trial_segments(task: Task, face_normal=None) -> list[Segment]:

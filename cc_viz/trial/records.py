@@ -21,6 +21,8 @@ class ContactResult:
     surface: str | None = None                     # which environment geom was hit
     impact_force_n: float = float("nan")           # along the motion, existing contact subtracted
     approach_velocity_mps: float = float("nan")
+    approach_cap_mps: float = float("nan")         # P's speed where its region started, when that
+                                                   # capped the approach (controller.cap_at_path_speed)
     belief_mean_m: np.ndarray | None = None        # the belief the trial planned with
     belief_std_m: np.ndarray | None = None
     entered_region: bool = False

@@ -241,7 +241,13 @@ class Trial:
         st = self.settings
         axes = plan.force_frame(self.segments[self.seg_index].waypoint, list(self.active.values())).projector
         events, intervals, follow = self.policy.events_and_intervals(
-            one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s)
+            one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s,
+            st.cap_at_path_speed)
+        capped = [ev.v2 for ev in events if isinstance(ev, retiming.Approach) and ev.v2 < self.v_approach[pending]]
+        if capped:  # the approach runs at P's speed where the region starts (learning takes it as commanded)
+            r = self.results[pending]
+            r.approach_cap_mps = min(min(capped), r.approach_cap_mps) if math.isfinite(r.approach_cap_mps) \
+                else min(capped)
         # The contact this segment ends in is believed past P's end: arrive there at the approach
         # velocity (the late-contact search goes on at it) instead of stopping and starting again.
         ends_inside = bool(intervals) and intervals[-1][1] is None

@@ -84,7 +84,7 @@ def test_a_fit_is_trusted_only_when_its_slope_is_known():
 def test_the_update_rule_is_eq4_when_met_at_the_approach_speed():
     m = line_model([(0.05, 6.0)])
     out = learning.next_velocity(m, 0.05, 0.049, 6.0, 8.0, 16.0, 0.003, 0.005, 0.25)
-    assert out.rule == "update" and out.velocity_mps == pytest.approx(0.05 + 0.003 * 2.0)
+    assert out.rule == "Eq. 4" and out.velocity_mps == pytest.approx(0.05 + 0.003 * 2.0)
 
 
 def test_a_force_met_off_the_approach_speed_leaves_the_velocity():
