@@ -49,6 +49,7 @@ class Mutant:
 T3 = "tests/sim/test_three_contacts.py"
 TT = "tests/sim/test_trial.py"
 TD = "tests/unit/test_detection_kernel.py"
+TP = "tests/sim/test_paper_regime.py"
 TF = "tests/unit/test_forward_model.py"
 
 MUTANTS = [
@@ -303,6 +304,28 @@ MUTANTS = [
            "Q=0.002**2 * np.eye(3)",
            (f"{TT}::test_a_tasks_own_measurement_and_process_noise_reach_its_beliefs",),
            "a task's process_std_m is ignored (the default Q used)"),
+    # Issue 28: beliefs and the update rule in the paper's regime.
+    Mutant("paper_measurement_noise_dropped", "cc_viz/learning/learning.py",
+           "    return MeasurementNoise(calibration_m=float(calibration_m),",
+           "    return MeasurementNoise(calibration_m=min(float(calibration_m), 0.001),",
+           (f"{TP}::test_the_paper_configurations_belief_shrinks_as_the_papers_did",),
+           "R's calibration term capped at 1 mm: zigzag_paper's belief collapses in one trial"),
+    Mutant("confidence_ignored", "cc_viz/trial/config.py",
+           "transition_time_s=c.transition_time_s, lam=task.lam,",
+           "transition_time_s=c.transition_time_s, lam=7.814727903,",
+           (f"{TP}::test_the_confidence_orders_the_time_in_transition",
+            f"{TP}::test_the_confidence_orders_the_peak_impact_where_the_region_can_miss_the_contact"),
+           "every trial plans with lambda(0.95), whatever the confidence"),
+    Mutant("eq4_option_ignored", "cc_viz/learning/learning.py",
+           '    eq4_only = rule in ("eq4", "update")',
+           '    eq4_only = rule == "update"',
+           (f"{TP}::test_eq4_alone_from_8_5_n_off_ends_within_0_5_n_by_trial_10",),
+           "a task's controller.velocity_rule = \"eq4\" is ignored (the fit takes over)"),
+    Mutant("approach_cap_ignored", "cc_viz/planning/plan.py",
+           "    return min(v2, v_p) if enter > 0 and v_p > 0.0 else v2",
+           "    return v2",
+           ("tests/unit/test_approach_cap.py",),
+           "controller.cap_at_path_speed has no effect: the approach may be faster than P"),
 ]
 
 
