@@ -24,6 +24,10 @@ def _h1_rows(data: dict) -> dict[str, float | None]:
     first, last = t[0], t[-1]
     r["first-valley transition, trial 1 (1 = yes)"] = float(data["entered_region_in_first_valley"][0])
     r[f"first-valley transition, trial {len(t)} (1 = yes)"] = float(data["entered_region_in_first_valley"][-1])
+    for i, tr in enumerate(t):  # the paper's "covariance 0.175 -> 0.07": the std along the table's normal
+        r[f"belief std along the normal (z) [m], trial {i + 1}"] = tr["contacts"][0]["belief_std_m"][2]
+    r["time in transition [s], trial 1"], r[f"time in transition [s], trial {len(t)}"] = (
+        first["transition_time_s"], last["transition_time_s"])
     for label, k, scale in (("tracking error vs P's timeline [cm]", "timeline_error_m", 100),
                             ("tracking error vs retimed plan [cm]", "tracking_error_m", 100),
                             ("completion time [s]", "completion_time_s", 1)):
@@ -49,6 +53,15 @@ def _h2_rows(data: dict) -> dict[str, float | None]:
     r["update rule: force error trial 1 [N]"] = None if f[0] is None else abs(f[0] - 10.0)
     r["update rule: force error last trial [N]"] = None if f[-1] is None else abs(f[-1] - 10.0)
     r["update rule: final velocity [m/s]"] = data["convergence"]["velocity_mps"][-1]
+    far = data.get("convergence_far")
+    if far:  # Eq. 4 alone from ~8.5 N off (the paper's regime)
+        f = far["impact_force_n"]
+        err = [None if x is None else abs(x - far["target_force_n"]) for x in f]
+        r["Eq. 4 from 8.5 N off: force error trial 1 [N]"] = err[0]
+        r[f"Eq. 4 from 8.5 N off: force error trial {len(f)} [N]"] = err[-1]
+        r["Eq. 4 from 8.5 N off: first trial within 0.5 N"] = next(
+            (float(i + 1) for i, e in enumerate(err) if e is not None and e < 0.5), None)
+        r[f"Eq. 4 from 8.5 N off: final velocity [m/s]"] = far["velocity_mps"][-1]
     return r
 
 
@@ -62,6 +75,7 @@ def _h3_rows(data: dict) -> dict[str, float | None]:
         r[f"prediction error {c1['name']} [m], trial 1"] = c1["prediction_error_m"]
         r[f"prediction error {c1['name']} [m], trial {n}"] = cl["prediction_error_m"]
         r[f"paper way (along {pl['axis']}): {c1['name']} [m], trial {n}"] = pl["prediction_error_axis_m"]
+        r[f"paper way (along {pl['axis']}): {c1['name']} belief std [m], trial {n}"] = pl.get("belief_std_axis_m")
     r["completion time [s], trial 1"], r[f"completion time [s], trial {n}"] = (
         first["completion_time_s"], last["completion_time_s"])
     r["paper way: task time [s], trial 1"] = first["paper"]["task_time_s"]
@@ -72,6 +86,11 @@ def _h3_rows(data: dict) -> dict[str, float | None]:
     r[f"peak impact framework trial {n} [N]"] = peak(last)
     r["peak impact reactive [N]"] = peak(data["baselines"]["reactive"])
     r["completion time cautious [s]"] = data["baselines"]["cautious"]["completion_time_s"]
+    r[f"peak jerk framework trial {n} [m/s^3]"] = last["peak_jerk_mps3"]
+    r["peak jerk reactive [m/s^3]"] = data["baselines"]["reactive"]["peak_jerk_mps3"]
+    r[f"peak acceleration framework trial {n} [m/s^2]"] = last["peak_acceleration_mps2"]
+    r["peak acceleration reactive [m/s^2]"] = data["baselines"]["reactive"]["peak_acceleration_mps2"]
+    r[f"time in transition framework trial {n} [s]"] = last["transition_time_s"]
     return r
 
 
