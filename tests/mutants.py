@@ -326,6 +326,11 @@ MUTANTS = [
            "    return v2",
            ("tests/unit/test_approach_cap.py",),
            "controller.cap_at_path_speed has no effect: the approach may be faster than P"),
+    Mutant("approach_cap_not_learned", "cc_viz/learning/experiment.py",
+           "                v_cmd = min(v_cmd, res.approach_cap_mps)",
+           "                pass",
+           (f"{TP}::test_a_capped_approach_is_flown_and_learned_at_ps_speed",),
+           "learning steps from the velocity asked for, not the capped one the tool flew"),
 ]
 
 

@@ -119,3 +119,20 @@ def test_the_confidence_orders_the_peak_impact_where_the_region_can_miss_the_con
     assert all(b <= a + 0.3 for a, b in zip(impact, impact[1:])), impact
     assert impact[0] - impact[-1] > 2.0, impact
     assert all(a < b for a, b in zip(time, time[1:])), time
+
+
+def test_a_capped_approach_is_flown_and_learned_at_ps_speed():
+    # approach at 0.25 m/s with controller.cap_at_path_speed: the region starts where P moves
+    # slower, so the tool meets the table at P's speed there, and Eq. 4 steps from that velocity
+    # (not from the 0.25 m/s asked for, which the tool never flew).
+    d = load_task("approach").to_dict()
+    d["contact"][0].update(approach_velocity_mps=0.25, target_force_n=30.0, max_impact_force_n=50.0)
+    d["controller"].update(cap_at_path_speed=True, velocity_rule="eq4")
+    ex = Experiment(task_from_dict(d, "approach, capped"))
+    rec = ex.run_trial()
+    c = rec.contacts[0]
+    assert rec.status == "ok" and c.detected
+    assert 0.05 < c.approach_cap_mps < 0.24                       # P's speed where the region starts
+    assert c.touch_velocity_mps <= 1.05 * c.approach_cap_mps      # flown at it, not at 0.25
+    learned = ex.learned.approach_velocity["table"]
+    assert learned == pytest.approx(c.approach_cap_mps + 0.003 * (30.0 - c.impact_force_n), rel=1e-12)
