@@ -63,7 +63,7 @@ def test_the_first_valley_is_still_in_trial_3s_region(zigzag_paper_by_confidence
 
 def test_the_confidence_orders_the_time_in_transition(zigzag_paper_by_confidence):
     # A larger lambda, a larger region: trial 3 spends longer in the transition phase (measured,
-    # seed 0: 4.77, 7.35, 8.44, 8.84 s for 0.5, 0.9, 0.99, 0.999).
+    # seed 0: 4.76, 7.36, 8.44, 8.85 s for 0.5, 0.9, 0.99, 0.999).
     time = [zigzag_paper_by_confidence[c].trials[-1].transition_time_s for c in CONFIDENCES]
     assert all(a < b for a, b in zip(time, time[1:])), time
     assert time[-1] - time[0] > 2.0, time
@@ -111,7 +111,7 @@ def test_the_confidence_orders_the_peak_impact_where_the_region_can_miss_the_con
     # In the paper's configuration every region holds its contact with room to spare, so lambda
     # moves only where the transition starts, not the impact (README). With a confident wrong guess
     # a small lambda's region ends above the table: the tool meets it before it has slowed to the
-    # approach velocity and hits harder (seed 0: 8.5, 5.6, 4.75, 4.79 N). Non-increasing, up to
+    # approach velocity and hits harder (seed 0: 8.54, 5.52, 4.71, 4.87 N). Non-increasing, up to
     # 0.3 N between two regions that both hold the contact (the same approach, other noise).
     by = confident_zigzag_by_confidence
     impact = [by[c].contacts[0].impact_force_n for c in CONFIDENCES]
