@@ -74,6 +74,7 @@ class Settings(ControllerSettings):
     confirm_s: float = 0.1
     late_limit_m: float = 0.15
     slide_start_m: float = 0.01
+    cap_at_path_speed: bool = False  # the task's controller.cap_at_path_speed (plan.region_events)
 
 
 def trial_settings(task: Task) -> Settings:
