@@ -366,13 +366,7 @@ def law_torque(s, T, L, scale, out, k_out):
     feed-forward force, P + I on the measured force, damping; the rest is
 
         h_c = Lambda P xdd_d + (Jbar^T h - Lambda Jdot qd) + K dx + D (xd_d - xd) + h_ff
-        u   = J^T h_c + (I - J^T Jbar^T) (tau_posture + h).
-
-    J^T Jbar^T h is only the bias forces' task-space part: their null-space part (I - J^T Jbar^T) h
-    is compensated with the posture term (u's bias is then all of h). Left out, it pulled the
-    elbow through the null space against the 10 Nm/rad posture spring: changing_42's arm drifted
-    0.35 rad onto joint 2's limit (-1.763 rad), and the tool lagged its reference by 2.3 mm and
-    13 mrad in free space, reactive and framework alike."""
+        u   = J^T h_c + (I - J^T Jbar^T) (tau_posture + h)   (h's null-space part too: design.md)."""
     dx, w, la, hc, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     E, Sm = np.empty((3, 3)), np.empty((3, 3))
     Pa, t3, err, fi = np.empty(6), np.empty(3), np.empty(3), np.empty(3)
