@@ -168,7 +168,7 @@ def test_the_last_trial_is_as_smooth_as_reactive_in_seeds_0_to_2(five_trials, ot
     """H3's smoothness over seeds: the framework's last trial has peak jerk and peak acceleration
     at or below the reactive baseline's (which learns nothing: its first trial on the seed).
     Seeds 0-19 (benchmarks/bench_seeds.py): acceleration below in all 20 (2.1-2.2 against 2.6
-    m/s^2); jerk below in 16, at most 1.2 % above in 4 (its peak is the wall's impact at the
+    m/s^2); jerk below in 15, at most 1.7 % above in 5 (its peak is the wall's impact at the
     0.10 m/s the 8 N target needs under the transition law)."""
     reactive = {0: baselines["reactive"], **{seed: run(seed, 1, "reactive") for seed in SEEDS}}
     for seed, ex in all_runs(five_trials, other_seeds).items():
