@@ -72,7 +72,7 @@ def charts_html(tape: Tape) -> str:
         'width:min(340px,40vw);max-height:calc(100vh - 80px);overflow:auto;background:rgba(255,255,255,0.94);'
         'border:1px solid #ccc;border-radius:6px;padding:4px 8px;font:12px sans-serif">'
         f'<summary style="cursor:pointer"><b>{title}</b></summary>'
-        '<div>The charts follow the player below: the grey line is the time shown in the 3-D view; the '
+        '<div>The charts follow the player below: the dark line is the time shown in the 3-D view; the '
         'legend gives each value there. Dashed verticals: a region of a contact entered.</div>'
         '<div id="cc-viz-chart"></div>'
         f'<script type="application/json" id="cc-viz-chart-data">{data}</script>'

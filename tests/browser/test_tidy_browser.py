@@ -25,9 +25,10 @@ VIEWPORT = {"width": 1280, "height": 800}
 INPUTS_JS = """() => Array.from(document.querySelectorAll('input')).filter(e => e.offsetParent !== null
     && e.type !== 'hidden' && e.getBoundingClientRect().left > window.innerWidth / 2)
     .map(e => ({value: e.value, client: e.clientWidth, scroll: e.scrollWidth}))"""
-#: Each table of the Results tab: its cells' text, each header's height over its line height, the
+#: Each table of the Results tab (not the charts' legends, on the left): its cells' text, each header's height over its line height, the
 #: table's and its container's widths.
-TABLES_JS = """() => Array.from(document.querySelectorAll('table')).filter(t => t.offsetParent !== null).map(t => {
+TABLES_JS = """() => Array.from(document.querySelectorAll('table')).filter(t => t.offsetParent !== null
+    && !t.classList.contains('u-legend') && t.getBoundingClientRect().left > window.innerWidth / 2).map(t => {
     const box = t.parentElement;
     return {
       head: Array.from(t.querySelectorAll('th')).map(h => h.innerText),
