@@ -1,4 +1,4 @@
-"""Lighter Panda meshes for recordings: vertex clustering, computed once per link and cached.
+"""Lighter Panda meshes for recordings: vertex clustering, (cached per link by :func:`cc_viz.viz.scene_view.simplified_link_meshes`).
 
 A replay page carries every mesh it draws; the visual meshes (~134,000 triangles) made a trial's
 page 3.2 MB and its download slow, most of it in meshes a replay shows at a few hundred pixels.
@@ -9,8 +9,6 @@ its colours (each colour part separately) with 18 % of the triangles (24,500 of 
 """
 
 from __future__ import annotations
-
-import functools
 
 import numpy as np
 
@@ -45,15 +43,3 @@ def cluster(vertices: np.ndarray, faces: np.ndarray, cell_m: float) -> tuple[np.
     remap = np.full(len(merged), -1, np.int64)
     remap[used] = np.arange(len(used))
     return merged[used].astype(np.float32), remap[f].astype(np.uint32)
-
-
-@functools.cache
-def link_meshes(link: str, low_poly: bool = False, cell_m: float = RECORD_CELL_M) -> tuple:
-    """:func:`cc_viz.viz.scene_view.link_meshes`, each part simplified by :func:`cluster` (cached)."""
-    import dataclasses
-
-    from cc_viz.viz import scene_view
-
-    return tuple(dataclasses.replace(p, vertices=v, faces=f)
-                 for p in scene_view.link_meshes(link, low_poly)
-                 for v, f in [cluster(p.vertices, p.faces, cell_m)] if len(f))

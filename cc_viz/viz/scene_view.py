@@ -13,6 +13,7 @@ identity); :func:`link_meshes` is what a test compares with MuJoCo's compiled co
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import xml.etree.ElementTree as ET
@@ -137,6 +138,13 @@ def link_meshes(link: str, low_poly: bool = False) -> tuple[MeshPart, ...]:
     return tuple(parts)
 
 
+@functools.cache
+def simplified_link_meshes(link: str, low_poly: bool, cell_m: float) -> tuple[MeshPart, ...]:
+    """:func:`link_meshes`, each part simplified on a ``cell_m`` grid (:func:`mesh_lod.cluster`; recordings)."""
+    return tuple(dataclasses.replace(p, vertices=v, faces=f) for p in link_meshes(link, low_poly)
+                 for v, f in [mesh_lod.cluster(p.vertices, p.faces, cell_m)] if len(f))
+
+
 def geom_trimesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
     """A MuJoCo geom's shape in its own geom frame, or None for a type that is not drawn.
 
@@ -237,7 +245,7 @@ class SceneView:
                 frame = api.add_frame(node, show_axes=False)
                 self.body_nodes[body_name] = frame
                 ids.append(b)
-                parts = link_meshes(link, low_poly) if simplify_m is None else mesh_lod.link_meshes(link, low_poly, simplify_m)
+                parts = link_meshes(link, low_poly) if simplify_m is None else simplified_link_meshes(link, low_poly, simplify_m)
                 meshes = self.link_nodes.setdefault(link, [])
                 for k, part in enumerate(parts):
                     meshes.append(api.add_mesh_simple(f"{node}/mesh_{k}", part.vertices, part.faces, color=part.rgb,
