@@ -6,14 +6,17 @@ import math
 import numpy as np
 import viser.transforms as vtf
 
-TIMEOUT_S = 90.0
+#: Every browser test's wait [s]: generous, as a 2-core machine with other work beside the tests
+#: took over 90 s to show a page's first controls (waits are on states, so a quiet machine is fast).
+TIMEOUT_S = 240.0
 
 
 def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: bool = False, **page_args):
     """A page on ``app``, its GUI drawn and the session seeing ``clients`` pages; with
     ``close_notices`` the software-WebGL notice is closed (it would cover the controls)."""
     pg = browser.new_page(viewport=viewport or {"width": 1280, "height": 720}, **page_args)
-    pg.goto(f"http://127.0.0.1:{app.port}")
+    pg.set_default_timeout(TIMEOUT_S * 1000)   # clicks, screenshots, waits: Playwright's 30 s is too short under load
+    pg.goto(f"http://127.0.0.1:{app.port}", timeout=TIMEOUT_S * 1000)
     pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
     assert app.session.wait_until(lambda s: len(app.server.get_clients()) == clients, TIMEOUT_S)
     if close_notices:

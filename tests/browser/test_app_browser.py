@@ -20,12 +20,13 @@ from cc_viz.batch import args as cli_args
 from cc_viz.trial import trial as trial_mod
 from cc_viz.viz import app as app_mod
 
+import pages  # noqa: E402 - same directory (rootdir import)
 from pages import open_page, project as _project  # noqa: E402 - same directory (rootdir import)
 from test_render import non_background, table_mask  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
-TIMEOUT_S = 90.0
+TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
 VIEWPORT = {"width": 1280, "height": 720}
 
 

@@ -23,7 +23,7 @@ from cc_viz.viz import app as app_mod
 
 SIM_S = 30.0          # simulated time to steer for
 DEADLINE_S = 600.0    # a safety net only; the test takes ~1 min
-TIMEOUT_MS = 60_000
+TIMEOUT_MS = 240_000   # as pages.TIMEOUT_S: generous for a loaded machine
 VIEWPORT = {"width": 640, "height": 480}
 
 

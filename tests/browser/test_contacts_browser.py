@@ -21,12 +21,13 @@ from cc_viz.batch import args as cli_args
 from cc_viz.viz import app as app_mod
 from cc_viz.viz.status_text import NOT_BROKEN
 
+import pages  # noqa: E402 - same directory (rootdir import)
 from pages import choose_task, close_notifications, open_page, project  # noqa: E402 - same directory
 from test_app_browser import ROOT, _save  # noqa: E402
 from test_lab_browser import _canvas, _changed_and_settled, _client  # noqa: E402
 from test_render import changed  # noqa: E402
 
-TIMEOUT_S = 90.0
+TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
 VIEWPORT = {"width": 960, "height": 600}       # smaller: software WebGL draws it faster
 PICTURE_VIEWPORT = {"width": 1280, "height": 720}   # the README's picture (CC_VIZ_SAVE_SCREENSHOT=1)
 UP = (0.0, 0.0, 1.0)

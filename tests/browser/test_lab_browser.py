@@ -14,11 +14,12 @@ from PIL import Image
 from cc_viz.batch import args as cli_args
 from cc_viz.viz import app as app_mod, gui as gui_mod, scene_view
 
+import pages  # noqa: E402 - same directory (rootdir import)
 from pages import open_page  # noqa: E402 - same directory (rootdir import)
 from test_app_browser import ROOT, _save  # noqa: E402
 from test_render import changed  # noqa: E402
 
-TIMEOUT_S = 90.0
+TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
 
 
 @pytest.fixture(scope="module")

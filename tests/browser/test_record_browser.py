@@ -15,10 +15,11 @@ from cc_viz.batch import args as cli_args
 from cc_viz.batch import replay
 from cc_viz.viz import app as app_mod
 
+import pages  # noqa: E402 - same directory (rootdir import)
 from pages import open_page  # noqa: E402 - same directory (rootdir import)
 from test_render import changed  # noqa: E402
 
-TIMEOUT_S = 90.0
+TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
 B = "robot/panda_link7"
 
 

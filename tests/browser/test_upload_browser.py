@@ -18,12 +18,13 @@ from cc_viz.model import scene
 from cc_viz.task import generate
 from cc_viz.viz import app as app_mod
 
+import pages  # noqa: E402 - same directory (rootdir import)
 from pages import open_page  # noqa: E402 - same directory (rootdir import)
 from uploads import zip_bytes as _zip  # tests/uploads.py
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
-TIMEOUT_S = 90.0
+TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
 GEN = generate.generate(3)
 LABEL = "upload: generated_3"
 

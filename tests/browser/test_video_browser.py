@@ -50,7 +50,7 @@ def test_the_video_button_downloads_a_decodable_mp4(page, app, tmp_path):
     last = app.session.snapshot().last_trial
     button = page.get_by_role("button", name="Download trial (.mp4)")
     button.scroll_into_view_if_needed()
-    with page.expect_download(timeout=MS * 12) as info:   # rendering in software GL: minutes on a busy machine
+    with page.expect_download(timeout=MS * 3) as info:   # rendering in software GL: minutes on a busy machine
         button.click()
         page.locator(".mantine-Notification-root", has_text="Writing the video").first.wait_for(timeout=MS)
     download = info.value
@@ -68,7 +68,7 @@ def test_the_video_button_downloads_a_decodable_mp4(page, app, tmp_path):
 def test_the_replay_pages_charts_follow_the_playhead(page, app, browser, tmp_path):
     button = page.get_by_role("button", name="Download trial (.html)")
     button.scroll_into_view_if_needed()
-    with page.expect_download(timeout=MS * 2) as info:
+    with page.expect_download(timeout=MS) as info:
         button.click()
     path = tmp_path / info.value.suggested_filename
     info.value.save_as(path)
