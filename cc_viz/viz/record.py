@@ -19,7 +19,6 @@ from __future__ import annotations
 import base64
 import contextlib
 import io
-import html as html_mod
 import pathlib
 from dataclasses import dataclass
 
