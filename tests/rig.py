@@ -21,6 +21,7 @@ from cc_viz.control import detection, kernels
 from cc_viz.control.controller import TRANSITION_IMPEDANCE, Impedance, law_record
 from cc_viz.control.forward_model import ForwardModel, WrenchModel
 from cc_viz.trial.records import Recorder
+import step_calls
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -31,7 +32,7 @@ def mujoco_terms(sim, q, qd, min_eig=1e-3) -> dict:
     mujoco.mj_step1(sim.model, sim.data)
     st, T = np.zeros(1, kernels.STEP), np.zeros(1, kernels.TERMS)
     st[0]["qd"], st[0]["min_eig"] = qd, min_eig
-    ok = kernels.arm_terms(sim.compiled(), st, T[0])
+    ok = step_calls.arm_terms(sim.compiled(), st, T[0])
     out = {k: T[0][k].copy() for k in kernels.TERMS.names}
     out["ok"] = ok
     return out

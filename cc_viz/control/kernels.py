@@ -53,6 +53,14 @@ _cache_dir_fallback()
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
+# The step's functions are compiled as callees of run_steps only, so without the CPython and cfunc
+# wrappers numba would otherwise build for each function and signature (~5 s of a first start's
+# ~27 s compile). Tests call them through jitted shims (tests/step_calls.py).
+_in_step = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+# The few-line loops of linear algebra are inlined into their callers (numba's IR), not compiled
+# once per argument layout (24 compiles of ~0.2 s each).
+_inlined = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, inline="always")
+
 N = 7  # the arm's joints
 
 # ---------------------------------------------------------------------- the named state
@@ -144,7 +152,7 @@ EV_TOUCH, EV_UNTOUCH, EV_PEAK, EV_IMPACT, EV_CANDIDATE, EV_REJECT, EV_CLEAR, EV_
 
 # ---------------------------------------------------------------------- small linear algebra
 # Loops: numba's ``@`` calls BLAS, ~1 us a call at these sizes.
-@njit(cache=True)
+@_inlined
 def _mv(A, x, out):
     for i in range(A.shape[0]):
         s = 0.0
@@ -153,7 +161,7 @@ def _mv(A, x, out):
         out[i] = s
 
 
-@njit(cache=True)
+@_inlined
 def _mm(A, B, out):
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
@@ -163,7 +171,7 @@ def _mm(A, B, out):
             out[i, j] = s
 
 
-@njit(cache=True)
+@_inlined
 def _dot(a, b):
     s = 0.0
     for i in range(a.shape[0]):
@@ -171,21 +179,21 @@ def _dot(a, b):
     return s
 
 
-@njit(cache=True)
+@_inlined
 def _fill(a, x):
     """a[:] = x for a 1-d array, as a loop (array expressions cost compile time, each anew)."""
     for i in range(a.shape[0]):
         a[i] = x
 
 
-@njit(cache=True)
+@_inlined
 def _copy(a, b):
     """a[:] = b for 1-d arrays of one length, as a loop."""
     for i in range(a.shape[0]):
         a[i] = b[i]
 
 
-@njit(cache=True)
+@_inlined
 def _max(a):
     """np.max of a 1-d array (NaN propagates), as a loop."""
     m = a[0]
@@ -198,7 +206,7 @@ def _max(a):
     return m
 
 
-@njit(cache=True)
+@_in_step
 def _cholesky_upper(A, U):
     """A = U^T U from A's upper triangle; False if A is not positive definite (or NaN)."""
     n = A.shape[0]
@@ -218,7 +226,7 @@ def _cholesky_upper(A, U):
     return True
 
 
-@njit(cache=True)
+@_in_step
 def _inverse_from_upper(U, Ainv, Ui):
     """A^-1 = U^-1 U^-T (exactly symmetric) for A = U^T U; Ui: workspace."""
     n = U.shape[0]
@@ -240,7 +248,7 @@ def _inverse_from_upper(U, Ainv, Ui):
             Ainv[j, i] = s
 
 
-@njit(cache=True)
+@_in_step
 def log3(R, out):
     """Rotation vector (3,) of a rotation matrix (``pinocchio.log3``'s result), the angle from
     atan2(sin, cos): well conditioned up to pi."""
@@ -269,7 +277,7 @@ def log3(R, out):
     out[2] = f * wz
 
 
-@njit(cache=True)
+@_in_step
 def clip(tau, low, high, out):
     """out = tau clipped to [low, high]; non-finite entries become zero (fail safe)."""
     for i in range(tau.shape[0]):
@@ -288,7 +296,7 @@ def ramp_value(a0, a1, t0, T, t):
 
 
 # ---------------------------------------------------------------------- the arm's terms
-@njit(cache=True)
+@_in_step
 def task_space(T, qd, min_eig):
     """The operational-space terms from J, Jdot, h = C qd + g and JMinv = J M^-1 in T:
     Lambda = (J M^-1 J^T)^-1 (eigenvalues of J M^-1 J^T cut off below min_eig [1/kg], so Lambda
@@ -334,7 +342,7 @@ def task_space(T, qd, min_eig):
     return True
 
 
-@njit(cache=True)
+@_in_step
 def _at_encoders(T, q_meas, q):
     """The tool's pose where the encoders q_meas say the arm is, from MuJoCo's at the state q:
     p + J_p dq and (I + [J_r dq]x) R (first order: |dq| ~ 1e-5 rad leaves ~1e-10). M, the bias
@@ -352,7 +360,7 @@ def _at_encoders(T, q_meas, q):
         T.R[2, j] += w[0] * R[1, j] - w[1] * R[0, j]
 
 
-@njit(cache=True)
+@_in_step
 def arm_terms(sim, st, T):
     """The arm's terms at the state ``mj_step1`` just computed (``task_space``); False if not finite."""
     fns, views = sim
@@ -380,7 +388,7 @@ def arm_terms(sim, st, T):
 
 
 # ---------------------------------------------------------------------- the control law
-@njit(cache=True)
+@_in_step
 def _force_control(s, T, L, Sm, w, hc):
     """The force-controlled axes' part of h_c (Sm: the projection on them; w: the impedance's
     wrench, replaced there): feed-forward force, P + I on the measured force, damping; updates
@@ -400,7 +408,7 @@ def _force_control(s, T, L, Sm, w, hc):
         hc[i] += t3[i] + L.kp * err[i] + L.integral[i]
 
 
-@njit(cache=True)
+@_in_step
 def law_torque(s, T, L, scale, out, k_out):
     """Eqs. 2-3 for one law L (a ``LAW`` record) towards the step's reference in s, its
     translational stiffness times scale; writes the clipped torques into out, the stiffness it
@@ -451,7 +459,7 @@ def law_torque(s, T, L, scale, out, k_out):
     clip(tau, L.tau_low, L.tau_high, out)
 
 
-@njit(cache=True)
+@_in_step
 def control(s, law, T, W, P):
     """The step's torques into s.u (Eq. 6: the default law's and the transition law's, blended
     by s.alpha) after the forward model's step, the stiffness they applied into s.stiffness
@@ -497,7 +505,7 @@ def control(s, law, T, W, P):
     return saturated
 
 
-@njit(cache=True)
+@_in_step
 def _off_force_axes(s, x):
     """x (3,) without its components along the force-controlled directions (s.frame's columns
     where s.force_axes), in place: (I - S) x."""
@@ -508,7 +516,7 @@ def _off_force_axes(s, x):
                 x[i] -= c * s.frame[i, a]
 
 
-@njit(cache=True)
+@_in_step
 def _coulomb(s, normal):
     """The prediction's part off the force-controlled directions (the existing contacts' friction)
     limited to mu_max times their force ``normal`` [N]: what a model predicts beyond is its
@@ -523,7 +531,7 @@ def _coulomb(s, normal):
             s.f_hat[i] -= t[i] * (1.0 - limit / size)
 
 
-@njit(cache=True)
+@_in_step
 def _feed_forward(s, normal):
     """h_ff: the existing contacts' predicted friction against the reference's motion, cancelled.
     Friction opposes the sliding, so only the prediction's part against the reference velocity
@@ -547,7 +555,7 @@ def _feed_forward(s, normal):
         s.h_ff[i] = size * v[i] / speed
 
 
-@njit(cache=True)
+@_in_step
 def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_hat):
     """The forward model's features, prediction (into f_hat, before the update) and, if learn,
     one recursive-least-squares step of W (3, 7) and P (7, 7) in place; returns |f - f_hat| [N].
@@ -580,7 +588,7 @@ def rls_step(W, P, forgetting, velocity, normal_force_n, f_measured, learn, f_ha
 
 
 # ---------------------------------------------------------------------- contact detection
-@njit(cache=True)
+@_in_step
 def _median(a):
     """a[len(a) // 2] once a is sorted in place (ascending, NaN last): an insertion sort, for
     these few samples ~10x faster than np.sort."""
@@ -594,7 +602,7 @@ def _median(a):
     return a[a.shape[0] // 2]
 
 
-@njit(cache=True)
+@_in_step
 def detect_step(D, s, T):
     """One step of ``detection.Detector`` (its rules are documented there) after the physics
     step; returns the EV_ bits of what Python completes (noise draws, the gate, the logs).
@@ -619,7 +627,7 @@ def detect_step(D, s, T):
     return events | _detect(D, s, -_dot(fc, D.dir))
 
 
-@njit(cache=True)
+@_in_step
 def _measure(D, s, f_along):
     """The force along the motion f_along [N] into the filters; first touch (and a touch that was
     none), the peak and the impact force."""
@@ -662,7 +670,7 @@ def _measure(D, s, f_along):
     return events
 
 
-@njit(cache=True)
+@_in_step
 def _detect(D, s, along):
     """A debounced force along the motion [N] (existing contacts' prediction removed) that stops
     the tool: a candidate for Python's gate; a refused one; the reflex."""
@@ -690,7 +698,7 @@ def _detect(D, s, along):
     return events | _reflex(D, s, at_start)
 
 
-@njit(cache=True)
+@_in_step
 def _reflex(D, s, at_start):
     """EV_REFLEX: a fresh touch before the blend into the low gains is complete (a contact the
     plan did not expect there); while sliding on earlier contacts the tool must also lag the path
@@ -702,7 +710,7 @@ def _reflex(D, s, at_start):
 
 
 # ---------------------------------------------------------------------- the record
-@njit(cache=True)
+@_in_step
 def record_row(rows, prev_v, s, T):
     """Row s.rec_k of ``records.Recorder``'s per-step columns (its FIELDS' order without the
     known ones: p_cmd 3, p 3, v_cmd, v_plan, v, a, force 3, alpha, phase, q 7, stiffness 6)."""
@@ -736,7 +744,7 @@ def record_row(rows, prev_v, s, T):
 
 
 # ---------------------------------------------------------------------- the step
-@njit(cache=True)
+@_in_step
 def joint_fault(q, qd, max_speed2):
     """1 if an angle or speed is not finite, 2 if |qd|^2 > max_speed2, else 0; and |qd|^2."""
     qq, speed2 = 0.0, 0.0
@@ -748,7 +756,7 @@ def joint_fault(q, qd, max_speed2):
     return (2 if speed2 > max_speed2 else 0), speed2
 
 
-@njit(cache=True)
+@_in_step
 def _before(s, views, noise, rows):
     """Why this step cannot run here (an R_ reason), or -1: the checks in their order."""
     qpos, qvel = views[0], views[1]
@@ -778,19 +786,19 @@ def _before(s, views, noise, rows):
     return -1
 
 
-@njit(cache=True)
+@_in_step
 def _past(s):
     """How far [m] the reference has gone past the segment's end looking for its contact (the
     late-contact search, or the touch reflex going on past it); <= 0 if not past."""
     return s.ext_s if s.ref != REF_REFLEX else max(s.ext_s, s.reflex_s - s.s_total)
 
 
-@njit(cache=True)
+@_inlined
 def _trace6(A):
     return A[0, 0] + A[1, 1] + A[2, 2] + A[3, 3] + A[4, 4] + A[5, 5]
 
 
-@njit(cache=True)
+@_in_step
 def _turn(s, path):
     """The tool's orientation target at path position path [m] (SLERP from R0, Rodrigues' formula
     about rot_axis) into s.R_d, while the segment turns it."""
@@ -809,7 +817,7 @@ def _turn(s, path):
     _mm(s.R0, Rr, s.R_d)
 
 
-@njit(cache=True)
+@_in_step
 def _reference(s, plan):
     """The step's target position, path speed and acceleration (s.p_ref, s.v, s.a_path) and, while
     the segment turns the tool, its orientation (s.R_d)."""
@@ -846,7 +854,7 @@ def _reference(s, plan):
         _turn(s, path)
 
 
-@njit(cache=True)
+@_in_step
 def _finish(s, T, rows, prev_v):
     """The end of a step after detection: the record's row; True if the step ends its segment."""
     record_row(rows, prev_v, s, T)

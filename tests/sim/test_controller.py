@@ -14,6 +14,7 @@ from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
 from cc_viz.model.truth import Truth
 from rig import Rig, mujoco_terms, pinocchio_terms, reference_law
+import step_calls
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool pointing down
 Z_FORCE = np.array([False, False, True])
@@ -195,7 +196,7 @@ def test_near_singular_pose_gives_finite_torques(table_scene, dyn):
         T_rec = np.zeros(1, kernels.TERMS)[0]
         for k in kernels.TERMS.names:
             T_rec[k] = T[k]
-        kernels.law_torque(s, T_rec, L, 1.0, u, np.empty(6))
+        step_calls.law_torque(s, T_rec, L, 1.0, u, np.empty(6))
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= robot.TORQUE_LIMITS_NM)
 
 
@@ -224,7 +225,7 @@ def test_the_compiled_law_equals_the_matrix_form_of_the_law(table_scene, dyn):
         u_ref, integral = reference_law(L, s, T, scale)
         u = np.empty(7)
         k = np.empty(6)
-        kernels.law_torque(s, T_rec, L, scale, u, k)
+        step_calls.law_torque(s, T_rec, L, scale, u, k)
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * max(1.0, np.abs(u_ref).max()))
         assert np.array_equal(k, L["stiffness"] * np.r_[[scale] * 3, [1.0] * 3])   # the stiffness it reports
         np.testing.assert_allclose(L["integral"], integral, rtol=0, atol=1e-12)
@@ -233,7 +234,7 @@ def test_the_compiled_law_equals_the_matrix_form_of_the_law(table_scene, dyn):
 def test_clip_bounds_and_zeroes_non_finite():
     u = np.array([100.0, -100.0, np.nan, np.inf, -np.inf, 5.0, -13.0])
     out = np.empty(7)
-    kernels.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM, out)
+    step_calls.clip(u, -robot.TORQUE_LIMITS_NM, robot.TORQUE_LIMITS_NM, out)
     np.testing.assert_array_equal(out, [87.0, -87.0, 0.0, 0.0, 0.0, 5.0, -12.0])
 
 
@@ -252,7 +253,7 @@ def test_a_tilted_tool_far_from_the_ready_pose_tracks_free_space_without_driftin
     for _ in range(1250):  # free space: the first contact is met at ~1.45 s
         trial.step()
         s, T = trial.s[0] if trial.s.ndim else trial.s, trial.terms[0]
-        kernels.log3((s["R_d"] @ T["R"].T).copy(), rv)
+        step_calls.log3((s["R_d"] @ T["R"].T).copy(), rv)
         worst_p = max(worst_p, float(np.linalg.norm(s["p_ref"] - T["p"])))
         worst_r = max(worst_r, float(np.linalg.norm(rv)))
         assert s["q"][1] > q2_low + 0.05, (float(s["t"]), s["q"][1])

@@ -12,6 +12,7 @@ from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
 from cc_viz.task.load import load_task, task_from_dict
 from rig import mujoco_terms, pinocchio_terms, reference_law
+import step_calls
 
 NAMES = ("p", "R", "J", "Jdot", "Lambda", "Jbar", "xd", "bias")
 
@@ -68,9 +69,9 @@ def test_non_finite_terms_are_reported_not_used(table_scene):
     T = np.zeros(1, kernels.TERMS)[0]
     for k in kernels.TERMS.names:
         T[k] = t[k]
-    assert kernels.task_space(T, np.zeros(7), 1e-3)
+    assert step_calls.task_space(T, np.zeros(7), 1e-3)
     T["J"][0, 3] = np.nan
-    assert not kernels.task_space(T, np.zeros(7), 1e-3)
+    assert not step_calls.task_space(T, np.zeros(7), 1e-3)
 
 
 def test_a_trials_terms_and_torques_equal_the_references_on_every_step(dyn):

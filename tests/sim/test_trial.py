@@ -14,6 +14,7 @@ from cc_viz.model.sim import Simulator
 from cc_viz.model.truth import Truth
 from cc_viz.task.load import load_task, task_from_dict
 from cc_viz.trial.trial import Trial
+import step_calls
 
 
 def zigzag_setup(seed=0):
@@ -376,7 +377,7 @@ def test_the_forward_models_stiffness_scale_reaches_the_control_law():
             d = []
             for k in (scale, 1.0):
                 law = law_before.copy()
-                kernels.law_torque(s, trial.terms[0], law[0], k, u, np.empty(6))
+                step_calls.law_torque(s, trial.terms[0], law[0], k, u, np.empty(6))
                 d.append(np.abs(s["u"] - u).max())
             seen.append((scale, *d))
         law_before = trial.law.copy()

@@ -1,4 +1,4 @@
-"""The compiled detection step (``kernels.detect_step(D, s, T)`` on the detector's, the step's and
+"""The compiled detection step (``step_calls.detect_step(D, s, T)`` on the detector's, the step's and
 the terms' records, its events completed by ``detection.Detector.events``) against a Python
 reference detector, kept here together with the trial's glue (the forces it passes, the touch
 reflex's rule): bit for bit, step by step, on generated input sequences that pass through every
@@ -20,6 +20,7 @@ from cc_viz.control import detection
 from cc_viz.control.fast import kernels
 from cc_viz.trial.config import Settings
 from cc_viz.trial.records import ContactResult
+import step_calls
 
 DT = 0.001
 
@@ -310,7 +311,7 @@ def compiled_step(new, s, T, t, f, f_hat, xd, p, v_path, in_contact, free, alpha
     s["in_contact"], s["free"], s["alpha"], s["reflex_armed"] = in_contact, free, alpha, armed
     s["reflex_lag"], s["reflex_fresh"] = REFLEX_LAG, REFLEX_FRESH_S
     T["xd"], T["p"] = xd, p
-    ev = int(kernels.detect_step(new.state[0], s, T))
+    ev = int(step_calls.detect_step(new.state[0], s, T))
     rest = ev & ~kernels.EV_REFLEX
     return (new.events(rest, t) if rest else False), bool(ev & kernels.EV_REFLEX), ev
 
@@ -407,7 +408,7 @@ def test_the_window_lengths_are_the_records_not_compiled_in():
         for i in range(30):  # raw force along the motion: 0, 1, ..., 29 N
             s["t"] += DT
             s["f_meas"] = [-float(i), 0.0, 0.0]
-            kernels.detect_step(D, s, terms[0])
+            step_calls.detect_step(D, s, terms[0])
         # the median of the last n_median (29 - n_median + 1 .. 29), unfiltered (gain 1)
         assert D["f_filt"] == 29 - n_median // 2
         assert D["raw"].shape == (n_impact,) and D["speeds"].shape == (n_lookback,) and D["last"].shape == (n_median,)
@@ -430,6 +431,6 @@ def test_the_medians_insertion_sort_takes_the_element_np_sort_would(samples):
     a = np.array(samples)
     expected = np.sort(a)
     got = a.copy()
-    median = kernels._median(got)
+    median = step_calls.median(got)
     np.testing.assert_array_equal(got, expected)
     assert np.array_equal([median], [expected[len(a) // 2]], equal_nan=True)

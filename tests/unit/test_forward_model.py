@@ -12,6 +12,7 @@ from cc_viz.control.controller import Impedance, TRANSITION_IMPEDANCE, law_recor
 from cc_viz.control.fast import kernels
 from cc_viz.control.forward_model import AdaptationConfig, N_FEATURES, WrenchModel
 from cc_viz.model import robot
+import step_calls
 
 
 # ---------------------------------------------------------------------- the reference
@@ -71,7 +72,7 @@ def test_the_compiled_rls_step_is_the_reference(forgetting):
         expected_err = f - expected
         if learn:
             ref.update(phi, f)
-        err = kernels.rls_step(m.W, m.P, forgetting, v, fn, f, learn, f_hat)
+        err = step_calls.rls_step(m.W, m.P, forgetting, v, fn, f, learn, f_hat)
         np.testing.assert_allclose(f_hat, expected, rtol=0, atol=1e-12 * max(1.0, np.abs(expected).max()))
         assert err == pytest.approx(np.linalg.norm(expected_err), abs=1e-12 * max(1.0, np.abs(f).max()))
         np.testing.assert_allclose(m.W, ref.W, rtol=1e-12, atol=1e-12)
@@ -86,10 +87,10 @@ def test_rls_recovers_coulomb_plus_viscous_friction():
     f_hat = np.empty(3)
     for _ in range(2000):
         v, fn, f = _friction(rng, mu, c)
-        kernels.rls_step(m.W, m.P, 1.0, v, fn, f, True, f_hat)
+        step_calls.rls_step(m.W, m.P, 1.0, v, fn, f, True, f_hat)
     v, fn = np.array([0.1, -0.05, 0.0]), 8.0
     expected = -mu * fn * v / np.linalg.norm(v) - c * v + [0, 0, fn]
-    kernels.rls_step(m.W, m.P, 1.0, v, fn, expected, False, f_hat)  # a prediction only
+    step_calls.rls_step(m.W, m.P, 1.0, v, fn, expected, False, f_hat)  # a prediction only
     # Tangential (friction) components are what h_ff uses; the normal one is force-controlled.
     np.testing.assert_allclose(f_hat[:2], expected[:2], atol=0.05)
     np.testing.assert_allclose(m.W[:2, :3], mu * np.array([[-1, 0, 0], [0, -1, 0]]), atol=0.01)  # -mu v_hat
@@ -136,7 +137,7 @@ def test_stiffness_rises_with_prediction_error_within_bounds_and_relaxes():
     scales = []
     for f in forces:
         s["f_meas"] = f
-        kernels.control(s, law, T, m.W, m.P)
+        step_calls.control(s, law, T, m.W, m.P)
         scales.append(float(s["scale"]))
     assert s["n_updates"] == 0 and not m.W.any()
     np.testing.assert_allclose(scales, reference_scale([np.linalg.norm(f) for f in forces], cfg, 0.001),
@@ -160,14 +161,14 @@ def test_the_scale_stiffens_the_default_law_only():
         out = []
         for scale in (1.0, 2.0):
             s["scale"], s["max_scale"], s["err_low"], s["err_high"] = scale, scale, -2.0, -1.0  # held at scale
-            kernels.control(s, law.copy(), T, m.W.copy(), m.P.copy())
+            step_calls.control(s, law.copy(), T, m.W.copy(), m.P.copy())
             out.append(s["u"].copy())
         assert (not np.array_equal(out[0], out[1])) == changes
         if changes:
             doubled = law.copy()
             doubled[0]["stiffness"][:3] *= 2.0
             u = np.empty(7)
-            kernels.law_torque(s, T, doubled[0], 1.0, u, np.empty(6))
+            step_calls.law_torque(s, T, doubled[0], 1.0, u, np.empty(6))
             np.testing.assert_allclose(out[1], u, rtol=1e-12, atol=1e-12)
 
 
@@ -178,14 +179,14 @@ def test_predictions_are_withheld_until_the_mode_has_enough_data():
     s["f_meas"], T["xd"][:3] = f, [0.0, 0.1, 0.0]
     out = []
     for _ in range(60):
-        kernels.control(s, law, T, m.W, m.P)
+        step_calls.control(s, law, T, m.W, m.P)
         out.append(s["f_hat"].copy())
     assert s["n_updates"] == 60
     assert all(np.all(o == 0.0) for o in out[:49]) and np.any(out[49] != 0.0)  # trusted from the 50th update
     assert np.linalg.norm(out[-1] - f) < 0.5
     # A step that may not learn (a contact change expected: alpha > 0) counts no update.
     s["alpha"] = 0.5
-    kernels.control(s, law, T, m.W, m.P)
+    step_calls.control(s, law, T, m.W, m.P)
     assert s["n_updates"] == 60
 
 
@@ -204,7 +205,7 @@ def test_feed_forward_cancels_only_the_predicted_resistance_to_the_reference_mot
         s, law, T, m = _control_records(cfg, alpha=0.5, in_contact=in_contact, force_axes=(0.0, 0.0, 1.0))
         s["f_meas"], s["v_d"][:3] = [0.0, 0.0, 10.0], v_d
         m.W[:, 6] = [1.0, -2.0, 10.0]  # predicts these forces whatever the motion
-        kernels.control(s, law, T, m.W, m.P)
+        step_calls.control(s, law, T, m.W, m.P)
         np.testing.assert_array_equal(s["f_hat"], [1.0, -2.0, 10.0])
         np.testing.assert_allclose(s["h_ff"], [*expected, 0, 0, 0], atol=1e-12)
 
@@ -218,13 +219,13 @@ def test_prediction_off_the_force_directions_is_at_most_mu_max_times_their_force
         s, law, T, m = _control_records(cfg, in_contact=True, force_axes=axes)
         s["f_meas"] = f_meas
         m.W[:, 6] = [18.0, -24.0, 10.0]
-        kernels.control(s, law, T, m.W, m.P)
+        step_calls.control(s, law, T, m.W, m.P)
         np.testing.assert_allclose(s["f_hat"], expected, atol=1e-12)
     # Within the cone nothing changes: 3 N under 10 N.
     s, law, T, m = _control_records(cfg, in_contact=True, force_axes=(0.0, 0.0, 1.0))
     s["f_meas"] = [0.0, 0.0, 10.0]
     m.W[:, 6] = [0.0, -3.0, 10.0]
-    kernels.control(s, law, T, m.W, m.P)
+    step_calls.control(s, law, T, m.W, m.P)
     np.testing.assert_array_equal(s["f_hat"], [0.0, -3.0, 10.0])
 
 
@@ -233,5 +234,5 @@ def test_without_the_forward_model_nothing_is_predicted_or_fed_forward():
     s, law, T, m = _control_records(cfg, in_contact=True)
     s["use_fm"], s["f_hat"], s["h_ff"] = False, 1.0, 1.0
     m.W[:, 6] = 5.0
-    kernels.control(s, law, T, m.W, m.P)
+    step_calls.control(s, law, T, m.W, m.P)
     assert not s["f_hat"].any() and not s["h_ff"].any()

@@ -9,6 +9,7 @@ import numpy as np
 
 from cc_viz.control.fast import kernels
 from cc_viz.trial.records import Recorder
+import step_calls
 
 DT = 0.001
 PHASES = dict(ph_default=10, ph_blending=11, ph_transition=12, ph_contact=13)  # ids unlike their order
@@ -36,7 +37,7 @@ def _add(rec, s, T):
     if s["rec_k"] >= rows.shape[0]:
         rec.grow()
         rows, prev_v = rec.buffers()
-    kernels.record_row(rows, prev_v, s, T)
+    step_calls.record_row(rows, prev_v, s, T)
     rec.k = int(s["rec_k"])
 
 
