@@ -4,12 +4,13 @@ After an install (or an edit of ``cc_viz/control/kernels.py``) the control kerne
 first use, ~20 s, and cached on disk (``cc_viz/control/__pycache__``, else
 ``~/.cache/cc_viz/numba``); later processes load them in ~1 s. :func:`load_compiled_step` is what
 every run calls before its first trial: when numba's cache does not hold the step
-(:func:`is_cached`), it compiles the kernels **in a child process** (:func:`compile_in_child`)
-and then loads them from the cache. The compile holds the GIL for seconds at a time, so done in
-the app's own process it would stall the page (its GUI took ~30 s to appear); in a child, the
-app's page is served and says that it is compiling, and a headless run shows a progress line with
-elapsed time. ``cc-viz --warmup`` (``python app.py --warmup``) does the same and exits: run it
-once after installing.
+(:func:`is_cached`), it compiles the kernels **in child processes** (:func:`compile_in_child`: two
+groups of the step's functions at once, one per core, then the step that links them) and then
+loads them from the cache. The compile holds the GIL for seconds at a time, so done in the app's
+own process it would stall the page (its GUI took ~30 s to appear); in children, the app's page
+is served and says that it is compiling, and a headless run shows a progress line with elapsed
+time. ``cc-viz --warmup`` (``python app.py --warmup``) does the same and exits: run it once after
+installing.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import os
 import pathlib
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Callable, TextIO
 
@@ -30,7 +32,12 @@ COMPILE_ESTIMATE_S = 20.0
 COMPILING = f"compiling the control kernels, first start only, ~{COMPILE_ESTIMATE_S:.0f} s"
 #: In a log (no terminal), a line this often while the compile runs [s].
 LOG_EVERY_S = 10.0
-_CHILD = ("import sys; from cc_viz.batch import warmup; sys.exit(warmup.compile_here())")
+#: The step's callees in two groups that share no compiled function (the few-line loops are
+#: inlined): the first start compiles one group per process, both at once, and the first process
+#: then compiles ``run_steps``, which links both groups from numba's disk cache. Disjoint because
+#: two processes writing one function's cache could mix its files (tests/unit/test_warmup.py).
+GROUPS = (("control", "detect_step"), ("arm_terms", "_before", "_reference", "_finish"))
+_CHILD = "import sys; from cc_viz.batch import warmup; sys.exit(warmup.compile_here({group}))"
 
 
 def is_cached() -> bool | None:
@@ -45,40 +52,72 @@ def is_cached() -> bool | None:
         return None
 
 
-def compile_here() -> int:
-    """Compile (or load) the control kernels in this process with a trial's argument types; 0 when done."""
+def callee_types(args: tuple) -> dict:
+    """The argument types ``run_steps`` passes to each function of :data:`GROUPS`, from its own
+    arguments ``args`` (``trial.step_arguments``). Written as run_steps calls them; a type that
+    drifts from it costs only time (run_steps then compiles that callee itself)."""
+    from numba import typeof
+
+    sim, st, law, terms, det, fm, plan, rec = (typeof(a) for a in args)
+    S, T = st.dtype, terms.dtype  # st[0], terms[0]: the step's and the terms' records
+    return {"control": (S, law, T, fm[0], fm[1]), "detect_step": (det.dtype, S, T), "arm_terms": (sim, st, T),
+            "_before": (S, sim[1], rec[2], rec[0]), "_reference": (S, plan), "_finish": (S, T, rec[0], rec[1])}
+
+
+def compile_here(group: int | None = None) -> int:
+    """Compile (or load) in this process: with ``group``, that group of :data:`GROUPS` and then,
+    for group 0, once a line arrives on stdin (the other group is compiled), the step itself with
+    a trial's argument types; 0 when done."""
+    from cc_viz.control.fast import kernels
     from cc_viz.learning.experiment import Experiment
     from cc_viz.task.load import DEFAULT_TASK, load_task
-    from cc_viz.trial.trial import warm_up
+    from cc_viz.trial.trial import step_arguments, warm_up
 
     ex = Experiment(load_task(DEFAULT_TASK))
+    if group is not None:
+        types = callee_types(step_arguments(ex.sim))
+        for name in GROUPS[group]:
+            getattr(kernels, name).compile(types[name])
+        if group != 0:
+            return 0
+        sys.stdin.readline()
     warm_up(ex.sim, ex.dyn)
     return 0
 
 
 def compile_in_child(tick: Callable[[float], None] | None = None, timeout_s: float = 600.0) -> tuple[bool, str]:
-    """Compile the kernels in a child Python (so this process's threads keep running), calling
-    ``tick(elapsed_s)`` about 4 times a second meanwhile. Returns (succeeded, the child's stderr)."""
+    """Compile the kernels in two child Pythons (so this process's threads keep running, and both
+    cores compile), calling ``tick(elapsed_s)`` about 4 times a second meanwhile. Returns
+    (succeeded, the children's stderr)."""
     root = str(pathlib.Path(__file__).resolve().parents[2])  # the directory holding this cc_viz
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
     t0 = time.monotonic()
-    child = subprocess.Popen([sys.executable, "-c", _CHILD], env=env, stdin=subprocess.DEVNULL,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        while True:
-            try:
-                _, err = child.communicate(timeout=0.25)
-                return child.returncode == 0, err or ""
-            except subprocess.TimeoutExpired:
+    with tempfile.TemporaryFile("w+") as err0, tempfile.TemporaryFile("w+") as err1:  # files: no pipe fills
+        first, second = (subprocess.Popen([sys.executable, "-c", _CHILD.format(group=g)], env=env,
+                                          stdin=subprocess.PIPE if g == 0 else subprocess.DEVNULL,
+                                          stdout=subprocess.DEVNULL, stderr=err, text=True)
+                         for g, err in ((0, err0), (1, err1)))
+        try:
+            told = False
+            while first.poll() is None:
+                if not told and second.poll() is not None:  # the second group is in the cache: link the step
+                    first.stdin.write("\n")
+                    first.stdin.close()
+                    told = True
                 elapsed = time.monotonic() - t0
                 if elapsed > timeout_s:
                     return False, f"the compile took longer than {timeout_s:.0f} s"
                 if tick is not None:
                     tick(elapsed)
-    finally:
-        if child.poll() is None:  # interrupted (Ctrl-C) or timed out: no orphan compiling on
-            child.kill()
-            child.wait()
+                time.sleep(0.25)
+            err0.seek(0)
+            err1.seek(0)
+            return first.returncode == 0, err1.read() + err0.read()
+        finally:
+            for child in (first, second):  # interrupted (Ctrl-C) or timed out: no orphan compiling on
+                if child.poll() is None:
+                    child.kill()
+                    child.wait()
 
 
 class _Announcer:

@@ -376,14 +376,18 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         )
 
 
-def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
-    """Load the compiled step (the first time after an install or an edit of ``kernels``: compile
-    it) with the argument types a trial passes, so that a trial does not stall at its first step:
-    a call that runs no step (max_steps 0) and touches no state a trial reads."""
+def step_arguments(sim: Simulator) -> tuple:
+    """``run_steps``' arguments with the types a trial passes, for a call that runs no step
+    (max_steps 0) and touches no state a trial reads: what loads (or compiles) the step."""
     st = np.zeros(1, kernels.STEP)
     det = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK))
     rows, prev_v = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).buffers()
-    kernels.run_steps(sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
-                      (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v,
-                                                                                           np.zeros((0, 10))))
+    return (sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
+            (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v, np.zeros((0, 10))))
+
+
+def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
+    """Load the compiled step (the first time after an install or an edit of ``kernels``: compile
+    it) with the argument types a trial passes, so that a trial does not stall at its first step."""
+    kernels.run_steps(*step_arguments(sim))
     kernels.ramp_value(0.0, 0.0, 0.0, 0.0, 0.0)  # Activation.value's, called from Python

@@ -1,6 +1,7 @@
 """Opening the app in a Chromium page, as every browser test does, and what several do on it:
 choosing a task, projecting a world point onto the page (not a test module)."""
 
+import contextlib
 import math
 
 import numpy as np
@@ -9,6 +10,20 @@ import viser.transforms as vtf
 #: Every browser test's wait [s]: generous, as a 2-core machine with other work beside the tests
 #: took over 90 s to show a page's first controls (waits are on states, so a quiet machine is fast).
 TIMEOUT_S = 240.0
+
+
+@contextlib.contextmanager
+def running_app(task: str, **args):
+    """The app on ``task`` on a free port (low-poly meshes, trials run as fast as they can; ``args``:
+    more of the command line's ``Args``), stopped afterwards."""
+    from cc_viz.batch import args as cli_args
+    from cc_viz.viz import app as app_mod
+
+    a = app_mod.start(cli_args.Args(task=task, port=0, low_poly=True, **args), speed=math.inf)
+    try:
+        yield a
+    finally:
+        a.stop()
 
 
 def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: bool = False, **page_args):

@@ -16,9 +16,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cc_viz.batch import args as cli_args
 from cc_viz.trial import trial as trial_mod
-from cc_viz.viz import app as app_mod
 
 import pages  # noqa: E402 - same directory (rootdir import)
 from pages import open_page, project as _project  # noqa: E402 - same directory (rootdir import)
@@ -32,9 +30,8 @@ VIEWPORT = {"width": 1280, "height": 720}
 
 @pytest.fixture(scope="module")
 def app():
-    a = app_mod.start(cli_args.Args(task="zigzag", port=0, low_poly=True), speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("zigzag") as a:
+        yield a
 
 
 @pytest.fixture(scope="module")

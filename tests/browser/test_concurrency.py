@@ -5,7 +5,6 @@ typing. Every command is applied exactly once, in the order posted; the final st
 
 import json
 import logging
-import math
 import random
 import re
 import threading
@@ -16,10 +15,9 @@ import pytest
 
 from cc_viz.app.commands import Refused
 from cc_viz.app.session import APPLIED_LOG_LEN
-from cc_viz.batch import args as cli_args
 from cc_viz.belief import region
 from cc_viz.control.policies import CONTROLLERS
-from cc_viz.viz import app as app_mod
+import pages  # noqa: E402 - same directory (rootdir import)
 
 SIM_S = 30.0          # simulated time to steer for
 DEADLINE_S = 600.0    # a safety net only; the test takes ~1 min
@@ -101,9 +99,8 @@ class Client(threading.Thread):
 
 @pytest.fixture
 def app(tmp_path):
-    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True, out=tmp_path), speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("approach", out=tmp_path) as a:
+        yield a
 
 
 def _open(browser, app):

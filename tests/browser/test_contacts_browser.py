@@ -17,8 +17,6 @@ import time
 import numpy as np
 import pytest
 
-from cc_viz.batch import args as cli_args
-from cc_viz.viz import app as app_mod
 from cc_viz.viz.status_text import NOT_BROKEN
 
 import pages  # noqa: E402 - same directory (rootdir import)
@@ -42,9 +40,8 @@ RAMP_CAMERA = ((1.0, -0.05, 0.2), (0.5, 0.0, 0.1))
 
 @pytest.fixture(scope="module")
 def app():
-    a = app_mod.start(cli_args.Args(task="lift_and_retouch", port=0, low_poly=True), speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("lift_and_retouch") as a:
+        yield a
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cc_viz.batch import args as cli_args
-from cc_viz.viz import app as app_mod, gui as gui_mod, scene_view
+from cc_viz.viz import gui as gui_mod, scene_view
 
 import pages  # noqa: E402 - same directory (rootdir import)
 from pages import open_page  # noqa: E402 - same directory (rootdir import)
@@ -24,9 +23,8 @@ TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.
 
 @pytest.fixture(scope="module")
 def app():
-    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True), speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("approach") as a:
+        yield a
 
 
 @pytest.fixture(scope="module")

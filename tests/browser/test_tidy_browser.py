@@ -5,18 +5,15 @@ a refused edit notified with the control's name and what is allowed.
 One app (three_contacts, low-poly meshes) and one page for the module; every wait is on a state
 (a DOM condition, the session's snapshot), with generous timeouts for a loaded machine."""
 
-import math
-import time
 
 import numpy as np
 import pytest
 
-from cc_viz.batch import args as cli_args
-from cc_viz.viz import app as app_mod
 
 from pages import TIMEOUT_S, open_page, project  # noqa: E402 - same directory (rootdir import)
-from test_record_browser import _canvas  # noqa: E402
+from test_record_browser import _settled  # noqa: E402
 from test_render import changed  # noqa: E402
+import pages  # noqa: E402 - same directory (rootdir import)
 
 MS = TIMEOUT_S * 1000
 VIEWPORT = {"width": 1280, "height": 800}
@@ -43,16 +40,13 @@ TABLES_JS = """() => Array.from(document.querySelectorAll('table')).filter(t => 
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    a = app_mod.start(cli_args.Args(task="three_contacts", port=0, low_poly=True,
-                                    out=tmp_path_factory.mktemp("runs")), speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("three_contacts", out=tmp_path_factory.mktemp("runs")) as a:
+        yield a
 
 
 @pytest.fixture(scope="module")
 def page(browser, app):
     pg = open_page(browser, app, viewport=VIEWPORT, close_notices=True)
-    pg.set_default_timeout(MS)
     yield pg
     pg.close()
 
@@ -135,19 +129,6 @@ def _world(app, text: str) -> np.ndarray:
     kind, name = text.split()
     gizmo = (app.gizmos if kind == "guess" else app.env_gizmos)[name]
     return np.asarray(gizmo.position) + app.gizmo_labels[text].position
-
-
-def _settled(page, timeout_s=TIMEOUT_S) -> np.ndarray:
-    """The canvas once two screenshots 0.5 s apart agree."""
-    deadline = time.monotonic() + timeout_s
-    prev = _canvas(page)
-    while time.monotonic() < deadline:
-        time.sleep(0.5)
-        cur = _canvas(page)
-        if changed(prev, cur).sum() < 50:
-            return cur
-        prev = cur
-    raise AssertionError("the canvas never settled")
 
 
 def test_a_refused_target_force_is_notified_naming_the_control_and_what_is_allowed(page, app):

@@ -6,35 +6,28 @@ With CC_VIZ_SAVE_SCREENSHOT=1 the page after the upload is saved as static/app_u
 README's picture).
 """
 
-import math
 import os
 import pathlib
 import shutil
 
 import pytest
 
-from cc_viz.batch import args as cli_args
 from cc_viz.model import scene
 from cc_viz.task import generate
-from cc_viz.viz import app as app_mod
 
-import pages  # noqa: E402 - same directory (rootdir import)
-from pages import open_page  # noqa: E402 - same directory (rootdir import)
+from pages import TIMEOUT_S, open_page, running_app  # noqa: E402 - same directory (rootdir import)
 from uploads import zip_bytes as _zip  # tests/uploads.py
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
-TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
 GEN = generate.generate(3)
 LABEL = "upload: generated_3"
 
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    a = app_mod.start(cli_args.Args(task="zigzag", port=0, low_poly=True, out=tmp_path_factory.mktemp("runs")),
-                      speed=math.inf)
-    yield a
-    a.stop()
+    with running_app("zigzag", out=tmp_path_factory.mktemp("runs")) as a:
+        yield a
 
 
 def _open(browser, app, n_clients, viewport):

@@ -7,18 +7,16 @@ The second client is a process of its own: a thread of the test's process would 
 whenever the check held the GIL (as adding 120,000 frames to a MuJoCo spec did) and start its
 clock only afterwards, never seeing the freeze."""
 
-import math
 import subprocess
 import sys
 import time
 
 import pytest
 
-from cc_viz.batch import args as cli_args
 from cc_viz.model import scene
 from cc_viz.task import unpack
-from cc_viz.viz import app as app_mod
 
+import pages  # noqa: E402 - same directory (rootdir import)
 from pages import TIMEOUT_S, open_page  # noqa: E402 - same directory (rootdir import)
 
 ZIGZAG = (scene.SCENES_DIR / "zigzag.toml").read_text()
@@ -44,9 +42,8 @@ for _ in range(n):
 
 @pytest.fixture
 def app(tmp_path):
-    a = app_mod.start(cli_args.Args(task="zigzag", port=0, low_poly=True, out=tmp_path / "runs"), speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("zigzag", out=tmp_path / "runs") as a:
+        yield a
 
 
 def test_a_page_stays_responsive_while_an_upload_is_checked(browser, app, tmp_path):

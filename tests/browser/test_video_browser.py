@@ -5,17 +5,15 @@ move to the time being played).
 Every wait is on a state (a download, a DOM attribute), with generous timeouts for a loaded machine."""
 
 import json
-import math
 import re
 
 import pytest
 
-from cc_viz.batch import args as cli_args
 from cc_viz.batch import replay
-from cc_viz.viz import app as app_mod
 from cc_viz.viz import video
 
 from pages import TIMEOUT_S, open_page  # noqa: E402 - same directory (rootdir import)
+import pages  # noqa: E402 - same directory (rootdir import)
 
 MS = TIMEOUT_S * 1000
 #: The chart geometry of cc_viz/viz/replay_charts.py's script: width, left and right margins [px].
@@ -24,16 +22,13 @@ W, L, R = 320, 42, 8
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    a = app_mod.start(cli_args.Args(task="approach", port=0, low_poly=True, out=tmp_path_factory.mktemp("runs")),
-                      speed=math.inf)
-    yield a
-    a.stop()
+    with pages.running_app("approach", out=tmp_path_factory.mktemp("runs")) as a:
+        yield a
 
 
 @pytest.fixture(scope="module")
 def page(browser, app):
     pg = open_page(browser, app, close_notices=True, accept_downloads=True)
-    pg.set_default_timeout(MS)
     pg.get_by_role("button", name="Run one trial").click()
     assert app.session.wait_until(lambda s: s.last_trial is not None and app.replay._last is s.last_trial
                                   and s.trial is None, TIMEOUT_S * 2)

@@ -13,7 +13,7 @@ from cc_viz.model import robot
 from cc_viz.model.dynamics import ArmDynamics
 from cc_viz.model.sim import Simulator
 from cc_viz.model.truth import Truth
-from rig import Rig, mujoco_terms, pinocchio_terms, reference_law
+from rig import Rig, mujoco_terms, reference_law
 import step_calls
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool pointing down

@@ -365,7 +365,6 @@ def test_the_forward_models_stiffness_scale_reaches_the_control_law():
     # Where the scale is up, the applied torque is the default law's at that scale, not at 1:
     # after each step (one at a time) its torque is compared with the default law at the
     # step's state (its record and terms) from the law's state before the step.
-    from cc_viz.control.fast import kernels
     seen = []  # (the scale, |u - law at the scale|, |u - law at scale 1|) on default-only steps
     trial = Experiment(load_task("approach")).new_trial()
     law_before, u = trial.law.copy(), np.empty(7)

@@ -88,3 +88,53 @@ def test_the_warmup_command_says_ready_and_exits_0():
     assert out.returncode == 0, out.stderr
     assert out.stderr.strip().splitlines()[-1] == "cc-viz: ready: the app and headless runs start without compiling"
     assert out.stdout == ""
+
+
+def _callees(tree) -> tuple[dict, set]:
+    """kernels' call graph by name, and the names of the inlined functions (never compiled alone)."""
+    import ast
+
+    fns = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    calls = {name: {c.func.id for c in ast.walk(fn) if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)
+                    and c.func.id in fns} for name, fn in fns.items()}
+    inlined = {name for name, fn in fns.items() if any(getattr(d, "id", None) == "_inlined" for d in fn.decorator_list)}
+    return calls, inlined
+
+
+def _closure(calls, roots) -> set:
+    seen, todo = set(roots), list(roots)
+    while todo:
+        for g in calls[todo.pop()] - seen:
+            seen.add(g)
+            todo.append(g)
+    return seen
+
+
+def test_the_two_compile_groups_share_no_compiled_function_and_cover_the_step():
+    # Two processes writing one function's cache files at once could mix them: the groups compiled
+    # in parallel must not reach a common function that is compiled on its own (not inlined).
+    import ast
+
+    calls, inlined = _callees(ast.parse((ROOT / "cc_viz/control/kernels.py").read_text()))
+    first, second = (_closure(calls, g) - inlined for g in warmup.GROUPS)
+    assert first and second and not first & second, first & second
+    assert {"_mv", "_dot", "_copy"} <= inlined  # used by both groups
+    big = {"control", "arm_terms", "detect_step"}  # the step's costly callees are compiled in the groups
+    assert big <= first | second and calls["run_steps"] - inlined - first - second <= {"ramp_value", "_past"}
+
+
+def test_the_step_links_the_groups_from_the_cache_without_compiling_them_again(tmp_path):
+    # The types the groups are compiled for are the ones run_steps passes: after group 1 in one
+    # process, the process compiling group 0 and the step finds group 1's functions in the cache.
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    done = subprocess.run([sys.executable, "-c", "from cc_viz.batch import warmup; warmup.compile_here(1)"],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    assert done.returncode == 0, done.stderr
+    code = ("import sys, io; sys.stdin = io.StringIO('\\n')\n"
+            "from cc_viz.batch import warmup; from cc_viz.control import kernels\n"
+            "warmup.compile_here(0)\n"
+            "print([(len(getattr(kernels, n).stats.cache_hits), len(getattr(kernels, n).stats.cache_misses))"
+            " for n in warmup.GROUPS[1]])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == str([(1, 0)] * len(warmup.GROUPS[1]))
