@@ -10,6 +10,7 @@ import viser.transforms as vtf
 #: Every browser test's wait [s]: generous, as a 2-core machine with other work beside the tests
 #: took over 90 s to show a page's first controls (waits are on states, so a quiet machine is fast).
 TIMEOUT_S = 240.0
+NOTICES_TAKE_NO_CLICKS = ".mantine-Notifications-root, .mantine-Notifications-root * { pointer-events: none !important; }"
 
 
 @contextlib.contextmanager
@@ -28,7 +29,8 @@ def running_app(task: str, **args):
 
 def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: bool = False, **page_args):
     """A page on ``app``, its GUI drawn and the session seeing ``clients`` pages; with
-    ``close_notices`` the software-WebGL notice is closed (it would cover the controls)."""
+    ``close_notices`` the software-WebGL notice is closed and later notices take no clicks (they
+    would cover the controls)."""
     pg = browser.new_page(viewport=viewport or {"width": 1280, "height": 720}, **page_args)
     pg.set_default_timeout(TIMEOUT_S * 1000)   # clicks, screenshots, waits: Playwright's 30 s is too short under load
     pg.goto(f"http://127.0.0.1:{app.port}", timeout=TIMEOUT_S * 1000)
@@ -36,6 +38,10 @@ def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: b
     assert app.session.wait_until(lambda s: len(app.server.get_clients()) == clients, TIMEOUT_S)
     if close_notices:
         close_notifications(pg)
+        # A notice can come later (the software-WebGL one appears when the canvas starts, late on
+        # a loaded machine) and would take a click meant for the control under it: the tests click
+        # through notifications (reading them still works).
+        pg.add_style_tag(content=NOTICES_TAKE_NO_CLICKS)
     return pg
 
 

@@ -109,7 +109,7 @@ def _open(browser, app):
     page.goto(f"http://127.0.0.1:{app.port}")
     page.get_by_role("button", name="Run one trial").wait_for()
     # Refusals pile up as notifications over the small page; let clicks pass through them.
-    page.add_style_tag(content=".mantine-Notifications-root, .mantine-Notifications-root * { pointer-events: none !important; }")
+    page.add_style_tag(content=pages.NOTICES_TAKE_NO_CLICKS)
     return page
 
 

@@ -96,7 +96,7 @@ def test_the_results_tables_have_one_value_per_cell_headers_on_one_line_and_noth
         assert all("," not in c and "/" not in c and len(c.split()) == 1 for c in row), row
     row = s.snapshot().rows[-1]
     c = row.contacts[0]
-    assert impacts[0][2] == f"{c['impact_force_n']:.1f}" and impacts[0][3] == f"{c['target_force_n']:g}"
+    assert impacts[0][2] == f"{c.impact_force_n:.1f}" and impacts[0][3] == f"{c.target_force_n:g}"
 
 
 def test_each_drag_handle_is_labelled_with_its_contact_or_geom(page, app):

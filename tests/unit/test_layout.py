@@ -170,6 +170,14 @@ def test_no_module_over_400_lines_and_no_function_over_60():
     assert not big and not long, f"modules over {MAX_MODULE_LINES} lines: {big}; functions over {MAX_FUNCTION_LINES}: {long}"
 
 
+def test_no_function_of_the_step_takes_more_than_8_parameters():
+    # Named state (structured records) instead of long positional argument lists.
+    tree = ast.parse((PACKAGE / "control" / "kernels.py").read_text(encoding="utf-8"))
+    wide = sorted(f"{n.name} ({len(n.args.args)})" for n in tree.body
+                  if isinstance(n, ast.FunctionDef) and len(n.args.args) > 8)
+    assert not wide, f"step functions with more than 8 parameters: {wide}"
+
+
 def test_the_size_exceptions_are_still_needed():
     modules, functions = _sizes()
     sizes = {**modules, **functions}
