@@ -868,6 +868,13 @@ def _finish(s, T, rows, prev_v):
             or (s.advance == ADVANCE_PLAN_END and tau >= s.t_end))
 
 
+@_in_step
+def _stretched(Lam, limit):
+    """Whether Lambda's largest eigenvalue is over limit [kg] (its trace bounds the eigenvalues:
+    they are computed only when the trace is over)."""
+    return _trace6(Lam) > limit and np.linalg.eigvalsh(Lam)[-1] > limit
+
+
 @njit(cache=True)
 def run_steps(sim, st, law, terms, det, fm, plan, rec):
     """Up to st.max_steps steps of a trial (see the module's docstring); st.reason says why it
@@ -901,8 +908,8 @@ def run_steps(sim, st, law, terms, det, fm, plan, rec):
         _reference(s, plan)
         step1(m, d)
         ok = arm_terms(sim, st, T)
-        if ok and _trace6(T.Lambda) > s.max_inertia and np.linalg.eigvalsh(T.Lambda)[-1] > s.max_inertia:
-            s.reason, s.past = R_REACH, _past(s)  # the arm stretched towards a singular pose (trace >= eigenvalues)
+        if ok and _stretched(T.Lambda, s.max_inertia):
+            s.reason, s.past = R_REACH, _past(s)  # the arm stretched towards a singular pose
             return
         turning = s.rot_rate if s.ref != REF_HOLD and s.s < s.s_total else 0.0  # [rad/m]
         for i in range(3):
