@@ -240,7 +240,7 @@ MUTANTS = [
            ("tests/sim/test_impact_measurement.py",),
            "the press after a contact starts at detection, inside the impact window, and is measured as impact"),
     Mutant("search_past_reach", "cc_viz/control/kernels.py",
-           "if ok and _trace6(T.Lambda) > s.max_inertia and np.linalg.eigvalsh(T.Lambda)[-1] > s.max_inertia:",
+           "if ok and _stretched(T.Lambda, s.max_inertia):",
            "if False:",
            ("tests/sim/test_moved_surface.py",),
            "the search past a segment's end (and a press on nothing) goes on into a singular pose"),
