@@ -4,8 +4,6 @@ notification there and the app serves on."""
 
 import threading
 
-import pytest
-
 from cc_viz.batch import replay
 from cc_viz.viz import video
 
@@ -72,11 +70,7 @@ def test_a_failing_renderer_is_one_error_notification_and_the_app_serves_on(app,
 
 
 def test_the_button_sends_the_chosen_trials_mp4_and_refuses_a_second_meanwhile(app):
-    pytest.importorskip("av")
-    try:
-        video.check()
-    except video.VideoError as e:
-        pytest.skip(str(e))
+    video.check()  # PyAV and an offscreen renderer, or a VideoError naming what is missing: never a skip
     client, other = NoteClient(), NoteClient()
     one_trial(app, client)
     f = app.replay.chosen_trial()

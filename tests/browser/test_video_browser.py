@@ -37,11 +37,9 @@ def page(browser, app):
 
 
 def test_the_video_button_downloads_a_decodable_mp4(page, app, tmp_path):
-    av = pytest.importorskip("av")
-    try:
-        video.check()
-    except video.VideoError as e:
-        pytest.skip(str(e))
+    import av
+
+    video.check()  # PyAV and an offscreen renderer, or a VideoError naming what is missing: never a skip
     last = app.session.snapshot().last_trial
     button = page.get_by_role("button", name="Download trial (.mp4)")
     button.scroll_into_view_if_needed()
