@@ -65,24 +65,22 @@ def callee_types(args: tuple) -> dict:
             "_reference": (S, plan), "_finish": (S, T, rec[0], rec[1])}
 
 
-def compile_here(group: int | None = None) -> int:
-    """Compile (or load) in this process: with ``group``, that group of :data:`GROUPS` and then,
-    for group 0, once a line arrives on stdin (the other group is compiled), the step itself with
-    a trial's argument types; 0 when done."""
+def compile_here(group: int) -> int:
+    """Compile group ``group`` of :data:`GROUPS` in this process; for group 0 then, once a line
+    arrives on stdin (the other group is compiled), the step itself with a trial's argument types.
+    0 when done."""
     from cc_viz.control.fast import kernels
     from cc_viz.learning.experiment import Experiment
     from cc_viz.task.load import DEFAULT_TASK, load_task
     from cc_viz.trial.trial import step_arguments, warm_up
 
     ex = Experiment(load_task(DEFAULT_TASK))
-    if group is not None:
-        types = callee_types(step_arguments(ex.sim))
-        for name in GROUPS[group]:
-            getattr(kernels, name).compile(types[name])
-        if group != 0:
-            return 0
+    types = callee_types(step_arguments(ex.sim))
+    for name in GROUPS[group]:
+        getattr(kernels, name).compile(types[name])
+    if group == 0:
         sys.stdin.readline()
-    warm_up(ex.sim, ex.dyn)
+        warm_up(ex.sim, ex.dyn)
     return 0
 
 
@@ -102,9 +100,12 @@ def compile_in_child(tick: Callable[[float], None] | None = None, timeout_s: flo
             told = False
             while first.poll() is None:
                 if not told and second.poll() is not None:  # the second group is in the cache: link the step
-                    first.stdin.write("\n")
-                    first.stdin.close()
                     told = True
+                    try:
+                        first.stdin.write("\n")
+                        first.stdin.close()
+                    except BrokenPipeError:  # the first child died meanwhile: its return code says so
+                        pass
                 elapsed = time.monotonic() - t0
                 if elapsed > timeout_s:
                     return False, f"the compile took longer than {timeout_s:.0f} s"
