@@ -2,10 +2,12 @@
 choosing a task, projecting a world point onto the page (not a test module)."""
 
 import contextlib
+import io
 import math
 
 import numpy as np
 import viser.transforms as vtf
+from PIL import Image
 
 #: Every browser test's wait [s]: generous, as a 2-core machine with other work beside the tests
 #: took over 90 s to show a page's first controls (waits are on states, so a quiet machine is fast).
@@ -71,3 +73,8 @@ def project(camera, box: dict, p) -> tuple[float, float]:
     pc = R.T @ (np.asarray(p, float) - np.asarray(camera.position))
     f = (box["height"] / 2) / math.tan(camera.fov / 2)
     return box["x"] + box["width"] / 2 + f * pc[0] / pc[2], box["y"] + box["height"] / 2 + f * pc[1] / pc[2]
+
+
+def canvas(page) -> np.ndarray:
+    """The page's 3-D view as an RGB image (a screenshot of its first canvas)."""
+    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())).convert("RGB"))

@@ -22,7 +22,7 @@ from cc_viz.viz.status_text import NOT_BROKEN
 import pages  # noqa: E402 - same directory (rootdir import)
 from pages import choose_task, close_notifications, open_page, project  # noqa: E402 - same directory
 from test_app_browser import ROOT, _save  # noqa: E402
-from test_lab_browser import _canvas, _changed_and_settled, _client  # noqa: E402
+from test_lab_browser import _changed_and_settled, _client  # noqa: E402
 from test_render import changed  # noqa: E402
 
 TIMEOUT_S = pages.TIMEOUT_S   # one generous wait for every browser test (pages.py)
@@ -129,10 +129,10 @@ def test_an_example_task_runs_in_chromium_with_its_normals_and_made_and_broken_t
 
 def _settled(page) -> np.ndarray:
     """The canvas once two screenshots 1 s apart agree."""
-    before, t0 = _canvas(page), time.monotonic()
+    before, t0 = pages.canvas(page), time.monotonic()
     while time.monotonic() - t0 < TIMEOUT_S:
         time.sleep(1.0)
-        now = _canvas(page)
+        now = pages.canvas(page)
         if not changed(before, now).any():
             return now
         before = now

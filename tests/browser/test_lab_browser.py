@@ -1,7 +1,6 @@
 """Issue 16 in Chromium: force arrows toggled from the page appear in the scene (state and pixels),
 and the keyboard shortcuts and camera presets work from a real key press."""
 
-import io
 import math
 import os
 import shutil
@@ -9,7 +8,6 @@ import time
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from cc_viz.viz import gui as gui_mod, scene_view
 
@@ -43,10 +41,6 @@ def _keys(page, *keys):
     page.evaluate("document.activeElement && document.activeElement.blur()")
     for k in keys:
         page.keyboard.press(k)
-
-
-def _canvas(page) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())).convert("RGB"))
 
 
 def test_shortcuts_run_pause_step_reset_and_camera(page, app):
@@ -88,10 +82,10 @@ def _changed_and_settled(page, app, ref: np.ndarray, min_px: int = 300) -> np.nd
     """The canvas once it differs from ``ref`` in ``min_px`` pixels or more and two screenshots 1 s
     apart agree (software WebGL takes seconds per frame on a loaded machine)."""
     t0, nudged = time.monotonic(), False
-    prev = _canvas(page)
+    prev = pages.canvas(page)
     while time.monotonic() - t0 < TIMEOUT_S:
         time.sleep(1.0)
-        now = _canvas(page)
+        now = pages.canvas(page)
         if changed(ref, now).sum() >= min_px and not changed(prev, now).any():
             return now
         if not nudged and time.monotonic() - t0 > 20 and not changed(ref, now).any():
@@ -121,10 +115,10 @@ def test_force_arrows_toggled_on_the_page(page, app):
                         and np.linalg.norm(snap.wrist_force_n) > 5.0, TIMEOUT_S)
     s.pause(True)
     assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S)
-    before, t0 = _canvas(page), time.monotonic()
+    before, t0 = pages.canvas(page), time.monotonic()
     while time.monotonic() - t0 < TIMEOUT_S:  # the paused scene settles (camera, trace; seconds in software WebGL)
         time.sleep(1.0)
-        now = _canvas(page)
+        now = pages.canvas(page)
         if changed(before, now).sum() == 0:
             break
         before = now

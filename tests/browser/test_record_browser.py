@@ -2,14 +2,12 @@
 poses it from that trial; a recording downloaded from the page opens from file:// in a fresh page
 with the app stopped, and its robot moves."""
 
-import io
 import math
 import socket
 import time
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from cc_viz.batch import args as cli_args
 from cc_viz.batch import replay
@@ -42,10 +40,6 @@ def page(browser, app):
     pg.close()
 
 
-def _canvas(page) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(page.locator("canvas").first.screenshot())).convert("RGB"))
-
-
 def _number_box(page, label):
     slider = page.locator(f'label:text-is("{label}")').get_attribute("for")
     return page.locator(f'[id="{slider}"]').locator("xpath=../..").locator("input:not([type=hidden])")
@@ -58,10 +52,10 @@ def _hand(app) -> np.ndarray:
 def _settled(page, timeout_s=TIMEOUT_S) -> np.ndarray:
     """The canvas once two screenshots 0.5 s apart agree (software rendering takes its time)."""
     deadline = time.monotonic() + timeout_s
-    prev = _canvas(page)
+    prev = pages.canvas(page)
     while time.monotonic() < deadline:
         time.sleep(0.5)
-        cur = _canvas(page)
+        cur = pages.canvas(page)
         if changed(prev, cur).sum() < 50:
             return cur
         prev = cur
