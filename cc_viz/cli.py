@@ -45,11 +45,15 @@ def main(argv: list[str] | None = None) -> int:
         print("cc-viz: error: --paper runs --experiment h1 or h3 in the paper's configuration (zigzag_paper, "
               "three_contacts_paper); for a task of its own use --task zigzag_paper", file=sys.stderr)
         return 2
+    if not (args.seeds is not None or args.sweep or args.write_generated is not None):
+        from cc_viz.batch import warmup  # the app and a headless run: a first start's compile begins now
+
+        warmup.begin()
     if args.write_generated is not None or args.generated is not None:
         args = generated(args)
         if args is None or isinstance(args, int):
             return args or 0
-    if args.seeds is not None or args.sweep:
+    if args.seeds is not None or args.sweep:  # (its workers load the kernels: no compile begun here)
         from cc_viz.batch import sweep_main
 
         return sweep_main.main(args)

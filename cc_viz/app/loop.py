@@ -26,7 +26,8 @@ from cc_viz.app.commands import (
     SetController, SetSpeed, Step, Wake, refuse_bad,
 )
 from cc_viz.app.views import ContactForce, Notice, Snapshot, true_points, view_of_record, view_of_trial
-from cc_viz.trial.trial import Trial, warm_up
+from cc_viz.trial.compiled_step import warm_up
+from cc_viz.trial.trial import Trial
 
 log = logging.getLogger("cc_viz.app.session")  # one logger for the session, whichever part logs
 
@@ -102,7 +103,7 @@ class SimLoop:
             self._compiling = True
             self._publish(force=True)
         try:
-            warmup.load_compiled_step(self.experiment.sim, self.experiment.dyn, file=sys.stderr,  # says so there
+            warmup.load_compiled_step(self.experiment.sim, file=sys.stderr,  # says so there
                                       on_compile=compiling, load=warm_up)
         except Exception:  # noqa: BLE001 - the first trial will load them (and report what fails)
             log.exception("loading the control kernels failed")

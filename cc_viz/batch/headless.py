@@ -85,7 +85,7 @@ def resume(args: Args) -> tuple[Experiment, int]:
 def _load_step(ex: Experiment) -> None:
     """Load the compiled control step before the first trial; the first start after an install
     compiles it (~20 s), announced with progress (:mod:`cc_viz.batch.warmup`), not a silent hang."""
-    warmup.load_compiled_step(ex.sim, ex.dyn, file=sys.stderr)
+    warmup.load_compiled_step(ex.sim, file=sys.stderr)
 
 
 def run_trials(ex: Experiment, requested: int, out: pathlib.Path, record: bool = False,
@@ -200,6 +200,7 @@ def _experiment_locked(name: str, out: pathlib.Path, seed: int | None, formats: 
                        paper: bool = False) -> int:
     mjlog.route(out)  # MuJoCo's warnings of this run go with its files, not into the working directory
     print(f"cc-viz: experiment {name} -> {out}", file=sys.stderr)
+    warmup.load_compiled_step(warmup.light_sim(), file=sys.stderr)  # a first start: announced, not compiled twice
     bars: list[Progress] = []  # made at the first trial, when the experiment has said how many
 
     def progress(i: int, n: int, rec) -> None:

@@ -15,6 +15,7 @@ installing.
 
 from __future__ import annotations
 
+import atexit
 import os
 import pathlib
 import subprocess
@@ -38,6 +39,7 @@ LOG_EVERY_S = 10.0
 #: two processes writing one function's cache could mix its files (tests/unit/test_warmup.py).
 GROUPS = (("control", "detect_step"), ("arm_terms", "_stretched", "_before", "_reference", "_finish"))
 _CHILD = "import sys; from cc_viz.batch import warmup; sys.exit(warmup.compile_here({group}))"
+_SCENE = "table.xml"  # the scene of :func:`light_sim`
 
 
 def is_cached() -> bool | None:
@@ -65,61 +67,102 @@ def callee_types(args: tuple) -> dict:
             "_reference": (S, plan), "_finish": (S, T, rec[0], rec[1])}
 
 
+def light_sim():
+    """A simulator of a built-in scene, built with the few imports the compile needs (any scene:
+    the step's argument types do not depend on it)."""
+    from cc_viz.model.scene import load_scene, resolve_env_path
+    from cc_viz.model.sim import Simulator
+
+    return Simulator(load_scene(resolve_env_path(_SCENE)))
+
+
 def compile_here(group: int) -> int:
     """Compile group ``group`` of :data:`GROUPS` in this process; for group 0 then, once a line
     arrives on stdin (the other group is compiled), the step itself with a trial's argument types.
     0 when done."""
     from cc_viz.control.fast import kernels
-    from cc_viz.learning.experiment import Experiment
-    from cc_viz.task.load import DEFAULT_TASK, load_task
-    from cc_viz.trial.trial import step_arguments, warm_up
+    from cc_viz.trial.compiled_step import step_arguments, warm_up
 
-    ex = Experiment(load_task(DEFAULT_TASK))
-    types = callee_types(step_arguments(ex.sim))
+    sim = light_sim()
+    types = callee_types(step_arguments(sim))
     for name in GROUPS[group]:
         getattr(kernels, name).compile(types[name])
     if group == 0:
         sys.stdin.readline()
-        warm_up(ex.sim, ex.dyn)
+        warm_up(sim)
     return 0
 
 
+class _Compile:
+    """The two child Pythons compiling the kernels (so this process's threads keep running, and
+    both cores compile); the first links the step once the second is done."""
+
+    def __init__(self):
+        root = str(pathlib.Path(__file__).resolve().parents[2])  # the directory holding this cc_viz
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+        self.t0 = time.monotonic()
+        self.errs = [tempfile.TemporaryFile("w+") for _ in GROUPS]  # files: no pipe fills
+        self.first, self.second = (subprocess.Popen([sys.executable, "-c", _CHILD.format(group=g)], env=env,
+                                                    stdin=subprocess.PIPE if g == 0 else subprocess.DEVNULL,
+                                                    stdout=subprocess.DEVNULL, stderr=err, text=True)
+                                   for g, err in enumerate(self.errs))
+        self.told = False
+
+    def poll(self) -> bool:
+        """Whether the first child has ended; tells it to link the step once the second has."""
+        if not self.told and self.second.poll() is not None:  # the second group is in the cache
+            self.told = True
+            try:
+                self.first.stdin.write("\n")
+                self.first.stdin.close()
+            except BrokenPipeError:  # the first child died meanwhile: its return code says so
+                pass
+        return self.first.poll() is not None
+
+    def result(self) -> tuple[bool, str]:
+        text = ""
+        for err in reversed(self.errs):
+            err.seek(0)
+            text += err.read()
+            err.close()
+        return self.first.returncode == 0, text
+
+    def kill(self) -> None:
+        for child in (self.first, self.second):  # interrupted (Ctrl-C), timed out or exiting: no orphan
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+
+
+_running: _Compile | None = None
+
+
+def begin() -> None:
+    """Start compiling the kernels now, when the cache does not hold them, for a later
+    :func:`load_compiled_step` here to wait for: called first thing by the command line, so the
+    children compile while this process imports the rest (~2 s of the first start)."""
+    global _running
+    if _running is None and is_cached() is False:
+        _running = _Compile()
+        atexit.register(_running.kill)  # a run that ends before its first trial (a bad task file)
+
+
 def compile_in_child(tick: Callable[[float], None] | None = None, timeout_s: float = 600.0) -> tuple[bool, str]:
-    """Compile the kernels in two child Pythons (so this process's threads keep running, and both
-    cores compile), calling ``tick(elapsed_s)`` about 4 times a second meanwhile. Returns
-    (succeeded, the children's stderr)."""
-    root = str(pathlib.Path(__file__).resolve().parents[2])  # the directory holding this cc_viz
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
-    t0 = time.monotonic()
-    with tempfile.TemporaryFile("w+") as err0, tempfile.TemporaryFile("w+") as err1:  # files: no pipe fills
-        first, second = (subprocess.Popen([sys.executable, "-c", _CHILD.format(group=g)], env=env,
-                                          stdin=subprocess.PIPE if g == 0 else subprocess.DEVNULL,
-                                          stdout=subprocess.DEVNULL, stderr=err, text=True)
-                         for g, err in ((0, err0), (1, err1)))
-        try:
-            told = False
-            while first.poll() is None:
-                if not told and second.poll() is not None:  # the second group is in the cache: link the step
-                    told = True
-                    try:
-                        first.stdin.write("\n")
-                        first.stdin.close()
-                    except BrokenPipeError:  # the first child died meanwhile: its return code says so
-                        pass
-                elapsed = time.monotonic() - t0
-                if elapsed > timeout_s:
-                    return False, f"the compile took longer than {timeout_s:.0f} s"
-                if tick is not None:
-                    tick(elapsed)
-                time.sleep(0.25)
-            err0.seek(0)
-            err1.seek(0)
-            return first.returncode == 0, err1.read() + err0.read()
-        finally:
-            for child in (first, second):  # interrupted (Ctrl-C) or timed out: no orphan compiling on
-                if child.poll() is None:
-                    child.kill()
-                    child.wait()
+    """Compile the kernels in two child Pythons (or wait for those :func:`begin` started), calling
+    ``tick(elapsed_s)`` about 4 times a second meanwhile. Returns (succeeded, the children's stderr)."""
+    global _running
+    job, _running = _running or _Compile(), None
+    try:
+        while not job.poll():
+            elapsed = time.monotonic() - job.t0
+            if elapsed > timeout_s:
+                return False, f"the compile took longer than {timeout_s:.0f} s"
+            if tick is not None:
+                tick(elapsed)
+            time.sleep(0.25)
+        return job.result()
+    finally:
+        job.kill()
 
 
 class _Announcer:
@@ -149,15 +192,15 @@ class _Announcer:
             self.bar.close()
 
 
-def load_compiled_step(sim, dyn, *, file: TextIO | None = sys.stderr, on_compile: Callable[[], None] | None = None,
+def load_compiled_step(sim, *, file: TextIO | None = sys.stderr, on_compile: Callable[[], None] | None = None,
                        load: Callable | None = None) -> float:
     """Load the compiled control step before a first trial; compile it first (in a child process,
     announced on ``file`` with progress, ``on_compile()`` called as it starts) when the cache does
-    not hold it. ``load(sim, dyn)`` (default ``trial.warm_up``) then loads it here. Returns the
+    not hold it. ``load(sim)`` (default ``compiled_step.warm_up``) then loads it here. Returns the
     seconds it all took. A compile that fails in the child is a warning; the load then compiles
     here (and raises what a trial would)."""
     if load is None:
-        from cc_viz.trial.trial import warm_up as load
+        from cc_viz.trial.compiled_step import warm_up as load
     t0 = time.monotonic()
     if is_cached() is False:
         if on_compile is not None:
@@ -172,24 +215,21 @@ def load_compiled_step(sim, dyn, *, file: TextIO | None = sys.stderr, on_compile
             last = (err.strip().splitlines() or ["(no message)"])[-1]
             print(f"cc-viz: warning: compiling in a child process failed ({last}); compiling here", file=file,
                   flush=True)
-        load(sim, dyn)
+        load(sim)
         if file is not None:
             print(f"cc-viz: control kernels compiled in {time.monotonic() - t0:.1f} s (cached: later starts load "
                   "them in ~1 s)", file=file, flush=True)
     else:
-        load(sim, dyn)
+        load(sim)
     return time.monotonic() - t0
 
 
 def main(file: TextIO = sys.stderr) -> int:
     """``cc-viz --warmup``: compile the control kernels now (or say they are ready) and exit 0."""
-    from cc_viz.learning.experiment import Experiment
-    from cc_viz.task.load import DEFAULT_TASK, load_task
-
     t0 = time.monotonic()
     cached = is_cached()
-    ex = Experiment(load_task(DEFAULT_TASK))
-    load_compiled_step(ex.sim, ex.dyn, file=file)
+    begin()
+    load_compiled_step(light_sim(), file=file)
     if cached:
         print(f"cc-viz: the control kernels were compiled already; loaded in {time.monotonic() - t0:.1f} s",
               file=file, flush=True)

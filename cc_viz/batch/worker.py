@@ -17,10 +17,10 @@ def _warm() -> None:
     from cc_viz.learning import rundir  # noqa: F401 - a sweep's run writes its files with it
     from cc_viz.learning.experiment import Experiment
     from cc_viz.task.load import DEFAULT_TASK, load_task
-    from cc_viz.trial.trial import warm_up
+    from cc_viz.trial.compiled_step import warm_up
 
     ex = Experiment(load_task(DEFAULT_TASK))
-    warm_up(ex.sim, ex.dyn)
+    warm_up(ex.sim)
 
 
 try:

@@ -43,6 +43,7 @@ from cc_viz.model.rotations import quat_to_matrix
 from cc_viz.model.sim import Simulator
 from cc_viz.model.truth import Truth
 from cc_viz.planning import plan, retiming
+from cc_viz.trial.compiled_step import NO_FM, NO_PLAN, NO_PLAN_P, NO_SEARCH
 from cc_viz.trial.config import Settings, TrialSegment
 from cc_viz.trial.contact_events import ContactEvents
 from cc_viz.trial.nominal import known_columns
@@ -67,12 +68,6 @@ REFLEX_LAG = 0.85
 REFLEX_FRESH_S = 0.02
 SATURATED = 0.999 * robot.TORQUE_LIMITS_NM
 _MAX_SPEED2 = MAX_JOINT_SPEED_RADPS**2
-# Placeholders for what a compiled call does not read (typed as what it reads when it does).
-_NO_PLAN_P, _NO_PLAN = np.zeros((1, 3)), np.zeros(1)
-_NO_PLAN.flags.writeable = False  # as the plan's samples are passed: one compiled signature
-_NO_SEARCH = np.zeros(1)
-_NO_SEARCH.flags.writeable = False
-_NO_FM = (np.zeros((3, 7)), np.eye(7))
 
 
 class Trial(PlanWindows, ContactEvents, Outcome):
@@ -144,7 +139,7 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         self.seg_index = -1
         self.p_target = np.asarray(start_position, float).copy()
         self._reflex_touch_s = float("nan")   # the first touch that started the reflex [s]
-        self._search_v = _NO_SEARCH
+        self._search_v = NO_SEARCH
         self._mode: str | None = None         # the forward model's mode the step runs in
         self._no_detector = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N,
                                                              detection.TOUCH_LOOKBACK))
@@ -284,9 +279,9 @@ class Trial(PlanWindows, ContactEvents, Outcome):
             s["n_updates"], s["forgetting"], s["err_f"], s["scale"] = m.n_updates, m.forgetting, adapt[0], adapt[1]
             fm = (m.W, m.P)
         else:
-            fm = _NO_FM
+            fm = NO_FM
         hold = s["ref"] == kernels.REF_HOLD or tm is None
-        plan_ = ((_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN) if hold else
+        plan_ = ((NO_PLAN_P, NO_PLAN, NO_PLAN, NO_PLAN) if hold else
                  (self._plan_p, read_only(tm.s), read_only(tm.v), read_only(tm.a)))
         rows, prev_v = self.rec.buffers()
         s["rec_k"] = self.rec.k
@@ -374,20 +369,3 @@ class Trial(PlanWindows, ContactEvents, Outcome):
             series=s,
             region_entries=list(self.region_entries),
         )
-
-
-def step_arguments(sim: Simulator) -> tuple:
-    """``run_steps``' arguments with the types a trial passes, for a call that runs no step
-    (max_steps 0) and touches no state a trial reads: what loads (or compiles) the step."""
-    st = np.zeros(1, kernels.STEP)
-    det = np.zeros(1, kernels.detect_dtype(detection.MEDIAN_N, detection.IMPACT_MEDIAN_N, detection.TOUCH_LOOKBACK))
-    rows, prev_v = Recorder(2, {k: np.zeros(2) for k in Recorder.KNOWN}, sim.dt).buffers()
-    return (sim.compiled(), st, np.zeros(2, kernels.LAW), np.zeros(1, kernels.TERMS), det, _NO_FM,
-            (_NO_PLAN_P, _NO_PLAN, _NO_PLAN, _NO_PLAN, _NO_SEARCH), (rows, prev_v, np.zeros((0, 10))))
-
-
-def warm_up(sim: Simulator, dyn: ArmDynamics) -> None:
-    """Load the compiled step (the first time after an install or an edit of ``kernels``: compile
-    it) with the argument types a trial passes, so that a trial does not stall at its first step."""
-    kernels.run_steps(*step_arguments(sim))
-    kernels.ramp_value(0.0, 0.0, 0.0, 0.0, 0.0)  # Activation.value's, called from Python

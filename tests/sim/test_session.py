@@ -244,8 +244,8 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
     loading, release = threading.Event(), threading.Event()
     calls = []
 
-    def slow_warm_up(sim, dyn):  # as after an install, when the kernels compile (~20 s)
-        calls.append(dyn)
+    def slow_warm_up(sim):  # as after an install, when the kernels compile (~20 s)
+        calls.append(sim)
         loading.set()
         release.wait(WAIT_S)
     monkeypatch.setattr(session_loop, "warm_up", slow_warm_up)
@@ -261,7 +261,7 @@ def test_trials_wait_while_the_control_kernels_load_and_the_status_says_so(monke
         assert s.wait_idle(WAIT_S)
         snap = s.snapshot()
         assert not snap.preparing and [r.status for r in snap.rows] == ["ok"]
-        assert "preparing" not in status_markdown(snap) and calls == [s.experiment.dyn]
+        assert "preparing" not in status_markdown(snap) and calls == [s.experiment.sim]
     finally:
         release.set()
         s.stop()
@@ -304,9 +304,9 @@ from numba.core.registry import CPUDispatcher
 from cc_viz.control import kernels
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
-from cc_viz.trial import trial
+from cc_viz.trial.compiled_step import warm_up
 ex = Experiment(load_task("approach"))
-trial.warm_up(ex.sim, ex.dyn)
+warm_up(ex.sim)
 dispatchers = {n: f for n, f in vars(kernels).items() if isinstance(f, CPUDispatcher)}
 before = {n: len(f.signatures) for n, f in dispatchers.items()}
 ex.run_trial()

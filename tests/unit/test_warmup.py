@@ -23,9 +23,9 @@ def test_a_compile_is_announced_with_progress_in_a_log_and_then_loaded(monkeypat
         return True, ""
     monkeypatch.setattr(warmup, "compile_in_child", child)
     out = io.StringIO()
-    warmup.load_compiled_step("sim", "dyn", file=out, on_compile=lambda: calls.append("on_compile"),
-                              load=lambda sim, dyn: calls.append(("load", sim, dyn)))
-    assert calls == ["on_compile", "child", ("load", "sim", "dyn")]  # compiled elsewhere, then loaded here
+    warmup.load_compiled_step("sim", file=out, on_compile=lambda: calls.append("on_compile"),
+                              load=lambda sim: calls.append(("load", sim)))
+    assert calls == ["on_compile", "child", ("load", "sim")]  # compiled elsewhere, then loaded here
     lines = out.getvalue().splitlines()
     assert lines[0] == "cc-viz: compiling the control kernels, first start only, ~20 s ..."
     assert lines[1:3] == ["cc-viz: ... still compiling (10 s)", "cc-viz: ... still compiling (21 s)"]
@@ -36,7 +36,7 @@ def test_a_cached_step_is_loaded_here_without_a_word(monkeypatch):
     monkeypatch.setattr(warmup, "is_cached", lambda: True)
     monkeypatch.setattr(warmup, "compile_in_child", lambda *a, **k: (_ for _ in ()).throw(AssertionError("child")))
     out, loaded = io.StringIO(), []
-    warmup.load_compiled_step(1, 2, file=out, on_compile=lambda: loaded.append("no"), load=lambda s, d: loaded.append(1))
+    warmup.load_compiled_step(1, file=out, on_compile=lambda: loaded.append("no"), load=lambda s: loaded.append(1))
     assert loaded == [1] and out.getvalue() == ""
 
 
@@ -44,7 +44,7 @@ def test_a_failed_child_is_one_warning_and_the_step_compiles_here(monkeypatch):
     monkeypatch.setattr(warmup, "is_cached", lambda: False)
     monkeypatch.setattr(warmup, "compile_in_child", lambda tick: (False, "Traceback ...\nOSError: read-only\n"))
     out, loaded = io.StringIO(), []
-    warmup.load_compiled_step(1, 2, file=out, load=lambda s, d: loaded.append(1))
+    warmup.load_compiled_step(1, file=out, load=lambda s: loaded.append(1))
     assert loaded == [1]
     assert "cc-viz: warning: compiling in a child process failed (OSError: read-only); compiling here" in out.getvalue()
 
@@ -56,7 +56,7 @@ def test_on_a_terminal_the_compile_is_a_bar_with_elapsed_time_and_eta(monkeypatc
     monkeypatch.setattr(warmup, "is_cached", lambda: False)
     monkeypatch.setattr(warmup, "compile_in_child", lambda tick: (tick(5.2), tick(30.0), (True, ""))[-1])
     out = Tty()
-    warmup.load_compiled_step(1, 2, file=out, load=lambda s, d: None)
+    warmup.load_compiled_step(1, file=out, load=lambda s: None)
     text = out.getvalue()
     assert "cc-viz: compiling the control kernels, first start only, ~20 s" in text
     assert "19/20" not in text and "[00:" in text and "<" in text  # tqdm's elapsed<remaining
@@ -67,10 +67,10 @@ def test_is_cached_reads_numbas_index_of_the_step():
     # After this process has loaded the step (by any test before, or now), its cache holds it.
     from cc_viz.learning.experiment import Experiment
     from cc_viz.task.load import load_task
-    from cc_viz.trial.trial import warm_up
+    from cc_viz.trial.compiled_step import warm_up
 
     ex = Experiment(load_task("approach"))
-    warm_up(ex.sim, ex.dyn)
+    warm_up(ex.sim)
     assert warmup.is_cached() is True
 
 
@@ -138,3 +138,47 @@ def test_the_step_links_the_groups_from_the_cache_without_compiling_them_again(t
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == str([(1, 0)] * len(warmup.GROUPS[1]))
+
+
+def test_the_compiles_light_simulator_gives_a_trials_argument_types():
+    # The children build run_steps' arguments from warmup.light_sim (few imports); a trial passes
+    # its task's simulator: the same types, or the trial would compile the step again.
+    from numba import typeof
+
+    from cc_viz.learning.experiment import Experiment
+    from cc_viz.task.load import load_task
+    from cc_viz.trial.compiled_step import step_arguments
+
+    light, task = (step_arguments(s) for s in (warmup.light_sim(), Experiment(load_task("ramp")).sim))
+    assert [typeof(a) for a in light] == [typeof(a) for a in task]
+
+
+def test_a_begun_compile_is_waited_for_and_not_started_twice(monkeypatch):
+    started = []
+
+    class Job:
+        t0 = warmup.time.monotonic()
+
+        def __init__(self):
+            started.append(self)
+            self.polls = 0
+
+        def poll(self):
+            self.polls += 1
+            return self.polls > 2
+
+        def result(self):
+            return True, ""
+
+        def kill(self):
+            started.append("killed")
+    monkeypatch.setattr(warmup, "_Compile", Job)
+    monkeypatch.setattr(warmup, "is_cached", lambda: False)
+    monkeypatch.setattr(warmup, "_running", None)
+    monkeypatch.setattr(warmup.atexit, "register", lambda f: None)
+    warmup.begin()
+    warmup.begin()  # a second call joins the first
+    assert len(started) == 1
+    ticks = []
+    assert warmup.compile_in_child(ticks.append) == (True, "")
+    assert len(started) == 2 and started[1] == "killed" and len(ticks) == 2 and warmup._running is None
