@@ -100,37 +100,46 @@ def _points(points: Any) -> tuple[np.ndarray, bool]:
     return p, False
 
 
-def mahalanobis_sq(points: Any, belief: Belief) -> np.ndarray | float:
+def mahalanobis_sq(points: Any, belief: Belief, extra_cov: Any = None) -> np.ndarray | float:
     """Squared Mahalanobis distance (p - mu)^T Sigma^-1 (p - mu), via a Cholesky solve.
 
     Args:
         points: (3,) or (N, 3) positions [m].
         belief: the contact belief.
+        extra_cov: None, or (N, 3, 3) symmetric positive semi-definite covariances [m^2] added to
+            Sigma point by point (what a point's own circumstances add, e.g. ``tool_turn``'s).
 
     Returns:
         A float for a single point, else an (N,) array (dimensionless).
     """
     b = _belief(belief)
     p, single = _points(points)
-    L = linalg.cholesky(b.cov, lower=True)
-    z = linalg.solve_triangular(L, (p - b.mean).T, lower=True)  # (3, N)
-    d2 = np.sum(z * z, axis=0)
+    d = p - b.mean
+    if extra_cov is not None:
+        extra = finite_array(extra_cov, "extra_cov", (len(p), DIM, DIM))
+        d2 = np.einsum("ni,ni->n", d, np.linalg.solve(b.cov + extra, d[:, :, None])[:, :, 0])
+    else:
+        L = linalg.cholesky(b.cov, lower=True)
+        z = linalg.solve_triangular(L, d.T, lower=True)  # (3, N)
+        d2 = np.sum(z * z, axis=0)
     return float(d2[0]) if single else d2
 
 
-def in_region(points: Any, belief: Belief, lam: float) -> np.ndarray:
+def in_region(points: Any, belief: Belief, lam: float, extra_cov: Any = None) -> np.ndarray:
     """Whether points lie in C = {p : mahalanobis_sq(p) <= lam} (Eq. 5).
 
     Args:
         points: (3,) or (N, 3) positions [m].
         belief: the contact belief.
         lam: region scale (> 0), e.g. ``confidence_to_lambda(0.95)``.
+        extra_cov: None, or (N, 3, 3) covariances added to the belief's point by point
+            (:func:`mahalanobis_sq`).
 
     Returns:
         A bool array of shape () for one point or (N,).
     """
     lam = _lam(lam)
-    return np.asarray(mahalanobis_sq(points, belief) <= lam)
+    return np.asarray(mahalanobis_sq(points, belief, extra_cov) <= lam)
 
 
 class Crossing(NamedTuple):
@@ -146,7 +155,7 @@ class Crossing(NamedTuple):
     exit: int | None
 
 
-def region_crossing(points: Any, belief: Belief, lam: float, start: int = 0) -> Crossing:
+def region_crossing(points: Any, belief: Belief, lam: float, start: int = 0, extra_cov: Any = None) -> Crossing:
     """First entry into and next exit from the anticipated region along a sampled path.
 
     Args:
@@ -154,6 +163,7 @@ def region_crossing(points: Any, belief: Belief, lam: float, start: int = 0) -> 
         belief: the contact belief.
         lam: region scale (> 0).
         start: first sample index to consider, 0 <= start <= N.
+        extra_cov: None, or (N, 3, 3) covariances added to the belief's sample by sample.
 
     Returns:
         A :class:`Crossing` of sample indices (into ``points``, not relative to ``start``).
@@ -166,7 +176,7 @@ def region_crossing(points: Any, belief: Belief, lam: float, start: int = 0) -> 
     start = int(start)
     if start == len(p):
         return Crossing(None, None)
-    inside = in_region(p[start:], belief, lam)
+    inside = in_region(p[start:], belief, lam, None if extra_cov is None else np.asarray(extra_cov)[start:])
     hits = np.flatnonzero(inside)
     if hits.size == 0:
         return Crossing(None, None)

@@ -16,7 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cc_viz.belief import region
+from cc_viz.belief import region, tool_turn
+from cc_viz.model.rotations import quat_to_matrix, turn_along
 from cc_viz.planning import retiming, timeline
 from cc_viz.planning.trajectory import Trajectory, Waypoint, build_trajectory
 
@@ -107,14 +108,15 @@ def segment_path(start_m: np.ndarray, waypoint: Waypoint, dt: float) -> Trajecto
 
 
 def region_intervals(points: np.ndarray, belief: region.Belief, lam: float,
-                     axes: np.ndarray) -> list[tuple[int, int | None]]:
+                     axes: np.ndarray, extra_cov: np.ndarray | None = None) -> list[tuple[int, int | None]]:
     """Every (enter, exit) sample index pair where the path is in the planning belief's region;
     exit None: it ends inside. Along force-controlled axes the tip sits where it presses, so only
-    the motion axes are tested."""
+    the motion axes are tested. ``extra_cov`` (N, 3, 3): what each sample adds to the belief's
+    covariance (a turn's, :class:`Turn`), or None."""
     path = region.along_motion_axes(points, belief, axes)
     out, start = [], 0
     while start < len(points):
-        cross = region.region_crossing(path, belief, lam, start)
+        cross = region.region_crossing(path, belief, lam, start, extra_cov)
         if cross.enter is None:
             break
         out.append((cross.enter, cross.exit))
@@ -146,10 +148,62 @@ def region_events(one: Trajectory, intervals, v2: float, T: float, cap_at_path_s
     return events
 
 
+class Turn(NamedTuple):
+    """The tool's turn over one segment as the pending contact's region test sees it.
+
+    Attributes:
+        start, end: (3, 3) the tool's orientation where the segment starts and ends (between them
+            SLERP linear in path position, as the compiled step commands it).
+        reference: (3, 3) the orientation the pending contact's belief holds at
+            (:func:`contact_orientation`).
+        tool_cov: (3, 3) the tool point's calibration covariance, tool frame [m^2].
+    """
+
+    start: np.ndarray
+    end: np.ndarray
+    reference: np.ndarray
+    tool_cov: np.ndarray
+
+    def extra_cov(self, fraction: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) [m^2] what the turn adds to the belief at fractions (N,) of the segment's path."""
+        return tool_turn.turn_covariance(turn_along(self.start, self.end, fraction), self.reference, self.tool_cov)
+
+
+def contact_orientation(a_m, b_m, R_a: np.ndarray, R_b: np.ndarray, mean_m) -> np.ndarray:
+    """(3, 3) the orientation P has where its straight segment from a_m to b_m [m] (turning from
+    R_a to R_b) passes nearest a belief's mean_m [m]: where the contact has been met on this path
+    (a belief learned from detections has its mean there) or where a guess expects it."""
+    d = np.asarray(b_m, float) - np.asarray(a_m, float)
+    n2 = float(d @ d)
+    u = float(np.clip((np.asarray(mean_m, float) - a_m) @ d / n2, 0.0, 1.0)) if n2 > HOLD_M**2 else 1.0
+    return turn_along(R_a, R_b, [u])[0]
+
+
+def pending_turn(segments, index: int, start_m, R_start: np.ndarray, pending: str,
+                 belief: region.Belief) -> Turn | None:
+    """The turn of segment ``index`` of ``segments`` (``trial.config.TrialSegment``s), which starts
+    at start_m [m] with the orientation R_start, as the pending contact's region sees it; None when
+    no orientation differs (the tool turns neither on it nor on the way to where the contact is met:
+    every task without turns). The reference is on the segment expecting the contact (from its
+    nominal start when that is a later one)."""
+    R_end = quat_to_matrix(segments[index].waypoint.quat_wxyz)
+    owner = next(k for k, s in enumerate(segments) if s.contact == pending)
+    j = max(owner, index)
+    a, R_a = (start_m, R_start) if j == index else (segments[j - 1].waypoint.position,
+                                                    quat_to_matrix(segments[j - 1].waypoint.quat_wxyz))
+    ref = contact_orientation(a, segments[j].waypoint.position, R_a, quat_to_matrix(segments[j].waypoint.quat_wxyz),
+                              belief.mean)
+    if max(np.abs(R_end - R_start).max(), np.abs(ref - R_start).max()) <= 1e-12:
+        return None
+    return Turn(np.array(R_start, float), R_end, ref, tool_turn.tool_cov(segments[owner].calibration_m))
+
+
 def pending_intervals(one: Trajectory, belief: region.Belief, v2: float, lam: float, axes: np.ndarray,
-                      settle_s: float = SETTLE_S) -> list[tuple[int, int | None]]:
-    """The region intervals of the pending contact on one segment's path (settle widening applied)."""
-    return region_intervals(one.position, planning_belief(belief, v2 * settle_s, lam), lam, axes)
+                      settle_s: float = SETTLE_S, turn: Turn | None = None) -> list[tuple[int, int | None]]:
+    """The region intervals of the pending contact on one segment's path (settle widening applied;
+    where the tool turns, the calibration uncertainty the turn adds, :class:`Turn`)."""
+    extra = None if turn is None else turn.extra_cov(one.s / one.s[-1])
+    return region_intervals(one.position, planning_belief(belief, v2 * settle_s, lam), lam, axes, extra)
 
 
 def region_beyond_end(one: Trajectory, belief: region.Belief, v2: float, lam: float, axes: np.ndarray,
@@ -221,14 +275,16 @@ class NominalSegment(NamedTuple):
     pending: str | None       # the contact planned for on it
     axes: np.ndarray          # (3, 3) projection on the force-controlled directions the region test ignores
     normal: np.ndarray | None = None  # (3,) the normal of the contact made at its end (None: none made)
+    start_rotation: np.ndarray | None = None  # (3, 3) the tool's orientation where it starts
 
 
-def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
+def nominal_segments(segments, start_m, dt: float, start_quat_wxyz) -> list[NominalSegment]:
     """P segment by segment, each contact made at the end of the segment expecting it and
     released where a segment says (the viewer's picture of the plan). ``segments``:
-    ``trial.config.TrialSegment``s."""
+    ``trial.config.TrialSegment``s; start_m, start_quat_wxyz: the pose P starts from."""
     order = [s.contact for s in segments if s.contact]
     made, active, p = set(), {}, np.asarray(start_m, float)
+    R = quat_to_matrix(start_quat_wxyz)
     out = []
     for seg in segments:
         wp = seg.waypoint
@@ -238,9 +294,9 @@ def nominal_segments(segments, start_m, dt: float) -> list[NominalSegment]:
         pending = next((n for n in order if n not in made), None)
         normal = contact_normal(seg.normal, d) if seg.contact else None
         out.append(NominalSegment(segment_path(p, wp, dt) if length > HOLD_M else None, pending,
-                                  force_frame(wp, list(active.values())).projector, normal))
+                                  force_frame(wp, list(active.values())).projector, normal, R))
         if seg.contact:
             made.add(seg.contact)
             active[seg.contact] = (normal, 0.0)
-        p = wp.position
+        p, R = wp.position, quat_to_matrix(wp.quat_wxyz)
     return out

@@ -17,14 +17,16 @@ from cc_viz.task.schema import ControllerSettings, Segment, Task
 class TrialSegment:
     """One segment of P as a trial runs it: the task's segment (``schema.Segment``, the one owner
     of its contact and releases), its end pose and control mode as a ``Waypoint``, its contact's
-    normal and press (None: the defaults, ``schema.ExpectedContact``), and the surface the task
-    says the contact is on (the forward model's mode: what the robot knows, not what it hit)."""
+    normal and press (None: the defaults, ``schema.ExpectedContact``), the surface the task
+    says the contact is on (the forward model's mode: what the robot knows, not what it hit), and
+    its contact's tool-calibration std [m] (``measurement_std_m``: what a turn adds, ``plan.Turn``)."""
 
     segment: Segment
     waypoint: Waypoint
     normal: tuple[float, float, float] | None = None
     press_n: float | None = None
     surface: str | None = None
+    calibration_m: float | None = None
 
     @property
     def contact(self) -> str | None:
@@ -95,6 +97,6 @@ def trial_segments(task: Task, face_normal=None) -> list[TrialSegment]:
             n = face_normal(c.surface, np.asarray(w.position) - prev)
             normal = None if n is None else tuple(float(v) for v in np.round(n, 12) + 0.0)
         out.append(TrialSegment(s, w, normal, c.press_n if c is not None else None,
-                                c.surface if c is not None else None))
+                                c.surface if c is not None else None, c.measurement_std_m if c is not None else None))
         prev = np.asarray(w.position, float)
     return out

@@ -225,9 +225,11 @@ class Trial(PlanWindows, ContactEvents, Outcome):
             return [], [], True
         st = self.settings
         axes = plan.force_frame(self.segments[self.seg_index].waypoint, list(self.active.values())).projector
+        turn = plan.pending_turn(self.segments, self.seg_index, self.p_target, self.s["R_d"], pending,
+                                 self.beliefs[pending])
         events, intervals, follow = self.policy.events_and_intervals(
             one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s,
-            st.cap_at_path_speed)
+            st.cap_at_path_speed, turn)
         capped = [ev.v2 for ev in events if isinstance(ev, retiming.Approach) and ev.v2 < self.v_approach[pending]]
         if capped:  # the approach runs at P's speed where the region starts (learning takes it as commanded)
             r = self.results[pending]

@@ -32,8 +32,8 @@ class PathModel:
     def __init__(self, task, scene=None):
         """``scene``: the task's compiled scene (``model.scene.Scene``), whose faces give a contact's
         normal when its task file gives none, as the trial takes them (None: the approach's axis)."""
-        segments = trial_segments(task, None if scene is None else scene.face_normal)
-        self.segments = plan.nominal_segments(segments, task.start_position_m, PATH_DT_S)
+        segments = self._trial_segments = trial_segments(task, None if scene is None else scene.face_normal)
+        self.segments = plan.nominal_segments(segments, task.start_position_m, PATH_DT_S, task.orientation_wxyz)
         #: contact -> (3,) the unit normal it is planned with (the task's, else against the approach's main axis)
         self.normals = {seg.contact: nominal.normal for seg, nominal in zip(segments, self.segments) if seg.contact}
         paths = [s.path.position if s.path is not None else np.zeros((0, 3)) for s in self.segments]
@@ -47,12 +47,14 @@ class PathModel:
         for name in names:
             mask = region.in_region(self.points, beliefs[name], lam)
             first = None
-            for seg, where in zip(self.segments, self._slices):
+            for i, (seg, where) in enumerate(zip(self.segments, self._slices)):
                 if seg.pending != name or seg.path is None:
                     continue
                 mask[where] = False
+                turn = plan.pending_turn(self._trial_segments, i, seg.path.position[0], seg.start_rotation, name,
+                                         beliefs[name])
                 for enter, leave in plan.pending_intervals(seg.path, beliefs[name], approach_velocity[name], lam,
-                                                           seg.axes):
+                                                           seg.axes, turn=turn):
                     mask[where][enter:leave] = True
                     first = self.points[where][enter] if first is None else first
             masks.append(mask)

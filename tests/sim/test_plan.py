@@ -14,7 +14,7 @@ def test_nominal_plan_is_the_trials_first_segment_plan():
     trial = ex.new_trial()
     first = trial.seg_plan
     assert first.intervals, "trial 1 of zigzag enters the region in the first valley"
-    nominal = plan.nominal_segments(trial_segments(ex.task), ex.task.start_position_m, ex.sim.dt)[0]
+    nominal = plan.nominal_segments(trial_segments(ex.task), ex.task.start_position_m, ex.sim.dt, ex.task.orientation_wxyz)[0]
     name = nominal.pending
     assert name == ex.task.contact_names[0]
     got = plan.pending_intervals(nominal.path, trial.beliefs[name], trial.v_approach[name], ex.settings.lam,
@@ -25,7 +25,7 @@ def test_nominal_plan_is_the_trials_first_segment_plan():
 
 def test_nominal_segments_make_each_contact_at_its_segment_end():
     task = load_task("three_contacts")
-    segs = plan.nominal_segments(trial_segments(task), task.start_position_m, 0.01)
+    segs = plan.nominal_segments(trial_segments(task), task.start_position_m, 0.01, task.orientation_wxyz)
     pending = [s.pending for s in segs]
     names = task.contact_names
     # Each contact is pending up to and including the segment ending in it, then the next.

@@ -24,7 +24,7 @@ def planned_approaches(task, truth, cap: bool):
     after a segment's start, over the task's segments, both beliefs and both velocities."""
     framework = policies.policy("framework")
     segments = trial_segments(task, None)
-    nominal = plan.nominal_segments(segments, task.start_position_m, DT)
+    nominal = plan.nominal_segments(segments, task.start_position_m, DT, task.orientation_wxyz)
     truth_by_name = {t.name: np.array(t.point_m) for t in truth} if truth else {}
     out = []
     for seg in nominal:
@@ -67,7 +67,7 @@ def test_a_region_entered_at_the_segments_start_keeps_its_approach_velocity():
     # later speed, so it is no speed-up.
     g = families.generate(0, "axis")
     task = g.task
-    seg = plan.nominal_segments(trial_segments(task, None), task.start_position_m, DT)[0]
+    seg = plan.nominal_segments(trial_segments(task, None), task.start_position_m, DT, task.orientation_wxyz)[0]
     wide = prediction.Belief(np.array(task.start_position_m), 0.5**2 * np.eye(3))
     events, intervals, _ = policies.policy("framework").events_and_intervals(
         seg.path, wide, 0.05, task.lam, seg.axes, 0.4, plan.SETTLE_S, cap_at_path_speed=True)
