@@ -53,3 +53,21 @@ def test_a_turn_near_the_contact_starts_the_transition_earlier_and_the_trial_suc
     # transition controller starts 0.5 s earlier.
     assert enter_off > 1.5 and enter_on < 1.45, (enter_on, enter_off)
     assert start_off - start_on > 0.3, (start_on, start_off)
+
+
+def test_the_viewer_plans_the_turn_as_the_trial_does():
+    """The app's path highlight and p_c (viz.path_model, plan.nominal_segments) test the same
+    widened region as the trial: entered on the free segment, before the turn."""
+    from cc_viz.trial.config import trial_segments
+    from cc_viz.viz.path_model import PathModel
+
+    ex = Experiment(turn_near_contact())
+    trial, segs = ex.new_trial(), trial_segments(ex.task)
+    first, name = trial.seg_plan, "table"
+    belief, v2, st = trial.beliefs[name], trial.v_approach[name], ex.settings
+    nominal = plan.nominal_segments(segs, ex.task.start_position_m, ex.sim.dt, ex.task.orientation_wxyz)[0]
+    turn = plan.pending_turn(segs, 0, nominal.path.position[0], nominal.start_rotation, name, belief)
+    got = plan.pending_intervals(nominal.path, belief, v2, st.lam, nominal.axes, st.settle_s, turn)
+    assert got and got == list(first.intervals)
+    _, [p_c] = PathModel(ex.task).regions({name: belief}, st.lam, [name], {name: v2})
+    assert 0.06 < p_c[2] < 0.065, p_c  # without the term: 0.058, on the turning segment
