@@ -209,7 +209,8 @@ def pending_intervals(one: Trajectory, belief: region.Belief, v2: float, lam: fl
 def region_beyond_end(one: Trajectory, belief: region.Belief, v2: float, lam: float, axes: np.ndarray,
                       reach_m: float, settle_s: float = SETTLE_S) -> bool:
     """Whether the pending contact's region lies ahead past the segment's end, within reach_m [m]
-    along its direction (a contact believed beyond P's end: the late-contact case)."""
+    along its direction (a contact believed beyond P's end: the late-contact case). No turn's term:
+    there the tool keeps the end's orientation, the one a mean beyond the end is referred to."""
     d = one.position[-1] - one.position[0]
     n = float(np.linalg.norm(d))
     if n <= HOLD_M:
