@@ -85,7 +85,7 @@ MUTANTS = [
             f"{TT}::test_blending_is_smooth_in_the_closed_loop"),
            "invert the blend (alpha -> 1 - alpha) where the step mixes the two laws (kernels.control)"),
     Mutant("skip_region_test", "cc_viz/planning/plan.py",
-           "cross = region.region_crossing(path, belief, lam, start)",
+           "cross = region.region_crossing(path, belief, lam, start, extra_cov)",
            "cross = region.Crossing(None, None)",
            (f"{TT}::test_zigzag_learns_to_skip_the_first_valley",),
            "skip the region test"),
@@ -337,6 +337,17 @@ MUTANTS = [
            " - L.posture_d * s.qd[i]\n",
            ("tests/sim/test_controller.py::test_a_tilted_tool_far_from_the_ready_pose_tracks_free_space_without_drifting_to_a_joint_limit",),
            "the bias forces' null-space part left uncompensated: the elbow drifts onto a joint limit, the tool lags"),
+    Mutant("turn_term_dropped", "cc_viz/planning/plan.py",
+           "    extra = None if turn is None else turn.extra_cov(one.s / one.s[-1])",
+           "    extra = None",
+           ("tests/unit/test_tool_turn.py::test_the_region_grows_where_the_tool_turns",
+            "tests/sim/test_turn_region.py"),
+           "a turn near a contact no longer widens its region (plan.Turn ignored)"),
+    Mutant("turn_term_absolute", "cc_viz/belief/tool_turn.py",
+           '    D = Rs - finite_array(R_ref, "R_ref", (3, 3))',
+           '    D = Rs + 0.0 * finite_array(R_ref, "R_ref", (3, 3))',
+           ("tests/unit/test_tool_turn.py",),
+           "the turn's term as R S_r R^T (absolute), not relative to the orientation the belief holds at"),
 ]
 
 
