@@ -45,11 +45,14 @@ def _keys(page, *keys):
 
 def test_shortcuts_run_pause_step_reset_and_camera(page, app):
     s = app.session
-    s.set_speed(0.5)
+    # A tenth of real time: the trial is still running when the second key press arrives, which on
+    # a loaded machine took long enough at half speed for the trial to end (the press then ran a
+    # second trial instead of pausing the first).
+    s.set_speed(0.1)
     _keys(page, "Space")                                   # idle: runs one trial
     assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k > 100, TIMEOUT_S)
     _keys(page, "Space")                                   # pauses
-    assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S)
+    assert s.wait_until(lambda snap: snap.paused, TIMEOUT_S), (len(s.snapshot().rows), s.snapshot().trial)
     time.sleep(0.2)
     k = s.snapshot().trial.k
     _keys(page, "ArrowRight")
