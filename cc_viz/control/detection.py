@@ -83,6 +83,12 @@ class Detector:
         return float(self._s["v_along"])
 
     @property
+    def contact_force_n(self) -> float:
+        """The force along the motion the contact carries now [N], >= 0: the filtered force's
+        rise above its baseline (existing contacts' prediction removed)."""
+        return max(float(self._s["f_filt"] - self._s["f_base"]), 0.0)
+
+    @property
     def impact_window_end(self) -> float:
         """When the impact force's window after first touch ends [s]: the long median lags by
         half its length, so the window is extended by that much (-inf before a first touch)."""

@@ -25,6 +25,7 @@ class Policy:
     initial_alpha = 0.0        # controller activation at the start (1: the transition controller)
     approaches_past_end = True  # a contact believed past P's end is approached at v2 from P's end
     touch_reflex = True        # a touch met before slowing for it: low gains, approach velocity
+    holds_contact_force = True  # a contact met sliding on others keeps its force from detection to the press
 
     def events_and_intervals(self, one, belief, v2: float, lam: float, axes, T: float, settle_s: float,
                              cap_at_path_speed: bool = False):
@@ -55,7 +56,7 @@ class Framework(Policy):
 
 
 class Reactive(Policy):
-    approaches_past_end = touch_reflex = False
+    approaches_past_end = touch_reflex = holds_contact_force = False  # releases, then presses
     name = "reactive"
     uses_forward_model = learns = False
 
@@ -74,6 +75,7 @@ class Reactive(Policy):
 
 class Cautious(Policy):
     approaches_past_end = touch_reflex = False  # (at the approach velocity throughout anyway)
+    holds_contact_force = False
     name = "cautious"
     uses_forward_model = learns = False
     initial_alpha = 1.0  # the transition controller throughout

@@ -59,7 +59,15 @@ class ContactEvents:
         self._next_window()
         seg = self.segments[self.seg_index]
         n = plan.contact_normal(seg.normal, self.seg_dir)
-        self.active[self.seg_expects] = (n, 0.0)
+        # Until its press the new normal is force controlled at 0 N (released), except where the
+        # framework met it sliding on other contacts: detected only once it stopped the tool, it
+        # carries its whole impact then, and released there the force fell in a step (seed 0: wall
+        # 9.0 -> 3.5 N, obstacle 11.0 -> 2.0 N), the measured impact ended there and the wall needed
+        # 0.10 m/s for 8 N, as jerky as reactive's worst; there it keeps the force it carries. (A
+        # free-space touch, detected ~2 ms in, stays loaded by the tool's momentum: 8.5 -> 7.4 N.)
+        # The baselines release it, then press.
+        keep = self.policy.holds_contact_force and bool(self.active)
+        self.active[self.seg_expects] = (n, self.detector.contact_force_n if keep else 0.0)
         res.normal = n.copy()
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
         ax = plan.world_axis(n)

@@ -157,19 +157,22 @@ def test_framework_against_reactive_and_cautious_on_the_same_seed(five_trials, b
     assert reactive.status == cautious.status == "ok"
     # The paper's H3 claim: fewer and lower impacts, and smooth transitions. Reactive (impedance
     # control at P's speed that stops at contact) meets the wall slowly by the geometry (P ends
-    # just past it), so its jerk is the bar: the framework's may be no worse (its friction
-    # feed-forward at full strength at a mode switch made it 1,339 against 404).
-    assert peak(fw) <= 0.7 * peak(reactive)                            # seed 0: 8.0 vs 19.0 N
-    assert fw.peak_jerk_mps3 <= 1.1 * reactive.peak_jerk_mps3          # 391 vs 404 m/s^3
+    # just past it), so its jerk is the bar (its worst: the obstacle's release at detection). The
+    # framework's friction feed-forward at full strength at a mode switch made it 1,339 against
+    # 404; releasing the wall at detection, 398 (the wall's impact at the 0.10 m/s 8 N needed).
+    assert peak(fw) <= 0.7 * peak(reactive)                            # seed 0: 7.9 vs 19.0 N
+    assert fw.peak_jerk_mps3 <= 0.95 * reactive.peak_jerk_mps3         # 359 vs 403 m/s^3
     assert fw.completion_time_s <= 0.75 * cautious.completion_time_s   # 7.51 vs 15.95 s
 
 
 def test_the_last_trial_is_as_smooth_as_reactive_in_seeds_0_to_2(five_trials, other_seeds, baselines):
     """H3's smoothness over seeds: the framework's last trial has peak jerk and peak acceleration
     at or below the reactive baseline's (which learns nothing: its first trial on the seed).
-    Seeds 0-19 (benchmarks/bench_seeds.py): acceleration below in all 20 (2.1-2.2 against 2.6
-    m/s^2); jerk below in 15, at most 1.7 % above in 5 (its peak is the wall's impact at the
-    0.10 m/s the 8 N target needs under the transition law)."""
+    Seeds 0-19 (benchmarks/bench_seeds.py): below in all 20, jerk 349-377 against 403-406 m/s^3
+    (at most 93 % of it), acceleration 1.94-2.07 against 2.59-2.60 m/s^2. The framework's peak
+    is the wall's impact, proportional to the speed it is met at (~3.9e3 m/s^3 per m/s); released
+    at detection, the wall needed ~0.10 m/s for 8 N and the peak was within +- 2 % of reactive's
+    (above it in 5 of 20 seeds); kept pressed (the next test), 8 N takes ~0.094 m/s."""
     reactive = {0: baselines["reactive"], **{seed: run(seed, 1, "reactive") for seed in SEEDS}}
     for seed, ex in all_runs(five_trials, other_seeds).items():
         fw, base = ex.records[-1], reactive[seed].records[0]
@@ -177,6 +180,25 @@ def test_the_last_trial_is_as_smooth_as_reactive_in_seeds_0_to_2(five_trials, ot
               f"{fw.peak_acceleration_mps2:.2f} vs {base.peak_acceleration_mps2:.2f} m/s^2")
         assert fw.peak_jerk_mps3 <= base.peak_jerk_mps3, seed
         assert fw.peak_acceleration_mps2 <= base.peak_acceleration_mps2, seed
+
+
+def test_the_framework_keeps_the_force_of_a_contact_met_sliding_and_reactive_lets_go(five_trials, baselines):
+    # Wall and obstacle are met sliding on earlier contacts: detected once they stop the tool, they
+    # carry their whole impact then. Until the press the framework force-controls the new normal
+    # at that force (released at 0 N, seed 0's wall fell 9.0 -> 3.5 N in a millisecond, the impact
+    # ended there and the wall needed 0.10 m/s for 8 N, as jerky as reactive's worst); reactive
+    # releases it (0 N), then presses (seed 0: wall 10.4 -> 1.3 N, obstacle 23.5 -> 0.5 N).
+    def kept(rec):
+        s, out = rec.series, {}
+        for c, axis in zip(rec.contacts, (2, 1, 0)):   # table z, wall y, obstacle x
+            k = int(np.searchsorted(s["t"], c.time_s))
+            f = np.abs(s["force"][:, axis])
+            out[c.name] = float(f[k:k + 20].min() / f[k - 1])
+        return out
+    fw, reactive = kept(five_trials.records[-1]), kept(baselines["reactive"].records[0])
+    print("force kept over 20 ms after detection (fraction): framework", fw, "reactive", reactive)
+    assert fw["wall"] > 0.8 and fw["obstacle"] > 0.8, fw
+    assert reactive["wall"] < 0.3 and reactive["obstacle"] < 0.3, reactive
 
 
 def test_reactive_switches_to_low_gains_only_on_contact_and_cautious_stays_in_them(baselines):
