@@ -65,8 +65,8 @@ class ContactEvents:
         # 9.0 -> 3.5 N, obstacle 11.0 -> 2.0 N), the measured impact ended there and the wall needed
         # 0.10 m/s for 8 N, as jerky as reactive's worst; there it keeps the force it carries. (A
         # free-space touch, detected ~2 ms in, stays loaded by the tool's momentum: 8.5 -> 7.4 N.)
-        # The baselines release it, then press.
-        keep = self.policy.holds_contact_force and bool(self.active)
+        # The baselines release it, then press; so does the reflex (its force is the stiff gains').
+        keep = self.policy.holds_contact_force and bool(self.active) and not res.reflex
         self.active[self.seg_expects] = (n, self.detector.contact_force_n if keep else 0.0)
         res.normal = n.copy()
         nxt = self.segments[self.seg_index + 1].waypoint if self.seg_index + 1 < len(self.segments) else None
