@@ -156,9 +156,18 @@ def impact_limit(cfg: dict) -> float:
 
 
 def trusted_line(vs, fs):
-    """(slope, intercept) of the least-squares line through the last TRUST_WINDOW pairs when it
-    can be trusted, else None."""
+    """(slope, intercept) of the least-squares line through the most recent pairs (the longest run
+    of them, TRUST_WINDOW down to TRUST_MIN_POINTS) whose line can be trusted, else None."""
     vs, fs = np.asarray(vs, float)[-TRUST_WINDOW:], np.asarray(fs, float)[-TRUST_WINDOW:]
+    for k in range(len(vs), TRUST_MIN_POINTS - 1, -1):
+        line = _trusted_line_of(vs[-k:], fs[-k:])
+        if line is not None:
+            return line
+    return None
+
+
+def _trusted_line_of(vs, fs):
+    """(slope, intercept) of the least-squares line through all these pairs when it can be trusted."""
     if len(vs) < TRUST_MIN_POINTS or vs.max() - vs.min() < TRUST_SPAN_MPS:
         return None
     a, b = np.polyfit(vs, fs, 1)

@@ -4,7 +4,9 @@ After each detected contact the approach velocity is revised by
 delta v_a = beta (F_d - F_m) [m/s], F_d the target and F_m the measured impact force along the
 motion [N]. Every (approach velocity, impact force) pair is kept per contact; once the velocities
 tried span MIN_FIT_SPAN_MPS and the least-squares line F = a v + b has a positive slope,
-the approach velocity for a target force comes from inverting it (the paper's Table 1).
+the approach velocity for a target force comes from inverting it (the paper's Table 1). Learning
+uses the line only when it is trusted (:meth:`ImpactModel.trusted_fit`: the longest recent run of
+pairs that fits it well).
 
 With a linear plant F = a v + b the update rule gives the velocity error
 e_{k+1} = (1 - beta a) e_k: monotone convergence for 0 < beta <= 1/a, oscillating convergence for
@@ -96,6 +98,19 @@ class ImpactFit(NamedTuple):
         return self.slope * float(v) + self.intercept
 
 
+def _line(v: np.ndarray, f: np.ndarray) -> ImpactFit | None:
+    """Least-squares line F = slope v + intercept through the pairs, or None with fewer than 2
+    distinct velocities."""
+    if len(v) < 2 or np.ptp(v) <= DISTINCT_VELOCITY_TOL:
+        return None
+    X = np.column_stack([v, np.ones_like(v)])
+    (slope, intercept), *_ = np.linalg.lstsq(X, f, rcond=None)
+    resid = f - (slope * v + intercept)
+    ss_res, ss_tot = float(resid @ resid), float(np.sum((f - f.mean()) ** 2))
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0.0 else (1.0 if ss_res <= 1e-24 else 0.0)
+    return ImpactFit(float(slope), float(intercept), float(r2), len(v))
+
+
 class ImpactModel:
     """History of (approach velocity [m/s], impact force [N]) pairs for one contact."""
 
@@ -132,23 +147,28 @@ class ImpactModel:
     def fit(self, last: int | None = None) -> ImpactFit | None:
         """Least-squares line through all pairs (the ``last`` ones if given), or None with fewer
         than 2 distinct velocities."""
-        v, f = np.array(self._v[-last:] if last else self._v), np.array(self._f[-last:] if last else self._f)
-        if len(v) < 2 or np.ptp(v) <= DISTINCT_VELOCITY_TOL:
-            return None
-        X = np.column_stack([v, np.ones_like(v)])
-        (slope, intercept), *_ = np.linalg.lstsq(X, f, rcond=None)
-        resid = f - (slope * v + intercept)
-        ss_res, ss_tot = float(resid @ resid), float(np.sum((f - f.mean()) ** 2))
-        r2 = 1.0 - ss_res / ss_tot if ss_tot > 0.0 else (1.0 if ss_res <= 1e-24 else 0.0)
-        return ImpactFit(float(slope), float(intercept), float(r2), len(v))
+        return _line(np.array(self._v[-last:] if last else self._v), np.array(self._f[-last:] if last else self._f))
 
     def trusted_fit(self) -> ImpactFit | None:
-        """The fit of the last ``TRUST_WINDOW`` pairs (the world may have changed since older ones),
-        only when it can be trusted: at least ``TRUST_MIN_POINTS`` pairs whose
-        velocities span ``MIN_FIT_SPAN_MPS``, a physically plausible slope (``TRUST_SLOPE``) and
-        residuals (RMS) within ``TRUST_RMS_N`` or 15 % of the mean force, whichever is larger."""
-        fit = self.fit(TRUST_WINDOW)
-        v, f = np.array(self._v[-TRUST_WINDOW:]), np.array(self._f[-TRUST_WINDOW:])
+        """The longest run of the most recent pairs (at most ``TRUST_WINDOW``, at least
+        ``TRUST_MIN_POINTS``) whose fit can be trusted (:meth:`_trusted`), else None. Older pairs
+        are dropped first: the world may have changed since, and an early pair may lie off the
+        line the later ones follow (a touch too slow to cross the detection threshold at once,
+        whose force then built up under the low-gain controller: one such pair, 2.9 N at 0.032 m/s
+        against 2.4 N at 0.042 m/s, kept a good line of later pairs untrusted for a whole run)."""
+        n = min(len(self._v), TRUST_WINDOW)
+        for k in range(n, TRUST_MIN_POINTS - 1, -1):
+            fit = self._trusted(np.array(self._v[-k:]), np.array(self._f[-k:]))
+            if fit is not None:
+                return fit
+        return None
+
+    @staticmethod
+    def _trusted(v: np.ndarray, f: np.ndarray) -> ImpactFit | None:
+        """The fit of these pairs if it can be trusted: velocities spanning ``MIN_FIT_SPAN_MPS``, a
+        physically plausible slope (``TRUST_SLOPE``), residuals (RMS) within ``TRUST_RMS_N`` or
+        15 % of the mean force, whichever is larger, and a known slope."""
+        fit = _line(v, f)
         if fit is None or fit.n < TRUST_MIN_POINTS or np.ptp(v) < MIN_FIT_SPAN_MPS:
             return None
         if not TRUST_SLOPE[0] <= fit.slope <= TRUST_SLOPE[1]:

@@ -81,6 +81,19 @@ def test_a_fit_is_trusted_only_when_its_slope_is_known():
     assert fit is not None and fit.slope == pytest.approx(148.8, abs=0.1)
 
 
+def test_an_old_pair_off_the_line_does_not_keep_a_good_recent_line_untrusted():
+    """changing seed 42's first contact: trial 1's touch (0.032 m/s) built its force slowly past the
+    threshold, off the line trials 2-5 follow; the line of the recent pairs alone is trusted."""
+    pairs = [(0.0320, 2.88), (0.0417, 2.36), (0.0529, 3.17), (0.0618, 3.64), (0.0691, 4.29)]
+    m = line_model(pairs)
+    assert line_model(pairs).fit().r2 < 0.9  # all five: a poor line
+    fit = m.trusted_fit()
+    assert fit is not None and fit.n == 4 and fit.slope == pytest.approx(68.5, abs=0.5)
+    assert line_model(pairs[:4]).trusted_fit() is None  # three good pairs: the slope not yet known
+    out = learning.next_velocity(m, 0.0691, 0.0691, 4.29, 6.1, 12.2, 0.003, 0.005, 0.25)
+    assert out.rule.startswith("fit (slope)") and out.velocity_mps > 0.085  # Eq. 4 would give 0.0745
+
+
 def test_the_update_rule_is_eq4_when_met_at_the_approach_speed():
     m = line_model([(0.05, 6.0)])
     out = learning.next_velocity(m, 0.05, 0.049, 6.0, 8.0, 16.0, 0.003, 0.005, 0.25)
