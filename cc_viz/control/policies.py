@@ -27,13 +27,14 @@ class Policy:
     touch_reflex = True        # a touch met before slowing for it: low gains, approach velocity
 
     def events_and_intervals(self, one, belief, v2: float, lam: float, axes, T: float, settle_s: float,
-                             cap_at_path_speed: bool = False, turn=None):
+                             cap_at_path_speed: bool = False, turn=None, ends_in_contact: bool = False):
         """(retiming events, region intervals, whether alpha follows the plan's windows) of one
         segment's path planned for a pending contact with belief and approach velocity v2 (at
         most P's speed where the path enters the region, if ``cap_at_path_speed``), the tool
-        turning on it as ``turn`` says (``plan.Turn``, None: it does not)."""
+        turning on it as ``turn`` says (``plan.Turn``, None: it does not); ``ends_in_contact``:
+        the segment ends in that contact (``plan.region_events``)."""
         intervals = plan.pending_intervals(one, belief, v2, lam, axes, settle_s, turn)
-        return plan.region_events(one, intervals, v2, T, cap_at_path_speed), intervals, True
+        return plan.region_events(one, intervals, v2, T, cap_at_path_speed, ends_in_contact), intervals, True
 
     def on_contact(self, alpha, t: float) -> None:
         """A contact was detected at t [s]."""
@@ -60,7 +61,8 @@ class Reactive(Policy):
     name = "reactive"
     uses_forward_model = learns = False
 
-    def events_and_intervals(self, one, belief, v2, lam, axes, T, settle_s, cap_at_path_speed=False, turn=None):
+    def events_and_intervals(self, one, belief, v2, lam, axes, T, settle_s, cap_at_path_speed=False, turn=None,
+                             ends_in_contact=False):
         return [], [], False  # no prediction: nominal speed throughout
 
     def on_contact(self, alpha, t):
@@ -79,7 +81,8 @@ class Cautious(Policy):
     uses_forward_model = learns = False
     initial_alpha = 1.0  # the transition controller throughout
 
-    def events_and_intervals(self, one, belief, v2, lam, axes, T, settle_s, cap_at_path_speed=False, turn=None):
+    def events_and_intervals(self, one, belief, v2, lam, axes, T, settle_s, cap_at_path_speed=False, turn=None,
+                             ends_in_contact=False):
         # The approach velocity from the first sample on; alpha stays at 1 (no windows).
         return [retiming.Approach(s_c=float(one.s[1]), v2=v2, T=T)], [], False
 

@@ -134,16 +134,20 @@ def capped_approach_velocity(one: Trajectory, enter: int, v2: float) -> float:
     return min(v2, v_p) if enter > 0 and v_p > 0.0 else v2
 
 
-def region_events(one: Trajectory, intervals, v2: float, T: float, cap_at_path_speed: bool = False) -> list:
+def region_events(one: Trajectory, intervals, v2: float, T: float, cap_at_path_speed: bool = False,
+                  ends_in_contact: bool = False) -> list:
     """The framework's retiming events of the intervals: reach v2 where the path enters (entering
     at the segment's start also caps the speed at v2), return to P's speed where it leaves. With
     ``cap_at_path_speed`` v2 is at most P's speed where the path enters
-    (:func:`capped_approach_velocity`)."""
+    (:func:`capped_approach_velocity`). On a segment that ends in the contact (``ends_in_contact``)
+    the path does not leave: its contact lies ahead, late, and a late contact is met at v2 in the
+    transition phase (a return to P's speed and gains there met it at speed: under the low gains
+    the tip may still be short of the surface when the plan leaves the region)."""
     events = []
     for enter, leave in intervals:
         v = capped_approach_velocity(one, enter, v2) if cap_at_path_speed else v2
         events.append(retiming.Approach(s_c=float(one.s[enter]), v2=v, T=T))
-        if leave is not None:
+        if leave is not None and not ends_in_contact:
             events.append(retiming.Release(s_e=float(one.s[leave]), T=T))
     return events
 

@@ -229,7 +229,7 @@ class Trial(PlanWindows, ContactEvents, Outcome):
                                  self.beliefs[pending])
         events, intervals, follow = self.policy.events_and_intervals(
             one, self.beliefs[pending], self.v_approach[pending], st.lam, axes, st.transition_time_s, st.settle_s,
-            st.cap_at_path_speed, turn)
+            st.cap_at_path_speed, turn, pending == self.seg_expects)
         capped = [ev.v2 for ev in events if isinstance(ev, retiming.Approach) and ev.v2 < self.v_approach[pending]]
         if capped:  # the approach runs at P's speed where the region starts (learning takes it as commanded)
             r = self.results[pending]

@@ -72,3 +72,30 @@ def test_a_region_entered_at_the_segments_start_keeps_its_approach_velocity():
     events, intervals, _ = policies.policy("framework").events_and_intervals(
         seg.path, wide, 0.05, task.lam, seg.axes, 0.4, plan.SETTLE_S, cap_at_path_speed=True)
     assert intervals[0][0] == 0 and events[0].v2 == 0.05
+
+
+def test_a_segment_that_ends_in_its_contact_does_not_leave_the_region():
+    """Past a tight belief the path leaves the region: on a segment that ends in that contact the
+    contact is then late (the tip under the low gains may lag the plan by a centimetre), so no
+    Release: v2 holds to the plan's end (the late-contact search goes on at it). A segment that
+    does not end in it (the zig-zag's first valley) still returns to P's speed."""
+    g = families.generate(0, "axis")
+    task = g.task
+    seg = plan.nominal_segments(trial_segments(task, None), task.start_position_m, DT)[0]
+    assert seg.pending == task.segments[0].contact  # the first segment ends in its contact
+    mid = seg.path.position[int(0.6 * len(seg.path.position))]
+    tight = prediction.Belief(mid, 0.002**2 * np.eye(3))
+    framework = policies.policy("framework")
+    kinds = {}
+    for ends in (False, True):
+        events, intervals, _ = framework.events_and_intervals(
+            seg.path, tight, 0.02, task.lam, seg.axes, 0.4, plan.SETTLE_S, ends_in_contact=ends)
+        assert len(intervals) == 1 and intervals[0][1] is not None  # the path leaves the region
+        kinds[ends] = [type(e).__name__ for e in events]
+        timing = retiming.retime(seg.path.t, seg.path.s, events, v_nom=seg.path.speed, dt=DT, end="clip")
+        after = timing.v[np.searchsorted(timing.s, seg.path.s[intervals[0][1]]) + int(0.5 / DT):]
+        if ends:
+            np.testing.assert_allclose(after[:-1], 0.02, rtol=1e-6)  # v2 to the plan's end
+        else:
+            assert after.max() > 0.03  # back to P's speed
+    assert kinds == {False: ["Approach", "Release"], True: ["Approach"]}
