@@ -203,7 +203,7 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
     at_speed = touch is not None and np.isfinite(touch) and abs(touch - v_cmd) <= SAME_SPEED_TOL * v_cmd
     line = None if update_only else trusted_line(vs, fs)
     if line is not None and at_speed:   # a Newton step with the fitted slope from this trial's point,
-        f_est = 0.5 * (impact + line[0] * v_cmd + line[1])   # its force averaged with the line's
+        f_est = 0.5 * (impact + line[0] * touch + line[1])   # its force averaged with the line's (at the touch speed)
         v = v_cmd + (target - f_est) / line[0]
     elif line is not None:
         v = (target - line[1]) / line[0]

@@ -222,8 +222,10 @@ def next_velocity(model: ImpactModel, v_cmd: float, touch_speed: float, impact_n
         # Newton step with the fitted slope from this trial's own point: the line's intercept may
         # be stale (a moved surface, curvature away from the data), its slope is what is known.
         # The force this velocity gives: the measurement and the line's prediction averaged, so
-        # one noisy impact moves the velocity half as far.
-        f_est = 0.5 * (impact_n + fit.force_at(v_cmd))
+        # one noisy impact moves the velocity half as far. The line is in touch speeds (the pairs'),
+        # so it is read at this trial's touch speed: read at the command, a tip lagging it (here up
+        # to 35 %) looked faster than it was and stepped the velocity down under the target.
+        f_est = 0.5 * (impact_n + fit.force_at(touch_speed))
         v, how = v_cmd + (target_n - f_est) / fit.slope, "fit (slope)"
     elif fit is not None:  # met off the approach speed: only the line says what v_cmd gives
         v, how = (target_n - fit.intercept) / fit.slope, "fit"

@@ -124,6 +124,18 @@ def test_a_trusted_fit_takes_a_newton_step_from_the_trials_own_point():
     assert out.rule == "fit (slope)" and out.velocity_mps == pytest.approx(0.07 + (12.0 - f_est) / fit.slope)
 
 
+def test_a_newton_step_reads_the_line_at_the_touch_speed_not_the_command():
+    """changing seed 173's first contact: the tip touched at 69 % of the commanded 0.078 m/s; the
+    line (in touch speeds) read at the command said 16 N for a target of 14 N and stepped down."""
+    m = line_model([(0.0369, 6.42), (0.0422, 8.56), (0.0487, 9.53), (0.0539, 11.76)])
+    fit = m.trusted_fit()
+    out = learning.next_velocity(m, 0.0782, 0.0539, 11.76, 14.0, 28.0, 0.0015, 0.005, 0.25)
+    f_est = 0.5 * (11.76 + fit.force_at(0.0539))
+    assert fit.force_at(0.0782) > 14.0 > f_est
+    assert out.rule.startswith("fit (slope)") and out.velocity_mps > 0.0782
+    assert out.velocity_mps == pytest.approx(0.0782 + 0.75 * (14.0 - f_est) / fit.slope)  # (damped: beyond)
+
+
 def test_a_fits_step_beyond_the_velocities_tried_is_damped():
     """Up past every velocity tried the line is extrapolated: 3/4 of the Newton step. Down, or up
     within the tried range, the full step."""
