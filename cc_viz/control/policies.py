@@ -1,9 +1,9 @@
 """The three controllers a trial can run, as one small interface (paper Sec. 6's comparison).
 
 * **framework**: plans the pending contact's region (``plan``), blends into the transition
-  controller before p_c and back out after stable contact or on leaving the region, uses the
-  forward model and learns between trials; a touch before its blend is complete starts the touch
-  reflex (``trial``).
+  controller before p_c and back out after stable contact or on leaving the region (not on the
+  segment that ends in the contact: there it is late, met at v2), uses the forward model and
+  learns between trials; a touch before its blend is complete starts the touch reflex (``trial``).
 * **reactive**: no prediction, nominal speed, a hard switch to the low gains on detection and
   back after stable contact (a real Panda's impedance controller with collision reflexes).
 * **cautious**: the whole trajectory at the approach velocity in the transition phase.
