@@ -245,9 +245,10 @@ def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_th
     # believed past P's end is approached at v2 from P's end, see the next test; and T = 0.1 s, so
     # the blend towards that region has not begun when the table comes.)
     # A confident but wrong guess: 5.5 cm below the table (the table comes early, before the
-    # region) or 7.5 cm above it (the path leaves the region without contact and blends back
-    # out; the table comes late). Either way the contact is found at default speed, the trial
-    # finishes, and the belief moves to where the table really is.
+    # region: found at default speed, with the default controller) or 7.5 cm above it (the path
+    # leaves the region without contact on the segment that ends in it: the table comes late and
+    # is met at the approach velocity in the transition phase, no blend back out). Either way the
+    # trial finishes and the belief moves to where the table really is.
     d = load_task("approach").to_dict()
     d["contact"][0].update(guess_m=[0.45, 0.0, guess_z], std_m=[0.004] * 3)
     d["segment"][0]["position_m"][2] = -0.09
@@ -258,8 +259,12 @@ def test_early_and_late_contacts_end_the_segment_and_the_belief_moves_towards_th
     k = int(round(c.time_s / 0.001)) - 10
     assert rec.status == "ok" and c.detected and c.surface == "table"
     assert c.entered_region == entered
-    assert rec.series["alpha"][k] < 1e-9            # hit with the default controller
-    assert c.impact_force_n > 10.0                   # harder than the planned 0.1 m/s approach would
+    if entered:  # late: met in the transition phase at the approach velocity
+        assert rec.series["alpha"][k] == pytest.approx(1.0) and not c.reflex
+        assert c.touch_velocity_mps == pytest.approx(c.approach_velocity_mps, rel=0.05)
+    else:  # early: hit with the default controller, harder than the planned 0.1 m/s approach would
+        assert rec.series["alpha"][k] < 1e-9
+        assert c.impact_force_n > 10.0
     # A detection this far outside a 4 mm belief widens it by the innovation's outer product
     # before it is fused (issue 14): the oracle rebuilds that in closed form, and the belief
     # then sits at the measurement, not 20 % of the way back towards the wrong guess.
