@@ -81,7 +81,7 @@ def test_a_segment_that_ends_in_its_contact_does_not_leave_the_region():
     does not end in it (the zig-zag's first valley) still returns to P's speed."""
     g = families.generate(0, "axis")
     task = g.task
-    seg = plan.nominal_segments(trial_segments(task, None), task.start_position_m, DT)[0]
+    seg = plan.nominal_segments(trial_segments(task, None), task.start_position_m, DT, task.orientation_wxyz)[0]
     assert seg.pending == task.segments[0].contact  # the first segment ends in its contact
     mid = seg.path.position[int(0.6 * len(seg.path.position))]
     tight = prediction.Belief(mid, 0.002**2 * np.eye(3))
