@@ -156,9 +156,18 @@ def impact_limit(cfg: dict) -> float:
 
 
 def trusted_line(vs, fs):
-    """(slope, intercept) of the least-squares line through the last TRUST_WINDOW pairs when it
-    can be trusted, else None."""
+    """(slope, intercept) of the least-squares line through the most recent pairs (the longest run
+    of them, TRUST_WINDOW down to TRUST_MIN_POINTS) whose line can be trusted, else None."""
     vs, fs = np.asarray(vs, float)[-TRUST_WINDOW:], np.asarray(fs, float)[-TRUST_WINDOW:]
+    for k in range(len(vs), TRUST_MIN_POINTS - 1, -1):
+        line = _trusted_line_of(vs[-k:], fs[-k:])
+        if line is not None:
+            return line
+    return None
+
+
+def _trusted_line_of(vs, fs):
+    """(slope, intercept) of the least-squares line through all these pairs when it can be trusted."""
     if len(vs) < TRUST_MIN_POINTS or vs.max() - vs.min() < TRUST_SPAN_MPS:
         return None
     a, b = np.polyfit(vs, fs, 1)
@@ -194,7 +203,7 @@ def velocity_rule(vs, fs, v_cmd: float, touch: float | None, impact: float, targ
     at_speed = touch is not None and np.isfinite(touch) and abs(touch - v_cmd) <= SAME_SPEED_TOL * v_cmd
     line = None if update_only else trusted_line(vs, fs)
     if line is not None and at_speed:   # a Newton step with the fitted slope from this trial's point,
-        f_est = 0.5 * (impact + line[0] * v_cmd + line[1])   # its force averaged with the line's
+        f_est = 0.5 * (impact + line[0] * touch + line[1])   # its force averaged with the line's (at the touch speed)
         v = v_cmd + (target - f_est) / line[0]
     elif line is not None:
         v = (target - line[1]) / line[0]
