@@ -21,6 +21,31 @@ def _chromium_path() -> str | None:
     return None
 
 
+class PatientBrowser:
+    """The browser, each of whose new pages and contexts waits ``pages.TIMEOUT_S`` for a click, a
+    wait or a page load: Playwright's 30 s default is too short beside CPU-bound work (a replay's
+    click took longer than that with two CPU hogs running)."""
+
+    def __init__(self, browser):
+        self._browser = browser
+
+    def _patient(self, target):
+        from pages import TIMEOUT_S
+
+        target.set_default_timeout(TIMEOUT_S * 1000)
+        target.set_default_navigation_timeout(TIMEOUT_S * 1000)
+        return target
+
+    def new_page(self, **kwargs):
+        return self._patient(self._browser.new_page(**kwargs))
+
+    def new_context(self, **kwargs):
+        return self._patient(self._browser.new_context(**kwargs))
+
+    def __getattr__(self, name):
+        return getattr(self._browser, name)
+
+
 @pytest.fixture(scope="session")
 def browser():
     path = _chromium_path()
@@ -33,5 +58,5 @@ def browser():
 
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
-        yield b
+        yield PatientBrowser(b)
         b.close()

@@ -33,9 +33,8 @@ def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: b
     """A page on ``app``, its GUI drawn and the session seeing ``clients`` pages; with
     ``close_notices`` the software-WebGL notice is closed and later notices take no clicks (they
     would cover the controls)."""
-    pg = browser.new_page(viewport=viewport or {"width": 1280, "height": 720}, **page_args)
-    pg.set_default_timeout(TIMEOUT_S * 1000)   # clicks, screenshots, waits: Playwright's 30 s is too short under load
-    pg.goto(f"http://127.0.0.1:{app.port}", timeout=TIMEOUT_S * 1000)
+    pg = browser.new_page(viewport=viewport or {"width": 1280, "height": 720}, **page_args)  # (conftest: patient)
+    pg.goto(f"http://127.0.0.1:{app.port}")
     pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
     assert app.session.wait_until(lambda s: len(app.server.get_clients()) == clients, TIMEOUT_S)
     if close_notices:

@@ -21,7 +21,6 @@ import pages  # noqa: E402 - same directory (rootdir import)
 
 SIM_S = 30.0          # simulated time to steer for
 DEADLINE_S = 600.0    # a safety net only; the test takes ~1 min
-TIMEOUT_MS = 240_000   # as pages.TIMEOUT_S: generous for a loaded machine
 VIEWPORT = {"width": 640, "height": 480}
 
 
@@ -104,8 +103,7 @@ def app(tmp_path):
 
 
 def _open(browser, app):
-    page = browser.new_page(viewport=VIEWPORT)
-    page.set_default_timeout(TIMEOUT_MS)
+    page = browser.new_page(viewport=VIEWPORT)  # (conftest: waits pages.TIMEOUT_S)
     page.goto(f"http://127.0.0.1:{app.port}")
     page.get_by_role("button", name="Run one trial").wait_for()
     # Refusals pile up as notifications over the small page; let clicks pass through them.

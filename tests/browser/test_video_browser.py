@@ -70,7 +70,6 @@ def test_the_replay_pages_charts_follow_the_playhead(page, app, browser, tmp_pat
 
     ctx = browser.new_context(viewport={"width": 1000, "height": 700})
     fresh = ctx.new_page()
-    fresh.set_default_timeout(MS)
     try:
         fresh.goto(path.as_uri())
         fresh.locator("#cc-viz-chart canvas").first.wait_for(timeout=MS)
