@@ -84,25 +84,22 @@ def test_shortcuts_run_pause_step_reset_and_camera(page, app):
 def _changed_and_settled(page, app, ref: np.ndarray, min_px: int = 300) -> np.ndarray:
     """The canvas once it differs from ``ref`` in ``min_px`` pixels or more and two screenshots 1 s
     apart agree (software WebGL takes seconds per frame on a loaded machine)."""
-    t0, nudged = time.monotonic(), False
+    t0, nudges = time.monotonic(), 0
+    pos = np.array(_client(app).camera.position)
     prev = pages.canvas(page)
     while time.monotonic() - t0 < TIMEOUT_S:
         time.sleep(1.0)
         now = pages.canvas(page)
         if changed(ref, now).sum() >= min_px and not changed(prev, now).any():
             return now
-        if not nudged and time.monotonic() - t0 > 20 and not changed(ref, now).any():
+        if time.monotonic() - t0 > 20 * (nudges + 1) and not changed(ref, now).any():
             # Not one pixel redrawn: under heavy load the client can miss a redraw of an unchanged
-            # view (seen twice in 5 loaded runs, never on a quiet machine). Moving the camera by
-            # 0.1 mm and back makes it draw the scene as it now is, from the same viewpoint. The
-            # two moves are sent 2 s apart: viser merges unsent updates of one property, and
-            # merged into one they are no move at all (seen in CI: nothing redrawn in 90 s).
-            cam = _client(app).camera
-            pos = np.array(cam.position)
-            cam.position = pos + np.array([1e-4, 0.0, 0.0])
-            time.sleep(2.0)
-            cam.position = pos
-            nudged = True
+            # view (never on a quiet machine). Moving the camera by 0.1 mm makes it draw the scene
+            # as it now is, from (to the pixel) the same viewpoint. Every 20 s to the other side:
+            # viser merges unsent updates of one property, so a move and its return, merged under
+            # load, were no move at all (seen in CI, and beside two CPU hogs: nothing in 240 s).
+            nudges += 1
+            _client(app).camera.position = pos + np.array([1e-4 * (-1) ** nudges, 0.0, 0.0])
         prev = now
     raise AssertionError(f"the canvas did not change in {min_px} pixels and settle in {TIMEOUT_S} s "
                          f"(last: {changed(ref, prev).sum()} pixels changed)")
