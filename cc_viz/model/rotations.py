@@ -143,9 +143,9 @@ def orientation_along(s_knots: Any, quats_knots: Any, s: Any) -> np.ndarray:
 
 
 def turn_along(R0: Any, R1: Any, u: Any) -> np.ndarray:
-    """The tool's orientation at fractions u of a turn from R0 to R1: R0 Rot(axis, u angle), with
-    (angle, axis) = ``angle_axis(R0^T R1)`` (the shortest arc, axis in R0's frame), as the
-    compiled step commands it (SLERP linear in path position).
+    """The tool's orientation at fractions u of a turn from R0 to R1, as rotation matrices:
+    :func:`slerp` (shortest arc) of their quaternions, as the compiled step commands it (SLERP
+    linear in path position).
 
     Args:
         R0, R1: (3, 3) rotation matrices at the turn's start and end.
@@ -154,10 +154,5 @@ def turn_along(R0: Any, R1: Any, u: Any) -> np.ndarray:
     Returns:
         (N, 3, 3) rotation matrices.
     """
-    R0 = np.asarray(R0, dtype=float)
-    angle, axis = angle_axis(R0.T @ np.asarray(R1, dtype=float))
-    th = angle * np.asarray(u, dtype=float).reshape(-1)
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
-    rel = c * np.eye(3) + s * K + (1.0 - c) * np.outer(axis, axis)  # Rodrigues' formula
-    return R0 @ rel
+    q = slerp(matrix_to_quat(R0), matrix_to_quat(R1), np.asarray(u, dtype=float).reshape(-1))
+    return np.stack([quat_to_matrix(row) for row in q])
