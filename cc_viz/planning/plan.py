@@ -5,8 +5,8 @@ segment and by the viewer to draw what the trial will do.
 A segment is planned for the *pending* contact (the first one not yet detected), whichever
 segment it ends in: the path enters its region C where the speed must have reached the approach
 velocity v2 (an Approach event) and may leave it again (a Release: the zig-zag's first valley).
-The region is tested with the belief widened to the settle distance v2 * settle_s, so the arm has
-settled at v2 before the belief's mean however tight the belief is.
+The region is tested with the belief widened to at least the settle distance v2 * settle_s, so the
+arm has settled at v2 before the belief's mean however tight the belief is.
 """
 
 from __future__ import annotations
@@ -28,8 +28,17 @@ HOLD_M = 1e-9  # a segment shorter than this is a hold: no direction, no plan [m
 
 def planning_belief(belief: region.Belief, floor_m: float, lam: float) -> region.Belief:
     """The belief the plan tests the path against: its covariance widened so that the region's
-    radius is at least ``floor_m`` [m] (the settle distance at the approach velocity)."""
-    return region.Belief(belief.mean, belief.cov + (floor_m**2 / lam) * np.eye(3))
+    radius is at least ``floor_m`` [m] (the settle distance at the approach velocity) in every
+    direction, and no wider: each of its axes shorter than that is lengthened to it, a longer
+    one kept. (Added to every axis, floor^2 / lam, the radii summed in quadrature: a converged
+    2.24 mm belief at 0.05 m/s was planned 8.0 mm wide instead of its own 6.3 mm, run at the
+    approach velocity on every approach.)"""
+    w, V = np.linalg.eigh(belief.cov)
+    floor_var = floor_m**2 / lam
+    if w[0] >= floor_var:
+        return belief
+    cov = (V * np.maximum(w, floor_var)) @ V.T
+    return region.Belief(belief.mean, 0.5 * (cov + cov.T))
 
 
 def normal_axis(direction: np.ndarray) -> int:

@@ -135,8 +135,9 @@ def test_tasks_without_turns_have_no_turn():
 def test_the_region_grows_where_the_tool_turns():
     """tilt's first segment (down 22.5 cm onto the table turning 35 degrees about x) planned for a
     belief 1 cm above the table (z std 2 mm): the path enters the region where its distance r above
-    the mean solves r^2 = lam (4e-6 + 25e-6 / lam + 2 (1 - cos theta(r)) sigma^2), theta(r) =
-    35 deg x r / 0.225 m (SLERP linear in the path: how far the tool is from the reference)."""
+    the mean solves r^2 = lam (max(4e-6, 25e-6 / lam) + 2 (1 - cos theta(r)) sigma^2) (the belief
+    is at least the 5 mm settle distance wide, plan.planning_belief), theta(r) = 35 deg x r / 0.225 m
+    (SLERP linear in the path: how far the tool is from the reference)."""
     task = load_task("tilt")
     segs, lam = trial_segments(task), region.confidence_to_lambda(0.95)
     nominal = plan.nominal_segments(segs, task.start_position_m, 0.001, task.orientation_wxyz)[0]
@@ -150,7 +151,7 @@ def test_the_region_grows_where_the_tool_turns():
         r = 0.0
         for _ in range(50):  # the fixed point
             theta = np.radians(35.0) * r / 0.225
-            r = np.sqrt(lam * (4e-6 + 25e-6 / lam + 2.0 * (1.0 - np.cos(theta)) * sigma**2))
+            r = np.sqrt(lam * (max(4e-6, 25e-6 / lam) + 2.0 * (1.0 - np.cos(theta)) * sigma**2))
         [(enter, _)] = plan.pending_intervals(nominal.path, b, 0.05, lam, nominal.axes,
                                               turn=turn._replace(tool_cov=tool_turn.tool_cov(sigma)))
         spacing = z[enter - 1] - z[enter]
@@ -158,4 +159,4 @@ def test_the_region_grows_where_the_tool_turns():
         entries[sigma] = enter
     [(plain, _)] = plan.pending_intervals(nominal.path, b, 0.05, lam, nominal.axes)
     assert plain == entries[0.0] and 0 <= plain - entries[0.001] <= 1  # 1 mm: not a sample earlier
-    assert plain - entries[0.05] >= 5                                  # 5 cm: 0.6 mm earlier
+    assert plain - entries[0.05] >= 4                                  # 5 cm: 0.47 mm earlier
