@@ -365,7 +365,7 @@ def _copy_repo(dest: pathlib.Path) -> pathlib.Path:
 def _pytest(root: pathlib.Path, tests, timeout: float) -> tuple[str, float, str]:
     env = dict(os.environ, PYTHONPATH=str(root), PYTHONDONTWRITEBYTECODE="1")
     env.pop("CC_VIZ_REQUIRE_BROWSER", None)
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rfE", *tests]
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-n", "0", "--no-header", "-rfE", *tests]
     t0 = time.monotonic()
     try:
         p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=timeout)

@@ -5,6 +5,7 @@ missing browser is a failure instead, so CI can never count a skipped browser te
 """
 
 import os
+import pathlib
 import shutil
 
 import pytest
@@ -44,6 +45,15 @@ class PatientBrowser:
 
     def __getattr__(self, name):
         return getattr(self._browser, name)
+
+
+def pytest_collection_modifyitems(items):
+    """Every browser test in one xdist group: they run one after another in one worker, while the
+    other workers run the rest of the suite."""
+    here = pathlib.Path(__file__).parent
+    for item in items:
+        if here in pathlib.Path(item.fspath).parents:
+            item.add_marker(pytest.mark.xdist_group("browser"))
 
 
 @pytest.fixture(scope="session")

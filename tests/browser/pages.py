@@ -12,6 +12,10 @@ from PIL import Image
 #: Every browser test's wait [s]: generous, as a 2-core machine with other work beside the tests
 #: took over 90 s to show a page's first controls (waits are on states, so a quiet machine is fast).
 TIMEOUT_S = 240.0
+#: The 3-D view drawn at half the page's pixel density (viser's ``fixedDpr``): Chromium draws WebGL
+#: in software here (SwiftShader, on every core), and a full-density 1280x720 frame of the scene
+#: costs ~0.6 CPU-s, which starved the app and the other pages. The page's layout is unchanged.
+VIEW_QUERY = "?fixedDpr=0.5"
 NOTICES_TAKE_NO_CLICKS = ".mantine-Notifications-root, .mantine-Notifications-root * { pointer-events: none !important; }"
 
 
@@ -29,12 +33,17 @@ def running_app(task: str, **args):
         a.stop()
 
 
+def url(port: int) -> str:
+    """The app's page on ``port``, as the tests open it (see VIEW_QUERY)."""
+    return f"http://127.0.0.1:{port}/{VIEW_QUERY}"
+
+
 def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: bool = False, **page_args):
     """A page on ``app``, its GUI drawn and the session seeing ``clients`` pages; with
     ``close_notices`` the software-WebGL notice is closed and later notices take no clicks (they
     would cover the controls)."""
     pg = browser.new_page(viewport=viewport or {"width": 1280, "height": 720}, **page_args)  # (conftest: patient)
-    pg.goto(f"http://127.0.0.1:{app.port}")
+    pg.goto(url(app.port))
     pg.get_by_role("button", name="Run one trial").wait_for(timeout=TIMEOUT_S * 1000)
     assert app.session.wait_until(lambda s: len(app.server.get_clients()) == clients, TIMEOUT_S)
     if close_notices:

@@ -123,7 +123,7 @@ def test_the_run_button_runs_a_trial(page, app):
 def test_a_second_browser_leaving_mid_trial_changes_nothing(browser, page, app):
     s = app.session
     other = browser.new_page(viewport={"width": 640, "height": 480})
-    other.goto(f"http://127.0.0.1:{app.port}")
+    other.goto(pages.url(app.port))
     assert s.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S)
     s.set_speed(0.5)
     other.get_by_role("button", name="Run one trial").click(timeout=TIMEOUT_S * 1000)  # steered from there
@@ -149,7 +149,7 @@ def test_an_exception_in_a_trial_is_shown_on_every_page(browser, page, app, monk
         return real(self)
 
     other = browser.new_page(viewport={"width": 640, "height": 480})
-    other.goto(f"http://127.0.0.1:{app.port}")
+    other.goto(pages.url(app.port))
     assert app.session.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S)
     monkeypatch.setattr(trial_mod.Trial, "_run_compiled", broken)
     page.get_by_role("button", name="Run one trial").click()

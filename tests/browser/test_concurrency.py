@@ -22,6 +22,9 @@ import pages  # noqa: E402 - same directory (rootdir import)
 SIM_S = 30.0          # simulated time to steer for
 DEADLINE_S = 600.0    # a safety net only; the test takes ~1 min
 VIEWPORT = {"width": 640, "height": 480}
+# Each client's share of the applied log, so the log holds every command however long the 30 s of
+# simulated time take (a slow machine simulates slower while the clients post as fast).
+POSTS_PER_CLIENT = APPLIED_LOG_LEN // 10
 
 
 class Client(threading.Thread):
@@ -38,7 +41,7 @@ class Client(threading.Thread):
         rng = random.Random(self.i)
         try:
             for k in range(10**9):
-                if self.stop_event.is_set():
+                if self.stop_event.is_set() or len(self.posted) + self.refused >= POSTS_PER_CLIENT:
                     return
                 self._one(rng, k)
                 time.sleep(rng.uniform(0.02, 0.08))
@@ -104,7 +107,7 @@ def app(tmp_path):
 
 def _open(browser, app):
     page = browser.new_page(viewport=VIEWPORT)  # (conftest: waits pages.TIMEOUT_S)
-    page.goto(f"http://127.0.0.1:{app.port}")
+    page.goto(pages.url(app.port))
     page.get_by_role("button", name="Run one trial").wait_for()
     # Refusals pile up as notifications over the small page; let clicks pass through them.
     page.add_style_tag(content=pages.NOTICES_TAKE_NO_CLICKS)
