@@ -125,7 +125,7 @@ def test_a_downloaded_replay_plays_from_file_with_no_server(page, app, browser, 
     requests = []
     fresh.on("request", lambda r: requests.append(r.url))
     try:
-        fresh.goto(path.as_uri())
+        fresh.goto(path.as_uri() + pages.VIEW_QUERY)
         fresh.locator("#cc-viz-chart").wait_for(timeout=TIMEOUT_S * 1000)   # the charts travel with the page
         time_box = fresh.locator("input.mantine-NumberInput-input").first
         time_box.wait_for(timeout=TIMEOUT_S * 1000)

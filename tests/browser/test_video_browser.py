@@ -71,7 +71,7 @@ def test_the_replay_pages_charts_follow_the_playhead(page, app, browser, tmp_pat
     ctx = browser.new_context(viewport={"width": 1000, "height": 700})
     fresh = ctx.new_page()
     try:
-        fresh.goto(path.as_uri())
+        fresh.goto(path.as_uri() + pages.VIEW_QUERY)
         fresh.locator("#cc-viz-chart canvas").first.wait_for(timeout=MS)
         time_box = fresh.locator("input.mantine-NumberInput-input").first
         time_box.wait_for(timeout=MS)
