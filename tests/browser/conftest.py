@@ -52,7 +52,7 @@ def pytest_collection_modifyitems(items):
     other workers run the rest of the suite."""
     here = pathlib.Path(__file__).parent
     for item in items:
-        if here in pathlib.Path(item.fspath).parents:
+        if here in item.path.parents:
             item.add_marker(pytest.mark.xdist_group("browser"))
 
 
