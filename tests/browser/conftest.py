@@ -7,6 +7,7 @@ missing browser is a failure instead, so CI can never count a skipped browser te
 import os
 import pathlib
 import shutil
+import subprocess
 
 import pytest
 
@@ -56,8 +57,28 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.xdist_group("browser"))
 
 
+#: Chromium's browser and GPU processes raise their own priority (nice -8) when they may (as root,
+#: on CI). Its GPU process draws WebGL in software, ~1 core while a trial is shown, and then
+#: outranked the app under test and the other test worker; a second page's click or a notice
+#: waited minutes. Run it below the tests instead, unable to raise itself.
+LOW_PRIORITY = ["nice", "-n", "5"]
+NO_PRIORITY_RAISE = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice"]
+
+
+def _low_priority_launcher(chromium: str, folder: pathlib.Path) -> str:
+    """An executable that starts ``chromium`` at nice 5 without the right to raise its priority
+    (only at nice 5 where setpriv cannot drop that right)."""
+    prefix = LOW_PRIORITY
+    if shutil.which("setpriv") and subprocess.run([*NO_PRIORITY_RAISE, "true"], capture_output=True, check=False).returncode == 0:
+        prefix = NO_PRIORITY_RAISE + LOW_PRIORITY
+    launcher = folder / "chromium"
+    launcher.write_text(f'#!/bin/sh\nexec {" ".join(prefix)} {chromium} "$@"\n')
+    launcher.chmod(0o755)
+    return str(launcher)
+
+
 @pytest.fixture(scope="session")
-def browser():
+def browser(tmp_path_factory):
     path = _chromium_path()
     if path is None:
         msg = "Chromium not found (apt-get install chromium)"
@@ -66,7 +87,8 @@ def browser():
         pytest.skip(msg)
     from playwright.sync_api import sync_playwright
 
+    launcher = _low_priority_launcher(path, tmp_path_factory.mktemp("chromium"))
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
+        b = p.chromium.launch(executable_path=launcher, args=CHROMIUM_ARGS)
         yield PatientBrowser(b)
         b.close()
