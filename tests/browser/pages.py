@@ -38,6 +38,15 @@ def url(port: int) -> str:
     return f"http://127.0.0.1:{port}/{VIEW_QUERY}"
 
 
+def state(app) -> str:
+    """What the app was doing (for a failed wait's message)."""
+    snap = app.session.snapshot()
+    trial = None if snap.trial is None else (snap.trial.index, snap.trial.k)
+    return (f"posted {app.session.posted} applied {snap.applied}, clients {sorted(app.server.get_clients())}, "
+            f"trial {trial}, rows {len(snap.rows)}, paused {snap.paused}, speed {snap.speed}, "
+            f"view frames {app.frames}, notices shown {[n.title for n in app.notices_shown]}")
+
+
 def open_page(browser, app, *, clients: int = 1, viewport=None, close_notices: bool = False, **page_args):
     """A page on ``app``, its GUI drawn and the session seeing ``clients`` pages; with
     ``close_notices`` the software-WebGL notice is closed and later notices take no clicks (they

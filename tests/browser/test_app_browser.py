@@ -123,17 +123,23 @@ def test_the_run_button_runs_a_trial(page, app):
 def test_a_second_browser_leaving_mid_trial_changes_nothing(browser, page, app):
     s = app.session
     other = browser.new_page(viewport={"width": 640, "height": 480})
-    other.goto(pages.url(app.port))
-    assert s.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S)
-    s.set_speed(0.5)
-    other.get_by_role("button", name="Run one trial").click(timeout=TIMEOUT_S * 1000)  # steered from there
-    assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k > 200, TIMEOUT_S)
-    other.close()
-    assert s.wait_until(lambda snap: len(app.server.get_clients()) == 1, TIMEOUT_S)
-    snap0 = s.snapshot()
-    k = snap0.trial.k if snap0.trial is not None else 0
+    try:
+        other.goto(pages.url(app.port))
+        assert s.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S), pages.state(app)
+        # Started here, not by a click on the other page: on a loaded machine that click took longer
+        # than the whole trial at 0.5x (seen on CI), so the page left after the trial, not during it.
+        s.set_speed(0.5)
+        s.run(1)
+        assert s.wait_until(lambda snap: snap.trial is not None and snap.trial.k > 200, TIMEOUT_S), pages.state(app)
+        s.pause(True)  # held mid-trial however long closing the page takes
+        assert s.wait_until(lambda snap: snap.paused and snap.trial is not None, TIMEOUT_S), pages.state(app)
+    finally:
+        other.close()
+    assert s.wait_until(lambda snap: len(app.server.get_clients()) == 1, TIMEOUT_S), pages.state(app)
+    k = s.snapshot().trial.k
+    s.pause(False)
     # it goes on (on a loaded machine it may even have finished meanwhile: then the rows say so)
-    assert s.wait_until(lambda snap: snap.trial is None or snap.trial.k > k + 200, TIMEOUT_S)
+    assert s.wait_until(lambda snap: snap.trial is None or snap.trial.k > k + 200, TIMEOUT_S), pages.state(app)
     s.set_speed(math.inf)
     assert s.wait_idle(TIMEOUT_S)
     assert s.snapshot().rows[-1].status == "ok" and len(s.snapshot().rows) == 2
@@ -149,13 +155,19 @@ def test_an_exception_in_a_trial_is_shown_on_every_page(browser, page, app, monk
         return real(self)
 
     other = browser.new_page(viewport={"width": 640, "height": 480})
-    other.goto(pages.url(app.port))
-    assert app.session.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S)
-    monkeypatch.setattr(trial_mod.Trial, "_run_compiled", broken)
-    page.get_by_role("button", name="Run one trial").click()
-    for pg in (page, other):  # the error reaches the page that ran the trial and the one watching
-        pg.get_by_text("forced failure in the browser test", exact=False).first.wait_for(timeout=TIMEOUT_S * 1000)
-    other.close()
+    try:
+        other.goto(pages.url(app.port))
+        assert app.session.wait_until(lambda snap: len(app.server.get_clients()) == 2, TIMEOUT_S), pages.state(app)
+        monkeypatch.setattr(trial_mod.Trial, "_run_compiled", broken)
+        page.get_by_role("button", name="Run one trial").click()
+        for pg in (page, other):  # the error reaches the page that ran the trial and the one watching
+            try:
+                pg.get_by_text("forced failure in the browser test", exact=False).first.wait_for(
+                    timeout=TIMEOUT_S * 1000)
+            except Exception as e:  # noqa: BLE001 - Playwright's timeout, told with the app's state
+                raise AssertionError(pages.state(app)) from e
+    finally:
+        other.close()  # (a page left open would slow every later test)
     monkeypatch.setattr(trial_mod.Trial, "_run_compiled", real)
     page.get_by_role("button", name="Run one trial").click()   # the server keeps serving
     assert app.session.wait_until(lambda snap: len(snap.rows) == 4, TIMEOUT_S), \
