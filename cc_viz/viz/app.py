@@ -2,8 +2,8 @@
 showing and steering one Session.
 
 The session (``cc_viz.app.session``) owns the experiment and its simulation thread. This module only
-reads its snapshots and draws them: one view thread pushes the scene ~30 times a second in one
-``server.atomic()`` block, and the charts at most :data:`PLOT_HZ` times a second. Every browser
+reads its snapshots and draws them: one view thread pushes the scene ~30 times a second (the
+robot's links in one ``server.atomic()`` block), and the charts at most :data:`PLOT_HZ` times a second. Every browser
 sees the same scene and GUI (viser's shared ``server.scene``/``server.gui``), so several people
 can watch and steer one session; a browser closing changes nothing for the others.
 
@@ -50,6 +50,8 @@ log = logging.getLogger(__name__)
 SCENE_HZ = 30.0
 PLOT_HZ = 10.0
 STATUS_HZ = 5.0
+#: The view thread's least wait between two frames [s] (see App._loop).
+MIN_GAP_S = 0.02
 #: Every TRACE_STRIDE-th control step goes into the 3-D end-effector trace (10 ms).
 TRACE_STRIDE = 10
 
@@ -135,7 +137,10 @@ class App(Handles, PageView):
                 if not self._frame_error_logged:
                     log.exception("drawing a frame failed")
                     self._frame_error_logged = True
-            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+            self.server.flush()  # send this frame now, while this thread waits
+            # At least MIN_GAP_S between frames: a frame slower than the period (a loaded machine)
+            # must not start the next at once, or viser's sender and the pages fall behind.
+            self._stop.wait(max(MIN_GAP_S, period - (time.monotonic() - t0)))
 
     def _on_event_loop(self, fn, *args) -> None:
         """Run fn on viser's event loop and wait for it. The GUI callbacks run there too and read
@@ -163,19 +168,22 @@ class App(Handles, PageView):
             self._rebuild(snap)
         params_key = (snap.params_gen, snap.lam, id(snap.task))
         replaying = self.replay.frame(snap)  # True: the replay poses the robot, not the snapshot
-        with self.server.atomic():
-            if self.view.scene is not snap.scene:  # an environment geom moved: the scene was recompiled
-                self.view.update_env(snap.scene)
-                self._sync_env_handles(snap)
-            if not replaying:
-                self.view.update(types.SimpleNamespace(xpos=snap.xpos, xquat=snap.xquat))
-            if self._shown.get("params") != params_key:
-                self._draw_params(snap)
-                self._shown["params"] = params_key
-            self._draw_trace(snap, now)
-            self._draw_true_points(snap)
-            self._draw_normals_at_contact(snap)
-            self.forces.update(snap.ee_position_m, snap.wrist_force_n, snap.contacts)
+        # Each part groups its own updates (the robot's links in one atomic block, each overlay in
+        # its own): viser sends nothing to any page while an atomic block is open, and one block
+        # around the whole frame, on a loaded machine, kept it open most of the time (54 %), so a
+        # page that had just connected took minutes to receive the scene and its controls.
+        if self.view.scene is not snap.scene:  # an environment geom moved: the scene was recompiled
+            self.view.update_env(snap.scene)
+            self._sync_env_handles(snap)
+        if not replaying:
+            self.view.update(types.SimpleNamespace(xpos=snap.xpos, xquat=snap.xquat))
+        if self._shown.get("params") != params_key:
+            self._draw_params(snap)
+            self._shown["params"] = params_key
+        self._draw_trace(snap, now)
+        self._draw_true_points(snap)
+        self._draw_normals_at_contact(snap)
+        self.forces.update(snap.ee_position_m, snap.wrist_force_n, snap.contacts)
         self._follow(snap.ee_position_m)  # per-client messages: outside the shared atomic block
         if now - self._last_plot >= 1.0 / PLOT_HZ:
             self._draw_trial_plots(snap)
