@@ -101,11 +101,12 @@ def test_the_tool_is_see_through_while_a_held_contacts_normal_runs_up_it(app):
         s.run(1)
     assert s.wait_idle(WAIT_S)
     tool = [h for link in ("tool", "panda_hand") for h in app.view.link_nodes[link]]
-    assert s.wait_until(lambda snap: app._normal_in_tool, WAIT_S)    # held on the ramp at the end
-    assert all(h.opacity is not None and h.opacity < 1 for h in tool)
+    # (the view thread sets the flag, then the opacities: wait for both)
+    see_through = lambda snap: app._normal_in_tool and all(h.opacity is not None and h.opacity < 1 for h in tool)  # noqa: E731
+    assert s.wait_until(see_through, WAIT_S)                         # held on the ramp at the end
     s.reset_robot()                                                  # the tool far from it: opaque
-    assert s.wait_idle(WAIT_S) and s.wait_until(lambda snap: not app._normal_in_tool, WAIT_S)
-    assert all(h.opacity is None for h in tool)
+    opaque = lambda snap: not app._normal_in_tool and all(h.opacity is None for h in tool)  # noqa: E731
+    assert s.wait_idle(WAIT_S) and s.wait_until(opaque, WAIT_S)
     assert app.normals["ramp"].made                                  # still drawn where it was made
 
 
