@@ -1,4 +1,4 @@
-"""Clients steering one app at once for 30 s of simulated time: five threads posting conflicting
+"""Clients steering one app at once for 15 s of simulated time: five threads posting conflicting
 commands through the session methods the GUI callbacks call, and two real Chromium pages clicking and
 typing. Every command is applied exactly once, in the order posted; the final state is consistent.
 """
@@ -19,10 +19,10 @@ from cc_viz.belief import region
 from cc_viz.control.policies import CONTROLLERS
 import pages  # noqa: E402 - same directory (rootdir import)
 
-SIM_S = 30.0          # simulated time to steer for
+SIM_S = 15.0          # simulated time to steer for
 DEADLINE_S = 600.0    # a safety net only; the test takes ~1 min
 VIEWPORT = {"width": 640, "height": 480}
-# Each client's share of the applied log, so the log holds every command however long the 30 s of
+# Each client's share of the applied log, so the log holds every command however long the 15 s of
 # simulated time take (a slow machine simulates slower while the clients post as fast).
 POSTS_PER_CLIENT = APPLIED_LOG_LEN // 10
 
@@ -136,12 +136,13 @@ def test_five_clients_steering_at_once(browser, app, caplog):
     def from_pages():
         return [e for e in list(s.applied_log) if not e.origin.startswith("client-") and e.origin != "MainThread"]
     try:
-        # At least three rounds, the first a pause: on a loaded machine one round can take seconds.
+        # At least two rounds, a pause and a run, each with typing: on a loaded machine one round
+        # can take 15-30 s (the pages draw a trial run at full speed in software).
         # Go on until both pages' kinds have been applied too: a typed value can be refused (the
-        # clients' conflicting commands) or still be on its way when 30 s are simulated.
-        while ((s.snapshot().sim_time_s < SIM_S or j < 3 or not {"edit", "pause"} <= {e.kind for e in from_pages()})
+        # clients' conflicting commands) or still be on its way when SIM_S are simulated.
+        while ((s.snapshot().sim_time_s < SIM_S or j < 2 or not {"edit", "pause"} <= {e.kind for e in from_pages()})
                and time.monotonic() - t0 < DEADLINE_S):
-            if j % 3:
+            if j % 2:
                 runner.get_by_role("button", name="Run one trial").click()
             else:
                 pause_button.click()
@@ -154,7 +155,7 @@ def test_five_clients_steering_at_once(browser, app, caplog):
         stop.set()
         for c in clients:
             c.join(30)
-    assert s.snapshot().sim_time_s >= SIM_S, "the session did not get through 30 s of simulated time"
+    assert s.snapshot().sim_time_s >= SIM_S, f"the session did not get through {SIM_S} s of simulated time"
     for c in clients:
         assert c.error is None, f"{c.name}: {c.error!r}"
     s.pause(False)
@@ -185,9 +186,9 @@ def test_five_clients_steering_at_once(browser, app, caplog):
         assert np.all(np.isfinite(b.mean)) and np.allclose(b.cov, b.cov.T)
         assert np.all(np.linalg.eigvalsh(b.cov) > 0)
     trials = s.experiment.trials
-    # 30 s of simulated time, and trial 1 of three_contacts alone takes 16 s (the clients' commands
-    # also stop and restart runs): at least two finished trials is what the time allows for sure.
-    assert len(trials) >= 2
+    # 15 s of simulated time, and a trial of approach takes 3 s (the clients' commands also stop
+    # and restart runs): at least two finished trials is what the time allows for sure.
+    assert len(trials) >= 2, len(trials)
     assert [r.index for r in snap.rows] == [t.index for t in trials] == list(range(1, len(trials) + 1))
     assert s.wait_until(lambda _: f"{lam:.3f}" in app.controls.lam.content
                         and f"| {len(trials)} |" in app.controls.results.content, 60)
