@@ -3,8 +3,8 @@ showing and steering one Session.
 
 The session (``cc_viz.app.session``) owns the experiment and its simulation thread. This module only
 reads its snapshots and draws them: one view thread pushes the scene ~30 times a second (the
-robot's links in one ``server.atomic()`` block), and the charts at most :data:`PLOT_HZ` times a second. Every browser
-sees the same scene and GUI (viser's shared ``server.scene``/``server.gui``), so several people
+robot's links in one ``server.atomic()`` block), and the charts at most :data:`PLOT_HZ` times a
+second. Every browser sees the same scene and GUI (viser's shared ``server.scene``/``server.gui``), so several people
 can watch and steer one session; a browser closing changes nothing for the others.
 
 The parts of the page: :mod:`~cc_viz.viz.handles` (the guess and surface drag handles),
@@ -170,8 +170,7 @@ class App(Handles, PageView):
         replaying = self.replay.frame(snap)  # True: the replay poses the robot, not the snapshot
         # Each part groups its own updates (the robot's links in one atomic block, each overlay in
         # its own): viser sends nothing to any page while an atomic block is open, and one block
-        # around the whole frame, on a loaded machine, kept it open most of the time (54 %), so a
-        # page that had just connected took minutes to receive the scene and its controls.
+        # around the whole frame kept it open 54 % of the time on a loaded machine.
         if self.view.scene is not snap.scene:  # an environment geom moved: the scene was recompiled
             self.view.update_env(snap.scene)
             self._sync_env_handles(snap)
@@ -184,7 +183,7 @@ class App(Handles, PageView):
         self._draw_true_points(snap)
         self._draw_normals_at_contact(snap)
         self.forces.update(snap.ee_position_m, snap.wrist_force_n, snap.contacts)
-        self._follow(snap.ee_position_m)  # per-client messages: outside the shared atomic block
+        self._follow(snap.ee_position_m)  # per-client messages (each client's own camera)
         if now - self._last_plot >= 1.0 / PLOT_HZ:
             self._draw_trial_plots(snap)
             self._last_plot = now

@@ -6,6 +6,7 @@ missing browser is a failure instead, so CI can never count a skipped browser te
 
 import os
 import pathlib
+import shlex
 import shutil
 import subprocess
 
@@ -58,21 +59,23 @@ def pytest_collection_modifyitems(items):
 
 
 #: Chromium's browser and GPU processes raise their own priority (nice -8) when they may (as root,
-#: on CI). Its GPU process draws WebGL in software, ~1 core while a trial is shown, and then
-#: outranked the app under test and the other test worker; a second page's click or a notice
-#: waited minutes. Run it below the tests instead, unable to raise itself.
+#: on CI). Its GPU process draws WebGL in software (0.5 of a core on an idle page, over a core while
+#: a trial is shown) and so came before the app under test and the other test worker. It runs below
+#: the tests instead, unable to raise itself.
 LOW_PRIORITY = ["nice", "-n", "5"]
 NO_PRIORITY_RAISE = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice"]
 
 
 def _low_priority_launcher(chromium: str, folder: pathlib.Path) -> str:
     """An executable that starts ``chromium`` at nice 5 without the right to raise its priority
-    (only at nice 5 where setpriv cannot drop that right)."""
+    (at nice 5 alone where setpriv cannot drop that right)."""
     prefix = LOW_PRIORITY
-    if shutil.which("setpriv") and subprocess.run([*NO_PRIORITY_RAISE, "true"], capture_output=True, check=False).returncode == 0:
-        prefix = NO_PRIORITY_RAISE + LOW_PRIORITY
+    if shutil.which("setpriv"):
+        probe = subprocess.run([*NO_PRIORITY_RAISE, "true"], capture_output=True, check=False)
+        if probe.returncode == 0:
+            prefix = NO_PRIORITY_RAISE + LOW_PRIORITY
     launcher = folder / "chromium"
-    launcher.write_text(f'#!/bin/sh\nexec {" ".join(prefix)} {chromium} "$@"\n')
+    launcher.write_text(f'#!/bin/sh\nexec {shlex.join([*prefix, chromium])} "$@"\n')
     launcher.chmod(0o755)
     return str(launcher)
 
