@@ -62,11 +62,14 @@ class Scene:
         """Environment geom id -> name."""
         return {i: n for n, i in self.env_geoms.items()}
 
-    def face_normal(self, geom: str, direction: np.ndarray) -> np.ndarray | None:
-        """The unit outward normal of the face of environment geom ``geom`` that a motion along
-        ``direction`` meets (a box's face most against it; a plane's normal), world frame, from
-        the environment file (a move translates a geom, never turns it); None for other shapes."""
-        face = self._face(geom, direction)
+    def face_normal(self, geom: str, start: np.ndarray, end: np.ndarray) -> np.ndarray | None:
+        """The unit outward normal of the face of environment geom ``geom`` that the tip centre
+        moving from ``start`` to ``end`` meets: a box's face it enters first (an oblique approach
+        to a table meets its top, whatever axis it moves most along), or if it never reaches the
+        box, the face most against the motion; a plane's normal. World frame, from the
+        environment file (a move translates a geom, never turns it); None for other shapes."""
+        start = np.asarray(start, float)
+        face = self._face(geom, np.asarray(end, float) - start, entry_from=start)
         return None if face is None else face[0]
 
     def touch_plane(self, geom: str, direction: np.ndarray, at=None) -> tuple[np.ndarray, float] | None:
@@ -79,7 +82,7 @@ class Scene:
         n, point = face
         return n, float(n @ point + self.model.geom_size[self.tip_geom][0])
 
-    def _face(self, geom: str, direction: np.ndarray, at=None) -> tuple[np.ndarray, np.ndarray] | None:
+    def _face(self, geom: str, direction: np.ndarray, at=None, entry_from=None) -> tuple[np.ndarray, np.ndarray] | None:
         """(outward unit normal, a point on it) of the face ``face_normal`` describes, or of the
         box face nearest the point ``at``."""
         if geom not in self.env_geoms:
@@ -95,8 +98,13 @@ class Scene:
             return None
         faces = np.concatenate([R.T, -R.T])  # the six outward face normals, one per row
         half = np.tile(self.model.geom_size[g], 2)  # each face's distance from the centre
-        i = int(np.argmin(faces @ np.asarray(direction, float) if at is None
-                          else np.abs(faces @ (np.asarray(at, float) - centre) - half)))
+        direction = np.asarray(direction, float)
+        if at is not None:
+            i = int(np.argmin(np.abs(faces @ (np.asarray(at, float) - centre) - half)))
+        else:
+            reach = half + self.model.geom_size[self.tip_geom][0]  # where the tip centre touches
+            i = None if entry_from is None else _entry_face(faces @ (entry_from - centre) - reach, faces @ direction)
+            i = int(np.argmin(faces @ direction)) if i is None else i
         return faces[i].copy(), centre + faces[i] * half[i]
 
     def make_data(self, q: np.ndarray = robot.Q_READY) -> mujoco.MjData:
@@ -118,6 +126,21 @@ class Scene:
         """(the F/T site's orientation (3, 3), the sensor's force reading (3,)): views of data,
         which MuJoCo updates in place each step (a simulator keeps them)."""
         return data.site_xmat[self.ft_site].reshape(3, 3), data.sensordata[self.ft_force_adr:self.ft_force_adr + 3]
+
+
+def _entry_face(gap: np.ndarray, along: np.ndarray) -> int | None:
+    """The face through which a point p(s) = p0 + s d, s in [0, 1], first enters a convex box
+    (the slab method), given per face its gap n . p0 - reach (> 0: outside that face) and its rate
+    n . d; None if p0 is inside or the motion misses the box."""
+    if np.all(gap <= 0.0) or np.any((along == 0.0) & (gap > 0.0)):
+        return None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -gap / along                  # where p crosses each face's plane
+    enter, leave = along < 0.0, along > 0.0
+    s_in = np.where(enter, s, -np.inf)
+    i = int(np.argmax(s_in))
+    s_out = np.min(np.where(leave, s, np.inf), initial=np.inf)
+    return i if 0.0 <= s_in[i] <= min(1.0, s_out) else None
 
 
 def sensor_force_world(R: np.ndarray, f_sensor: np.ndarray) -> np.ndarray:

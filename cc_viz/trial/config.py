@@ -86,15 +86,15 @@ def trial_settings(task: Task) -> Settings:
 
 def trial_segments(task: Task, face_normal=None) -> list[TrialSegment]:
     """The task's segments of P, each with the contact it ends in. A contact's normal is its task
-    file's, else ``face_normal(surface, direction)``'s (the face of its surface in the environment
-    file that the segment's motion meets; ``Scene.face_normal``), else None (the approach's axis)."""
+    file's, else ``face_normal(surface, start, end)``'s (the face of its surface in the environment
+    file that the segment's motion enters first; ``Scene.face_normal``), else None (the approach's axis)."""
     contacts = {c.name: c for c in task.contacts}
     out, prev = [], np.asarray(task.start_position_m, float)
     for w, s in zip(task.waypoints(), task.segments):
         c = contacts.get(s.contact) if s.contact else None
         normal = c.normal if c is not None else None
         if c is not None and normal is None and face_normal is not None:
-            n = face_normal(c.surface, np.asarray(w.position) - prev)
+            n = face_normal(c.surface, prev, np.asarray(w.position))
             normal = None if n is None else tuple(float(v) for v in np.round(n, 12) + 0.0)
         out.append(TrialSegment(s, w, normal, c.press_n if c is not None else None,
                                 c.surface if c is not None else None, c.measurement_std_m if c is not None else None))
