@@ -2,10 +2,11 @@
 (``Scene.face_normal``), not the face most against the motion: an oblique approach onto a table
 moving more sideways than down still meets the table's top."""
 
+import mujoco
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-import mujoco
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cc_viz.model import scene as scene_mod
 
