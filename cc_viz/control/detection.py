@@ -39,7 +39,10 @@ class Detector:
     ``impact_window_s`` from first touch of the rise of a longer running median
     (IMPACT_MEDIAN_N samples: no solver transient); the trial's press along the new contact
     waits for that window (``impact_window_end``), so it is no part of the impact. A touch
-    after which the tool moves on by more than TOUCH_TRAVEL_M was not one (noise, friction).
+    after which the tool moves on into the surface (along ``into``) by more than TOUCH_TRAVEL_M
+    was not one (noise, friction); sliding along it after a glancing touch is no moving on (a
+    35 deg ramp met 64 deg off its normal: the tool slid on 6 mm at 3 N, the touch was dropped,
+    the baseline took its force and the impact read 0.2-1.2 N at any speed).
 
     Detection: a force along the motion above the threshold (debounced) that existing
     contacts do not explain, with the tool stopped by it (while in contact friction opposes
@@ -55,9 +58,11 @@ class Detector:
         result: the contact's ``ContactResult`` (updated in place).
         belief: the belief the trial planned with (the innovation gate).
         direction: (3,) unit direction of the segment.
+        into: (3,) unit vector into the expected contact's surface (minus its normal); None:
+            ``direction``.
     """
 
-    def __init__(self, sim, dyn, settings, result, belief, direction: np.ndarray):
+    def __init__(self, sim, dyn, settings, result, belief, direction: np.ndarray, into: np.ndarray | None = None):
         self.sim, self.dyn, self.st, self.r, self.belief, self.dir = sim, dyn, settings, result, belief, direction
         self.contact_t: float | None = None    # when the contact was detected [s]
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
@@ -72,6 +77,7 @@ class Detector:
         s["touch_level"], s["threshold"], s["high"] = st.touch_level_n, st.contact_threshold_n, HIGH_FORCE_FACTOR
         s["slide"], s["confirm"], s["debounce"] = st.slide_start_m, st.confirm_s, st.debounce_s
         s["window"], s["travel"], s["n_median"], s["dir"] = st.impact_window_s, TOUCH_TRAVEL_M, MEDIAN_N, direction
+        s["into"] = direction if into is None else into
 
     def _v_in(self) -> float:
         """The speed it comes in with [m/s]: the fastest of the last TOUCH_LOOKBACK steps."""

@@ -125,12 +125,12 @@ TERMS = np.dtype([
 def detect_dtype(n_median: int, n_impact: int, n_lookback: int) -> np.dtype:
     """The detector's state (``detection.Detector``) with these window lengths [steps]."""
     return np.dtype([
-        ("f_filt", "f8"), ("f_base", "f8"), ("p", "f8"), ("p0", "f8"), ("has_p0", "?"), ("touch_p", "f8"),
+        ("f_filt", "f8"), ("f_base", "f8"), ("p", "f8"), ("p0", "f8"), ("has_p0", "?"), ("p_in", "f8"), ("touch_p", "f8"),
         ("above", "f8"), ("f_k", "i8"), ("v_k", "i8"), ("touched", "?"), ("contact", "?"), ("cand", "?"),
         ("peak", "f8"), ("impact", "f8"), ("touch_t", "f8"), ("touch_v", "f8"), ("held", "f8"), ("blocked", "?"),
         ("v_along", "f8"), ("k_filt", "f8"), ("k_base", "f8"), ("touch_level", "f8"), ("threshold", "f8"),
         ("high", "f8"), ("slide", "f8"), ("confirm", "f8"), ("debounce", "f8"), ("window", "f8"),
-        ("travel", "f8"), ("n_median", "i8"), ("dir", "f8", (3,)),
+        ("travel", "f8"), ("n_median", "i8"), ("dir", "f8", (3,)), ("into", "f8", (3,)),
         ("raw", "f8", (n_impact,)), ("speeds", "f8", (n_lookback,)),
         ("last", "f8", (n_median,)), ("ordered", "f8", (n_impact,)),  # scratch
     ])
@@ -617,6 +617,7 @@ def detect_step(D, s, T):
             s.f_before[i] = fc[i] - s.f_meas[i]
     D.v_along = _dot(T.xd[:3], D.dir)
     D.p = _dot(T.p, D.dir)
+    D.p_in = _dot(T.p, D.into)
     for i in range(3):
         ft[i] = s.f_meas[i] + s.f_before[i]
     if not D.has_p0:
@@ -648,11 +649,11 @@ def _measure(D, s, f_along):
                 D.touch_t, D.touch_v = s.t, _max(D.speeds)
                 _copy(D.ordered, D.raw)
                 D.impact = _median(D.ordered) - D.f_base
-                D.touched, D.touch_p = True, D.p
+                D.touched, D.touch_p = True, D.p_in
                 events |= EV_TOUCH
             elif s.in_contact and D.v_along >= 0.5 * s.v:
                 D.f_base += (D.f_filt - D.f_base) * D.k_base
-        elif math.isnan(D.above) and D.p - D.touch_p > D.travel:
+        elif math.isnan(D.above) and D.p_in - D.touch_p > D.travel:
             D.touched = False
             b = D.f_base + rise
             D.f_base = b if b < D.f_filt else D.f_filt

@@ -204,7 +204,8 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         self._next_window()
         e = self.seg_expects
         self.detector = None if e is None else detection.Detector(self.sim, self.dyn, self.settings, self.results[e],
-                                                                   self.beliefs[e], p.direction)
+                                                                   self.beliefs[e], p.direction,
+                                                                   -plan.contact_normal(seg.normal, p.direction))
         s["detector"] = e is not None
 
     def _turn(self, timing) -> None:

@@ -60,7 +60,7 @@ def reference_glue(det, f_before, t, f_meas, f_hat, xd, p, direction, v_path, in
         f_before = f_corrected - f_meas
     v_along = dot3(xd[:3], direction)
     detected, reflex = det.step(t, dot3(p, direction), f_meas + f_before, f_corrected, v_along, v_path, in_contact,
-                                alpha, armed)
+                                alpha, armed, p_into=dot3(p, det.into))
     return detected, reflex, f_before
 
 
@@ -69,13 +69,15 @@ class ReferenceDetector(detection.Detector):
     were); the gate, the logs and the surface it shares with ``detection.Detector``, which did
     not change."""
 
-    def __init__(self, sim, dyn, settings, result, belief, direction: np.ndarray):
-        super().__init__(sim, dyn, settings, result, belief, direction)  # (its compiled state unused)
+    def __init__(self, sim, dyn, settings, result, belief, direction: np.ndarray, into: np.ndarray):
+        super().__init__(sim, dyn, settings, result, belief, direction, into)  # (its compiled state unused)
+        self.into = into                       # into the expected surface: the touch's travel
         self._f_filt = self._f_base = 0.0      # filtered force along the motion, its baseline [N]
         self._f_raw = [0.0] * detection.IMPACT_MEDIAN_N  # the last raw samples along the motion [N]
         self._f_k = 0
         self._p0: float | None = None          # tool position along the segment at its start [m]
-        self._p = self._touch_p = 0.0          # ... now and at first touch [m]
+        self._p = 0.0                          # ... now [m]
+        self._p_in = self._touch_p = 0.0       # tool position along ``into`` now and at first touch [m]
         self._v_recent = np.zeros(detection.TOUCH_LOOKBACK)
         self._v_k = 0
         self._touch_q: np.ndarray | None = None  # measured joint angles at first touch [rad]
@@ -93,7 +95,8 @@ class ReferenceDetector(detection.Detector):
         return in_contact and self._p0 is not None and self._p - self._p0 < self.st.slide_start_m
 
     def step(self, t: float, p_along: float, f_touch: np.ndarray, f_corrected: np.ndarray, v_along: float,
-             v_path: float, in_contact: bool, alpha: float = 0.0, armed: bool = False) -> tuple[bool, bool]:
+             v_path: float, in_contact: bool, alpha: float = 0.0, armed: bool = False,
+             p_into: float = 0.0) -> tuple[bool, bool]:
         """One control step at time t [s]; (whether the contact is detected in it, whether the
         touch reflex starts).
 
@@ -104,8 +107,9 @@ class ReferenceDetector(detection.Detector):
             v_along: measured speed along the direction [m/s]. v_path: the plan's path speed [m/s].
             in_contact: whether earlier contacts are held (their friction opposes the motion too).
             alpha: the controller activation of the step; armed: whether the reflex may start.
+            p_into: tool position along ``into`` [m].
         """
-        self._p = p_along
+        self._p, self._p_in = p_along, p_into
         if self._p0 is None:
             self._p0 = p_along
         self._measure(t, f_touch, v_along, v_path, in_contact)
@@ -133,8 +137,8 @@ class ReferenceDetector(detection.Detector):
         is the peak over ``impact_window_s`` from first touch of the rise of a longer running
         median (detection.IMPACT_MEDIAN_N samples: no solver transient); the trial's press along the new
         contact waits for that window (``impact_window_end``), so it is no part of the impact. A
-        touch after which the tool moves on by more than detection.TOUCH_TRAVEL_M was not one (noise,
-        friction)."""
+        touch after which the tool moves on into the surface (along ``into``) by more than
+        detection.TOUCH_TRAVEL_M was not one (noise, friction)."""
         st, r, dt = self.st, self.r, self.sim.dt
         # Median of the last detection.MEDIAN_N samples first: the contact solver's stick-slip jolts (one to
         # three steps of tens of N, seen when a sliding tool sticks) are no impact; then the low-pass.
@@ -155,10 +159,10 @@ class ReferenceDetector(detection.Detector):
                 if rise > st.touch_level_n:
                     r.touch_time_s, r.touch_velocity_mps, r.impact_force_n = t, self._v_in(), self._impact_rise()
                     self._touch_q = self.sim.measured_joint_angles()
-                    self._touch_p = self._p
+                    self._touch_p = self._p_in
                 elif in_contact and v_along >= 0.5 * v_path:
                     self._f_base += (self._f_filt - self._f_base) * min(dt / detection.BASELINE_S, 1.0)
-            elif self._above_since is None and self._p - self._touch_p > detection.TOUCH_TRAVEL_M:
+            elif self._above_since is None and self._p_in - self._touch_p > detection.TOUCH_TRAVEL_M:
                 self._touch_q = None
                 self._f_base = min(self._f_filt, self._f_base + rise)
                 r.touch_time_s = r.touch_velocity_mps = r.impact_force_n = float("nan")
@@ -221,6 +225,8 @@ def scenario(seed: int, steps: int = 700):
     rng = np.random.default_rng(seed)
     d = rng.normal(size=3)
     d /= np.linalg.norm(d)
+    into = d + (np.tan(np.radians(rng.uniform(0.0, 70.0))) * _unit_normal_to(d, rng) if rng.random() < 0.5 else 0.0)
+    into /= np.linalg.norm(into)
     p = rng.uniform(-0.3, 0.3, 3)
     out, k = [], 0
     while k < steps:
@@ -240,7 +246,13 @@ def scenario(seed: int, steps: int = 700):
             f = -level * d + rng.normal(0.0, 0.3, 3) + (f_hat if in_contact else 0.0)
             out.append((f, f_hat.copy(), xd, p.copy(), v_path, in_contact, free, alpha, armed))
             k += 1
-    return d, out[:steps]
+    return d, into, out[:steps]
+
+
+def _unit_normal_to(d, rng):
+    """A random unit vector normal to the unit vector d."""
+    u = np.cross(d, rng.normal(size=3))
+    return u / np.linalg.norm(u)
 
 
 def _confidence(lam: float) -> float:
@@ -260,14 +272,14 @@ def _pair(seed):
     separate simulators seeded alike."""
     rng = np.random.default_rng([seed, 1])
     st_ = _settings(rng)
-    d, steps = scenario(seed)
+    d, into, steps = scenario(seed)
     far = rng.choice([0.0, 0.05, 0.2])  # the tool's path near the belief, off it, far outside its gate
     belief = SimpleNamespace(mean=steps[0][3] + d * rng.uniform(0.0, 0.06) + rng.normal(0.0, 0.01 + far, 3),
                              cov=np.diag(rng.uniform(0.002, 0.03, 3) ** 2))
     made = []
     for cls in (ReferenceDetector, detection.Detector):
         sim = FakeSim(seed)
-        made.append((cls(sim, FakeDyn(), st_, ContactResult(name="c"), belief, d), sim))
+        made.append((cls(sim, FakeDyn(), st_, ContactResult(name="c"), belief, d, into), sim))
     return d, steps, made
 
 
@@ -283,7 +295,7 @@ def _compare(ref, new, k):
     D = new._s  # the compiled state's record
     none_nan = lambda x: float("nan") if x is None else x  # noqa: E731
     pairs = {"f_filt": (ref._f_filt, D["f_filt"]), "f_base": (ref._f_base, D["f_base"]),
-             "p": (ref._p, D["p"]), "p0": (ref._p0, D["p0"] if D["has_p0"] else None),
+             "p": (ref._p, D["p"]), "p_in": (ref._p_in, D["p_in"]), "p0": (ref._p0, D["p0"] if D["has_p0"] else None),
              "touch_p": (ref._touch_p, D["touch_p"]), "above": (none_nan(ref._above_since), D["above"]),
              "f_k": (ref._f_k, D["f_k"]), "v_k": (ref._v_k, D["v_k"]),
              "touched": (ref._touch_q is not None, D["touched"]), "contact": (ref.contact_t is not None, D["contact"]),
