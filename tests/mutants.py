@@ -234,6 +234,23 @@ MUTANTS = [
            "    if False:\n",
            ("tests/unit/test_learning.py", f"{T3}::test_beliefs_and_approach_velocities_equal_the_oracles_in_every_trial"),
            "a fit's step beyond the velocities tried is taken in full"),
+    Mutant("normal_most_against_motion", "cc_viz/model/scene.py",
+           "        face = self._face(geom, np.asarray(end, float) - start, entry_from=start)\n",
+           "        face = self._face(geom, np.asarray(end, float) - start)\n",
+           ("tests/unit/test_face_normal.py",
+            "tests/sim/test_oblique_contacts.py::test_a_diagonal_descent_onto_a_table_is_pressed_and_held_along_the_tables_top"),
+           "a contact's default normal is the box face most against the motion, not the face it enters"),
+    Mutant("touch_travel_along_path", "cc_viz/control/kernels.py",
+           "                D.touched, D.touch_p = True, D.p_in\n                events |= EV_TOUCH\n"
+           "            elif s.in_contact and D.v_along >= 0.5 * s.v:\n"
+           "                D.f_base += (D.f_filt - D.f_base) * D.k_base\n"
+           "        elif math.isnan(D.above) and D.p_in - D.touch_p > D.travel:\n",
+           "                D.touched, D.touch_p = True, D.p\n                events |= EV_TOUCH\n"
+           "            elif s.in_contact and D.v_along >= 0.5 * s.v:\n"
+           "                D.f_base += (D.f_filt - D.f_base) * D.k_base\n"
+           "        elif math.isnan(D.above) and D.p - D.touch_p > D.travel:\n",
+           ("tests/sim/test_oblique_contacts.py::test_a_glancing_touch_keeps_its_impact",),
+           "a touch is dropped after 5 mm along the path (a glancing touch sliding on along the surface)"),
     Mutant("release_at_detection", "cc_viz/trial/contact_events.py",
            "        keep = self.policy.holds_contact_force and bool(self.active) and not res.reflex\n",
            "        keep = False\n",
