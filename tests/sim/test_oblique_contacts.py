@@ -15,34 +15,38 @@ RAMP35 = '<geom name="ramp" type="box" pos="0.5 0 0.05" euler="0 35 0" size="0.1
 RAMP35_NORMAL = [0.573576, 0.0, 0.819152]
 
 
-def _task(tmp_path, geoms: str, body: str):
+def _task(tmp_path, geoms: str, start, approach_to, then_to, surface: str, contact: str,
+          orientation=(0.0, 1.0, 0.0, 0.0)):
+    """A task of one contact on ``surface``: from ``start`` down to ``approach_to`` (the approach,
+    2 s), then to ``then_to`` (1 s); ``contact``: the rest of its [[contact]] table."""
     (tmp_path / "env.xml").write_text(f'<mujoco><worldbody><frame name="robot_base" pos="0 0 0"/>{geoms}'
                                       '</worldbody></mujoco>')
-    (tmp_path / "task.toml").write_text('name = "oblique"\nenvironment = "env.xml"\nseed = 0\n' + body)
+    (tmp_path / "task.toml").write_text(f'''name = "oblique"
+environment = "env.xml"
+seed = 0
+start_position_m = {list(start)}
+orientation_wxyz = {list(orientation)}
+[[segment]]
+position_m = {list(approach_to)}
+duration_s = 2.0
+contact = "c"
+[[segment]]
+position_m = {list(then_to)}
+duration_s = 1.0
+[[contact]]
+name = "c"
+surface = "{surface}"
+std_m = [0.03, 0.03, 0.03]
+{contact}''')
     return load_task(tmp_path / "task.toml")
 
 
 def test_a_diagonal_descent_onto_a_table_is_pressed_and_held_along_the_tables_top(tmp_path):
-    # 10 cm along -x, 8 along -y, 8.5 down: the old rule took the table's +x side as the normal,
-    # read the impact and the hold along x, and every trial ended "hold short ... 6.3 cm off".
-    task = _task(tmp_path, TABLE.format(mu=1.0, solref='solref="0.004 1"'), '''
-start_position_m = [0.45, 0.18, 0.08]
-[[segment]]
-position_m = [0.35, 0.10, -0.005]
-duration_s = 2.0
-contact = "table"
-[[segment]]
-position_m = [0.35, 0.10, 0.015]
-duration_s = 0.6
-[[contact]]
-name = "table"
-surface = "table"
-guess_m = [0.375, 0.12, 0.04]
-std_m = [0.03, 0.03, 0.03]
-target_force_n = 10.0
-approach_velocity_mps = 0.02
-beta = 0.001
-''')
+    # 10 cm along -x, 8 along -y and 8.5 down: the old rule took the table's +x side as the
+    # normal, read the impact and the hold along x, and every trial ended "hold short ... 6.3 cm off".
+    task = _task(tmp_path, TABLE.format(mu=1.0, solref='solref="0.004 1"'), (0.45, 0.18, 0.08),
+                 (0.35, 0.10, -0.005), (0.35, 0.10, 0.015), "table",
+                 "guess_m = [0.375, 0.12, 0.04]\ntarget_force_n = 10.0\napproach_velocity_mps = 0.02\nbeta = 0.001\n")
     r = Experiment(task).run_trial()
     assert r.status == "ok", r.status
     c = r.contacts[0]
@@ -55,26 +59,10 @@ def test_a_glancing_touch_keeps_its_impact(tmp_path):
     # The path meets the ramp 64 degrees off its normal; the tool slides on along the ramp at
     # ~3 N. The touch used to be dropped after 5 mm of travel along the path and its force taken
     # into the baseline: trials 2-4 read 0.2-0.7 N at 0.054-0.070 m/s.
-    task = _task(tmp_path, TABLE.format(mu=0.3, solref="") + RAMP35, f'''
-start_position_m = [0.42, 0.0, 0.22]
-orientation_wxyz = [0.0, 0.965926, 0.0, -0.258819]
-[[segment]]
-position_m = [0.5086, 0.0, 0.0623]
-duration_s = 2.0
-contact = "ramp"
-[[segment]]
-position_m = [0.561, 0.0, 0.05]
-duration_s = 1.0
-[[contact]]
-name = "ramp"
-surface = "ramp"
-guess_m = [0.51, 0.0, 0.10]
-std_m = [0.03, 0.03, 0.03]
-normal = {RAMP35_NORMAL}
-target_force_n = 6.0
-approach_velocity_mps = 0.04
-beta = 0.003
-''')
+    task = _task(tmp_path, TABLE.format(mu=0.3, solref="") + RAMP35, (0.42, 0.0, 0.22), (0.5086, 0.0, 0.0623),
+                 (0.561, 0.0, 0.05), "ramp", f"guess_m = [0.51, 0.0, 0.10]\nnormal = {RAMP35_NORMAL}\n"
+                 "target_force_n = 6.0\napproach_velocity_mps = 0.04\nbeta = 0.003\n",
+                 orientation=(0.0, 0.965926, 0.0, -0.258819))
     records = Experiment(task).run(4)
     impacts = [r.contacts[0].impact_force_n for r in records]
     for r in records:
