@@ -47,6 +47,23 @@ class Truth:
                 out.append((names.get(int(other), f"geom{other}"), c.pos.copy()))
         return out
 
+    def arm_contacts(self) -> list[tuple[str, str]]:
+        """(robot body name, environment geom name) for every contact of a robot geom other than
+        the tool tip with the environment, once per pair: the arm itself touching the world,
+        which the wrist's F/T sensor does not feel."""
+        model, data, scene, out = self.sim.model, self.sim.data, self.sim.scene, []
+        for i in range(data.ncon):
+            c = data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if scene.tip_geom in (g1, g2) or (model.geom_bodyid[g1] == 0) == (model.geom_bodyid[g2] == 0):
+                continue
+            arm, env = (g2, g1) if model.geom_bodyid[g1] == 0 else (g1, g2)
+            body = model.body(int(model.geom_bodyid[arm])).name.removeprefix("robot/")
+            pair = (body, scene.env_geom_names.get(env, model.geom(env).name or f"geom{env}"))
+            if pair not in out:
+                out.append(pair)
+        return out
+
     def contact_forces(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """(environment geom name, contact point [m], force on the robot [N], world frame) for every
         contact between a robot geom and the environment, as MuJoCo's solver reports it (the F/T

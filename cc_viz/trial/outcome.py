@@ -42,7 +42,18 @@ class Outcome:
 
     def _missed(self, within_m: float, why: str = "") -> str:
         """The status of a trial whose pending contact was not found within_m [m] past its end."""
-        return f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
+        return (f"missed: contact {self.seg_expects!r} not found within {within_m:.2f} m past its segment's end{why}"
+                + self._arm_blocked())
+
+    def _arm_blocked(self) -> str:
+        """Why a trial stopped, when the arm itself (not the tool) touches the world: "; the arm
+        touches the environment: hand on 'wall'" (from the simulator's truth, for the user only:
+        a tall wall met sideways with the tool upright stops the hand 5 cm short, and the wrist
+        sensor feels nothing); "" without a truth or such a contact."""
+        touching = [] if self.truth is None else self.truth.arm_contacts()
+        if not touching:
+            return ""
+        return "; the arm touches the environment: " + ", ".join(f"{body} on {geom!r}" for body, geom in touching)
 
     def _fault(self, bad: int, speed2: float) -> str:
         """Why the simulation cannot go on (``kernels.joint_fault``'s code and |qd|^2)."""

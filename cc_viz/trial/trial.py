@@ -310,7 +310,7 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         elif reason == k.R_TIMEOUT:
             missing = [n for n in self.order if not self.results[n].detected]
             self.status = (f"timeout after {self.settings.timeout_s:.1f} s: contact {missing[0]!r} never detected"
-                           if missing else f"timeout after {self.settings.timeout_s:.1f} s")
+                           if missing else f"timeout after {self.settings.timeout_s:.1f} s") + self._arm_blocked()
         elif reason == k.R_LATE:
             self.status = self._missed(self.settings.late_limit_m)
         elif reason == k.R_REACH:
@@ -322,7 +322,8 @@ class Trial(PlanWindows, ContactEvents, Outcome):
                 self.status = (f"aborted: the arm reached the edge of its workspace (task-space inertia above "
                                f"{MAX_SEARCH_INERTIA_KG:g} kg)" + ("" if short is None else f", {short}"))
         elif reason in (k.R_FAULT, k.R_SATURATED):
-            self.status = f"aborted: {self._fault(int(s['fault']) if reason == k.R_FAULT else 0, float(s['speed2']))}"
+            self.status = (f"aborted: {self._fault(int(s['fault']) if reason == k.R_FAULT else 0, float(s['speed2']))}"
+                           + self._arm_blocked())
         elif reason == k.R_WINDOW:
             self._update_alpha_from_plan()
         elif reason == k.R_PRESS:

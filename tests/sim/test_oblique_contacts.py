@@ -1,7 +1,8 @@
 """Contacts met off their surface's normal (issue 27): a diagonal descent onto a table whose task
 gives no normal takes the table's top as its normal (the face it enters, not the face most against
 the motion), and a glancing touch of a 35 degree ramp, 64 degrees off its normal, keeps its first
-touch while the tool slides on along the ramp, so its impact force is measured."""
+touch while the tool slides on along the ramp, so its impact force is measured; and a wall the arm
+itself runs into (not the tool) is named in the trial's status."""
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ TABLE = ('<geom name="table" type="box" pos="0.45 0 -0.02" size="0.6 0.6 0.02" f
          ' {solref}/>')
 RAMP35 = '<geom name="ramp" type="box" pos="0.5 0 0.05" euler="0 35 0" size="0.1 0.1 0.02"/>'
 RAMP35_NORMAL = [0.573576, 0.0, 0.819152]
+TALL_WALL = '<geom name="wall" type="box" pos="0.5 0.27 0.15" size="0.3 0.02 0.15"/>'  # face at y = 0.25
 
 
 def _task(tmp_path, geoms: str, start, approach_to, then_to, surface: str, contact: str,
@@ -70,3 +72,21 @@ def test_a_glancing_touch_keeps_its_impact(tmp_path):
         assert r.contacts[0].detected and r.contacts[0].surface == "ramp"
     assert min(impacts) > 1.2, impacts
     assert impacts[-1] > impacts[0], impacts                 # faster approaches, harder touches
+
+
+@pytest.mark.parametrize("tilted", [False, True])
+def test_a_wall_the_arm_runs_into_is_named_in_the_status(tmp_path, tilted):
+    # Sideways onto a 30 cm wall with the tool upright, the wrist (12 cm above the tip) meets
+    # the wall 5 cm before the tip: the F/T sensor feels nothing and the contact is "missed".
+    # Tilted 30 degrees towards the wall, the tip reaches it.
+    task = _task(tmp_path, TABLE.format(mu=0.3, solref="") + TALL_WALL, (0.40, 0.10, 0.15), (0.40, 0.255, 0.15),
+                 (0.40, 0.235, 0.15), "wall", "guess_m = [0.40, 0.21, 0.15]\ntarget_force_n = 7.0\n"
+                 "approach_velocity_mps = 0.04\nbeta = 0.004\n",
+                 orientation=(-0.258819, 0.965926, 0.0, 0.0) if tilted else (0.0, 1.0, 0.0, 0.0))
+    r = Experiment(task).run_trial()
+    if tilted:
+        assert r.status == "ok", r.status
+        assert r.contacts[0].surface == "wall"
+    else:
+        assert r.status.startswith("missed: contact 'c' not found"), r.status
+        assert r.status.endswith("; the arm touches the environment: panda_link7 on 'wall'"), r.status
