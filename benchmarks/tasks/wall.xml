@@ -1,0 +1,11 @@
+<!-- wall_retouch.toml: a 30 cm wall across +y, its face at y = 0.25. -->
+<mujoco model="wall_scene">
+  <worldbody>
+    <frame name="robot_base" pos="0 0 0"/>
+    <geom name="table" type="box" pos="0.45 0 -0.02" size="0.6 0.6 0.02" rgba="0.62 0.5 0.38 1"
+          friction="0.3 0.005 0.0001"/>
+    <geom name="wall" type="box" pos="0.5 0.27 0.15" size="0.3 0.02 0.15" rgba="0.55 0.6 0.7 1"
+          friction="0.5 0.005 0.0001"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.85 0.85 0.85 1" contype="0" conaffinity="0"/>
+  </worldbody>
+</mujoco>
