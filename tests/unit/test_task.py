@@ -509,3 +509,17 @@ def test_a_segments_orientation_round_trips_and_a_hold_cannot_turn():
     msg = str(problems_of(d))
     assert "segment[1].orientation_wxyz: a segment that does not move" in msg
     assert "segment[2].orientation_wxyz: must be a unit quaternion" in msg
+
+
+USER_TASKS = sorted((pathlib.Path(__file__).resolve().parents[2] / "benchmarks" / "tasks").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", USER_TASKS, ids=[p.stem for p in USER_TASKS])
+def test_the_benchmarks_hand_written_tasks_load_and_their_scenes_compile(path):
+    """benchmarks/bench_user_tasks.py's tasks: valid files whose environments compile with every
+    surface their contacts name, each contact ending one segment."""
+    t = load_task(path)
+    assert t.name == path.stem
+    sc = scene.load_scene(t.environment_path, t.required_geoms)
+    assert {c.surface for c in t.contacts} <= set(sc.env_geoms)
+    assert sorted(s.contact for s in t.segments if s.contact) == sorted(t.contact_names)
