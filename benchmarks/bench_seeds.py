@@ -54,10 +54,7 @@ def smooth(framework: list[dict], reactive: list[dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", default="three_contacts")
-    ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
-    ap.add_argument("--trials", type=int, default=6)
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--json", type=pathlib.Path, default=None)
+    add_run_args(ap)
     a = ap.parse_args(argv)
     surfaces = {c.name: c.surface for c in load_task(a.task).contacts}
     runs = [Run(task=a.task, controller=ctl, trials=a.trials, seed=s) for ctl in ("framework", "reactive")
@@ -78,7 +75,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  seed {r['seed']}: ok {r['all_ok']}, own surfaces {r['own_surfaces']}, time {r['completion_times_s'][0]:.2f}"
                   f" -> {r['completion_times_s'][-1]:.2f} s ({r['time_drop'] * 100:.0f} % faster), last-trial F - F_d [N]: {errs}")
     smooth(out["controllers"]["framework"]["seeds"], out["controllers"]["reactive"]["seeds"])
-    print(f"{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {out['wall_s']:.0f} s wall")
+    return finish(out, len(runs), a)
+
+
+def add_run_args(ap: argparse.ArgumentParser) -> None:
+    """--seeds, --trials, --jobs, --json (shared with bench_user_tasks.py)."""
+    ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    ap.add_argument("--trials", type=int, default=6)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--json", type=pathlib.Path, default=None)
+
+
+def finish(out: dict, n_runs: int, a: argparse.Namespace) -> int:
+    """The closing line, and the JSON if asked for; the exit status."""
+    print(f"{n_runs} runs, {a.trials} trials each, {a.jobs} jobs: {out['wall_s']:.0f} s wall")
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
     return 0

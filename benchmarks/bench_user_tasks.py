@@ -10,15 +10,13 @@ one row per task (``bench_seeds.judge``'s criteria).
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import pathlib
 import sys
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # this checkout's cc_viz
 
-from benchmarks.bench_seeds import judge  # noqa: E402
+from benchmarks.bench_seeds import add_run_args, finish, judge  # noqa: E402
 from cc_viz.batch.runner import Run, run_many  # noqa: E402
 from cc_viz.task.load import load_task  # noqa: E402
 
@@ -27,10 +25,7 @@ TASKS = pathlib.Path(__file__).resolve().parent / "tasks"
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
-    ap.add_argument("--trials", type=int, default=6)
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--json", type=pathlib.Path, default=None)
+    add_run_args(ap)
     a = ap.parse_args(argv)
     files = sorted(TASKS.glob("*.toml"))
     runs = [Run(task=str(f), controller=c, trials=a.trials, seed=s) for f in files for c in ("framework", "reactive")
@@ -52,10 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         out["tasks"][f.stem] = {"framework": fw, "reactive": rows["reactive"]}
         print(f"{f.stem:<18} {sum(r['all_ok'] for r in fw):>2}/{len(fw):<2} {sum(r['own_surfaces'] for r in fw):>2}/{len(fw):<2}"
               f" {max(errs):>20.2f} {min(t1):>11.2f} -> {min(tn):.2f}-{max(tn):.2f} {smooth:>14}/{len(fw)}")
-    print(f"{len(runs)} runs, {a.trials} trials each, {a.jobs} jobs: {out['wall_s']:.0f} s wall")
-    if a.json:
-        a.json.write_text(json.dumps(out, indent=1))
-    return 0
+    return finish(out, len(runs), a)
 
 
 if __name__ == "__main__":
