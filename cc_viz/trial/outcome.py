@@ -47,9 +47,9 @@ class Outcome:
 
     def _arm_blocked(self) -> str:
         """Why a trial stopped, when the arm itself (not the tool) touches the world: "; the arm
-        touches the environment: hand on 'wall'" (from the simulator's truth, for the user only:
-        a tall wall met sideways with the tool upright stops the hand 5 cm short, and the wrist
-        sensor feels nothing); "" without a truth or such a contact."""
+        touches the environment: panda_link7 on 'wall'" (from the simulator's truth, for the user
+        only: a tall wall met sideways with the tool upright stops the wrist with the tip 3.7 cm
+        short, and the wrist's sensor feels nothing); "" without a truth or such a contact."""
         touching = [] if self.truth is None else self.truth.arm_contacts()
         if not touching:
             return ""

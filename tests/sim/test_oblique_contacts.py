@@ -77,7 +77,7 @@ def test_a_glancing_touch_keeps_its_impact(tmp_path):
 @pytest.mark.parametrize("tilted", [False, True])
 def test_a_wall_the_arm_runs_into_is_named_in_the_status(tmp_path, tilted):
     # Sideways onto a 30 cm wall with the tool upright, the wrist (12 cm above the tip) meets
-    # the wall 5 cm before the tip: the F/T sensor feels nothing and the contact is "missed".
+    # the wall with the tip 3.7 cm short: the F/T sensor feels nothing and the contact is "missed".
     # Tilted 30 degrees towards the wall, the tip reaches it.
     task = _task(tmp_path, TABLE.format(mu=0.3, solref="") + TALL_WALL, (0.40, 0.10, 0.15), (0.40, 0.255, 0.15),
                  (0.40, 0.235, 0.15), "wall", "guess_m = [0.40, 0.21, 0.15]\ntarget_force_n = 7.0\n"
