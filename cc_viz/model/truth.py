@@ -51,15 +51,11 @@ class Truth:
         """(robot body name, environment geom name) for every contact of a robot geom other than
         the tool tip with the environment, once per pair: the arm itself touching the world,
         which the wrist's F/T sensor does not feel."""
-        model, data, scene, out = self.sim.model, self.sim.data, self.sim.scene, []
-        for i in range(data.ncon):
-            c = data.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if scene.tip_geom in (g1, g2) or (model.geom_bodyid[g1] == 0) == (model.geom_bodyid[g2] == 0):
+        model, out = self.sim.model, []
+        for _, _, robot_geom, env, _ in self._robot_world_contacts():
+            if robot_geom == self.sim.scene.tip_geom:
                 continue
-            arm, env = (g2, g1) if model.geom_bodyid[g1] == 0 else (g1, g2)
-            body = model.body(int(model.geom_bodyid[arm])).name.removeprefix("robot/")
-            pair = (body, scene.env_geom_names.get(env, model.geom(env).name or f"geom{env}"))
+            pair = (model.body(int(model.geom_bodyid[robot_geom])).name.removeprefix("robot/"), env)
             if pair not in out:
                 out.append(pair)
         return out
@@ -71,14 +67,21 @@ class Truth:
         step (no noise drawn, so a viewer calling it changes nothing)."""
         model, data, out = self.sim.model, self.sim.data, []
         f6 = np.zeros(6)
+        for i, c, _, env, robot_is_geom2 in self._robot_world_contacts():
+            mujoco.mj_contactForce(model, data, i, f6)
+            # f6[:3] is in the contact frame (rows of c.frame; normal first) and acts on geom2.
+            f_on_geom2 = c.frame.reshape(3, 3).T @ f6[:3]
+            out.append((env, c.pos.copy(), f_on_geom2 if robot_is_geom2 else -f_on_geom2))
+        return out
+
+    def _robot_world_contacts(self):
+        """(contact index, the contact, robot geom id, environment geom name, whether the robot's
+        geom is the contact's geom2) for every contact between a robot geom and the world."""
+        model, data = self.sim.model, self.sim.data
         for i in range(data.ncon):
             c = data.contact[i]
             world1, world2 = model.geom_bodyid[c.geom1] == 0, model.geom_bodyid[c.geom2] == 0
             if world1 == world2:  # robot-robot (none here) or world-world
                 continue
-            mujoco.mj_contactForce(model, data, i, f6)
-            # f6[:3] is in the contact frame (rows of c.frame; normal first) and acts on geom2.
-            f_on_geom2 = c.frame.reshape(3, 3).T @ f6[:3]
-            env = c.geom1 if world1 else c.geom2
-            out.append((model.geom(env).name or f"geom{env}", c.pos.copy(), f_on_geom2 if world1 else -f_on_geom2))
-        return out
+            env, robot_geom = (int(c.geom1), int(c.geom2)) if world1 else (int(c.geom2), int(c.geom1))
+            yield i, c, robot_geom, model.geom(env).name or f"geom{env}", bool(world1)
