@@ -68,7 +68,8 @@ def reference_law(L, s, T, scale=1.0):
     inertia[3:] = np.minimum(inertia[3:], kernels.ROT_DAMPED_INERTIA)  # critical up to the cap only
     kd = 2.0 * L["zeta"] * np.sqrt(k * np.clip(inertia, 1e-6, None))
     F = s["frame"]
-    S = F @ np.diag(s["force_axes"]) @ F.T
+    S = F @ np.diag(s["force_axes"]) @ F.T   # each axis weighted (a released contact's fades)
+    S_on = F @ np.diag(s["force_axes"] != 0) @ F.T
     P = np.eye(6)
     P[:3, :3] -= S
     dx = np.r_[s["p_ref"] - T["p"], pin.log3(s["R_d"] @ T["R"].T)]
@@ -76,8 +77,8 @@ def reference_law(L, s, T, scale=1.0):
     integral = np.zeros(3)
     if s["force_axes"].any():
         err = S @ (s["force_n"] + s["f_meas"])
-        integral = S @ np.clip(L["integral"] + L["ki"] * err * s["dt"], -L["integral_limit"], L["integral_limit"])
-        h[:3] += S @ s["force_n"] + L["kp"] * err + integral - L["damping"] * (S @ T["xd"][:3])
+        integral = S_on @ np.clip(L["integral"] + L["ki"] * err * s["dt"], -L["integral_limit"], L["integral_limit"])
+        h[:3] += S @ s["force_n"] + L["kp"] * err + S @ integral - L["damping"] * (S @ T["xd"][:3])
     tau0 = L["posture_k"] * (L["posture"] - s["q"]) - L["posture_d"] * s["qd"] + T["h"]  # + h's null-space part
     u = T["J"].T @ h + tau0 - T["J"].T @ (T["Jbar"].T @ tau0)
     u = np.where(np.isfinite(u), u, 0.0)

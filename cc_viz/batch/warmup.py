@@ -37,7 +37,7 @@ LOG_EVERY_S = 10.0
 #: inlined): the first start compiles one group per process, both at once, and the first process
 #: then compiles ``run_steps``, which links both groups from numba's disk cache. Disjoint because
 #: two processes writing one function's cache could mix its files (tests/unit/test_warmup.py).
-GROUPS = (("control", "detect_step"), ("arm_terms", "_stretched", "_before", "_reference", "_finish"))
+GROUPS = (("control", "detect_step"), ("arm_terms", "_stretched", "_before", "_reference", "_finish", "_weights"))
 _CHILD = "import sys; from cc_viz.batch import warmup; sys.exit(warmup.compile_here({group}))"
 _SCENE = "table.xml"  # the scene of :func:`light_sim`
 
@@ -64,7 +64,7 @@ def callee_types(args: tuple) -> dict:
     S, T = st.dtype, terms.dtype  # st[0], terms[0]: the step's and the terms' records
     return {"control": (S, law, T, fm[0], fm[1]), "detect_step": (det.dtype, S, T), "arm_terms": (sim, st, T),
             "_stretched": (T.typeof("Lambda"), float64), "_before": (S, sim[1], rec[2], rec[0]),
-            "_reference": (S, plan), "_finish": (S, T, rec[0], rec[1])}
+            "_reference": (S, plan), "_finish": (S, T, rec[0], rec[1]), "_weights": (S,)}
 
 
 def light_sim():

@@ -81,7 +81,11 @@ STEP = np.dtype([
     # the law's target for the segment and contacts made; the tool's turn along the segment (SLERP
     # with the path position: R_d = R0 Rot(rot_axis, rot_rate s), rot_axis in R0's frame, omega_dir
     # = R0 rot_axis in the world's; rot_rate [rad/m], 0: no turn)
+    # force_axes: each frame column's weight in force control (1 on, 0 off; a released contact's
+    # column, where fade is 1, falls linearly from 1 to 0 over fade_T [s] from fade_t0: the blend
+    # from its force law to the motion law, as alpha's between the laws)
     ("R_d", "f8", (3, 3)), ("force_axes", "f8", (3,)), ("force_n", "f8", (3,)), ("frame", "f8", (3, 3)),
+    ("fade", "f8", (3,)), ("fade_t0", "f8"), ("fade_T", "f8"),
     ("R0", "f8", (3, 3)), ("rot_axis", "f8", (3,)), ("omega_dir", "f8", (3,)), ("rot_rate", "f8"),
     # contact mode and what runs
     ("in_contact", "?"), ("free", "?"), ("detector", "?"), ("use_fm", "?"), ("use_noise", "?"),
@@ -390,22 +394,37 @@ def arm_terms(sim, st, T):
 # ---------------------------------------------------------------------- the control law
 @_in_step
 def _force_control(s, T, L, Sm, w, hc):
-    """The force-controlled axes' part of h_c (Sm: the projection on them; w: the impedance's
-    wrench, replaced there): feed-forward force, P + I on the measured force, damping; updates
-    L's force integral."""
+    """The force-controlled axes' part of h_c (Sm: the projection on them, each axis weighted by
+    s.force_axes; w: the impedance's wrench, replaced there in that share): feed-forward force,
+    P + I on the measured force, damping; updates L's force integral (kept on the axes in full: a
+    fading axis's share of it fades with the axis's weight)."""
     t3, err, fi = np.empty(3), np.empty(3), np.empty(3)
+    Sb = np.empty((3, 3))
     for i in range(3):
         t3[i] = s.force_n[i] + s.f_meas[i]  # the tool applies -f_meas
     _mv(Sm, t3, err)
     c = L.ki * s.dt
     for i in range(3):  # np.minimum / np.maximum: NaN stays NaN
         fi[i] = np.minimum(np.maximum(L.integral[i] + c * err[i], -L.integral_limit), L.integral_limit)
-    _mv(Sm, fi, L.integral)
+    for i in range(3):  # the projection on the axes in force control at all (weight > 0)
+        for j in range(3):
+            v = 0.0
+            for a in range(3):
+                if s.force_axes[a] != 0.0:
+                    v += s.frame[i, a] * s.frame[j, a]
+            Sb[i, j] = v
+    _mv(Sb, fi, L.integral)
     for i in range(3):
         fi[i] = s.force_n[i] - L.damping * T.xd[i] - w[i]
     _mv(Sm, fi, t3)
     for i in range(3):
         hc[i] += t3[i] + L.kp * err[i] + L.integral[i]
+    for a in range(3):  # a fading axis: only its weight's share of the integral
+        if s.force_axes[a] != 0.0 and s.force_axes[a] != 1.0:
+            ci = (1.0 - s.force_axes[a]) * (s.frame[0, a] * L.integral[0] + s.frame[1, a] * L.integral[1]
+                                            + s.frame[2, a] * L.integral[2])
+            for i in range(3):
+                hc[i] -= ci * s.frame[i, a]
 
 
 @_in_step
@@ -870,6 +889,15 @@ def _finish(s, T, rows, prev_v):
 
 
 @_in_step
+def _weights(s):
+    """The blends' weights at s.t: alpha (Eq. 6) and the fading force axes' (a release's)."""
+    s.alpha = ramp_value(s.a0, s.a1, s.t0, s.ramp, s.t)
+    for a in range(3):
+        if s.fade[a] != 0.0:
+            s.force_axes[a] = ramp_value(1.0, 0.0, s.fade_t0, s.fade_T, s.t)
+
+
+@_in_step
 def _stretched(Lam, limit):
     """Whether Lambda's largest eigenvalue is over limit [kg] (its trace bounds the eigenvalues:
     they are computed only when the trace is over)."""
@@ -921,7 +949,7 @@ def run_steps(sim, st, law, terms, det, fm, plan, rec):
             s.f_meas[i] = s.f_true[i] + (noise[s.noise_i, i] if s.use_noise else 0.0)
         if s.use_noise:
             s.noise_i += 1
-        s.alpha = ramp_value(s.a0, s.a1, s.t0, s.ramp, s.t)
+        _weights(s)
         if ok:
             saturated = control(s, law, T, W, P)
         else:  # a non-finite state: zero torque (the fault check ends the trial next step)

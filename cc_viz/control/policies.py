@@ -4,8 +4,10 @@
   controller before p_c and back out after stable contact or on leaving the region (not on the
   segment that ends in the contact: there it is late, met at v2), uses the forward model and
   learns between trials; a touch before its blend is complete starts the touch reflex (``trial``).
+  A released contact's force law blends into the motion law over T (Eq. 6's blend, per axis).
 * **reactive**: no prediction, nominal speed, a hard switch to the low gains on detection and
-  back after stable contact (a real Panda's impedance controller with collision reflexes).
+  back after stable contact, and off the force law at a release (a real Panda's impedance
+  controller with collision reflexes).
 * **cautious**: the whole trajectory at the approach velocity in the transition phase.
 
 ``alpha`` is the trial's activation ramp (``controller.Activation``): set, ramp, and its target a1.
@@ -26,6 +28,7 @@ class Policy:
     approaches_past_end = True  # a contact believed past P's end is approached at v2 from P's end
     touch_reflex = True        # a touch met before slowing for it: low gains, approach velocity
     holds_contact_force = True  # a contact met sliding on others keeps its force from detection to the press
+    fades_release = True       # a released contact's force law blends into the motion law over T
 
     def events_and_intervals(self, one, belief, v2: float, lam: float, axes, T: float, settle_s: float,
                              cap_at_path_speed: bool = False, turn=None, ends_in_contact: bool = False):
@@ -59,6 +62,7 @@ class Framework(Policy):
 
 class Reactive(Policy):
     approaches_past_end = touch_reflex = holds_contact_force = False  # releases, then presses
+    fades_release = False  # a hard switch off the force law at the release
     name = "reactive"
     uses_forward_model = learns = False
 
@@ -78,7 +82,7 @@ class Reactive(Policy):
 
 class Cautious(Policy):
     approaches_past_end = touch_reflex = False  # (at the approach velocity throughout anyway)
-    holds_contact_force = False
+    holds_contact_force = fades_release = False
     name = "cautious"
     uses_forward_model = learns = False
     initial_alpha = 1.0  # the transition controller throughout

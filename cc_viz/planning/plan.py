@@ -69,23 +69,27 @@ def world_axis(n: np.ndarray) -> int | None:
 class ForceFrame(NamedTuple):
     """The force-controlled subspace of a step: ``frame`` (3, 3) orthonormal columns, the first
     ``axes.sum()`` of which (``axes`` (3,) bool) span it; ``force_n`` (3,) the force the tool
-    applies on the environment there [N], world frame; ``projector`` S = F diag(axes) F^T."""
+    applies on the environment there [N], world frame; ``projector`` S = F diag(axes) F^T;
+    ``fading`` (3,) bool: those of the ``axes`` columns that span only contacts being released."""
 
     frame: np.ndarray
     axes: np.ndarray
     force_n: np.ndarray
+    fading: np.ndarray
 
     @property
     def projector(self) -> np.ndarray:
         return (self.frame * self.axes) @ self.frame.T
 
 
-def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]]) -> ForceFrame:
+def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
+                releasing: list[tuple[np.ndarray, float]] = ()) -> ForceFrame:
     """The segment's own world force axes (its target force on them) and the normals n of the
     active contacts, each pressed with P [N] (the tool applies -n P on the surface), as one
-    force-controlled subspace. A normal along a world axis the segment controls is the segment's
-    (its target applies). World axes only: the world frame (the numbers of world-axis tasks);
-    otherwise an orthonormal basis of the directions (SVD)."""
+    force-controlled subspace; then the normals of contacts being ``releasing`` (as contacts),
+    where they leave it, as the fading columns. A normal along a world axis the segment controls
+    is the segment's (its target applies). World axes only: the world frame (the numbers of
+    world-axis tasks); otherwise orthonormal bases of the directions (SVD)."""
     dirs, force = [], np.array(waypoint.target_force_n, float)
     axes = np.array(waypoint.force_axes, bool)
     for n, press in contacts:
@@ -97,11 +101,33 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]]) ->
         else:
             dirs.append(np.asarray(n, float))
             force = force - np.asarray(n, float) * press
-    if not dirs:
-        return ForceFrame(np.eye(3), axes, force)
-    cols = np.column_stack([np.eye(3)[:, axes], *dirs]) if axes.any() else np.column_stack(dirs)
-    u, sv, _ = np.linalg.svd(cols)  # u: an orthonormal basis, its first rank columns span cols
-    return ForceFrame(u, np.arange(3) < int(np.sum(sv > 1e-9)), force)
+    no_fade = np.zeros(3, bool)
+    if not dirs and all(world_axis(n) is not None for n, _ in releasing):
+        fading = no_fade.copy()
+        for n, press in releasing:  # one still pressed along the same axis keeps it
+            k = world_axis(n)
+            if not axes[k] and not fading[k]:
+                fading[k], force[k] = True, -n[k] * press
+        return ForceFrame(np.eye(3), axes | fading, force, fading)
+    span = _basis([*np.eye(3)[:, axes].T, *dirs])
+    gone = []
+    for n, press in releasing:  # the part of its normal the kept contacts do not control fades
+        off = np.asarray(n, float) - span @ (span.T @ n)
+        if np.linalg.norm(off) > 1e-9:
+            gone.append(off)
+            force = force - off * press
+    cols = np.column_stack([span, _basis(gone)])
+    k, m = span.shape[1], cols.shape[1]
+    frame = np.column_stack([cols, _basis(list(np.eye(3) - cols @ cols.T))]) if m < 3 else cols
+    return ForceFrame(frame, np.arange(3) < m, force, (np.arange(3) >= k) & (np.arange(3) < m) if gone else no_fade)
+
+
+def _basis(vectors: list) -> np.ndarray:
+    """(3, r): orthonormal columns spanning the vectors (rank r at 1e-9; (3, 0) for none)."""
+    if not vectors:
+        return np.zeros((3, 0))
+    u, sv, _ = np.linalg.svd(np.column_stack(vectors))
+    return u[:, :int(np.sum(sv > 1e-9))]
 
 
 def direction(start_m: np.ndarray, end_m: np.ndarray) -> tuple[np.ndarray, float]:

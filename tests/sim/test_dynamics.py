@@ -74,24 +74,29 @@ def test_non_finite_terms_are_reported_not_used(table_scene):
     assert not step_calls.task_space(T, np.zeros(7), 1e-3)
 
 
-def test_a_trials_terms_and_torques_equal_the_references_on_every_step(dyn):
-    """The third framework trial of three_contacts (blending, transition, contact, force control,
-    the forward model's feed-forward and stiffness all in use), one step a call: after each step
-    the terms it used equal Pinocchio's at its state, and its torques equal the reference law's
-    (both laws at the step's reference, blended by alpha, Eq. 6)."""
-    d = load_task("three_contacts").to_dict()
+@pytest.mark.parametrize("task, before, kinds", [
+    ("three_contacts", 2, {"blend", "alpha 1", "alpha 0", "force", "motion", "h_ff", "no h_ff"}),
+    ("lift_and_retouch", 1, {"fading", "force", "motion"})])
+def test_a_trials_terms_and_torques_equal_the_references_on_every_step(dyn, task, before, kinds):
+    """A framework trial after ``before`` others, one step a call: after each step the terms it
+    used equal Pinocchio's at its state, and its torques equal the reference law's (both laws at
+    the step's reference, blended by alpha, Eq. 6). three_contacts' third trial has blending,
+    transition, contact, force control, the forward model's feed-forward and stiffness in use;
+    lift_and_retouch's second the lift-off, where the released contact's force law fades out."""
+    d = load_task(task).to_dict()
     d["noise"]["encoder_rad"] = 0.0  # the terms at the state (the encoders' reading: test_trial)
     ex = Experiment(task_from_dict(d), controller="framework")
-    ex.run(2)
+    ex.run(before)
     trial = ex.new_trial()
     s, worst_terms, worst_u, seen, skipped = trial.s, 0.0, 0.0, set(), 0
     while True:
         integrals = trial.law["integral"].copy()
-        target = (s["force_axes"].copy(), s["force_n"].copy())
+        target = (s["frame"].copy(), s["force_n"].copy(), np.where(s["fade"] != 0, -1.0, s["force_axes"]))
         if not trial.step():
             break
-        if not (np.array_equal(target[0], s["force_axes"]) and np.array_equal(target[1], s["force_n"])):
-            skipped += 1  # a contact made in the step: Python changed the law's target after it ran
+        if not all(np.array_equal(a, b) for a, b in
+                   zip(target, (s["frame"], s["force_n"], np.where(s["fade"] != 0, -1.0, s["force_axes"])))):
+            skipped += 1  # a contact made or released in the step: Python changed the law's target after it ran
             continue
         q, qd, alpha = s["q"].copy(), s["qd"].copy(), float(s["alpha"])
         T = {k: trial.terms[0][k] for k in kernels.TERMS.names}
@@ -106,10 +111,13 @@ def test_a_trials_terms_and_torques_equal_the_references_on_every_step(dyn):
         worst_u = max(worst_u, float(np.abs(u - s["u"]).max()))
         seen |= {("blend" if 0 < alpha < 1 else "alpha 1" if alpha == 1 else "alpha 0"),
                  "force" if s["force_axes"].any() else "motion", "h_ff" if s["h_ff"].any() else "no h_ff"}
+        if ((s["fade"] != 0) & (s["force_axes"] > 0) & (s["force_axes"] < 1)).any():
+            seen.add("fading")
     record = trial.record()
     print(f"worst relative term difference {worst_terms:.2e}, worst torque difference {worst_u:.2e} Nm")
     assert record.status == "ok"
-    assert skipped <= 6  # three contacts, each made and then pressed on
-    assert seen == {"blend", "alpha 1", "alpha 0", "force", "motion", "h_ff", "no h_ff"}
+    # each contact made and then pressed on, and a segment's start (its force target, releases)
+    assert skipped <= 2 * len(record.contacts) + len(trial.segments), skipped
+    assert kinds <= seen, seen
     assert worst_terms < 1e-9
     assert worst_u < 1e-7

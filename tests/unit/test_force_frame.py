@@ -49,3 +49,42 @@ def test_the_frame_spans_every_normal_and_axis_and_the_force_lies_in_it(contacts
     dims = np.linalg.matrix_rank(np.column_stack([np.eye(3)[:, seg_axes], *[n for n, _ in contacts]]), tol=1e-9) \
         if contacts or any(seg_axes) else 0
     assert int(ff.axes.sum()) == dims
+
+
+def test_a_released_world_axis_normal_fades_unless_still_pressed():
+    table, wall = (np.array([0.0, 0.0, 1.0]), 5.0), (np.array([0.0, -1.0, 0.0]), 7.0)
+    ff = plan.force_frame(wp(), [], [table, wall])  # both released: both fade, their presses kept
+    assert np.array_equal(ff.frame, np.eye(3))
+    assert ff.axes.tolist() == ff.fading.tolist() == [False, True, True]
+    np.testing.assert_array_equal(ff.force_n, [0.0, 7.0, -5.0])
+    ff = plan.force_frame(wp((False, False, True), (0.0, 0.0, -3.0)), [], [table])  # the segment presses z
+    assert ff.axes.tolist() == [False, False, True] and not ff.fading.any()
+    np.testing.assert_array_equal(ff.force_n, [0.0, 0.0, -3.0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(unit, st.floats(0.0, 20.0)), min_size=0, max_size=2),
+       st.lists(st.tuples(unit, st.floats(0.0, 20.0)), min_size=1, max_size=2),
+       st.lists(st.booleans(), min_size=3, max_size=3))
+def test_released_normals_fade_only_where_the_kept_contacts_do_not_reach(contacts, released, seg_axes):
+    """The columns in force control and not fading span what the active contacts and the segment
+    control (its projector as without the releases); the fading ones are orthogonal to it and, with it,
+    span each released normal; the force they add is the releases' press outside the kept span."""
+    contacts = [(n / np.linalg.norm(n), p) for n, p in contacts]
+    released = [(n / np.linalg.norm(n), p) for n, p in released]
+    force = np.where(seg_axes, -4.0, 0.0)
+    kept = plan.force_frame(wp(tuple(seg_axes), tuple(force)), contacts)
+    ff = plan.force_frame(wp(tuple(seg_axes), tuple(force)), contacts, released)
+    np.testing.assert_allclose(ff.frame.T @ ff.frame, np.eye(3), atol=1e-12)
+    assert not (ff.fading & ~ff.axes).any()
+    firm = ff.axes & ~ff.fading
+    assert firm.sum() == kept.axes.sum()
+    np.testing.assert_allclose((ff.frame * firm) @ ff.frame.T, kept.projector, atol=1e-8)
+    S = ff.projector
+    for n, _ in released:
+        np.testing.assert_allclose(S @ n, n, atol=1e-8)
+    fade = (ff.frame * ff.fading) @ ff.frame.T
+    np.testing.assert_allclose(fade @ kept.projector, 0.0, atol=1e-8)
+    np.testing.assert_allclose(ff.force_n - kept.force_n, fade @ (ff.force_n - kept.force_n), atol=1e-7)
+    outside = sum((-(np.eye(3) - kept.projector) @ n * p for n, p in released), np.zeros(3))
+    np.testing.assert_allclose(fade @ (ff.force_n - kept.force_n), fade @ outside, atol=1e-7)
