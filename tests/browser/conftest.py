@@ -81,7 +81,8 @@ def _low_priority_launcher(chromium: str, folder: pathlib.Path) -> str:
 
 
 @pytest.fixture(scope="session")
-def browser(tmp_path_factory):
+def _playwright(tmp_path_factory):
+    """(Playwright, the Chromium launcher) for the session."""
     path = _chromium_path()
     if path is None:
         msg = "Chromium not found (apt-get install chromium)"
@@ -92,6 +93,15 @@ def browser(tmp_path_factory):
 
     launcher = _low_priority_launcher(path, tmp_path_factory.mktemp("chromium"))
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=launcher, args=CHROMIUM_ARGS)
-        yield PatientBrowser(b)
-        b.close()
+        yield p, launcher
+
+
+@pytest.fixture(scope="module")
+def browser(_playwright):
+    """A Chromium of the module's own (a launch takes about a second): with one browser for the
+    session, the force-arrow test's canvas stopped redrawing after the modules before it had run
+    (it failed in two full browser runs, waiting 240 s each, and passed after any one of them)."""
+    p, launcher = _playwright
+    b = p.chromium.launch(executable_path=launcher, args=CHROMIUM_ARGS)
+    yield PatientBrowser(b)
+    b.close()

@@ -106,5 +106,6 @@ def test_resume_refuses_a_malformed_state_of_any_shape_with_one_line(tmp_path, c
         rundir.load_run(tmp_path)
     lines = str(info.value).splitlines()
     assert len(lines) == 1 and lines[0].startswith(str(tmp_path / rundir.STATE_FILE)), lines
-    assert len(lines[0]) < 600
+    # short, apart from the file's path (named twice; pytest's temporary paths grow with their count)
+    assert len(lines[0].replace(str(tmp_path), "")) < 400, lines[0]
     json.dumps(str(info.value))  # plain text
