@@ -54,8 +54,8 @@ TF = "tests/unit/test_forward_model.py"
 
 MUTANTS = [
     Mutant("release_ignored", "cc_viz/trial/trial.py",
-           "            if self.active.pop(name, None) is not None:\n",
-           "            if self.active.get(name, None) is not None:\n",
+           "            if (was := self.active.pop(name, None)) is not None:\n",
+           "            if (was := self.active.get(name, None)) is not None:\n",
            ("tests/sim/test_contacts_change.py::test_a_released_contact_is_no_longer_pressed_and_the_surface_is_touched_again",),
            "a segment's release is recorded but the contact stays active (pressed on through the lift)"),
     Mutant("kalman_half_gain", "cc_viz/belief/prediction.py",
@@ -102,8 +102,8 @@ MUTANTS = [
            (f"{TT}::test_a_contact_made_stays_under_force_control_when_the_next_segment_names_no_axis",),
            "the law (kernels.law_torque) ignores the z force axis"),
     Mutant("contact_normal_not_force_controlled", "cc_viz/trial/trial.py",
-           "        ff = plan.force_frame(wp, list(self.active.values()))\n",
-           "        ff = plan.force_frame(wp, [])\n",
+           "        ff = plan.force_frame(wp, list(self.active.values()), list(self.releasing.values()))\n",
+           "        ff = plan.force_frame(wp, [], list(self.releasing.values()))\n",
            (f"{TT}::test_a_contact_made_stays_under_force_control_when_the_next_segment_names_no_axis",
             "tests/sim/test_contacts_change.py::test_a_ramp_is_pressed_along_its_own_normal"),
            "a contact made is not held under force control"),
@@ -313,8 +313,8 @@ MUTANTS = [
            "the forward model's mode is the surface the simulator says was hit (ground truth)"),
     # Issue 31: breakages the closed-loop tests used to see only indirectly or not at all.
     Mutant("hold_pushes_away_along_x", "cc_viz/trial/trial.py",
-           '        s["frame"], s["force_axes"], s["force_n"] = ff.frame, ff.axes, ff.force_n\n',
-           '        s["frame"], s["force_axes"], s["force_n"] = ff.frame, ff.axes, ff.force_n * np.array([-1.0, 1.0, 1.0])\n',
+           '        s["frame"], s["force_axes"], s["force_n"], s["fade"] = ff.frame, ff.axes, ff.force_n, ff.fading\n',
+           '        s["frame"], s["force_axes"], s["force_n"], s["fade"] = ff.frame, ff.axes, ff.force_n * np.array([-1.0, 1.0, 1.0]), ff.fading\n',
            (f"{T3}::test_every_trial_ends_holding_all_three_contacts_in_the_corner",),
            "the x component of the commanded force negated: three_contacts' final hold pushes away from the obstacle"),
     Mutant("transition_with_default_gains", "cc_viz/trial/trial.py",
