@@ -113,10 +113,12 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
     gone = []
     for n, press in releasing:  # the part of its normal the kept contacts do not control fades
         off = np.asarray(n, float) - span @ (span.T @ n)
-        if np.linalg.norm(off) > 1e-9:
+        if np.linalg.norm(off) > 1e-6:  # (within 1e-6 rad of the kept span: the same direction)
             gone.append(off)
             force = force - off * press
-    cols = np.column_stack([span, _basis(gone)])
+    out = _basis(gone)
+    out = _basis(list((out - span @ (span.T @ out)).T))  # projected off once more: orthogonal to 1e-16
+    cols = np.column_stack([span, out])
     k, m = span.shape[1], cols.shape[1]
     frame = np.column_stack([cols, _basis(list(np.eye(3) - cols @ cols.T))]) if m < 3 else cols
     return ForceFrame(frame, np.arange(3) < m, force, (np.arange(3) >= k) & (np.arange(3) < m) if gone else no_fade)

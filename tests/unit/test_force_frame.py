@@ -2,7 +2,7 @@
 contacts' normals (any unit vector)."""
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from cc_viz.planning import plan
 from cc_viz.planning.trajectory import Waypoint
@@ -72,6 +72,9 @@ def test_released_normals_fade_only_where_the_kept_contacts_do_not_reach(contact
     span each released normal; the force they add is the releases' press outside the kept span."""
     contacts = [(n / np.linalg.norm(n), p) for n, p in contacts]
     released = [(n / np.linalg.norm(n), p) for n, p in released]
+    # two releases along one direction: one press along a world axis (as two active contacts), so
+    # the sum below holds for distinct directions only
+    assume(len(released) < 2 or abs(released[0][0] @ released[1][0]) < 1 - 1e-9)
     force = np.where(seg_axes, -4.0, 0.0)
     kept = plan.force_frame(wp(tuple(seg_axes), tuple(force)), contacts)
     ff = plan.force_frame(wp(tuple(seg_axes), tuple(force)), contacts, released)
@@ -80,11 +83,24 @@ def test_released_normals_fade_only_where_the_kept_contacts_do_not_reach(contact
     firm = ff.axes & ~ff.fading
     assert firm.sum() == kept.axes.sum()
     np.testing.assert_allclose((ff.frame * firm) @ ff.frame.T, kept.projector, atol=1e-8)
-    S = ff.projector
-    for n, _ in released:
-        np.testing.assert_allclose(S @ n, n, atol=1e-8)
-    fade = (ff.frame * ff.fading) @ ff.frame.T
+    S, fade = ff.projector, (ff.frame * ff.fading) @ ff.frame.T
     np.testing.assert_allclose(fade @ kept.projector, 0.0, atol=1e-8)
-    np.testing.assert_allclose(ff.force_n - kept.force_n, fade @ (ff.force_n - kept.force_n), atol=1e-7)
-    outside = sum((-(np.eye(3) - kept.projector) @ n * p for n, p in released), np.zeros(3))
-    np.testing.assert_allclose(fade @ (ff.force_n - kept.force_n), fade @ outside, atol=1e-7)
+    # each released normal's part off the kept span (counted from 1e-6 rad: the same direction below)
+    offs = [((np.eye(3) - kept.projector) @ n, p) for n, p in released]
+    offs = [(o, p) for o, p in offs if np.linalg.norm(o) > 1e-6]
+    for n, _ in released:
+        np.testing.assert_allclose(S @ n, n, atol=2e-6)
+    for o, _ in offs:
+        np.testing.assert_allclose(fade @ o, o, atol=1e-8)
+    np.testing.assert_allclose(ff.force_n - kept.force_n, sum((-o * p for o, p in offs), np.zeros(3)), atol=1e-7)
+
+
+def test_a_released_normal_a_hair_off_a_kept_one_fades_nothing_and_the_frame_stays_orthonormal():
+    # hypothesis's case: 1.2e-7 off the kept normal left a column orthogonal only to 1e-9
+    kept, n = np.array([1.0, 0.0, 1.0]) / np.sqrt(2), np.array([1.0, 1.192092896e-07, 1.0])
+    ff = plan.force_frame(wp(), [(kept, 5.0)], [(n / np.linalg.norm(n), 3.0)])
+    np.testing.assert_allclose(ff.frame.T @ ff.frame, np.eye(3), atol=1e-12)
+    assert not ff.fading.any() and ff.axes.sum() == 1
+    ff = plan.force_frame(wp(), [(kept, 5.0)], [(np.array([0.0, 1.0, 0.0]), 3.0)])  # well off it: fades
+    np.testing.assert_allclose(ff.frame.T @ ff.frame, np.eye(3), atol=1e-12)
+    assert ff.fading.sum() == 1 and ff.axes.sum() == 2
