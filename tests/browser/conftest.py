@@ -98,9 +98,9 @@ def _playwright(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser(_playwright):
-    """A Chromium of the module's own (a launch takes about a second): with one browser for the
-    session, the force-arrow test's canvas stopped redrawing after the modules before it had run
-    (it failed in two full browser runs, waiting 240 s each, and passed after any one of them)."""
+    """A Chromium of the module's own (a launch takes about a second), so no module inherits
+    another's pages or GPU state. (It did not cure the force-arrow test's missed redraws under
+    load: that test still failed once in a full run with it.)"""
     p, launcher = _playwright
     b = p.chromium.launch(executable_path=launcher, args=CHROMIUM_ARGS)
     yield PatientBrowser(b)
