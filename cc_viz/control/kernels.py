@@ -392,6 +392,21 @@ def arm_terms(sim, st, T):
 
 
 # ---------------------------------------------------------------------- the control law
+@_inlined
+def _force_projection(s, weighted, S):
+    """S = F diag(w) F^T (F: s.frame): with ``weighted``, w is each column's weight s.force_axes,
+    else 1 where that weight is not 0 (the axes in force control at all)."""
+    for i in range(3):
+        for j in range(3):
+            v = 0.0
+            for a in range(3):
+                if weighted:
+                    v += s.frame[i, a] * s.frame[j, a] * s.force_axes[a]
+                elif s.force_axes[a] != 0.0:
+                    v += s.frame[i, a] * s.frame[j, a]
+            S[i, j] = v
+
+
 @_in_step
 def _force_control(s, T, L, Sm, w, hc):
     """The force-controlled axes' part of h_c (Sm: the projection on them, each axis weighted by
@@ -406,13 +421,7 @@ def _force_control(s, T, L, Sm, w, hc):
     c = L.ki * s.dt
     for i in range(3):  # np.minimum / np.maximum: NaN stays NaN
         fi[i] = np.minimum(np.maximum(L.integral[i] + c * err[i], -L.integral_limit), L.integral_limit)
-    for i in range(3):  # the projection on the axes in force control at all (weight > 0)
-        for j in range(3):
-            v = 0.0
-            for a in range(3):
-                if s.force_axes[a] != 0.0:
-                    v += s.frame[i, a] * s.frame[j, a]
-            Sb[i, j] = v
+    _force_projection(s, False, Sb)
     _mv(Sb, fi, L.integral)
     for i in range(3):
         fi[i] = s.force_n[i] - L.damping * T.xd[i] - w[i]
@@ -453,12 +462,7 @@ def law_torque(s, T, L, scale, out, k_out):
     _copy(Pa, s.a_d)
     nf = s.force_axes[0] + s.force_axes[1] + s.force_axes[2]
     if nf != 0.0:
-        for i in range(3):  # F diag(axes) F^T: projection on the force-controlled axes
-            for j in range(3):
-                v = 0.0
-                for a in range(3):
-                    v += s.frame[i, a] * s.frame[j, a] * s.force_axes[a]
-                Sm[i, j] = v
+        _force_projection(s, True, Sm)
         _mv(Sm, s.a_d[:3], t3)
         for i in range(3):
             Pa[i] -= t3[i]
