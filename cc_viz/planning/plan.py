@@ -101,9 +101,8 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
         else:
             dirs.append(np.asarray(n, float))
             force = force - np.asarray(n, float) * press
-    no_fade = np.zeros(3, bool)
     if not dirs and all(world_axis(n) is not None for n, _ in releasing):
-        fading = no_fade.copy()
+        fading = np.zeros(3, bool)
         for n, press in releasing:  # one still pressed along the same axis keeps it
             k = world_axis(n)
             if not axes[k] and not fading[k]:
@@ -116,12 +115,11 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
         if np.linalg.norm(off) > 1e-6:  # (within 1e-6 rad of the kept span: the same direction)
             gone.append(off)
             force = force - off * press
-    out = _basis(gone)
-    out = _basis(list((out - span @ (span.T @ out)).T))  # projected off once more: orthogonal to 1e-16
-    cols = np.column_stack([span, out])
+    out = _basis(gone)  # its columns projected off the kept span once more: orthogonal to 1e-16
+    cols = np.column_stack([span, _basis(list((out - span @ (span.T @ out)).T))])
     k, m = span.shape[1], cols.shape[1]
     frame = np.column_stack([cols, _basis(list(np.eye(3) - cols @ cols.T))]) if m < 3 else cols
-    return ForceFrame(frame, np.arange(3) < m, force, (np.arange(3) >= k) & (np.arange(3) < m) if gone else no_fade)
+    return ForceFrame(frame, np.arange(3) < m, force, (np.arange(3) >= k) & (np.arange(3) < m))
 
 
 def _basis(vectors: list) -> np.ndarray:
