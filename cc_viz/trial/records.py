@@ -129,19 +129,28 @@ class Recorder:
         return {key: arr[: self.k].copy() for key, arr in self.data.items()}
 
 
+#: Steps each derivative is smoothed over (5 ms at 1 kHz).
+SMOOTH_STEPS = 5
+
+
+def motion_derivatives(p: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(acceleration, jerk) (N, 3) [m/s^2, m/s^3] of the end-effector positions p (N, 3) [m] at
+    step dt [s]: velocity and acceleration each smoothed over 5 ms (sensor-free numbers)."""
+    kernel = np.ones(SMOOTH_STEPS) / SMOOTH_STEPS
+    smooth = (lambda x: np.stack([np.convolve(x[:, i], kernel, "same") for i in range(3)], 1)) \
+        if len(p) > 2 * SMOOTH_STEPS else (lambda x: x)  # a trial that failed at once has no samples
+    vel = smooth(np.gradient(p, dt, axis=0) if len(p) > 2 else np.zeros_like(p))
+    a3 = smooth(np.gradient(vel, dt, axis=0) if len(p) > 2 else np.zeros_like(vel))
+    return a3, (np.gradient(a3, dt, axis=0) if len(p) > 2 else np.zeros_like(a3))
+
+
 def motion_peaks(s: dict[str, np.ndarray], dt: float) -> tuple[float, float]:
     """(peak acceleration [m/s^2], peak jerk [m/s^3]) of the end-effector from a trial's recorded
-    positions ``s["p"]`` (step dt [s]), smoothed over 5 ms to keep sensor-free numbers and
-    without the first and last 5 ms; ``s["a"]`` is replaced by |xdd| (Recorder.FIELDS)."""
-    speed = s["v"]
-    k = 5
-    kernel = np.ones(k) / k
-    smooth = (lambda x: np.stack([np.convolve(x[:, i], kernel, "same") for i in range(3)], 1)) \
-        if len(speed) > 2 * k else (lambda x: x)  # a trial that failed at once has no samples
-    vel = smooth(np.gradient(s["p"], dt, axis=0) if len(speed) > 2 else np.zeros_like(s["p"]))
-    a3 = smooth(np.gradient(vel, dt, axis=0) if len(speed) > 2 else np.zeros_like(vel))
-    j3 = np.gradient(a3, dt, axis=0) if len(speed) > 2 else np.zeros_like(a3)
+    positions ``s["p"]`` (step dt [s]; :func:`motion_derivatives`), without the first and last
+    5 ms; ``s["a"]`` is replaced by |xdd| (Recorder.FIELDS)."""
+    k = SMOOTH_STEPS
+    a3, j3 = motion_derivatives(s["p"], dt)
     s["a"] = np.linalg.norm(a3, axis=1)
-    edge = slice(k, -k) if len(speed) > 2 * k + 2 else slice(None)
+    edge = slice(k, -k) if len(s["p"]) > 2 * k + 2 else slice(None)
     return (float(np.max(np.linalg.norm(a3[edge], axis=1), initial=0.0)),
             float(np.max(np.linalg.norm(j3[edge], axis=1), initial=0.0)))

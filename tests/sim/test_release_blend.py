@@ -11,17 +11,10 @@ import pytest
 
 from cc_viz.learning.experiment import Experiment
 from cc_viz.task.load import load_task
+from cc_viz.trial.records import motion_derivatives
 
 USER = pathlib.Path(__file__).resolve().parents[2] / "benchmarks" / "tasks"
 TASKS = ["lift_and_retouch", "steel_and_rubber", str(USER / "wall30_slide.toml"), str(USER / "ramp_stop.toml")]
-
-
-def _jerk(p: np.ndarray, dt: float) -> np.ndarray:
-    """|jerk| of the tool [m/s^3], smoothed over 5 ms as ``records.motion_peaks``."""
-    ker = np.ones(5) / 5
-    sm = lambda x: np.stack([np.convolve(x[:, j], ker, "same") for j in range(3)], 1)  # noqa: E731
-    a = sm(np.gradient(sm(np.gradient(p, dt, axis=0)), dt, axis=0))
-    return np.linalg.norm(np.gradient(a, dt, axis=0), axis=1)
 
 
 def _release(task: str, controller: str) -> dict:
@@ -34,7 +27,8 @@ def _release(task: str, controller: str) -> dict:
     T, s, dt = ex.task.controller.transition_time_s, r.series, ex.sim.dt
     w = (s["t"] >= t0) & (s["t"] < t0 + T)
     f = np.linalg.norm(s["force"], axis=1)
-    return {"jerk": float(_jerk(s["p"], dt)[w].max()), "rate": float(np.abs(np.diff(f[w])).max() / dt),
+    jerk = np.linalg.norm(motion_derivatives(s["p"], dt)[1], axis=1)
+    return {"jerk": float(jerk[w].max()), "rate": float(np.abs(np.diff(f[w])).max() / dt),
             "f0": float(f[w][0]), "after": float(f[np.searchsorted(s["t"], t0 + T + 0.2)])}
 
 
