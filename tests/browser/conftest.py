@@ -81,8 +81,7 @@ def _low_priority_launcher(chromium: str, folder: pathlib.Path) -> str:
 
 
 @pytest.fixture(scope="session")
-def _playwright(tmp_path_factory):
-    """(Playwright, the Chromium launcher) for the session."""
+def browser(tmp_path_factory):
     path = _chromium_path()
     if path is None:
         msg = "Chromium not found (apt-get install chromium)"
@@ -93,15 +92,6 @@ def _playwright(tmp_path_factory):
 
     launcher = _low_priority_launcher(path, tmp_path_factory.mktemp("chromium"))
     with sync_playwright() as p:
-        yield p, launcher
-
-
-@pytest.fixture(scope="module")
-def browser(_playwright):
-    """A Chromium of the module's own (a launch takes about a second), so no module inherits
-    another's pages or GPU state. (It did not cure the force-arrow test's missed redraws under
-    load: that test still failed once in a full run with it.)"""
-    p, launcher = _playwright
-    b = p.chromium.launch(executable_path=launcher, args=CHROMIUM_ARGS)
-    yield PatientBrowser(b)
-    b.close()
+        b = p.chromium.launch(executable_path=launcher, args=CHROMIUM_ARGS)
+        yield PatientBrowser(b)
+        b.close()
