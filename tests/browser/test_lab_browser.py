@@ -1,6 +1,7 @@
 """Issue 16 in Chromium: force arrows toggled from the page appear in the scene (state and pixels),
 and the keyboard shortcuts and camera presets work from a real key press."""
 
+import io
 import math
 import os
 import shutil
@@ -8,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from cc_viz.viz import gui as gui_mod, scene_view
 
@@ -92,17 +94,29 @@ def _changed_and_settled(page, app, ref: np.ndarray, min_px: int = 300) -> np.nd
         now = pages.canvas(page)
         if changed(ref, now).sum() >= min_px and not changed(prev, now).any():
             return now
-        if time.monotonic() - t0 > 20 * (nudges + 1) and not changed(ref, now).any():
-            # Not one pixel redrawn: under heavy load the client can miss a redraw of an unchanged
-            # view (never on a quiet machine). Moving the camera by 0.1 mm makes it draw the scene
-            # as it now is, from (to the pixel) the same viewpoint. Every 20 s to the other side:
+        if time.monotonic() - t0 > 20 * (nudges + 1) and changed(ref, now).sum() < min_px:
+            # Not redrawn (or only a few pixels: 17 and 126 in two failed runs beside the suite):
+            # under heavy load the client can miss a redraw of an unchanged view (never on a quiet
+            # machine). Moving the camera by 0.1 mm makes it draw the scene as it now is, from
+            # (to the pixel) the same viewpoint. Every 20 s to the other side:
             # viser merges unsent updates of one property, so a move and its return, merged under
             # load, were no move at all (seen in CI, and beside two CPU hogs: nothing in 240 s).
             nudges += 1
             _client(app).camera.position = pos + np.array([1e-4 * (-1) ** nudges, 0.0, 0.0])
         prev = now
+    _save("force_arrows_ref.png", _png(ref))  # what the failure saw, for whoever reads the log
+    _save("force_arrows_last.png", _png(prev))
+    snap = app.session.snapshot()
     raise AssertionError(f"the canvas did not change in {min_px} pixels and settle in {TIMEOUT_S} s "
-                         f"(last: {changed(ref, prev).sum()} pixels changed)")
+                         f"(last: {changed(ref, prev).sum()} pixels changed; nudges {nudges}; "
+                         f"wrist {snap.wrist_force_n}, paused {snap.paused}, trial k "
+                         f"{snap.trial.k if snap.trial else None})")
+
+
+def _png(img: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return buf.getvalue()
 
 
 def test_force_arrows_toggled_on_the_page(page, app):
