@@ -82,10 +82,10 @@ STEP = np.dtype([
     # with the path position: R_d = R0 Rot(rot_axis, rot_rate s), rot_axis in R0's frame, omega_dir
     # = R0 rot_axis in the world's; rot_rate [rad/m], 0: no turn)
     # force_axes: each frame column's weight in force control (1 on, 0 off; a released contact's
-    # column, where fade is 1, falls linearly from 1 to 0 over fade_T [s] from fade_t0: the blend
-    # from its force law to the motion law, as alpha's between the laws)
+    # column, where fade is 1, falls linearly from 1 to 0 over fade_T [s] from its fade_t0: the
+    # blend from its force law to the motion law, as alpha's between the laws)
     ("R_d", "f8", (3, 3)), ("force_axes", "f8", (3,)), ("force_n", "f8", (3,)), ("frame", "f8", (3, 3)),
-    ("fade", "f8", (3,)), ("fade_t0", "f8"), ("fade_T", "f8"),
+    ("fade", "f8", (3,)), ("fade_t0", "f8", (3,)), ("fade_T", "f8"),
     ("R0", "f8", (3, 3)), ("rot_axis", "f8", (3,)), ("omega_dir", "f8", (3,)), ("rot_rate", "f8"),
     # contact mode and what runs
     ("in_contact", "?"), ("free", "?"), ("detector", "?"), ("use_fm", "?"), ("use_noise", "?"),
@@ -898,7 +898,7 @@ def _weights(s):
     s.alpha = ramp_value(s.a0, s.a1, s.t0, s.ramp, s.t)
     for a in range(3):
         if s.fade[a] != 0.0:
-            s.force_axes[a] = ramp_value(1.0, 0.0, s.fade_t0, s.fade_T, s.t)
+            s.force_axes[a] = ramp_value(1.0, 0.0, s.fade_t0[a], s.fade_T, s.t)
 
 
 @_in_step

@@ -70,26 +70,35 @@ class ForceFrame(NamedTuple):
     """The force-controlled subspace of a step: ``frame`` (3, 3) orthonormal columns, the first
     ``axes.sum()`` of which (``axes`` (3,) bool) span it; ``force_n`` (3,) the force the tool
     applies on the environment there [N], world frame; ``projector`` S = F diag(axes) F^T;
-    ``fading`` (3,) bool: those of the ``axes`` columns that span only contacts being released."""
+    ``fading`` (3,) bool: those of the ``axes`` columns that span only contacts being released;
+    ``fade_t0`` (3,): when the release a fading column belongs to began [s] (0 elsewhere)."""
 
     frame: np.ndarray
     axes: np.ndarray
     force_n: np.ndarray
     fading: np.ndarray
+    fade_t0: np.ndarray
 
     @property
     def projector(self) -> np.ndarray:
         return (self.frame * self.axes) @ self.frame.T
 
 
+#: A released normal (or its part off the kept span) within this of a direction already
+#: controlled [rad] is that direction: it fades nothing of its own.
+SAME_DIRECTION = 1e-6
+
+
 def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
-                releasing: list[tuple[np.ndarray, float]] = ()) -> ForceFrame:
+                releasing: list[tuple[np.ndarray, float, float]] = ()) -> ForceFrame:
     """The segment's own world force axes (its target force on them) and the normals n of the
     active contacts, each pressed with P [N] (the tool applies -n P on the surface), as one
-    force-controlled subspace; then the normals of contacts being ``releasing`` (as contacts),
-    where they leave it, as the fading columns. A normal along a world axis the segment controls
-    is the segment's (its target applies). World axes only: the world frame (the numbers of
-    world-axis tasks); otherwise orthonormal bases of the directions (SVD)."""
+    force-controlled subspace; then the normals of contacts being ``releasing`` ((n, P, when the
+    release began [s]), in that order), where they leave it, as the fading columns: each release
+    its own column, with its own start, unless an earlier one's already spans it (that one's
+    start is kept: a fading weight never rises again). A normal along a world axis the segment
+    controls is the segment's (its target applies). World axes only: the world frame (the
+    numbers of world-axis tasks); otherwise orthonormal bases of the directions (SVD)."""
     dirs, force = [], np.array(waypoint.target_force_n, float)
     axes = np.array(waypoint.force_axes, bool)
     for n, press in contacts:
@@ -101,25 +110,30 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
         else:
             dirs.append(np.asarray(n, float))
             force = force - np.asarray(n, float) * press
-    if not dirs and all(world_axis(n) is not None for n, _ in releasing):
+    t0 = np.zeros(3)
+    if not dirs and all(world_axis(n) is not None for n, _, _ in releasing):
         fading = np.zeros(3, bool)
-        for n, press in releasing:  # one still pressed along the same axis keeps it
+        for n, press, start in releasing:  # one still pressed along the same axis keeps it
             k = world_axis(n)
             if not axes[k] and not fading[k]:
-                fading[k], force[k] = True, -n[k] * press
-        return ForceFrame(np.eye(3), axes | fading, force, fading)
+                fading[k], force[k], t0[k] = True, -n[k] * press, start
+        return ForceFrame(np.eye(3), axes | fading, force, fading, t0)
     span = _basis([*np.eye(3)[:, axes].T, *dirs])
-    gone = []
-    for n, press in releasing:  # the part of its normal the kept contacts do not control fades
+    cols, k = span, span.shape[1]
+    for n, press, start in releasing:  # the part of its normal the kept contacts do not control fades
         off = np.asarray(n, float) - span @ (span.T @ n)
-        if np.linalg.norm(off) > 1e-6:  # (within 1e-6 rad of the kept span: the same direction)
-            gone.append(off)
-            force = force - off * press
-    out = _basis(gone)  # its columns projected off the kept span once more: orthogonal to 1e-16
-    cols = np.column_stack([span, _basis(list((out - span @ (span.T @ out)).T))])
-    k, m = span.shape[1], cols.shape[1]
+        if np.linalg.norm(off) <= SAME_DIRECTION:
+            continue
+        force = force - off * press
+        c = off / np.linalg.norm(off)
+        for _ in range(2):  # twice: orthogonal to the columns before it to 1e-16
+            c = c - cols @ (cols.T @ c)
+        if np.linalg.norm(c) > SAME_DIRECTION:
+            t0[cols.shape[1]] = start
+            cols = np.column_stack([cols, c / np.linalg.norm(c)])
+    m = cols.shape[1]
     frame = np.column_stack([cols, _basis(list(np.eye(3) - cols @ cols.T))]) if m < 3 else cols
-    return ForceFrame(frame, np.arange(3) < m, force, (np.arange(3) >= k) & (np.arange(3) < m))
+    return ForceFrame(frame, np.arange(3) < m, force, (np.arange(3) >= k) & (np.arange(3) < m), t0)
 
 
 def _basis(vectors: list) -> np.ndarray:

@@ -132,8 +132,9 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         # The active contacts (made, not released), in the order made: name -> (unit normal, from
         # the surface towards the tool; the force pressed along it [N]).
         self.active: dict[str, tuple[np.ndarray, float]] = {}
-        # Contacts released whose force law still fades out (``Policy.fades_release``), as active.
-        self.releasing: dict[str, tuple[np.ndarray, float]] = {}
+        # Contacts released whose force law still fades out (``Policy.fades_release``): as active,
+        # and when the release began [s] (each fades over T from its own start).
+        self.releasing: dict[str, tuple[np.ndarray, float, float]] = {}
         # A new contact's press (name, force [N], from [s]): it waits for the impact window to end.
         self._press: tuple[str, float, float] | None = None
         self.region_entries: list[tuple[str, float]] = []
@@ -175,14 +176,11 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         if i >= len(self.segments):
             return
         seg, s = self.segments[i], self.s
-        if seg.release and self.policy.fades_release:  # a fade going on ends: the new one starts now
-            self.releasing = {}
-            s["fade_t0"], s["fade_T"] = self.t, self.settings.transition_time_s
         for name in seg.release:  # contacts this segment breaks: from here their press fades (or ends)
             if (was := self.active.pop(name, None)) is not None:
                 self.results[name].released_s = self.t
                 if self.policy.fades_release:
-                    self.releasing[name] = was
+                    self.releasing[name] = (*was, self.t)
             if self._press is not None and self._press[0] == name:
                 self._press, s["press_t"] = None, math.inf
         self.seg_start_t = self.t
@@ -355,11 +353,12 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         if self._cstate_key is not None:
             return
         wp, s = self.segments[self.seg_index].waypoint, self.s
-        if self.t >= s["fade_t0"] + s["fade_T"]:
-            self.releasing = {}
+        T = self.settings.transition_time_s
+        self.releasing = {k: r for k, r in self.releasing.items() if self.t < r[2] + T}  # faded out: gone
         ff = plan.force_frame(wp, list(self.active.values()), list(self.releasing.values()))
-        # (the fading columns' weights: the step's, from their ramp)
+        # (the fading columns' weights: the step's, from their ramps)
         s["frame"], s["force_axes"], s["force_n"], s["fade"] = ff.frame, ff.axes, ff.force_n, ff.fading
+        s["fade_t0"], s["fade_T"] = ff.fade_t0, T
         s["in_contact"] = bool(self.active)
         s["seg_dir"], s["seg_p0"] = self.seg_dir, self.seg_start_p
         self._mode = "+".join(sorted(self._surfaces_in_contact())) or "free"

@@ -52,26 +52,42 @@ def test_the_frame_spans_every_normal_and_axis_and_the_force_lies_in_it(contacts
 
 
 def test_a_released_world_axis_normal_fades_unless_still_pressed():
-    table, wall = (np.array([0.0, 0.0, 1.0]), 5.0), (np.array([0.0, -1.0, 0.0]), 7.0)
+    table, wall = (np.array([0.0, 0.0, 1.0]), 5.0, 2.0), (np.array([0.0, -1.0, 0.0]), 7.0, 2.3)
     ff = plan.force_frame(wp(), [], [table, wall])  # both released: both fade, their presses kept
     assert np.array_equal(ff.frame, np.eye(3))
     assert ff.axes.tolist() == ff.fading.tolist() == [False, True, True]
     np.testing.assert_array_equal(ff.force_n, [0.0, 7.0, -5.0])
+    np.testing.assert_array_equal(ff.fade_t0, [0.0, 2.3, 2.0])  # each from its own release
     ff = plan.force_frame(wp((False, False, True), (0.0, 0.0, -3.0)), [], [table])  # the segment presses z
     assert ff.axes.tolist() == [False, False, True] and not ff.fading.any()
     np.testing.assert_array_equal(ff.force_n, [0.0, 0.0, -3.0])
 
 
+def test_a_release_keeps_its_own_start_while_a_later_one_fades_beside_it():
+    ramp = np.array([0.5, 0.0, np.sqrt(0.75)])
+    first, later = (ramp, 5.0, 1.0), (np.array([0.0, -1.0, 0.0]), 7.0, 1.3)
+    ff = plan.force_frame(wp(), [], [first, later])
+    assert ff.fading.tolist() == [True, True, False]
+    np.testing.assert_allclose(abs(ff.frame[:, 0] @ ramp), 1.0, atol=1e-12)  # the first's column is its normal
+    np.testing.assert_array_equal(ff.fade_t0[:2], [1.0, 1.3])
+    # a later release along a direction already fading adds its press, not a column: the
+    # first's start stays (its weight never rises back to 1)
+    ff = plan.force_frame(wp(), [], [first, (ramp, 2.0, 1.3)])
+    assert ff.fading.tolist() == [True, False, False] and ff.fade_t0[0] == 1.0
+    np.testing.assert_allclose(ff.force_n, -7.0 * ramp, atol=1e-12)
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.tuples(unit, st.floats(0.0, 20.0)), min_size=0, max_size=2),
-       st.lists(st.tuples(unit, st.floats(0.0, 20.0)), min_size=1, max_size=2),
+       st.lists(st.tuples(unit, st.floats(0.0, 20.0), st.floats(0.0, 10.0)), min_size=1, max_size=2),
        st.lists(st.booleans(), min_size=3, max_size=3))
 def test_released_normals_fade_only_where_the_kept_contacts_do_not_reach(contacts, released, seg_axes):
     """The columns in force control and not fading span what the active contacts and the segment
     control (its projector as without the releases); the fading ones are orthogonal to it and, with it,
-    span each released normal; the force they add is the releases' press outside the kept span."""
+    span each released normal; the force they add is the releases' press outside the kept span; the
+    first fading column is the first release's and starts when it did."""
     contacts = [(n / np.linalg.norm(n), p) for n, p in contacts]
-    released = [(n / np.linalg.norm(n), p) for n, p in released]
+    released = [(n / np.linalg.norm(n), p, t) for n, p, t in released]
     # two releases along one direction: one press along a world axis (as two active contacts), so
     # the sum below holds for distinct directions only
     assume(len(released) < 2 or abs(released[0][0] @ released[1][0]) < 1 - 1e-9)
@@ -86,21 +102,26 @@ def test_released_normals_fade_only_where_the_kept_contacts_do_not_reach(contact
     S, fade = ff.projector, (ff.frame * ff.fading) @ ff.frame.T
     np.testing.assert_allclose(fade @ kept.projector, 0.0, atol=1e-8)
     # each released normal's part off the kept span (counted from 1e-6 rad: the same direction below)
-    offs = [((np.eye(3) - kept.projector) @ n, p) for n, p in released]
-    offs = [(o, p) for o, p in offs if np.linalg.norm(o) > 1e-6]
-    for n, _ in released:
+    offs = [((np.eye(3) - kept.projector) @ n, p, t) for n, p, t in released]
+    offs = [(o, p, t) for o, p, t in offs if np.linalg.norm(o) > 1e-6]
+    for n, _, _ in released:
         np.testing.assert_allclose(S @ n, n, atol=2e-6)
-    for o, _ in offs:
-        np.testing.assert_allclose(fade @ o, o, atol=1e-8)
-    np.testing.assert_allclose(ff.force_n - kept.force_n, sum((-o * p for o, p in offs), np.zeros(3)), atol=1e-7)
+    for o, _, _ in offs:  # (a second one within 1e-6 rad of the first's column shares it)
+        np.testing.assert_allclose(fade @ o, o, atol=2e-6 * np.linalg.norm(o) + 1e-9)
+    np.testing.assert_allclose(ff.force_n - kept.force_n, sum((-o * p for o, p, _ in offs), np.zeros(3)), atol=1e-7)
+    if offs:  # the first release has a fading column of its own, along its off part
+        cols = np.flatnonzero(ff.fading)
+        j = cols[np.argmax(np.abs(ff.frame[:, cols].T @ offs[0][0]))]
+        np.testing.assert_allclose(abs(ff.frame[:, j] @ offs[0][0]), np.linalg.norm(offs[0][0]), atol=1e-9)
+        assert ff.fade_t0[j] == offs[0][2]
 
 
 def test_a_released_normal_a_hair_off_a_kept_one_fades_nothing_and_the_frame_stays_orthonormal():
     # hypothesis's case: 1.2e-7 off the kept normal left a column orthogonal only to 1e-9
     kept, n = np.array([1.0, 0.0, 1.0]) / np.sqrt(2), np.array([1.0, 1.192092896e-07, 1.0])
-    ff = plan.force_frame(wp(), [(kept, 5.0)], [(n / np.linalg.norm(n), 3.0)])
+    ff = plan.force_frame(wp(), [(kept, 5.0)], [(n / np.linalg.norm(n), 3.0, 0.0)])
     np.testing.assert_allclose(ff.frame.T @ ff.frame, np.eye(3), atol=1e-12)
     assert not ff.fading.any() and ff.axes.sum() == 1
-    ff = plan.force_frame(wp(), [(kept, 5.0)], [(np.array([0.0, 1.0, 0.0]), 3.0)])  # well off it: fades
+    ff = plan.force_frame(wp(), [(kept, 5.0)], [(np.array([0.0, 1.0, 0.0]), 3.0, 0.0)])  # well off it: fades
     np.testing.assert_allclose(ff.frame.T @ ff.frame, np.eye(3), atol=1e-12)
     assert ff.fading.sum() == 1 and ff.axes.sum() == 2
