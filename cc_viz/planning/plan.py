@@ -84,9 +84,12 @@ class ForceFrame(NamedTuple):
         return (self.frame * self.axes) @ self.frame.T
 
 
-#: A released normal (or its part off the kept span) within this of a direction already
-#: controlled [rad] is that direction: it fades nothing of its own.
+#: A released normal within this of the kept span [rad] is a direction already controlled: it
+#: fades nothing of its own.
 SAME_DIRECTION = 1e-6
+#: Singular values (or, release by release, the norm of what is left of a unit vector once the
+#: columns before it are taken out) at or below this are no new direction: the rank tolerance.
+RANK_TOL = 1e-9
 
 
 def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
@@ -98,7 +101,8 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
     its own column, with its own start, unless an earlier one's already spans it (that one's
     start is kept: a fading weight never rises again). A normal along a world axis the segment
     controls is the segment's (its target applies). World axes only: the world frame (the
-    numbers of world-axis tasks); otherwise orthonormal bases of the directions (SVD)."""
+    numbers of world-axis tasks); otherwise an orthonormal basis of the kept directions (SVD),
+    then one fading column per release (Gram-Schmidt)."""
     dirs, force = [], np.array(waypoint.target_force_n, float)
     axes = np.array(waypoint.force_axes, bool)
     for n, press in contacts:
@@ -128,7 +132,7 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
         c = off / np.linalg.norm(off)
         for _ in range(2):  # twice: orthogonal to the columns before it to 1e-16
             c = c - cols @ (cols.T @ c)
-        if np.linalg.norm(c) > SAME_DIRECTION:
+        if np.linalg.norm(c) > RANK_TOL:
             t0[cols.shape[1]] = start
             cols = np.column_stack([cols, c / np.linalg.norm(c)])
     m = cols.shape[1]
@@ -137,11 +141,11 @@ def force_frame(waypoint: Waypoint, contacts: list[tuple[np.ndarray, float]],
 
 
 def _basis(vectors: list) -> np.ndarray:
-    """(3, r): orthonormal columns spanning the vectors (rank r at 1e-9; (3, 0) for none)."""
+    """(3, r): orthonormal columns spanning the vectors (rank r at RANK_TOL; (3, 0) for none)."""
     if not vectors:
         return np.zeros((3, 0))
     u, sv, _ = np.linalg.svd(np.column_stack(vectors))
-    return u[:, :int(np.sum(sv > 1e-9))]
+    return u[:, :int(np.sum(sv > RANK_TOL))]
 
 
 def direction(start_m: np.ndarray, end_m: np.ndarray) -> tuple[np.ndarray, float]:

@@ -124,7 +124,7 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         s["reflex_armed"], s["reflex_lag"], s["reflex_fresh"] = self.policy.touch_reflex, REFLEX_LAG, REFLEX_FRESH_S
         s["ph_default"], s["ph_blending"], s["ph_transition"], s["ph_contact"] = DEFAULT, BLENDING, TRANSITION, CONTACT
         s["saturated_at"], s["deferrable"], s["frame"] = SATURATED, detection.Detector.deferrable(), np.eye(3)
-        s["press_t"] = math.inf
+        s["press_t"], s["fade_T"] = math.inf, settings.transition_time_s  # (a release fades over T)
         s["use_fm"], s["use_noise"], s["f_true"] = self._uses_fm, sim.noisy, sim.true_force()
         self.fm.config.write(s)
         self.alpha = Activation(s)
@@ -353,12 +353,12 @@ class Trial(PlanWindows, ContactEvents, Outcome):
         if self._cstate_key is not None:
             return
         wp, s = self.segments[self.seg_index].waypoint, self.s
-        T = self.settings.transition_time_s
-        self.releasing = {k: r for k, r in self.releasing.items() if self.t < r[2] + T}  # faded out: gone
+        self.releasing = {name: (n, press, t0) for name, (n, press, t0) in self.releasing.items()
+                          if self.t < t0 + s["fade_T"]}  # faded out: gone
         ff = plan.force_frame(wp, list(self.active.values()), list(self.releasing.values()))
         # (the fading columns' weights: the step's, from their ramps)
         s["frame"], s["force_axes"], s["force_n"], s["fade"] = ff.frame, ff.axes, ff.force_n, ff.fading
-        s["fade_t0"], s["fade_T"] = ff.fade_t0, T
+        s["fade_t0"] = ff.fade_t0
         s["in_contact"] = bool(self.active)
         s["seg_dir"], s["seg_p0"] = self.seg_dir, self.seg_start_p
         self._mode = "+".join(sorted(self._surfaces_in_contact())) or "free"

@@ -106,8 +106,8 @@ def test_released_normals_fade_only_where_the_kept_contacts_do_not_reach(contact
     offs = [(o, p, t) for o, p, t in offs if np.linalg.norm(o) > 1e-6]
     for n, _, _ in released:
         np.testing.assert_allclose(S @ n, n, atol=2e-6)
-    for o, _, _ in offs:  # (a second one within 1e-6 rad of the first's column shares it)
-        np.testing.assert_allclose(fade @ o, o, atol=2e-6 * np.linalg.norm(o) + 1e-9)
+    for o, _, _ in offs:
+        np.testing.assert_allclose(fade @ o, o, atol=1e-8)
     np.testing.assert_allclose(ff.force_n - kept.force_n, sum((-o * p for o, p, _ in offs), np.zeros(3)), atol=1e-7)
     if offs:  # the first release has a fading column of its own, along its off part
         cols = np.flatnonzero(ff.fading)
